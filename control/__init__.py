@@ -1,0 +1,1 @@
+"""merrow.control: vehicle model, thruster allocation, trajectories and controllers."""

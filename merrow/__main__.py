@@ -1,0 +1,5 @@
+"""``python -m merrow`` runs the command line."""
+
+from merrow.cli import main
+
+main()

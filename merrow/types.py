@@ -1,0 +1,209 @@
+"""Small typed messages shared by the parts of merrow.
+
+Every part speaks these dataclasses at its public face: the simulator (or a real
+vehicle interface) produces the sensor messages, estimation turns them into a
+:class:`VehicleState`, the motion layer produces a :class:`Trajectory` that the
+controller samples into :class:`ReferenceSample` values. Frames and units follow
+:mod:`merrow.frames` (NED world, FRD body, SI units, radians); every message
+carries the time ``t`` in seconds of the clock that produced it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from merrow.frames import OPTICAL_TO_MOUNT, FloatArray, Pose
+
+
+def _zeros(n: int) -> FloatArray:
+    return np.zeros(n)
+
+
+@dataclass
+class VehicleState:
+    """Full rigid-body state.
+
+    Attributes:
+        t: Time (s).
+        eta: Pose ``[x, y, z, roll, pitch, yaw]`` in NED (m, rad).
+        nu: Body velocity ``[u, v, w, p, q, r]`` in FRD (m/s, rad/s).
+    """
+
+    t: float = 0.0
+    eta: FloatArray = field(default_factory=lambda: _zeros(6))
+    nu: FloatArray = field(default_factory=lambda: _zeros(6))
+
+    @property
+    def pose(self) -> Pose:
+        """The pose part as a :class:`Pose`."""
+        return Pose.from_eta(self.eta)
+
+
+@dataclass(frozen=True)
+class ReferenceSample:
+    """The reference of a trajectory at one time, in 4 DOF (x, y, z, yaw).
+
+    Attributes:
+        t: Time (s) on the trajectory's clock.
+        position: ``[x, y, z]`` NED (m) and ``yaw`` (rad) stacked: shape (4,).
+        velocity: Time derivative of ``position`` in the world frame, shape (4,).
+        acceleration: Second derivative, shape (4,).
+    """
+
+    t: float
+    position: FloatArray
+    velocity: FloatArray
+    acceleration: FloatArray
+
+
+@runtime_checkable
+class Trajectory(Protocol):
+    """A time-parameterised reference the controller can follow."""
+
+    @property
+    def start_time(self) -> float:
+        """Time (s) at which the trajectory starts."""
+        ...
+
+    @property
+    def duration(self) -> float:
+        """Length of the trajectory (s); after it the last sample holds."""
+        ...
+
+    def sample(self, t: float) -> ReferenceSample:
+        """Reference at time ``t`` (clamped to the trajectory's span)."""
+        ...
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """Pinhole intrinsics of a depth camera (pixels).
+
+    Attributes:
+        width: Image width (px).
+        height: Image height (px).
+        fx: Focal length along x (px).
+        fy: Focal length along y (px).
+        cx: Principal point x (px).
+        cy: Principal point y (px).
+    """
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    @classmethod
+    def from_fov(cls, width: int, height: int, horizontal_fov: float) -> CameraIntrinsics:
+        """Square-pixel intrinsics from the horizontal field of view (rad)."""
+        fx = 0.5 * width / np.tan(0.5 * horizontal_fov)
+        return cls(width, height, fx, fx, 0.5 * (width - 1), 0.5 * (height - 1))
+
+    def ray_directions(self) -> FloatArray:
+        """Unit ray directions (H*W, 3) in the optical frame, row-major pixel order."""
+        u, v = np.meshgrid(np.arange(self.width), np.arange(self.height))
+        d = np.stack([(u - self.cx) / self.fx, (v - self.cy) / self.fy, np.ones_like(u, dtype=float)], axis=-1)
+        d = d.reshape(-1, 3)
+        return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+@dataclass(frozen=True)
+class DepthFrame:
+    """A stereo depth image.
+
+    Attributes:
+        t: Capture time (s).
+        camera_pose: Pose of the camera mount in the world (x axis = viewing direction).
+        intrinsics: Pinhole model of the image.
+        depth: (H, W) depth along the optical axis (m); ``nan`` where nothing was seen
+            within range.
+        max_range: Maximum range of the sensor (m).
+    """
+
+    t: float
+    camera_pose: Pose
+    intrinsics: CameraIntrinsics
+    depth: FloatArray
+    max_range: float
+
+    def points_world(self) -> FloatArray:
+        """Valid pixels back-projected to world points (N, 3), NED."""
+        k = self.intrinsics
+        u, v = np.meshgrid(np.arange(k.width), np.arange(k.height))
+        z = self.depth
+        valid = np.isfinite(z)
+        optical = np.stack([(u[valid] - k.cx) / k.fx * z[valid], (v[valid] - k.cy) / k.fy * z[valid], z[valid]], axis=1)
+        return self.camera_pose.transform_points(optical @ OPTICAL_TO_MOUNT.T)
+
+
+@dataclass(frozen=True)
+class ImuSample:
+    """An IMU reading in the body frame (FRD).
+
+    Attributes:
+        t: Time (s).
+        angular_velocity: Gyro rates ``[p, q, r]`` (rad/s).
+        specific_force: Accelerometer ``a - g`` in body axes (m/s^2); at rest, level,
+            it reads ``[0, 0, -9.81]`` (the reaction to gravity points up, -z in FRD).
+    """
+
+    t: float
+    angular_velocity: FloatArray
+    specific_force: FloatArray
+
+
+@dataclass(frozen=True)
+class VisualOdometrySample:
+    """Relative motion between two stereo keyframes.
+
+    Attributes:
+        t: Time of the current keyframe (s).
+        t_previous: Time of the previous keyframe (s).
+        delta: Pose of the current body frame expressed in the previous body frame.
+        covariance: 6x6 covariance of ``[dx, dy, dz, droll, dpitch, dyaw]``.
+        valid: False when tracking failed (too close, empty view); ``delta`` is then
+            meaningless.
+    """
+
+    t: float
+    t_previous: float
+    delta: Pose
+    covariance: FloatArray
+    valid: bool = True
+
+
+@dataclass(frozen=True)
+class PressureDepthSample:
+    """A pressure-sensor depth reading.
+
+    Attributes:
+        t: Time (s).
+        depth: Depth of the sensor (m, positive down).
+        variance: Measurement variance (m^2).
+    """
+
+    t: float
+    depth: float
+    variance: float
+
+
+@dataclass(frozen=True)
+class CollisionEvent:
+    """Contact between the vehicle and the scene reported by the simulator.
+
+    Attributes:
+        t: Time of the first contact (s).
+        position: Vehicle position at contact, NED (m).
+        penetration: Depth of penetration (m), > 0.
+        what: Name of the structure (or ``"seabed"``) that was hit.
+    """
+
+    t: float
+    position: FloatArray
+    penetration: float
+    what: str

@@ -30,11 +30,14 @@ class VehicleState:
         t: Time (s).
         eta: Pose ``[x, y, z, roll, pitch, yaw]`` in NED (m, rad).
         nu: Body velocity ``[u, v, w, p, q, r]`` in FRD (m/s, rad/s).
+        current_ned: Water current at the vehicle, NED (m/s): the truth in the
+            simulator, the estimate when the state comes from an estimator.
     """
 
     t: float = 0.0
     eta: FloatArray = field(default_factory=lambda: _zeros(6))
     nu: FloatArray = field(default_factory=lambda: _zeros(6))
+    current_ned: FloatArray = field(default_factory=lambda: _zeros(3))
 
     @property
     def pose(self) -> Pose:
@@ -75,6 +78,19 @@ class Trajectory(Protocol):
 
     def sample(self, t: float) -> ReferenceSample:
         """Reference at time ``t`` (clamped to the trajectory's span)."""
+        ...
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """Turns a state estimate and a reference into thruster forces.
+
+    Implementations (the PD law for tests, the MPC) are built from config in
+    ``__init__`` and stepped at their own rate by the simulator or the vehicle loop.
+    """
+
+    def step(self, t: float, state: VehicleState, reference: ReferenceSample) -> FloatArray:
+        """Thruster forces (N), one per thruster and within its limits, for time ``t``."""
         ...
 
 

@@ -641,7 +641,12 @@ def _format_location(loc: tuple[int | str, ...]) -> str:
 
 def _format_errors(path: Path, exc: ValidationError) -> list[str]:
     problems = []
+    short_sequences: dict[tuple[int | str, ...], list[int]] = {}
     for error in exc.errors():
+        loc = tuple(error["loc"])
+        if error["type"] == "missing" and loc and isinstance(loc[-1], int):
+            short_sequences.setdefault(loc[:-1], []).append(loc[-1])
+            continue
         where = _format_location(tuple(error["loc"]))
         message = error["msg"]
         if message.startswith("Value error, "):
@@ -655,6 +660,8 @@ def _format_errors(path: Path, exc: ValidationError) -> list[str]:
             if not isinstance(got, (dict, list)):
                 message = f"{message}, got {got!r}"
         problems.append(f"{path}: {where}: {message}")
+    for loc, missing in short_sequences.items():
+        problems.append(f"{path}: {_format_location(loc)}: expected {max(missing) + 1} values, got {min(missing)}")
     return problems
 
 

@@ -1,0 +1,118 @@
+"""Launch configs: the shipped files validate, bad input is reported precisely."""
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from merrow.config import ConfigError, default_scenario_path, load_config, load_scenario
+from merrow.launch_configs import LAUNCH_CONFIGS_DIR
+
+SHIPPED = sorted(LAUNCH_CONFIGS_DIR.glob("*/*.yaml"))
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_every_shipped_config_is_valid(path: Path) -> None:
+    config = load_config(path)
+    assert config.kind == path.parent.name.rstrip("s")
+
+
+def test_default_scenario_is_the_gravity_base_in_45_m() -> None:
+    scenario = load_scenario(default_scenario_path())
+    assert scenario.structures[0].type == "gravity_base"
+    assert scenario.water.depth == 45.0
+    assert scenario.vehicle.name.startswith("BlueROV2")
+
+
+def test_estimated_vehicle_says_so() -> None:
+    falcon = load_config(LAUNCH_CONFIGS_DIR / "vehicles" / "falcon.yaml")
+    assert falcon.estimated and "ESTIMATED" in falcon.source
+
+
+def _write(tmp_path: Path, name: str, data: dict) -> Path:
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _vehicle_data() -> dict:
+    return yaml.safe_load((LAUNCH_CONFIGS_DIR / "vehicles" / "bluerov2_heavy.yaml").read_text())
+
+
+def _scenario_data() -> dict:
+    data = yaml.safe_load(default_scenario_path().read_text())
+    data["vehicle"] = str(LAUNCH_CONFIGS_DIR / "vehicles" / "bluerov2_heavy.yaml")
+    return data
+
+
+def _problems(path: Path) -> list[str]:
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    return info.value.problems
+
+
+def test_unknown_key_names_file_and_key(tmp_path: Path) -> None:
+    data = _vehicle_data() | {"masss": 3.0}
+    path = _write(tmp_path, "v.yaml", data)
+    assert _problems(path) == [f"{path}: masss: unknown key"]
+
+
+def test_negative_mass_and_missing_field_reported_together(tmp_path: Path) -> None:
+    data = _vehicle_data()
+    data["mass"] = -1.0
+    del data["inertia"]
+    problems = _problems(_write(tmp_path, "v.yaml", data))
+    assert any(": mass: " in p and "greater than 0" in p and "-1" in p for p in problems)
+    assert any(": inertia: required key is missing" in p for p in problems)
+    assert len(problems) == 2
+
+
+def test_unknown_structure_type(tmp_path: Path) -> None:
+    data = _scenario_data()
+    data["structures"] = [{"type": "oil_rig", "position": [0, 0, 40]}]
+    problems = _problems(_write(tmp_path, "s.yaml", data))
+    assert len(problems) == 1 and "structures[0]" in problems[0] and "oil_rig" in problems[0]
+    assert "gravity_base" in problems[0]  # the expected types are listed
+
+
+def test_unreadable_mesh_file(tmp_path: Path) -> None:
+    (tmp_path / "broken.stl").write_text("solid nothing here")
+    data = _scenario_data()
+    data["structures"] = [{"type": "mesh", "file": "broken.stl", "pose": {"position": [0, 0, 40]}}]
+    problems = _problems(_write(tmp_path, "s.yaml", data))
+    assert len(problems) == 1 and "structures[0].file" in problems[0] and "broken.stl" in problems[0]
+
+
+def test_error_in_referenced_vehicle_names_the_vehicle_file(tmp_path: Path) -> None:
+    vehicle = _vehicle_data()
+    vehicle["added_mass"] = [1.0, 2.0]
+    vehicle_path = _write(tmp_path, "vehicle.yaml", vehicle)
+    data = _scenario_data()
+    data["vehicle"] = "vehicle.yaml"
+    problems = _problems(_write(tmp_path, "s.yaml", data))
+    assert len(problems) == 1 and problems[0].startswith(f"{vehicle_path}: added_mass")
+
+
+def test_kind_recognised_without_kind_key(tmp_path: Path) -> None:
+    data = _vehicle_data()
+    del data["kind"]
+    assert load_config(_write(tmp_path, "v.yaml", data)).kind == "vehicle"
+
+
+def test_start_outside_bounds(tmp_path: Path) -> None:
+    data = _scenario_data()
+    data["initial_pose"]["position"] = [100.0, 0.0, 30.0]
+    problems = _problems(_write(tmp_path, "s.yaml", data))
+    assert len(problems) == 1 and "outside bounds" in problems[0]
+
+
+def test_yaml_syntax_error_names_line(tmp_path: Path) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text("kind: vehicle\nmass: [1, 2\n")
+    problems = _problems(path)
+    assert len(problems) == 1 and problems[0].startswith(f"{path}: line")
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    problems = _problems(tmp_path / "nope.yaml")
+    assert problems[0].startswith(str(tmp_path / "nope.yaml")) and "cannot read" in problems[0]

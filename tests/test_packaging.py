@@ -1,0 +1,38 @@
+"""The wheel a user installs on a vehicle computer works outside the checkout."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import sysconfig
+import venv
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+IMPORT_EVERY_PART = """
+import sys
+import merrow, merrow.planner, merrow.control, merrow.mapping, merrow.estimation, merrow.sim
+from merrow.config import default_scenario_path, load_scenario
+from merrow.control.vehicle_model import VehicleModel
+scenario = load_scenario(default_scenario_path())
+VehicleModel(scenario.vehicle, scenario.water.density)
+sys.stdout.write(merrow.__file__)
+"""
+
+
+def test_wheel_installs_and_imports_every_part_outside_the_checkout(tmp_path: Path) -> None:
+    wheel_dir = tmp_path / "wheel"
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(wheel_dir), str(REPO)], check=True, capture_output=True)
+    (wheel,) = wheel_dir.glob("merrow-*.whl")
+    env_dir = tmp_path / "venv"
+    venv.create(env_dir, with_pip=True)
+    python = env_dir / "bin" / "python"
+    # Dependencies come from the test environment's site-packages as plain path
+    # entries: its .pth files (the editable install of this checkout) are not run.
+    target_site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], check=True, capture_output=True, text=True).stdout.strip())
+    (target_site / "test_dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    subprocess.run([str(python), "-m", "pip", "install", "--no-deps", "--quiet", str(wheel)], check=True, capture_output=True)
+    result = subprocess.run([str(python), "-c", IMPORT_EVERY_PART], cwd=tmp_path, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert str(env_dir) in result.stdout

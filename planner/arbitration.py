@@ -1,0 +1,212 @@
+"""Operator arbitration: shared mode, the timeout to autonomy, overrides, hold, finish.
+
+The rules follow the paper (section II):
+
+* In **shared** mode the robot presents suggestions and waits. The countdown to
+  autonomy runs while the vehicle is idle (no goal being flown) and suggestions exist;
+  an operator choice (select or inject) is flown and the countdown restarts after it.
+* When the countdown expires the robot switches to **autonomous** mode and flies the
+  best suggestion; in autonomous mode it keeps picking the best suggestion each time it
+  is idle, while still presenting suggestions.
+* An operator select or inject at any time overrides the current action and returns
+  to shared mode. Hold stops the vehicle (**hold** mode) until resume (back to shared,
+  countdown restarted). Finish ends the mission (**finished**).
+
+The arbiter only decides; the mission flies the goal and tells the arbiter through
+``busy`` whether a goal is being executed. Time is the mission clock, so a scripted
+timeline gives the same decisions on every run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Sequence
+
+from merrow.frames import FloatArray
+from merrow.planner.operators import Action, OperatorCommand, PresentedSuggestion
+
+
+class Mode(str, Enum):
+    """Who is in charge."""
+
+    SHARED = "shared"
+    AUTONOMOUS = "autonomous"
+    HOLD = "hold"
+    FINISHED = "finished"
+
+
+class DecisionKind(str, Enum):
+    """What the mission should do now."""
+
+    NONE = "none"
+    """Carry on (keep flying the current goal, or keep waiting)."""
+    GO = "go"
+    """Fly to ``Decision.goal`` (replacing any current goal)."""
+    HOLD = "hold"
+    """Stop and hold station."""
+    FINISH = "finish"
+    """End the mission."""
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The arbiter's answer for one tick.
+
+    Attributes:
+        kind: What to do.
+        goal: For ``GO``: ``[x, y, z, yaw]`` NED (m, rad).
+        suggestion_id: For ``GO`` to a suggestion: its id.
+        origin: ``operator_select``, ``operator_inject`` or ``autonomous`` for ``GO``;
+            ``operator`` for hold and finish.
+    """
+
+    kind: DecisionKind
+    goal: FloatArray | None = None
+    suggestion_id: str | None = None
+    origin: str | None = None
+
+
+NO_DECISION = Decision(DecisionKind.NONE)
+
+
+@dataclass(frozen=True)
+class ArbiterSettings:
+    """Settings of the arbitration.
+
+    Attributes:
+        timeout: Seconds of idle shared mode before the robot goes autonomous.
+        start_autonomous: Start in autonomous mode (no first countdown).
+    """
+
+    timeout: float = 20.0
+    start_autonomous: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.timeout >= 0:
+            raise ValueError(f"ArbiterSettings.timeout: expected seconds >= 0, got {self.timeout}")
+
+
+@dataclass(frozen=True)
+class ArbiterEvent:
+    """One entry of the arbitration log.
+
+    Attributes:
+        t: Mission time (s).
+        what: ``command``, ``refused``, ``mode`` or ``decision``.
+        detail: Human-readable details.
+    """
+
+    t: float
+    what: str
+    detail: str
+
+
+@dataclass
+class Arbiter:
+    """Decides, tick by tick, between operator commands and autonomy.
+
+    Attributes:
+        settings: Timeout and start mode.
+        mode: The current mode.
+        events: Everything that happened, in order.
+    """
+
+    settings: ArbiterSettings = field(default_factory=ArbiterSettings)
+    mode: Mode = Mode.SHARED
+    events: list[ArbiterEvent] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.settings.start_autonomous:
+            self.mode = Mode.AUTONOMOUS
+        self._idle_since: float | None = None
+
+    def seconds_to_autonomy(self, t: float) -> float | None:
+        """Countdown to autonomy at time ``t`` (s), or None when none is running."""
+        if self.mode is not Mode.SHARED or self._idle_since is None:
+            return None
+        return max(0.0, self.settings.timeout - (t - self._idle_since))
+
+    def step(self, t: float, commands: Sequence[OperatorCommand], suggestions: Sequence[PresentedSuggestion], busy: bool) -> Decision:
+        """Decide what to do at time ``t``.
+
+        Args:
+            t: Mission time (s).
+            commands: Operator commands issued since the last step, oldest first.
+            suggestions: The suggestions currently presented, best first.
+            busy: True while a goal is being flown.
+
+        Returns:
+            The decision; the latest operator command wins over earlier ones and over
+            the autonomy.
+        """
+        decision = NO_DECISION
+        for command in commands:
+            decision = self._apply(command, suggestions) or decision
+            if self.mode is Mode.FINISHED:
+                return decision
+        if decision.kind is not DecisionKind.NONE:
+            self._idle_since = None
+            return decision
+        if self.mode in (Mode.HOLD, Mode.FINISHED):
+            return NO_DECISION
+        if busy:
+            self._idle_since = None
+            return NO_DECISION
+        if not suggestions:
+            return NO_DECISION
+        if self._idle_since is None:
+            self._idle_since = t
+        if self.mode is Mode.SHARED and t - self._idle_since >= self.settings.timeout:
+            self._set_mode(t, Mode.AUTONOMOUS, f"no operator choice within {self.settings.timeout:g} s")
+        if self.mode is Mode.AUTONOMOUS:
+            best = suggestions[0]
+            self._idle_since = None
+            self._log(t, "decision", f"autonomous: go to {best.id} (utility {best.utility:.3f})")
+            return Decision(DecisionKind.GO, best.goal, best.id, "autonomous")
+        return NO_DECISION
+
+    def goal_failed(self, t: float, reason: str) -> None:
+        """The mission could not fly the last goal; in shared mode the countdown restarts."""
+        self._log(t, "refused", reason)
+        self._idle_since = None
+
+    def _apply(self, command: OperatorCommand, suggestions: Sequence[PresentedSuggestion]) -> Decision | None:
+        t = command.t
+        self._log(t, "command", f"{command.operator}: {command.action.value}")
+        if command.action is Action.FINISH:
+            self._set_mode(t, Mode.FINISHED, "operator finished the mission")
+            return Decision(DecisionKind.FINISH, origin="operator")
+        if command.action is Action.HOLD:
+            self._set_mode(t, Mode.HOLD, "operator hold")
+            return Decision(DecisionKind.HOLD, origin="operator")
+        if command.action is Action.RESUME:
+            if self.mode is Mode.HOLD:
+                self._set_mode(t, Mode.SHARED, "operator resume")
+            self._idle_since = None
+            return None
+        if command.action is Action.INJECT:
+            self._set_mode(t, Mode.SHARED, "operator goal")
+            return Decision(DecisionKind.GO, command.goal, None, "operator_inject")
+        chosen = self._find(command, suggestions)
+        if chosen is None:
+            wanted = command.suggestion_id if command.suggestion_id is not None else f"rank {command.rank}"
+            self._log(t, "refused", f"select {wanted}: no such suggestion is presented")
+            return None
+        self._set_mode(t, Mode.SHARED, "operator selection")
+        return Decision(DecisionKind.GO, chosen.goal, chosen.id, "operator_select")
+
+    @staticmethod
+    def _find(command: OperatorCommand, suggestions: Sequence[PresentedSuggestion]) -> PresentedSuggestion | None:
+        if command.suggestion_id is not None:
+            return next((s for s in suggestions if s.id == command.suggestion_id), None)
+        rank = command.rank if command.rank is not None else -1
+        return suggestions[rank] if 0 <= rank < len(suggestions) else None
+
+    def _set_mode(self, t: float, mode: Mode, why: str) -> None:
+        if mode is not self.mode:
+            self._log(t, "mode", f"{self.mode.value} -> {mode.value}: {why}")
+            self.mode = mode
+
+    def _log(self, t: float, what: str, detail: str) -> None:
+        self.events.append(ArbiterEvent(t, what, detail))

@@ -7,6 +7,7 @@ import inspect
 import pkgutil
 import re
 from pathlib import Path
+from enum import Enum
 from types import ModuleType
 
 import pytest
@@ -68,8 +69,10 @@ def test_no_public_function_swallows_unknown_keywords(module: ModuleType) -> Non
             if obj.model_config.get("extra") != "forbid":
                 offenders.append(name)
             continue
-        if inspect.isclass(obj) and getattr(obj, "_is_protocol", False):
-            continue
+        if inspect.isclass(obj) and (getattr(obj, "_is_protocol", False) or issubclass(obj, (Enum, BaseException))):
+            continue  # constructors that come from the standard library
+        if inspect.isclass(obj) and obj.__init__ is object.__init__:
+            continue  # takes no arguments at all
         target = obj.__init__ if inspect.isclass(obj) else obj
         try:
             signature = inspect.signature(target)

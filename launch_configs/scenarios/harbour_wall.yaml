@@ -1,0 +1,22 @@
+kind: scenario
+name: harbour_wall
+description: >-
+  A 30 m straight quay wall in 12 m of water, its face looking north; inspect the
+  underwater face from 1 m below the surface down to the seabed, with a weak current
+  running along the wall.
+vehicle: ../vehicles/bluerov2_heavy.yaml
+seed: 0
+water: {density: 1025.0, depth: 12.0}
+# The wall's face is the plane x = 0; the wall's ends (y = +-15) lie outside the bounds.
+bounds: {min: [-0.5, -12.0, 1.0], max: [12.0, 12.0, 11.6]}
+initial_pose: {position: [8.0, 0.0, 5.0], rpy_deg: [0.0, 0.0, 180.0]}
+structures:
+  - type: harbour_wall
+    position: [0.0, 0.0, 12.0]
+    yaw_deg: 0.0
+    length: 30.0
+    height: 12.0
+    thickness: 2.0
+current: {type: constant, velocity: [0.0, 0.15, 0.0]}
+sensors:
+  depth_camera: {rate: 5.0, width: 160, height: 120, horizontal_fov_deg: 80.0, max_range: 10.0}

@@ -1,0 +1,19 @@
+kind: scenario
+name: hull
+description: >-
+  Hull inspection of a 30 m vessel (8 m beam, 4 m draft) at anchor in 20 m of water,
+  from a mesh file; a tidal current sets along the hull.
+vehicle: ../vehicles/bluerov2_heavy.yaml
+seed: 0
+water: {density: 1025.0, depth: 20.0}
+bounds: {min: [-20.0, -10.0, 0.5], max: [20.0, 10.0, 10.0]}
+initial_pose: {position: [-18.0, 0.0, 3.0], rpy_deg: [0.0, 0.0, 0.0]}
+structures:
+  - type: mesh
+    name: hull
+    # x forward (bow north), y starboard, z down, waterline at z = 0.
+    file: ../meshes/hull.stl
+    pose: {position: [0.0, 0.0, 0.0], rpy_deg: [0.0, 0.0, 0.0]}
+current: {type: tidal, max_speed: 0.25, minor_axis_ratio: 0.1, direction_deg: 0.0, period: 44712.0, phase_deg: 90.0}
+sensors:
+  depth_camera: {rate: 5.0, width: 160, height: 120, horizontal_fov_deg: 80.0, max_range: 10.0}

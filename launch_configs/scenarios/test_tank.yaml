@@ -1,0 +1,19 @@
+kind: scenario
+name: test_tank
+description: >-
+  A 12 m x 8 m x 4 m fresh-water test tank (walls and floor, no seabed), still water;
+  for trials close to the walls.
+vehicle: ../vehicles/bluerov2_heavy.yaml
+seed: 0
+water: {density: 1000.0, depth: 4.0, seabed: false}
+# The inner faces of the walls and the floor lie on the bounds; the rim is above them.
+bounds: {min: [-6.0, -4.0, 0.3], max: [6.0, 4.0, 4.0]}
+initial_pose: {position: [-4.0, 0.0, 1.5], rpy_deg: [0.0, 0.0, 0.0]}
+structures:
+  - type: test_tank
+    position: [0.0, 0.0, 4.0]
+    size: [12.0, 8.0, 4.0]
+    wall_thickness: 0.3
+current: {type: constant, velocity: [0.0, 0.0, 0.0]}
+sensors:
+  depth_camera: {rate: 5.0, width: 160, height: 120, horizontal_fov_deg: 80.0, max_range: 6.0}

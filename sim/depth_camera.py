@@ -1,0 +1,102 @@
+"""Simulated stereo depth camera: a pinhole image ray cast against the scene.
+
+Each pixel's ray is cast from the camera centre with Embree; the depth is the hit
+distance projected on the optical axis (what a stereo camera reports), with Gaussian
+noise of standard deviation ``depth_noise_coeff * z^2`` (stereo disparity error grows
+with the square of depth). Pixels whose true depth lies outside
+``[min_range, max_range]`` are ``nan``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from merrow.config import DepthCameraConfig
+from merrow.frames import OPTICAL_TO_MOUNT, FloatArray, Pose
+from merrow.sim.scene import Scene
+from merrow.types import CameraIntrinsics, DepthFrame
+
+
+class DepthCamera:
+    """A depth camera fixed on the vehicle.
+
+    Attributes:
+        config: The camera settings.
+        intrinsics: Pinhole model (square pixels, principal point at the image centre).
+        mount: Camera pose in the body frame (FRD); its x axis is the viewing direction.
+        scene: The scene the rays are cast against.
+    """
+
+    def __init__(self, config: DepthCameraConfig, scene: Scene, seed: int) -> None:
+        """Set up the camera.
+
+        Args:
+            config: Resolution, field of view, ranges, noise and mount.
+            scene: The scene to image.
+            seed: Seed of the depth noise.
+        """
+        self.config = config
+        self.scene = scene
+        self.intrinsics = CameraIntrinsics.from_fov(config.width, config.height, math.radians(config.horizontal_fov_deg))
+        self.mount = Pose(np.asarray(config.mount.position, dtype=float), np.radians(config.mount.rpy_deg))
+        self._rng = np.random.default_rng(seed)
+        optical = self.intrinsics.ray_directions()  # (H*W, 3) unit, optical frame
+        self._cos_axis: FloatArray = optical[:, 2].copy()  # depth = range * cos(angle to axis)
+        self._rays_mount: FloatArray = optical @ OPTICAL_TO_MOUNT.T
+        # Longest ray that can still have a depth within max_range (image corners).
+        self._ray_limit: FloatArray = config.max_range / self._cos_axis
+        self._mount_matrix = self.mount.matrix()
+
+    def camera_pose(self, body_pose: Pose) -> Pose:
+        """World pose of the camera mount for a vehicle pose (NED)."""
+        return _pose(body_pose.matrix() @ self._mount_matrix)
+
+    def true_depth(self, body_pose: Pose) -> FloatArray:
+        """Noise-free depth image (H, W) along the optical axis (m), ``nan`` out of range."""
+        world = body_pose.matrix() @ self._mount_matrix
+        return self._depth(world)
+
+    def _depth(self, world: FloatArray) -> FloatArray:
+        rotation, centre = world[:3, :3], world[:3, 3]
+        directions = self._rays_mount @ rotation.T
+        origins = np.broadcast_to(centre, directions.shape)
+        distance = self.scene.raycast(origins, directions, self._ray_limit)
+        depth = distance * self._cos_axis
+        depth[(depth < self.config.min_range) | (depth > self.config.max_range)] = np.nan
+        return depth.reshape(self.intrinsics.height, self.intrinsics.width)
+
+    def capture(self, t: float, body_pose: Pose) -> DepthFrame:
+        """Take one depth image.
+
+        Args:
+            t: Capture time (s).
+            body_pose: Vehicle pose (body FRD in NED).
+
+        Returns:
+            The frame: depth (H, W) along the optical axis (m) with noise
+            ``N(0, (depth_noise_coeff * z^2)^2)``, ``nan`` where the true depth is outside
+            ``[min_range, max_range]`` or nothing was hit; the camera pose in NED.
+        """
+        world = body_pose.matrix() @ self._mount_matrix
+        depth = self._depth(world)
+        valid = np.isfinite(depth)
+        z = depth[valid]
+        depth[valid] = z + self._rng.standard_normal(z.shape) * (self.config.depth_noise_coeff * z * z)
+        return DepthFrame(t=float(t), camera_pose=_pose(world), intrinsics=self.intrinsics, depth=depth, max_range=self.config.max_range)
+
+
+def _pose(matrix: FloatArray) -> Pose:
+    """Pose of a 4x4 transform, with the ZYX angles computed in closed form.
+
+    Same angles as :func:`merrow.frames.rpy_from_matrix`, without its per-call scipy
+    overhead (a sizeable part of a frame's cost at 5 Hz and 160x120).
+    """
+    r = matrix[:3, :3]
+    sin_pitch = -r[2, 0]
+    if abs(sin_pitch) < 1.0 - 1e-9:
+        rpy = (math.atan2(r[2, 1], r[2, 2]), math.asin(sin_pitch), math.atan2(r[1, 0], r[0, 0]))
+    else:  # looking straight down or up: roll and yaw share one axis, put it all in yaw
+        rpy = (0.0, math.copysign(0.5 * math.pi, sin_pitch), math.atan2(-r[0, 1], r[1, 1]))
+    return Pose(matrix[:3, 3].copy(), np.array(rpy))

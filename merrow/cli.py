@@ -6,13 +6,14 @@ expectation, and exits with code 2; it never shows a traceback for a config erro
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Optional
 
 import typer
 from rich.console import Console
 
-from merrow.config import ConfigError, load_config
+from merrow.config import ConfigError, load_config, load_scenario
 
 app = typer.Typer(help="merrow: shared-autonomy underwater inspection.", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
 console = Console(stderr=True)
@@ -45,6 +46,171 @@ def validate(files: Annotated[list[Path], typer.Argument(help="Launch config fil
             console.print(f"[green]ok[/green] {file} ({config.kind} '{config.name}')", highlight=False)
     if problems:
         raise fail(problems)
+
+
+@app.command()
+def sim(
+    scenario: Annotated[Path, typer.Argument(help="Scenario file (YAML).")],
+    duration: Annotated[float, typer.Option(help="Simulated time (s).")] = 60.0,
+    out: Annotated[Path, typer.Option(help="Output folder for log.mcap, states.npz, summary.json, trajectory.png.")] = Path("sim_out"),
+    controller: Annotated[str, typer.Option(help="Controller by name (merrow.wiring), e.g. pd or mpc.")] = "pd",
+    estimator: Annotated[str, typer.Option(help="Estimator by name (merrow.wiring): truth (the controller sees the true state) or ekf.")] = "truth",
+    seed: Annotated[Optional[int], typer.Option(help="Seed of every random source; default: the scenario's.")] = None,
+) -> None:
+    """Run the closed-loop simulator on a scenario and write its outputs.
+
+    Without a reference the vehicle orbits the structures once at its start distance
+    and depth, facing them. Ctrl-C stops the run and still writes readable outputs.
+    """
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from merrow.sim.recording import record_run
+    from merrow.sim.references import default_orbit
+    from merrow.sim.simulator import Simulator
+    from merrow.wiring import make_controller, make_estimator
+
+    try:
+        config = load_scenario(scenario)
+    except ConfigError as exc:
+        raise fail(exc.problems) from None
+    problems = []
+    if not (duration > 0 and math.isfinite(duration)):
+        problems.append(f"--duration: expected a finite number of seconds > 0, got {duration}")
+    try:
+        reference = default_orbit(config)
+    except ValueError as exc:
+        problems.append(f"{scenario}: {exc}")
+    simulator = Simulator(config, seed=seed)
+    try:
+        simulator.controller = make_controller(controller, config, simulator.model)
+    except ValueError as exc:
+        problems.append(f"--{exc}")
+    try:
+        simulator.estimator = make_estimator(estimator, config, simulator.model)
+    except ValueError as exc:
+        problems.append(f"--{exc}")
+    if problems:
+        raise fail(problems)
+    names = {"scenario_file": str(scenario), "controller": controller, "estimator": estimator}
+    columns = (TextColumn("[bold]sim[/bold]"), BarColumn(), TextColumn("{task.completed:.1f}/{task.total:.1f} s"), TimeRemainingColumn())
+    with Progress(*columns, console=console, transient=False) as bar:
+        task = bar.add_task("sim", total=duration)
+        outcome = record_run(simulator, duration, out, reference, progress=lambda t: bar.update(task, completed=t), names=names)
+    summary = outcome.summary
+    console.print(
+        f"{'[yellow]interrupted[/yellow]' if outcome.interrupted else '[green]done[/green]'}: {summary['duration']:.1f} s simulated, "
+        f"{summary['distance']:.1f} m travelled, {summary['collisions']} collision(s), "
+        f"{summary['realtime_factor'] or 0:.0f}x real time; outputs in {out}",
+        highlight=False,
+    )
+    if isinstance(outcome.error, KeyboardInterrupt):
+        raise typer.Exit(130)
+    if outcome.error is not None:
+        console.print(f"[red]error:[/red] simulation stopped at t={summary['duration']:.2f} s: {type(outcome.error).__name__}: {outcome.error}", highlight=False)
+        raise typer.Exit(1)
+
+
+@app.command()
+def mission(
+    mission_file: Annotated[Optional[Path], typer.Argument(metavar="MISSION", help="Mission file (YAML); default: the built-in gravity-base inspection.")] = None,
+    out: Annotated[Path, typer.Option(help="Output folder for metrics.json, plots, map.bt, states.npz and log.mcap.")] = Path("mission_out"),
+    time_limit: Annotated[Optional[float], typer.Option(help="Override the mission's time limit (simulated s).")] = None,
+    seed: Annotated[Optional[int], typer.Option(help="Override the mission's seed.")] = None,
+    strategy: Annotated[Optional[str], typer.Option(help="Override the strategy: shared_autonomy, classic_frontier or greedy_nbv.")] = None,
+) -> None:
+    """Run a simulated inspection mission to its end (or its time limit) and write its results.
+
+    The operator named in the mission file commands it; with none, the robot goes
+    autonomous after each timeout. Ctrl-C stops the mission and still writes the results
+    of what was done.
+    """
+    from rich.progress import BarColumn, Progress, TextColumn
+
+    from merrow.config import default_mission_path, load_mission
+    from merrow.mission import MissionRunner, write_outputs
+    from merrow.sim.recording import McapRecorder, RecorderSettings
+
+    path = mission_file or default_mission_path()
+    try:
+        config = load_mission(path)
+    except ConfigError as exc:
+        raise fail(exc.problems) from None
+    overrides: dict[str, object] = {}
+    problems = []
+    if time_limit is not None:
+        if not (time_limit > 0 and math.isfinite(time_limit)):
+            problems.append(f"--time-limit: expected a finite number of seconds > 0, got {time_limit}")
+        overrides["time_limit"] = time_limit
+    if seed is not None:
+        overrides["seed"] = seed
+    if strategy is not None:
+        known = ("shared_autonomy", "classic_frontier", "greedy_nbv")
+        if strategy not in known:
+            problems.append(f"--strategy: expected one of {list(known)}, got {strategy!r}")
+        else:
+            overrides["autonomy"] = config.autonomy.model_copy(update={"strategy": strategy})
+    if config.operator.type == "console":
+        problems.append(f"{path}: operator.type: 'console' needs `merrow console {path}`")
+    if problems:
+        raise fail(problems)
+    config = config.model_copy(update=overrides)
+    try:
+        runner = MissionRunner(config)
+        runner.setup()
+    except ValueError as exc:
+        raise fail([f"{path}: {exc}"]) from None
+    out.mkdir(parents=True, exist_ok=True)
+    recorder = McapRecorder(out / "log.mcap", RecorderSettings(point_stride=8))
+    recorder.write_scene(runner.simulator.scene.structure_meshes())
+    runner.add_listener(recorder)
+    error: BaseException | None = None
+    columns = (TextColumn("[bold]mission[/bold]"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f} s  coverage {task.fields[coverage]:5.1f} %  {task.fields[mode]}"))
+    with Progress(*columns, console=console, transient=False) as bar:
+        task = bar.add_task("mission", total=config.time_limit, coverage=0.0, mode="")
+        try:
+            while not runner.done:
+                runner.step()
+                bar.update(task, completed=runner.t, coverage=100 * runner.coverage.fraction, mode=runner.engine.arbiter.mode.value)
+        except (KeyboardInterrupt, Exception) as exc:  # keep the results of what was done
+            error = exc
+        finally:
+            for event in runner.engine.state.events:
+                recorder.write_event(event.t, f"{event.what}: {event.detail}")
+            recorder.close()
+            metrics = write_outputs(runner, out, error)
+    t95 = metrics["time_to_95_s"]
+    console.print(
+        f"{'[yellow]interrupted[/yellow]' if error else '[green]done[/green]'}: {metrics['finish_reason']} after {metrics['duration_s']:.0f} s; "
+        f"coverage {100 * metrics['coverage_final']:.1f} %"
+        + (f" (95 % at {t95:.0f} s)" if t95 is not None else "")
+        + f", {metrics['path_length_m']:.0f} m flown, {metrics['collisions']} collision(s), {metrics['realtime_factor'] or 0:.0f}x real time; results in {out}",
+        highlight=False,
+    )
+    if isinstance(error, KeyboardInterrupt):
+        raise typer.Exit(130)
+    if error is not None:
+        console.print(f"[red]error:[/red] mission stopped at t={metrics['duration_s']:.1f} s: {type(error).__name__}: {error}", highlight=False)
+        raise typer.Exit(1)
+
+
+@app.command()
+def tree() -> None:
+    """Print the mission's behaviour tree."""
+    from merrow.config import default_mission_path, load_mission
+    from merrow.planner.behaviour import render
+    from merrow.planner.engine import AutonomyEngine
+    from merrow.planner.operators import NoOperator
+
+    from merrow.control.vehicle_model import VehicleModel
+    from merrow.frames import Pose
+    from merrow.types import CameraIntrinsics
+
+    config = load_mission(default_mission_path())
+    model = VehicleModel(config.scenario.vehicle, config.scenario.water.density)
+    engine = AutonomyEngine(config, NoOperator(), model, CameraIntrinsics.from_fov(160, 120, 1.4), Pose())
+    from merrow.planner.behaviour import build_tree
+
+    typer.echo(render(build_tree(engine)))
 
 
 def main() -> None:

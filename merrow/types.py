@@ -223,3 +223,25 @@ class CollisionEvent:
     position: FloatArray
     penetration: float
     what: str
+
+
+@runtime_checkable
+class Estimator(Protocol):
+    """Turns sensor messages (and the commanded wrench) into a state estimate.
+
+    The simulator (or the vehicle loop) calls :meth:`process` for every sensor
+    message in time order, :meth:`control_input` whenever the commanded wrench
+    changes, and :meth:`estimate` when the controller needs a state.
+    """
+
+    def process(self, message: ImuSample | VisualOdometrySample | PressureDepthSample | DepthFrame) -> None:
+        """Take one sensor message into account (its own ``t`` says when it was taken)."""
+        ...
+
+    def control_input(self, t: float, wrench: FloatArray) -> None:
+        """The body wrench ``[X, Y, Z, K, M, N]`` (N, N m) commanded from time ``t`` (s) on."""
+        ...
+
+    def estimate(self, t: float) -> VehicleState:
+        """The state estimate at time ``t`` (s), NED / FRD as :class:`VehicleState`."""
+        ...

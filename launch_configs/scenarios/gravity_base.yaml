@@ -7,7 +7,7 @@ vehicle: ../vehicles/bluerov2_heavy.yaml
 seed: 0
 water: {density: 1025.0, depth: 45.0}
 bounds: {min: [-15.0, -15.0, 27.0], max: [15.0, 15.0, 44.6]}
-initial_pose: {position: [-13.0, 0.0, 32.0], rpy_deg: [0.0, 0.0, 0.0]}
+initial_pose: {position: [-8.0, 0.0, 32.0], rpy_deg: [0.0, 0.0, 0.0]}
 structures:
   - type: gravity_base
     position: [0.0, 0.0, 45.0]

@@ -1,0 +1,125 @@
+"""A 4-DOF PD law (x, y, z, yaw) with feed-forward, for tests and as a baseline.
+
+The errors are formed in the world frame and rotated into the body frame (FRD)::
+
+    tau_xyz = M (R^T a_ref) + D(nu_r,ref) nu_r,ref + Kp R^T (p_ref - p) + Kd R^T (v_ref - R v) + g_xyz(eta)
+    tau_N   = I_z yaw_acc_ref + D_N(r_ref) r_ref + Kp_yaw wrap(yaw_ref - yaw) + Kd_yaw (yaw_rate_ref - r)
+    tau_KM  = -Kp_rp [roll, pitch] - Kd_rp [p, q]
+
+with ``nu_r,ref`` the reference velocity relative to the water (using the current in
+the state, i.e. the estimate when an estimator runs) and ``g_xyz`` the net
+weight/buoyancy force from :meth:`VehicleModel.restoring` (the restoring moments are
+left alone: they keep the vehicle upright). The wrench goes through
+:class:`~merrow.control.allocation.ThrusterAllocator`, so the thrust is within limits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from merrow.control.allocation import AllocationResult, ThrusterAllocator
+from merrow.control.vehicle_model import VehicleModel
+from merrow.frames import FloatArray, wrap_angle
+from merrow.types import ReferenceSample, VehicleState
+
+
+def _rotation(roll: float, pitch: float, yaw: float) -> FloatArray:
+    """Body-to-NED rotation (ZYX Euler), as :func:`merrow.frames.rotation_matrix` but
+    written out: this runs at the controller rate and scipy's per-call cost dominates."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, -sy * cr + cy * sp * sr, sy * sr + cy * cr * sp],
+            [sy * cp, cy * cr + sr * sp * sy, -cy * sr + sp * sy * cr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+@dataclass(frozen=True)
+class PdGains:
+    """Gains of :class:`PdController`.
+
+    Attributes:
+        kp: Proportional gains on ``[x, y, z, yaw]`` (N/m, N/m, N/m, N m/rad).
+        kd: Derivative gains on ``[x, y, z, yaw]`` (N s/m, N m s/rad).
+        kp_roll_pitch: Proportional gain holding roll and pitch at zero (N m/rad).
+        kd_roll_pitch: Derivative gain on roll and pitch rates (N m s/rad).
+        feedforward: Add the model's inertia and damping for the reference motion.
+    """
+
+    kp: tuple[float, float, float, float] = (12.0, 12.0, 20.0, 2.5)
+    kd: tuple[float, float, float, float] = (24.0, 24.0, 30.0, 2.0)
+    kp_roll_pitch: float = 2.0
+    kd_roll_pitch: float = 0.5
+    feedforward: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "kd"):
+            values = getattr(self, name)
+            if len(values) != 4 or any(v < 0 for v in values):
+                raise ValueError(f"PdGains.{name}: expected 4 gains >= 0 for [x, y, z, yaw], got {values}")
+        if self.kp_roll_pitch < 0 or self.kd_roll_pitch < 0:
+            raise ValueError(f"PdGains: expected roll/pitch gains >= 0, got {self.kp_roll_pitch}, {self.kd_roll_pitch}")
+
+
+class PdController:
+    """PD reference following / station keeping; implements :class:`merrow.types.Controller`.
+
+    Args:
+        model: The vehicle model (mass, damping, restoring, thrusters).
+        gains: Gains and options.
+        allocator: Thruster allocator; by default one on the model's thrusters.
+
+    Attributes:
+        last_allocation: Result of the most recent allocation (saturation flags), or None.
+    """
+
+    def __init__(self, model: VehicleModel, gains: PdGains | None = None, allocator: ThrusterAllocator | None = None) -> None:
+        self.model = model
+        self.gains = gains or PdGains()
+        self.allocator = allocator or ThrusterAllocator(model.thruster_matrix, model.thrust_min, model.thrust_max)
+        self._kp = np.asarray(self.gains.kp, dtype=float)
+        self._kd = np.asarray(self.gains.kd, dtype=float)
+        self._mass = np.diag(model.mass_matrix)
+        self._d_lin = np.diag(model.linear_damping)
+        self._d_quad = model.quadratic_damping
+        self.last_allocation: AllocationResult | None = None
+
+    def wrench(self, state: VehicleState, reference: ReferenceSample) -> FloatArray:
+        """The body wrench ``[X, Y, Z, K, M, N]`` (N, N m) the law asks for."""
+        eta = np.asarray(state.eta, dtype=float)
+        nu = np.asarray(state.nu, dtype=float)
+        ref_p = np.asarray(reference.position, dtype=float)
+        ref_v = np.asarray(reference.velocity, dtype=float)
+        ref_a = np.asarray(reference.acceleration, dtype=float)
+        rot_t = _rotation(eta[3], eta[4], eta[5]).T
+        error_p = rot_t @ (ref_p[:3] - eta[:3])
+        error_v = rot_t @ ref_v[:3] - nu[:3]
+        error_yaw = float(wrap_angle(ref_p[3] - eta[5]))
+        error_r = ref_v[3] - nu[5]
+        tau = np.zeros(6)
+        tau[:3] = self._kp[:3] * error_p + self._kd[:3] * error_v
+        tau[5] = self._kp[3] * error_yaw + self._kd[3] * error_r
+        tau[3:5] = -self.gains.kp_roll_pitch * eta[3:5] - self.gains.kd_roll_pitch * nu[3:5]
+        tau[:3] += np.asarray(self.model.restoring(eta))[:3]
+        if self.gains.feedforward:
+            nu_ref = np.zeros(6)
+            nu_ref[:3] = rot_t @ (ref_v[:3] - np.asarray(state.current_ned, dtype=float))
+            nu_ref[5] = ref_v[3]
+            acc_ref = np.zeros(6)
+            acc_ref[:3] = rot_t @ ref_a[:3]
+            acc_ref[5] = ref_a[3]
+            ff = self._mass * acc_ref + self._d_lin * nu_ref + self._d_quad * np.abs(nu_ref) * nu_ref
+            tau[[0, 1, 2, 5]] += ff[[0, 1, 2, 5]]
+        return tau
+
+    def step(self, t: float, state: VehicleState, reference: ReferenceSample) -> FloatArray:
+        """Thruster forces (N) within limits for time ``t`` (s)."""
+        self.last_allocation = self.allocator.allocate(self.wrench(state, reference))
+        return self.last_allocation.thrust

@@ -1,0 +1,562 @@
+"""Jerk-limited reference trajectories through waypoints (ruckig), with collision re-check.
+
+A path from the planner is a list of waypoints ``(x, y, z, yaw)`` in NED (m, rad). This
+module turns it into a time-parameterised reference the controller can follow:
+
+* one ruckig calculation per segment, chained: each segment starts from the exact
+  end state (position, velocity, acceleration) of the previous one, so the reference
+  is continuous in velocity and acceleration. ruckig's own intermediate waypoints are
+  never used (that feature sends the problem to a remote service).
+* interior waypoints are passed with a *blended* velocity: per axis the smaller of
+  the two adjacent cruise velocities when they agree in sign, else zero, scaled down
+  at sharp turns. Segments whose two ends are at rest use phase synchronisation, so
+  they follow the straight line between the waypoints exactly (the line the planner
+  validated).
+* yaw is unwrapped before planning (the shortest turn between consecutive
+  waypoints); sampled yaw is continuous, not wrapped: compare it with
+  :func:`merrow.frames.wrap_angle`.
+* :func:`build_checked_trajectory` re-checks the sampled trajectory against a
+  collision checker; where blending cut a corner into the margin it falls back to
+  stop-at-waypoint segments for that part, and for a moving start whose first segment
+  collides it brakes to rest first.
+
+Every function takes time as an argument; nothing reads the wall clock.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError, Synchronization
+from ruckig import Trajectory as _RuckigSegment
+
+from merrow.config import VehicleLimits
+from merrow.frames import FloatArray, wrap_angle
+from merrow.types import ReferenceSample
+
+__all__ = [
+    "CheckedTrajectory",
+    "CollisionChecker",
+    "MotionLimits",
+    "RuckigTrajectory",
+    "TrajectoryCheck",
+    "TrajectoryError",
+    "TrajectorySettings",
+    "brake_trajectory",
+    "build_checked_trajectory",
+    "check_trajectory",
+]
+
+_DOF = 4
+
+
+class TrajectoryError(ValueError):
+    """Bad input for a trajectory, or ruckig could not compute a segment."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+
+
+class CollisionChecker(Protocol):
+    """Anything that tells which poses are invalid (e.g. ``CollisionWorld`` or a planner)."""
+
+    def in_collision_batch(self, positions: ArrayLike, yaws: ArrayLike) -> NDArray[np.bool_]:
+        """True for each pose ``positions[i]`` (NED, m) / ``yaws[i]`` (rad) that is invalid."""
+        ...
+
+
+@dataclass(frozen=True)
+class MotionLimits:
+    """Per-axis limits ``[x, y, z, yaw]`` in the world frame.
+
+    Attributes:
+        velocity: Maximum speed (m/s, m/s, m/s, rad/s), shape (4,).
+        acceleration: Maximum acceleration (m/s^2, rad/s^2), shape (4,).
+        jerk: Maximum jerk (m/s^3, rad/s^3), shape (4,).
+    """
+
+    velocity: FloatArray
+    acceleration: FloatArray
+    jerk: FloatArray
+
+    def __post_init__(self) -> None:
+        for name in ("velocity", "acceleration", "jerk"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.shape != (_DOF,) or not np.all(np.isfinite(value)) or np.any(value <= 0):
+                raise TrajectoryError(f"MotionLimits.{name}: expected 4 finite numbers > 0 (x, y, z, yaw), got {getattr(self, name)!r}")
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def from_config(cls, limits: VehicleLimits | MotionLimits) -> MotionLimits:
+        """Limits from a vehicle file's ``limits`` section (or pass a :class:`MotionLimits` through)."""
+        if isinstance(limits, MotionLimits):
+            return limits
+        return cls(np.asarray(limits.velocity, float), np.asarray(limits.acceleration, float), np.asarray(limits.jerk, float))
+
+
+@dataclass(frozen=True)
+class TrajectorySettings:
+    """How waypoints are turned into a trajectory and how it is re-checked.
+
+    Attributes:
+        blend: Scale of the pass-through velocities at interior waypoints, in [0, 1];
+            0 stops at every waypoint. Default 1.0.
+        check_position_step: Largest distance (m) between two re-checked samples of
+            the trajectory. Default 0.05 m (a quarter of a 0.2 m voxel).
+        check_yaw_step: Largest yaw change (rad) between two re-checked samples.
+            Default 0.05 rad.
+        duplicate_tolerance: Consecutive waypoints closer than this (m, rad) are
+            merged. Default 1e-6.
+    """
+
+    blend: float = 1.0
+    check_position_step: float = 0.05
+    check_yaw_step: float = 0.05
+    duplicate_tolerance: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.blend <= 1.0:
+            raise TrajectoryError(f"TrajectorySettings.blend: expected a number in [0, 1], got {self.blend!r}")
+        for name in ("check_position_step", "check_yaw_step", "duplicate_tolerance"):
+            if not getattr(self, name) > 0:
+                raise TrajectoryError(f"TrajectorySettings.{name}: expected a number > 0, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class _Segment:
+    start_time: float  # relative to the trajectory start
+    ruckig: _RuckigSegment
+
+
+class RuckigTrajectory:
+    """A chain of ruckig segments; implements :class:`merrow.types.Trajectory`.
+
+    Build it with :meth:`from_waypoints` or :func:`brake_trajectory`. Positions are
+    ``[x, y, z, yaw]`` in NED (m) and rad, velocities and accelerations their time
+    derivatives in the world frame. Before the start and after the end the
+    trajectory holds its first / last state (with zero velocity at the end).
+    """
+
+    def __init__(self, segments: Sequence[_RuckigSegment], start_time: float, limits: MotionLimits, nodes: FloatArray, node_velocities: FloatArray, node_stopped: NDArray[np.bool_], braked: bool) -> None:
+        self._limits = limits
+        self._start_time = float(start_time)
+        self._segments: list[_Segment] = []
+        offset = 0.0
+        for seg in segments:
+            self._segments.append(_Segment(offset, seg))
+            offset += float(seg.duration)
+        self._duration = offset
+        self._offsets = [s.start_time for s in self._segments]
+        self.nodes = nodes
+        self.node_velocities = node_velocities
+        self.node_stopped = node_stopped
+        self.braked = braked
+
+    # --- Trajectory protocol -------------------------------------------------
+    @property
+    def start_time(self) -> float:
+        """Time (s) at which the trajectory starts."""
+        return self._start_time
+
+    @property
+    def duration(self) -> float:
+        """Length of the trajectory (s)."""
+        return self._duration
+
+    @property
+    def end_time(self) -> float:
+        """``start_time + duration`` (s)."""
+        return self._start_time + self._duration
+
+    @property
+    def limits(self) -> MotionLimits:
+        """The limits the trajectory was computed with."""
+        return self._limits
+
+    @property
+    def segment_count(self) -> int:
+        """Number of ruckig segments (a brake counts as one)."""
+        return len(self._segments)
+
+    def segment_times(self) -> FloatArray:
+        """Absolute start time of each segment followed by the end time, shape (segments + 1,)."""
+        return self._start_time + np.array(self._offsets + [self._duration])
+
+    def segment_index(self, t: float) -> int:
+        """Index of the segment active at absolute time ``t`` (clamped)."""
+        rel = min(max(t - self._start_time, 0.0), self._duration)
+        return max(0, min(bisect.bisect_right(self._offsets, rel) - 1, len(self._segments) - 1))
+
+    def _at(self, t: float) -> tuple[list[float], list[float], list[float]]:
+        rel = t - self._start_time
+        if rel <= 0.0:
+            p, v, a = self._segments[0].ruckig.at_time(0.0)
+            return p, v, a
+        if rel >= self._duration:
+            last = self._segments[-1].ruckig
+            p, _, _ = last.at_time(last.duration)
+            return p, [0.0] * _DOF, [0.0] * _DOF
+        k = bisect.bisect_right(self._offsets, rel) - 1
+        seg = self._segments[k]
+        return seg.ruckig.at_time(rel - seg.start_time)
+
+    def sample(self, t: float) -> ReferenceSample:
+        """Reference at absolute time ``t`` (s), clamped to the trajectory's span."""
+        p, v, a = self._at(float(t))
+        return ReferenceSample(t=float(t), position=np.array(p), velocity=np.array(v), acceleration=np.array(a))
+
+    def sample_many(self, times: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Positions, velocities and accelerations at many absolute times, each (M, 4)."""
+        ts = np.asarray(times, dtype=float).ravel()
+        out = np.empty((3, ts.size, _DOF))
+        for i, t in enumerate(ts):
+            p, v, a = self._at(float(t))
+            out[0, i], out[1, i], out[2, i] = p, v, a
+        return out[0], out[1], out[2]
+
+    def check_times(self, settings: TrajectorySettings = TrajectorySettings(), t_from: float | None = None) -> FloatArray:
+        """Sample times for a collision re-check: spaced so no two samples are further apart
+        than ``settings.check_position_step`` (m) or ``check_yaw_step`` (rad) at the limits."""
+        t0 = self._start_time if t_from is None else min(max(t_from, self._start_time), self.end_time)
+        speed = float(np.linalg.norm(self._limits.velocity[:3]))
+        dt = min(settings.check_position_step / speed, settings.check_yaw_step / float(self._limits.velocity[3]))
+        count = max(1, math.ceil((self.end_time - t0) / dt))
+        return np.linspace(t0, self.end_time, count + 1)
+
+    # --- construction -------------------------------------------------------
+    @classmethod
+    def from_waypoints(
+        cls,
+        waypoints: ArrayLike,
+        limits: VehicleLimits | MotionLimits,
+        start: ReferenceSample | None = None,
+        start_time: float | None = None,
+        settings: TrajectorySettings = TrajectorySettings(),
+        stop_at: ArrayLike | None = None,
+        brake_first: bool = False,
+    ) -> RuckigTrajectory:
+        """Trajectory from a start state through every waypoint, ending at rest.
+
+        Args:
+            waypoints: (N, 4) ``[x, y, z, yaw]`` NED (m, rad). A first waypoint equal to
+                the start position is dropped.
+            limits: Per-axis velocity / acceleration / jerk limits.
+            start: State to start from (for replanning with velocity continuity); at rest
+                on ``waypoints[0]`` when None.
+            start_time: Absolute start time (s); ``start.t`` or 0 when None.
+            settings: Blending settings.
+            stop_at: Optional (nodes,) bools forcing a stop at a node (node 0 is the start,
+                node i the i-th kept waypoint); used by the corner fallback.
+            brake_first: Brake the start state to rest before the first segment (then
+                every segment starts at rest on a straight line).
+
+        Returns:
+            The trajectory.
+
+        Raises:
+            TrajectoryError: on malformed input or when ruckig fails on a segment.
+        """
+        lim = MotionLimits.from_config(limits)
+        pts = _as_waypoints(waypoints)
+        if start is None:
+            state = (pts[0].copy(), np.zeros(_DOF), np.zeros(_DOF))
+            t_start = 0.0 if start_time is None else float(start_time)
+        else:
+            state = (_as_vec4(start.position, "start.position"), _as_vec4(start.velocity, "start.velocity"), _as_vec4(start.acceleration, "start.acceleration"))
+            t_start = float(start.t) if start_time is None else float(start_time)
+        segments: list[_RuckigSegment] = []
+        braked = False
+        if brake_first and (np.any(state[1] != 0.0) or np.any(state[2] != 0.0)):
+            brake = _brake_segment(state, lim)
+            segments.append(brake)
+            p, _, _ = brake.at_time(brake.duration)
+            state = (np.array(p), np.zeros(_DOF), np.zeros(_DOF))
+            braked = True
+        nodes = _unwrapped_nodes(state[0], pts, settings.duplicate_tolerance)
+        n = len(nodes)
+        stopped = np.zeros(n, dtype=bool)
+        stopped[-1] = True
+        if stop_at is not None:
+            forced = np.asarray(stop_at, dtype=bool).ravel()
+            if forced.size != n:
+                raise TrajectoryError(f"stop_at: expected {n} flags (one per node), got {forced.size}")
+            stopped |= forced
+        velocities = _pass_through_velocities(nodes, lim, settings.blend, stopped)
+        velocities[0] = state[1]
+        at_rest = not (np.any(state[1] != 0.0) or np.any(state[2] != 0.0))
+        stopped[0] = at_rest
+        current = (nodes[0], state[1], state[2])
+        otg = Ruckig(_DOF)
+        for k in range(1, n):
+            seg = _segment(otg, current, nodes[k], velocities[k], lim)
+            segments.append(seg)
+            p, v, a = seg.at_time(seg.duration)
+            current = (np.array(p), np.array(v), np.array(a))
+        if not segments:  # start already on the only waypoint: hold there
+            seg = _segment(otg, current, nodes[0], np.zeros(_DOF), lim) if not at_rest else _hold_segment(otg, nodes[0], lim)
+            segments.append(seg)
+        return cls(segments, t_start, lim, nodes, velocities, stopped, braked)
+
+
+def _as_vec4(value: ArrayLike, name: str) -> FloatArray:
+    arr = np.asarray(value, dtype=float).ravel()
+    if arr.shape != (_DOF,) or not np.all(np.isfinite(arr)):
+        raise TrajectoryError(f"{name}: expected 4 finite numbers [x, y, z, yaw], got {value!r}")
+    return arr
+
+
+def _as_waypoints(waypoints: ArrayLike) -> FloatArray:
+    pts = np.asarray(waypoints, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != _DOF or pts.shape[0] < 1:
+        raise TrajectoryError(f"waypoints: expected an (N, 4) array of [x, y, z, yaw] with N >= 1, got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise TrajectoryError("waypoints: expected finite numbers, got NaN or inf")
+    return pts
+
+
+def _unwrapped_nodes(start: FloatArray, pts: FloatArray, tol: float) -> FloatArray:
+    """Start followed by the waypoints, yaw unwrapped (shortest turns), duplicates merged."""
+    nodes = [start.copy()]
+    for p in pts:
+        q = p.copy()
+        q[3] = nodes[-1][3] + float(wrap_angle(q[3] - nodes[-1][3]))
+        if np.max(np.abs(q - nodes[-1])) > tol:
+            nodes.append(q)
+    return np.array(nodes)
+
+
+def _pass_through_velocities(nodes: FloatArray, lim: MotionLimits, blend: float, stopped: NDArray[np.bool_]) -> FloatArray:
+    """Blended velocity at every node (zero at stopped nodes and the end)."""
+    n = len(nodes)
+    vel = np.zeros((n, _DOF))
+    if n < 3 or blend == 0.0:
+        return vel
+    disp = np.diff(nodes, axis=0)
+    cruise = np.zeros_like(disp)
+    for k, d in enumerate(disp):
+        moving = np.abs(d) > 0
+        if not np.any(moving):
+            continue
+        # Time at the velocity limit of the slowest axis; every axis shares it.
+        t_lim = np.max(np.abs(d[moving]) / lim.velocity[moving])
+        v = d / t_lim
+        # Speed reachable (and lost again) within the segment: about sqrt(a * d) per axis.
+        reach = np.sqrt(lim.acceleration[moving] * np.abs(d[moving]))
+        scale = min(1.0, float(np.min(reach / np.abs(v[moving]))))
+        cruise[k] = v * scale
+    for i in range(1, n - 1):
+        if stopped[i]:
+            continue
+        a, b = cruise[i - 1], cruise[i]
+        same = np.sign(a) == np.sign(b)
+        v = np.where(same, np.sign(a) * np.minimum(np.abs(a), np.abs(b)), 0.0)
+        da, db = disp[i - 1, :3], disp[i, :3]
+        na, nb = np.linalg.norm(da), np.linalg.norm(db)
+        turn = 1.0 if na == 0 or nb == 0 else 0.5 * (1.0 + float(da @ db) / (na * nb))
+        vel[i] = blend * turn * v
+    return vel
+
+
+def _input(lim: MotionLimits) -> InputParameter:
+    inp = InputParameter(_DOF)
+    inp.max_velocity = lim.velocity.tolist()
+    inp.max_acceleration = lim.acceleration.tolist()
+    inp.max_jerk = lim.jerk.tolist()
+    # Phase synchronisation keeps rest-to-rest segments on the straight line; ruckig
+    # falls back to time synchronisation where that is impossible.
+    inp.synchronization = Synchronization.Phase
+    return inp
+
+
+def _calculate(otg: Ruckig, inp: InputParameter) -> _RuckigSegment:
+    seg = _RuckigSegment(_DOF)
+    try:
+        result = otg.calculate(inp, seg)
+    except RuckigError as exc:
+        raise TrajectoryError(f"ruckig rejected a segment: {str(exc).strip()}") from None
+    if result not in (Result.Working, Result.Finished):
+        raise TrajectoryError(f"ruckig could not compute a segment ({result}) from {list(inp.current_position)} to {list(inp.target_position)}")
+    return seg
+
+
+def _segment(otg: Ruckig, state: tuple[FloatArray, FloatArray, FloatArray], target: FloatArray, target_velocity: FloatArray, lim: MotionLimits) -> _RuckigSegment:
+    inp = _input(lim)
+    inp.current_position = state[0].tolist()
+    inp.current_velocity = state[1].tolist()
+    inp.current_acceleration = state[2].tolist()
+    inp.target_position = target.tolist()
+    inp.target_velocity = target_velocity.tolist()
+    return _calculate(otg, inp)
+
+
+def _hold_segment(otg: Ruckig, position: FloatArray, lim: MotionLimits) -> _RuckigSegment:
+    inp = _input(lim)
+    inp.current_position = position.tolist()
+    inp.target_position = position.tolist()
+    return _calculate(otg, inp)
+
+
+def _brake_segment(state: tuple[FloatArray, FloatArray, FloatArray], lim: MotionLimits) -> _RuckigSegment:
+    inp = _input(lim)
+    inp.control_interface = ControlInterface.Velocity
+    inp.current_position = state[0].tolist()
+    inp.current_velocity = state[1].tolist()
+    inp.current_acceleration = state[2].tolist()
+    inp.target_velocity = [0.0] * _DOF
+    inp.target_acceleration = [0.0] * _DOF
+    return _calculate(Ruckig(_DOF), inp)
+
+
+def brake_trajectory(start: ReferenceSample, limits: VehicleLimits | MotionLimits) -> RuckigTrajectory:
+    """Fastest jerk-limited stop from ``start`` (then hold): the safe-stop manoeuvre.
+
+    Args:
+        start: Current reference state; the trajectory starts at ``start.t``.
+        limits: Per-axis limits.
+
+    Returns:
+        A trajectory that ends at rest and holds.
+    """
+    lim = MotionLimits.from_config(limits)
+    state = (_as_vec4(start.position, "start.position"), _as_vec4(start.velocity, "start.velocity"), _as_vec4(start.acceleration, "start.acceleration"))
+    seg = _brake_segment(state, lim)
+    p, _, _ = seg.at_time(seg.duration)
+    nodes = np.array([state[0], p])
+    return RuckigTrajectory([seg], float(start.t), lim, nodes, np.array([state[1], np.zeros(_DOF)]), np.array([False, True]), braked=True)
+
+
+@dataclass(frozen=True)
+class TrajectoryCheck:
+    """Result of re-checking a sampled trajectory.
+
+    Attributes:
+        valid: True when no checked sample is invalid.
+        samples: Number of samples checked.
+        invalid_samples: Number of invalid samples.
+        first_invalid_time: Absolute time (s) of the first invalid sample, or None.
+        first_invalid_position: ``[x, y, z, yaw]`` of that sample, or None.
+    """
+
+    valid: bool
+    samples: int
+    invalid_samples: int
+    first_invalid_time: float | None = None
+    first_invalid_position: FloatArray | None = None
+
+
+def check_trajectory(trajectory: RuckigTrajectory, checker: CollisionChecker, settings: TrajectorySettings = TrajectorySettings(), t_from: float | None = None) -> TrajectoryCheck:
+    """Re-check the sampled trajectory (from ``t_from`` to its end) against ``checker``.
+
+    Args:
+        trajectory: The trajectory.
+        checker: Gives the invalid poses (collision at the margin, bounds, depth limits).
+        settings: Sample spacing (``check_position_step``, ``check_yaw_step``).
+        t_from: First time to check (s); the trajectory start when None.
+
+    Returns:
+        What was found.
+    """
+    times = trajectory.check_times(settings, t_from)
+    pos, _, _ = trajectory.sample_many(times)
+    bad = np.asarray(checker.in_collision_batch(pos[:, :3], pos[:, 3]), dtype=bool)
+    if not np.any(bad):
+        return TrajectoryCheck(True, int(times.size), 0)
+    i = int(np.argmax(bad))
+    return TrajectoryCheck(False, int(times.size), int(np.count_nonzero(bad)), float(times[i]), pos[i].copy())
+
+
+@dataclass(frozen=True)
+class CheckedTrajectory:
+    """A trajectory together with its collision re-check.
+
+    Attributes:
+        trajectory: The trajectory (the last one tried when ``check.valid`` is False).
+        check: Re-check of the final trajectory.
+        stopped_nodes: Indices of nodes (0 = start) where the fallback forced a stop.
+        braked: True when the start state was braked to rest first.
+        attempts: Number of trajectories computed.
+    """
+
+    trajectory: RuckigTrajectory
+    check: TrajectoryCheck
+    stopped_nodes: tuple[int, ...] = field(default_factory=tuple)
+    braked: bool = False
+    attempts: int = 1
+
+    @property
+    def valid(self) -> bool:
+        """True when the final trajectory passed the re-check."""
+        return self.check.valid
+
+
+def build_checked_trajectory(
+    waypoints: ArrayLike,
+    limits: VehicleLimits | MotionLimits,
+    checker: CollisionChecker,
+    start: ReferenceSample | None = None,
+    start_time: float | None = None,
+    settings: TrajectorySettings = TrajectorySettings(),
+) -> CheckedTrajectory:
+    """Blended trajectory through the waypoints, re-checked, with stop-at-waypoint fallback.
+
+    The blended trajectory is sampled (see :meth:`RuckigTrajectory.check_times`) and
+    checked. Where the first invalid sample lies in a blended segment, both of its
+    ends become stops (the segment then follows the straight line the planner
+    validated) and the trajectory is rebuilt; a moving start whose first segment still
+    collides is braked to rest first. This repeats until the check passes or nothing
+    is left to fall back on (then ``valid`` is False: the waypoints themselves are
+    invalid, and the caller must replan or stop).
+
+    Args:
+        waypoints: (N, 4) ``[x, y, z, yaw]`` NED (m, rad).
+        limits: Per-axis limits.
+        checker: Collision checker (e.g. ``CollisionWorld`` or the path planner, which
+            adds bounds and depth limits).
+        start: Start state (at rest on ``waypoints[0]`` when None).
+        start_time: Absolute start time (s); ``start.t`` or 0 when None.
+        settings: Blending and check settings.
+
+    Returns:
+        The checked trajectory.
+    """
+    brake = False
+    stop: NDArray[np.bool_] | None = None
+    attempts = 0
+    while True:
+        attempts += 1
+        traj = RuckigTrajectory.from_waypoints(waypoints, limits, start, start_time, settings, stop_at=stop, brake_first=brake)
+        check = check_trajectory(traj, checker, settings)
+        forced = tuple(int(i) for i in np.flatnonzero(traj.node_stopped[1:-1]) + 1)
+        if check.valid or check.first_invalid_time is None:
+            return CheckedTrajectory(traj, check, forced, brake, attempts)
+        k = traj.segment_index(check.first_invalid_time)
+        if brake:
+            k -= 1  # segment 0 is the brake
+            if k < 0:  # the brake itself collides: nothing left to try
+                return CheckedTrajectory(traj, check, forced, brake, attempts)
+        nodes_stopped = traj.node_stopped.copy()
+        if k + 1 >= len(nodes_stopped):
+            # Only the return to a single node (moving start): braking is all that is left.
+            if brake or nodes_stopped[0]:
+                return CheckedTrajectory(traj, check, forced, brake, attempts)
+            brake = True
+            stop = None
+            continue
+        if nodes_stopped[k] and nodes_stopped[k + 1]:
+            # A rest-to-rest segment is the straight line itself.
+            return CheckedTrajectory(traj, check, forced, brake, attempts)
+        if k == 0 and not nodes_stopped[0] and nodes_stopped[1]:
+            # The moving start's momentum cut the corner: brake to rest first. Braking
+            # moves node 0, so the forced stops are found again from scratch.
+            brake = True
+            stop = None
+            continue
+        nodes_stopped[k] = True
+        nodes_stopped[k + 1] = True
+        stop = nodes_stopped

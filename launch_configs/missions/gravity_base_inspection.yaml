@@ -1,0 +1,9 @@
+kind: mission
+name: gravity_base_inspection
+scenario: ../scenarios/gravity_base.yaml
+time_limit: 1800.0
+seed: 0
+operator: {type: none}
+autonomy:
+  strategy: shared_autonomy
+  timeout: 20.0

@@ -1,0 +1,427 @@
+"""Collision world: the vehicle box against a coal octree of the map's obstacles.
+
+The obstacles are voxel cubes (side = map resolution, NED world frame) built from
+the occupied voxels of an :class:`~merrow.mapping.occupancy.OccupancyMap` and,
+under the "unknown is obstacle" policy, from part of its unknown voxels (rule in
+:meth:`CollisionWorld.update_from_map`). The vehicle is an oriented box centred on
+the body origin, turned by yaw only (roll and pitch of an ROV stay small), grown
+on every side by the safety margin (a sharp inflated box: it contains coal's
+rounded ``security_margin`` padding, so it is the conservative choice, and it is
+the same geometry in coal and in the python-fcl cross-check).
+
+A rebuild constructs a complete new octree and swaps one reference at the end, so
+it can run in a worker thread while another thread (planner, safety monitor) keeps
+querying: the reader sees either the old or the new world, never a half-built one.
+Queries themselves reuse one request/transform per world: query one world from one
+thread at a time (give each thread its own world to query in parallel).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import coal
+import fcl
+import numpy as np
+import octomap
+from numpy.typing import ArrayLike, NDArray
+
+from merrow.frames import FloatArray, wrap_angle
+
+if TYPE_CHECKING:
+    from merrow.mapping.occupancy import OccupancyMap
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["CollisionSettings", "CollisionWorld", "CrossCheckResult", "octomap_binary_data"]
+
+
+@dataclass(frozen=True)
+class CollisionSettings:
+    """How the vehicle is checked against the map.
+
+    Attributes:
+        margin: Safety margin (m) added on every side of the vehicle box for the
+            collision queries (not for :meth:`CollisionWorld.clearance`).
+        unknown_is_obstacle: "Unknown is obstacle" policy: when True, unknown voxels
+            near the structure count as obstacles (rule in
+            :meth:`CollisionWorld.update_from_map`); when False only occupied voxels do.
+        unknown_margin: Size (m) by which the bounding box of the occupied voxels is
+            grown to give the region where unknown voxels are obstacles.
+        swept_step: Largest distance (m) between two checked poses of a motion
+            segment; ``None`` uses ``min(margin / 2, resolution)`` (with a zero margin,
+            half the resolution).
+        swept_yaw_step: Largest yaw change (rad) between two checked poses of a motion.
+    """
+
+    margin: float = 0.3
+    unknown_is_obstacle: bool = True
+    unknown_margin: float = 1.0
+    swept_step: float | None = None
+    swept_yaw_step: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.margin) and self.margin >= 0.0):
+            raise ValueError(f"CollisionSettings.margin must be a finite value >= 0 (m), got {self.margin!r}")
+        if not (np.isfinite(self.unknown_margin) and self.unknown_margin >= 0.0):
+            raise ValueError(
+                f"CollisionSettings.unknown_margin must be a finite value >= 0 (m), got {self.unknown_margin!r}"
+            )
+        if self.swept_step is not None and not (np.isfinite(self.swept_step) and self.swept_step > 0.0):
+            raise ValueError(f"CollisionSettings.swept_step must be None or > 0 (m), got {self.swept_step!r}")
+        if not (np.isfinite(self.swept_yaw_step) and self.swept_yaw_step > 0.0):
+            raise ValueError(f"CollisionSettings.swept_yaw_step must be > 0 (rad), got {self.swept_yaw_step!r}")
+
+
+@dataclass(frozen=True)
+class CrossCheckResult:
+    """Agreement of coal and python-fcl on the same poses.
+
+    Attributes:
+        n_poses: Number of poses checked.
+        n_collisions: Poses that coal reports in collision.
+        disagreements: Indices of the poses where the two libraries differ.
+    """
+
+    n_poses: int
+    n_collisions: int
+    disagreements: NDArray[np.int64]
+
+    @property
+    def agree(self) -> bool:
+        """True when both libraries gave the same answer on every pose."""
+        return self.disagreements.size == 0
+
+
+@dataclass(frozen=True)
+class _Snapshot:
+    """One immutable build of the world; kept whole so coal objects stay referenced."""
+
+    obstacles: FloatArray
+    resolution: float
+    tree: object | None
+    collide: object | None
+    version: int
+
+
+def _yaw_rotations(yaws: FloatArray) -> FloatArray:
+    c, s = np.cos(yaws), np.sin(yaws)
+    rot = np.zeros((yaws.size, 3, 3))
+    rot[:, 0, 0] = c
+    rot[:, 0, 1] = -s
+    rot[:, 1, 0] = s
+    rot[:, 1, 1] = c
+    rot[:, 2, 2] = 1.0
+    return rot
+
+
+def _as_positions(positions: ArrayLike, name: str = "positions") -> FloatArray:
+    p = np.asarray(positions, dtype=float)
+    if p.ndim == 1:
+        p = p.reshape(1, -1)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (N, 3) (NED, m), got shape {np.shape(positions)}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError(f"{name} must be finite, got non-finite values at rows {np.flatnonzero(~np.isfinite(p).all(1))[:5]}")
+    return p
+
+
+def octomap_binary_data(centers: ArrayLike, resolution: float) -> bytes:
+    """OctoMap binary data stream (the part of a .bt file after ``data``) of occupied voxels.
+
+    Args:
+        centers: (N, 3) points; the voxel containing each point becomes occupied.
+        resolution: Voxel size (m).
+
+    Returns:
+        The bytes python-fcl's ``fcl.OcTree(resolution, data)`` reads (as a list of int8).
+    """
+    tree = octomap.OcTree(float(resolution))
+    pts = np.asarray(centers, dtype=float).reshape(-1, 3)
+    if len(pts):
+        tree.updateNodes(pts, True)
+    blob = tree.writeBinary()
+    marker = b"\ndata\n"
+    at = blob.find(marker)
+    if at < 0:
+        raise RuntimeError("octomap binary output has no 'data' header line")
+    return blob[at + len(marker) :]
+
+
+class CollisionWorld:
+    """The vehicle (a box with a safety margin) against an octree of obstacle voxels.
+
+    Args:
+        vehicle_size: Box extents ``[length, width, height]`` (m) in the body frame (FRD),
+            centred on the body origin.
+        settings: Margin, unknown-voxel policy and swept-check step.
+
+    Attributes:
+        version: Incremented on every rebuild of the obstacle octree.
+    """
+
+    def __init__(self, vehicle_size: ArrayLike, settings: CollisionSettings = CollisionSettings()) -> None:
+        size = np.asarray(vehicle_size, dtype=float)
+        if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0.0):
+            raise ValueError(f"vehicle_size must be three positive lengths [l, w, h] (m), got {vehicle_size!r}")
+        self._size = size
+        self._settings = settings
+        inflated = size + 2.0 * settings.margin
+        # Every coal / fcl object lives in an attribute: temporaries can be freed under coal.
+        self._box = coal.Box(float(inflated[0]), float(inflated[1]), float(inflated[2]))
+        self._bare_box = coal.Box(float(size[0]), float(size[1]), float(size[2]))
+        self._identity = coal.Transform3s()
+        self._tf = coal.Transform3s()
+        self._request = coal.CollisionRequest()
+        self._request.num_max_contacts = 1
+        self._result = coal.CollisionResult()
+        self._dist_request = coal.DistanceRequest()
+        self._dist_result = coal.DistanceResult()
+        self._snapshot = _Snapshot(np.zeros((0, 3)), 0.0, None, None, 0)
+        self._map_revision: int | None = None
+
+    # ------------------------------------------------------------------ building
+    @classmethod
+    def from_points(
+        cls,
+        points: ArrayLike,
+        resolution: float,
+        vehicle_size: ArrayLike,
+        settings: CollisionSettings = CollisionSettings(),
+    ) -> CollisionWorld:
+        """A world whose obstacles are the voxels (side ``resolution``, m) containing ``points``.
+
+        Args:
+            points: (N, 3) obstacle points or voxel centres, NED (m).
+            resolution: Voxel size (m), > 0.
+            vehicle_size: Vehicle box extents (m).
+            settings: Collision settings.
+        """
+        world = cls(vehicle_size, settings)
+        world.set_obstacles(points, resolution)
+        return world
+
+    @property
+    def settings(self) -> CollisionSettings:
+        """The settings this world was built with."""
+        return self._settings
+
+    @property
+    def vehicle_size(self) -> FloatArray:
+        """Vehicle box extents (m), without the margin."""
+        return self._size.copy()
+
+    @property
+    def version(self) -> int:
+        """Incremented on every rebuild of the obstacle octree."""
+        return self._snapshot.version
+
+    @property
+    def map_revision(self) -> int | None:
+        """``OccupancyMap.revision`` of the last :meth:`update_from_map` (None if never)."""
+        return self._map_revision
+
+    @property
+    def resolution(self) -> float:
+        """Voxel size (m) of the current obstacle octree (0 before the first build)."""
+        return self._snapshot.resolution
+
+    @property
+    def obstacle_centers(self) -> FloatArray:
+        """(M, 3) centres of the obstacle voxels, NED (m)."""
+        return self._snapshot.obstacles.copy()
+
+    @property
+    def swept_step(self) -> float:
+        """Distance (m) between checked poses along a motion segment."""
+        if self._settings.swept_step is not None:
+            return self._settings.swept_step
+        res = self._snapshot.resolution if self._snapshot.resolution > 0 else np.inf
+        if self._settings.margin > 0.0:
+            return float(min(self._settings.margin / 2.0, res))
+        return float(res / 2.0) if np.isfinite(res) else 0.05
+
+    def set_obstacles(self, points: ArrayLike, resolution: float) -> None:
+        """Replace the obstacles by the voxels containing ``points`` (NED, m) and rebuild.
+
+        Args:
+            points: (N, 3) points; N may be 0 (an empty world).
+            resolution: Voxel size (m), > 0.
+        """
+        res = float(resolution)
+        if not (np.isfinite(res) and res > 0.0):
+            raise ValueError(f"resolution must be > 0 (m), got {resolution!r}")
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        if not np.all(np.isfinite(pts)):
+            raise ValueError("obstacle points must be finite")
+        keys = np.unique(np.floor(pts / res).astype(np.int64), axis=0)
+        self._build((keys + 0.5) * res, res)
+
+    def _build(self, centers: FloatArray, res: float) -> None:
+        """Build from distinct voxel centres and swap the snapshot in one assignment."""
+        tree = coal.makeOctree(centers, res) if len(centers) else None
+        functor = coal.ComputeCollision(self._box, tree) if tree is not None else None
+        self._snapshot = _Snapshot(centers, res, tree, functor, self._snapshot.version + 1)
+
+    def update_from_map(self, occupancy_map: OccupancyMap, vehicle_positions: ArrayLike | None = None) -> None:
+        """Rebuild the obstacle octree from a map.
+
+        Obstacles are the map's occupied voxels and, when
+        ``settings.unknown_is_obstacle`` is set, the unknown voxels that lie
+
+        * inside the map bounds, and
+        * inside the axis-aligned bounding box of the occupied voxels grown by
+          ``settings.unknown_margin`` on every side (the structure's region: its
+          unseen interior and the continuation of its surface), and
+        * outside the box of ``vehicle_size + 2 * (margin + resolution)`` around every
+          position in ``vehicle_positions`` (the water the vehicle itself has been in
+          cannot be solid).
+
+        Unknown water away from the structure stays passable, so a vehicle that has
+        seen nothing yet is never trapped; free voxels are never obstacles.
+
+        Args:
+            occupancy_map: The map to read (its dense view).
+            vehicle_positions: (K, 3) positions (NED, m) of the vehicle (e.g. the
+                current one and the visited ones), or ``None``.
+        """
+        view = occupancy_map.view
+        occ_idx = view.indices_with_state_occupied()
+        obstacle_idx = [occ_idx]
+        if self._settings.unknown_is_obstacle and len(occ_idx):
+            grow = int(np.ceil(self._settings.unknown_margin / view.resolution - 1e-9))
+            lo = np.maximum(occ_idx.min(axis=0) - grow, 0)
+            hi = np.minimum(occ_idx.max(axis=0) + grow + 1, np.asarray(view.shape))
+            block = view.state[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
+            unknown = block == 0
+            if vehicle_positions is not None:
+                vp = _as_positions(vehicle_positions, "vehicle_positions")
+                half = 0.5 * self._size + self._settings.margin + view.resolution
+                for p in vp:
+                    a = np.floor((p - half - view.origin) / view.resolution).astype(int) - lo
+                    b = np.floor((p + half - view.origin) / view.resolution).astype(int) + 1 - lo
+                    a = np.clip(a, 0, unknown.shape)
+                    b = np.clip(b, 0, unknown.shape)
+                    unknown[a[0] : b[0], a[1] : b[1], a[2] : b[2]] = False
+            obstacle_idx.append(np.argwhere(unknown) + lo)
+        idx = np.concatenate(obstacle_idx, axis=0)
+        self._build(view.index_to_center(idx), view.resolution)  # view indices are distinct
+        self._map_revision = occupancy_map.revision
+        logger.debug("collision world v%d: %d obstacle voxels (%d occupied)", self.version, len(idx), len(occ_idx))
+
+    # ------------------------------------------------------------------ queries
+    def in_collision(self, position: ArrayLike, yaw: float) -> bool:
+        """True when the vehicle box plus margin at ``position`` (NED, m), ``yaw`` (rad) hits an obstacle."""
+        p = np.asarray(position, dtype=float)
+        if p.shape != (3,) or not (np.isfinite(p).all() and np.isfinite(yaw)):
+            raise ValueError(f"in_collision expects a finite position (3,) (NED, m) and yaw (rad), got {position!r}, {yaw!r}")
+        snap = self._snapshot
+        if snap.collide is None:
+            return False
+        c, s = np.cos(yaw), np.sin(yaw)
+        self._tf.setTranslation(p)
+        self._tf.setRotation(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))
+        self._result.clear()
+        return bool(snap.collide(self._tf, self._identity, self._request, self._result))
+
+    def in_collision_batch(self, positions: ArrayLike, yaws: ArrayLike) -> NDArray[np.bool_]:
+        """:meth:`in_collision` for (N, 3) positions (NED, m) and (N,) yaws (rad)."""
+        p = _as_positions(positions)
+        y = np.broadcast_to(np.asarray(yaws, dtype=float), (len(p),))
+        if not np.all(np.isfinite(y)):
+            raise ValueError("yaws must be finite (rad)")
+        out = np.zeros(len(p), dtype=bool)
+        snap = self._snapshot
+        if snap.collide is None or len(p) == 0:
+            return out
+        rot = _yaw_rotations(y)
+        tf, ident, req, res, functor = self._tf, self._identity, self._request, self._result, snap.collide
+        for i in range(len(p)):
+            tf.setTranslation(p[i])
+            tf.setRotation(rot[i])
+            res.clear()
+            out[i] = functor(tf, ident, req, res) > 0
+        return out
+
+    def motion_samples(self, start: ArrayLike, start_yaw: float, end: ArrayLike, end_yaw: float) -> tuple[FloatArray, FloatArray]:
+        """The poses a swept check visits: positions (K, 3) and yaws (K,), ends included."""
+        a = np.asarray(start, dtype=float)
+        b = np.asarray(end, dtype=float)
+        dyaw = float(wrap_angle(end_yaw - start_yaw))
+        n = max(
+            1,
+            int(np.ceil(np.linalg.norm(b - a) / self.swept_step - 1e-9)),
+            int(np.ceil(abs(dyaw) / self._settings.swept_yaw_step - 1e-9)),
+        )
+        s = np.linspace(0.0, 1.0, n + 1)
+        return a + s[:, None] * (b - a), start_yaw + s * dyaw
+
+    def motion_in_collision(self, start: ArrayLike, start_yaw: float, end: ArrayLike, end_yaw: float) -> bool:
+        """Swept check of the straight segment between two poses (NED m, yaw rad, shortest turn).
+
+        Poses are checked at most ``swept_step`` apart (and ``swept_yaw_step`` in yaw),
+        so with the default step the bare box swept between two samples stays inside
+        the union of the margin-grown boxes (for translation). Ends first, then the
+        middle outwards, so typical failures return early.
+        """
+        positions, yaws = self.motion_samples(start, start_yaw, end, end_yaw)
+        if self._snapshot.collide is None:
+            return False
+        k = len(yaws)
+        middle = np.arange(1, k - 1)
+        order = np.concatenate([[0, k - 1], middle[np.argsort(np.abs(middle - 0.5 * (k - 1)), kind="stable")]])
+        return any(self.in_collision(positions[i], float(yaws[i])) for i in order)
+
+    def clearance(self, position: ArrayLike, yaw: float) -> float:
+        """Signed distance (m) from the bare vehicle box (no margin) to the nearest obstacle.
+
+        Negative when the box penetrates an obstacle voxel; ``inf`` in an empty world.
+        A coal distance query (a few hundred microseconds): use sparingly.
+        """
+        snap = self._snapshot
+        if snap.tree is None:
+            return float("inf")
+        p = np.asarray(position, dtype=float)
+        c, s = np.cos(yaw), np.sin(yaw)
+        tf = coal.Transform3s()
+        tf.setTranslation(p)
+        tf.setRotation(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))
+        self._dist_result.clear()
+        coal.distance(self._bare_box, tf, snap.tree, self._identity, self._dist_request, self._dist_result)
+        return float(self._dist_result.min_distance)
+
+    def fcl_cross_check(self, positions: ArrayLike, yaws: ArrayLike) -> CrossCheckResult:
+        """Check the same poses with python-fcl on an OcTree read from OctoMap binary data.
+
+        The fcl octree is built independently: the obstacle voxels go into an
+        ``octomap.OcTree``, its binary stream is handed to ``fcl.OcTree(resolution,
+        data)``, and the same margin-grown box is collided with it.
+
+        Args:
+            positions: (N, 3) positions, NED (m).
+            yaws: (N,) yaws (rad).
+
+        Returns:
+            How often coal (this world) and fcl agree.
+        """
+        p = _as_positions(positions)
+        y = np.broadcast_to(np.asarray(yaws, dtype=float), (len(p),))
+        ours = self.in_collision_batch(p, y)
+        snap = self._snapshot
+        theirs = np.zeros(len(p), dtype=bool)
+        if snap.tree is not None:
+            data = np.frombuffer(octomap_binary_data(snap.obstacles, snap.resolution), dtype=np.int8).tolist()
+            fcl_tree = fcl.OcTree(snap.resolution, data)
+            inflated = self._size + 2.0 * self._settings.margin
+            fcl_box = fcl.Box(*map(float, inflated))
+            tree_obj = fcl.CollisionObject(fcl_tree, fcl.Transform())
+            box_obj = fcl.CollisionObject(fcl_box, fcl.Transform())
+            rot = _yaw_rotations(y)
+            for i in range(len(p)):
+                box_obj.setTransform(fcl.Transform(rot[i], p[i]))
+                request = fcl.CollisionRequest()
+                result = fcl.CollisionResult()
+                theirs[i] = fcl.collide(box_obj, tree_obj, request, result) > 0
+        return CrossCheckResult(len(p), int(ours.sum()), np.flatnonzero(ours != theirs))

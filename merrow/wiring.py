@@ -1,0 +1,70 @@
+"""Builds controllers and estimators by name, for the CLI, benchmarks and tests.
+
+Known controllers: ``pd`` (:class:`merrow.control.pd.PdController`), ``mpc``
+(:class:`merrow.control.mpc.MPCController`, default settings). Known estimators:
+``truth`` (no estimator: the controller sees the simulator's true state), ``ekf``
+(:class:`merrow.estimation.ekf.NavigationEkf` started at the scenario's initial pose,
+with its IMU's noise figures).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from merrow.config import ScenarioConfig
+from merrow.control.pd import PdController
+from merrow.control.vehicle_model import VehicleModel
+from merrow.types import Controller, Estimator
+
+
+def _pd(scenario: ScenarioConfig, model: VehicleModel) -> Controller:
+    return PdController(model)
+
+
+def _mpc(scenario: ScenarioConfig, model: VehicleModel) -> Controller:
+    from merrow.control.mpc import MPCController
+
+    return MPCController(model)
+
+
+def _truth(scenario: ScenarioConfig, model: VehicleModel) -> Estimator | None:
+    return None
+
+
+def _ekf(scenario: ScenarioConfig, model: VehicleModel) -> Estimator | None:
+    from merrow.estimation.ekf import ekf_for_scenario
+
+    return ekf_for_scenario(scenario, model)
+
+
+CONTROLLERS: dict[str, Callable[[ScenarioConfig, VehicleModel], Controller]] = {"pd": _pd, "mpc": _mpc}
+"""Controller factories by name (read-only registry)."""
+
+ESTIMATORS: dict[str, Callable[[ScenarioConfig, VehicleModel], Estimator | None]] = {"truth": _truth, "ekf": _ekf}
+"""Estimator factories by name (read-only registry); ``truth`` builds none."""
+
+
+def make_controller(name: str, scenario: ScenarioConfig, model: VehicleModel) -> Controller:
+    """Build the controller called ``name`` for a scenario's vehicle.
+
+    Raises:
+        ValueError: for an unknown name, listing the known ones.
+    """
+    try:
+        factory = CONTROLLERS[name]
+    except KeyError:
+        raise ValueError(f"controller: expected one of {sorted(CONTROLLERS)}, got {name!r}") from None
+    return factory(scenario, model)
+
+
+def make_estimator(name: str, scenario: ScenarioConfig, model: VehicleModel) -> Estimator | None:
+    """Build the estimator called ``name``; None for ``truth`` (the controller sees the true state).
+
+    Raises:
+        ValueError: for an unknown name, listing the known ones.
+    """
+    try:
+        factory = ESTIMATORS[name]
+    except KeyError:
+        raise ValueError(f"estimator: expected one of {sorted(ESTIMATORS)}, got {name!r}") from None
+    return factory(scenario, model)

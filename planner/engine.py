@@ -1,0 +1,492 @@
+"""The autonomy engine: map -> viewpoints -> suggestions -> operator/timeout -> safe motion.
+
+:class:`AutonomyEngine` holds everything the robot needs to explore a structure with
+an operator and nothing of the simulator, so the same object runs against a real
+vehicle: the caller feeds it depth frames (at the estimated camera pose) and state
+estimates, ticks it with the mission time, and samples :meth:`AutonomyEngine.reference`
+for the controller. Each tick runs the behaviour tree of
+:mod:`merrow.planner.behaviour` once.
+
+Strategies (``AutonomyConfig.strategy``):
+
+* ``shared_autonomy`` (the paper's): three viewpoint sets, the five-term utility,
+  ``n`` suggestions per set shown to the operator, autonomy after the timeout.
+* ``classic_frontier`` (Yamauchi 1997): frontier on the free/unknown boundary; go to
+  the nearest reachable frontier cluster (viewpoint at the cluster, facing the
+  unknown), no suggestions, no timeout. Ends when no frontier cluster is left.
+* ``greedy_nbv`` (receding-horizon next-best-view, Bircher et al. 2016): sample views
+  around the vehicle and on the map's boundary, fly the one with the best
+  ``gain * exp(-lambda * distance)``, gain = unknown voxels the simulated sensor would
+  see; no suggestion sets, no timeout. Ends when the best gain falls under the
+  information threshold.
+
+All three share the map, the simulated sensor, the motion layer and the limits.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import py_trees
+
+from merrow.config import MissionConfig
+from merrow.control.trajectory import brake_trajectory
+from merrow.control.vehicle_model import VehicleModel
+from merrow.frames import FloatArray, Pose
+from merrow.mapping.collision import CollisionSettings, CollisionWorld
+from merrow.mapping.frontier import FrontierSettings
+from merrow.mapping.occupancy import MapSettings, OccupancyMap
+from merrow.planner.arbitration import Arbiter, ArbiterSettings, DecisionKind, Mode
+from merrow.planner.operators import MissionStatus, Operator, PresentedSuggestion
+from merrow.planner.paths import PathPlanner, PlannerSettings
+from merrow.planner.replanning import MotionMode, ReplanSettings, SafeMotion
+from merrow.planner.sensor_model import SensorModelSettings, SimulatedSensor
+from merrow.planner.suggestions import Suggestion, top_suggestions
+from merrow.planner.utility import UtilitySettings, UtilityWeights, current_feasibility, score_viewpoints
+from merrow.planner.viewpoints import ViewpointSet, frontier_viewpoints, global_viewpoints, keep_valid, local_viewpoints
+from merrow.types import CameraIntrinsics, DepthFrame, ReferenceSample, VehicleState
+
+logger = logging.getLogger(__name__)
+
+_FEASIBILITY_HEADINGS = 36
+_NBV_DISTANCE_WEIGHT = 0.1  # lambda of Bircher et al.'s gain * exp(-lambda * distance), 1/m
+
+
+@dataclass(frozen=True)
+class EngineEvent:
+    """One entry of the engine's log.
+
+    Attributes:
+        t: Mission time (s).
+        what: ``cycle``, ``goal``, ``arrived``, ``refused``, ``replan``, ``hold``, ``finish``, ...
+        detail: Human-readable details.
+    """
+
+    t: float
+    what: str
+    detail: str
+
+
+@dataclass(frozen=True)
+class CycleRecord:
+    """Figures of one suggestion cycle.
+
+    Attributes:
+        t: Mission time (s).
+        candidates: Viewpoints evaluated (after validity filtering).
+        compute_ms: Wall time from the map snapshot to ranked suggestions (ms).
+        best_information: Frontier voxels (unknown voxels for greedy NBV) the best
+            suggestion sees.
+        suggestions: Suggestions produced.
+    """
+
+    t: float
+    candidates: int
+    compute_ms: float
+    best_information: int
+    suggestions: int
+
+
+@dataclass
+class EngineState:
+    """What the engine has done so far (read it; the engine writes it).
+
+    Attributes:
+        suggestions: The latest suggestions, best first.
+        active_goal: The goal being flown, ``[x, y, z, yaw]``, or None.
+        active_origin: Who chose it (``operator_select``, ``operator_inject``, ``autonomous``).
+        visited: Positions the vehicle has been at, about one per metre (NED, m).
+        finished: True once the mission ended.
+        finish_reason: Why it ended.
+        cycles: One record per suggestion cycle.
+        events: The log.
+        last_rejection: Why the last operator goal was refused, or None.
+        mode_switches: Number of changes between shared and autonomous mode.
+        goals: Every goal flown: (time, ``[x, y, z, yaw]``, origin).
+    """
+
+    suggestions: list[Suggestion] = field(default_factory=list)
+    active_goal: FloatArray | None = None
+    active_origin: str | None = None
+    visited: list[FloatArray] = field(default_factory=list)
+    finished: bool = False
+    finish_reason: str = ""
+    cycles: list[CycleRecord] = field(default_factory=list)
+    events: list[EngineEvent] = field(default_factory=list)
+    last_rejection: str | None = None
+    mode_switches: int = 0
+    goals: list[tuple[float, FloatArray, str]] = field(default_factory=list)
+
+
+class AutonomyEngine:
+    """Explores a structure with an operator, on the safe motion layer.
+
+    Lifecycle: ``__init__`` builds from the mission config; :meth:`setup` connects at
+    the start pose; :meth:`ingest_depth` and :meth:`tick` run.
+
+    Args:
+        mission: The mission config (autonomy, mapping and motion sections).
+        operator: Who may command the robot.
+        model: The vehicle model (current feasibility, size, limits).
+        intrinsics: The depth camera's pinhole model.
+        camera_mount: Camera pose in the body frame.
+    """
+
+    def __init__(self, mission: MissionConfig, operator: Operator, model: VehicleModel, intrinsics: CameraIntrinsics, camera_mount: Pose) -> None:
+        self.mission = mission
+        self.operator = operator
+        self.model = model
+        self.autonomy = mission.autonomy
+        scenario = mission.scenario
+        strategy = self.autonomy.strategy
+        rule = "classic" if strategy == "classic_frontier" else mission.mapping.frontier_rule
+        self.map_settings = replace(
+            MapSettings.from_bounds(scenario.bounds),
+            resolution=mission.mapping.resolution,
+            max_range=mission.mapping.max_range,
+            frontier=FrontierSettings(rule=rule, min_cluster_size=3),
+        )
+        self.collision_settings = CollisionSettings(margin=mission.motion.margin, unknown_is_obstacle=mission.motion.unknown_is_obstacle)
+        self.planner_settings = PlannerSettings(
+            planner=mission.motion.planner,
+            time_budget=10.0,
+            max_iterations=mission.motion.planner_iterations,
+            seed=mission.seed + 1,
+        )
+        weights = mission.autonomy.weights
+        self.utility = UtilitySettings(
+            weights=UtilityWeights(weights.frontier, weights.occupied, weights.distance_current, weights.distance_visited, weights.sensing_range),
+            optimal_range=self.autonomy.optimal_range,
+            travel_scale=self.autonomy.travel_scale,
+            novelty_scale=self.autonomy.novelty_scale,
+        )
+        columns, rows = self.autonomy.sensor_rays
+        self.sensor = SimulatedSensor(intrinsics, camera_mount, SensorModelSettings(columns, rows, self.autonomy.sensor_range))
+        pure_autonomy = strategy != "shared_autonomy"
+        self.arbiter = Arbiter(ArbiterSettings(timeout=0.0 if pure_autonomy else self.autonomy.timeout, start_autonomous=pure_autonomy))
+        self.rng = np.random.default_rng(mission.seed)
+        self.state = EngineState()
+        self.map: OccupancyMap | None = None
+        self.world: CollisionWorld | None = None
+        self.motion: SafeMotion | None = None
+        self.tree: py_trees.trees.BehaviourTree | None = None
+        self._estimate = VehicleState()
+        self._hold_pose: FloatArray | None = None
+        self._last_cycle = -math.inf
+        self._last_world_update = -math.inf
+        self._cycle = 0
+        self._low_information = 0
+        self._failed_goals: list[FloatArray] = []
+        self._arrived_at: float | None = None
+        self._last_mode = self.arbiter.mode
+        self._world_revision = -1
+        self._t = 0.0
+        self._low_information_reason = ""
+        self.empty_frames = 0
+        """Depth frames that saw nothing within range (not inserted)."""
+
+    def setup(self, t: float, start: VehicleState) -> None:
+        """Create the map, collision world, planner, motion layer and behaviour tree.
+
+        The water the vehicle occupies at the start is marked free in the map.
+        """
+        from merrow.planner.behaviour import build_tree
+
+        self.map = OccupancyMap(self.map_settings)
+        self.map.mark_free_box(start.eta[:3], 0.5 * np.asarray(self.mission.scenario.vehicle.size) + self.mission.motion.margin + self.map_settings.resolution)
+        self.world = CollisionWorld(self.mission.scenario.vehicle.size, self.collision_settings)
+        planner = PathPlanner.from_scenario(self.world, self.mission.scenario, self.planner_settings)
+        self.motion = SafeMotion(planner, self.mission.scenario.vehicle.limits, ReplanSettings(time_budget=None))
+        self._estimate = start
+        self._hold_pose = self._pose4(start)
+        self.state.visited.append(start.eta[:3].copy())
+        self.tree = build_tree(self)
+        self.tree.setup()
+
+    @staticmethod
+    def _pose4(state: VehicleState) -> FloatArray:
+        return np.array([state.eta[0], state.eta[1], state.eta[2], state.eta[5]])
+
+    def ingest_depth(self, frame: DepthFrame, camera_pose: Pose) -> None:
+        """Insert a depth frame seen from ``camera_pose`` (the estimated camera pose).
+
+        Pixels are thinned by ``mapping.pixel_stride`` before insertion.
+        """
+        assert self.map is not None, "call setup() first"
+        if not np.isfinite(frame.depth).any():
+            self.empty_frames += 1  # nothing in view: nothing to insert
+            return
+        stride = self.mission.mapping.pixel_stride
+        if stride > 1:
+            k = frame.intrinsics
+            depth = frame.depth[::stride, ::stride]
+            intrinsics = CameraIntrinsics(depth.shape[1], depth.shape[0], k.fx / stride, k.fy / stride, k.cx / stride, k.cy / stride)
+            frame = DepthFrame(frame.t, camera_pose, intrinsics, depth, frame.max_range)
+        else:
+            frame = DepthFrame(frame.t, camera_pose, frame.intrinsics, frame.depth, frame.max_range)
+        self.map.insert_depth_frame(frame)
+
+    def tick(self, t: float, estimate: VehicleState) -> py_trees.common.Status:
+        """Run the behaviour tree once at mission time ``t`` with the latest estimate."""
+        assert self.tree is not None, "call setup() first"
+        self._estimate = estimate
+        self._t = t
+        position = estimate.eta[:3]
+        if np.linalg.norm(position - self.state.visited[-1]) >= 1.0:
+            self.state.visited.append(position.copy())
+        self.tree.tick()
+        return self.tree.root.status
+
+    def reference(self, t: float) -> ReferenceSample:
+        """The reference for the controller at time ``t``: the trajectory, or hold station."""
+        assert self.motion is not None, "call setup() first"
+        ref = self.motion.reference(t)
+        if ref is not None:
+            return ref
+        hold = self._hold_pose if self._hold_pose is not None else self._pose4(self._estimate)
+        return ReferenceSample(t, hold.copy(), np.zeros(4), np.zeros(4))
+
+    @property
+    def time(self) -> float:
+        """Mission time of the current tick (s)."""
+        return self._t
+
+    def log(self, what: str, detail: str) -> None:
+        """Add an entry to the engine's log."""
+        self.state.events.append(EngineEvent(self._t, what, detail))
+        logger.info("t=%.1f %s: %s", self._t, what, detail)
+
+    def update_world(self) -> None:
+        """Rebuild the collision world from the map when due and the map changed."""
+        assert self.map is not None and self.world is not None
+        t = self._t
+        if t - self._last_world_update < self.mission.motion.collision_update_period or self.map.revision == self._world_revision:
+            return
+        self._last_world_update = t
+        self._world_revision = self.map.revision
+        # The water the vehicle has been in, and is in now, cannot be solid.
+        self.world.update_from_map(self.map, np.vstack([self.state.visited, self._estimate.eta[:3]]))
+
+    def suggestion_due(self) -> bool:
+        """True when a new suggestion cycle should run: every cycle period, and right
+        after arriving at a viewpoint."""
+        return self._t - self._last_cycle >= self.autonomy.cycle_period
+
+    def run_suggestion_cycle(self) -> None:
+        """Generate, evaluate and rank viewpoints; present the suggestions."""
+        assert self.map is not None and self.world is not None
+        started = time.perf_counter()
+        self._last_cycle = self._t
+        self._cycle += 1
+        strategy = self.autonomy.strategy
+        sets = self._generate_sets(strategy)
+        if strategy == "classic_frontier":
+            suggestions, information = self._classic_frontier(sets)
+        elif strategy == "greedy_nbv":
+            suggestions, information = self._greedy_nbv(sets)
+        else:
+            suggestions, information = self._shared_autonomy(sets)
+        suggestions = [s for s in suggestions if not self._failed(s.goal)]
+        self.state.suggestions = suggestions
+        candidates = sum(len(s) for s in sets)
+        elapsed = (time.perf_counter() - started) * 1e3
+        self.state.cycles.append(CycleRecord(self._t, candidates, elapsed, information, len(suggestions)))
+        mapped = len(self.map.view.indices_with_state_occupied()) > 0
+        informative = information >= self.autonomy.min_frontier_seen and (strategy != "classic_frontier" or bool(suggestions))
+        self._low_information = 0 if informative else self._low_information + 1
+        if not mapped and self._low_information >= self.autonomy.low_information_cycles:
+            self._low_information_reason = "no structure in view: nothing has been mapped"
+        else:
+            self._low_information_reason = f"no suggestion sees {self.autonomy.min_frontier_seen} or more new voxels"
+        self.operator.present(self.status(), [s.presented(rank) for rank, s in enumerate(suggestions)])
+
+    def status(self) -> MissionStatus:
+        """What the operator is shown of the mission now."""
+        return MissionStatus(self._t, self.arbiter.mode.value, self.arbiter.seconds_to_autonomy(self._t), self.state.active_goal)
+
+    def _failed(self, goal: FloatArray) -> bool:
+        return any(np.linalg.norm(goal[:3] - failed[:3]) < 0.5 for failed in self._failed_goals)
+
+    def _generate_sets(self, strategy: str) -> list[ViewpointSet]:
+        assert self.map is not None and self.world is not None
+        a = self.autonomy
+        position = self._estimate.eta[:3]
+        occupied = self.map.occupied_centers()
+        sets: list[ViewpointSet] = []
+        if strategy in ("shared_autonomy", "greedy_nbv"):
+            sets.append(local_viewpoints(self.rng, position, a.local_box, a.local_samples))
+            sets.append(global_viewpoints(self.rng, occupied, a.global_distance, a.global_samples, self.map.resolution))
+        if strategy in ("shared_autonomy", "classic_frontier"):
+            clusters = self.map.frontier_clusters()
+            if clusters:
+                centres = np.array([c.center for c in clusters])
+                normals = np.array([c.normal for c in clusters])
+                distance = a.frontier_distance if strategy == "shared_autonomy" else self.map.resolution
+                sets.append(frontier_viewpoints(centres, normals, distance))
+            else:
+                sets.append(ViewpointSet("frontier", np.empty((0, 4)), np.empty((0, 3))))
+        lo, hi = self.motion.planner.bounds_min, self.motion.planner.bounds_max
+        return [keep_valid(s, lo, hi, self.world.in_collision_batch(s.poses[:, :3], s.poses[:, 3])) for s in sets]
+
+    def _feasibility(self, yaws: FloatArray) -> FloatArray:
+        grid = np.linspace(-np.pi, np.pi, _FEASIBILITY_HEADINGS, endpoint=False)
+        values = current_feasibility(self.model, grid, self._estimate.current_ned, self.autonomy.current_margin)
+        index = np.round((np.mod(yaws + np.pi, 2 * np.pi)) / (2 * np.pi) * _FEASIBILITY_HEADINGS).astype(int) % _FEASIBILITY_HEADINGS
+        return values[index]
+
+    def _shared_autonomy(self, sets: list[ViewpointSet]) -> tuple[list[Suggestion], int]:
+        assert self.map is not None
+        poses = np.concatenate([s.poses for s in sets]) if sets else np.empty((0, 4))
+        if len(poses) == 0:
+            return [], 0
+        stats = self.sensor.evaluate(self.map.view, poses)
+        breakdown = score_viewpoints(
+            self.utility,
+            poses[:, :3],
+            stats.frontier_seen,
+            stats.occupied_seen,
+            stats.closest_occupied,
+            self._estimate.eta[:3],
+            np.asarray(self.state.visited),
+            self._feasibility(poses[:, 3]),
+        )
+        # Split the jointly normalised breakdown back per set.
+        breakdowns, seen, start = [], [], 0
+        for s in sets:
+            stop = start + len(s)
+            breakdowns.append(type(breakdown)(breakdown.scores[start:stop], breakdown.weights, breakdown.feasibility[start:stop], breakdown.utility[start:stop]))
+            seen.append(stats.frontier_seen[start:stop])
+            start = stop
+        suggestions = top_suggestions(self._cycle, sets, breakdowns, seen, self.autonomy.suggestions_per_set)
+        suggestions = [s for s in suggestions if s.breakdown["feasibility"] > 0]
+        information = max((s.frontier_seen for s in suggestions), default=0)
+        return suggestions, information
+
+    def _classic_frontier(self, sets: list[ViewpointSet]) -> tuple[list[Suggestion], int]:
+        frontier = sets[-1]
+        if len(frontier) == 0:
+            return [], 0
+        distance = np.linalg.norm(frontier.poses[:, :3] - self._estimate.eta[:3], axis=1)
+        order = np.argsort(distance, kind="stable")[: self.autonomy.suggestions_per_set]
+        suggestions = [
+            Suggestion(f"c{self._cycle}-frontier-{k}", "frontier", frontier.poses[i].copy(), frontier.targets[i].copy(), float(1.0 / (1.0 + distance[i])), {"distance": float(distance[i])}, 0)
+            for k, i in enumerate(order)
+        ]
+        return suggestions, self.autonomy.min_frontier_seen  # informative while a frontier is left
+
+    def _greedy_nbv(self, sets: list[ViewpointSet]) -> tuple[list[Suggestion], int]:
+        assert self.map is not None
+        poses = np.concatenate([s.poses for s in sets]) if sets else np.empty((0, 4))
+        if len(poses) == 0:
+            return [], 0
+        origins, directions = self.sensor.rays(poses)
+        result = self.map.view.cast(origins, directions, self.sensor.settings.max_range, record=True)
+        gain = self.map.view.seen_counts(result, np.repeat(np.arange(len(poses)), self.sensor.rays_per_view), len(poses)).unknown
+        distance = np.linalg.norm(poses[:, :3] - self._estimate.eta[:3], axis=1)
+        score = gain * np.exp(-_NBV_DISTANCE_WEIGHT * distance) * (self._feasibility(poses[:, 3]) > 0)
+        best = int(np.argmax(score))
+        targets = np.concatenate([s.targets for s in sets])
+        suggestion = Suggestion(f"c{self._cycle}-nbv-0", "local", poses[best].copy(), targets[best].copy(), float(score[best] / max(score.max(), 1e-9)), {"gain": float(gain[best])}, int(gain[best]))
+        return [suggestion], int(gain[best])
+
+    def low_information(self) -> bool:
+        """True when the last cycles found nothing worth seeing."""
+        return self._low_information >= self.autonomy.low_information_cycles
+
+    def arbitrate(self) -> None:
+        """Poll the operator, let the arbiter decide, and act on the decision."""
+        assert self.motion is not None
+        t = self._t
+        commands = self.operator.poll(t)
+        presented = [s.presented(rank) for rank, s in enumerate(self.state.suggestions)]
+        busy = self.motion.mode is MotionMode.FOLLOWING
+        decision = self.arbiter.step(t, commands, presented, busy)
+        if self.arbiter.mode is not self._last_mode:
+            if {self.arbiter.mode, self._last_mode} == {Mode.SHARED, Mode.AUTONOMOUS}:
+                self.state.mode_switches += 1
+            self.log("mode", f"{self._last_mode.value} -> {self.arbiter.mode.value}")
+            self._last_mode = self.arbiter.mode
+        if decision.kind is DecisionKind.GO:
+            self._go(decision.goal, decision.origin or "autonomous", decision.suggestion_id)
+        elif decision.kind is DecisionKind.HOLD:
+            self._hold()
+        elif decision.kind is DecisionKind.FINISH:
+            self.finish("operator finished the mission")
+
+    def _start_reference(self) -> ReferenceSample | FloatArray:
+        assert self.motion is not None
+        ref = self.motion.reference(self._t)
+        return ref if ref is not None else self._pose4(self._estimate)
+
+    def _go(self, goal: FloatArray | None, origin: str, suggestion_id: str | None) -> None:
+        assert self.motion is not None and goal is not None
+        update = self.motion.set_goal(self._t, goal, self._start_reference())
+        label = suggestion_id or "operator goal"
+        if update.mode is MotionMode.FOLLOWING:
+            self.state.active_goal = np.asarray(goal, dtype=float).copy()
+            self.state.active_origin = origin
+            self.state.goals.append((self._t, self.state.active_goal, origin))
+            self._arrived_at = None
+            if origin == "operator_inject":
+                self.state.last_rejection = None
+            self.log("goal", f"{origin}: {label} -> {np.round(goal, 2).tolist()}")
+            return
+        reason = update.reason or "no path"
+        self._failed_goals.append(np.asarray(goal, dtype=float))
+        self.state.active_goal = None
+        if origin == "operator_inject":
+            self.state.last_rejection = reason
+        self.arbiter.goal_failed(self._t, reason)
+        self.log("refused", f"{origin}: {label}: {reason}")
+
+    def _hold(self) -> None:
+        assert self.motion is not None
+        ref = self.motion.reference(self._t)
+        if ref is not None:
+            self.motion.trajectory = brake_trajectory(ref, self.motion.limits)
+            self.motion.mode = MotionMode.HOLDING
+        self.state.active_goal = None
+        self.log("hold", "holding station")
+
+    def execute(self) -> py_trees.common.Status:
+        """Follow the trajectory and keep it safe; RUNNING while flying, SUCCESS when idle."""
+        assert self.motion is not None
+        update = self.motion.update(self._t)
+        if update.replanned:
+            self.log("replan", update.reason)
+            if update.mode is MotionMode.HOLDING and self.state.active_goal is not None:
+                self._failed_goals.append(self.state.active_goal)
+                self.arbiter.goal_failed(self._t, update.reason)
+                self.state.active_goal = None
+        if self.motion.mode is MotionMode.FOLLOWING:
+            return py_trees.common.Status.RUNNING
+        if self.motion.mode is MotionMode.ARRIVED and self.state.active_goal is not None:
+            if self._arrived_at is None:
+                self._arrived_at = self._t
+            close = np.linalg.norm(self._estimate.eta[:3] - self.state.active_goal[:3]) <= self.mission.motion.goal_tolerance
+            if close or self._t - self._arrived_at > 10.0:
+                self.log("arrived", f"{self.state.active_origin} goal {np.round(self.state.active_goal, 2).tolist()}")
+                self.state.visited.append(self._estimate.eta[:3].copy())
+                self.state.active_goal = None
+                self._last_cycle = -math.inf  # fresh suggestions from the new viewpoint
+            else:
+                return py_trees.common.Status.RUNNING
+        return py_trees.common.Status.SUCCESS
+
+    def finish(self, reason: str) -> None:
+        """End the mission: brake to a stop and hold."""
+        if self.state.finished:
+            return
+        self._hold()
+        self.state.finished = True
+        self.state.finish_reason = reason
+        self.log("finish", reason)
+
+    @property
+    def low_information_reason(self) -> str:
+        """Why the last cycles were uninformative."""
+        return self._low_information_reason

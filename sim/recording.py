@@ -1,0 +1,439 @@
+"""Outputs of a simulation run: MCAP log (foxglove-sdk), states array file, summary, plot.
+
+* ``log.mcap`` is written through foxglove-sdk with its standard schemas, so Foxglove
+  opens it as it is: ``/vehicle/pose`` and ``/vehicle/pose_estimate``
+  (``PoseInFrame``), ``/tf`` (``FrameTransforms``, ``map`` -> ``base_link``),
+  ``/camera/points`` (``PointCloud``, subsampled depth frames), ``/scene``
+  (``SceneUpdate`` with each structure as a ``TriangleListPrimitive``) and ``/events``
+  (``Log``). Viewers expect z up: this module is the boundary where NED / FRD data
+  are converted with :func:`merrow.frames.ned_to_zup` into the frames ``map`` (x east,
+  y north, z up) and ``base_link`` (x forward, y left, z up). Log times are the
+  simulated time in nanoseconds.
+* ``states.npz``: the :class:`~merrow.sim.simulator.SimulationLog` columns.
+* ``summary.json``: duration, distance, collisions, realtime factor, config names.
+* ``trajectory.png``: top view and depth profile with the structure outline.
+
+:func:`record_run` runs a simulator into these outputs and, whatever happens (Ctrl-C,
+an exception), closes the MCAP file properly and writes the other outputs of what was
+simulated up to then, marked ``interrupted``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import foxglove
+import numpy as np
+import trimesh
+from foxglove.channels import FrameTransformsChannel, LogChannel, PointCloudChannel, PoseInFrameChannel, SceneUpdateChannel
+from foxglove.messages import (
+    Color,
+    FrameTransform,
+    FrameTransforms,
+    Log,
+    LogLevel,
+    PackedElementField,
+    PackedElementFieldNumericType,
+    Point3,
+    PointCloud,
+    PoseInFrame,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    Timestamp,
+    TriangleListPrimitive,
+    Vector3,
+)
+from foxglove.messages import Pose as FoxglovePose
+from scipy.spatial.transform import Rotation
+
+from merrow.frames import FloatArray, ned_rotation_to_zup, ned_to_zup, rotation_matrix
+from merrow.sim.simulator import SimulationLog, Simulator, StepResult
+from merrow.sim.structures import seabed_mesh
+from merrow.types import DepthFrame, Trajectory
+
+logger = logging.getLogger(__name__)
+
+VIEWER_WORLD_FRAME = "map"
+"""World frame of the recording (z up: x east, y north)."""
+VIEWER_BODY_FRAME = "base_link"
+"""Body frame of the recording (x forward, y left, z up)."""
+
+MCAP_NAME = "log.mcap"
+STATES_NAME = "states.npz"
+SUMMARY_NAME = "summary.json"
+PLOT_NAME = "trajectory.png"
+
+_STRUCTURE_COLOR = (0.75, 0.72, 0.62, 1.0)
+_SEABED_COLOR = (0.45, 0.38, 0.28, 1.0)
+
+
+@dataclass(frozen=True)
+class RecorderSettings:
+    """What goes into the MCAP log.
+
+    Attributes:
+        pose_rate: Rate of the pose and transform messages (Hz).
+        point_stride: Keep every ``point_stride``-th pixel along both image axes.
+        flush_period: Simulated time between flushes to disk (s), so a killed process
+            still leaves the data written up to then.
+    """
+
+    pose_rate: float = 20.0
+    point_stride: int = 4
+    flush_period: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not self.pose_rate > 0 or self.point_stride < 1 or not self.flush_period > 0:
+            raise ValueError(f"RecorderSettings: expected pose_rate > 0, point_stride >= 1, flush_period > 0, got {self}")
+
+
+def _stamp(t: float) -> Timestamp:
+    sec = math.floor(t)
+    return Timestamp(int(sec), int(round((t - sec) * 1e9)) % 1_000_000_000)
+
+
+def _nanoseconds(t: float) -> int:
+    return max(int(round(t * 1e9)), 0)
+
+
+def viewer_pose(eta: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """A NED / FRD pose ``eta`` as viewers want it: position in ``map`` (x east, y north,
+    z up) and the ``base_link`` (x forward, y left, z up) orientation as a quaternion
+    ``[x, y, z, w]``."""
+    position = ned_to_zup(eta[:3])
+    quat = Rotation.from_matrix(ned_rotation_to_zup(rotation_matrix(eta[3:6]))).as_quat()
+    return position, quat
+
+
+def _zup_parts(eta: FloatArray) -> tuple[Vector3, Quaternion]:
+    position, quat = viewer_pose(eta)
+    return (
+        Vector3(x=float(position[0]), y=float(position[1]), z=float(position[2])),
+        Quaternion(x=float(quat[0]), y=float(quat[1]), z=float(quat[2]), w=float(quat[3])),
+    )
+
+
+def _zup_pose(eta: FloatArray) -> FoxglovePose:
+    position, orientation = _zup_parts(eta)
+    return FoxglovePose(position=position, orientation=orientation)
+
+
+class McapRecorder:
+    """Writes a run into an MCAP file; use as a :class:`Simulator` listener.
+
+    Args:
+        path: The MCAP file (overwritten if it exists).
+        settings: Rates and subsampling.
+
+    The recorder uses its own foxglove ``Context``, so several can be open at once.
+    """
+
+    def __init__(self, path: str | Path, settings: RecorderSettings | None = None) -> None:
+        self.path = Path(path)
+        self.settings = settings or RecorderSettings()
+        self._context = foxglove.Context()
+        self._writer = foxglove.open_mcap(str(self.path), allow_overwrite=True, context=self._context)
+        ctx = self._context
+        self._pose = PoseInFrameChannel("/vehicle/pose", context=ctx)
+        self._estimate = PoseInFrameChannel("/vehicle/pose_estimate", context=ctx)
+        self._tf = FrameTransformsChannel("/tf", context=ctx)
+        self._points = PointCloudChannel("/camera/points", context=ctx)
+        self._scene = SceneUpdateChannel("/scene", context=ctx)
+        self._events = LogChannel("/events", context=ctx)
+        self._next_pose = 0.0
+        self._next_flush = self.settings.flush_period
+        self._closed = False
+        self.messages_written = 0
+
+    def write_scene(self, meshes: dict[str, trimesh.Trimesh], t: float = 0.0) -> None:
+        """Log the structures (NED meshes) as one scene entity each."""
+        entities = []
+        for name, mesh in meshes.items():
+            vertices = ned_to_zup(np.asarray(mesh.vertices, dtype=float))
+            rgba = _SEABED_COLOR if name == "seabed" else _STRUCTURE_COLOR
+            primitive = TriangleListPrimitive(
+                pose=FoxglovePose(position=Vector3(x=0.0, y=0.0, z=0.0), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+                points=[Point3(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in vertices],
+                color=Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]),
+                indices=[int(i) for i in np.asarray(mesh.faces).ravel()],
+            )
+            entities.append(SceneEntity(timestamp=_stamp(t), frame_id=VIEWER_WORLD_FRAME, id=name, frame_locked=True, triangles=[primitive]))
+        self._scene.log(SceneUpdate(entities=entities), log_time=_nanoseconds(t))
+        self.messages_written += 1
+
+    def write_event(self, t: float, message: str, level: LogLevel = LogLevel.Info) -> None:
+        """Log a text event at simulated time ``t`` (s)."""
+        self._events.log(Log(timestamp=_stamp(t), level=level, message=message, name="merrow.sim"), log_time=_nanoseconds(t))
+        self.messages_written += 1
+
+    def write_depth(self, frame: DepthFrame) -> None:
+        """Log a depth frame as a subsampled point cloud in the z-up world frame."""
+        stride = self.settings.point_stride
+        if stride > 1:
+            k = frame.intrinsics
+            depth = np.full_like(frame.depth, np.nan)
+            depth[::stride, ::stride] = frame.depth[::stride, ::stride]
+            frame = DepthFrame(frame.t, frame.camera_pose, k, depth, frame.max_range)
+        points = ned_to_zup(frame.points_world()).astype(np.float32)
+        fields = [PackedElementField(name=axis, offset=4 * i, type=PackedElementFieldNumericType.Float32) for i, axis in enumerate("xyz")]
+        cloud = PointCloud(
+            timestamp=_stamp(frame.t),
+            frame_id=VIEWER_WORLD_FRAME,
+            pose=FoxglovePose(position=Vector3(x=0.0, y=0.0, z=0.0), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+            point_stride=12,
+            fields=fields,
+            data=points.tobytes(),
+        )
+        self._points.log(cloud, log_time=_nanoseconds(frame.t))
+        self.messages_written += 1
+
+    def write_pose(self, t: float, eta: FloatArray, eta_estimate: FloatArray) -> None:
+        """Log the true and estimated pose (NED) and the map -> base_link transform."""
+        stamp, ns = _stamp(t), _nanoseconds(t)
+        translation, rotation = _zup_parts(eta)
+        true_pose = FoxglovePose(position=translation, orientation=rotation)
+        self._pose.log(PoseInFrame(timestamp=stamp, frame_id=VIEWER_WORLD_FRAME, pose=true_pose), log_time=ns)
+        self._estimate.log(PoseInFrame(timestamp=stamp, frame_id=VIEWER_WORLD_FRAME, pose=_zup_pose(eta_estimate)), log_time=ns)
+        transform = FrameTransform(
+            timestamp=stamp,
+            parent_frame_id=VIEWER_WORLD_FRAME,
+            child_frame_id=VIEWER_BODY_FRAME,
+            translation=translation,
+            rotation=rotation,
+        )
+        self._tf.log(FrameTransforms(transforms=[transform]), log_time=ns)
+        self.messages_written += 3
+
+    def __call__(self, result: StepResult) -> None:
+        """Listener entry point: log what one simulator step produced."""
+        t = result.t
+        if t + 1e-9 >= self._next_pose:
+            self.write_pose(t, result.eta, result.estimate.eta)
+            self._next_pose += 1.0 / self.settings.pose_rate
+        for message in result.messages:
+            if isinstance(message, DepthFrame):
+                self.write_depth(message)
+        if result.collision is not None:
+            c = result.collision
+            self.write_event(t, f"collision with {c.what} at {np.round(c.position, 2).tolist()} (penetration {c.penetration:.3f} m)", LogLevel.Warning)
+        if t >= self._next_flush:
+            self._writer.flush()
+            self._next_flush += self.settings.flush_period
+
+    def close(self) -> None:
+        """Finish the file (summary and footer); safe to call twice."""
+        if not self._closed:
+            self._writer.close()
+            self._closed = True
+
+
+def save_states(path: str | Path, log: SimulationLog, thruster_names: list[str] | None = None) -> None:
+    """Write the log's columns into a compressed ``.npz`` file (see :meth:`SimulationLog.arrays`)."""
+    arrays = log.arrays()
+    if thruster_names is not None:
+        arrays["thruster_names"] = np.array(thruster_names, dtype=str)
+    np.savez_compressed(path, **arrays)
+
+
+def travelled_distance(eta: FloatArray) -> float:
+    """Length of the path (m) through the positions of a pose array (N, 6)."""
+    if len(eta) < 2:
+        return 0.0
+    return float(np.linalg.norm(np.diff(eta[:, :3], axis=0), axis=1).sum())
+
+
+def write_summary(path: str | Path, summary: dict[str, Any]) -> None:
+    """Write the summary dictionary as indented JSON."""
+    Path(path).write_text(json.dumps(summary, indent=2, default=float) + "\n")
+
+
+def _radial_outline(mesh: trimesh.Trimesh, centre: FloatArray, n: int = 120) -> tuple[FloatArray, FloatArray]:
+    """Largest horizontal distance from ``centre`` of the mesh's cross-sections, per depth."""
+    lo, hi = float(mesh.bounds[0, 2]), float(mesh.bounds[1, 2])
+    span = max(hi - lo, 1e-6)
+    heights = np.linspace(lo + 1e-4 * span, hi - 1e-4 * span, n)
+    lines, _, _ = trimesh.intersections.mesh_multiplane(mesh, np.array([0.0, 0.0, lo]), np.array([0.0, 0.0, 1.0]), heights - lo)
+    radius = np.array([np.linalg.norm(seg.reshape(-1, 2) - centre, axis=1).max() if len(seg) else 0.0 for seg in lines])
+    return radius, heights
+
+
+def plot_trajectory(
+    path: str | Path,
+    log: SimulationLog,
+    meshes: dict[str, trimesh.Trimesh],
+    reference: Trajectory | None = None,
+    title: str = "",
+    seabed_depth: float | None = None,
+) -> None:
+    """Save a PNG with a top view (east vs north) and a depth profile.
+
+    The depth profile shows the horizontal distance from the structures' centroid
+    against depth, with each structure's outline (its largest radius per depth band).
+
+    Args:
+        path: PNG file.
+        log: The run.
+        meshes: Structure meshes (NED); a ``"seabed"`` entry is ignored.
+        reference: The reference followed, drawn dashed when given.
+        title: Figure title.
+        seabed_depth: Depth of the seabed (m), drawn in the profile when given.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+    from scipy.spatial import ConvexHull, QhullError
+
+    eta = log.states["eta"]
+    t = log.states["t"]
+    structures = {n: m for n, m in meshes.items() if n != "seabed"}
+    all_vertices = np.vstack([np.asarray(m.vertices) for m in structures.values()]) if structures else np.zeros((1, 3))
+    centre = 0.5 * (all_vertices[:, :2].min(axis=0) + all_vertices[:, :2].max(axis=0))
+    fig = Figure(figsize=(11, 5), dpi=100)
+    top, side = fig.subplots(1, 2)
+    for name, mesh in structures.items():
+        xy = np.asarray(mesh.vertices)[:, :2]
+        try:
+            hull = ConvexHull(xy)
+            ring = xy[np.append(hull.vertices, hull.vertices[0])]
+            top.fill(ring[:, 1], ring[:, 0], color="0.8", edgecolor="0.4", label=name)
+        except QhullError:
+            top.plot(xy[:, 1], xy[:, 0], ".", color="0.5", markersize=1)
+        radius, depth = _radial_outline(mesh, centre)
+        side.fill_betweenx(depth, 0.0, radius, color="0.8", edgecolor="0.4")
+    if len(eta):
+        top.plot(eta[:, 1], eta[:, 0], color="tab:blue", lw=1.2, label="vehicle")
+        top.plot(eta[0, 1], eta[0, 0], "o", color="tab:green", label="start")
+        radial = np.linalg.norm(eta[:, :2] - centre, axis=1)
+        side.plot(radial, eta[:, 2], color="tab:blue", lw=1.2, label="vehicle")
+        side.plot(radial[0], eta[0, 2], "o", color="tab:green")
+        side.plot(radial[-1], eta[-1, 2], "s", color="tab:blue", markersize=4)
+    if reference is not None and len(t):
+        ts = np.linspace(t[0], t[-1], 400)
+        ref = np.array([reference.sample(float(x)).position for x in ts])
+        top.plot(ref[:, 1], ref[:, 0], "--", color="tab:orange", lw=0.8, label="reference")
+        side.plot(np.linalg.norm(ref[:, :2] - centre, axis=1), ref[:, 2], "--", color="tab:orange", lw=0.8)
+    if seabed_depth is not None:
+        side.axhline(seabed_depth, color="saddlebrown", lw=1.0, label="seabed")
+        side.legend(loc="lower right", fontsize=7)
+    top.set_xlabel("east (m)")
+    top.set_ylabel("north (m)")
+    top.set_aspect("equal", adjustable="datalim")
+    top.set_title("top view")
+    top.legend(loc="upper right", fontsize=7)
+    side.invert_yaxis()
+    side.set_xlabel("horizontal distance from structure centre (m)")
+    side.set_ylabel("depth (m)")
+    side.set_title("depth profile")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """What :func:`record_run` did.
+
+    Attributes:
+        summary: The summary written to ``summary.json``.
+        interrupted: True when Ctrl-C or an exception stopped the run early.
+        error: The exception that stopped it, if any (KeyboardInterrupt included).
+    """
+
+    summary: dict[str, Any]
+    interrupted: bool
+    error: BaseException | None
+
+
+def record_run(
+    simulator: Simulator,
+    duration: float,
+    out_dir: str | Path,
+    reference: Trajectory | None = None,
+    progress: Callable[[float], None] | None = None,
+    names: dict[str, str] | None = None,
+    settings: RecorderSettings | None = None,
+) -> RunOutcome:
+    """Run a simulator and write the four outputs into ``out_dir``.
+
+    Ctrl-C (KeyboardInterrupt) and exceptions raised during the run are caught: the
+    MCAP file is closed properly, ``states.npz``, ``summary.json`` (with
+    ``"interrupted": true`` and the error) and the plot hold what was simulated up to
+    then, and the exception is returned in the outcome for the caller to report.
+
+    Args:
+        simulator: A simulator (set up here if it is not yet).
+        duration: Simulated time (s).
+        out_dir: Output folder (created).
+        reference: Trajectory for the controller.
+        progress: Called with the simulated time as the run advances.
+        names: Extra names for the summary (scenario file, controller, estimator, ...).
+        settings: MCAP recording settings.
+
+    Returns:
+        The outcome.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if not simulator.ready:
+        simulator.setup()
+    meshes: dict[str, trimesh.Trimesh] = {}
+    if simulator.scene is not None:
+        meshes = simulator.scene.structure_meshes()
+    recorder = McapRecorder(out / MCAP_NAME, settings)
+    error: BaseException | None = None
+    wall_start = time.perf_counter()
+    try:
+        scene_meshes = dict(meshes)
+        if simulator.scene is not None and simulator.scene.seabed_depth is not None:
+            scene_meshes["seabed"] = seabed_mesh(simulator.scene.seabed_depth, simulator.scenario.bounds)
+        recorder.write_scene(scene_meshes, simulator.t)
+        recorder.write_event(simulator.t, f"simulation of {simulator.scenario.name} started (seed {simulator.seed})")
+        simulator.run(duration, reference, progress=progress, listener=recorder)
+        recorder.write_event(simulator.t, "simulation finished")
+    except (KeyboardInterrupt, Exception) as exc:  # leave readable outputs whatever stopped the run
+        error = exc
+        reason = "interrupted (Ctrl-C)" if isinstance(exc, KeyboardInterrupt) else f"stopped by {type(exc).__name__}: {exc}"
+        logger.info("simulation %s at t=%.2f s", reason, simulator.t)
+        try:
+            recorder.write_event(simulator.t, f"simulation {reason}", LogLevel.Error)
+        except Exception:  # the recorder itself may be what failed
+            logger.exception("could not log the interruption")
+    finally:
+        wall = time.perf_counter() - wall_start
+        recorder.close()
+        log = simulator.log
+        simulated = float(log.states["t"][-1] + simulator.dt) if log.states.size else 0.0
+        summary: dict[str, Any] = {
+            "scenario": simulator.scenario.name,
+            "vehicle": simulator.scenario.vehicle.name,
+            "seed": simulator.seed,
+            "requested_duration": float(duration),
+            "duration": simulated,
+            "steps": int(log.states.size),
+            "distance": travelled_distance(log.states["eta"]),
+            "collisions": len(log.collisions),
+            "collision_details": [{"t": c.t, "what": c.what, "penetration": c.penetration, "position": [float(v) for v in c.position]} for c in log.collisions],
+            "min_clearance": None,
+            "wall_time": wall,
+            "realtime_factor": simulated / wall if wall > 0 else None,
+            "interrupted": error is not None,
+            "error": None if error is None else f"{type(error).__name__}: {error}",
+            **(names or {}),
+        }
+        save_states(out / STATES_NAME, log, [th.name for th in simulator.scenario.vehicle.thrusters])
+        write_summary(out / SUMMARY_NAME, summary)
+        try:
+            seabed = simulator.scene.seabed_depth if simulator.scene is not None else None
+            plot_trajectory(out / PLOT_NAME, log, meshes, reference, title=f"{simulator.scenario.name}: {simulated:.1f} s", seabed_depth=seabed)
+        except Exception:  # a plot must never hide the run's data
+            logger.exception("could not draw the trajectory plot")
+    return RunOutcome(summary=summary, interrupted=error is not None, error=error)

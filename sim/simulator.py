@@ -1,0 +1,547 @@
+"""The closed-loop simulator: vehicle dynamics, current, sensors, contact, controller.
+
+Lifecycle (py_trees style): ``Simulator(...)`` builds everything that needs no scene
+(model, integrator, seeds); :meth:`Simulator.setup` connects the scene, the sensors and
+the current; :meth:`Simulator.step` / :meth:`Simulator.run` advance time.
+
+One step of length ``dt = scenario.simulation.dt`` at time ``t``:
+
+1. contact of the vehicle box with the scene at ``settings.contact_rate`` (one
+   :class:`CollisionEvent` per episode of touching, not per check);
+2. every sensor whose time has come measures the true state (the IMU with the
+   acceleration under the thrust held until now); messages go to the estimator;
+3. at the start of each controller period (default 20 Hz) the current at the
+   vehicle, ``current.velocity(t, position)`` (NED), is sampled and the controller
+   gets the estimate (or the true state without an estimator) and the reference at
+   ``t`` and returns thruster forces; both are held over the period;
+4. RK4 over ``dt`` (CasADi-compiled :meth:`VehicleModel.casadi_rk4_step`, the steps
+   of one period evaluated in one call), the current entering through the relative
+   velocity ``nu_r = nu - nu_c``.
+
+Each sensor fires at the first step on or after each multiple of its period (a
+sensor faster than ``1 / dt`` fires every step). All randomness comes from one seed
+(the scenario's, or the ``seed`` argument), split into independent streams per
+sensor, so a run is reproducible.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike
+
+from merrow.config import ScenarioConfig
+from merrow.control.vehicle_model import VehicleModel
+from merrow.frames import FloatArray, Pose
+from merrow.sim.currents import CurrentModel, current_model
+from merrow.sim.imu import Imu
+from merrow.sim.pressure import PressureSensor
+from merrow.sim.references import HoldPose
+from merrow.sim.visual_odometry import VisualOdometry
+from merrow.types import (
+    CollisionEvent,
+    Controller,
+    DepthFrame,
+    Estimator,
+    ImuSample,
+    PressureDepthSample,
+    ReferenceSample,
+    Trajectory,
+    VehicleState,
+    VisualOdometrySample,
+)
+
+logger = logging.getLogger(__name__)
+
+Message = ImuSample | PressureDepthSample | VisualOdometrySample | DepthFrame
+
+_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class SimulatorSettings:
+    """Options of the simulator beyond the scenario.
+
+    Attributes:
+        controller_rate: Rate at which the controller runs (Hz), rounded to a whole
+            number of integration steps per period; its thrust is held between
+            updates, and so is the water current, sampled at the vehicle at the start
+            of each period (currents change over seconds to hours, a period is 50 ms).
+        depth_camera: Render stereo depth frames (the costliest sensor; VO then skips
+            its view checks when off).
+        contact: Check vehicle-scene contact.
+        contact_rate: Rate of the contact check (Hz); None checks every step. At ROV
+            speeds (< 1 m/s) the vehicle moves less than 5 cm between checks at the
+            default 20 Hz, far less than its smallest size, so no contact is missed;
+            a check costs about as much as three integration steps.
+        scene: Build the scene in :meth:`Simulator.setup` (needed by the depth camera
+            and the contact check); off for pure dynamics in open water.
+    """
+
+    controller_rate: float = 20.0
+    depth_camera: bool = True
+    contact: bool = True
+    contact_rate: float | None = 20.0
+    scene: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.controller_rate > 0:
+            raise ValueError(f"SimulatorSettings.controller_rate: expected a rate > 0 Hz, got {self.controller_rate}")
+        if self.contact_rate is not None and not self.contact_rate > 0:
+            raise ValueError(f"SimulatorSettings.contact_rate: expected a rate > 0 Hz or None, got {self.contact_rate}")
+
+
+class Table:
+    """Preallocated columnar storage that grows by doubling when full.
+
+    Args:
+        columns: Column name -> (shape of one row, dtype).
+        capacity: Initial number of rows.
+    """
+
+    def __init__(self, columns: dict[str, tuple[tuple[int, ...], Any]], capacity: int = 1024) -> None:
+        self._columns = columns
+        self._data = {name: np.zeros((max(capacity, 1), *shape), dtype=dtype) for name, (shape, dtype) in columns.items()}
+        self._arrays = list(self._data.values())
+        self.size = 0
+
+    def reserve(self, capacity: int) -> None:
+        """Make room for ``capacity`` rows in total."""
+        current = next(iter(self._data.values())).shape[0]
+        if capacity <= current:
+            return
+        for name, array in self._data.items():
+            grown = np.zeros((capacity, *array.shape[1:]), dtype=array.dtype)
+            grown[: self.size] = array[: self.size]
+            self._data[name] = grown
+        self._arrays = list(self._data.values())
+
+    def append(self, *values: Any) -> None:
+        """Add one row: one value per column, in the order the columns were declared.
+
+        Raises:
+            ValueError: when the number of values does not match the columns.
+        """
+        if len(values) != len(self._arrays):
+            raise ValueError(f"expected {len(self._arrays)} values ({', '.join(self._columns)}), got {len(values)}")
+        i = self.size
+        if i >= self._arrays[0].shape[0]:
+            self.reserve(2 * self._arrays[0].shape[0])
+        for array, value in zip(self._arrays, values):
+            array[i] = value
+        self.size = i + 1
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """The filled rows of a column (a view)."""
+        return self._data[name][: self.size]
+
+    def names(self) -> list[str]:
+        """Column names."""
+        return list(self._columns)
+
+
+@dataclass
+class SimulationLog:
+    """Everything a run produced, as columnar arrays (NED / FRD, SI units).
+
+    Attributes:
+        states: Per integration step: ``t`` (s), ``eta`` (6), ``nu`` (6), ``eta_estimate``
+            and ``nu_estimate`` (what the controller last saw), ``thrust`` (n, N),
+            ``current`` (3, m/s NED), ``in_contact`` (bool).
+        imu: ``t``, ``angular_velocity`` (3), ``specific_force`` (3).
+        pressure: ``t``, ``depth``.
+        visual_odometry: ``t``, ``t_previous``, ``delta`` (6: x, y, z, roll, pitch, yaw
+            of the relative pose), ``valid``.
+        depth: ``t``, ``valid_fraction``, ``median_depth`` (m, nan when empty).
+        collisions: One event per episode of contact.
+    """
+
+    states: Table
+    imu: Table
+    pressure: Table
+    visual_odometry: Table
+    depth: Table
+    collisions: list[CollisionEvent] = field(default_factory=list)
+
+    @classmethod
+    def empty(cls, n_thrusters: int, capacity: int = 1024) -> SimulationLog:
+        """A log with room for ``capacity`` steps."""
+        f, b = np.float64, np.bool_
+        states = Table(
+            {
+                "t": ((), f),
+                "eta": ((6,), f),
+                "nu": ((6,), f),
+                "eta_estimate": ((6,), f),
+                "nu_estimate": ((6,), f),
+                "thrust": ((n_thrusters,), f),
+                "current": ((3,), f),
+                "in_contact": ((), b),
+            },
+            capacity,
+        )
+        imu = Table({"t": ((), f), "angular_velocity": ((3,), f), "specific_force": ((3,), f)}, capacity)
+        pressure = Table({"t": ((), f), "depth": ((), f)}, 256)
+        vo = Table({"t": ((), f), "t_previous": ((), f), "delta": ((6,), f), "valid": ((), b)}, 256)
+        depth = Table({"t": ((), f), "valid_fraction": ((), f), "median_depth": ((), f)}, 256)
+        return cls(states, imu, pressure, vo, depth)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Flat name -> array mapping (``t``, ``eta``, ..., ``imu_t``, ``vo_valid``, ...)."""
+        out: dict[str, np.ndarray] = {name: self.states[name] for name in self.states.names()}
+        for prefix, table in (("imu", self.imu), ("pressure", self.pressure), ("vo", self.visual_odometry), ("depth", self.depth)):
+            for name in table.names():
+                out[f"{prefix}_{name}"] = table[name]
+        out["collision_t"] = np.array([c.t for c in self.collisions], dtype=float)
+        out["collision_position"] = np.array([c.position for c in self.collisions], dtype=float).reshape(-1, 3)
+        out["collision_penetration"] = np.array([c.penetration for c in self.collisions], dtype=float)
+        out["collision_what"] = np.array([c.what for c in self.collisions], dtype=str)
+        return out
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one step produced (the state at the step's start time).
+
+    Attributes:
+        t: Time (s).
+        eta: True pose (NED, m, rad).
+        nu: True body velocity (FRD).
+        estimate: The state the controller last saw (the estimator's latest output,
+            taken once per controller period; the truth without an estimator).
+        thrust: Thruster forces applied over the step (N).
+        current: Water current at the vehicle (m/s, NED).
+        messages: Sensor messages taken at ``t``.
+        collision: A new contact episode that started at ``t``, if any.
+    """
+
+    t: float
+    eta: FloatArray
+    nu: FloatArray
+    estimate: VehicleState
+    thrust: FloatArray
+    current: FloatArray
+    messages: tuple[Message, ...]
+    collision: CollisionEvent | None
+
+
+class _Schedule:
+    """Fires at the first step on or after ``j / rate`` for j = 0, 1, ... (no drift).
+
+    ``next_step`` is the index of the next step at which it fires; the loop compares
+    integers and calls :meth:`fire` only then.
+    """
+
+    def __init__(self, rate: float, dt: float) -> None:
+        self.rate = float(rate)
+        self.dt = float(dt)
+        self.next_step = 0
+
+    def fire(self, k: int) -> None:
+        count = math.floor((k * self.dt + _EPS) * self.rate) + 1
+        self.next_step = max(k + 1, math.ceil(count / (self.rate * self.dt) - 1e-6))
+
+    def due(self, k: int) -> bool:
+        if k >= self.next_step:
+            self.fire(k)
+            return True
+        return False
+
+
+class Simulator:
+    """Closed-loop simulation of one scenario.
+
+    Args:
+        scenario: The scenario (vehicle, water, structures, current, sensors).
+        controller: Turns state and reference into thrust; None applies the thrust set
+            with :meth:`set_thrust` (zero by default).
+        estimator: Consumes the sensor messages and gives the controller its state;
+            None gives the controller the true state.
+        seed: Seed of every random source; None uses ``scenario.seed``.
+        settings: Options (controller rate, which parts run).
+    """
+
+    def __init__(
+        self,
+        scenario: ScenarioConfig,
+        controller: Controller | None = None,
+        estimator: Estimator | None = None,
+        seed: int | None = None,
+        settings: SimulatorSettings | None = None,
+    ) -> None:
+        self.scenario = scenario
+        self.controller = controller
+        self.estimator = estimator
+        self.seed = int(scenario.seed if seed is None else seed)
+        if self.seed < 0:
+            raise ValueError(f"seed: expected an integer >= 0, got {self.seed}")
+        self.settings = settings or SimulatorSettings()
+        self.dt = float(scenario.simulation.dt)
+        self.model = VehicleModel(scenario.vehicle, scenario.water.density)
+        self._step_fn = self._build_step_function()
+        self._block_functions: dict[int, ca.Function] = {}
+        self._u = np.zeros(10)
+        self._u[9] = self.dt
+        self._period_steps = max(1, int(round(1.0 / (self.settings.controller_rate * self.dt))))
+        self._block_x = np.zeros((0, 12))
+        self._block_xdot = np.zeros((0, 12))
+        self._block_current = np.zeros(3)
+        self._block_n = 0
+        self._block_i = 0
+        start = scenario.initial_pose
+        self._x = np.zeros(12)
+        self._x[:3] = start.position
+        self._x[3:6] = np.radians(start.rpy_deg)
+        self._thrust = np.zeros(self.model.n_thrusters)
+        self._tau = np.zeros(6)
+        self._xdot = np.zeros(12)
+        self._k = 0
+        self._estimate = VehicleState(0.0, self._x[:6].copy(), self._x[6:].copy(), np.zeros(3))
+        self._in_contact = False
+        self._ready = False
+        self.log = SimulationLog.empty(self.model.n_thrusters)
+        self.scene: Any = None
+        self.current: CurrentModel | None = None
+        self.imu: Imu | None = None
+        self.pressure: PressureSensor | None = None
+        self.visual_odometry: VisualOdometry | None = None
+        self.depth_camera: Any = None
+        self._last_depth: DepthFrame | None = None
+        self._schedules: dict[str, _Schedule] = {}
+        self._contact_schedule = _Schedule(self.settings.contact_rate or 1.0 / self.dt, self.dt)
+        self._vehicle_size = np.asarray(scenario.vehicle.size, dtype=float)
+        self._default_reference = HoldPose(Pose.from_eta(self._x[:6]))
+
+    def _build_step_function(self) -> ca.Function:
+        # step(x, u = [tau, current, dt]) -> (x_next, x_dot at x_next under the same
+        # held input: what the IMU feels at the start of the next step).
+        step = self.model.casadi_rk4_step()
+        derivative = self.model.casadi_derivative()
+        x = ca.SX.sym("x", 12)
+        u = ca.SX.sym("u", 10)
+        tau, current, dt = u[0:6], u[6:9], u[9]
+        x_next = step(x, tau, current, dt)
+        return ca.Function("sim_step", [x, u], [x_next, derivative(x_next, tau, current)])
+
+    def _block_function(self, n: int) -> ca.Function:
+        # n steps in one call (CasADi mapaccum): a third of the per-step call cost.
+        function = self._block_functions.get(n)
+        if function is None:
+            function = self._block_functions[n] = self._step_fn.mapaccum(f"sim_block_{n}", n)
+        return function
+
+    def _integrate_block(self, n: int, current: FloatArray) -> None:
+        self._u[0:6] = self._tau
+        self._u[6:9] = current
+        states, derivatives = self._block_function(n)(self._x, self._u)
+        self._block_x = np.asarray(states).T
+        self._block_xdot = np.asarray(derivatives).T
+        if not np.isfinite(self._block_x).all():
+            raise FloatingPointError(f"vehicle state became non-finite after t={self.t:.3f} s (from {self._x.tolist()})")
+        self._block_current = np.asarray(current, dtype=float).copy()
+        self._block_n = n
+        self._block_i = 0
+
+    def setup(self, scene: Any = None) -> None:
+        """Connect the scene, the sensors and the current.
+
+        Args:
+            scene: A ready :class:`merrow.sim.scene.Scene`; None builds one from the
+                scenario (unless ``settings.scene`` is off).
+        """
+        seeds = np.random.SeedSequence(self.seed).spawn(4)
+        rngs = [np.random.default_rng(s) for s in seeds]
+        sensors = self.scenario.sensors
+        if scene is None and self.settings.scene:
+            from merrow.sim.scene import Scene
+
+            scene = Scene.from_scenario(self.scenario)
+        self.scene = scene
+        self.current = current_model(self.scenario.current, self.seed)
+        self.imu = Imu(sensors.imu, rngs[0])
+        self.pressure = PressureSensor(sensors.pressure, rngs[1])
+        self.visual_odometry = VisualOdometry(sensors.visual_odometry, rngs[2])
+        if self.settings.depth_camera and scene is not None:
+            from merrow.sim.depth_camera import DepthCamera
+
+            self.depth_camera = DepthCamera(sensors.depth_camera, scene, int(seeds[3].generate_state(1)[0]))
+        self._schedules = {
+            "imu": _Schedule(sensors.imu.rate, self.dt),
+            "pressure": _Schedule(sensors.pressure.rate, self.dt),
+            "depth": _Schedule(sensors.depth_camera.rate, self.dt),
+            "vo": _Schedule(sensors.visual_odometry.rate, self.dt),
+        }
+        self._xdot = np.asarray(self.model.derivative(self._x, self._tau, self.current.velocity(0.0, self._x[:3])), dtype=float)
+        self._ready = True
+
+    @property
+    def ready(self) -> bool:
+        """True once :meth:`setup` has run."""
+        return self._ready
+
+    @property
+    def t(self) -> float:
+        """Simulated time (s) of the next step."""
+        return self._k * self.dt
+
+    @property
+    def state(self) -> VehicleState:
+        """The true state now (with the current at the vehicle)."""
+        current = self.current.velocity(self.t, self._x[:3]) if self.current is not None else np.zeros(3)
+        return VehicleState(self.t, self._x[:6].copy(), self._x[6:].copy(), current)
+
+    def set_state(self, eta: ArrayLike, nu: ArrayLike | None = None) -> None:
+        """Place the vehicle (pose NED, body velocity FRD) before or between steps."""
+        self._x[:6] = np.asarray(eta, dtype=float).reshape(6)
+        self._x[6:] = 0.0 if nu is None else np.asarray(nu, dtype=float).reshape(6)
+        self._block_n = 0  # integrate afresh from here
+        if self.current is not None:
+            self._xdot = np.asarray(self.model.derivative(self._x, self._tau, self.current.velocity(self.t, self._x[:3])), dtype=float)
+
+    def set_thrust(self, thrust: ArrayLike) -> None:
+        """Thruster forces (N) applied while no controller is attached (clipped to limits)."""
+        thrust = np.asarray(thrust, dtype=float)
+        if thrust.shape != (self.model.n_thrusters,):
+            raise ValueError(f"expected {self.model.n_thrusters} thruster forces, got shape {thrust.shape}")
+        self._thrust = np.clip(thrust, self.model.thrust_min, self.model.thrust_max)
+        self._tau = self.model.thruster_matrix @ self._thrust
+        self._block_n = 0  # integrate afresh from here
+
+    def _check_contact(self, t: float, eta: FloatArray) -> CollisionEvent | None:
+        contact = self.scene.vehicle_contact(t, Pose.from_eta(eta), self._vehicle_size)
+        touching = contact is not None
+        event = None
+        if touching and not self._in_contact:
+            event = contact
+            self.log.collisions.append(event)
+            logger.info("contact with %s at t=%.2f s (penetration %.3f m)", event.what, t, event.penetration)
+        self._in_contact = touching
+        return event
+
+    def _sense(self, t: float, eta: FloatArray, nu: FloatArray) -> list[Message]:
+        messages: list[Message] = []
+        s = self._schedules
+        k = self._k
+        if s["imu"].due(k):
+            sample = self.imu.measure(t, eta, nu, self._xdot[6:])
+            self.log.imu.append(t, sample.angular_velocity, sample.specific_force)
+            messages.append(sample)
+        if s["pressure"].due(k):
+            reading = self.pressure.measure(t, eta)
+            self.log.pressure.append(t, reading.depth)
+            messages.append(reading)
+        if self.depth_camera is not None and s["depth"].due(k):
+            frame = self.depth_camera.capture(t, Pose.from_eta(eta))
+            fraction, median = self.visual_odometry.view_statistics(frame)
+            self.log.depth.append(t, fraction, median)
+            self._last_depth = frame
+            messages.append(frame)
+        if s["vo"].due(k):
+            sample = self.visual_odometry.measure(t, eta, self._last_depth)
+            if sample is not None:
+                self.log.visual_odometry.append(t, sample.t_previous, sample.delta.eta, sample.valid)
+                messages.append(sample)
+        if self.estimator is not None:
+            for message in messages:
+                self.estimator.process(message)
+        return messages
+
+    def _control(self, t: float, eta: FloatArray, nu: FloatArray, current: FloatArray, reference: ReferenceSample | Trajectory | None) -> None:
+        if self.estimator is None:
+            self._estimate = VehicleState(t, eta, nu, current)
+        else:
+            self._estimate = self.estimator.estimate(t)
+        if reference is None:
+            ref = self._default_reference.sample(t)
+        elif isinstance(reference, ReferenceSample):
+            ref = reference
+        else:
+            ref = reference.sample(t)
+        self._thrust = np.clip(np.asarray(self.controller.step(t, self._estimate, ref), dtype=float), self.model.thrust_min, self.model.thrust_max)
+        self._tau = self.model.thruster_matrix @ self._thrust
+        if self.estimator is not None:
+            self.estimator.control_input(t, self._tau.copy())
+
+    def step(self, reference: ReferenceSample | Trajectory | None = None) -> StepResult:
+        """Advance one integration step.
+
+        Args:
+            reference: Reference for the controller: a sample, or a trajectory sampled
+                when the controller runs; None holds the initial pose.
+
+        Returns:
+            The step's record (the state at its start time).
+
+        Raises:
+            RuntimeError: if :meth:`setup` was not called.
+        """
+        if not self._ready:
+            raise RuntimeError("Simulator.step: call setup() first")
+        k = self._k
+        t = k * self.dt
+        eta, nu = self._x[:6].copy(), self._x[6:].copy()
+        collision = None
+        if self.settings.contact and self.scene is not None and self._contact_schedule.due(k):
+            collision = self._check_contact(t, eta)
+        messages = self._sense(t, eta, nu)
+        period_start = k % self._period_steps == 0
+        if period_start or self._block_i >= self._block_n:
+            current = self.current.velocity(t, eta[:3])
+            if self.controller is not None and period_start:
+                self._control(t, eta, nu, current, reference)
+            elif self.estimator is not None and period_start:
+                self._estimate = self.estimator.estimate(t)
+            self._integrate_block(self._period_steps - k % self._period_steps, current)
+        current = self._block_current
+        if self.controller is None and self.estimator is None:
+            self._estimate = VehicleState(t, eta, nu, current)
+        self.log.states.append(t, eta, nu, self._estimate.eta, self._estimate.nu, self._thrust, current, self._in_contact)
+        i = self._block_i
+        self._x = self._block_x[i]
+        self._xdot = self._block_xdot[i]
+        self._block_i = i + 1
+        self._k = k + 1
+        return StepResult(t, eta, nu, self._estimate, self._thrust.copy(), current, tuple(messages), collision)
+
+    def run(
+        self,
+        duration: float,
+        reference: Trajectory | None = None,
+        progress: Callable[[float], None] | None = None,
+        listener: Callable[[StepResult], None] | None = None,
+    ) -> SimulationLog:
+        """Run for ``duration`` simulated seconds from the current time.
+
+        Args:
+            duration: Simulated time to advance (s), >= 0.
+            reference: Trajectory sampled at every controller update; None holds the
+                initial pose.
+            progress: Called with the simulated time about every 1 % of the run.
+            listener: Called with every :class:`StepResult` (e.g. an MCAP recorder).
+
+        Returns:
+            The log (also kept in :attr:`log`); an exception or Ctrl-C leaves the steps
+            done so far in :attr:`log`.
+        """
+        if duration < 0 or not math.isfinite(duration):
+            raise ValueError(f"expected a finite duration >= 0 s, got {duration}")
+        if not self._ready:
+            self.setup()
+        n_steps = int(round(duration / self.dt))
+        self.log.states.reserve(self.log.states.size + n_steps)
+        self.log.imu.reserve(self.log.imu.size + int(n_steps * self.dt * self.scenario.sensors.imu.rate) + 2)
+        report_every = max(n_steps // 100, 1)
+        for i in range(n_steps):
+            result = self.step(reference)
+            if listener is not None:
+                listener(result)
+            if progress is not None and (i + 1) % report_every == 0:
+                progress(self.t)
+        if progress is not None:
+            progress(self.t)
+        return self.log

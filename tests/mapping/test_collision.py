@@ -1,0 +1,113 @@
+"""Collision world: coal against python-fcl, swept checks, clearance, unknown policy."""
+
+from __future__ import annotations
+
+
+import numpy as np
+import pytest
+
+from merrow.mapping.collision import CollisionSettings, CollisionWorld
+from merrow.mapping.occupancy import MapSettings, OccupancyMap
+
+VEHICLE = np.array([0.6, 0.5, 0.4])
+
+
+def _shell_points(seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    th = rng.uniform(0.0, 2.0 * np.pi, 30_000)
+    z = rng.uniform(1.0, 9.0, 30_000)
+    return np.stack([2.0 * np.cos(th), 2.0 * np.sin(th), z], axis=1)
+
+
+@pytest.fixture(scope="module")
+def world() -> CollisionWorld:
+    return CollisionWorld.from_points(_shell_points(), 0.2, VEHICLE)
+
+
+def test_coal_and_fcl_agree_on_random_poses(world: CollisionWorld) -> None:
+    rng = np.random.default_rng(7)
+    n = 1500
+    r = rng.uniform(0.5, 3.5, n)
+    th = rng.uniform(0.0, 2.0 * np.pi, n)
+    positions = np.stack([r * np.cos(th), r * np.sin(th), rng.uniform(0.0, 10.0, n)], axis=1)
+    yaws = rng.uniform(-np.pi, np.pi, n)
+    check = world.fcl_cross_check(positions, yaws)
+    assert check.n_poses == n and check.agree, f"disagree at {check.disagreements[:10]}"
+    assert 0.2 * n < check.n_collisions < 0.8 * n  # both outcomes well represented
+
+
+def test_box_against_a_single_voxel() -> None:
+    w = CollisionWorld.from_points([[2.1, 0.1, 0.1]], 0.2, [1.0, 1.0, 1.0], CollisionSettings(margin=0.3))
+    # voxel spans x in [2.0, 2.2]; box half length 0.5 plus margin 0.3 reaches x + 0.8
+    assert w.in_collision([1.25, 0.1, 0.1], 0.0)
+    assert not w.in_collision([1.15, 0.1, 0.1], 0.0)
+    assert w.in_collision([1.15, 0.1, 0.1], np.pi / 4)  # the turned corner reaches farther
+    assert w.clearance([1.0, 0.1, 0.1], 0.0) == pytest.approx(0.5, abs=1e-6)
+    assert w.clearance([2.0, 0.1, 0.1], 0.0) < 0.0
+    assert CollisionWorld([1.0, 1.0, 1.0]).clearance([0.0, 0.0, 0.0], 0.0) == float("inf")
+
+
+def test_batch_matches_single_queries(world: CollisionWorld) -> None:
+    rng = np.random.default_rng(2)
+    positions = rng.uniform([-3, -3, 0], [3, 3, 10], (200, 3))
+    yaws = rng.uniform(-np.pi, np.pi, 200)
+    batch = world.in_collision_batch(positions, yaws)
+    assert np.array_equal(batch, [world.in_collision(p, y) for p, y in zip(positions, yaws)])
+
+
+def test_swept_check_catches_a_thin_wall_between_free_ends() -> None:
+    ys, zs = np.meshgrid(np.arange(-3, 3, 0.1), np.arange(-3, 3, 0.1))
+    wall = np.stack([np.full(ys.size, 0.1), ys.ravel(), zs.ravel()], axis=1)
+    w = CollisionWorld.from_points(wall, 0.2, VEHICLE, CollisionSettings(margin=0.1))
+    start, end = np.array([-1.0, 0.0, 0.0]), np.array([1.2, 0.0, 0.0])
+    assert not w.in_collision(start, 0.0) and not w.in_collision(end, 0.0)
+    assert w.motion_in_collision(start, 0.0, end, 0.0)
+    assert not w.motion_in_collision(start, 0.0, start + [0.0, 2.0, 0.0], 1.0)
+    positions, yaws = w.motion_samples(start, 0.0, end, 3.0)
+    assert np.max(np.linalg.norm(np.diff(positions, axis=0), axis=1)) <= w.swept_step + 1e-12
+    assert w.swept_step == pytest.approx(0.05)
+    assert np.max(np.abs(np.diff(yaws))) <= w.settings.swept_yaw_step + 1e-12
+
+
+def test_unknown_policy_guards_the_structure_without_trapping_the_vehicle(cyl, small_settings: MapSettings, front_frame) -> None:
+    m = OccupancyMap(small_settings)
+    vehicle_at = front_frame.camera_pose.position
+    empty = CollisionWorld(VEHICLE)
+    empty.update_from_map(m, vehicle_positions=[vehicle_at])
+    assert empty.version == 1 and len(empty.obstacle_centers) == 0  # nothing seen: nothing blocks
+    m.insert_depth_frame(front_frame)
+    strict = CollisionWorld(VEHICLE)
+    strict.update_from_map(m, vehicle_positions=[vehicle_at])
+    lenient = CollisionWorld(VEHICLE, CollisionSettings(unknown_is_obstacle=False))
+    lenient.update_from_map(m)
+    behind = cyl.center + [0.0, cyl.radius + 0.3, 0.0]  # the unseen flank, close to the pile
+    assert strict.in_collision(cyl.center, 0.0) and strict.in_collision(behind, 0.0)
+    assert not lenient.in_collision(cyl.center, 0.0) and not lenient.in_collision(behind, 0.0)
+    assert not strict.in_collision(vehicle_at, 0.0)
+    assert not strict.in_collision(vehicle_at + [1.5, 0.0, 0.0], 0.0)  # seen free water
+    far = np.array([-7.0, 7.0, 0.0])  # unknown, but far from the structure
+    assert not strict.in_collision(far, 0.0)
+    assert strict.in_collision(cyl.center - [cyl.radius, 0.0, 0.0], 0.0)  # the seen surface
+    # The vehicle's own box is exempt even where unknown near the structure.
+    tight = CollisionWorld(VEHICLE, CollisionSettings(unknown_margin=4.0))
+    tight.update_from_map(m)
+    assert tight.in_collision(vehicle_at, 0.0)
+    tight.update_from_map(m, vehicle_positions=[vehicle_at])
+    assert not tight.in_collision(vehicle_at, 0.0) and tight.version == 2
+    assert tight.map_revision == m.revision == 1
+
+
+def test_bad_input_is_rejected() -> None:
+    with pytest.raises(ValueError, match="vehicle_size"):
+        CollisionWorld([1.0, -1.0, 1.0])
+    with pytest.raises(ValueError, match="margin"):
+        CollisionSettings(margin=-0.1)
+    w = CollisionWorld(VEHICLE)
+    with pytest.raises(ValueError, match="shape"):
+        w.in_collision_batch(np.zeros((3, 2)), np.zeros(3))
+    with pytest.raises(ValueError, match="resolution"):
+        w.set_obstacles(np.zeros((1, 3)), 0.0)
+    with pytest.raises(ValueError, match="finite"):
+        w.in_collision([np.nan, 0.0, 0.0], 0.0)
+    with pytest.raises(ValueError, match="finite"):
+        w.in_collision_batch(np.zeros((2, 3)), [0.0, np.inf])

@@ -1,0 +1,78 @@
+"""Replanning when the map changes: re-validate, replan with velocity continuity, or stop and hold."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from merrow.config import load_vehicle
+from merrow.control.trajectory import check_trajectory
+from merrow.launch_configs import LAUNCH_CONFIGS_DIR
+from merrow.mapping.collision import CollisionSettings, CollisionWorld
+from merrow.planner.paths import PathPlanner, PlannerSettings
+from merrow.planner.replanning import MotionMode, ReplanSettings, SafeMotion
+
+VEHICLE = load_vehicle(LAUNCH_CONFIGS_DIR / "vehicles" / "bluerov2_heavy.yaml")
+RES = 0.2
+
+
+def block(lo: list[float], hi: list[float]) -> np.ndarray:
+    axes = [np.arange(a, b, RES / 2) for a, b in zip(lo, hi)]
+    return np.stack(np.meshgrid(*axes), -1).reshape(-1, 3)
+
+
+def make_motion() -> tuple[CollisionWorld, SafeMotion]:
+    far = block([20, 20, 1], [20.4, 20.4, 1.4])  # something far away: a non-empty map
+    world = CollisionWorld.from_points(far, RES, VEHICLE.size, CollisionSettings(margin=0.3))
+    planner = PathPlanner(world, [-10, -10, 1], [25, 25, 10], PlannerSettings(time_budget=0.3, simplification_time=0.1, seed=4))
+    return world, SafeMotion(planner, VEHICLE.limits, ReplanSettings(time_budget=0.3))
+
+
+def test_obstacle_on_the_path_triggers_replan_with_velocity_continuity() -> None:
+    world, motion = make_motion()
+    first = motion.set_goal(0.0, [8.0, 0.0, 5.0, 0.0], [-8.0, 0.0, 5.0, 0.0])
+    assert first.mode is MotionMode.FOLLOWING and first.replanned
+    old = first.trajectory
+    assert old is not None and len(first.path.waypoints) == 2  # free water: straight line
+    # Nothing changed: no replanning.
+    assert not motion.update(5.0).replanned
+    # A block appears across the straight line ahead of the vehicle.
+    world.set_obstacles(np.vstack([world.obstacle_centers, block([1.0, -2.0, 3.0], [2.0, 2.0, 7.0])]), RES)
+    assert not check_trajectory(old, motion.planner, t_from=10.0).valid
+    t = 10.0
+    before = old.sample(t)
+    update = motion.update(t)
+    assert update.replanned and update.mode is MotionMode.FOLLOWING, update.reason
+    new = update.trajectory
+    assert new is not None and new is not old
+    after = new.sample(t)
+    np.testing.assert_allclose(after.position, before.position, atol=1e-9)
+    np.testing.assert_allclose(after.velocity, before.velocity, atol=1e-9)
+    assert check_trajectory(new, motion.planner, t_from=t).valid
+    pos, _, _ = new.sample_many(new.check_times(t_from=t))
+    cross = world.fcl_cross_check(pos[:, :3], pos[:, 3])
+    assert cross.agree and cross.n_collisions == 0
+    np.testing.assert_allclose(new.sample(new.end_time).position[:3], [8.0, 0.0, 5.0], atol=1e-6)
+    assert motion.update(new.end_time + 1.0).mode is MotionMode.ARRIVED
+
+
+def test_blocked_goal_brings_vehicle_to_a_safe_stop_and_hold() -> None:
+    world, motion = make_motion()
+    motion.set_goal(0.0, [8.0, 0.0, 5.0, 0.0], [-8.0, 0.0, 5.0, 0.0])
+    # The goal itself becomes occupied.
+    world.set_obstacles(np.vstack([world.obstacle_centers, block([7.0, -1.0, 4.0], [9.0, 1.0, 6.0])]), RES)
+    update = motion.update(6.0)
+    assert update.mode is MotionMode.HOLDING and update.replanned
+    assert "goal_in_collision" in update.reason
+    brake = update.trajectory
+    assert brake is not None and brake.braked
+    end = brake.sample(brake.end_time + 5.0)
+    np.testing.assert_allclose(end.velocity, 0.0, atol=1e-9)
+    assert check_trajectory(brake, motion.planner).valid
+    # Still blocked: holding continues without a change of map.
+    assert not motion.update(8.0).replanned
+    # The obstacle is gone again (map rebuilt): the goal is reached after all.
+    world.set_obstacles(block([20, 20, 1], [20.4, 20.4, 1.4]), RES)
+    resumed = motion.update(9.0)
+    assert resumed.mode is MotionMode.FOLLOWING and resumed.replanned, resumed.reason
+    np.testing.assert_allclose(resumed.trajectory.sample(9.0).position, brake.sample(9.0).position, atol=1e-9)
+    np.testing.assert_allclose(resumed.trajectory.sample(resumed.trajectory.end_time).position[:3], [8.0, 0.0, 5.0], atol=1e-6)

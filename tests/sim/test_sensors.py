@@ -1,0 +1,169 @@
+"""IMU, pressure and visual-odometry models: statistics as configured, seeded."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from merrow.config import ImuConfig, PressureConfig, VisualOdometryConfig
+from merrow.control.vehicle_model import GRAVITY
+from merrow.frames import Pose, rotation_matrix
+from merrow.sim.imu import Imu
+from merrow.sim.pressure import PressureSensor
+from merrow.sim.visual_odometry import VisualOdometry
+from merrow.types import CameraIntrinsics, DepthFrame
+
+ZERO6 = np.zeros(6)
+
+
+def imu_samples(config: ImuConfig, eta: np.ndarray, nu: np.ndarray, nu_dot: np.ndarray, n: int, seed: int = 1) -> tuple[Imu, np.ndarray, np.ndarray]:
+    imu = Imu(config, np.random.default_rng(seed))
+    gyro = np.empty((n, 3))
+    accel = np.empty((n, 3))
+    for i in range(n):
+        sample = imu.measure(i / config.rate, eta, nu, nu_dot)
+        gyro[i], accel[i] = sample.angular_velocity, sample.specific_force
+    return imu, gyro, accel
+
+
+def test_imu_at_rest_reads_gravity_and_zero_rate_plus_bias() -> None:
+    config = ImuConfig(rate=100.0, gyro_bias_random_walk=0.0, accel_bias_random_walk=0.0, gyro_bias_initial_std=0.01, accel_bias_initial_std=0.05)
+    n = 20000
+    imu, gyro, accel = imu_samples(config, ZERO6, ZERO6, ZERO6, n)
+    gyro_std = config.gyro_noise_density * math.sqrt(config.rate)
+    accel_std = config.accel_noise_density * math.sqrt(config.rate)
+    assert np.abs(imu.gyro_bias).max() > 1e-4  # the test must see a bias
+    assert np.abs(gyro.mean(axis=0) - imu.gyro_bias).max() < 5 * gyro_std / math.sqrt(n)
+    assert np.abs(accel.mean(axis=0) - (np.array([0.0, 0.0, -GRAVITY]) + imu.accel_bias)).max() < 5 * accel_std / math.sqrt(n)
+    assert gyro.std(axis=0) == pytest.approx([gyro_std] * 3, rel=0.05)
+    assert accel.std(axis=0) == pytest.approx([accel_std] * 3, rel=0.05)
+
+
+def test_imu_tilted_and_turning() -> None:
+    config = ImuConfig(gyro_noise_density=0.0, accel_noise_density=0.0, gyro_bias_initial_std=0.0, accel_bias_initial_std=0.0, gyro_bias_random_walk=0.0, accel_bias_random_walk=0.0)
+    eta = np.array([0, 0, 10, 0.2, -0.1, 1.0])
+    nu = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.3])  # surging while turning: centripetal acceleration
+    _, gyro, accel = imu_samples(config, eta, nu, ZERO6, 1)
+    expected = np.cross(nu[3:], nu[:3]) - rotation_matrix(eta[3:]).T @ np.array([0, 0, GRAVITY])
+    assert np.allclose(gyro[0], nu[3:])
+    assert np.allclose(accel[0], expected)
+    assert accel[0][1] == pytest.approx(0.15 + GRAVITY * math.cos(-0.1) * math.sin(0.2) * -1)
+
+
+def test_imu_bias_random_walk_grows_as_configured() -> None:
+    config = ImuConfig(rate=50.0, gyro_bias_initial_std=0.0, accel_bias_initial_std=0.0, gyro_bias_random_walk=1e-3, accel_bias_random_walk=2e-3)
+    duration, n_runs = 20.0, 150
+    finals = []
+    for seed in range(n_runs):
+        imu = Imu(config, np.random.default_rng(seed))
+        for i in range(int(duration * config.rate) + 1):
+            imu.measure(i / config.rate, ZERO6, ZERO6, ZERO6)
+        finals.append(np.concatenate([imu.gyro_bias, imu.accel_bias]))
+    finals = np.array(finals)
+    assert finals[:, :3].std() == pytest.approx(1e-3 * math.sqrt(duration), rel=0.12)
+    assert finals[:, 3:].std() == pytest.approx(2e-3 * math.sqrt(duration), rel=0.12)
+
+
+def test_imu_is_deterministic_per_seed() -> None:
+    config = ImuConfig()
+    a = imu_samples(config, ZERO6, ZERO6, ZERO6, 50, seed=5)[2]
+    b = imu_samples(config, ZERO6, ZERO6, ZERO6, 50, seed=5)[2]
+    c = imu_samples(config, ZERO6, ZERO6, ZERO6, 50, seed=6)[2]
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_pressure_noise_as_configured() -> None:
+    sensor = PressureSensor(PressureConfig(rate=10.0, noise_std=0.05), np.random.default_rng(2))
+    eta = np.array([3.0, 4.0, 17.5, 0.0, 0.0, 0.0])
+    readings = np.array([sensor.measure(i * 0.1, eta).depth for i in range(10000)])
+    assert readings.mean() == pytest.approx(17.5, abs=5 * 0.05 / 100)
+    assert readings.std() == pytest.approx(0.05, rel=0.05)
+    assert sensor.measure(0.0, eta).variance == pytest.approx(0.05**2)
+
+
+def straight_run_error(config: VisualOdometryConfig, seed: int, steps: int, step_length: float) -> Pose:
+    """Integrate VO over a straight run north at depth 10 m; return the final estimate."""
+    vo = VisualOdometry(config, np.random.default_rng(seed))
+    estimate = Pose(np.array([0.0, 0.0, 10.0]))
+    vo.measure(0.0, estimate.eta)
+    for k in range(1, steps + 1):
+        sample = vo.measure(k / config.rate, [k * step_length, 0.0, 10.0, 0.0, 0.0, 0.0])
+        assert sample is not None and sample.valid
+        estimate = estimate.compose(sample.delta)
+    return estimate
+
+
+def test_visual_odometry_translation_drift_as_configured() -> None:
+    config = VisualOdometryConfig(rate=5.0, translation_noise=0.01, translation_noise_floor=0.002, rotation_noise=0.0, dropout_probability=0.0)
+    steps, step_length, runs = 100, 0.1, 80
+    errors = np.array([straight_run_error(config, seed, steps, step_length).position - [steps * step_length, 0.0, 10.0] for seed in range(runs)])
+    per_keyframe = config.translation_noise * step_length + config.translation_noise_floor
+    expected = math.sqrt(steps) * per_keyframe
+    assert errors.std() == pytest.approx(expected, rel=0.15)
+    assert np.abs(errors.mean(axis=0)).max() < 4 * expected / math.sqrt(runs)
+
+
+def test_visual_odometry_heading_drift_as_configured() -> None:
+    config = VisualOdometryConfig(rate=5.0, translation_noise=0.0, translation_noise_floor=0.0, rotation_noise=0.003, dropout_probability=0.0)
+    steps, runs = 100, 80
+    yaw = np.array([straight_run_error(config, seed, steps, 0.1).yaw for seed in range(runs)])
+    assert yaw.std() == pytest.approx(math.sqrt(steps) * 0.003, rel=0.15)
+
+
+def depth_frame(depth_value: float, valid_fraction: float) -> DepthFrame:
+    k = CameraIntrinsics.from_fov(40, 30, math.radians(80))
+    depth = np.full((30, 40), np.nan)
+    depth.flat[: int(round(valid_fraction * depth.size))] = depth_value
+    return DepthFrame(0.0, Pose(), k, depth, 10.0)
+
+
+def test_visual_odometry_fails_on_empty_or_too_close_views() -> None:
+    config = VisualOdometryConfig(min_valid_fraction=0.1, min_distance=0.5, dropout_probability=0.0)
+    vo = VisualOdometry(config, np.random.default_rng(0))
+    assert vo.measure(0.0, ZERO6, depth_frame(3.0, 1.0)) is None
+    assert vo.measure(0.2, [0.1, 0, 0, 0, 0, 0], depth_frame(3.0, 1.0)).valid
+    assert not vo.measure(0.4, [0.2, 0, 0, 0, 0, 0], depth_frame(3.0, 0.05)).valid
+    assert not vo.measure(0.6, [0.3, 0, 0, 0, 0, 0], depth_frame(0.3, 1.0)).valid
+    after = vo.measure(0.8, [0.4, 0, 0, 0, 0, 0], depth_frame(3.0, 0.5))
+    assert after.valid and after.t_previous == pytest.approx(0.6)  # restarted at the failed frame
+    assert after.delta.position[0] == pytest.approx(0.1, abs=0.02)
+
+
+def test_visual_odometry_dropouts_seeded() -> None:
+    config = VisualOdometryConfig(dropout_probability=0.3)
+
+    def validity(seed: int) -> np.ndarray:
+        vo = VisualOdometry(config, np.random.default_rng(seed))
+        vo.measure(0.0, ZERO6)
+        return np.array([vo.measure(0.2 * k, [0.05 * k, 0, 0, 0, 0, 0]).valid for k in range(1, 3001)])
+
+    a = validity(11)
+    assert 1.0 - a.mean() == pytest.approx(0.3, abs=0.03)
+    assert np.array_equal(a, validity(11)) and not np.array_equal(a, validity(12))
+
+
+def test_visual_odometry_covariance_matches_noise() -> None:
+    config = VisualOdometryConfig(translation_noise=0.02, translation_noise_floor=0.001, rotation_noise=0.004)
+    vo = VisualOdometry(config, np.random.default_rng(0))
+    vo.measure(0.0, ZERO6)
+    sample = vo.measure(0.2, [0.3, 0.4, 0, 0, 0, 0])
+    sigma = 0.02 * 0.5 + 0.001
+    assert np.allclose(np.diag(sample.covariance), [sigma**2] * 3 + [0.004**2] * 3)
+
+
+def test_visual_odometry_without_noise_reports_the_true_relative_pose() -> None:
+    config = VisualOdometryConfig(translation_noise=0.0, translation_noise_floor=0.0, rotation_noise=0.0, dropout_probability=0.0)
+    vo = VisualOdometry(config, np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    previous = np.r_[rng.uniform(-5, 5, 3), rng.uniform(-0.5, 0.5, 2), rng.uniform(-3, 3)]
+    vo.measure(0.0, previous)
+    for k in range(1, 30):
+        current = np.r_[rng.uniform(-5, 5, 3), rng.uniform(-0.5, 0.5, 2), rng.uniform(-3, 3)]
+        sample = vo.measure(0.2 * k, current)
+        truth = Pose.from_eta(previous).inverse().compose(Pose.from_eta(current))
+        assert np.allclose(sample.delta.position, truth.position, atol=1e-12)
+        assert np.allclose(sample.delta.rotation, truth.rotation, atol=1e-12)
+        assert Pose.from_eta(previous).compose(sample.delta).position == pytest.approx(current[:3])
+        previous = current

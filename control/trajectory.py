@@ -502,6 +502,7 @@ def build_checked_trajectory(
     start: ReferenceSample | None = None,
     start_time: float | None = None,
     settings: TrajectorySettings = TrajectorySettings(),
+    unchecked_lead: int = 0,
 ) -> CheckedTrajectory:
     """Blended trajectory through the waypoints, re-checked, with stop-at-waypoint fallback.
 
@@ -521,17 +522,29 @@ def build_checked_trajectory(
         start: Start state (at rest on ``waypoints[0]`` when None).
         start_time: Absolute start time (s); ``start.t`` or 0 when None.
         settings: Blending and check settings.
+        unchecked_lead: Leading path segments that are not checked and end at rest: a
+            path that backs out of the margin first (the planner's escape) starts
+            inside it by construction.
 
     Returns:
         The checked trajectory.
     """
     brake = False
     stop: NDArray[np.bool_] | None = None
+    lead_stop: NDArray[np.bool_] | None = None
+    if unchecked_lead > 0:
+        probe = RuckigTrajectory.from_waypoints(waypoints, limits, start, start_time, settings)
+        lead_stop = np.zeros(len(probe.node_stopped), dtype=bool)
+        lead_stop[min(unchecked_lead, len(lead_stop) - 1)] = True
+        stop = lead_stop.copy()
     attempts = 0
     while True:
         attempts += 1
         traj = RuckigTrajectory.from_waypoints(waypoints, limits, start, start_time, settings, stop_at=stop, brake_first=brake)
-        check = check_trajectory(traj, checker, settings)
+        t_from = None
+        if lead_stop is not None:
+            t_from = float(traj.segment_times()[min(unchecked_lead + int(traj.braked), traj.segment_count)])
+        check = check_trajectory(traj, checker, settings, t_from)
         forced = tuple(int(i) for i in np.flatnonzero(traj.node_stopped[1:-1]) + 1)
         if check.valid or check.first_invalid_time is None:
             return CheckedTrajectory(traj, check, forced, brake, attempts)
@@ -546,7 +559,7 @@ def build_checked_trajectory(
             if brake or nodes_stopped[0]:
                 return CheckedTrajectory(traj, check, forced, brake, attempts)
             brake = True
-            stop = None
+            stop = lead_stop
             continue
         if nodes_stopped[k] and nodes_stopped[k + 1]:
             # A rest-to-rest segment is the straight line itself.
@@ -555,7 +568,7 @@ def build_checked_trajectory(
             # The moving start's momentum cut the corner: brake to rest first. Braking
             # moves node 0, so the forced stops are found again from scratch.
             brake = True
-            stop = None
+            stop = lead_stop
             continue
         nodes_stopped[k] = True
         nodes_stopped[k + 1] = True

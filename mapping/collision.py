@@ -275,9 +275,9 @@ class CollisionWorld:
         * inside the axis-aligned bounding box of the occupied voxels grown by
           ``settings.unknown_margin`` on every side (the structure's region: its
           unseen interior and the continuation of its surface), and
-        * outside the box of ``vehicle_size + 2 * (margin + resolution)`` around every
-          position in ``vehicle_positions`` (the water the vehicle itself has been in
-          cannot be solid).
+        * outside the box around every position in ``vehicle_positions`` that holds the
+          vehicle at any heading plus ``margin + resolution`` on every side (the water
+          the vehicle itself has been in cannot be solid).
 
         Unknown water away from the structure stays passable, so a vehicle that has
         seen nothing yet is never trapped; free voxels are never obstacles.
@@ -298,7 +298,9 @@ class CollisionWorld:
             unknown = block == 0
             if vehicle_positions is not None:
                 vp = _as_positions(vehicle_positions, "vehicle_positions")
-                half = 0.5 * self._size + self._settings.margin + view.resolution
+                # Any heading: the horizontal half extent of the yawed box is its half diagonal.
+                half_diagonal = float(np.hypot(self._size[0], self._size[1])) / 2.0
+                half = np.array([half_diagonal, half_diagonal, 0.5 * self._size[2]]) + self._settings.margin + view.resolution
                 for p in vp:
                     a = np.floor((p - half - view.origin) / view.resolution).astype(int) - lo
                     b = np.floor((p + half - view.origin) / view.resolution).astype(int) + 1 - lo

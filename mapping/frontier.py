@@ -4,13 +4,15 @@ Two voxel rules (``FrontierSettings.rule``), both on the 6 face neighbours and
 treating voxels outside the map bounds as neither free nor unknown:
 
 * ``"surface"`` (the paper's frontier, the boundary between the mapped structure and
-  what is yet to be explored): an OCCUPIED voxel ``v`` is a frontier voxel when at
-  least one face neighbour ``u`` is UNKNOWN and ``u`` is not behind the seen surface,
-  i.e. ``dot(u - v, n) >= -behind_cos`` with ``n`` the unit mean of the unit offsets
-  from ``v`` to its FREE voxels among the 26 neighbours (the side the surface was
-  seen from). An occupied voxel with no free 26-neighbour is not a frontier voxel.
-  This keeps the structure's never-observable inside from making every surface voxel
-  a frontier: what remains is where the surface continues into unknown space.
+  what is yet to be explored): an OCCUPIED voxel ``v`` with at least one FREE voxel
+  among its 26 neighbours is a frontier voxel when at least one face neighbour ``u``
+  is UNKNOWN and lies along the seen surface, neither behind nor in front of it:
+  ``-behind_cos <= dot(u - v, n) <= front_cos``, with ``n`` the unit normal of the
+  seen surface at ``v`` (a plane fitted to ``v`` and its occupied 26-neighbours,
+  oriented towards the free ones; the mean direction to the free neighbours where no
+  plane fits). Behind the surface is the structure's never-observable inside; in
+  front of it is water that no ray happened to cross. What remains is where the
+  surface continues into unknown space.
 * ``"classic"`` (free/unknown boundary, for the baselines): a FREE voxel with at
   least one UNKNOWN face neighbour.
 
@@ -60,6 +62,11 @@ class FrontierSettings:
         behind_cos: Surface rule only: an unknown neighbour is ignored when the cosine
             between its offset and the seen side ``n`` is below ``-behind_cos``
             (0.5: more than 30 degrees behind the surface's tangent plane).
+        front_cos: Surface rule only: an unknown neighbour is ignored when that cosine
+            exceeds ``front_cos`` (0.5: more than 30 degrees in front of the tangent
+            plane). Water in front of a seen surface that no ray happened to cross is
+            not where the surface continues; counting it would make nearly every voxel
+            of a surface seen at a slant a frontier voxel.
         cluster_distance: Largest distance (m) between two voxels of one cluster;
             ``None`` gives 26-connectivity (touching voxels).
         min_cluster_size: Clusters with fewer voxels are dropped.
@@ -67,6 +74,7 @@ class FrontierSettings:
 
     rule: Literal["surface", "classic"] = "surface"
     behind_cos: float = 0.5
+    front_cos: float = 0.5
     cluster_distance: float | None = None
     min_cluster_size: int = 1
 
@@ -75,6 +83,8 @@ class FrontierSettings:
             raise ValueError(f"FrontierSettings.rule must be 'surface' or 'classic', got {self.rule!r}")
         if not (-1.0 <= self.behind_cos <= 1.0):
             raise ValueError(f"FrontierSettings.behind_cos must lie in [-1, 1], got {self.behind_cos!r}")
+        if not (-1.0 <= self.front_cos <= 1.0):
+            raise ValueError(f"FrontierSettings.front_cos must lie in [-1, 1], got {self.front_cos!r}")
         if self.cluster_distance is not None and not self.cluster_distance > 0.0:
             raise ValueError(f"FrontierSettings.cluster_distance must be None or > 0 (m), got {self.cluster_distance!r}")
         if self.min_cluster_size < 1:
@@ -160,7 +170,7 @@ def unknown_side(view: DenseView, idx: ArrayLike, settings: FrontierSettings) ->
         free_side = np.where(has_free[:, None], free_side / np.where(has_free, norm, 1.0)[:, None], 0.0)
         seen_side = _surface_normal(cube == VoxelState.OCCUPIED, free_side)
         cos = seen_side @ _FACE.T.astype(float)  # (N, 6)
-        qualifying &= (cos >= -settings.behind_cos) & has_free[:, None] & (own == VoxelState.OCCUPIED)[:, None]
+        qualifying &= (cos >= -settings.behind_cos) & (cos <= settings.front_cos) & has_free[:, None] & (own == VoxelState.OCCUPIED)[:, None]
     mask = qualifying.any(axis=1)
     direction = qualifying.astype(float) @ _FACE.astype(float)
     length = np.linalg.norm(direction, axis=1)

@@ -270,7 +270,7 @@ class OccupancyMap:
     # ------------------------------------------------------------------ insertion
     def _skip(self, reason: str, n_input: int, message: str) -> InsertResult:
         self.warnings[reason] += 1
-        logger.warning("insertion skipped (%s): %s", reason, message)
+        logger.debug("insertion skipped (%s): %s", reason, message)
         return InsertResult(n_input=n_input, skipped=reason)
 
     def insert_point_cloud(
@@ -320,7 +320,7 @@ class OccupancyMap:
         for reason, count in (("invalid_points", n_invalid), ("out_of_range", n_out_of_range), ("out_of_bounds", n_out_of_bounds)):
             if count:
                 self.warnings[reason] += count
-                logger.warning("dropped %d points (%s)", count, reason)
+                logger.debug("dropped %d points (%s)", count, reason)
         if len(idx) == 0:
             return self._skip("empty_cloud", n_input, "no valid points left")
 
@@ -391,7 +391,7 @@ class OccupancyMap:
         self._frontier_count += delta
         return delta
 
-    def mark_free_box(self, center: ArrayLike, half_extents: ArrayLike) -> int:
+    def mark_free_box(self, center: ArrayLike, half_extents: ArrayLike, *, only_unknown: bool = False) -> int:
         """Mark every voxel of a box free (e.g. water the vehicle's body has occupied).
 
         Free voxels are set to the lower clamping value in the octree and the view.
@@ -399,6 +399,7 @@ class OccupancyMap:
         Args:
             center: Box centre, NED (m).
             half_extents: Half sizes (m) along x, y, z.
+            only_unknown: Leave voxels already known (free or occupied) as they are.
 
         Returns:
             Number of voxels whose state changed.
@@ -413,6 +414,9 @@ class OccupancyMap:
         grid = np.stack(np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi)], indexing="ij"), axis=-1).reshape(-1, 3)
         lin = view.linear(grid)
         flat_s = view.state.reshape(-1)
+        if only_unknown:
+            keep = flat_s[lin] == VoxelState.UNKNOWN
+            grid, lin = grid[keep], lin[keep]
         old = flat_s[lin].copy()
         centers = view.index_to_center(grid)
         for p in centers:

@@ -663,7 +663,9 @@ class MotionConfig(_Model):
         margin: Safety margin around the vehicle box (m).
         unknown_is_obstacle: Treat unknown voxels near the structure as obstacles.
         planner: ``rrtstar``, ``informed_rrtstar`` or ``bitstar``.
-        planner_iterations: Iteration cap of each plan (keeps missions reproducible).
+        planner_iterations: Iteration cap of each plan without a solution (keeps missions
+            reproducible).
+        planner_refinement: Iterations the planner keeps improving a path once it has one.
         collision_update_period: Seconds between rebuilds of the collision octree.
         goal_tolerance: Distance to the goal that counts as arrived (m).
     """
@@ -671,7 +673,8 @@ class MotionConfig(_Model):
     margin: NonNegativeFloat = 0.4
     unknown_is_obstacle: bool = True
     planner: Literal["rrtstar", "informed_rrtstar", "bitstar"] = "rrtstar"
-    planner_iterations: Annotated[int, Field(ge=1)] = 500
+    planner_iterations: Annotated[int, Field(ge=1)] = 3000
+    planner_refinement: Annotated[int, Field(ge=0)] = 300
     collision_update_period: PositiveFloat = 2.0
     goal_tolerance: PositiveFloat = 0.5
 

@@ -47,7 +47,7 @@ from merrow.planner.replanning import MotionMode, ReplanSettings, SafeMotion
 from merrow.planner.sensor_model import SensorModelSettings, SimulatedSensor
 from merrow.planner.suggestions import Suggestion, top_suggestions
 from merrow.planner.utility import UtilitySettings, UtilityWeights, current_feasibility, score_viewpoints
-from merrow.planner.viewpoints import ViewpointSet, frontier_viewpoints, global_viewpoints, keep_valid, local_viewpoints
+from merrow.planner.viewpoints import CameraGeometry, ViewpointSet, frontier_viewpoints, global_viewpoints, keep_valid, local_viewpoints
 from merrow.types import CameraIntrinsics, DepthFrame, ReferenceSample, VehicleState
 
 logger = logging.getLogger(__name__)
@@ -155,6 +155,7 @@ class AutonomyEngine:
             planner=mission.motion.planner,
             time_budget=10.0,
             max_iterations=mission.motion.planner_iterations,
+            iterations_after_solution=mission.motion.planner_refinement,
             seed=mission.seed + 1,
         )
         weights = mission.autonomy.weights
@@ -166,6 +167,7 @@ class AutonomyEngine:
         )
         columns, rows = self.autonomy.sensor_rays
         self.sensor = SimulatedSensor(intrinsics, camera_mount, SensorModelSettings(columns, rows, self.autonomy.sensor_range))
+        self.camera = CameraGeometry.from_mount(camera_mount)
         pure_autonomy = strategy != "shared_autonomy"
         self.arbiter = Arbiter(ArbiterSettings(timeout=0.0 if pure_autonomy else self.autonomy.timeout, start_autonomous=pure_autonomy))
         self.rng = np.random.default_rng(mission.seed)
@@ -197,7 +199,12 @@ class AutonomyEngine:
         from merrow.planner.behaviour import build_tree
 
         self.map = OccupancyMap(self.map_settings)
-        self.map.mark_free_box(start.eta[:3], 0.5 * np.asarray(self.mission.scenario.vehicle.size) + self.mission.motion.margin + self.map_settings.resolution)
+        # The vehicle at any heading, with its margin and the planner's padding.
+        length, width, height = self.mission.scenario.vehicle.size
+        half_diagonal = float(np.hypot(length, width)) / 2.0
+        grow = self.mission.motion.margin + self.planner_settings.planning_padding + self.map_settings.resolution
+        self._carve_half_extents = np.array([half_diagonal, half_diagonal, 0.5 * height]) + grow
+        self.map.mark_free_box(start.eta[:3], self._carve_half_extents)
         self.world = CollisionWorld(self.mission.scenario.vehicle.size, self.collision_settings)
         planner = PathPlanner.from_scenario(self.world, self.mission.scenario, self.planner_settings)
         self.motion = SafeMotion(planner, self.mission.scenario.vehicle.limits, ReplanSettings(time_budget=None))
@@ -238,6 +245,11 @@ class AutonomyEngine:
         position = estimate.eta[:3]
         if np.linalg.norm(position - self.state.visited[-1]) >= 1.0:
             self.state.visited.append(position.copy())
+        # The water the vehicle (with its margin) is in cannot be solid: without this, a
+        # forward-looking camera never sees the water behind and beside the vehicle, and
+        # under "unknown is obstacle" the vehicle could not go back the way it came.
+        assert self.map is not None
+        self.map.mark_free_box(position, self._carve_half_extents, only_unknown=True)
         self.tree.tick()
         return self.tree.root.status
 
@@ -297,7 +309,11 @@ class AutonomyEngine:
         self.state.cycles.append(CycleRecord(self._t, candidates, elapsed, information, len(suggestions)))
         mapped = len(self.map.view.indices_with_state_occupied()) > 0
         informative = information >= self.autonomy.min_frontier_seen and (strategy != "classic_frontier" or bool(suggestions))
-        self._low_information = 0 if informative else self._low_information + 1
+        if informative:
+            self._low_information = 0
+        elif self.motion is not None and self.motion.mode is not MotionMode.FOLLOWING:
+            # Judged from where the vehicle stopped, not from mid-transit views.
+            self._low_information += 1
         if not mapped and self._low_information >= self.autonomy.low_information_cycles:
             self._low_information_reason = "no structure in view: nothing has been mapped"
         else:
@@ -319,18 +335,21 @@ class AutonomyEngine:
         sets: list[ViewpointSet] = []
         if strategy in ("shared_autonomy", "greedy_nbv"):
             sets.append(local_viewpoints(self.rng, position, a.local_box, a.local_samples))
-            sets.append(global_viewpoints(self.rng, occupied, a.global_distance, a.global_samples, self.map.resolution))
+            sets.append(global_viewpoints(self.rng, occupied, a.global_distance, a.global_samples, self.map.resolution, self.camera))
         if strategy in ("shared_autonomy", "classic_frontier"):
             clusters = self.map.frontier_clusters()
             if clusters:
                 centres = np.array([c.center for c in clusters])
                 normals = np.array([c.normal for c in clusters])
                 distance = a.frontier_distance if strategy == "shared_autonomy" else self.map.resolution
-                sets.append(frontier_viewpoints(centres, normals, distance))
+                sets.append(frontier_viewpoints(centres, normals, distance, self.camera))
             else:
                 sets.append(ViewpointSet("frontier", np.empty((0, 4)), np.empty((0, 3))))
-        lo, hi = self.motion.planner.bounds_min, self.motion.planner.bounds_max
-        return [keep_valid(s, lo, hi, self.world.in_collision_batch(s.poses[:, :3], s.poses[:, 3])) for s in sets]
+        # The planner's own rules (bounds, depth limits, margin plus its padding), so a
+        # suggestion is a goal the motion layer accepts.
+        planner = self.motion.planner
+        world = planner.planning_world
+        return [keep_valid(s, planner.bounds_min, planner.bounds_max, world.in_collision_batch(s.poses[:, :3], s.poses[:, 3])) for s in sets]
 
     def _feasibility(self, yaws: FloatArray) -> FloatArray:
         grid = np.linspace(-np.pi, np.pi, _FEASIBILITY_HEADINGS, endpoint=False)
@@ -437,6 +456,7 @@ class AutonomyEngine:
             return
         reason = update.reason or "no path"
         self._failed_goals.append(np.asarray(goal, dtype=float))
+        self.state.suggestions = [s for s in self.state.suggestions if not self._failed(s.goal)]
         self.state.active_goal = None
         if origin == "operator_inject":
             self.state.last_rejection = reason

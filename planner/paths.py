@@ -136,6 +136,9 @@ class PlannerSettings:
             improvement). Default False.
         max_iterations: Optional cap on planner iterations (makes a plan reproducible
             independently of the machine's speed). Default None.
+        iterations_after_solution: Optional number of iterations the anytime planner
+            keeps improving once it has a first solution (then stops); reproducible
+            like ``max_iterations``. Default None (improve until the budget ends).
         depth: Depth limits.
         alternative_goal_step: Step (m) of the search for an alternative goal along the
             viewing direction. Default 0.2 m.
@@ -166,6 +169,7 @@ class PlannerSettings:
     goal_bias: float = 0.05
     stop_at_first_solution: bool = False
     max_iterations: int | None = None
+    iterations_after_solution: int | None = None
     depth: DepthLimits = field(default_factory=DepthLimits)
     alternative_goal_step: float = 0.2
     alternative_goal_max_distance: float = 5.0
@@ -189,6 +193,8 @@ class PlannerSettings:
             raise ValueError(f"PlannerSettings.range: expected None or a length > 0 (m), got {self.range!r}")
         if not 0.0 <= self.goal_bias <= 1.0:
             raise ValueError(f"PlannerSettings.goal_bias: expected a probability in [0, 1], got {self.goal_bias!r}")
+        if self.iterations_after_solution is not None and self.iterations_after_solution < 0:
+            raise ValueError(f"PlannerSettings.iterations_after_solution: expected None or an integer >= 0, got {self.iterations_after_solution!r}")
         if self.max_iterations is not None and self.max_iterations < 1:
             raise ValueError(f"PlannerSettings.max_iterations: expected None or an integer >= 1, got {self.max_iterations!r}")
         if self.seed < 0:
@@ -248,6 +254,8 @@ class PathResult:
         pose_checks: Collision-world pose queries made for OMPL (states and swept samples).
         planner: Name of the planner used.
         message: Human-readable explanation.
+        backed_out: True when the start lay inside the margin and the path begins by
+            backing out of it (its first piece is not valid by construction).
     """
 
     status: PathStatus
@@ -264,6 +272,7 @@ class PathResult:
     pose_checks: int = 0
     planner: str = ""
     message: str = ""
+    backed_out: bool = False
 
     @property
     def solved(self) -> bool:
@@ -615,7 +624,7 @@ class PathPlanner:
             if not result.solved:
                 return result
             waypoints = np.vstack([s, result.waypoints])
-            return dataclasses.replace(result, waypoints=waypoints, length_xyz=result.length_xyz + float(np.linalg.norm(escape[:3] - s[:3])), message=f"start {where}: backed out {np.linalg.norm(escape[:3] - s[:3]):.2f} m; {result.message}")
+            return dataclasses.replace(result, waypoints=waypoints, backed_out=True, length_xyz=result.length_xyz + float(np.linalg.norm(escape[:3] - s[:3])), message=f"start {where}: backed out {np.linalg.norm(escape[:3] - s[:3]):.2f} m; {result.message}")
         problem = self._goal_problem(g)
         if problem is not None:
             alt = self.alternative_goal(g)
@@ -701,11 +710,16 @@ class PathPlanner:
         iterations = [0]
         best_cost = getattr(planner, "bestCost", None)
 
+        first_iteration = [0]
+
         def terminate() -> bool:
             iterations[0] += 1
             # Python cannot register OMPL's intermediate-solution callback; poll the best cost.
             if not first and best_cost is not None and math.isfinite(best_cost().value()):
                 first.append(time.perf_counter() - t0)
+                first_iteration[0] = iterations[0]
+            if first and st.iterations_after_solution is not None and iterations[0] - first_iteration[0] >= st.iterations_after_solution:
+                return True
             return st.max_iterations is not None and iterations[0] > st.max_iterations
 
         ptc = ob.plannerOrTerminationCondition(ob.timedPlannerTerminationCondition(budget), ob.PlannerTerminationCondition(terminate))
@@ -716,7 +730,8 @@ class PathPlanner:
         if counters.errors:
             return PathResult(PathStatus.PLANNER_ERROR, np.zeros((0, 4)), planning_time=planning_time, message="; ".join(counters.errors[:3]), **counts)
         if not pdef.hasSolution():
-            return PathResult(PathStatus.TIMEOUT, np.zeros((0, 4)), planning_time=planning_time, message=f"no path in {budget:.3f} s ({status})", **counts)
+            spent = f"{iterations[0]} iterations" if st.max_iterations is not None and iterations[0] > st.max_iterations else f"{budget:.3f} s"
+            return PathResult(PathStatus.TIMEOUT, np.zeros((0, 4)), planning_time=planning_time, message=f"no path in {spent} ({status})", **counts)
         exact = pdef.hasExactSolution()
         if exact and not first:
             first.append(planning_time)  # stopped at the first solution before the poll saw it

@@ -171,7 +171,7 @@ class SafeMotion:
         t = ref.t
         result = self.planner.plan(ref.position, self.goal, self.settings.time_budget)
         if result.solved:
-            checked = build_checked_trajectory(result.waypoints, self.limits, self.planner, start=ref, start_time=t, settings=self.settings.trajectory)
+            checked = build_checked_trajectory(result.waypoints, self.limits, self.planner, start=ref, start_time=t, settings=self.settings.trajectory, unchecked_lead=int(result.backed_out))
             if checked.valid:
                 self.trajectory = checked.trajectory
                 self.mode = MotionMode.FOLLOWING

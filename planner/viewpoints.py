@@ -6,26 +6,31 @@ simulated sensor is evaluated. The generators:
 1. :func:`local_viewpoints`: random poses in a box around the vehicle (the paper's
    yellow box), headings uniform.
 2. :func:`global_viewpoints`: poses on the boundary of the occupied map enlarged by a
-   distance ``d``: for sampled occupied voxels, the point ``d`` along the local surface
-   normal (both senses tried) is kept when no occupied voxel is closer to it than
-   ``(1 - tolerance) d``, i.e. when it lies on the dilated map's boundary; it faces the
-   voxel it came from.
-3. :func:`frontier_viewpoints`: for each frontier cluster, the point at a distance
-   along the cluster's outward normal, facing the cluster centre.
+   distance ``d``: sampled occupied voxels are looked at from ``d`` away against their
+   local surface normal (both senses tried), and a pose is kept when no occupied voxel
+   is closer to it than ``(1 - tolerance) d``, i.e. when it lies on the dilated map's
+   boundary.
+3. :func:`frontier_viewpoints`: for each frontier cluster, a pose ``d`` away on the
+   side its outward normal points to, facing the cluster centre.
 
-Every generator returns a :class:`ViewpointSet`; :func:`keep_valid` drops poses out
-of bounds or in collision. Random sources take a numpy Generator.
+Both targeted generators use a :class:`CameraGeometry`: the heading is the one that
+looks against the normal's horizontal part, and the pose is placed so that the target
+sits on the camera's optical axis at distance ``d``: with a camera tilted down the
+vehicle stands above and back from a wall, and can see horizontal surfaces (a slab's
+top) that a level camera could not. Every generator returns a :class:`ViewpointSet`;
+:func:`keep_valid` drops poses out of bounds or in collision. Random sources take a
+numpy Generator.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from merrow.frames import FloatArray
+from merrow.frames import FloatArray, Pose
 
 SOURCES = ("local", "global", "frontier")
 
@@ -67,6 +72,48 @@ def _facing(positions: FloatArray, targets: FloatArray) -> FloatArray:
     return np.arctan2(delta[:, 1], delta[:, 0])
 
 
+@dataclass(frozen=True)
+class CameraGeometry:
+    """Where the camera sits on the vehicle and where it looks.
+
+    Attributes:
+        axis: Unit viewing direction in the body frame (FRD); ``[1, 0, 0]`` for a level
+            forward camera, ``[cos a, 0, sin a]`` for one tilted down by ``a``.
+        offset: Camera position in the body frame (m).
+    """
+
+    axis: FloatArray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))
+    offset: FloatArray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        axis = np.asarray(self.axis, dtype=float).reshape(3)
+        if np.linalg.norm(axis[:2]) < 1e-3:
+            raise ValueError(f"CameraGeometry.axis: expected a camera that looks partly forward, got {axis}")
+        object.__setattr__(self, "axis", axis / np.linalg.norm(axis))
+        object.__setattr__(self, "offset", np.asarray(self.offset, dtype=float).reshape(3))
+
+    @classmethod
+    def from_mount(cls, mount: Pose) -> CameraGeometry:
+        """From the camera mount pose in the body frame (its x axis is the viewing direction)."""
+        return cls(mount.rotation[:, 0], mount.position)
+
+    def stand_off(self, targets: FloatArray, normals: FloatArray, distance: float) -> FloatArray:
+        """Poses (N, 4) that see each target on the optical axis from ``distance`` away,
+        heading against the normal's horizontal part (north where it has none)."""
+        targets = np.asarray(targets, dtype=float).reshape(-1, 3)
+        normals = np.asarray(normals, dtype=float).reshape(-1, 3)
+        horizontal = np.linalg.norm(normals[:, :2], axis=1)
+        yaws = np.where(horizontal > 1e-6, np.arctan2(-normals[:, 1], -normals[:, 0]), 0.0)
+        yaws -= np.arctan2(self.axis[1], self.axis[0])  # a camera looking off the bow
+        c, s = np.cos(yaws), np.sin(yaws)
+
+        def rotate(v: FloatArray) -> FloatArray:
+            return np.column_stack([c * v[0] - s * v[1], s * v[0] + c * v[1], np.full(len(yaws), v[2])])
+
+        camera = targets - distance * rotate(self.axis)
+        return np.column_stack([camera - rotate(self.offset), yaws])
+
+
 def local_viewpoints(rng: np.random.Generator, center: ArrayLike, box_size: ArrayLike, count: int) -> ViewpointSet:
     """Random poses uniformly in an axis-aligned box centred on the vehicle.
 
@@ -97,7 +144,15 @@ def surface_normals(points: FloatArray, tree: cKDTree, radius: float, indices: N
     return normals
 
 
-def global_viewpoints(rng: np.random.Generator, occupied: ArrayLike, distance: float, count: int, resolution: float, tolerance: float = 0.15) -> ViewpointSet:
+def global_viewpoints(
+    rng: np.random.Generator,
+    occupied: ArrayLike,
+    distance: float,
+    count: int,
+    resolution: float,
+    camera: CameraGeometry = CameraGeometry(),
+    tolerance: float = 0.15,
+) -> ViewpointSet:
     """Poses on the boundary of the occupied map dilated by ``distance``, facing the map.
 
     Args:
@@ -106,8 +161,9 @@ def global_viewpoints(rng: np.random.Generator, occupied: ArrayLike, distance: f
         distance: Dilation distance (m).
         count: Number of occupied voxels sampled (each yields up to two poses).
         resolution: Voxel size (m), sets the normal-estimation neighbourhood.
+        camera: Where the camera looks from the vehicle.
         tolerance: Fraction of ``distance`` by which another occupied voxel may be
-            closer than the source voxel before the pose is rejected.
+            closer to the camera than the target before the pose is rejected.
     """
     occupied = np.asarray(occupied, dtype=float).reshape(-1, 3)
     if len(occupied) < 3 or count <= 0:
@@ -115,31 +171,28 @@ def global_viewpoints(rng: np.random.Generator, occupied: ArrayLike, distance: f
     tree = cKDTree(occupied)
     picks = rng.choice(len(occupied), size=min(count, len(occupied)), replace=False)
     normals = surface_normals(occupied, tree, 3.0 * resolution, picks)
-    sources = np.concatenate([occupied[picks], occupied[picks]])
-    candidates = sources + distance * np.concatenate([normals, -normals])
-    nearest, _ = tree.query(candidates)
+    targets = np.concatenate([occupied[picks], occupied[picks]])
+    poses = camera.stand_off(targets, np.concatenate([normals, -normals]), distance)
+    yaw_cos, yaw_sin = np.cos(poses[:, 3]), np.sin(poses[:, 3])
+    lens = poses[:, :3] + np.column_stack([yaw_cos * camera.offset[0] - yaw_sin * camera.offset[1], yaw_sin * camera.offset[0] + yaw_cos * camera.offset[1], np.full(len(poses), camera.offset[2])])
+    nearest, _ = tree.query(lens)
     keep = nearest >= (1.0 - tolerance) * distance
-    positions, targets = candidates[keep], sources[keep]
-    return ViewpointSet("global", np.column_stack([positions, _facing(positions, targets)]), targets)
+    return ViewpointSet("global", poses[keep], targets[keep])
 
 
-def frontier_viewpoints(centres: ArrayLike, normals: ArrayLike, distance: float) -> ViewpointSet:
-    """One pose per frontier cluster: ``distance`` along its outward normal, facing its centre.
+def frontier_viewpoints(centres: ArrayLike, normals: ArrayLike, distance: float, camera: CameraGeometry = CameraGeometry()) -> ViewpointSet:
+    """One pose per frontier cluster, ``distance`` from its centre on the side its
+    outward normal points to, with the centre on the camera's optical axis.
 
     Args:
         centres: (K, 3) cluster centres, NED (m).
         normals: (K, 3) outward unit normals (towards the unknown side).
-        distance: Stand-off along the normal (m).
+        distance: Stand-off (m).
+        camera: Where the camera looks from the vehicle.
     """
     centres = np.asarray(centres, dtype=float).reshape(-1, 3)
     normals = np.asarray(normals, dtype=float).reshape(-1, 3)
-    positions = centres + distance * normals
-    yaws = _facing(positions, centres)
-    # A normal pointing straight up or down gives no heading: face along the normal's
-    # horizontal part, or north when there is none.
-    vertical = np.linalg.norm(normals[:, :2], axis=1) < 1e-6
-    yaws[vertical] = 0.0
-    return ViewpointSet("frontier", np.column_stack([positions, yaws]), centres)
+    return ViewpointSet("frontier", camera.stand_off(centres, normals, distance), centres)
 
 
 def keep_valid(viewpoints: ViewpointSet, bounds_min: ArrayLike, bounds_max: ArrayLike, in_collision: NDArray[np.bool_]) -> ViewpointSet:

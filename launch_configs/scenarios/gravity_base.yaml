@@ -20,4 +20,4 @@ structures:
     top_depth: 0.0
 current: {type: tidal, max_speed: 0.3, minor_axis_ratio: 0.2, direction_deg: 30.0, period: 44712.0, phase_deg: 90.0}
 sensors:
-  depth_camera: {rate: 5.0, width: 160, height: 120, horizontal_fov_deg: 80.0, max_range: 10.0}
+  depth_camera: {rate: 5.0, width: 160, height: 120, horizontal_fov_deg: 80.0, max_range: 10.0, mount: {position: [0.2, 0.0, 0.05], rpy_deg: [0.0, -25.0, 0.0]}}

@@ -16,4 +16,4 @@ structures:
     pose: {position: [0.0, 0.0, 0.0], rpy_deg: [0.0, 0.0, 0.0]}
 current: {type: tidal, max_speed: 0.25, minor_axis_ratio: 0.1, direction_deg: 0.0, period: 44712.0, phase_deg: 90.0}
 sensors:
-  depth_camera: {rate: 5.0, width: 160, height: 120, horizontal_fov_deg: 80.0, max_range: 10.0}
+  depth_camera: {rate: 5.0, width: 160, height: 120, horizontal_fov_deg: 80.0, max_range: 10.0, mount: {position: [0.2, 0.0, 0.05], rpy_deg: [0.0, 20.0, 0.0]}}

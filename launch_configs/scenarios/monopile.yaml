@@ -15,3 +15,5 @@ structures:
     top_depth: 0.0
     scour_protection_radius: 6.0
 current: {type: constant, velocity: [0.2, 0.1, 0.0]}
+sensors:
+  depth_camera: {mount: {position: [0.2, 0.0, 0.05], rpy_deg: [0.0, -20.0, 0.0]}}

@@ -20,4 +20,4 @@ structures:
     seed: 3
 current: {type: constant, velocity: [0.0, 0.0, 0.0]}
 sensors:
-  depth_camera: {rate: 5.0, width: 160, height: 120, horizontal_fov_deg: 80.0, max_range: 10.0}
+  depth_camera: {rate: 5.0, width: 160, height: 120, horizontal_fov_deg: 80.0, max_range: 10.0, mount: {position: [0.2, 0.0, 0.05], rpy_deg: [0.0, -15.0, 0.0]}}

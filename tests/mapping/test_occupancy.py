@@ -186,3 +186,15 @@ def test_insertion_matches_octomaps_own_ray_casting(cyl, small_settings: MapSett
         plain.insertPointCloud(centers, frame.camera_pose.position.astype(np.float32).astype(float), maxrange=-1.0)
     everywhere = _all_centers(m)
     assert np.array_equal(m.octree_labels(everywhere), np.asarray(plain.getLabels(everywhere)) + 1)
+
+
+def test_mark_free_box_can_leave_known_voxels_alone() -> None:
+    settings = MapSettings(resolution=0.2, bounds_min=(-5.0, -5.0, 0.0), bounds_max=(5.0, 5.0, 10.0))
+    occupancy = OccupancyMap(settings)
+    occupancy.insert_point_cloud(np.array([[1.0, 0.0, 5.0]]), [-3.0, 0.0, 5.0])
+    before = occupancy.state_at([[1.0, 0.0, 5.0], [0.0, 0.0, 5.0]])
+    assert list(before) == [VoxelState.OCCUPIED, VoxelState.FREE]
+    changed = occupancy.mark_free_box([1.0, 0.0, 5.0], [0.5, 0.5, 0.5], only_unknown=True)
+    assert changed > 0
+    after = occupancy.state_at([[1.0, 0.0, 5.0], [1.0, 0.4, 5.0]])
+    assert list(after) == [VoxelState.OCCUPIED, VoxelState.FREE]  # the wall stays, the unknown water is freed

@@ -15,6 +15,14 @@ VEHICLE = load_vehicle(LAUNCH_CONFIGS_DIR / "vehicles" / "bluerov2_heavy.yaml")
 RES = 0.2
 
 
+def cylinder_points(radius: float, z0: float, z1: float) -> np.ndarray:
+    """Points on the surface of a vertical cylinder about the z axis (NED, m)."""
+    th = np.linspace(0.0, 2 * np.pi, int(2 * np.pi * radius / (RES / 2)), endpoint=False)
+    zs = np.arange(z0, z1, RES / 2)
+    t, zz = np.meshgrid(th, zs)
+    return np.stack([radius * np.cos(t).ravel(), radius * np.sin(t).ravel(), zz.ravel()], axis=1)
+
+
 def block(lo: list[float], hi: list[float]) -> np.ndarray:
     axes = [np.arange(a, b, RES / 2) for a, b in zip(lo, hi)]
     return np.stack(np.meshgrid(*axes), -1).reshape(-1, 3)
@@ -76,3 +84,21 @@ def test_blocked_goal_brings_vehicle_to_a_safe_stop_and_hold() -> None:
     assert resumed.mode is MotionMode.FOLLOWING and resumed.replanned, resumed.reason
     np.testing.assert_allclose(resumed.trajectory.sample(9.0).position, brake.sample(9.0).position, atol=1e-9)
     np.testing.assert_allclose(resumed.trajectory.sample(resumed.trajectory.end_time).position[:3], [8.0, 0.0, 5.0], atol=1e-6)
+
+
+def test_a_vehicle_pushed_into_the_margin_backs_out_and_goes_on() -> None:
+    world = CollisionWorld.from_points(cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3))
+    planner = PathPlanner(world, [-9, -9, 0.5], [9, 9, 11.5], PlannerSettings(time_budget=0.3, seed=2))
+    motion = SafeMotion(planner, VEHICLE.limits)
+    start = np.array([-(3.0 + 0.5 * VEHICLE.size[0] + 0.15), 0.0, 6.0, 0.0])
+    assert world.clearance(start[:3], 0.0) > 0 and not planner.is_valid(start)
+    update = motion.set_goal(0.0, [-7.0, 2.0, 6.0, 0.0], start)
+    assert update.mode is MotionMode.FOLLOWING, update.reason
+    trajectory = update.trajectory
+    assert trajectory is not None
+    times = trajectory.check_times()
+    positions, _, _ = trajectory.sample_many(times)
+    inside = np.asarray(planner.in_collision_batch(positions[:, :3], positions[:, 3]))
+    # Only the first stretch (backing out) is inside the margin, and nothing touches the pile.
+    assert inside[0] and not inside[-1] and np.all(np.diff(inside.astype(int)) <= 0)
+    assert all(world.clearance(p[:3], p[3]) > 0 for p in positions[:: max(1, len(positions) // 40)])

@@ -1,0 +1,203 @@
+"""The operator console driven in headless Chromium (Debian's chromium, via playwright).
+
+A fake mission feed (a cylinder-shaped map, two suggestions) is published to a console on
+127.0.0.1; the page is clicked like an operator would, and the commands must arrive in
+the vehicle's QueueOperator.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from playwright.sync_api import Browser, Locator, Page, sync_playwright
+
+from merrow.console import ConsoleSnapshot, OperatorConsole, VehicleView
+from merrow.planner.operators import Action, MissionStatus, OperatorCommand, PresentedSuggestion, QueueOperator
+
+
+CHROMIUM = os.environ.get("MERROW_CHROMIUM", "/usr/bin/chromium")
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+NOTES_SCREENSHOT = Path("/work/notes/console.png")
+
+
+def _snapshot(t: float, fleet: bool = False) -> ConsoleSnapshot:
+    grid = np.mgrid[-3:3:0.2, -3:3:0.2, 10:20:0.2].reshape(3, -1).T
+    occupied = grid[np.abs(np.hypot(grid[:, 0], grid[:, 1]) - 2.5) < 0.15]
+    frontier = occupied[occupied[:, 2] < 10.3] + [0.0, 0.0, -0.2]
+    # The vehicle south of a pile (radius 2.5 m, 10-20 m deep), looking north at it.
+    suggestions = (
+        PresentedSuggestion("L1", 0, "local", np.array([-5.5, 1.0, 15.0, 0.0]), 0.81),
+        PresentedSuggestion("F2", 1, "frontier", np.array([0.0, -6.0, 11.0, np.pi / 2]), 0.64),
+    )
+    ends = np.column_stack([np.full(30, -2.4), np.linspace(-0.5, 2.5, 30), np.linspace(13.0, 17.0, 30)])
+    view = VehicleView(
+        name="rov",
+        estimated_pose=np.array([-7.0, -1.0, 15.0, 0.0, 0.0, 0.2]),
+        true_pose=np.array([-7.15, -1.05, 15.0, 0.0, 0.0, 0.2]),
+        trail=np.array([[-12.0, -4.0, 13.0], [-10.0, -3.0, 14.0], [-8.5, -2.0, 14.8], [-7.0, -1.0, 15.0]]),
+        planned_path=np.array([[-7.0, -1.0, 15.0, 0.2], [-6.2, 0.0, 15.0, 0.1], [-5.5, 1.0, 15.0, 0.0]]),
+        trajectory=np.column_stack([np.linspace(-7.0, -5.5, 10), np.linspace(-1.0, 1.0, 10), np.full(10, 15.0)]),
+        status=MissionStatus(t, "shared", 20.0 - t, None),
+        suggestions=suggestions,
+        suggestion_breakdowns={"L1": {"frontier": 0.9, "occupied": 0.4}, "F2": {"frontier": 0.7, "occupied": 0.2}},
+        selected_rays=(np.tile([-5.5, 1.0, 15.0], (30, 1)), ends),
+        sampling_box=(np.array([-11.0, -5.0, 13.0]), np.array([-3.0, 3.0, 17.0])),
+        current_ned=np.array([0.3, 0.1, 0.0]),
+        last_rejection=None,
+    )
+    mesh = trimesh.creation.cylinder(radius=2.45, height=10.0)
+    mesh.apply_translation([0.0, 0.0, 15.0])
+    views = (view,)
+    if fleet:
+        other = {**view.__dict__, "name": "rov2", "estimated_pose": np.array([7.0, 1.0, 15.0, 0.0, 0.0, np.pi]), "true_pose": None}
+        other["status"] = MissionStatus(t, "autonomous", None, np.array([6.0, 0.0, 15.0, np.pi]))
+        views = (view, VehicleView(**other))
+        # Access checks need no map: keep the software renderer's work small.
+        return ConsoleSnapshot(t, occupied[:50], frontier[:10], 0.2, views, None)
+    return ConsoleSnapshot(t, occupied, frontier, 0.2, views, mesh)
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Browser]:
+    assert shutil.which(CHROMIUM), f"{CHROMIUM} is missing: install Debian's chromium (apt-get install -y chromium), as .ci/run does"
+    with sync_playwright() as playwright:
+        launched = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield launched
+        launched.close()
+
+
+def _open(browser: Browser, console: OperatorConsole, width: int = 1280, height: int = 800) -> Page:
+    page = browser.new_page(viewport={"width": width, "height": height})
+    page.goto(console.url)
+    page.get_by_text("t = 1.0 s").wait_for(timeout=20_000)
+    return page
+
+
+def _commands(queue: QueueOperator, count: int, timeout: float = 10.0) -> list[OperatorCommand]:
+    received: list[OperatorCommand] = []
+    deadline = time.monotonic() + timeout
+    while len(received) < count and time.monotonic() < deadline:
+        received += queue.poll(1.0)
+        time.sleep(0.05)
+    return received
+
+
+def _field(page: Page, label: str) -> Locator:
+    """The input(s) in the GUI row labelled ``label``."""
+    return page.get_by_text(label, exact=True).locator("xpath=ancestor::div[2]").locator("input")
+
+
+def _fill_goal(page: Page, goal: tuple[float, float, float, float]) -> None:
+    inputs = _field(page, "Goal N E D (m)")
+    assert inputs.count() == 3
+    for i, value in enumerate(goal[:3]):
+        inputs.nth(i).fill(str(value))
+        inputs.nth(i).press("Tab")
+    yaw = _field(page, "Goal yaw (deg)")
+    yaw.fill(str(goal[3]))
+    yaw.press("Tab")
+
+
+def test_operator_selects_a_suggestion_and_injects_a_goal(browser: Browser, tmp_path: Path) -> None:
+    queue = QueueOperator("rov")
+    with OperatorConsole({"rov": queue}, port=0) as console:
+        console.update(_snapshot(1.0))
+        page = _open(browser, console)
+        page.get_by_role("button", name="Take control").click()
+        page.get_by_text("Controlling rov").wait_for(timeout=10_000)
+
+        page.get_by_role("button", name="#1 frontier u=0.64 [F2]").click()
+        page.get_by_text("utility 0.640").wait_for(timeout=10_000)
+        page.get_by_role("button", name="Confirm selection").click()
+        (select,) = _commands(queue, 1)
+        assert select.action is Action.SELECT and select.suggestion_id == "F2"
+
+        _fill_goal(page, (4.5, -2.0, 12.0, 90.0))
+        page.get_by_role("button", name="Inject goal").click()
+        (inject,) = _commands(queue, 1)
+        assert inject.action is Action.INJECT
+        np.testing.assert_allclose(inject.goal, [4.5, -2.0, 12.0, np.pi / 2], atol=1e-6)
+
+        page.get_by_role("button", name="Hold station").click()
+        (hold,) = _commands(queue, 1)
+        assert hold.action is Action.HOLD
+
+        # A rejected goal's reason from the mission shows on the page.
+        rejected = _snapshot(2.0)
+        view = rejected.vehicles[0]
+        rejected = ConsoleSnapshot(2.0, rejected.occupied, rejected.frontier, 0.2, (VehicleView(**{**view.__dict__, "last_rejection": "goal inside the structure"}),))
+        console.update(rejected)
+        page.get_by_text("Last goal refused: goal inside the structure").wait_for(timeout=10_000)
+
+        close = page.locator(".mantine-Notification-closeButton")
+        for i in range(close.count()):
+            close.nth(i).click()
+        page.wait_for_timeout(1500)  # let the software renderer finish a frame
+        page.screenshot(path=str(tmp_path / "console.png"))
+        if NOTES_SCREENSHOT.parent.is_dir():
+            page.screenshot(path=str(NOTES_SCREENSHOT))
+        page.close()
+    assert [r.action for r in console.actions if r.accepted] == ["take_control", "select", "inject", "hold"]
+    assert (tmp_path / "console.png").stat().st_size > 10_000
+
+
+def test_token_exclusive_control_and_vehicle_switch(browser: Browser) -> None:
+    queues = {"rov": QueueOperator("rov"), "rov2": QueueOperator("rov2")}
+    with OperatorConsole(queues, port=0, token="tide-42") as console:
+        console.update(_snapshot(1.0, fleet=True))
+        first = _open(browser, console, 960, 720)
+        first.get_by_text("Locked").wait_for(timeout=10_000)
+        first.get_by_role("button", name="Take control").click()
+        first.get_by_role("button", name="Hold station").click()
+        first.get_by_text("no operator token entered").first.wait_for(timeout=10_000)
+        assert queues["rov"].poll(1.0) == []
+
+        _field(first, "Operator token").fill("tide-42")
+        first.get_by_role("button", name="Unlock").click()
+        first.get_by_text("View-only: nobody controls rov").wait_for(timeout=10_000)
+        first.get_by_role("button", name="Take control").click()
+        first.get_by_text("Controlling rov").wait_for(timeout=10_000)
+        # Every vehicle's mode and countdown is listed.
+        first.get_by_text("autonomous").wait_for(timeout=10_000)
+
+        second = _open(browser, console, 960, 720)
+        _field(second, "Operator token").fill("tide-42")
+        second.get_by_role("button", name="Unlock").click()
+        second.get_by_text("controlled by another browser").wait_for(timeout=10_000)
+        second.get_by_role("button", name="Finish mission").click()
+        second.get_by_text("view-only").first.wait_for(timeout=10_000)
+        # The second operator switches to the free vehicle and commands it.
+        second.get_by_role("combobox", name="Vehicle").click()
+        second.get_by_role("option", name="rov2").click()
+        second.get_by_text("nobody controls rov2").wait_for(timeout=10_000)
+        second.get_by_role("button", name="Take control").click()
+        second.get_by_text("Controlling rov2").wait_for(timeout=10_000)
+        second.get_by_role("button", name="Hold station").click()
+        (hold,) = _commands(queues["rov2"], 1)
+        assert hold.action is Action.HOLD
+
+        first.get_by_role("button", name="Resume autonomy").click()
+        (resume,) = _commands(queues["rov"], 1)
+        assert resume.action is Action.RESUME
+        second.close()
+        first.close()
+    refused = [r for r in console.actions if not r.accepted]
+    assert [(r.action, r.vehicle) for r in refused] == [("take_control", "rov"), ("hold", "rov"), ("finish", "rov")]
+    assert refused[-1].reason is not None and "view-only" in refused[-1].reason
+    assert queues["rov"].poll(2.0) == [] and queues["rov2"].poll(2.0) == []

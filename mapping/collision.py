@@ -18,6 +18,8 @@ thread at a time (give each thread its own world to query in parallel).
 
 from __future__ import annotations
 
+import dataclasses
+
 import logging
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -27,8 +29,10 @@ import fcl
 import numpy as np
 import octomap
 from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
 
 from merrow.frames import FloatArray, wrap_angle
+from merrow.mapping.dense_view import VoxelState
 
 if TYPE_CHECKING:
     from merrow.mapping.occupancy import OccupancyMap
@@ -179,7 +183,8 @@ class CollisionWorld:
         self._result = coal.CollisionResult()
         self._dist_request = coal.DistanceRequest()
         self._dist_result = coal.DistanceResult()
-        self._snapshot = _Snapshot(np.zeros((0, 3)), 0.0, None, None, 0)
+        self._own_snapshot = _Snapshot(np.zeros((0, 3)), 0.0, None, None, 0)
+        self._source: CollisionWorld | None = None
         self._map_revision: int | None = None
 
     # ------------------------------------------------------------------ building
@@ -202,6 +207,22 @@ class CollisionWorld:
         world = cls(vehicle_size, settings)
         world.set_obstacles(points, resolution)
         return world
+
+    def with_margin(self, margin: float) -> CollisionWorld:
+        """The same obstacles seen with another margin (m), without copying or rebuilding
+        them: the returned world shares this one's octree and follows its rebuilds."""
+        view = CollisionWorld(self._size, dataclasses.replace(self._settings, margin=float(margin)))
+        view._source = self
+        return view
+
+    @property
+    def _snapshot(self) -> _Snapshot:
+        source = self._source
+        if source is not None and source._snapshot.version != self._own_snapshot.version:
+            shared = source._snapshot
+            functor = coal.ComputeCollision(self._box, shared.tree) if shared.tree is not None else None
+            self._own_snapshot = _Snapshot(shared.obstacles, shared.resolution, shared.tree, functor, shared.version)
+        return self._own_snapshot
 
     @property
     def settings(self) -> CollisionSettings:
@@ -253,6 +274,8 @@ class CollisionWorld:
         res = float(resolution)
         if not (np.isfinite(res) and res > 0.0):
             raise ValueError(f"resolution must be > 0 (m), got {resolution!r}")
+        if self._source is not None:
+            raise ValueError("this world shares its obstacles (see with_margin): change the world it came from")
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
         if not np.all(np.isfinite(pts)):
             raise ValueError("obstacle points must be finite")
@@ -263,7 +286,7 @@ class CollisionWorld:
         """Build from distinct voxel centres and swap the snapshot in one assignment."""
         tree = coal.makeOctree(centers, res) if len(centers) else None
         functor = coal.ComputeCollision(self._box, tree) if tree is not None else None
-        self._snapshot = _Snapshot(centers, res, tree, functor, self._snapshot.version + 1)
+        self._own_snapshot = _Snapshot(centers, res, tree, functor, self._own_snapshot.version + 1)
 
     def update_from_map(self, occupancy_map: OccupancyMap, vehicle_positions: ArrayLike | None = None) -> None:
         """Rebuild the obstacle octree from a map.
@@ -287,6 +310,8 @@ class CollisionWorld:
             vehicle_positions: (K, 3) positions (NED, m) of the vehicle (e.g. the
                 current one and the visited ones), or ``None``.
         """
+        if self._source is not None:
+            raise ValueError("this world shares its obstacles (see with_margin): update the world it came from")
         view = occupancy_map.view
         occ_idx = view.indices_with_state_occupied()
         obstacle_idx = [occ_idx]
@@ -307,7 +332,15 @@ class CollisionWorld:
                     a = np.clip(a, 0, unknown.shape)
                     b = np.clip(b, 0, unknown.shape)
                     unknown[a[0] : b[0], a[1] : b[1], a[2] : b[2]] = False
-            obstacle_idx.append(np.argwhere(unknown) + lo)
+            # Only the unknown voxels near water the vehicle can be in matter: a shell two
+            # voxels deep around the free (and exempted) voxels and along the region's
+            # sides (passable unknown water lies beyond them). The vehicle cannot reach the
+            # unknown behind that shell without crossing it, and a swept check (steps of
+            # at most one voxel) cannot step over two voxels. This keeps the octree small
+            # when the region holds a large unseen volume.
+            reachable = np.pad(~unknown & (block != VoxelState.OCCUPIED), 2, constant_values=True)
+            near = ndimage.binary_dilation(reachable, structure=np.ones((3, 3, 3), dtype=bool), iterations=2)[2:-2, 2:-2, 2:-2]
+            obstacle_idx.append(np.argwhere(unknown & near) + lo)
         idx = np.concatenate(obstacle_idx, axis=0)
         self._build(view.index_to_center(idx), view.resolution)  # view indices are distinct
         self._map_revision = occupancy_map.revision

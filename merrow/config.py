@@ -622,15 +622,15 @@ class AutonomyConfig(_Model):
     cycle_period: PositiveFloat = 2.0
     suggestions_per_set: Annotated[int, Field(ge=1)] = 3
     local_box: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (8.0, 8.0, 4.0)
-    local_samples: Annotated[int, Field(ge=0)] = 200
-    global_samples: Annotated[int, Field(ge=0)] = 80
-    global_distance: PositiveFloat = 3.0
+    local_samples: Annotated[int, Field(ge=0)] = 250
+    global_samples: Annotated[int, Field(ge=0)] = 100
+    global_distance: PositiveFloat = 6.0
     frontier_distance: PositiveFloat = 3.0
     optimal_range: PositiveFloat = 3.0
     travel_scale: PositiveFloat = 15.0
     novelty_scale: PositiveFloat = 3.0
-    sensor_rays: tuple[Annotated[int, Field(ge=1)], Annotated[int, Field(ge=1)]] = (12, 8)
-    sensor_range: PositiveFloat = 6.0
+    sensor_rays: tuple[Annotated[int, Field(ge=1)], Annotated[int, Field(ge=1)]] = (10, 7)
+    sensor_range: PositiveFloat = 8.0
     min_frontier_seen: Annotated[int, Field(ge=0)] = 5
     low_information_cycles: Annotated[int, Field(ge=1)] = 3
     current_margin: Annotated[float, Field(gt=0, le=1)] = 0.2

@@ -190,6 +190,8 @@ class AutonomyEngine:
         self._low_information_reason = ""
         self.empty_frames = 0
         """Depth frames that saw nothing within range (not inserted)."""
+        self._mapped = False
+        self._feasibility_table: tuple[FloatArray, FloatArray] | None = None
 
     def setup(self, t: float, start: VehicleState) -> None:
         """Create the map, collision world, planner, motion layer and behaviour tree.
@@ -307,7 +309,7 @@ class AutonomyEngine:
         candidates = sum(len(s) for s in sets)
         elapsed = (time.perf_counter() - started) * 1e3
         self.state.cycles.append(CycleRecord(self._t, candidates, elapsed, information, len(suggestions)))
-        mapped = len(self.map.view.indices_with_state_occupied()) > 0
+        mapped = self._mapped
         informative = information >= self.autonomy.min_frontier_seen and (strategy != "classic_frontier" or bool(suggestions))
         if informative:
             self._low_information = 0
@@ -332,6 +334,7 @@ class AutonomyEngine:
         a = self.autonomy
         position = self._estimate.eta[:3]
         occupied = self.map.occupied_centers()
+        self._mapped = len(occupied) > 0
         sets: list[ViewpointSet] = []
         if strategy in ("shared_autonomy", "greedy_nbv"):
             sets.append(local_viewpoints(self.rng, position, a.local_box, a.local_samples))
@@ -352,8 +355,13 @@ class AutonomyEngine:
         return [keep_valid(s, planner.bounds_min, planner.bounds_max, world.in_collision_batch(s.poses[:, :3], s.poses[:, 3])) for s in sets]
 
     def _feasibility(self, yaws: FloatArray) -> FloatArray:
-        grid = np.linspace(-np.pi, np.pi, _FEASIBILITY_HEADINGS, endpoint=False)
-        values = current_feasibility(self.model, grid, self._estimate.current_ned, self.autonomy.current_margin)
+        # A table over headings for the estimated current, kept while the estimate moves
+        # less than 2 cm/s (the current changes over minutes).
+        current = np.asarray(self._estimate.current_ned, dtype=float)
+        if self._feasibility_table is None or np.linalg.norm(self._feasibility_table[0] - current) > 0.02:
+            grid = np.linspace(-np.pi, np.pi, _FEASIBILITY_HEADINGS, endpoint=False)
+            self._feasibility_table = (current.copy(), current_feasibility(self.model, grid, current, self.autonomy.current_margin))
+        values = self._feasibility_table[1]
         index = np.round((np.mod(yaws + np.pi, 2 * np.pi)) / (2 * np.pi) * _FEASIBILITY_HEADINGS).astype(int) % _FEASIBILITY_HEADINGS
         return values[index]
 

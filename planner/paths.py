@@ -421,7 +421,7 @@ class PathPlanner:
             raise ValueError(f"bounds: no volume left after the depth limits ({d}, seabed {seabed_depth}): min {lo.tolist()} max {hi.tolist()}")
         self.world = world
         self.occupied_world = occupied_world
-        self._padded: tuple[int, PlanningWorld] | None = None
+        self._padded: tuple[PlanningWorld, PlanningWorld] | None = None
         self.settings = settings
         self.bounds_min = lo
         self.bounds_max = hi
@@ -437,7 +437,7 @@ class PathPlanner:
     @property
     def planning_world(self) -> PlanningWorld:
         """The world the planner checks against: ``world`` with the margin grown by
-        ``settings.planning_padding`` (rebuilt when ``world.version`` changes).
+        ``settings.planning_padding`` (sharing its obstacles, so it follows every rebuild).
 
         Needs a ``CollisionWorld`` (obstacle voxels, resolution, vehicle size, settings);
         any other world is used as it is.
@@ -448,15 +448,9 @@ class PathPlanner:
         w = self.world
         if pad <= 0 or not isinstance(w, CollisionWorld):
             return w
-        version = w.version
-        if self._padded is None or self._padded[0] != version:
-            settings = dataclasses.replace(w.settings, margin=w.settings.margin + pad)
-            centers = w.obstacle_centers
-            padded = CollisionWorld(w.vehicle_size, settings)
-            if len(centers):
-                padded.set_obstacles(centers, w.resolution)
-            self._padded = (version, padded)
-        return self._padded[1]
+        if self._padded is None or self._padded[1] is not w:
+            self._padded = (w.with_margin(w.settings.margin + pad), w)
+        return self._padded[0]
 
     def in_bounds(self, position: ArrayLike) -> bool:
         """True when ``position`` (NED, m) lies inside the bounds and depth limits."""

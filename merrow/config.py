@@ -631,8 +631,8 @@ class AutonomyConfig(_Model):
     novelty_scale: PositiveFloat = 3.0
     sensor_rays: tuple[Annotated[int, Field(ge=1)], Annotated[int, Field(ge=1)]] = (10, 7)
     sensor_range: PositiveFloat = 8.0
-    min_frontier_seen: Annotated[int, Field(ge=0)] = 5
-    low_information_cycles: Annotated[int, Field(ge=1)] = 3
+    min_frontier_seen: Annotated[int, Field(ge=0)] = 3
+    low_information_cycles: Annotated[int, Field(ge=1)] = 4
     current_margin: Annotated[float, Field(gt=0, le=1)] = 0.2
     weights: UtilityWeightsConfig = UtilityWeightsConfig()
 

@@ -458,6 +458,8 @@ class AutonomyEngine:
             self.state.active_origin = origin
             self.state.goals.append((self._t, self.state.active_goal, origin))
             self._arrived_at = None
+            if origin != "autonomous":
+                self._low_information = 0  # the operator wants more: judge afresh from there
             if origin == "operator_inject":
                 self.state.last_rejection = None
             self.log("goal", f"{origin}: {label} -> {np.round(goal, 2).tolist()}")

@@ -1,0 +1,655 @@
+"""Navigation EKF: IMU-driven prediction, stereo-VO / depth / DVL / fix updates, water current.
+
+State (see :data:`merrow.estimation.sensors.STATE_LAYOUT`, 24 values): NED position,
+ZYX Euler attitude, FRD body velocity, gyro and accelerometer biases, the NED water
+current, and a stochastic clone of the pose at the last visual-odometry keyframe.
+
+* Prediction: every IMU sample propagates the state with the strapdown equations (a
+  CasADi function giving the next state and its Jacobian); filterpy's prediction is
+  linear, so the covariance is propagated here as ``F P F^T + Q``.
+* Visual odometry reports the motion between two keyframes. It is fused as a
+  relative measurement between the cloned keyframe pose and the pose now (stochastic
+  cloning), never as an absolute pose; after every VO message the clone is reset to
+  the pose at that keyframe.
+* The current is observable through the shared vehicle model: with the commanded
+  wrench (:meth:`NavigationEkf.control_input`) the model predicts the accelerometer
+  reading, which depends on the velocity relative to the water. This model-aided
+  pseudo-measurement (noise ``model_accel_std``) is fused at every IMU sample. It
+  reuses the accelerometer reading of the prediction, so its noise must include
+  the model's own error, not only the sensor's.
+* Every update goes through the same path: a :class:`Measurement` is gated with the
+  Mahalanobis distance against the chi-square quantile ``gate_probability`` and then
+  fused with filterpy's ``ExtendedKalmanFilter.update`` (``residual=`` wraps angles).
+* Messages older than the filter's time but within ``history_length`` are fused at
+  their own time: the filter rewinds to the snapshot before that time and replays the
+  later messages.
+* Bad input (non-finite values, negative time steps, IMU gaps longer than
+  ``max_imu_gap``, non-positive-definite covariances) is rejected and counted in
+  :attr:`NavigationEkf.status`; the state stays finite.
+"""
+
+from __future__ import annotations
+
+import bisect
+import logging
+import math
+from dataclasses import dataclass, field, replace
+from typing import Union
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from numpy.typing import ArrayLike
+from scipy.stats import chi2
+
+from merrow.config import ImuConfig, ScenarioConfig
+from merrow.control.vehicle_model import VehicleModel
+from merrow.estimation.sensors import (
+    DVL_JACOBIAN,
+    N_CORE,
+    N_STATE,
+    POSITION_JACOBIAN,
+    PRESSURE_JACOBIAN,
+    DvlSample,
+    Measurement,
+    PackedFunction,
+    PositionFixSample,
+    STATE_LAYOUT,
+    inertial_prediction,
+    model_acceleration_model,
+    relative_pose_model,
+)
+from merrow.frames import FloatArray, wrap_angle
+from merrow.types import DepthFrame, ImuSample, PressureDepthSample, VehicleState, VisualOdometrySample
+
+logger = logging.getLogger(__name__)
+
+EkfMessage = Union[ImuSample, VisualOdometrySample, PressureDepthSample, DvlSample, PositionFixSample, DepthFrame]
+"""Everything :meth:`NavigationEkf.process` accepts (depth frames are ignored)."""
+
+_ANGLES = np.zeros(N_STATE, dtype=bool)
+_ANGLES[3:6] = True
+_ANGLES[21:24] = True
+_VO_ANGLES = np.array([False, False, False, True, True, True])
+_ITERATE_ABOVE = float(chi2.ppf(0.99, 3))  # squared Mahalanobis distance that triggers re-linearisation
+
+
+@dataclass(frozen=True)
+class SensorSettings:
+    """How one aiding sensor is used.
+
+    Attributes:
+        enabled: Fuse this sensor at all.
+        components: Which measured components are used (e.g. 6 flags ``[dx, dy, dz,
+            droll, dpitch, dyaw]`` for VO); None uses all.
+        noise_scale: Factor on the standard deviation the message reports.
+        noise_std: Per-component standard deviation that replaces the message's own
+            (sensor units); None trusts the message.
+    """
+
+    enabled: bool = True
+    components: tuple[bool, ...] | None = None
+    noise_scale: float = 1.0
+    noise_std: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if not self.noise_scale > 0:
+            raise ValueError(f"noise_scale must be > 0, got {self.noise_scale}")
+        if self.noise_std is not None and min(self.noise_std) <= 0:
+            raise ValueError(f"noise_std must be > 0, got {self.noise_std}")
+
+
+@dataclass(frozen=True)
+class InitialUncertainty:
+    """Initial standard deviations of the state.
+
+    Attributes:
+        position: Position (m).
+        attitude: Roll, pitch, yaw (rad).
+        velocity: Body velocity (m/s).
+        gyro_bias: Gyro bias (rad/s).
+        accel_bias: Accelerometer bias (m/s^2).
+        current: NED water current ``[north, east, down]`` (m/s).
+    """
+
+    position: float = 0.05
+    attitude: float = 0.02
+    velocity: float = 0.05
+    gyro_bias: float = 3e-3
+    accel_bias: float = 0.05
+    current: tuple[float, float, float] = (0.3, 0.3, 0.05)
+
+
+@dataclass(frozen=True)
+class EkfSettings:
+    """Settings of :class:`NavigationEkf`.
+
+    Attributes:
+        gyro_noise_density: Gyro white noise (rad/s/sqrt(Hz)).
+        accel_noise_density: Accelerometer white noise (m/s^2/sqrt(Hz)).
+        gyro_bias_random_walk: Gyro bias random walk (rad/s^2/sqrt(Hz)).
+        accel_bias_random_walk: Accelerometer bias random walk (m/s^3/sqrt(Hz)).
+        velocity_noise_density: Extra velocity process noise for unmodelled motion
+            (m/s^2/sqrt(Hz)).
+        current_random_walk: Random walk of the water current (m/s/sqrt(s)).
+        use_model: Fuse the vehicle-model acceleration (needs :meth:`NavigationEkf.control_input`);
+            without it the current is not observable.
+        model_accel_std: Error of the model-predicted acceleration (m/s^2).
+        model_iterations: Linearisations of the model update (1 = plain EKF).
+        model_rate: Rate of the model update (Hz), at most the IMU rate; its error is
+            correlated in time, so fusing it at every IMU sample would overweight it.
+        model_corrects: State blocks (names of ``STATE_LAYOUT``) the model update may
+            change; the others are considered (Schmidt update) so that model error does
+            not leak into the attitude or the IMU biases.
+        pressure: Pressure depth sensor use.
+        visual_odometry: Stereo VO use (6 components ``[dx, dy, dz, droll, dpitch, dyaw]``).
+        dvl: DVL use (3 components).
+        position_fix: Absolute position fix use (3 components).
+        gate_probability: Chi-square probability of the Mahalanobis gate (0-1).
+        history_length: How far back (s) a late measurement is still fused at its time.
+        max_imu_gap: Longest IMU interval (s) that is integrated; longer gaps are counted,
+            not integrated, and only grow the covariance.
+        keyframe_tolerance: Largest mismatch (s) between a VO sample's ``t_previous`` and
+            the clone's time.
+        initial: Initial uncertainty.
+    """
+
+    gyro_noise_density: float = 1.7e-4
+    accel_noise_density: float = 2.0e-3
+    gyro_bias_random_walk: float = 2.0e-5
+    accel_bias_random_walk: float = 3.0e-4
+    velocity_noise_density: float = 2.0e-3
+    current_random_walk: float = 2.0e-3
+    use_model: bool = True
+    model_accel_std: float = 0.1
+    model_iterations: int = 3
+    model_rate: float = 20.0
+    model_corrects: tuple[str, ...] = ("current",)
+    pressure: SensorSettings = SensorSettings()
+    visual_odometry: SensorSettings = SensorSettings()
+    dvl: SensorSettings = SensorSettings()
+    position_fix: SensorSettings = SensorSettings()
+    gate_probability: float = 0.999
+    history_length: float = 1.0
+    max_imu_gap: float = 0.25
+    keyframe_tolerance: float = 1e-3
+    initial: InitialUncertainty = InitialUncertainty()
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.gate_probability < 1.0:
+            raise ValueError(f"gate_probability must be in (0, 1), got {self.gate_probability}")
+        if not self.model_rate > 0:
+            raise ValueError(f"model_rate must be > 0 Hz, got {self.model_rate}")
+        if self.model_iterations < 1:
+            raise ValueError(f"model_iterations must be >= 1, got {self.model_iterations}")
+        if self.history_length < 0 or not self.max_imu_gap > 0 or not self.model_accel_std > 0:
+            raise ValueError(f"expected history_length >= 0 s, max_imu_gap > 0 s, model_accel_std > 0, got {self.history_length}, {self.max_imu_gap}, {self.model_accel_std}")
+
+    def with_imu(self, imu: ImuConfig) -> EkfSettings:
+        """A copy whose IMU noise figures and initial bias uncertainty are those of an IMU config."""
+        return replace(
+            self,
+            gyro_noise_density=imu.gyro_noise_density,
+            accel_noise_density=imu.accel_noise_density,
+            gyro_bias_random_walk=imu.gyro_bias_random_walk,
+            accel_bias_random_walk=imu.accel_bias_random_walk,
+            initial=replace(self.initial, gyro_bias=imu.gyro_bias_initial_std, accel_bias=imu.accel_bias_initial_std),
+        )
+
+
+@dataclass
+class EkfStatus:
+    """Counters of a running :class:`NavigationEkf`.
+
+    Attributes:
+        imu_samples: IMU samples integrated.
+        rejected: Messages rejected as bad input, by reason.
+        accepted: Updates fused, by sensor.
+        gated: Updates rejected by the Mahalanobis gate, by sensor.
+        vo_invalid: VO samples flagged invalid by the tracker.
+        vo_unmatched: VO samples whose previous keyframe was not the clone.
+        late_fused: Late messages fused at their own time (with a replay).
+        too_late: Messages older than the history, dropped.
+        ignored: Messages of a kind the filter does not use (depth frames) or whose
+            sensor is disabled.
+    """
+
+    imu_samples: int = 0
+    rejected: dict[str, int] = field(default_factory=dict)
+    accepted: dict[str, int] = field(default_factory=dict)
+    gated: dict[str, int] = field(default_factory=dict)
+    vo_invalid: int = 0
+    vo_unmatched: int = 0
+    late_fused: int = 0
+    too_late: int = 0
+    ignored: int = 0
+
+
+def _bump(counter: dict[str, int], key: str) -> None:
+    counter[key] = counter.get(key, 0) + 1
+
+
+@dataclass
+class _Snapshot:
+    x: FloatArray
+    P: FloatArray
+    t: float
+    t_imu: float | None
+    gyro: FloatArray
+    tau: FloatArray | None
+    clone_t: float | None
+    t_model: float
+
+
+@dataclass
+class _Entry:
+    t: float
+    order: int
+    message: object
+    before: _Snapshot
+
+
+class NavigationEkf:
+    """The EKF; implements the :class:`merrow.types.Estimator` protocol.
+
+    Args:
+        model: Shared vehicle model (for the model-aided current estimate).
+        settings: Noise, sensor use, gating and history settings.
+        initial_eta: Initial pose ``[x, y, z, roll, pitch, yaw]`` (m, rad), NED.
+        t0: Time of the initial state (s).
+        initial_current: Initial current guess (m/s), NED.
+    """
+
+    def __init__(self, model: VehicleModel, settings: EkfSettings | None = None, initial_eta: ArrayLike = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), t0: float = 0.0, initial_current: ArrayLike = (0.0, 0.0, 0.0)) -> None:
+        self.model = model
+        self.settings = settings or EkfSettings()
+        self.status = EkfStatus()
+        s = self.settings
+        eta = np.asarray(initial_eta, dtype=float)
+        current = np.asarray(initial_current, dtype=float)
+        if eta.shape != (6,) or not np.all(np.isfinite(eta)) or current.shape != (3,):
+            raise ValueError(f"expected a finite initial pose of 6 values and a current of 3, got {eta}, {current}")
+        self._kf = ExtendedKalmanFilter(dim_x=N_STATE, dim_z=1)
+        x = np.zeros(N_STATE)
+        x[0:6] = eta
+        x[15:18] = current
+        x[18:24] = eta
+        self._kf.x = x
+        i = s.initial
+        std = np.concatenate([[i.position] * 3, [i.attitude] * 3, [i.velocity] * 3, [i.gyro_bias] * 3, [i.accel_bias] * 3, i.current])
+        p = np.diag(np.square(std))
+        self._kf.P = self._with_clone(np.pad(p, (0, N_STATE - N_CORE)))
+        q = np.zeros(N_CORE)
+        q[0:3] = 1e-8
+        q[3:6] = s.gyro_noise_density**2
+        q[6:9] = s.accel_noise_density**2 + s.velocity_noise_density**2
+        q[9:12] = s.gyro_bias_random_walk**2
+        q[12:15] = s.accel_bias_random_walk**2
+        q[15:18] = s.current_random_walk**2
+        self._q_rate = q
+        self._predict_fn = PackedFunction(inertial_prediction())
+        self._vo_fn = PackedFunction(relative_pose_model())
+        self._model_fn = PackedFunction(model_acceleration_model(model))
+        self._t = float(t0)
+        self._t_imu: float | None = None
+        self._t_model = -math.inf
+        self._model_corrects = np.zeros(N_STATE, dtype=bool)
+        for name in s.model_corrects:
+            if name not in STATE_LAYOUT:
+                raise ValueError(f"model_corrects: expected names from {sorted(STATE_LAYOUT)}, got {name!r}")
+            self._model_corrects[STATE_LAYOUT[name]] = True
+        self._gyro = np.zeros(3)
+        self._tau: FloatArray | None = None
+        self._clone_t: float | None = None
+        self._log: list[_Entry] = []
+        self._order = 0
+        self._gates: dict[int, float] = {}
+
+    # ---- public face ----------------------------------------------------------
+    @property
+    def t(self) -> float:
+        """Time (s) of the latest message taken into account."""
+        return self._t
+
+    @property
+    def x(self) -> FloatArray:
+        """A copy of the state vector (24 values, layout ``STATE_LAYOUT``)."""
+        return self._kf.x.copy()
+
+    @property
+    def P(self) -> FloatArray:  # noqa: N802 - the usual name of the covariance
+        """A copy of the state covariance (24 x 24)."""
+        return self._kf.P.copy()
+
+    def estimate(self, t: float) -> VehicleState:
+        """The latest estimate, stamped ``t`` (s): pose, body velocity with the
+        bias-corrected gyro rates, and the NED current."""
+        x = self._kf.x
+        nu = np.concatenate([x[6:9], self._gyro - x[9:12]])
+        return VehicleState(t=float(t), eta=x[0:6].copy(), nu=nu, current_ned=x[15:18].copy())
+
+    def control_input(self, t: float, wrench: FloatArray) -> None:
+        """The body wrench ``[X, Y, Z, K, M, N]`` (N, N m) commanded from ``t`` (s) on."""
+        tau = np.asarray(wrench, dtype=float)
+        if tau.shape != (6,) or not np.all(np.isfinite(tau)):
+            _bump(self.status.rejected, "control_input")
+            logger.warning("EKF: rejected a control input at t=%.3f s that is not 6 finite values: %s", t, tau)
+            return
+        self._record(float(t), ("tau", float(t), tau.copy()))
+
+    def process(self, message: EkfMessage) -> None:
+        """Take one sensor message into account at its own time ``message.t`` (s)."""
+        if isinstance(message, DepthFrame):
+            self.status.ignored += 1
+            return
+        if not isinstance(message, (ImuSample, VisualOdometrySample, PressureDepthSample, DvlSample, PositionFixSample)):
+            raise TypeError(f"EKF.process: expected a sensor message, got {type(message).__name__}")
+        t = float(message.t)
+        if not math.isfinite(t):
+            _bump(self.status.rejected, "non_finite_time")
+            return
+        self._record(t, message)
+
+    # ---- history and replay ---------------------------------------------------
+    def _snapshot(self) -> _Snapshot:
+        return _Snapshot(self._kf.x.copy(), self._kf.P.copy(), self._t, self._t_imu, self._gyro.copy(), None if self._tau is None else self._tau.copy(), self._clone_t, self._t_model)
+
+    def _restore(self, snap: _Snapshot) -> None:
+        self._kf.x = snap.x.copy()
+        self._kf.P = snap.P.copy()
+        self._t, self._t_imu, self._gyro, self._tau, self._clone_t, self._t_model = snap.t, snap.t_imu, snap.gyro.copy(), snap.tau, snap.clone_t, snap.t_model
+
+    def _record(self, t: float, message: object) -> None:
+        late = t < self._t - 1e-9
+        if late and isinstance(message, ImuSample):
+            _bump(self.status.rejected, "imu_out_of_order")
+            logger.warning("EKF: rejected an IMU sample at t=%.3f s older than the filter time %.3f s", t, self._t)
+            return
+        self._order += 1
+        if not late:
+            entry = _Entry(t, self._order, message, self._snapshot())
+            self._log.append(entry)
+            self._apply(message, entry.before)
+        else:
+            times = [e.t for e in self._log]
+            i = bisect.bisect_right(times, t)
+            # the state at t is the one predicted to t: go in right after the IMU sample at t
+            while i > 0 and abs(self._log[i - 1].t - t) <= 1e-9 and not isinstance(self._log[i - 1].message, ImuSample):
+                i -= 1
+            if i == 0 or i >= len(self._log) or t < self._t - self.settings.history_length:
+                self.status.too_late += 1
+                logger.warning("EKF: dropped a message at t=%.3f s older than the history (filter at %.3f s)", t, self._t)
+                return
+            self._restore(self._log[i].before)
+            entry = _Entry(t, self._order, message, self._snapshot())
+            later = self._log[i:]
+            self._log = self._log[:i] + [entry]
+            self._apply(message, entry.before)
+            for old in later:
+                old.before = self._snapshot()
+                self._log.append(old)
+                self._apply(old.message, old.before)
+            self.status.late_fused += 1
+        horizon = self._t - self.settings.history_length
+        drop = 0
+        while drop < len(self._log) - 1 and self._log[drop + 1].t < horizon:
+            drop += 1
+        if drop:
+            del self._log[:drop]
+
+    def _apply(self, message: object, before: _Snapshot) -> None:
+        t: float | None = getattr(message, "t", None)
+        if isinstance(message, tuple):
+            t, self._tau = message[1], message[2]
+        elif isinstance(message, ImuSample):
+            self._apply_imu(message)
+        elif isinstance(message, VisualOdometrySample):
+            self._apply_vo(message)
+        elif isinstance(message, PressureDepthSample):
+            self._apply_pressure(message)
+        elif isinstance(message, DvlSample):
+            self._apply_dvl(message)
+        elif isinstance(message, PositionFixSample):
+            self._apply_fix(message)
+        if t is not None:
+            self._t = max(self._t, float(t))
+        if not (_finite(self._kf.x) and _finite(self._kf.P)):
+            # never keep a non-finite state: undo the step
+            self._kf.x, self._kf.P = before.x.copy(), before.P.copy()
+            _bump(self.status.rejected, "non_finite_result")
+            logger.warning("EKF: a %s made the state non-finite; undone", type(message).__name__)
+
+    # ---- prediction -----------------------------------------------------------
+    def _apply_imu(self, sample: ImuSample) -> None:
+        gyro = np.asarray(sample.angular_velocity, dtype=float)
+        accel = np.asarray(sample.specific_force, dtype=float)
+        if gyro.shape != (3,) or accel.shape != (3,) or not (_finite(gyro) and _finite(accel)):
+            _bump(self.status.rejected, "imu_non_finite")
+            logger.warning("EKF: rejected a non-finite IMU sample at t=%.3f s", sample.t)
+            return
+        t = float(sample.t)
+        if self._t_imu is None:
+            self._t_imu, self._gyro = t, gyro
+            return
+        dt = t - self._t_imu
+        if dt < 0:
+            _bump(self.status.rejected, "imu_negative_dt")
+            return
+        if dt > self.settings.max_imu_gap:
+            _bump(self.status.rejected, "imu_time_jump")
+            logger.warning("EKF: IMU gap of %.3f s at t=%.3f s not integrated; covariance grown", dt, t)
+            # nothing is known about the motion in the gap: grow the position by a 0.5 m/s guess
+            self._kf.P[:N_CORE, :N_CORE] += np.diag(self._q_rate * dt) + np.diag(np.r_[[dt * 0.5] * 3, np.zeros(N_CORE - 3)]) ** 2
+            self._t_imu, self._gyro = t, gyro
+            return
+        x = self._kf.x
+        x_next, f = self._predict_fn(x[:N_CORE], gyro, accel, dt)
+        x[:N_CORE] = x_next
+        x[3:6] = wrap_angle(x[3:6])
+        p = self._kf.P
+        p_cc = f @ p[:N_CORE, :N_CORE] @ f.T
+        p_cc[np.diag_indices(N_CORE)] += self._q_rate * dt
+        p_cx = f @ p[:N_CORE, N_CORE:]
+        p[:N_CORE, :N_CORE] = p_cc
+        p[:N_CORE, N_CORE:] = p_cx
+        p[N_CORE:, :N_CORE] = p_cx.T
+        self._t_imu, self._gyro = t, gyro
+        self.status.imu_samples += 1
+        if self.settings.use_model and self._tau is not None and t - self._t_model >= 1.0 / self.settings.model_rate - 1e-9:
+            self._t_model = t
+            self._fuse_model(accel, gyro, dt)
+
+    def _fuse_model(self, accel: FloatArray, gyro: FloatArray, dt: float) -> None:
+        """The model-aided acceleration, as an iterated EKF update when far off.
+
+        Quadratic damping makes the prediction strongly nonlinear in the relative
+        velocity (flat at zero), so a measurement beyond the 99 % chi-square distance is
+        re-linearised at the updated state a few times (Gauss-Newton); filterpy's
+        update then applies the final step.
+        """
+        x0 = self._kf.x.copy()
+        p = self._kf.P
+        noise = np.eye(3) * (self.settings.model_accel_std**2 + self.settings.accel_noise_density**2 / dt)
+        h, jac = self._model_fn(x0, gyro, self._tau)
+        predicted = h
+        for _ in range(self.settings.model_iterations - 1):
+            pht = p @ jac.T
+            s = jac @ pht + noise
+            y = accel - predicted
+            if float(y @ np.linalg.solve(s, y)) < _ITERATE_ABOVE:
+                break
+            xi = x0 + pht @ np.linalg.solve(s, y)
+            h, jac = self._model_fn(xi, gyro, self._tau)
+            predicted = h + jac @ (x0 - xi)
+        self._fuse(Measurement("model", accel, predicted, jac, noise, np.zeros(3, dtype=bool)), inflate=True, corrects=self._model_corrects)
+
+    # ---- updates --------------------------------------------------------------
+    def _apply_pressure(self, sample: PressureDepthSample) -> None:
+        cfg = self.settings.pressure
+        if not cfg.enabled:
+            self.status.ignored += 1
+            return
+        var = (cfg.noise_std[0] ** 2) if cfg.noise_std else float(sample.variance) * cfg.noise_scale**2
+        if not (math.isfinite(sample.depth) and math.isfinite(var) and var > 0):
+            _bump(self.status.rejected, "pressure_bad")
+            return
+        self._fuse(Measurement("pressure", np.array([sample.depth]), self._kf.x[2:3].copy(), PRESSURE_JACOBIAN, np.array([[var]]), np.zeros(1, dtype=bool)))
+
+    def _apply_vo(self, sample: VisualOdometrySample) -> None:
+        cfg = self.settings.visual_odometry
+        try:
+            if not cfg.enabled:
+                self.status.ignored += 1
+                return
+            if not sample.valid:
+                self.status.vo_invalid += 1
+                return
+            if self._clone_t is None or abs(float(sample.t_previous) - self._clone_t) > self.settings.keyframe_tolerance:
+                self.status.vo_unmatched += 1
+                return
+            cov = np.asarray(sample.covariance, dtype=float)
+            z = np.concatenate([sample.delta.position, sample.delta.rpy])
+            if cfg.noise_std is not None:
+                cov = np.diag(np.square(np.asarray(cfg.noise_std, dtype=float)))
+            else:
+                cov = cov * cfg.noise_scale**2
+            if cov.shape != (6, 6) or not _positive_definite(cov) or not np.all(np.isfinite(z)):
+                _bump(self.status.rejected, "vo_bad_covariance")
+                logger.warning("EKF: rejected a VO sample at t=%.3f s with a non-positive-definite or non-finite covariance", sample.t)
+                return
+            h, jac = self._vo_fn(self._kf.x)
+            if cfg.components is None:
+                self._fuse(Measurement("visual_odometry", z, h, jac, cov, _VO_ANGLES))
+            else:
+                mask = np.asarray(cfg.components, dtype=bool)
+                self._fuse(Measurement("visual_odometry", z[mask], h[mask], jac[mask], cov[np.ix_(mask, mask)], _VO_ANGLES[mask]))
+        finally:
+            if cfg.enabled and math.isfinite(float(sample.t)):
+                self._clone(float(sample.t))
+
+    def _apply_dvl(self, sample: DvlSample) -> None:
+        cfg = self.settings.dvl
+        if not cfg.enabled:
+            self.status.ignored += 1
+            return
+        z = np.asarray(sample.velocity, dtype=float)
+        var = np.square(cfg.noise_std) if cfg.noise_std else np.asarray(sample.variance, dtype=float) * cfg.noise_scale**2
+        if z.shape != (3,) or not np.all(np.isfinite(z)) or not np.all(np.asarray(var) > 0):
+            _bump(self.status.rejected, "dvl_bad")
+            return
+        mask = np.ones(3, dtype=bool) if cfg.components is None else np.asarray(cfg.components, dtype=bool)
+        self._fuse(Measurement("dvl", z[mask], self._kf.x[6:9][mask], DVL_JACOBIAN[mask], np.diag(np.broadcast_to(var, (3,))[mask]), np.zeros(int(mask.sum()), dtype=bool)))
+
+    def _apply_fix(self, sample: PositionFixSample) -> None:
+        cfg = self.settings.position_fix
+        if not cfg.enabled:
+            self.status.ignored += 1
+            return
+        z = np.asarray(sample.position, dtype=float)
+        cov = np.diag(np.square(cfg.noise_std)) if cfg.noise_std else np.asarray(sample.covariance, dtype=float) * cfg.noise_scale**2
+        if z.shape != (3,) or not np.all(np.isfinite(z)) or cov.shape != (3, 3) or not _positive_definite(cov):
+            _bump(self.status.rejected, "position_fix_bad")
+            return
+        mask = np.ones(3, dtype=bool) if cfg.components is None else np.asarray(cfg.components, dtype=bool)
+        self._fuse(Measurement("position_fix", z[mask], self._kf.x[0:3][mask], POSITION_JACOBIAN[mask], cov[np.ix_(mask, mask)], np.zeros(int(mask.sum()), dtype=bool)))
+
+    def _clone(self, t: float) -> None:
+        x, p = self._kf.x, self._kf.P
+        x[18:24] = x[0:6]
+        p[18:24, :] = p[0:6, :]
+        p[:, 18:24] = p[:, 0:6]
+        self._clone_t = t
+
+    @staticmethod
+    def _with_clone(p: FloatArray) -> FloatArray:
+        p = p.copy()
+        p[18:24, :] = p[0:6, :]
+        p[:, 18:24] = p[:, 0:6]
+        return p
+
+    def _gate(self, dof: int) -> float:
+        if dof not in self._gates:
+            self._gates[dof] = float(chi2.ppf(self.settings.gate_probability, dof))
+        return self._gates[dof]
+
+    def _fuse(self, m: Measurement, inflate: bool = False, corrects: np.ndarray | None = None) -> bool:
+        """Gate ``m`` with its Mahalanobis distance, then fuse it with filterpy's update.
+
+        With ``inflate`` a measurement beyond the gate is not dropped but fused with its
+        noise scaled up to put it on the gate (for the model pseudo-measurement, whose
+        error is not white and which must not lock itself out). ``corrects`` (a mask
+        over the state) limits the states the update may change.
+        """
+        angles = m.angles
+
+        any_angle = bool(angles.any())
+
+        def residual(a: FloatArray, b: FloatArray) -> FloatArray:
+            y = np.subtract(a, b)
+            if any_angle:
+                y[angles] = wrap_angle(y[angles])
+            return y
+
+        h = m.jacobian
+        p = self._kf.P
+        s = h @ p @ h.T + m.noise
+        y = residual(m.z, m.predicted)
+        try:
+            chol = np.linalg.cholesky(s)
+        except np.linalg.LinAlgError:
+            _bump(self.status.rejected, f"{m.name}_singular_innovation")
+            return False
+        w = np.linalg.solve(chol, y)
+        d2 = float(w @ w)
+        noise = m.noise
+        gate = self._gate(len(y))
+        if not math.isfinite(d2) or d2 > gate:
+            _bump(self.status.gated, m.name)
+            if not (inflate and math.isfinite(d2)):
+                logger.debug("EKF: %s gated out (Mahalanobis^2 %.1f)", m.name, d2)
+                return False
+            # scale the whole innovation covariance: H P H^T + c R = (d2 / gate) S
+            extra = d2 / gate
+            noise = noise * extra + (extra - 1.0) * (s - m.noise)
+        if corrects is None:
+            self._kf.update(m.z, HJacobian=lambda _x: h, Hx=lambda _x: m.predicted, R=noise, residual=residual)
+        else:
+            # Schmidt (consider) update: states outside ``corrects`` keep their value;
+            # the Joseph form keeps the covariance right for this suboptimal gain
+            pht = p @ h.T
+            gain = np.linalg.solve(h @ pht + noise, pht.T).T
+            gain[~corrects] = 0.0
+            self._kf.x = self._kf.x + gain @ y
+            i_kh = np.eye(N_STATE) - gain @ h
+            self._kf.P = i_kh @ p @ i_kh.T + gain @ noise @ gain.T
+        p = self._kf.P
+        p += p.T
+        p *= 0.5
+        x = self._kf.x
+        x[_ANGLES] = wrap_angle(x[_ANGLES])
+        _bump(self.status.accepted, m.name)
+        return True
+
+
+def _finite(a: FloatArray) -> bool:
+    # one reduction instead of an elementwise test: a NaN or inf anywhere makes the sum so
+    return math.isfinite(float(np.sum(a)))
+
+
+def _positive_definite(matrix: FloatArray) -> bool:
+    if not np.all(np.isfinite(matrix)) or np.abs(matrix - matrix.T).max() > 1e-9 * max(1.0, np.abs(matrix).max()):
+        return False
+    try:
+        chol = np.linalg.cholesky(matrix)
+    except np.linalg.LinAlgError:
+        return False
+    return bool(np.min(np.diag(chol)) > 1e-12)
+
+
+def ekf_for_scenario(scenario: ScenarioConfig, model: VehicleModel, settings: EkfSettings | None = None) -> NavigationEkf:
+    """An EKF started at the scenario's initial pose with its IMU's noise figures.
+
+    The current starts at zero (unknown); ``settings`` overrides everything else.
+    """
+    start = scenario.initial_pose
+    eta = np.concatenate([np.asarray(start.position, dtype=float), np.radians(np.asarray(start.rpy_deg, dtype=float))])
+    return NavigationEkf(model, settings or EkfSettings().with_imu(scenario.sensors.imu), initial_eta=eta)

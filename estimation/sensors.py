@@ -1,0 +1,220 @@
+"""Per-sensor measurement models of the EKF: one interface for every sensor.
+
+Each model turns a message and the filter state into a :class:`Measurement` (the
+measured value, its prediction, the Jacobian, the noise and which components are
+angles), which :class:`merrow.estimation.ekf.NavigationEkf` gates and fuses the same
+way for every sensor. The state layout is :data:`STATE_LAYOUT` (NED position, ZYX
+Euler angles, FRD body velocity, IMU biases, NED water current, then the pose cloned
+at the last visual-odometry keyframe).
+
+Besides the simulator's messages (:mod:`merrow.types`) two optional sensors are
+defined here: a Doppler velocity log (:class:`DvlSample`) and an absolute position
+fix such as USBL (:class:`PositionFixSample`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from merrow.control.vehicle_model import CASADI, GRAVITY, VehicleModel
+from merrow.frames import FloatArray
+
+STATE_LAYOUT: dict[str, slice] = {
+    "position": slice(0, 3),
+    "attitude": slice(3, 6),
+    "velocity": slice(6, 9),
+    "gyro_bias": slice(9, 12),
+    "accel_bias": slice(12, 15),
+    "current": slice(15, 18),
+    "clone_position": slice(18, 21),
+    "clone_attitude": slice(21, 24),
+}
+"""Slices of the EKF state vector: position (m, NED), attitude ``[roll, pitch, yaw]``
+(rad), body velocity (m/s, FRD), gyro bias (rad/s), accelerometer bias (m/s^2), water
+current (m/s, NED), and the cloned keyframe pose."""
+
+N_CORE = 18
+"""Size of the state without the keyframe clone."""
+
+N_STATE = 24
+"""Size of the full state."""
+
+
+@dataclass(frozen=True)
+class DvlSample:
+    """A Doppler velocity log reading: velocity over ground in body axes.
+
+    Attributes:
+        t: Time (s).
+        velocity: ``[u, v, w]`` (m/s), FRD.
+        variance: Per-axis variance (m^2/s^2), shape (3,).
+    """
+
+    t: float
+    velocity: FloatArray
+    variance: FloatArray
+
+
+@dataclass(frozen=True)
+class PositionFixSample:
+    """An absolute position fix (USBL, GNSS at the surface).
+
+    Attributes:
+        t: Time (s).
+        position: ``[x, y, z]`` (m), NED.
+        covariance: 3x3 covariance (m^2).
+    """
+
+    t: float
+    position: FloatArray
+    covariance: FloatArray
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One linearised measurement, ready for gating and the update.
+
+    Attributes:
+        name: Sensor name (for counters and logs).
+        z: Measured values, shape (m,).
+        predicted: ``h(x)`` at the current state, shape (m,).
+        jacobian: ``dh/dx``, shape (m, 24).
+        noise: Measurement covariance, shape (m, m).
+        angles: Mask of the components that are angles (their residual is wrapped).
+    """
+
+    name: str
+    z: FloatArray
+    predicted: FloatArray
+    jacobian: FloatArray
+    noise: FloatArray
+    angles: np.ndarray
+
+
+def _rotation(rpy: ca.SX) -> ca.SX:
+    """Body-to-NED rotation for ZYX Euler angles as a CasADi matrix."""
+    cr, sr = ca.cos(rpy[0]), ca.sin(rpy[0])
+    cp, sp = ca.cos(rpy[1]), ca.sin(rpy[1])
+    cy, sy = ca.cos(rpy[2]), ca.sin(rpy[2])
+    rz = ca.vertcat(ca.horzcat(cy, -sy, 0), ca.horzcat(sy, cy, 0), ca.horzcat(0, 0, 1))
+    ry = ca.vertcat(ca.horzcat(cp, 0, sp), ca.horzcat(0, 1, 0), ca.horzcat(-sp, 0, cp))
+    rx = ca.vertcat(ca.horzcat(1, 0, 0), ca.horzcat(0, cr, -sr), ca.horzcat(0, sr, cr))
+    return ca.mtimes([rz, ry, rx])
+
+
+def _rpy(m: ca.SX) -> ca.SX:
+    return ca.vertcat(ca.atan2(m[2, 1], m[2, 2]), ca.atan2(-m[2, 0], ca.sqrt(m[0, 0] ** 2 + m[1, 0] ** 2)), ca.atan2(m[1, 0], m[0, 0]))
+
+
+def inertial_prediction() -> ca.Function:
+    """``f(x[18], gyro[3], specific_force[3], dt) -> (x_next[18], F[18x18])``.
+
+    Strapdown propagation over ``dt`` (s) with the IMU reading held: position by the
+    rotated body velocity, Euler angles by the bias-corrected rates, body velocity by
+    specific force plus gravity minus ``omega x v``; biases and current constant.
+    """
+    x = ca.SX.sym("x", N_CORE)
+    gyro = ca.SX.sym("gyro", 3)
+    accel = ca.SX.sym("specific_force", 3)
+    dt = ca.SX.sym("dt")
+    rpy, v = x[3:6], x[6:9]
+    rot = _rotation(rpy)
+    omega = gyro - x[9:12]
+    sr, cr = ca.sin(rpy[0]), ca.cos(rpy[0])
+    cp, tp = ca.cos(rpy[1]), ca.tan(rpy[1])
+    euler_rates = ca.vertcat(omega[0] + sr * tp * omega[1] + cr * tp * omega[2], cr * omega[1] - sr * omega[2], sr / cp * omega[1] + cr / cp * omega[2])
+    gravity_body = ca.mtimes(rot.T, ca.vertcat(0, 0, GRAVITY))
+    v_dot = accel - x[12:15] + gravity_body - ca.cross(omega, v)
+    # position with the mid-interval velocity: second order in dt at no extra cost
+    x_next = ca.vertcat(x[0:3] + dt * ca.mtimes(rot, v + 0.5 * dt * v_dot), rpy + dt * euler_rates, v + dt * v_dot, x[9:18])
+    return ca.Function("ekf_predict", [x, gyro, accel, dt], [x_next, ca.jacobian(x_next, x)])
+
+
+def relative_pose_model() -> ca.Function:
+    """``h(x[24]) -> (delta[6], H[6x24])``: the pose now in the frame of the cloned keyframe pose."""
+    x = ca.SX.sym("x", N_STATE)
+    rot = _rotation(x[3:6])
+    rot_c = _rotation(x[21:24])
+    delta = ca.vertcat(ca.mtimes(rot_c.T, x[0:3] - x[18:21]), _rpy(ca.mtimes(rot_c.T, rot)))
+    return ca.Function("ekf_relative_pose", [x], [delta, ca.jacobian(delta, x)])
+
+
+def model_acceleration_model(model: VehicleModel) -> ca.Function:
+    """``h(x[24], gyro[3], tau[6]) -> (specific_force[3], H[3x24])``.
+
+    The accelerometer reading that the shared vehicle model predicts for the commanded
+    wrench ``tau`` (N, N m): ``nu_dot + omega x v - R^T g + b_a`` with the water current
+    of the state in the hydrodynamics. This makes the current observable.
+    """
+    x = ca.SX.sym("x", N_STATE)
+    gyro = ca.SX.sym("gyro", 3)
+    tau = ca.SX.sym("tau", 6)
+    omega = gyro - x[9:12]
+    eta = ca.vertcat(x[0:3], x[3:6])
+    nu = ca.vertcat(x[6:9], omega)
+    nu_dot = model.acceleration(eta, nu, tau, x[15:18], CASADI)
+    rot = _rotation(x[3:6])
+    h = nu_dot[0:3] + ca.cross(omega, x[6:9]) - ca.mtimes(rot.T, ca.vertcat(0, 0, GRAVITY)) + x[12:15]
+    return ca.Function("ekf_model_acceleration", [x, gyro, tau], [h, ca.jacobian(h, x)])
+
+
+def _selector(rows: slice, size: int = N_STATE) -> FloatArray:
+    h = np.zeros((rows.stop - rows.start, size))
+    h[:, rows] = np.eye(rows.stop - rows.start)
+    return h
+
+
+PRESSURE_JACOBIAN: FloatArray = _selector(slice(2, 3))
+"""Jacobian of the pressure depth (the NED z of the body origin)."""
+
+DVL_JACOBIAN: FloatArray = _selector(STATE_LAYOUT["velocity"])
+"""Jacobian of a DVL reading (body velocity)."""
+
+POSITION_JACOBIAN: FloatArray = _selector(STATE_LAYOUT["position"])
+"""Jacobian of an absolute position fix."""
+
+
+
+class PackedFunction:
+    """A CasADi function called through numpy buffers, without per-call conversions.
+
+    The function's inputs are packed into one vector and its outputs (densified,
+    matrices column-major) into another; calling it costs a few microseconds instead
+    of tens for CasADi's generic Python call path.
+
+    Args:
+        function: The CasADi function (SX or MX), any number of inputs and outputs.
+    """
+
+    def __init__(self, function: ca.Function) -> None:
+        ins = [ca.SX.sym(function.name_in(i), function.sparsity_in(i)) for i in range(function.n_in())]
+        outs = function(*ins)
+        outs = outs if isinstance(outs, (list, tuple)) else [outs]
+        self.shapes_in = [function.size_in(i) for i in range(function.n_in())]
+        self.shapes_out = [function.size_out(i) for i in range(function.n_out())]
+        packed = ca.Function(function.name() + "_packed", [ca.vertcat(*[ca.vec(a) for a in ins])], [ca.densify(ca.vertcat(*[ca.vec(o) for o in outs]))])
+        self._input = np.zeros(packed.size1_in(0))
+        self._output = np.zeros(packed.size1_out(0))
+        self._buffer, self._evaluate = packed.buffer()
+        self._buffer.set_arg(0, memoryview(self._input))
+        self._buffer.set_res(0, memoryview(self._output))
+        self._function = packed
+        offsets = np.cumsum([0] + [r * c for r, c in self.shapes_out])
+        self._slices = [slice(int(a), int(b)) for a, b in zip(offsets[:-1], offsets[1:])]
+
+    def __call__(self, *args: FloatArray | float) -> list[FloatArray]:
+        """Evaluates with numpy inputs; returns copies of the outputs (vectors as 1-D arrays)."""
+        i = 0
+        for a, (r, c) in zip(args, self.shapes_in):
+            n = r * c
+            self._input[i : i + n] = a if c == 1 else np.asarray(a, dtype=float).reshape(-1, order="F")
+            i += n
+        self._evaluate()
+        result = []
+        for sl, (r, c) in zip(self._slices, self.shapes_out):
+            block = self._output[sl]
+            result.append(block.copy() if c == 1 else block.reshape((r, c), order="F").copy())
+        return result

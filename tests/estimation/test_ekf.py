@@ -1,0 +1,260 @@
+"""EKF: consistency (NEES), current estimate, VO dropout and outliers, bad and late input."""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from merrow.config import ScenarioConfig, load_scenario
+from merrow.control.allocation import ThrusterAllocator
+from merrow.control.vehicle_model import VehicleModel
+from merrow.estimation.ekf import EkfSettings, NavigationEkf, ekf_for_scenario
+from merrow.estimation.sensors import DvlSample, PositionFixSample
+from merrow.frames import Pose, wrap_angle
+from merrow.launch_configs import __file__ as _configs_init
+from merrow.sim.simulator import Simulator, SimulatorSettings
+from merrow.types import ImuSample, PressureDepthSample, VisualOdometrySample
+
+SCENARIO = Path(_configs_init).parent / "scenarios" / "monopile.yaml"
+CURRENT = (0.4, -0.2, 0.0)
+
+
+def _scenario(yaw_deg: float = 0.0) -> ScenarioConfig:
+    base = load_scenario(SCENARIO)
+    return base.model_copy(
+        update={
+            "current": base.current.model_copy(update={"velocity": CURRENT}),
+            "initial_pose": base.initial_pose.model_copy(update={"position": (-8.0, 0.0, 20.0), "rpy_deg": (0.0, 0.0, yaw_deg)}),
+        }
+    )
+
+
+def _truth_run(scenario: ScenarioConfig, seed: int, duration: float, wrench=(25.0, 8.0, 0.0, 0.0, 0.0, 0.6)):
+    """Open-loop motion under a constant wrench (a drifting circle); returns the steps and the wrench."""
+    sim = Simulator(scenario, None, None, seed=seed, settings=SimulatorSettings(depth_camera=False, scene=False, contact=False))
+    model = sim.model
+    w = np.array(wrench, dtype=float)
+    w[2] += model.buoyancy - model.weight
+    thrust = ThrusterAllocator(model.thruster_matrix, model.thrust_min, model.thrust_max).allocate(w).thrust
+    sim.set_thrust(thrust)
+    sim.setup()
+    steps = [sim.step() for _ in range(int(round(duration / sim.dt)))]
+    return steps, model.thruster_matrix @ thrust, sim
+
+
+def _feed(ekf: NavigationEkf, steps, tau, keep=lambda m: True, every=None):
+    ekf.control_input(0.0, tau)
+    out = []
+    for r in steps:
+        for m in r.messages:
+            if keep(m):
+                ekf.process(m)
+        if every is not None and every(r):
+            out.append((r, ekf.estimate(r.t), ekf.P))
+    return out
+
+
+def _error(r, est) -> np.ndarray:
+    e = np.concatenate([est.eta[:6] - r.eta[:6], est.nu[:3] - r.nu[:3]])
+    e[3:6] = wrap_angle(e[3:6])
+    return e
+
+
+@pytest.fixture(scope="module")
+def scenario() -> ScenarioConfig:
+    return _scenario()
+
+
+@pytest.fixture(scope="module")
+def model(scenario) -> VehicleModel:
+    return VehicleModel(scenario.vehicle, scenario.water.density)
+
+
+@pytest.fixture(scope="module")
+def run(scenario):
+    return _truth_run(scenario, seed=11, duration=60.0)
+
+
+def test_nees_is_within_the_chi_square_bounds_on_average(scenario, model) -> None:
+    runs, dof = 6, 9
+    nees = []
+    for seed in range(runs):
+        steps, tau, _ = _truth_run(scenario, seed=100 + seed, duration=40.0)
+        ekf = ekf_for_scenario(scenario, model)
+        samples = _feed(ekf, steps, tau, every=lambda r: r.t >= 5.0 and abs(r.t % 1.0) < 1e-6)
+        idx = [0, 1, 2, 3, 4, 5, 6, 7, 8]
+        nees.append([float(_error(r, est) @ np.linalg.solve(p[np.ix_(idx, idx)], _error(r, est))) for r, est, p in samples])
+    mean_nees = float(np.mean(np.mean(nees, axis=0)))
+    low, high = chi2.ppf([0.025, 0.975], runs * dof) / runs
+    logging.getLogger(__name__).info("mean NEES %.2f, bounds [%.2f, %.2f]", mean_nees, low, high)
+    assert low <= mean_nees <= high, (mean_nees, low, high)
+
+
+def test_current_estimate_converges(run, scenario, model) -> None:
+    steps, tau, _ = run
+    ekf = ekf_for_scenario(scenario, model)
+    _feed(ekf, steps, tau)
+    error = ekf.estimate(steps[-1].t).current_ned - np.array(CURRENT)
+    assert np.linalg.norm(error) < 0.05
+    assert np.sqrt(np.trace(ekf.P[15:18, 15:18])) < 0.05
+
+
+def test_without_the_model_the_current_stays_unknown(run, scenario, model) -> None:
+    steps, tau, _ = run
+    ekf = ekf_for_scenario(scenario, model, EkfSettings(use_model=False).with_imu(scenario.sensors.imu))
+    _feed(ekf, steps, tau)
+    assert np.allclose(ekf.estimate(steps[-1].t).current_ned, 0.0)  # nothing else observes it
+
+
+def test_vo_dropout_grows_the_covariance_and_the_filter_recovers(run, scenario, model) -> None:
+    steps, tau, _ = run
+
+    def keep(m) -> bool:
+        return not (isinstance(m, VisualOdometrySample) and 20.0 < m.t <= 30.0)
+
+    ekf = ekf_for_scenario(scenario, model)
+    record = _feed(ekf, steps, tau, keep=keep, every=lambda r: abs(r.t % 10.0) < 1e-6)
+    by_time = {round(r.t): (r, est, p) for r, est, p in record}
+    pos_sd = {t: math.sqrt(np.trace(p[:2, :2])) for t, (_, _, p) in by_time.items()}
+    vel_sd = {t: math.sqrt(np.trace(p[6:9, 6:9])) for t, (_, _, p) in by_time.items()}
+    # during the dropout the horizontal position uncertainty grows much faster than with VO
+    assert pos_sd[30] - pos_sd[20] > 3.0 * (pos_sd[20] - pos_sd[10])
+    assert vel_sd[30] > 2.0 * vel_sd[20]
+    # after it VO is fused again (no lock-out) and the velocity uncertainty comes back down
+    assert vel_sd[50] < 0.5 * vel_sd[30]
+    assert ekf.status.gated.get("visual_odometry", 0) <= 3
+    r, est, p = by_time[50]
+    error = _error(r, est)
+    assert np.all(np.abs(error[:3]) < 4.0 * np.sqrt(np.diag(p)[:3]) + 1e-3)
+
+
+def test_an_injected_vo_outlier_is_rejected(run, scenario, model) -> None:
+    steps, tau, _ = run
+    ekf = ekf_for_scenario(scenario, model)
+    injected = []
+
+    def corrupt(m):
+        if isinstance(m, VisualOdometrySample) and abs(m.t - 30.0) < 1e-6:
+            injected.append(m.t)
+            return replace(m, delta=Pose(m.delta.position + np.array([0.5, 0.0, 0.0]), m.delta.rpy))
+        return m
+
+    ekf.control_input(0.0, tau)
+    before_gated = None
+    for r in steps:
+        for m in r.messages:
+            m2 = corrupt(m)
+            if m2 is not m:
+                before_gated = ekf.status.gated.get("visual_odometry", 0)
+                x_before = ekf.x
+            ekf.process(m2)
+            if m2 is not m:
+                assert ekf.status.gated.get("visual_odometry", 0) == before_gated + 1
+                assert np.linalg.norm(ekf.x[:3] - x_before[:3]) < 1e-9  # the state did not move
+    assert injected
+    error = ekf.estimate(steps[-1].t).eta[:3] - steps[-1].eta[:3]
+    assert np.all(np.abs(error) < 3.0 * np.sqrt(np.diag(ekf.P)[:3]))
+
+
+def test_bad_input_is_rejected_and_counted_and_the_state_stays_finite(scenario, model) -> None:
+    ekf = ekf_for_scenario(scenario, model)
+    level = np.array([0.0, 0.0, -9.81])
+    ekf.process(ImuSample(0.0, np.zeros(3), level))
+    ekf.process(ImuSample(0.01, np.zeros(3), level))
+    ekf.process(ImuSample(0.02, np.array([np.nan, 0.0, 0.0]), level))
+    ekf.process(ImuSample(0.015, np.zeros(3), level))  # older than the filter: negative dt
+    ekf.process(ImuSample(5.0, np.zeros(3), level))  # a big time jump
+    singular = np.zeros((6, 6))
+    ekf.process(VisualOdometrySample(5.0, 4.8, Pose(), singular))
+    ekf.process(ImuSample(5.01, np.zeros(3), level))
+    ekf.process(VisualOdometrySample(5.2, 5.01, Pose(), np.full((6, 6), np.nan)))
+    ekf.process(PressureDepthSample(5.2, float("nan"), 0.01))
+    ekf.control_input(5.2, np.array([np.inf, 0, 0, 0, 0, 0]))
+    rejected = ekf.status.rejected
+    assert rejected["imu_non_finite"] == 1
+    assert rejected["imu_out_of_order"] == 1
+    assert rejected["imu_time_jump"] == 1
+    assert rejected["pressure_bad"] == 1 and rejected["control_input"] == 1
+    assert rejected.get("vo_bad_covariance", 0) + ekf.status.vo_unmatched == 2
+    assert np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(ekf.P))
+    assert np.all(np.linalg.eigvalsh(ekf.P[:18, :18]) > 0)
+    with pytest.raises(TypeError):
+        ekf.process("not a message")  # type: ignore[arg-type]
+
+
+def test_a_late_measurement_is_fused_at_its_own_time(run, scenario, model) -> None:
+    steps, tau, _ = run
+    steps = steps[:1500]
+    in_order = ekf_for_scenario(scenario, model)
+    _feed(in_order, steps, tau)
+    late = ekf_for_scenario(scenario, model)
+    late.control_input(0.0, tau)
+    held: list[PressureDepthSample] = []
+    for r in steps:
+        for m in r.messages:
+            if isinstance(m, PressureDepthSample) and abs(m.t - 10.0) < 1e-6:
+                held.append(m)  # arrives 0.3 s late
+                continue
+            late.process(m)
+        if held and r.t >= 10.3 - 1e-9:
+            late.process(held.pop())
+    dropped = ekf_for_scenario(scenario, model)
+    _feed(dropped, steps, tau, keep=lambda m: not (isinstance(m, PressureDepthSample) and abs(m.t - 10.0) < 1e-6))
+    assert late.status.late_fused == 1
+    # fused at its time: the result of in-order processing, while dropping it makes a difference
+    assert np.abs(dropped.x - in_order.x).max() > 1e-6
+    assert np.allclose(late.x, in_order.x, rtol=0.0, atol=1e-10)
+    assert np.allclose(late.P, in_order.P, rtol=0.0, atol=1e-12)
+
+
+def test_a_measurement_older_than_the_history_is_dropped(scenario, model) -> None:
+    ekf = ekf_for_scenario(scenario, model, EkfSettings(history_length=0.5).with_imu(scenario.sensors.imu))
+    level = np.array([0.0, 0.0, -9.81])
+    for k in range(200):
+        ekf.process(ImuSample(0.01 * k, np.zeros(3), level))
+    x = ekf.x
+    ekf.process(PressureDepthSample(0.5, 25.0, 0.01))
+    assert ekf.status.too_late == 1 and np.array_equal(ekf.x, x)
+
+
+def test_dvl_and_position_fix_share_the_update_interface(scenario, model) -> None:
+    ekf = ekf_for_scenario(scenario, model)
+    level = np.array([0.0, 0.0, -9.81])
+    for k in range(100):
+        ekf.process(ImuSample(0.01 * k, np.zeros(3), level))
+    sd_pos = np.sqrt(np.diag(ekf.P)[:3])
+    ekf.process(PositionFixSample(0.99, np.array([-8.0, 0.0, 20.0]), np.eye(3) * 0.01**2))
+    assert np.all(np.sqrt(np.diag(ekf.P)[:3]) < 0.5 * sd_pos)
+    sd_vel = np.sqrt(np.diag(ekf.P)[6:9])
+    ekf.process(DvlSample(0.99, np.zeros(3), np.full(3, 0.005**2)))
+    assert np.all(np.sqrt(np.diag(ekf.P)[6:9]) < 0.5 * sd_vel)
+    assert ekf.status.accepted["position_fix"] == 1 and ekf.status.accepted["dvl"] == 1
+    ekf.process(PositionFixSample(1.0, np.array([-3.0, 0.0, 20.0]), np.eye(3) * 0.01**2))  # 5 m off
+    assert ekf.status.gated["position_fix"] == 1
+
+
+def test_yaw_is_wrapped_through_plus_minus_pi(model) -> None:
+    scenario = _scenario(yaw_deg=178.0)
+    steps, tau, _ = _truth_run(scenario, seed=3, duration=20.0, wrench=(10.0, 0.0, 0.0, 0.0, 0.0, -0.8))
+    assert min(r.eta[5] for r in steps) < -3.0 and max(r.eta[5] for r in steps) > 3.0  # the truth crosses pi
+    ekf = ekf_for_scenario(scenario, model)
+    samples = _feed(ekf, steps, tau, every=lambda r: True)
+    yaw_errors = [abs(float(wrap_angle(est.eta[5] - r.eta[5]))) for r, est, _ in samples]
+    assert max(yaw_errors) < 0.05
+    assert all(-math.pi <= est.eta[5] < math.pi for _, est, _ in samples)
+    assert ekf.status.gated.get("visual_odometry", 0) <= 2
+
+
+def test_settings_are_validated() -> None:
+    with pytest.raises(ValueError):
+        EkfSettings(gate_probability=1.5)
+    with pytest.raises(ValueError):
+        NavigationEkf(VehicleModel(load_scenario(SCENARIO).vehicle), EkfSettings(model_corrects=("nonsense",)))
+    with pytest.raises(ValueError):
+        NavigationEkf(VehicleModel(load_scenario(SCENARIO).vehicle), initial_eta=[0.0, 0.0, math.nan, 0.0, 0.0, 0.0])

@@ -1,0 +1,63 @@
+"""Whole missions on a small structure: the full loop from sensing to motion."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from merrow.config import load_mission
+from merrow.mission import MissionRunner, write_outputs
+from merrow.planner.arbitration import Mode
+
+SCENARIO = {
+    "kind": "scenario",
+    "name": "small_pile",
+    "vehicle": "vehicles/bluerov2_heavy.yaml",
+    "water": {"density": 1025.0, "depth": 12.0},
+    "bounds": {"min": [-6.0, -6.0, 5.0], "max": [6.0, 6.0, 11.6]},
+    "initial_pose": {"position": [-4.0, 0.0, 8.5], "rpy_deg": [0.0, 0.0, 0.0]},
+    "structures": [{"type": "monopile", "position": [0.0, 0.0, 12.0], "pile_radius": 1.0, "transition_piece_radius": 1.2, "transition_piece_bottom_depth": 7.0, "top_depth": 6.0}],
+    "current": {"type": "constant", "velocity": [0.1, 0.0, 0.0]},
+    "sensors": {"depth_camera": {"mount": {"position": [0.2, 0.0, 0.05], "rpy_deg": [0.0, -20.0, 0.0]}}},
+}
+
+
+def _mission(tmp_path: Path, **mission: object) -> Path:
+    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(SCENARIO))
+    data = {"kind": "mission", "name": "small", "scenario": "scenario.yaml", "control": {"controller": "pd", "estimator": "truth"}} | mission
+    path = tmp_path / "mission.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_autonomous_mission_inspects_a_small_pile_and_ends_on_low_information(tmp_path: Path) -> None:
+    runner = MissionRunner(load_mission(_mission(tmp_path, time_limit=600.0)))
+    metrics = runner.run()
+    assert metrics["finished"] and metrics["finish_reason"].startswith("no suggestion sees")
+    assert metrics["duration_s"] < 600.0
+    assert metrics["collisions"] == 0
+    assert metrics["coverage_final"] > 0.7
+    assert metrics["min_clearance_m"] > runner.config.motion.margin
+    assert metrics["goals"] >= 3 and metrics["mode_switches"] == 1  # autonomy after the first timeout
+    written = write_outputs(runner, tmp_path / "out")
+    for name in ("metrics.json", "map.bt", "states.npz", "coverage.png", "trajectory.png", "map.png"):
+        assert (tmp_path / "out" / name).stat().st_size > 0
+    assert written["coverage_final"] == metrics["coverage_final"]
+
+
+def test_scripted_operator_selects_injects_and_finishes(tmp_path: Path) -> None:
+    timeline = tmp_path / "timeline.yaml"
+    timeline.write_text(yaml.safe_dump([{"t": 4.0, "action": "select", "rank": 1}, {"t": 20.0, "action": "inject", "goal": [-3.0, 3.0, 8.0, -0.8]}, {"t": 45.0, "action": "finish"}]))
+    runner = MissionRunner(load_mission(_mission(tmp_path, time_limit=120.0, operator={"type": "scripted", "timeline": "timeline.yaml"})))
+    metrics = runner.run()
+    origins = [(round(t, 1), origin) for t, _, origin in runner.engine.state.goals]
+    assert origins[0][1] == "operator_select" and 4.0 <= origins[0][0] <= 5.0
+    assert (20.0, "operator_inject") in [(round(t), o) for t, o in origins]
+    injected = next(goal for t, goal, origin in runner.engine.state.goals if origin == "operator_inject")
+    np.testing.assert_allclose(injected, [-3.0, 3.0, 8.0, -0.8])
+    assert metrics["finish_reason"] == "operator finished the mission" and metrics["duration_s"] == pytest.approx(45.5, abs=0.5)
+    assert runner.engine.arbiter.mode is Mode.FINISHED and metrics["mode_switches"] == 0
+    assert [a["detail"] for a in metrics["operator_actions"]] == ["script: select", "script: inject", "script: finish"]

@@ -69,6 +69,9 @@ class ThrusterAllocator:
             raise ValueError(f"expected 6 positive axis weights, got {self.axis_weights}")
         self._weighted = self.axis_weights[:, None] * self.thruster_matrix
         self._pinv = np.linalg.pinv(self._weighted)
+        # np.isclose(thrust, limit) written out once: |thrust - limit| <= 1e-8 + 1e-5 |limit|.
+        self._tol_min = 1e-8 + 1e-5 * np.abs(self.thrust_min)
+        self._tol_max = 1e-8 + 1e-5 * np.abs(self.thrust_max)
 
     def allocate(self, wrench: ArrayLike) -> AllocationResult:
         """Thruster forces for a requested body wrench ``[X, Y, Z, K, M, N]`` (N, N m).
@@ -77,15 +80,18 @@ class ThrusterAllocator:
             ValueError: if the wrench is not 6 finite numbers.
         """
         tau = np.asarray(wrench, dtype=float)
-        if tau.shape != (6,) or not np.all(np.isfinite(tau)):
+        if tau.shape != (6,) or not np.isfinite(tau).all():
             raise ValueError(f"expected a finite wrench of 6 components, got {tau}")
         target = self.axis_weights * tau
         thrust = self._pinv @ target
-        if np.any(thrust < self.thrust_min) or np.any(thrust > self.thrust_max):
+        if (thrust < self.thrust_min).any() or (thrust > self.thrust_max).any():
             thrust = lsq_linear(self._weighted, target, bounds=(self.thrust_min, self.thrust_max), method="bvls").x
-        thrust = np.clip(thrust, self.thrust_min, self.thrust_max)
+        thrust = np.minimum(np.maximum(thrust, self.thrust_min), self.thrust_max)  # np.clip, without its overhead
         achieved = self.thruster_matrix @ thrust
         error = achieved - tau
-        reached = np.abs(error).max() <= 1e-6 * max(1.0, np.abs(tau).max())
-        at_limit = np.isclose(thrust, self.thrust_min) | np.isclose(thrust, self.thrust_max)
-        return AllocationResult(thrust=thrust, achieved_wrench=achieved, saturated=at_limit & (not reached), wrench_error=error)
+        reached = float(np.abs(error).max()) <= 1e-6 * max(1.0, float(np.abs(tau).max()))
+        if reached:  # nothing counts as saturated when the wrench was delivered
+            saturated = np.zeros(thrust.shape, dtype=bool)
+        else:
+            saturated = (np.abs(thrust - self.thrust_min) <= self._tol_min) | (np.abs(thrust - self.thrust_max) <= self._tol_max)
+        return AllocationResult(thrust=thrust, achieved_wrench=achieved, saturated=saturated, wrench_error=error)

@@ -22,23 +22,10 @@ import numpy as np
 
 from merrow.control.allocation import AllocationResult, ThrusterAllocator
 from merrow.control.vehicle_model import VehicleModel
-from merrow.frames import FloatArray, wrap_angle
+from merrow.frames import FloatArray, rotation_matrix
 from merrow.types import ReferenceSample, VehicleState
 
-
-def _rotation(roll: float, pitch: float, yaw: float) -> FloatArray:
-    """Body-to-NED rotation (ZYX Euler), as :func:`merrow.frames.rotation_matrix` but
-    written out: this runs at the controller rate and scipy's per-call cost dominates."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, -sy * cr + cy * sp * sr, sy * sr + cy * cr * sp],
-            [sy * cp, cy * cr + sr * sp * sy, -cy * sr + sp * sy * cr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
+_TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
@@ -88,7 +75,9 @@ class PdController:
         self._kd = np.asarray(self.gains.kd, dtype=float)
         self._mass = np.diag(model.mass_matrix)
         self._d_lin = np.diag(model.linear_damping)
-        self._d_quad = model.quadratic_damping
+        self._d_quad = np.asarray(model.quadratic_damping, dtype=float)
+        self._kp_yaw, self._kd_yaw = float(self._kp[3]), float(self._kd[3])
+        self._mass_n, self._d_lin_n, self._d_quad_n = float(self._mass[5]), float(self._d_lin[5]), float(self._d_quad[5])
         self.last_allocation: AllocationResult | None = None
 
     def wrench(self, state: VehicleState, reference: ReferenceSample) -> FloatArray:
@@ -98,25 +87,23 @@ class PdController:
         ref_p = np.asarray(reference.position, dtype=float)
         ref_v = np.asarray(reference.velocity, dtype=float)
         ref_a = np.asarray(reference.acceleration, dtype=float)
-        rot_t = _rotation(eta[3], eta[4], eta[5]).T
+        rot_t = rotation_matrix(eta[3:6]).T
         error_p = rot_t @ (ref_p[:3] - eta[:3])
         error_v = rot_t @ ref_v[:3] - nu[:3]
-        error_yaw = float(wrap_angle(ref_p[3] - eta[5]))
-        error_r = ref_v[3] - nu[5]
-        tau = np.zeros(6)
+        error_yaw = (float(ref_p[3] - eta[5]) + math.pi) % _TWO_PI - math.pi  # wrap_angle on a float
+        error_r = float(ref_v[3] - nu[5])
+        tau = np.empty(6)
         tau[:3] = self._kp[:3] * error_p + self._kd[:3] * error_v
-        tau[5] = self._kp[3] * error_yaw + self._kd[3] * error_r
+        tau[5] = self._kp_yaw * error_yaw + self._kd_yaw * error_r
         tau[3:5] = -self.gains.kp_roll_pitch * eta[3:5] - self.gains.kd_roll_pitch * nu[3:5]
         tau[:3] += np.asarray(self.model.restoring(eta))[:3]
         if self.gains.feedforward:
-            nu_ref = np.zeros(6)
-            nu_ref[:3] = rot_t @ (ref_v[:3] - np.asarray(state.current_ned, dtype=float))
-            nu_ref[5] = ref_v[3]
-            acc_ref = np.zeros(6)
-            acc_ref[:3] = rot_t @ ref_a[:3]
-            acc_ref[5] = ref_a[3]
-            ff = self._mass * acc_ref + self._d_lin * nu_ref + self._d_quad * np.abs(nu_ref) * nu_ref
-            tau[[0, 1, 2, 5]] += ff[[0, 1, 2, 5]]
+            current = np.asarray(state.current_ned, dtype=float)
+            nu_ref = rot_t @ (ref_v[:3] - current)
+            acc_ref = rot_t @ ref_a[:3]
+            tau[:3] += self._mass[:3] * acc_ref + self._d_lin[:3] * nu_ref + self._d_quad[:3] * np.abs(nu_ref) * nu_ref
+            yaw_rate, yaw_acc = float(ref_v[3]), float(ref_a[3])
+            tau[5] += self._mass_n * yaw_acc + self._d_lin_n * yaw_rate + self._d_quad_n * abs(yaw_rate) * yaw_rate
         return tau
 
     def step(self, t: float, state: VehicleState, reference: ReferenceSample) -> FloatArray:

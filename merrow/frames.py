@@ -19,6 +19,7 @@ boundary with :func:`ned_to_zup`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,17 +40,54 @@ OPTICAL_TO_MOUNT: FloatArray = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0,
 # NED -> z-up (ENU-like) axis swap used by viewers: (x, y, z) -> (y, x, -z).
 _NED_TO_ENU: FloatArray = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
+# cos(pitch) below which roll and yaw are no longer separable (scipy's threshold, 1e-7 rad).
+_GIMBAL_LOCK = 1e-7
+
+
+def _angles(values: ArrayLike, name: str) -> list[float]:
+    array = np.asarray(values, dtype=float)
+    if array.size != 3:
+        raise ValueError(f"{name}: expected 3 angles [roll, pitch, yaw] (rad), got shape {array.shape}")
+    return array.reshape(3).tolist()
+
 
 def rotation_matrix(rpy: ArrayLike) -> FloatArray:
-    """Body-to-world rotation ``R`` for ZYX Euler angles ``[roll, pitch, yaw]`` (rad)."""
-    roll, pitch, yaw = np.asarray(rpy, dtype=float)
-    return Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
+    """Body-to-world rotation ``R`` for ZYX Euler angles ``[roll, pitch, yaw]`` (rad).
+
+    ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``, written out in closed form (the same
+    matrix as scipy's ``Rotation.from_euler("ZYX", [yaw, pitch, roll])`` to rounding,
+    at a small fraction of its per-call cost: this runs inside simulation loops). The
+    terms are in the order of the vehicle model's rotation, so both agree bit for bit.
+    """
+    roll, pitch, yaw = _angles(rpy, "rpy")
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, -sy * cr + cy * sp * sr, sy * sr + cy * cr * sp],
+            [sy * cp, cy * cr + sr * sp * sy, -cy * sr + sp * sy * cr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 def rpy_from_matrix(matrix: ArrayLike) -> FloatArray:
-    """ZYX Euler angles ``[roll, pitch, yaw]`` (rad) of a body-to-world rotation."""
-    yaw, pitch, roll = Rotation.from_matrix(np.asarray(matrix, dtype=float)).as_euler("ZYX")
-    return np.array([roll, pitch, yaw])
+    """ZYX Euler angles ``[roll, pitch, yaw]`` (rad) of a body-to-world rotation.
+
+    Closed form: pitch in ``[-pi/2, pi/2]``, roll and yaw in ``(-pi, pi]``. At gimbal
+    lock (pitch within about 1e-7 rad of +-pi/2) roll and yaw turn about the same axis;
+    roll is then set to 0 and the whole turn put in yaw, as scipy does.
+    """
+    r = np.asarray(matrix, dtype=float)
+    if r.shape != (3, 3):
+        raise ValueError(f"matrix: expected a (3, 3) rotation, got shape {r.shape}")
+    (r00, r01, _), (r10, r11, _), (r20, r21, r22) = r.tolist()
+    cos_pitch = math.hypot(r00, r10)
+    pitch = math.atan2(-r20, cos_pitch)
+    if cos_pitch > _GIMBAL_LOCK:
+        return np.array([math.atan2(r21, r22), pitch, math.atan2(r10, r00)])
+    return np.array([0.0, pitch, math.atan2(-r01, r11)])
 
 
 def euler_rate_matrix(rpy: ArrayLike) -> FloatArray:

@@ -45,6 +45,8 @@ class DepthCamera:
         optical = self.intrinsics.ray_directions()  # (H*W, 3) unit, optical frame
         self._cos_axis: FloatArray = optical[:, 2].copy()  # depth = range * cos(angle to axis)
         self._rays_mount: FloatArray = optical @ OPTICAL_TO_MOUNT.T
+        # The same rays as columns: R @ (3, N) is several times faster than (N, 3) @ R^T.
+        self._rays_mount_columns: FloatArray = np.ascontiguousarray(self._rays_mount.T)
         # Longest ray that can still have a depth within max_range (image corners).
         self._ray_limit: FloatArray = config.max_range / self._cos_axis
         self._mount_matrix = self.mount.matrix()
@@ -60,10 +62,10 @@ class DepthCamera:
 
     def _depth(self, world: FloatArray) -> FloatArray:
         rotation, centre = world[:3, :3], world[:3, 3]
-        directions = self._rays_mount @ rotation.T
-        origins = np.broadcast_to(centre, directions.shape)
-        distance = self.scene.raycast(origins, directions, self._ray_limit)
-        depth = distance * self._cos_axis
+        # (N, 3) view of the (3, N) product; the scene casts rays from any memory layout.
+        directions = (rotation @ self._rays_mount_columns).astype(np.float32).T
+        depth = self.scene.raycast_from(centre, directions, self._ray_limit)
+        depth *= self._cos_axis
         depth[(depth < self.config.min_range) | (depth > self.config.max_range)] = np.nan
         return depth.reshape(self.intrinsics.height, self.intrinsics.width)
 

@@ -10,7 +10,9 @@
   y north, z up) and ``base_link`` (x forward, y left, z up). Log times are the
   simulated time in nanoseconds.
 * ``states.npz``: the :class:`~merrow.sim.simulator.SimulationLog` columns.
-* ``summary.json``: duration, distance, collisions, realtime factor, config names.
+* ``summary.json``: duration, distance, collisions, ``min_clearance`` (the smallest
+  distance in m between the vehicle box and a structure, the seabed not counted, see
+  :attr:`~merrow.sim.simulator.Simulator.min_clearance`), realtime factor, config names.
 * ``trajectory.png``: top view and depth profile with the structure outline.
 
 :func:`record_run` runs a simulator into these outputs and, whatever happens (Ctrl-C,
@@ -422,7 +424,7 @@ def record_run(
             "distance": travelled_distance(log.states["eta"]),
             "collisions": len(log.collisions),
             "collision_details": [{"t": c.t, "what": c.what, "penetration": c.penetration, "position": [float(v) for v in c.position]} for c in log.collisions],
-            "min_clearance": None,
+            "min_clearance": simulator.min_clearance,  # m, vehicle box to the nearest structure; null without contact checks
             "wall_time": wall,
             "realtime_factor": simulated / wall if wall > 0 else None,
             "interrupted": error is not None,

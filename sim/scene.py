@@ -5,14 +5,18 @@ seabed. Rays are cast with Embree (embreex) directly, which is what the depth ca
 and the coverage ground truth use; when embreex is not installed, trimesh's numpy
 ray tracer is used instead (much slower, and it needs the rtree package). Vehicle
 contact is a box-versus-mesh collision query with coal on each structure's
-bounding-volume hierarchy.
+bounding-volume hierarchy, behind a broad phase that proves most checks clear without
+coal: bounding boxes, and the distance at which the box was last found clear of a mesh
+(it stays clear while no point of it has moved that far). The same distances give
+:meth:`Scene.vehicle_clearance`, the vehicle's distance to the nearest structure.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import coal
 import numpy as np
@@ -44,6 +48,10 @@ _SEABED_TOL = 1e-3
 # Contact normals within acos(0.7) = 46 deg of a face normal count as along it.
 _ALIGNED = 0.7
 _BOX_CORNERS = np.array([[sx, sy, sz] for sx in (-1.0, 1.0) for sy in (-1.0, 1.0) for sz in (-1.0, 1.0)])
+# Slack (m) added to every "how far did the box move" bound, and coal's relative
+# distance tolerance: a remembered clearance is shrunk by it before it is trusted.
+_MOVED_SLACK = 1e-6
+_DISTANCE_TOL = 1e-6
 _INSIDE_DIRECTIONS = [v / np.linalg.norm(v) for v in np.array([[0.5773, 0.6234, -0.5271], [-0.3127, 0.8711, 0.3786], [0.7919, -0.2417, 0.5607]])]
 
 
@@ -119,12 +127,16 @@ class Scene:
         # coal objects must stay referenced while coal uses them: keep them all here.
         self._coal_models: list[coal.BVHModelOBBRSS] = [self._bvh(m) for m in self._meshes]
         self._coal_identity = coal.Transform3s()
-        self._coal_boxes: dict[tuple[float, float, float], coal.Box] = {}
+        self._coal_boxes: dict[tuple[float, ...], tuple[coal.Box, FloatArray]] = {}
         self._collision_request = coal.CollisionRequest()
         self._collision_request.enable_contact = True
         self._collision_request.num_max_contacts = 16
         self._distance_request = coal.DistanceRequest()
+        # Box size -> per mesh, the last (position, rotation, distance) at which the box was
+        # proven clear of it: a proof for later poses that moved less (see vehicle_contact).
+        self._clearances: dict[tuple[float, float, float], list[_Clear | None]] = {}
         self._aabbs = np.array([m.bounds for m in self._meshes])  # (M, 2, 3)
+        self._aabb_lists: list[list[list[float]]] = self._aabbs.tolist()
 
     @classmethod
     def from_scenario(cls, scenario: ScenarioConfig) -> Scene:
@@ -210,6 +222,42 @@ class Scene:
             distance[~hit] = np.nan
             return distance, ids
         return self._fallback_cast(o, d, limit, ids)
+
+    def raycast_from(self, origin: ArrayLike, directions: ArrayLike, max_range: float | ArrayLike) -> FloatArray:
+        """Like :meth:`raycast` for rays that share one origin (a camera centre).
+
+        Gives the same distances as :meth:`raycast` with the origin repeated, without
+        building the (N, 3) origin array; Embree reads the directions as float32, so
+        float32 directions (of any memory layout) are used as they are.
+
+        Args:
+            origin: (3,) common ray origin, NED (m).
+            directions: (N, 3) unit ray directions, NED.
+            max_range: Longest distance that counts (m), one value or one per ray.
+
+        Returns:
+            (N,) hit distance (m); ``nan`` where nothing is hit within ``max_range``.
+        """
+        o = np.asarray(origin, dtype=float)
+        d = np.asarray(directions)
+        if o.shape != (3,) or d.ndim != 2 or d.shape[1] != 3:
+            raise ValueError(f"expected an origin of shape (3,) and directions of shape (N, 3), got {o.shape} and {d.shape}")
+        n = len(d)
+        limit = np.broadcast_to(np.asarray(max_range, dtype=float), (n,))
+        if n == 0:
+            return np.zeros(0)
+        if not limit.min() > 0:
+            raise ValueError(f"max_range: expected values > 0, got min {limit.min()}")
+        if self._embree is None:
+            distance, _ = self._fallback_cast(np.broadcast_to(o, d.shape), d.astype(float), limit, np.full(n, -1, dtype=np.int64))
+            return distance
+        o32 = np.broadcast_to((o - self._origin).astype(np.float32), (n, 3))
+        d32 = d if d.dtype == np.float32 else d.astype(np.float32)
+        far = limit.astype(np.float32)
+        hit_distance = self._embree.run(o32, d32, dists=far.copy(), query="DISTANCE")  # fills and returns the copy
+        distance = hit_distance.astype(float)
+        distance[hit_distance >= far] = np.nan  # a miss returns the initial far value unchanged
+        return distance
 
     def _fallback_cast(self, o: FloatArray, d: FloatArray, limit: FloatArray, ids: NDArray[np.int64]) -> tuple[FloatArray, NDArray[np.int64]]:
         if self._fallback is None:
@@ -311,33 +359,123 @@ class Scene:
             entirely inside a closed structure (or below the seabed) is reported too,
             with its distance to the surface plus its smallest half-size as penetration
             (a lower bound of how far it must move to get out).
+
+        Broad phase: a mesh whose bounding box the box's world bounding box does not
+        reach is skipped, and so is one the box was last found clear of, at distance
+        ``d``, when no point of the box has moved ``d`` since (see
+        :func:`_moved`). Both are proofs, so the answer is the exact check's.
         """
-        extents = tuple(float(s) for s in np.asarray(size, dtype=float).reshape(-1))
-        if len(extents) != 3 or min(extents) <= 0:
-            raise ValueError(f"size: expected [length, width, height] > 0 (m), got {list(extents)}")
-        box = self._coal_boxes.get(extents)
-        if box is None:
-            box = self._coal_boxes[extents] = coal.Box(*extents)
+        extents, box, half = self._box(size)
+        position = pose.position
         rotation = pose.rotation
-        transform = coal.Transform3s(rotation, pose.position)
-        half = 0.5 * np.asarray(extents)
         reach = np.abs(rotation) @ half  # half-extent of the box's world AABB
-        lo, hi = pose.position - reach, pose.position + reach
-        near = np.all((self._aabbs[:, 0] <= hi) & (self._aabbs[:, 1] >= lo), axis=1)
+        # Plain floats from here on: a handful of meshes is faster in Python than in numpy.
+        p, r, e = position.tolist(), rotation.ravel().tolist(), reach.tolist()
+        lo = [p[0] - e[0], p[1] - e[1], p[2] - e[2]]
+        hi = [p[0] + e[0], p[1] + e[1], p[2] + e[2]]
+        clear_of = self._clear_of(extents)
+        radius = math.sqrt(extents[0] ** 2 + extents[1] ** 2 + extents[2] ** 2) / 2.0
+        unproven = [
+            index
+            for index, (mesh_lo, mesh_hi) in enumerate(self._aabb_lists)
+            if mesh_lo[0] <= hi[0] and mesh_lo[1] <= hi[1] and mesh_lo[2] <= hi[2] and mesh_hi[0] >= lo[0] and mesh_hi[1] >= lo[1] and mesh_hi[2] >= lo[2]
+            and not _still_clear(clear_of[index], p, r, radius)
+        ]
+        if not unproven and not (self.seabed_depth is not None and p[2] - e[2] > self.seabed_depth):
+            return None  # every mesh is out of reach or proven clear, and the box is above the seabed
+        transform = coal.Transform3s(rotation, position)
         best: tuple[float, int] | None = None
-        for index in np.flatnonzero(near):
+        for index in unproven:
             result = coal.CollisionResult()
             if coal.collide(self._coal_models[index], self._coal_identity, box, transform, self._collision_request, result):
                 depth = max(self._contact_depth(c, index, pose, rotation, half) for c in result.getContacts())
                 if best is None or depth > best[0]:
-                    best = (depth, int(index))
+                    best = (depth, index)
         if best is None:
-            best = self._buried_box(pose, box, transform, half, reach)
+            proven = np.ones(len(self.names), dtype=bool)
+            proven[unproven] = False
+            best = self._buried_box(pose, box, transform, half, reach, proven)
         if best is None:
+            for index in unproven:  # clear of these now: remember how far
+                self._remember_clearance(clear_of, index, box, transform, p, r)
             return None
         depth, index = best
         # Touching contacts can report a zero depth; the event promises > 0.
         return CollisionEvent(t=float(t), position=pose.position.copy(), penetration=max(float(depth), 1e-9), what=self.names[index])
+
+    def vehicle_clearance(self, pose: Pose, size: ArrayLike, limit: float = math.inf) -> float:
+        """Distance from the vehicle's bounding box to the nearest structure (m).
+
+        The seabed is not a structure here. The distance is coal's box-to-mesh
+        distance; it is 0 when the box touches a structure or lies inside a closed one.
+
+        Args:
+            pose: Vehicle pose (body FRD in NED); the box is centred on the body origin.
+            size: Box ``[length, width, height]`` along the body axes (m).
+            limit: Structures provably at least this far away (from bounding boxes or
+                an earlier distance, see :meth:`vehicle_contact`) are not measured, so
+                a result ``>= limit`` only says "at least ``limit``". A running minimum
+                passes itself here and pays for distance queries only near its record.
+
+        Returns:
+            The exact distance when it is below ``limit``, otherwise a value ``>= limit``
+            (``inf`` for a scene without structures in reach of that test).
+        """
+        extents, box, half = self._box(size)
+        position = pose.position
+        rotation = pose.rotation
+        reach = np.abs(rotation) @ half
+        gap = np.maximum(np.maximum(self._aabbs[:, 0] - (position + reach), (position - reach) - self._aabbs[:, 1]), 0.0)
+        lower = np.sqrt((gap * gap).sum(axis=1))  # box-AABB to mesh-AABB: a lower bound
+        clear_of = self._clear_of(extents)
+        radius = math.sqrt(extents[0] ** 2 + extents[1] ** 2 + extents[2] ** 2) / 2.0
+        p, r = position.tolist(), rotation.ravel().tolist()
+        transform: coal.Transform3s | None = None
+        best = math.inf
+        for index in range(len(self._structures)):  # the seabed, when present, comes last
+            bound = float(lower[index])
+            record = clear_of[index]
+            outside = False
+            if record is not None:
+                moved = _moved(record, p, r, radius)
+                outside = moved < record.distance
+                if outside:
+                    bound = max(bound, record.distance - moved)
+            if bound >= min(limit, best):
+                best = min(best, bound)
+                continue
+            if transform is None:
+                transform = coal.Transform3s(rotation, position)
+            distance = float(coal.distance(self._coal_models[index], self._coal_identity, box, transform, self._distance_request, coal.DistanceResult()))
+            if distance <= 0.0:
+                return 0.0
+            if not outside and self._watertight[index] and np.all((self._aabbs[index, 0] <= position) & (position <= self._aabbs[index, 1])):
+                if int(self.inside(position[None, :])[0]) == index:
+                    return 0.0
+            _remember(clear_of, index, p, r, distance)
+            best = min(best, distance)
+        return best
+
+    def _box(self, size: ArrayLike) -> tuple[tuple[float, float, float], coal.Box, FloatArray]:
+        """``(extents, coal box, half extents)`` of a box size, checked; one coal box per size."""
+        extents = tuple(np.asarray(size, dtype=float).reshape(-1).tolist())
+        known = self._coal_boxes.get(extents)
+        if known is None:
+            if len(extents) != 3 or not min(extents) > 0:
+                raise ValueError(f"size: expected [length, width, height] > 0 (m), got {list(extents)}")
+            known = self._coal_boxes[extents] = (coal.Box(*extents), 0.5 * np.asarray(extents))
+        return extents, known[0], known[1]  # type: ignore[return-value]
+
+    def _clear_of(self, extents: tuple[float, float, float]) -> list[_Clear | None]:
+        """Per mesh, the last pose at which a box of this size was proven clear of it."""
+        records = self._clearances.get(extents)
+        if records is None:
+            records = self._clearances[extents] = [None] * len(self.names)
+        return records
+
+    def _remember_clearance(self, records: list[_Clear | None], index: int, box: coal.Box, transform: coal.Transform3s, position: list[float], rotation: list[float]) -> None:
+        distance = float(coal.distance(self._coal_models[index], self._coal_identity, box, transform, self._distance_request, coal.DistanceResult()))
+        _remember(records, index, position, rotation, distance)
 
     def _contact_depth(self, contact: coal.Contact, index: int, pose: Pose, rotation: FloatArray, half: FloatArray) -> float:
         """Penetration (m) of the box into the surface behind one contact.
@@ -367,12 +505,15 @@ class Scene:
                 depth = max(depth, float(below[over].max()))
         return depth
 
-    def _buried_box(self, pose: Pose, box: coal.Box, transform: coal.Transform3s, half: FloatArray, reach: FloatArray) -> tuple[float, int] | None:
-        """A box that touches no surface may still sit inside a solid or under the seabed."""
+    def _buried_box(self, pose: Pose, box: coal.Box, transform: coal.Transform3s, half: FloatArray, reach: FloatArray, proven: NDArray[np.bool_]) -> tuple[float, int] | None:
+        """A box that touches no surface may still sit inside a solid or under the seabed.
+
+        ``proven`` marks the meshes the box is already known to be outside of.
+        """
         if self.seabed_depth is not None and pose.position[2] - reach[2] > self.seabed_depth:
             return float(pose.position[2] + reach[2] - self.seabed_depth), len(self.names) - 1
         containing = np.all((self._aabbs[:, 0] <= pose.position) & (self._aabbs[:, 1] >= pose.position), axis=1)
-        if not np.any(containing & self._watertight):
+        if not np.any(containing & self._watertight & ~proven):
             return None
         index = int(self.inside(pose.position[None, :])[0])
         if index < 0:
@@ -427,6 +568,38 @@ class Scene:
         buried = self.inside(p + _BURIED_PROBE * n) >= 0
         p, n, owner = p[~buried], n[~buried], owner[~buried]
         return SurfaceSamples(points=p, normals=n, area=np.full(len(p), cell), structure=owner)
+
+
+
+class _Clear(NamedTuple):
+    """A box pose proven clear of one mesh: position (3), row-major rotation (9), distance (m)."""
+
+    position: list[float]
+    rotation: list[float]
+    distance: float
+
+
+def _moved(record: _Clear, position: list[float], rotation: list[float], radius: float) -> float:
+    """Upper bound of how far any point of the box moved since ``record`` (m).
+
+    A box point ``p + R b`` (``|b| <= radius``) moves at most ``|dp| + ||R - R0|| radius``,
+    and the spectral norm ``||R - R0|| = 2 sin(theta / 2) = sqrt(3 - trace(R0^T R))``.
+    """
+    p0 = record.position
+    dx, dy, dz = position[0] - p0[0], position[1] - p0[1], position[2] - p0[2]
+    trace = sum(a * b for a, b in zip(record.rotation, rotation))
+    return math.sqrt(dx * dx + dy * dy + dz * dz) + math.sqrt(max(3.0 - trace, 0.0)) * radius + _MOVED_SLACK
+
+
+def _still_clear(record: _Clear | None, position: list[float], rotation: list[float], radius: float) -> bool:
+    """Whether the box is still provably clear of the mesh the record is about."""
+    return record is not None and _moved(record, position, rotation, radius) < record.distance
+
+
+def _remember(records: list[_Clear | None], index: int, position: list[float], rotation: list[float], distance: float) -> None:
+    # Shrunk by coal's tolerance, so a record never claims more room than there is.
+    margin = distance - _DISTANCE_TOL * (1.0 + distance)
+    records[index] = _Clear(list(position), list(rotation), margin) if margin > 0 else None
 
 
 def _sample_mesh(mesh: trimesh.Trimesh, cell: float, rng: np.random.Generator, bounds: Bounds | None) -> tuple[FloatArray, FloatArray]:

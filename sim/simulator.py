@@ -15,8 +15,8 @@ One step of length ``dt = scenario.simulation.dt`` at time ``t``:
    gets the estimate (or the true state without an estimator) and the reference at
    ``t`` and returns thruster forces; both are held over the period;
 4. RK4 over ``dt`` (CasADi-compiled :meth:`VehicleModel.casadi_rk4_step`, the steps
-   of one period evaluated in one call), the current entering through the relative
-   velocity ``nu_r = nu - nu_c``.
+   of one period evaluated in one call, compiled to C when a compiler is at hand), the
+   current entering through the relative velocity ``nu_r = nu - nu_c``.
 
 Each sensor fires at the first step on or after each multiple of its period (a
 sensor faster than ``1 / dt`` fires every step). All randomness comes from one seed
@@ -26,9 +26,14 @@ sensor, so a run is reproducible.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
+import shutil
+import subprocess
+import tempfile
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable
 
 import casadi as ca
@@ -79,21 +84,40 @@ class SimulatorSettings:
             speeds (< 1 m/s) the vehicle moves less than 5 cm between checks at the
             default 20 Hz, far less than its smallest size, so no contact is missed;
             a check costs about as much as three integration steps.
+        clearance_rate: Rate (Hz) at which the distance from the vehicle box to the
+            structures is measured for :attr:`Simulator.min_clearance`, at the contact
+            checks (so at most ``contact_rate``); None measures at every contact check.
+            A measurement is a coal distance query (about 25 us), skipped when bounding
+            boxes or an earlier distance already prove the vehicle farther than the
+            record. At the default 5 Hz an ROV (< 0.5 m/s) moves under 10 cm between
+            measurements.
         scene: Build the scene in :meth:`Simulator.setup` (needed by the depth camera
             and the contact check); off for pure dynamics in open water.
+        compiled_dynamics: Compile the integration of a controller period to C (once
+            per machine, about 1 s with gcc, kept in ``compile_cache_dir``): the same
+            operations in the same order (no FMA contraction), so the same results bit
+            for bit as CasADi's virtual machine, which is used when no C compiler is
+            found or compiling fails, and for partial periods.
+        compile_cache_dir: Directory of the compiled integrators, keyed by a hash of
+            their code; None uses ``~/.cache/merrow/sim``.
     """
 
     controller_rate: float = 20.0
     depth_camera: bool = True
     contact: bool = True
     contact_rate: float | None = 20.0
+    clearance_rate: float | None = 5.0
     scene: bool = True
+    compiled_dynamics: bool = True
+    compile_cache_dir: str | None = None
 
     def __post_init__(self) -> None:
         if not self.controller_rate > 0:
             raise ValueError(f"SimulatorSettings.controller_rate: expected a rate > 0 Hz, got {self.controller_rate}")
         if self.contact_rate is not None and not self.contact_rate > 0:
             raise ValueError(f"SimulatorSettings.contact_rate: expected a rate > 0 Hz or None, got {self.contact_rate}")
+        if self.clearance_rate is not None and not self.clearance_rate > 0:
+            raise ValueError(f"SimulatorSettings.clearance_rate: expected a rate > 0 Hz or None, got {self.clearance_rate}")
 
 
 class Table:
@@ -253,6 +277,65 @@ class _Schedule:
         return False
 
 
+def _compiled(function: ca.Function, cache_dir: str | None) -> ca.Function | None:
+    """``function`` as a compiled shared library, built once per hash of its C code; None on failure."""
+    compiler = shutil.which("gcc") or shutil.which("cc")
+    if compiler is None:
+        logger.info("no C compiler found: the vehicle dynamics run in CasADi's virtual machine")
+        return None
+    cache = Path(cache_dir) if cache_dir else Path.home() / ".cache" / "merrow" / "sim"
+    name = function.name()
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=cache) as tmp:
+            generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+            generator.add(function)
+            source = Path(generator.generate(tmp + "/"))
+            key = hashlib.sha256(source.read_bytes() + ca.__version__.encode()).hexdigest()[:16]
+            library = cache / f"{name}_{key}.so"
+            if not library.exists():
+                logger.info("compiling %s to %s (once per machine)", name, library)
+                partial = Path(tmp) / library.name
+                # -ffp-contract=off: no fused multiply-add, so the results equal the virtual machine's.
+                command = [compiler, "-O2", "-ffp-contract=off", "-fPIC", "-shared", str(source), "-o", str(partial), "-lm"]
+                subprocess.run(command, check=True, capture_output=True, timeout=120)
+                partial.replace(library)  # atomic: a concurrent build never loads half a file
+        return ca.external(name, str(library))
+    except (OSError, RuntimeError, subprocess.SubprocessError) as error:
+        logger.warning("could not compile the vehicle dynamics (%s): using CasADi's virtual machine", error)
+        return None
+
+
+class _Block:
+    """``n`` integration steps under one held input, evaluated in one CasADi call.
+
+    The function is ``mapaccum(n)`` of ``step(x, u) -> (x_next, x_dot)``; it is called
+    through a CasADi function buffer that reads and writes numpy memory directly (the
+    ordinary call converts every argument to and from ``DM``, which costs more than the
+    integration itself).
+    """
+
+    def __init__(self, function: ca.Function, n: int) -> None:
+        self.function = function  # the buffer refers to it: keep it alive
+        self.n = n
+        self._x = np.zeros(12)
+        self._u = np.zeros((n, 10))  # one row per step: CasADi's 10 x n, column-major
+        self._buffer, self._evaluate = function.buffer()
+        self._buffer.set_arg(0, memoryview(self._x))
+        self._buffer.set_arg(1, memoryview(self._u))
+
+    def evaluate(self, x: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """States after steps 1..n and their derivatives, both ``(n, 12)`` (fresh arrays)."""
+        self._x[:] = x
+        self._u[:] = u
+        states = np.empty((self.n, 12))
+        derivatives = np.empty((self.n, 12))
+        self._buffer.set_res(0, memoryview(states))
+        self._buffer.set_res(1, memoryview(derivatives))
+        self._evaluate()
+        return states, derivatives
+
+
 class Simulator:
     """Closed-loop simulation of one scenario.
 
@@ -284,7 +367,7 @@ class Simulator:
         self.dt = float(scenario.simulation.dt)
         self.model = VehicleModel(scenario.vehicle, scenario.water.density)
         self._step_fn = self._build_step_function()
-        self._block_functions: dict[int, ca.Function] = {}
+        self._blocks: dict[int, _Block] = {}
         self._u = np.zeros(10)
         self._u[9] = self.dt
         self._period_steps = max(1, int(round(1.0 / (self.settings.controller_rate * self.dt))))
@@ -303,6 +386,7 @@ class Simulator:
         self._k = 0
         self._estimate = VehicleState(0.0, self._x[:6].copy(), self._x[6:].copy(), np.zeros(3))
         self._in_contact = False
+        self._min_clearance = math.inf
         self._ready = False
         self.log = SimulationLog.empty(self.model.n_thrusters)
         self.scene: Any = None
@@ -314,6 +398,7 @@ class Simulator:
         self._last_depth: DepthFrame | None = None
         self._schedules: dict[str, _Schedule] = {}
         self._contact_schedule = _Schedule(self.settings.contact_rate or 1.0 / self.dt, self.dt)
+        self._clearance_schedule = _Schedule(self.settings.clearance_rate or 1.0 / self.dt, self.dt)
         self._vehicle_size = np.asarray(scenario.vehicle.size, dtype=float)
         self._default_reference = HoldPose(Pose.from_eta(self._x[:6]))
 
@@ -328,19 +413,19 @@ class Simulator:
         x_next = step(x, tau, current, dt)
         return ca.Function("sim_step", [x, u], [x_next, derivative(x_next, tau, current)])
 
-    def _block_function(self, n: int) -> ca.Function:
-        # n steps in one call (CasADi mapaccum): a third of the per-step call cost.
-        function = self._block_functions.get(n)
-        if function is None:
-            function = self._block_functions[n] = self._step_fn.mapaccum(f"sim_block_{n}", n)
-        return function
+    def _block(self, n: int) -> _Block:
+        block = self._blocks.get(n)
+        if block is None:
+            function = self._step_fn.mapaccum(f"sim_block_{n}", n)
+            if n == self._period_steps and self.settings.compiled_dynamics:  # the common case: worth compiling
+                function = _compiled(function.expand(), self.settings.compile_cache_dir) or function
+            block = self._blocks[n] = _Block(function, n)
+        return block
 
     def _integrate_block(self, n: int, current: FloatArray) -> None:
         self._u[0:6] = self._tau
         self._u[6:9] = current
-        states, derivatives = self._block_function(n)(self._x, self._u)
-        self._block_x = np.asarray(states).T
-        self._block_xdot = np.asarray(derivatives).T
+        self._block_x, self._block_xdot = self._block(n).evaluate(self._x, self._u)
         if not np.isfinite(self._block_x).all():
             raise FloatingPointError(f"vehicle state became non-finite after t={self.t:.3f} s (from {self._x.tolist()})")
         self._block_current = np.asarray(current, dtype=float).copy()
@@ -412,8 +497,23 @@ class Simulator:
         self._tau = self.model.thruster_matrix @ self._thrust
         self._block_n = 0  # integrate afresh from here
 
+    @property
+    def min_clearance(self) -> float | None:
+        """Smallest distance (m) between the vehicle box and any structure so far.
+
+        Measured at the contact checks, at ``settings.clearance_rate``, with coal's
+        box-to-mesh distance (:meth:`merrow.sim.scene.Scene.vehicle_clearance`); the
+        seabed does not count, a box touching or inside a structure counts 0. None
+        before the first check or without contact checks.
+        """
+        return self._min_clearance if math.isfinite(self._min_clearance) else None
+
     def _check_contact(self, t: float, eta: FloatArray) -> CollisionEvent | None:
-        contact = self.scene.vehicle_contact(t, Pose.from_eta(eta), self._vehicle_size)
+        pose = Pose.from_eta(eta)
+        contact = self.scene.vehicle_contact(t, pose, self._vehicle_size)
+        if self._clearance_schedule.due(self._k):
+            # The scene only measures structures that could beat the record.
+            self._min_clearance = min(self._min_clearance, self.scene.vehicle_clearance(pose, self._vehicle_size, limit=self._min_clearance))
         touching = contact is not None
         event = None
         if touching and not self._in_contact:

@@ -53,3 +53,38 @@ def test_zup_conversion_puts_depth_downwards() -> None:
 def test_pose_rejects_wrong_shape() -> None:
     with pytest.raises(ValueError):
         Pose([1.0, 2.0], [0.0, 0.0, 0.0])
+
+
+def test_closed_form_rotation_equals_scipy() -> None:
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        rpy = rng.uniform([-np.pi, -np.pi / 2, -np.pi], [np.pi, np.pi / 2, np.pi])
+        expected = Rotation.from_euler("ZYX", rpy[::-1]).as_matrix()
+        np.testing.assert_allclose(rotation_matrix(rpy), expected, atol=1e-14)
+        matrix = Rotation.from_euler("ZYX", rpy[::-1]).as_matrix()
+        np.testing.assert_allclose(rpy_from_matrix(matrix), Rotation.from_matrix(matrix).as_euler("ZYX")[::-1], atol=1e-9)
+
+
+def test_gimbal_lock_puts_the_turn_in_yaw_like_scipy() -> None:
+    import warnings
+
+    from scipy.spatial.transform import Rotation
+
+    for pitch in (np.pi / 2, -np.pi / 2):
+        matrix = rotation_matrix([0.3, pitch, -0.5])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # scipy warns about the gimbal lock
+            expected = Rotation.from_matrix(matrix).as_euler("ZYX")[::-1]
+        rpy = rpy_from_matrix(matrix)
+        assert rpy[0] == 0.0
+        np.testing.assert_allclose(rpy, expected, atol=1e-9)
+        np.testing.assert_allclose(rotation_matrix(rpy), matrix, atol=1e-12)
+
+
+def test_rotation_rejects_wrong_number_of_angles() -> None:
+    with pytest.raises(ValueError, match="3 angles"):
+        rotation_matrix([0.1, 0.2])
+    with pytest.raises(ValueError, match="3, 3"):
+        rpy_from_matrix(np.eye(4))

@@ -105,3 +105,70 @@ def test_bad_size_is_rejected(scene: Scene) -> None:
         scene.vehicle_contact(0.0, Pose([-6.0, 0.0, 20.0]), [0.5, 0.4])
     with pytest.raises(ValueError, match="size"):
         scene.vehicle_contact(0.0, Pose([-6.0, 0.0, 20.0]), [0.5, -0.4, 0.3])
+
+
+def _fresh(scene: Scene) -> Scene:
+    """The same scene with nothing remembered from earlier checks."""
+    scene._clearances.clear()
+    return scene
+
+
+def test_remembered_clearances_never_change_the_answer(scene: Scene) -> None:
+    # A random walk that brushes the pile, the quay and the seabed, turning as it goes:
+    # every answer must equal the one of a check that remembers nothing.
+    reference = Scene({"pile": scene.structure_meshes()["pile"], "quay": scene.structure_meshes()["quay"]}, DEPTH, seabed_mesh(DEPTH, Bounds(min=(-25.0, -25.0, 1.0), max=(25.0, 25.0, 29.5))))
+    rng = np.random.default_rng(11)
+    position = np.array([-4.0, 0.0, 20.0])
+    rpy = np.zeros(3)
+    touching = clear = 0
+    for _ in range(400):
+        position = position + rng.normal(0.0, 0.08, 3) + np.array([0.02, 0.05, 0.024])  # drifts past the pile towards the quay and down
+        rpy = rpy + rng.normal(0.0, 0.05, 3)
+        pose = Pose(position, rpy)
+        got = scene.vehicle_contact(0.0, pose, SIZE)
+        expected = _fresh(reference).vehicle_contact(0.0, pose, SIZE)
+        assert (got is None) == (expected is None)
+        if got is not None and expected is not None:
+            assert got.what == expected.what and got.penetration == pytest.approx(expected.penetration, abs=1e-12)
+            touching += 1
+        else:
+            clear += 1
+    assert touching > 10 and clear > 100  # the walk really tried both
+
+
+def test_a_remembered_clearance_is_only_trusted_within_its_distance(scene: Scene) -> None:
+    far = Pose([-4.0, 0.0, 20.0])  # 0.75 m from the pile
+    assert _fresh(scene).vehicle_contact(0.0, far, SIZE) is None
+    # A jump straight into the pile, much farther than the remembered 0.75 m.
+    inside = scene.vehicle_contact(0.0, Pose([-3.1, 0.0, 20.0]), SIZE)
+    assert inside is not None and inside.what == "pile"
+    # Turning in place swings the bow into the pile: rotation counts as motion too.
+    # (2 cm clear sideways on, the remembered distance; 3 cm in when facing it.)
+    assert _fresh(scene).vehicle_contact(0.0, Pose([-3.22, 0.0, 20.0], [0.0, 0.0, math.pi / 2]), SIZE) is None
+    assert scene.vehicle_contact(0.0, Pose([-3.22, 0.0, 20.0]), SIZE) is not None
+
+
+def test_clearance_to_the_nearest_structure(scene: Scene) -> None:
+    # 4.8 m from the quay's face (plane y = 20) and about 13 m from the pile.
+    assert _fresh(scene).vehicle_clearance(Pose([5.0, 15.0, 12.0]), SIZE) == pytest.approx(4.8, abs=1e-6)
+    # Beside the pile (radius 3 m, a 96-gon whose vertices lie on the circle).
+    flat = 3.0 * math.cos(math.pi / REVOLVE_SECTIONS)
+    beside = _fresh(scene).vehicle_clearance(Pose([-6.0, 0.0, 20.0]), SIZE)
+    assert 6.0 - 0.25 - 3.0 - 1e-6 <= beside <= 6.0 - 0.25 - flat + 1e-6
+    # The seabed is not a structure: 5 cm above it, still metres from the structures.
+    assert _fresh(scene).vehicle_clearance(Pose([-10.0, 0.0, DEPTH - 0.2]), SIZE) > 5.0
+    # Touching or inside a structure counts 0.
+    assert _fresh(scene).vehicle_clearance(Pose([-3.15, 0.0, 20.0]), SIZE) == 0.0
+    assert _fresh(scene).vehicle_clearance(Pose([0.5, 0.0, 20.0]), SIZE) == 0.0
+
+
+def test_clearance_limit_skips_only_what_cannot_beat_it(scene: Scene) -> None:
+    pose = Pose([5.0, 15.0, 12.0])
+    exact = _fresh(scene).vehicle_clearance(pose, SIZE)
+    # Below the limit the answer is exact; above it, anything >= the limit.
+    assert _fresh(scene).vehicle_clearance(pose, SIZE, limit=10.0) == pytest.approx(exact, abs=1e-12)
+    assert _fresh(scene).vehicle_clearance(pose, SIZE, limit=1.0) >= 1.0
+    # A remembered distance bounds the next answer from below while the box moves less.
+    moved = Pose([5.0, 15.1, 12.0])
+    assert scene.vehicle_clearance(moved, SIZE, limit=1.0) >= 1.0
+    assert scene.vehicle_clearance(moved, SIZE) == pytest.approx(4.7, abs=1e-6)

@@ -140,6 +140,28 @@ def test_contact_is_counted_once_per_episode(monopile: ScenarioConfig) -> None:
     sim.run(0.5)
     assert len(sim.log.collisions) == 2
     assert sim.log.collisions[1].t == pytest.approx(1.5)
+    assert sim.min_clearance == 0.0
+
+
+def test_min_clearance_is_the_smallest_measured_box_distance(gravity_base: ScenarioConfig) -> None:
+    from merrow.sim.scene import Scene
+
+    sim = Simulator(gravity_base, settings=NO_CAMERA)
+    sim.controller = PdController(sim.model)
+    sim.setup()
+    assert sim.min_clearance is None
+    sim.run(6.0, default_orbit(gravity_base))
+    # Measured at 5 Hz (every 20th step of 10 ms): recompute those from scratch.
+    scene = Scene.from_scenario(gravity_base)
+    eta = sim.log.states["eta"]
+    size = gravity_base.vehicle.size
+    expected = min(scene.vehicle_clearance(Pose.from_eta(eta[k]), size) for k in range(0, len(eta), 20))
+    assert sim.min_clearance == pytest.approx(expected, abs=1e-9)
+    assert 0.5 < expected < 20.0
+    # Without contact checks there is nothing to report.
+    silent = Simulator(gravity_base, settings=SimulatorSettings(depth_camera=False, contact=False))
+    silent.run(0.5)
+    assert silent.min_clearance is None
 
 
 class RecordingEstimator:
@@ -218,6 +240,7 @@ def test_exception_mid_run_leaves_readable_outputs(monopile: ScenarioConfig, tmp
     outcome = record_run(sim, 5.0, tmp_path, default_orbit(monopile))
     assert outcome.interrupted and isinstance(outcome.error, RuntimeError)
     assert outcome.summary["duration"] == pytest.approx(1.0) and "thruster bus lost" in outcome.summary["error"]
+    assert outcome.summary["min_clearance"] == sim.min_clearance and 0.5 < sim.min_clearance < 20.0
     with (tmp_path / "log.mcap").open("rb") as stream:
         topics = [channel.topic for _, channel, _ in make_reader(stream).iter_messages()]
     assert topics.count("/vehicle/pose") == 20 and topics.count("/events") == 2
@@ -236,3 +259,22 @@ def test_recording_converts_ned_to_z_up() -> None:
     rotation = Rotation.from_quat(quaternion)
     assert rotation.apply([1.0, 0.0, 0.0]) == pytest.approx([1.0, 0.0, 0.0], abs=1e-12)  # forward points east (viewer x)
     assert rotation.apply([0.0, 0.0, 1.0]) == pytest.approx([0.0, 0.0, 1.0], abs=1e-12)  # body up stays up
+
+
+def test_compiled_dynamics_equal_the_virtual_machine_bit_for_bit(monopile: ScenarioConfig, tmp_path, monkeypatch) -> None:
+    def run(settings: SimulatorSettings) -> np.ndarray:
+        sim = Simulator(monopile, settings=settings)
+        sim.controller = PdController(sim.model)
+        sim.run(3.02, default_orbit(monopile))
+        sim.set_state(sim.state.eta, sim.state.nu)  # mid-period: the rest of it runs uncompiled
+        sim.run(0.53, default_orbit(monopile))
+        return np.hstack([sim.log.states["eta"], sim.log.states["nu"]])
+
+    compiled = run(SimulatorSettings(depth_camera=False, compile_cache_dir=str(tmp_path)))
+    assert len(list(tmp_path.glob("sim_block_*.so"))) == 1
+    interpreted = run(SimulatorSettings(depth_camera=False, compiled_dynamics=False))
+    assert np.array_equal(compiled, interpreted)
+    # Without a compiler the simulator falls back to the virtual machine.
+    monkeypatch.setattr("merrow.sim.simulator.shutil.which", lambda name: None)
+    fallback = run(SimulatorSettings(depth_camera=False, compile_cache_dir=str(tmp_path / "none")))
+    assert np.array_equal(fallback, interpreted) and not (tmp_path / "none").exists()

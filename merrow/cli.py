@@ -53,8 +53,8 @@ def sim(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (YAML).")],
     duration: Annotated[float, typer.Option(help="Simulated time (s).")] = 60.0,
     out: Annotated[Path, typer.Option(help="Output folder for log.mcap, states.npz, summary.json, trajectory.png.")] = Path("sim_out"),
-    controller: Annotated[str, typer.Option(help="Controller by name (merrow.wiring), e.g. pd or mpc.")] = "pd",
-    estimator: Annotated[str, typer.Option(help="Estimator by name (merrow.wiring): truth (the controller sees the true state) or ekf.")] = "truth",
+    controller: Annotated[str, typer.Option(help="Controller: pd or mpc (merrow.wiring).")] = "pd",
+    estimator: Annotated[str, typer.Option(help="Estimator: truth (the controller sees the true state) or ekf (merrow.wiring).")] = "truth",
     seed: Annotated[Optional[int], typer.Option(help="Seed of every random source; default: the scenario's.")] = None,
 ) -> None:
     """Run the closed-loop simulator on a scenario and write its outputs.
@@ -66,8 +66,8 @@ def sim(
 
     from merrow.sim.recording import record_run
     from merrow.sim.references import default_orbit
-    from merrow.sim.simulator import Simulator
-    from merrow.wiring import make_controller, make_estimator
+    from merrow.sim.simulator import Simulator, SimulatorSettings
+    from merrow.wiring import controller_rate, make_controller, make_estimator
 
     try:
         config = load_scenario(scenario)
@@ -80,7 +80,7 @@ def sim(
         reference = default_orbit(config)
     except ValueError as exc:
         problems.append(f"{scenario}: {exc}")
-    simulator = Simulator(config, seed=seed)
+    simulator = Simulator(config, seed=seed, settings=SimulatorSettings(controller_rate=controller_rate(controller, config)))
     try:
         simulator.controller = make_controller(controller, config, simulator.model)
     except ValueError as exc:

@@ -91,6 +91,34 @@ class ThrusterConfig(_Model):
         return (value[0] / norm, value[1] / norm, value[2] / norm)
 
 
+class MpcConfig(_Model):
+    """Tuning of the model-predictive controller for this vehicle (see
+    :class:`merrow.control.mpc.MPCSettings` for the exact cost).
+
+    Attributes:
+        horizon: Prediction steps.
+        dt: Step length (s); the controller runs at ``1 / dt``.
+        position_weight: Weights on the ``[x, y, z, yaw]`` error.
+        velocity_weight: Weights on the ``[x, y, z, yaw]`` rate error.
+        thrust_weight: Weight on the thruster forces (1/N^2).
+        thrust_rate_weight: Weight on the change of thruster forces between steps.
+        solver: ``rti`` (one SQP step per tick, fast) or ``ipopt`` (converged, reference).
+        compensate_current: Give the model the estimated water current.
+        deadline: Longest solve (s) before the shifted previous plan is used; None
+            waits (deterministic, for simulation), set it on the vehicle.
+    """
+
+    horizon: Annotated[int, Field(ge=2, le=200)] = 20
+    dt: Annotated[float, Field(gt=0, le=1)] = 0.1
+    position_weight: tuple[NonNegativeFloat, NonNegativeFloat, NonNegativeFloat, NonNegativeFloat] = (200.0, 200.0, 200.0, 50.0)
+    velocity_weight: tuple[NonNegativeFloat, NonNegativeFloat, NonNegativeFloat, NonNegativeFloat] = (10.0, 10.0, 10.0, 2.0)
+    thrust_weight: NonNegativeFloat = 1e-4
+    thrust_rate_weight: NonNegativeFloat = 2e-3
+    solver: Literal["rti", "ipopt"] = "rti"
+    compensate_current: bool = True
+    deadline: PositiveFloat | None = None
+
+
 class VehicleConfig(_Model):
     """Hydrodynamic and actuator parameters of a vehicle (Fossen 6-DOF model).
 
@@ -112,6 +140,7 @@ class VehicleConfig(_Model):
             body origin; used for collision checking.
         thrusters: The thrusters.
         limits: Trajectory limits.
+        mpc: Tuning of the model-predictive controller.
     """
 
     kind: Literal["vehicle"] = "vehicle"
@@ -129,6 +158,7 @@ class VehicleConfig(_Model):
     size: tuple[PositiveFloat, PositiveFloat, PositiveFloat]
     thrusters: list[ThrusterConfig] = Field(min_length=1)
     limits: VehicleLimits
+    mpc: MpcConfig = MpcConfig()
 
 
 class Bounds(_Model):
@@ -502,6 +532,37 @@ class SensorsConfig(_Model):
     pressure: PressureConfig = PressureConfig()
 
 
+class EstimatorSensorConfig(_Model):
+    """How the estimator uses one sensor.
+
+    Attributes:
+        enabled: Fuse this sensor at all.
+        noise_scale: Factor on the sensor's own noise figures (above 1 trusts it less).
+    """
+
+    enabled: bool = True
+    noise_scale: PositiveFloat = 1.0
+
+
+class EstimatorConfig(_Model):
+    """The navigation filter (EKF) settings.
+
+    Attributes:
+        pressure: Use of the pressure depth sensor.
+        visual_odometry: Use of stereo visual odometry.
+        gate_probability: Chi-square probability of the Mahalanobis outlier gate.
+        history_length: How far back (s) a late measurement is still fused at its time.
+        use_model: Fuse the vehicle model with the commanded thrust (makes the water
+            current observable).
+    """
+
+    pressure: EstimatorSensorConfig = EstimatorSensorConfig()
+    visual_odometry: EstimatorSensorConfig = EstimatorSensorConfig()
+    gate_probability: Annotated[float, Field(gt=0, lt=1)] = 0.999
+    history_length: NonNegativeFloat = 1.0
+    use_model: bool = True
+
+
 class SimulationConfig(_Model):
     """Integration settings.
 
@@ -528,6 +589,7 @@ class ScenarioConfig(_Model):
         structures: The structures in the scene.
         current: The water current.
         sensors: The sensor suite.
+        estimator: How the navigation filter uses the sensors.
         simulation: Integration settings.
     """
 
@@ -542,6 +604,7 @@ class ScenarioConfig(_Model):
     structures: list[StructureConfig] = Field(min_length=1)
     current: CurrentConfig = ConstantCurrentConfig(type="constant", velocity=(0.0, 0.0, 0.0))
     sensors: SensorsConfig = SensorsConfig()
+    estimator: EstimatorConfig = EstimatorConfig()
     simulation: SimulationConfig = SimulationConfig()
 
     @model_validator(mode="after")
@@ -691,6 +754,46 @@ class ControlConfig(_Model):
     estimator: str = "ekf"
 
 
+class FleetVehicleConfig(_Model):
+    """One vehicle of a fleet.
+
+    Attributes:
+        name: Unique vehicle name (the console lists it).
+        initial_pose: Where it starts (NED); must lie inside the scenario's bounds.
+        vehicle: Its vehicle (a path to a vehicle file, loaded on load); None uses the
+            scenario's.
+    """
+
+    name: Annotated[str, Field(min_length=1)]
+    initial_pose: PoseConfig
+    vehicle: VehicleConfig | None = None
+
+
+class FleetConfig(_Model):
+    """Several vehicles in one scenario, each with its own autonomy and safe motion.
+
+    Attributes:
+        vehicles: The vehicles (at least one, names unique).
+        shared_map: One occupancy map fed by every vehicle (else one map each).
+        separation_margin: Smallest allowed gap between two vehicles' boxes (m); the
+            other vehicles and their planned trajectories are obstacles grown by it.
+        claim_radius: Viewpoints within this distance of another vehicle's active goal
+            are not offered (m).
+    """
+
+    vehicles: Annotated[list[FleetVehicleConfig], Field(min_length=1)]
+    shared_map: bool = True
+    separation_margin: PositiveFloat = 1.0
+    claim_radius: NonNegativeFloat = 4.0
+
+    @model_validator(mode="after")
+    def _unique_names(self) -> FleetConfig:
+        names = [v.name for v in self.vehicles]
+        if len(set(names)) != len(names):
+            raise ValueError(f"vehicle names must be unique, got {names}")
+        return self
+
+
 class MissionConfig(_Model):
     """A simulated inspection mission on a scenario.
 
@@ -705,6 +808,7 @@ class MissionConfig(_Model):
         mapping: The occupancy map.
         motion: The safe motion layer.
         control: Controller and estimator.
+        fleet: Several vehicles in the scenario; None is the scenario's one vehicle.
     """
 
     kind: Literal["mission"] = "mission"
@@ -717,6 +821,15 @@ class MissionConfig(_Model):
     mapping: MappingConfig = MappingConfig()
     motion: MotionConfig = MotionConfig()
     control: ControlConfig = ControlConfig()
+    fleet: FleetConfig | None = None
+
+    @model_validator(mode="after")
+    def _fleet_inside_bounds(self) -> MissionConfig:
+        if self.fleet is not None:
+            for index, vehicle in enumerate(self.fleet.vehicles):
+                if not self.scenario.bounds.contains(vehicle.initial_pose.position):
+                    raise ValueError(f"fleet.vehicles[{index}].initial_pose.position {list(vehicle.initial_pose.position)} lies outside the scenario bounds")
+        return self
 
 
 AnyConfig = Union[VehicleConfig, ScenarioConfig, MissionConfig]
@@ -877,6 +990,11 @@ def load_config(path: str | Path, expected_kind: str | None = None) -> AnyConfig
             if not timeline.is_file():
                 problems.append(f"{path}: operator.timeline: expected a readable timeline file, {timeline} does not exist")
             operator["timeline"] = timeline
+        fleet = data.get("fleet")
+        if isinstance(fleet, dict) and isinstance(fleet.get("vehicles"), list):
+            for entry in fleet["vehicles"]:
+                if isinstance(entry, dict):
+                    _load_nested(entry, "vehicle", "vehicle", path, problems)
     try:
         model = _MODELS[kind].model_validate(data)
     except ValidationError as exc:

@@ -24,12 +24,13 @@ from scipy.spatial import cKDTree
 
 from merrow.config import MissionConfig
 from merrow.frames import Pose
+from merrow.mapping.occupancy import OccupancyMap
 from merrow.planner.engine import AutonomyEngine
 from merrow.planner.operators import NoOperator, Operator, ScriptedOperator
 from merrow.sim.coverage import CoverageTracker
-from merrow.sim.simulator import Simulator, StepResult
+from merrow.sim.simulator import Simulator, SimulatorSettings, StepResult
 from merrow.types import DepthFrame, ReferenceSample
-from merrow.wiring import make_controller, make_estimator
+from merrow.wiring import controller_rate, make_controller, make_estimator
 
 logger = logging.getLogger(__name__)
 
@@ -105,7 +106,8 @@ class MissionRunner:
         scenario = self.config.scenario
         if self.operator is None:
             self.operator = make_operator(self.config)
-        self.simulator = Simulator(scenario, seed=self.seed)
+        rate = controller_rate(self.config.control.controller, scenario)
+        self.simulator = Simulator(scenario, seed=self.seed, settings=SimulatorSettings(controller_rate=rate))
         model = self.simulator.model
         self.simulator.controller = make_controller(self.config.control.controller, scenario, model)
         self.simulator.estimator = make_estimator(self.config.control.estimator, scenario, model)
@@ -116,13 +118,18 @@ class MissionRunner:
         """Call ``listener`` with every simulator step (e.g. an MCAP recorder)."""
         self._listeners.append(listener)
 
-    def setup(self) -> None:
-        """Build the scene, sensors, map, motion layer and tree at the start pose."""
+    def setup(self, occupancy_map: OccupancyMap | None = None, scene: Any = None) -> None:
+        """Build the scene, sensors, map, motion layer and tree at the start pose.
+
+        Args:
+            occupancy_map: A map shared with other vehicles; None gives the engine its own.
+            scene: A ready scene shared with other simulators; None builds one.
+        """
         sim = self.simulator
-        sim.setup()
+        sim.setup(scene)
         camera = sim.depth_camera
         self.engine = AutonomyEngine(self.config, self.operator, sim.model, camera.intrinsics, camera.mount)
-        self.engine.setup(sim.t, sim.state)
+        self.engine.setup(sim.t, sim.state, occupancy_map)
         samples = sim.scene.surface_samples(COVERAGE_SPACING, self.config.scenario.bounds, seed=self.config.seed)
         self.coverage = CoverageTracker.for_camera(samples, sim.scene, self.config.scenario.sensors.depth_camera)
         self._surface = cKDTree(samples.points) if len(samples) else None

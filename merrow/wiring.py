@@ -9,6 +9,7 @@ with its IMU's noise figures).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Callable
 
 from merrow.config import ScenarioConfig
@@ -22,9 +23,21 @@ def _pd(scenario: ScenarioConfig, model: VehicleModel) -> Controller:
 
 
 def _mpc(scenario: ScenarioConfig, model: VehicleModel) -> Controller:
-    from merrow.control.mpc import MPCController
+    from merrow.control.mpc import MPCController, MPCSettings
 
-    return MPCController(model)
+    tuning = scenario.vehicle.mpc
+    settings = MPCSettings(
+        horizon=tuning.horizon,
+        dt=tuning.dt,
+        position_weight=tuning.position_weight,
+        velocity_weight=tuning.velocity_weight,
+        thrust_weight=tuning.thrust_weight,
+        thrust_rate_weight=tuning.thrust_rate_weight,
+        solver=tuning.solver,
+        compensate_current=tuning.compensate_current,
+        deadline=tuning.deadline,
+    )
+    return MPCController(model, settings)
 
 
 def _truth(scenario: ScenarioConfig, model: VehicleModel) -> Estimator | None:
@@ -32,9 +45,18 @@ def _truth(scenario: ScenarioConfig, model: VehicleModel) -> Estimator | None:
 
 
 def _ekf(scenario: ScenarioConfig, model: VehicleModel) -> Estimator | None:
-    from merrow.estimation.ekf import ekf_for_scenario
+    from merrow.estimation.ekf import EkfSettings, SensorSettings, ekf_for_scenario
 
-    return ekf_for_scenario(scenario, model)
+    config = scenario.estimator
+    settings = replace(
+        EkfSettings().with_imu(scenario.sensors.imu),
+        pressure=SensorSettings(enabled=config.pressure.enabled, noise_scale=config.pressure.noise_scale),
+        visual_odometry=SensorSettings(enabled=config.visual_odometry.enabled, noise_scale=config.visual_odometry.noise_scale),
+        gate_probability=config.gate_probability,
+        history_length=config.history_length,
+        use_model=config.use_model,
+    )
+    return ekf_for_scenario(scenario, model, settings)
 
 
 CONTROLLERS: dict[str, Callable[[ScenarioConfig, VehicleModel], Controller]] = {"pd": _pd, "mpc": _mpc}
@@ -42,6 +64,11 @@ CONTROLLERS: dict[str, Callable[[ScenarioConfig, VehicleModel], Controller]] = {
 
 ESTIMATORS: dict[str, Callable[[ScenarioConfig, VehicleModel], Estimator | None]] = {"truth": _truth, "ekf": _ekf}
 """Estimator factories by name (read-only registry); ``truth`` builds none."""
+
+
+def controller_rate(name: str, scenario: ScenarioConfig) -> float:
+    """Rate (Hz) the named controller runs at: the MPC at its own step, others at 20 Hz."""
+    return 1.0 / scenario.vehicle.mpc.dt if name == "mpc" else 20.0
 
 
 def make_controller(name: str, scenario: ScenarioConfig, model: VehicleModel) -> Controller:

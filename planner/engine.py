@@ -28,6 +28,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -38,7 +39,7 @@ from merrow.control.trajectory import brake_trajectory
 from merrow.control.vehicle_model import VehicleModel
 from merrow.frames import FloatArray, Pose
 from merrow.mapping.collision import CollisionSettings, CollisionWorld
-from merrow.mapping.frontier import FrontierSettings
+from merrow.mapping.frontier import FrontierCluster, FrontierSettings, unknown_side
 from merrow.mapping.occupancy import MapSettings, OccupancyMap
 from merrow.planner.arbitration import Arbiter, ArbiterSettings, DecisionKind, Mode
 from merrow.planner.operators import MissionStatus, Operator, PresentedSuggestion
@@ -53,6 +54,7 @@ from merrow.types import CameraIntrinsics, DepthFrame, ReferenceSample, VehicleS
 logger = logging.getLogger(__name__)
 
 _FEASIBILITY_HEADINGS = 36
+_FRONTIER_REGION = 2.0  # m, largest frontier region of the classic-frontier baseline
 _NBV_DISTANCE_WEIGHT = 0.1  # lambda of Bircher et al.'s gain * exp(-lambda * distance), 1/m
 
 
@@ -192,15 +194,29 @@ class AutonomyEngine:
         """Depth frames that saw nothing within range (not inserted)."""
         self._mapped = False
         self._feasibility_table: tuple[FloatArray, FloatArray] | None = None
+        self.claimed_goals: Callable[[], Sequence[FloatArray]] | None = None
+        """Goals ``[x, y, z, yaw]`` other vehicles have chosen (a fleet sets this):
+        viewpoints within :attr:`claim_radius` of one are not offered."""
+        self.claim_radius = 0.0
+        """Radius (m) around a claimed goal in which viewpoints are dropped."""
+        self.dynamic_obstacles: Callable[[], FloatArray] | None = None
+        """Extra obstacle points (N, 3) NED, e.g. other vehicles and their planned
+        trajectories; read at every collision world rebuild (then done every period)."""
 
-    def setup(self, t: float, start: VehicleState) -> None:
+    def setup(self, t: float, start: VehicleState, occupancy_map: OccupancyMap | None = None) -> None:
         """Create the map, collision world, planner, motion layer and behaviour tree.
 
         The water the vehicle occupies at the start is marked free in the map.
+
+        Args:
+            t: Mission time (s).
+            start: The state at the start.
+            occupancy_map: An existing map to use (e.g. one shared by a fleet); None
+                creates this engine's own.
         """
         from merrow.planner.behaviour import build_tree
 
-        self.map = OccupancyMap(self.map_settings)
+        self.map = occupancy_map if occupancy_map is not None else OccupancyMap(self.map_settings)
         # The vehicle at any heading, with its margin and the planner's padding.
         length, width, height = self.mission.scenario.vehicle.size
         half_diagonal = float(np.hypot(length, width)) / 2.0
@@ -278,12 +294,14 @@ class AutonomyEngine:
         """Rebuild the collision world from the map when due and the map changed."""
         assert self.map is not None and self.world is not None
         t = self._t
-        if t - self._last_world_update < self.mission.motion.collision_update_period or self.map.revision == self._world_revision:
+        dynamic = self.dynamic_obstacles is not None
+        if t - self._last_world_update < self.mission.motion.collision_update_period or (not dynamic and self.map.revision == self._world_revision):
             return
         self._last_world_update = t
         self._world_revision = self.map.revision
+        extra = self.dynamic_obstacles() if self.dynamic_obstacles is not None else None
         # The water the vehicle has been in, and is in now, cannot be solid.
-        self.world.update_from_map(self.map, np.vstack([self.state.visited, self._estimate.eta[:3]]))
+        self.world.update_from_map(self.map, np.vstack([self.state.visited, self._estimate.eta[:3]]), extra_obstacles=extra)
 
     def suggestion_due(self) -> bool:
         """True when a new suggestion cycle should run: every cycle period, and right
@@ -344,15 +362,73 @@ class AutonomyEngine:
             if clusters:
                 centres = np.array([c.center for c in clusters])
                 normals = np.array([c.normal for c in clusters])
-                distance = a.frontier_distance if strategy == "shared_autonomy" else self.map.resolution
-                sets.append(frontier_viewpoints(centres, normals, distance, self.camera))
+                if strategy == "shared_autonomy":
+                    sets.append(frontier_viewpoints(centres, normals, a.frontier_distance, self.camera))
+                else:
+                    sets.append(self._classic_frontier_views(clusters))
             else:
                 sets.append(ViewpointSet("frontier", np.empty((0, 4)), np.empty((0, 3))))
         # The planner's own rules (bounds, depth limits, margin plus its padding), so a
         # suggestion is a goal the motion layer accepts.
         planner = self.motion.planner
         world = planner.planning_world
-        return [keep_valid(s, planner.bounds_min, planner.bounds_max, world.in_collision_batch(s.poses[:, :3], s.poses[:, 3])) for s in sets]
+        return [keep_valid(s, planner.bounds_min, planner.bounds_max, world.in_collision_batch(s.poses[:, :3], s.poses[:, 3]) | self._claimed(s.poses)) for s in sets]
+
+    def _claimed(self, poses: FloatArray) -> np.ndarray:
+        """Which poses (N, 4) lie within ``claim_radius`` of a goal another vehicle chose."""
+        claimed = list(self.claimed_goals()) if self.claimed_goals is not None else []
+        if not claimed or self.claim_radius <= 0 or len(poses) == 0:
+            return np.zeros(len(poses), dtype=bool)
+        goals = np.array([g[:3] for g in claimed], dtype=float)
+        distance = np.linalg.norm(poses[:, None, :3] - goals[None, :, :], axis=2)
+        return np.any(distance < self.claim_radius, axis=1)
+
+    def _classic_frontier_views(self, clusters: list[FrontierCluster]) -> ViewpointSet:
+        """Yamauchi's goals: stand at a frontier region, on its free side, looking into the
+        unknown.
+
+        Connected frontier voxels are split into regions of at most
+        ``_FRONTIER_REGION`` metres (a camera's view of open water is one connected
+        frontier otherwise); each region's heading follows the mean direction to its
+        unknown neighbours. The vehicle is kept back from the region on its free side,
+        at the first of a few growing distances where it is clear of the (possibly
+        obstacle) unknown.
+        """
+        assert self.map is not None and self.motion is not None
+        view = self.map.view
+        centres, normals = [], []
+        for cluster in clusters:
+            _, directions = unknown_side(view, cluster.indices, self.map_settings.frontier)
+            cells = np.floor(cluster.points / _FRONTIER_REGION).astype(np.int64)
+            _, labels = np.unique(cells, axis=0, return_inverse=True)
+            for label in range(labels.max() + 1):
+                members = labels.ravel() == label
+                if members.sum() < self.map_settings.frontier.min_cluster_size:
+                    continue
+                direction = directions[members].sum(axis=0)
+                if np.linalg.norm(direction) < 1e-9:
+                    continue
+                centres.append(cluster.points[members].mean(axis=0))
+                normals.append(direction / np.linalg.norm(direction))
+        if not centres:
+            return ViewpointSet("frontier", np.empty((0, 4)), np.empty((0, 3)))
+        centre, normal = np.array(centres), np.array(normals)
+        horizontal = np.linalg.norm(normal[:, :2], axis=1)
+        yaws = np.where(horizontal > 1e-6, np.arctan2(normal[:, 1], normal[:, 0]), 0.0)
+        length, width, _ = self.mission.scenario.vehicle.size
+        clear = float(np.hypot(length, width)) / 2.0 + self.mission.motion.margin + self.planner_settings.planning_padding + self.map_settings.resolution
+        positions = centre - clear * normal
+        pending = np.ones(len(centre), dtype=bool)
+        world = self.motion.planner.planning_world
+        for back in clear * np.array([1.0, 1.5, 2.0, 3.0]):
+            candidates = centre[pending] - back * normal[pending]
+            ok = ~np.asarray(world.in_collision_batch(candidates, yaws[pending]), dtype=bool)
+            index = np.flatnonzero(pending)[ok]
+            positions[index] = candidates[ok]
+            pending[index] = False
+            if not pending.any():
+                break
+        return ViewpointSet("frontier", np.column_stack([positions, yaws]), centre)
 
     def _feasibility(self, yaws: FloatArray) -> FloatArray:
         # A table over headings for the estimated current, kept while the estimate moves
@@ -501,6 +577,9 @@ class AutonomyEngine:
             if close or self._t - self._arrived_at > 10.0:
                 self.log("arrived", f"{self.state.active_origin} goal {np.round(self.state.active_goal, 2).tolist()}")
                 self.state.visited.append(self._estimate.eta[:3].copy())
+                # A viewpoint is flown once: if arriving did not clear what drew the
+                # vehicle there, going again would not either (Yamauchi's rule too).
+                self._failed_goals.append(self.state.active_goal)
                 self.state.active_goal = None
                 self._last_cycle = -math.inf  # fresh suggestions from the new viewpoint
             else:

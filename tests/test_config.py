@@ -116,3 +116,22 @@ def test_yaml_syntax_error_names_line(tmp_path: Path) -> None:
 def test_missing_file(tmp_path: Path) -> None:
     problems = _problems(tmp_path / "nope.yaml")
     assert problems[0].startswith(str(tmp_path / "nope.yaml")) and "cannot read" in problems[0]
+
+
+def test_controller_and_estimator_settings_come_from_the_launch_configs(tmp_path: Path) -> None:
+    from merrow.control.vehicle_model import VehicleModel
+    from merrow.wiring import controller_rate, make_controller, make_estimator
+
+    vehicle = _vehicle_data() | {"mpc": {"horizon": 15, "dt": 0.05, "position_weight": [100, 100, 300, 20]}}
+    _write(tmp_path, "vehicle.yaml", vehicle)
+    data = _scenario_data() | {"vehicle": "vehicle.yaml", "estimator": {"visual_odometry": {"enabled": False}, "gate_probability": 0.99}}
+    scenario = load_scenario(_write(tmp_path, "s.yaml", data))
+    model = VehicleModel(scenario.vehicle, scenario.water.density)
+    mpc = make_controller("mpc", scenario, model)
+    assert mpc.settings.horizon == 15 and mpc.settings.position_weight == (100, 100, 300, 20)
+    assert controller_rate("mpc", scenario) == pytest.approx(20.0)
+    ekf = make_estimator("ekf", scenario, model)
+    assert ekf is not None and not ekf.settings.visual_odometry.enabled and ekf.settings.gate_probability == 0.99
+    data["estimator"] = {"visual_odometry": {"enable": False}}
+    problems = _problems(_write(tmp_path, "s.yaml", data))
+    assert problems == [f"{tmp_path / 's.yaml'}: estimator.visual_odometry.enable: unknown key"]

@@ -1,0 +1,318 @@
+"""Several vehicles in one scenario, and the live operator console of a mission.
+
+:class:`FleetRunner` runs one :class:`merrow.mission.MissionRunner` per vehicle of a
+mission's ``fleet:`` section (a mission without one is a fleet of one), in lockstep
+(same simulator step, one autonomy tick each per ``TICK_PERIOD``):
+
+* each vehicle has its own simulator (same scene, its own seed), its own autonomy
+  engine and safe motion layer;
+* with ``shared_map`` one :class:`~merrow.mapping.occupancy.OccupancyMap` is fed by every
+  vehicle's depth frames;
+* the active goals of the other vehicles are claimed: viewpoints within
+  ``claim_radius`` of one are not offered, so the vehicles spread out;
+* the other vehicles (estimated position and the rest of their planned trajectory,
+  grown by their size and the separation margin) are obstacles of each vehicle's
+  collision world;
+* vehicle-vehicle contact (exact box distance of the true poses, every simulator step)
+  counts as a collision, and the smallest gap between two vehicles is recorded.
+
+:meth:`FleetRunner.snapshot` builds the :class:`merrow.console.ConsoleSnapshot` of all
+vehicles and :func:`run_live` runs a fleet with the console, paced to wall time.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import coal
+import numpy as np
+
+from merrow.config import MissionConfig
+from merrow.frames import FloatArray
+from merrow.mapping.occupancy import OccupancyMap
+from merrow.mission import COVERAGE_SPACING, MissionRunner, make_operator
+from merrow.planner.operators import NoOperator, Operator
+from merrow.sim.coverage import CoverageTracker
+from merrow.sim.simulator import StepResult
+from merrow.types import CollisionEvent, DepthFrame, VehicleState
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_VEHICLE_NAME = "rov"
+"""Name of the vehicle of a mission without a ``fleet:`` section."""
+_SEED_STRIDE = 1009  # between the seeds of two vehicles (a prime: no overlap with small offsets)
+_TRAJECTORY_SAMPLE_PERIOD = 0.25  # s between trajectory samples turned into obstacles
+
+
+@dataclass(frozen=True)
+class VehicleContact:
+    """Contact between two vehicles (one record per episode).
+
+    Attributes:
+        t: Time of the first contact (s).
+        vehicles: The two vehicle names.
+        positions: Their true positions (2, 3), NED (m).
+    """
+
+    t: float
+    vehicles: tuple[str, str]
+    positions: FloatArray
+
+
+@dataclass
+class _Member:
+    name: str
+    runner: MissionRunner
+    estimate: VehicleState | None = None
+    box: Any = None
+    half_extents: FloatArray = field(default_factory=lambda: np.zeros(3))
+
+
+def _box_transform(eta: FloatArray) -> Any:
+    from merrow.frames import rotation_matrix
+
+    tf = coal.Transform3s()
+    tf.setTranslation(np.asarray(eta[:3], dtype=float))
+    tf.setRotation(rotation_matrix(eta[3:6]))
+    return tf
+
+
+class FleetRunner:
+    """Runs every vehicle of a mission together (see the module docstring).
+
+    Args:
+        config: The mission; its ``fleet:`` section lists the vehicles (none: one
+            vehicle named ``rov`` at the scenario's start pose).
+        operators: Vehicle name -> operator; missing names get the mission's operator
+            (first vehicle; a scripted timeline commands only that one) or none.
+        seed: Seed of the first simulator (the scenario's when None); vehicle ``i``
+            uses ``seed + 1009 i`` for its simulator and ``config.seed + 1009 i`` for
+            its autonomy.
+
+    Attributes:
+        names: Vehicle names, in the config's order.
+        runners: Vehicle name -> its mission runner.
+        coverage: Coverage of the true surface seen by any vehicle (after :meth:`setup`).
+        shared_map: The map all vehicles feed (None when each has its own).
+        min_separation: Smallest gap (m) between two vehicles' true boxes so far
+            (inf with one vehicle).
+        contacts: Vehicle-vehicle contact episodes.
+        separation_margin: Gap (m) the motion layers keep between vehicles.
+    """
+
+    def __init__(self, config: MissionConfig, operators: dict[str, Operator] | None = None, seed: int | None = None) -> None:
+        self.config = config
+        fleet = config.fleet
+        scenario = config.scenario
+        if fleet is None:
+            entries = [(DEFAULT_VEHICLE_NAME, scenario.initial_pose, scenario.vehicle)]
+            self.separation_margin = 1.0
+            claim_radius = 0.0
+            self._share = True
+        else:
+            entries = [(v.name, v.initial_pose, v.vehicle or scenario.vehicle) for v in fleet.vehicles]
+            self.separation_margin = float(fleet.separation_margin)
+            claim_radius = float(fleet.claim_radius)
+            self._share = fleet.shared_map
+        operators = dict(operators or {})
+        unknown = set(operators) - {name for name, _, _ in entries}
+        if unknown:
+            raise ValueError(f"operators: unknown vehicle names {sorted(unknown)}; expected some of {[n for n, _, _ in entries]}")
+        base_seed = int(scenario.seed if seed is None else seed)
+        self.names: tuple[str, ...] = tuple(name for name, _, _ in entries)
+        self._members: list[_Member] = []
+        for index, (name, pose, vehicle) in enumerate(entries):
+            member_scenario = scenario.model_copy(update={"initial_pose": pose, "vehicle": vehicle})
+            member_config = config.model_copy(update={"scenario": member_scenario, "seed": config.seed + _SEED_STRIDE * index, "fleet": None, "name": f"{config.name}/{name}"})
+            operator = operators.get(name)
+            if operator is None:
+                operator = make_operator(config) if index == 0 and config.operator.type != "console" else NoOperator()
+            runner = MissionRunner(member_config, operator, seed=base_seed + _SEED_STRIDE * index)
+            self._members.append(_Member(name, runner))
+        self.runners: dict[str, MissionRunner] = {m.name: m.runner for m in self._members}
+        self._claim_radius = claim_radius
+        self.shared_map: OccupancyMap | None = None
+        self.min_separation = math.inf
+        self.contacts: list[VehicleContact] = []
+        self._touching: set[tuple[int, int]] = set()
+        self._ready = False
+        self.wall_time = 0.0
+
+    # ------------------------------------------------------------------ lifecycle
+    def setup(self) -> None:
+        """Build every vehicle's simulator and engine (one scene, and one map if shared)."""
+        first = self._members[0].runner
+        first.setup()
+        scene = first.simulator.scene
+        if self._share and len(self._members) > 1:
+            self.shared_map = first.engine.map
+        for member in self._members[1:]:
+            member.runner.setup(self.shared_map, scene)
+        samples = scene.surface_samples(COVERAGE_SPACING, self.config.scenario.bounds, seed=self.config.seed)
+        self.coverage = CoverageTracker.for_camera(samples, scene, self.config.scenario.sensors.depth_camera)
+        for index, member in enumerate(self._members):
+            runner = member.runner
+            member.estimate = runner.simulator.state
+            length, width, height = runner.config.scenario.vehicle.size
+            member.box = coal.Box(float(length), float(width), float(height))
+            member.half_extents = np.array([np.hypot(length, width) / 2.0, np.hypot(length, width) / 2.0, height / 2.0])
+            runner.add_listener(self._listener(member))
+            if len(self._members) > 1:
+                engine = runner.engine
+                engine.claim_radius = self._claim_radius
+                engine.claimed_goals = self._claims_for(index)
+                engine.dynamic_obstacles = self._obstacles_for(index)
+        self._ready = True
+
+    def _listener(self, member: _Member) -> Callable[[StepResult], None]:
+        def on_step(result: StepResult) -> None:
+            member.estimate = result.estimate
+            for message in result.messages:
+                if isinstance(message, DepthFrame):
+                    self.coverage.observe(message.t, message.camera_pose)
+
+        return on_step
+
+    def _claims_for(self, index: int) -> Callable[[], list[FloatArray]]:
+        def claims() -> list[FloatArray]:
+            return [m.runner.engine.state.active_goal for k, m in enumerate(self._members) if k != index and m.runner.engine.state.active_goal is not None]
+
+        return claims
+
+    def _obstacles_for(self, index: int) -> Callable[[], FloatArray]:
+        own = self._members[index].runner
+        resolution = own.config.mapping.resolution
+        # Own box grown by the motion margin touches these voxels: grow the other box by
+        # the rest of the separation margin, plus a voxel for the quantisation.
+        grow = max(self.separation_margin - own.config.motion.margin, 0.0) + resolution
+        offsets: dict[int, FloatArray] = {}
+
+        def box_offsets(k: int) -> FloatArray:
+            if k not in offsets:
+                half = self._members[k].half_extents + grow
+                axes = [np.arange(-h, h + 0.5 * resolution, resolution) for h in half]
+                offsets[k] = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+            return offsets[k]
+
+        def obstacles() -> FloatArray:
+            t = own.engine.time
+            points = []
+            for k, member in enumerate(self._members):
+                if k == index:
+                    continue
+                centres = [self._position(member)]
+                motion = member.runner.engine.motion
+                trajectory = None if motion is None else motion.trajectory
+                if trajectory is not None and trajectory.end_time > t:
+                    times = np.arange(max(t, trajectory.start_time), trajectory.end_time, _TRAJECTORY_SAMPLE_PERIOD)
+                    times = np.append(times, trajectory.end_time)
+                    centres.append(trajectory.sample_many(times)[0][:, :3])
+                centres_array = np.vstack(centres)
+                points.append((centres_array[:, None, :] + box_offsets(k)[None, :, :]).reshape(-1, 3))
+            return np.vstack(points) if points else np.zeros((0, 3))
+
+        return obstacles
+
+    @staticmethod
+    def _position(member: _Member) -> FloatArray:
+        assert member.estimate is not None
+        return np.asarray(member.estimate.eta[:3], dtype=float)[None, :]
+
+    # ------------------------------------------------------------------ running
+    @property
+    def t(self) -> float:
+        """Mission time (s)."""
+        return self._members[0].runner.t
+
+    @property
+    def done(self) -> bool:
+        """True when every vehicle's mission ended, or at the time limit."""
+        if not self._ready:
+            return False
+        return all(m.runner.engine.state.finished for m in self._members) or self.t >= self.config.time_limit - 1e-9
+
+    def step(self) -> None:
+        """One autonomy tick of every vehicle, then the vehicle-vehicle checks of the tick."""
+        if not self._ready:
+            self.setup()
+        started = time.perf_counter()
+        for member in self._members:
+            member.runner.step()
+        self._check_separation()
+        self.wall_time += time.perf_counter() - started
+
+    def run(self, progress: Callable[[float, float], None] | None = None) -> dict[str, Any]:
+        """Run to the end; returns :meth:`metrics`.
+
+        Args:
+            progress: Called after every tick with the mission time and the fleet coverage.
+        """
+        if not self._ready:
+            self.setup()
+        while not self.done:
+            self.step()
+            if progress is not None:
+                progress(self.t, self.coverage.fraction)
+        return self.metrics()
+
+    def _check_separation(self) -> None:
+        if len(self._members) < 2:
+            return
+        logs = [m.runner.simulator.log.states for m in self._members]
+        steps = self._members[0].runner._steps_per_tick
+        etas = [log["eta"][-steps:] for log in logs]
+        times = logs[0]["t"][-steps:]
+        request, result = coal.DistanceRequest(), coal.DistanceResult()
+        n = min(len(e) for e in etas)
+        for i in range(len(self._members)):
+            for j in range(i + 1, len(self._members)):
+                a, b = self._members[i], self._members[j]
+                for k in range(n):
+                    result.clear()
+                    gap = float(coal.distance(a.box, _box_transform(etas[i][k]), b.box, _box_transform(etas[j][k]), request, result))
+                    self.min_separation = min(self.min_separation, gap)
+                    pair = (i, j)
+                    if gap <= 0.0 and pair not in self._touching:
+                        self._touching.add(pair)
+                        t = float(times[k])
+                        positions = np.array([etas[i][k][:3], etas[j][k][:3]])
+                        self.contacts.append(VehicleContact(t, (a.name, b.name), positions))
+                        for member, other, p in ((a, b, positions[0]), (b, a, positions[1])):
+                            member.runner.simulator.log.collisions.append(CollisionEvent(t, p.copy(), -gap, f"vehicle {other.name}"))
+                        logger.warning("t=%.2f vehicles %s and %s touch", t, a.name, b.name)
+                    elif gap > 0.0:
+                        self._touching.discard(pair)
+
+    # ------------------------------------------------------------------ results
+    def metrics(self) -> dict[str, Any]:
+        """The fleet's figures (JSON-ready): fleet coverage and times to 90/95 %,
+        collisions (structure and vehicle-vehicle), the smallest separation, and each
+        vehicle's own :meth:`MissionRunner.metrics` under ``vehicles``."""
+        history = np.array(self.coverage.history, dtype=float).reshape(-1, 2)
+
+        def reached(level: float) -> float | None:
+            hits = np.flatnonzero(history[:, 1] >= level) if len(history) else []
+            return float(history[hits[0], 0]) if len(hits) else None
+
+        per_vehicle = {m.name: m.runner.metrics() for m in self._members}
+        return {
+            "mission": self.config.name,
+            "scenario": self.config.scenario.name,
+            "vehicles_count": len(self._members),
+            "shared_map": self.shared_map is not None,
+            "duration_s": float(self.t),
+            "coverage_final": float(self.coverage.fraction),
+            "time_to_90_s": reached(0.90),
+            "time_to_95_s": reached(0.95),
+            "collisions": sum(v["collisions"] for v in per_vehicle.values()) - len(self.contacts),
+            "vehicle_contacts": len(self.contacts),
+            "min_separation_m": None if not math.isfinite(self.min_separation) else self.min_separation,
+            "separation_margin_m": self.separation_margin,
+            "wall_time_s": self.wall_time,
+            "vehicles": {name: {k: v for k, v in m.items() if k != "coverage_history"} for name, m in per_vehicle.items()},
+        }

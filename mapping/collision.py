@@ -52,8 +52,8 @@ class CollisionSettings:
         unknown_is_obstacle: "Unknown is obstacle" policy: when True, unknown voxels
             near the structure count as obstacles (rule in
             :meth:`CollisionWorld.update_from_map`); when False only occupied voxels do.
-        unknown_margin: Size (m) by which the bounding box of the occupied voxels is
-            grown to give the region where unknown voxels are obstacles.
+        unknown_margin: Distance (m, per axis) from an occupied voxel within which
+            unknown voxels are obstacles.
         swept_step: Largest distance (m) between two checked poses of a motion
             segment; ``None`` uses ``min(margin / 2, resolution)`` (with a zero margin,
             half the resolution).
@@ -288,16 +288,16 @@ class CollisionWorld:
         functor = coal.ComputeCollision(self._box, tree) if tree is not None else None
         self._own_snapshot = _Snapshot(centers, res, tree, functor, self._own_snapshot.version + 1)
 
-    def update_from_map(self, occupancy_map: OccupancyMap, vehicle_positions: ArrayLike | None = None) -> None:
+    def update_from_map(self, occupancy_map: OccupancyMap, vehicle_positions: ArrayLike | None = None, extra_obstacles: ArrayLike | None = None) -> None:
         """Rebuild the obstacle octree from a map.
 
         Obstacles are the map's occupied voxels and, when
         ``settings.unknown_is_obstacle`` is set, the unknown voxels that lie
 
         * inside the map bounds, and
-        * inside the axis-aligned bounding box of the occupied voxels grown by
-          ``settings.unknown_margin`` on every side (the structure's region: its
-          unseen interior and the continuation of its surface), and
+        * within ``settings.unknown_margin`` of an occupied voxel along every axis (a
+          box around each: where the structure's unseen interior and the continuation
+          of its seen surface lie), and
         * outside the box around every position in ``vehicle_positions`` that holds the
           vehicle at any heading plus ``margin + resolution`` on every side (the water
           the vehicle itself has been in cannot be solid).
@@ -309,6 +309,8 @@ class CollisionWorld:
             occupancy_map: The map to read (its dense view).
             vehicle_positions: (K, 3) positions (NED, m) of the vehicle (e.g. the
                 current one and the visited ones), or ``None``.
+            extra_obstacles: (E, 3) further obstacle points (NED, m), e.g. other
+                vehicles; each becomes the map-aligned voxel containing it.
         """
         if self._source is not None:
             raise ValueError("this world shares its obstacles (see with_margin): update the world it came from")
@@ -320,7 +322,10 @@ class CollisionWorld:
             lo = np.maximum(occ_idx.min(axis=0) - grow, 0)
             hi = np.minimum(occ_idx.max(axis=0) + grow + 1, np.asarray(view.shape))
             block = view.state[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
-            unknown = block == 0
+            # Unknown within unknown_margin (per axis) of an occupied voxel: a box
+            # dilation, separable, so cheap on large blocks.
+            near_structure = ndimage.maximum_filter(block == VoxelState.OCCUPIED, size=2 * grow + 1, mode="constant", cval=False)
+            unknown = (block == VoxelState.UNKNOWN) & near_structure
             if vehicle_positions is not None:
                 vp = _as_positions(vehicle_positions, "vehicle_positions")
                 # Any heading: the horizontal half extent of the yawed box is its half diagonal.
@@ -342,7 +347,18 @@ class CollisionWorld:
             near = ndimage.binary_dilation(reachable, structure=np.ones((3, 3, 3), dtype=bool), iterations=2)[2:-2, 2:-2, 2:-2]
             obstacle_idx.append(np.argwhere(unknown & near) + lo)
         idx = np.concatenate(obstacle_idx, axis=0)
-        self._build(view.index_to_center(idx), view.resolution)  # view indices are distinct
+        centers = view.index_to_center(idx)  # view indices are distinct
+        if extra_obstacles is not None:
+            extra = np.asarray(extra_obstacles, dtype=float).reshape(-1, 3)
+            if not np.all(np.isfinite(extra)):
+                raise ValueError("extra_obstacles must be finite (N, 3) points")
+            if len(extra):
+                res = view.resolution
+                keys = np.floor((extra - view.origin) / res).astype(np.int64)
+                known = np.floor((centers - view.origin) / res).astype(np.int64)
+                keys = np.unique(np.concatenate([known, keys]), axis=0)
+                centers = view.origin + (keys + 0.5) * res
+        self._build(centers, view.resolution)
         self._map_revision = occupancy_map.revision
         logger.debug("collision world v%d: %d obstacle voxels (%d occupied)", self.version, len(idx), len(occ_idx))
 

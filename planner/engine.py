@@ -21,6 +21,11 @@ Strategies (``AutonomyConfig.strategy``):
   information threshold.
 
 All three share the map, the simulated sensor, the motion layer and the limits.
+
+One refinement of the paper's frontier score: a frontier voxel that was in view from
+two reached viewpoints and is still a frontier (occluded, seen only at grazing angles,
+beyond what the camera resolves) no longer counts as information. Without it such
+voxels keep the mission wandering between viewpoints that learn nothing new.
 """
 
 from __future__ import annotations
@@ -54,6 +59,7 @@ from merrow.types import CameraIntrinsics, DepthFrame, ReferenceSample, VehicleS
 logger = logging.getLogger(__name__)
 
 _FEASIBILITY_HEADINGS = 36
+_EXAMINED_ENOUGH = 2  # reached viewpoints that saw a frontier voxel before it stops counting
 _FRONTIER_REGION = 2.0  # m, largest frontier region of the classic-frontier baseline
 _NBV_DISTANCE_WEIGHT = 0.1  # lambda of Bircher et al.'s gain * exp(-lambda * distance), 1/m
 
@@ -217,6 +223,7 @@ class AutonomyEngine:
         from merrow.planner.behaviour import build_tree
 
         self.map = occupancy_map if occupancy_map is not None else OccupancyMap(self.map_settings)
+        self._examined = np.zeros(self.map.view.shape, dtype=np.uint8)
         # The vehicle at any heading, with its margin and the planner's padding.
         length, width, height = self.mission.scenario.vehicle.size
         half_diagonal = float(np.hypot(length, width)) / 2.0
@@ -446,7 +453,7 @@ class AutonomyEngine:
         poses = np.concatenate([s.poses for s in sets]) if sets else np.empty((0, 4))
         if len(poses) == 0:
             return [], 0
-        stats = self.sensor.evaluate(self.map.view, poses)
+        stats = self.sensor.evaluate(self.map.view, poses, self._examined >= _EXAMINED_ENOUGH)
         breakdown = score_viewpoints(
             self.utility,
             poses[:, :3],
@@ -577,6 +584,7 @@ class AutonomyEngine:
             if close or self._t - self._arrived_at > 10.0:
                 self.log("arrived", f"{self.state.active_origin} goal {np.round(self.state.active_goal, 2).tolist()}")
                 self.state.visited.append(self._estimate.eta[:3].copy())
+                self._examine(self.state.active_goal)
                 # A viewpoint is flown once: if arriving did not clear what drew the
                 # vehicle there, going again would not either (Yamauchi's rule too).
                 self._failed_goals.append(self.state.active_goal)
@@ -585,6 +593,13 @@ class AutonomyEngine:
             else:
                 return py_trees.common.Status.RUNNING
         return py_trees.common.Status.SUCCESS
+
+    def _examine(self, pose: FloatArray) -> None:
+        """Count the frontier voxels in view from a reached viewpoint as examined once more."""
+        assert self.map is not None
+        hits = self.sensor.frontier_hits(self.map.view, pose)
+        flat = self._examined.reshape(-1)
+        flat[hits] = np.minimum(flat[hits], 254) + 1
 
     def finish(self, reason: str) -> None:
         """End the mission: brake to a stop and hold."""

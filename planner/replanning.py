@@ -186,7 +186,7 @@ class SafeMotion:
         check = check_trajectory(brake, self.planner, self.settings.trajectory)
         if not check.valid:
             reason += " (the stop itself enters the margin)"
-        logger.warning(reason)
+        logger.info(reason)  # expected while exploring; the engine logs it as an event
         self.trajectory = brake
         self.mode = MotionMode.HOLDING
         return MotionUpdate(ref.t, self.mode, brake, True, reason, result)

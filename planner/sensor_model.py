@@ -11,7 +11,7 @@ in view.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -97,8 +97,15 @@ class SimulatedSensor:
         origins = np.repeat(camera, self.rays_per_view, axis=0)
         return origins, directions
 
-    def evaluate(self, view: DenseView, poses: ArrayLike) -> ViewStats:
-        """Cast every viewpoint's rays through the map at once and count what they see."""
+    def evaluate(self, view: DenseView, poses: ArrayLike, ignore_frontier: NDArray[np.bool_] | None = None) -> ViewStats:
+        """Cast every viewpoint's rays through the map at once and count what they see.
+
+        Args:
+            view: The map's dense view.
+            poses: (N, 4) viewpoints ``[x, y, z, yaw]``.
+            ignore_frontier: Optional grid-shaped mask of frontier voxels not to count
+                (e.g. ones already examined from earlier viewpoints without becoming known).
+        """
         poses = np.asarray(poses, dtype=float).reshape(-1, 4)
         n = len(poses)
         if n == 0:
@@ -106,12 +113,22 @@ class SimulatedSensor:
             return ViewStats(empty, empty, np.zeros(0), 0)
         origins, directions = self.rays(poses)
         result = view.cast(origins, directions, self.settings.max_range)
+        if ignore_frontier is not None:
+            ignored = result.hit & ignore_frontier.reshape(-1)[view.linear(np.maximum(result.hit_index, 0))]
+            result = replace(result, hit_frontier=result.hit_frontier & ~ignored)
         groups = np.repeat(np.arange(n), self.rays_per_view)
         counts = view.seen_counts(result, groups, n)
         closest = np.full(n, np.inf)
         occupied_hit = result.hit & (result.hit_state == VoxelState.OCCUPIED)
         np.minimum.at(closest, groups[occupied_hit], result.distance[occupied_hit])
         return ViewStats(counts.frontier, counts.occupied, closest, result.total_steps)
+
+    def frontier_hits(self, view: DenseView, pose: ArrayLike) -> NDArray[np.int64]:
+        """Linear indices (C order) of the distinct frontier voxels one viewpoint's rays stop on."""
+        origins, directions = self.rays(pose)
+        result = view.cast(origins, directions, self.settings.max_range)
+        hits = result.hit & result.hit_frontier
+        return np.unique(view.linear(result.hit_index[hits]))
 
     def visible_rays(self, view: DenseView, pose: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Start and end points (R, 3) of one viewpoint's rays, for display."""

@@ -725,6 +725,7 @@ class MotionConfig(_Model):
     Attributes:
         margin: Safety margin around the vehicle box (m).
         unknown_is_obstacle: Treat unknown voxels near the structure as obstacles.
+        unknown_margin: How near (m) to a mapped surface unknown voxels are obstacles.
         planner: ``rrtstar``, ``informed_rrtstar`` or ``bitstar``.
         planner_iterations: Iteration cap of each plan without a solution (keeps missions
             reproducible).
@@ -733,8 +734,9 @@ class MotionConfig(_Model):
         goal_tolerance: Distance to the goal that counts as arrived (m).
     """
 
-    margin: NonNegativeFloat = 0.4
+    margin: NonNegativeFloat = 0.5
     unknown_is_obstacle: bool = True
+    unknown_margin: NonNegativeFloat = 1.5
     planner: Literal["rrtstar", "informed_rrtstar", "bitstar"] = "rrtstar"
     planner_iterations: Annotated[int, Field(ge=1)] = 3000
     planner_refinement: Annotated[int, Field(ge=0)] = 300

@@ -158,7 +158,7 @@ class AutonomyEngine:
             max_range=mission.mapping.max_range,
             frontier=FrontierSettings(rule=rule, min_cluster_size=3),
         )
-        self.collision_settings = CollisionSettings(margin=mission.motion.margin, unknown_is_obstacle=mission.motion.unknown_is_obstacle)
+        self.collision_settings = CollisionSettings(margin=mission.motion.margin, unknown_is_obstacle=mission.motion.unknown_is_obstacle, unknown_margin=mission.motion.unknown_margin)
         self.planner_settings = PlannerSettings(
             planner=mission.motion.planner,
             time_budget=10.0,
@@ -471,8 +471,17 @@ class AutonomyEngine:
             breakdowns.append(type(breakdown)(breakdown.scores[start:stop], breakdown.weights, breakdown.feasibility[start:stop], breakdown.utility[start:stop]))
             seen.append(stats.frontier_seen[start:stop])
             start = stop
+        # A viewpoint from which no structure is in view inspects nothing, and stereo
+        # odometry fails on open water: keep such views out while others exist.
+        in_view = np.isfinite(stats.closest_occupied)
+        if in_view.any():
+            start = 0
+            for k, s in enumerate(sets):
+                stop = start + len(s)
+                breakdowns[k] = type(breakdown)(breakdowns[k].scores, breakdowns[k].weights, breakdowns[k].feasibility, np.where(in_view[start:stop], breakdowns[k].utility, 0.0))
+                start = stop
         suggestions = top_suggestions(self._cycle, sets, breakdowns, seen, self.autonomy.suggestions_per_set)
-        suggestions = [s for s in suggestions if s.breakdown["feasibility"] > 0]
+        suggestions = [s for s in suggestions if s.breakdown["feasibility"] > 0 and (s.utility > 0 or not in_view.any())]
         information = max((s.frontier_seen for s in suggestions), default=0)
         return suggestions, information
 
@@ -548,6 +557,7 @@ class AutonomyEngine:
             self.log("goal", f"{origin}: {label} -> {np.round(goal, 2).tolist()}")
             return
         reason = update.reason or "no path"
+        self.motion.goal = None  # refused: do not keep replanning towards it while holding
         self._failed_goals.append(np.asarray(goal, dtype=float))
         self.state.suggestions = [s for s in self.state.suggestions if not self._failed(s.goal)]
         self.state.active_goal = None

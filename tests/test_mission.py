@@ -50,14 +50,25 @@ def test_autonomous_mission_inspects_a_small_pile_and_ends_on_low_information(tm
 
 def test_scripted_operator_selects_injects_and_finishes(tmp_path: Path) -> None:
     timeline = tmp_path / "timeline.yaml"
-    timeline.write_text(yaml.safe_dump([{"t": 4.0, "action": "select", "rank": 1}, {"t": 20.0, "action": "inject", "goal": [-3.0, 3.0, 8.0, -0.8]}, {"t": 45.0, "action": "finish"}]))
+    timeline.write_text(
+        yaml.safe_dump(
+            [
+                {"t": 4.0, "action": "select", "rank": 1},
+                {"t": 15.0, "action": "inject", "goal": [0.0, 0.9, 8.0, 0.0]},  # inside the pile
+                {"t": 20.0, "action": "inject", "goal": [-4.5, -3.5, 8.0, 0.6]},
+                {"t": 45.0, "action": "finish"},
+            ]
+        )
+    )
     runner = MissionRunner(load_mission(_mission(tmp_path, time_limit=120.0, operator={"type": "scripted", "timeline": "timeline.yaml"})))
     metrics = runner.run()
     origins = [(round(t, 1), origin) for t, _, origin in runner.engine.state.goals]
     assert origins[0][1] == "operator_select" and 4.0 <= origins[0][0] <= 5.0
     assert (20.0, "operator_inject") in [(round(t), o) for t, o in origins]
     injected = next(goal for t, goal, origin in runner.engine.state.goals if origin == "operator_inject")
-    np.testing.assert_allclose(injected, [-3.0, 3.0, 8.0, -0.8])
+    np.testing.assert_allclose(injected, [-4.5, -3.5, 8.0, 0.6])
+    refused = [e for e in runner.engine.state.events if e.what == "refused"]
+    assert len(refused) == 1 and refused[0].t == pytest.approx(15.0, abs=0.5) and "goal_in_collision" in refused[0].detail
     assert metrics["finish_reason"] == "operator finished the mission" and metrics["duration_s"] == pytest.approx(45.5, abs=0.5)
     assert runner.engine.arbiter.mode is Mode.FINISHED and metrics["mode_switches"] == 0
-    assert [a["detail"] for a in metrics["operator_actions"]] == ["script: select", "script: inject", "script: finish"]
+    assert [a["detail"] for a in metrics["operator_actions"]] == ["script: select", "script: inject", "script: inject", "script: finish"]

@@ -1,7 +1,7 @@
 kind: mission
 name: gravity_base_inspection
 scenario: ../scenarios/gravity_base.yaml
-time_limit: 1800.0
+time_limit: 1200.0
 seed: 0
 operator: {type: none}
 autonomy:

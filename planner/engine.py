@@ -40,7 +40,6 @@ import numpy as np
 import py_trees
 
 from merrow.config import MissionConfig
-from merrow.control.trajectory import brake_trajectory
 from merrow.control.vehicle_model import VehicleModel
 from merrow.frames import FloatArray, Pose
 from merrow.mapping.collision import CollisionSettings, CollisionWorld
@@ -557,7 +556,7 @@ class AutonomyEngine:
             self.log("goal", f"{origin}: {label} -> {np.round(goal, 2).tolist()}")
             return
         reason = update.reason or "no path"
-        self.motion.goal = None  # refused: do not keep replanning towards it while holding
+        self.motion.hold(self._t)  # refused: do not keep replanning towards it
         self._failed_goals.append(np.asarray(goal, dtype=float))
         self.state.suggestions = [s for s in self.state.suggestions if not self._failed(s.goal)]
         self.state.active_goal = None
@@ -568,10 +567,7 @@ class AutonomyEngine:
 
     def _hold(self) -> None:
         assert self.motion is not None
-        ref = self.motion.reference(self._t)
-        if ref is not None:
-            self.motion.trajectory = brake_trajectory(ref, self.motion.limits)
-            self.motion.mode = MotionMode.HOLDING
+        self.motion.hold(self._t)
         self.state.active_goal = None
         self.log("hold", "holding station")
 

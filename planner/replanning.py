@@ -166,6 +166,16 @@ class SafeMotion:
             return MotionUpdate(t, self.mode, self.trajectory, reason="arrived")
         return MotionUpdate(t, self.mode, self.trajectory)
 
+    def hold(self, t: float) -> MotionUpdate:
+        """Drop the goal and brake from the current reference to a stop, then hold there."""
+        ref = self.reference(t)
+        self.goal = None
+        if ref is None:
+            return MotionUpdate(t, self.mode, None)
+        self.trajectory = brake_trajectory(ref, self.limits)
+        self.mode = MotionMode.HOLDING
+        return MotionUpdate(t, self.mode, self.trajectory, True, "hold requested")
+
     def _plan_from(self, ref: ReferenceSample, why: str) -> MotionUpdate:
         assert self.goal is not None
         t = ref.t

@@ -102,3 +102,17 @@ def test_a_vehicle_pushed_into_the_margin_backs_out_and_goes_on() -> None:
     # Only the first stretch (backing out) is inside the margin, and nothing touches the pile.
     assert inside[0] and not inside[-1] and np.all(np.diff(inside.astype(int)) <= 0)
     assert all(world.clearance(p[:3], p[3]) > 0 for p in positions[:: max(1, len(positions) // 40)])
+
+
+def test_hold_brakes_to_a_stop_and_forgets_the_goal() -> None:
+    world = CollisionWorld.from_points(cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3))
+    planner = PathPlanner(world, [-9, -9, 0.5], [9, 9, 11.5], PlannerSettings(time_budget=0.3, seed=2))
+    motion = SafeMotion(planner, VEHICLE.limits)
+    assert motion.set_goal(0.0, [-7.0, 5.0, 6.0, 0.0], [-7.0, -5.0, 6.0, 0.0]).mode is MotionMode.FOLLOWING
+    moving = motion.reference(4.0)
+    assert moving is not None and np.linalg.norm(moving.velocity[:3]) > 0.1
+    update = motion.hold(4.0)
+    assert update.mode is MotionMode.HOLDING and motion.goal is None
+    end = motion.reference(4.0 + update.trajectory.duration + 1.0)
+    assert end is not None and np.allclose(end.velocity, 0.0, atol=1e-9)
+    assert motion.update(60.0).mode is MotionMode.HOLDING  # no replanning towards the old goal

@@ -1,8 +1,9 @@
-"""Navigation EKF: IMU-driven prediction, stereo-VO / depth / DVL / fix updates, water current.
+"""Navigation EKF: IMU-driven prediction, stereo-VO / depth / AHRS / DVL / fix updates, water current.
 
-State (see :data:`merrow.estimation.sensors.STATE_LAYOUT`, 24 values): NED position,
+State (see :data:`merrow.estimation.sensors.STATE_LAYOUT`, 25 values): NED position,
 ZYX Euler attitude, FRD body velocity, gyro and accelerometer biases, the NED water
-current, and a stochastic clone of the pose at the last visual-odometry keyframe.
+current, a stochastic clone of the pose at the last visual-odometry keyframe, and the
+constant heading bias of the AHRS compass.
 
 * Prediction: every IMU sample propagates the state with the strapdown equations (a
   CasADi function giving the next state and its Jacobian); filterpy's prediction is
@@ -11,12 +12,20 @@ current, and a stochastic clone of the pose at the last visual-odometry keyframe
   relative measurement between the cloned keyframe pose and the pose now (stochastic
   cloning), never as an absolute pose; after every VO message the clone is reset to
   the pose at that keyframe.
+* The AHRS (roll and pitch from gravity, heading from a compass) is fused as a direct
+  measurement of the Euler angles, the heading through the heading-bias state: the
+  compass's constant deviation is not white, and fusing it as white noise at 10 Hz
+  would make the filter believe its heading far better than the compass is. It bounds
+  roll and pitch when nothing else observes them (VO dropouts).
 * The current is observable through the shared vehicle model: with the commanded
   wrench (:meth:`NavigationEkf.control_input`) the model predicts the accelerometer
   reading, which depends on the velocity relative to the water. This model-aided
   pseudo-measurement (noise ``model_accel_std``) is fused at every IMU sample. It
   reuses the accelerometer reading of the prediction, so its noise must include
-  the model's own error, not only the sensor's.
+  the model's own error, not only the sensor's. While VO is fused it only corrects
+  the current; after ``vo_timeout`` without a fused VO update it also corrects the
+  body velocity (dead reckoning on the model): without any velocity aiding, an
+  accelerometer bias of 0.02 m/s^2 alone makes the position error grow with t^2.
 * Every update goes through the same path: a :class:`Measurement` is gated with the
   Mahalanobis distance against the chi-square quantile ``gate_probability`` and then
   fused with filterpy's ``ExtendedKalmanFilter.update`` (``residual=`` wraps angles).
@@ -41,9 +50,10 @@ from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import ArrayLike
 from scipy.stats import chi2
 
-from merrow.config import ImuConfig, ScenarioConfig
+from merrow.config import AhrsConfig, ImuConfig, ScenarioConfig
 from merrow.control.vehicle_model import VehicleModel
 from merrow.estimation.sensors import (
+    ATTITUDE_JACOBIAN,
     DVL_JACOBIAN,
     N_CORE,
     N_STATE,
@@ -59,17 +69,18 @@ from merrow.estimation.sensors import (
     relative_pose_model,
 )
 from merrow.frames import FloatArray, wrap_angle
-from merrow.types import DepthFrame, ImuSample, PressureDepthSample, VehicleState, VisualOdometrySample
+from merrow.types import AttitudeSample, DepthFrame, ImuSample, PressureDepthSample, VehicleState, VisualOdometrySample
 
 logger = logging.getLogger(__name__)
 
-EkfMessage = Union[ImuSample, VisualOdometrySample, PressureDepthSample, DvlSample, PositionFixSample, DepthFrame]
+EkfMessage = Union[ImuSample, VisualOdometrySample, PressureDepthSample, AttitudeSample, DvlSample, PositionFixSample, DepthFrame]
 """Everything :meth:`NavigationEkf.process` accepts (depth frames are ignored)."""
 
 _ANGLES = np.zeros(N_STATE, dtype=bool)
 _ANGLES[3:6] = True
 _ANGLES[21:24] = True
 _VO_ANGLES = np.array([False, False, False, True, True, True])
+_AHRS_ANGLES = np.ones(3, dtype=bool)
 _ITERATE_ABOVE = float(chi2.ppf(0.99, 3))  # squared Mahalanobis distance that triggers re-linearisation
 
 
@@ -109,6 +120,8 @@ class InitialUncertainty:
         gyro_bias: Gyro bias (rad/s).
         accel_bias: Accelerometer bias (m/s^2).
         current: NED water current ``[north, east, down]`` (m/s).
+        heading_bias: Constant heading bias of the AHRS compass (rad); with the AHRS
+            fused, the heading is never known better than this.
     """
 
     position: float = 0.05
@@ -117,6 +130,7 @@ class InitialUncertainty:
     gyro_bias: float = 3e-3
     accel_bias: float = 0.05
     current: tuple[float, float, float] = (0.3, 0.3, 0.05)
+    heading_bias: float = math.radians(1.0)
 
 
 @dataclass(frozen=True)
@@ -140,7 +154,12 @@ class EkfSettings:
         model_corrects: State blocks (names of ``STATE_LAYOUT``) the model update may
             change; the others are considered (Schmidt update) so that model error does
             not leak into the attitude or the IMU biases.
+        model_corrects_without_vo: The blocks it may change once no VO update has been
+            fused for ``vo_timeout``; the velocity then comes from the model.
+        vo_timeout: Time (s) without a fused VO update after which
+            ``model_corrects_without_vo`` applies.
         pressure: Pressure depth sensor use.
+        ahrs: AHRS use (3 components ``[roll, pitch, yaw]``).
         visual_odometry: Stereo VO use (6 components ``[dx, dy, dz, droll, dpitch, dyaw]``).
         dvl: DVL use (3 components).
         position_fix: Absolute position fix use (3 components).
@@ -164,7 +183,10 @@ class EkfSettings:
     model_iterations: int = 3
     model_rate: float = 20.0
     model_corrects: tuple[str, ...] = ("current",)
+    model_corrects_without_vo: tuple[str, ...] = ("current", "velocity")
+    vo_timeout: float = 1.0
     pressure: SensorSettings = SensorSettings()
+    ahrs: SensorSettings = SensorSettings()
     visual_odometry: SensorSettings = SensorSettings()
     dvl: SensorSettings = SensorSettings()
     position_fix: SensorSettings = SensorSettings()
@@ -181,6 +203,8 @@ class EkfSettings:
             raise ValueError(f"model_rate must be > 0 Hz, got {self.model_rate}")
         if self.model_iterations < 1:
             raise ValueError(f"model_iterations must be >= 1, got {self.model_iterations}")
+        if not self.vo_timeout >= 0:
+            raise ValueError(f"vo_timeout must be >= 0 s, got {self.vo_timeout}")
         if self.history_length < 0 or not self.max_imu_gap > 0 or not self.model_accel_std > 0:
             raise ValueError(f"expected history_length >= 0 s, max_imu_gap > 0 s, model_accel_std > 0, got {self.history_length}, {self.max_imu_gap}, {self.model_accel_std}")
 
@@ -194,6 +218,11 @@ class EkfSettings:
             accel_bias_random_walk=imu.accel_bias_random_walk,
             initial=replace(self.initial, gyro_bias=imu.gyro_bias_initial_std, accel_bias=imu.accel_bias_initial_std),
         )
+
+    def with_ahrs(self, ahrs: AhrsConfig) -> EkfSettings:
+        """A copy whose initial heading-bias uncertainty is the AHRS config's bias std."""
+        # a floor keeps the bias state's variance positive for a bias-free config
+        return replace(self, initial=replace(self.initial, heading_bias=max(math.radians(ahrs.heading_bias_deg), 1e-6)))
 
 
 @dataclass
@@ -238,6 +267,7 @@ class _Snapshot:
     tau: FloatArray | None
     clone_t: float | None
     t_model: float
+    t_vo: float
 
 
 @dataclass
@@ -276,8 +306,9 @@ class NavigationEkf:
         self._kf.x = x
         i = s.initial
         std = np.concatenate([[i.position] * 3, [i.attitude] * 3, [i.velocity] * 3, [i.gyro_bias] * 3, [i.accel_bias] * 3, i.current])
-        p = np.diag(np.square(std))
-        self._kf.P = self._with_clone(np.pad(p, (0, N_STATE - N_CORE)))
+        p = np.pad(np.diag(np.square(std)), (0, N_STATE - N_CORE))
+        p[STATE_LAYOUT["heading_bias"], STATE_LAYOUT["heading_bias"]] = i.heading_bias**2
+        self._kf.P = self._with_clone(p)
         q = np.zeros(N_CORE)
         q[0:3] = 1e-8
         q[3:6] = s.gyro_noise_density**2
@@ -292,11 +323,10 @@ class NavigationEkf:
         self._t = float(t0)
         self._t_imu: float | None = None
         self._t_model = -math.inf
-        self._model_corrects = np.zeros(N_STATE, dtype=bool)
-        for name in s.model_corrects:
-            if name not in STATE_LAYOUT:
-                raise ValueError(f"model_corrects: expected names from {sorted(STATE_LAYOUT)}, got {name!r}")
-            self._model_corrects[STATE_LAYOUT[name]] = True
+        self._model_corrects = _state_mask("model_corrects", s.model_corrects)
+        self._model_corrects_without_vo = _state_mask("model_corrects_without_vo", s.model_corrects_without_vo)
+        # the start counts as a VO fix: the initial pose and velocity are known
+        self._t_vo = float(t0)
         self._gyro = np.zeros(3)
         self._tau: FloatArray | None = None
         self._clone_t: float | None = None
@@ -312,12 +342,12 @@ class NavigationEkf:
 
     @property
     def x(self) -> FloatArray:
-        """A copy of the state vector (24 values, layout ``STATE_LAYOUT``)."""
+        """A copy of the state vector (25 values, layout ``STATE_LAYOUT``)."""
         return self._kf.x.copy()
 
     @property
     def P(self) -> FloatArray:  # noqa: N802 - the usual name of the covariance
-        """A copy of the state covariance (24 x 24)."""
+        """A copy of the state covariance (25 x 25)."""
         return self._kf.P.copy()
 
     def estimate(self, t: float) -> VehicleState:
@@ -341,7 +371,7 @@ class NavigationEkf:
         if isinstance(message, DepthFrame):
             self.status.ignored += 1
             return
-        if not isinstance(message, (ImuSample, VisualOdometrySample, PressureDepthSample, DvlSample, PositionFixSample)):
+        if not isinstance(message, (ImuSample, VisualOdometrySample, PressureDepthSample, AttitudeSample, DvlSample, PositionFixSample)):
             raise TypeError(f"EKF.process: expected a sensor message, got {type(message).__name__}")
         t = float(message.t)
         if not math.isfinite(t):
@@ -351,12 +381,12 @@ class NavigationEkf:
 
     # ---- history and replay ---------------------------------------------------
     def _snapshot(self) -> _Snapshot:
-        return _Snapshot(self._kf.x.copy(), self._kf.P.copy(), self._t, self._t_imu, self._gyro.copy(), None if self._tau is None else self._tau.copy(), self._clone_t, self._t_model)
+        return _Snapshot(self._kf.x.copy(), self._kf.P.copy(), self._t, self._t_imu, self._gyro.copy(), None if self._tau is None else self._tau.copy(), self._clone_t, self._t_model, self._t_vo)
 
     def _restore(self, snap: _Snapshot) -> None:
         self._kf.x = snap.x.copy()
         self._kf.P = snap.P.copy()
-        self._t, self._t_imu, self._gyro, self._tau, self._clone_t, self._t_model = snap.t, snap.t_imu, snap.gyro.copy(), snap.tau, snap.clone_t, snap.t_model
+        self._t, self._t_imu, self._gyro, self._tau, self._clone_t, self._t_model, self._t_vo = snap.t, snap.t_imu, snap.gyro.copy(), snap.tau, snap.clone_t, snap.t_model, snap.t_vo
 
     def _record(self, t: float, message: object) -> None:
         late = t < self._t - 1e-9
@@ -406,6 +436,8 @@ class NavigationEkf:
             self._apply_vo(message)
         elif isinstance(message, PressureDepthSample):
             self._apply_pressure(message)
+        elif isinstance(message, AttitudeSample):
+            self._apply_ahrs(message)
         elif isinstance(message, DvlSample):
             self._apply_dvl(message)
         elif isinstance(message, PositionFixSample):
@@ -456,9 +488,10 @@ class NavigationEkf:
         self.status.imu_samples += 1
         if self.settings.use_model and self._tau is not None and t - self._t_model >= 1.0 / self.settings.model_rate - 1e-9:
             self._t_model = t
-            self._fuse_model(accel, gyro, dt)
+            corrects = self._model_corrects if t - self._t_vo <= self.settings.vo_timeout else self._model_corrects_without_vo
+            self._fuse_model(accel, gyro, dt, corrects)
 
-    def _fuse_model(self, accel: FloatArray, gyro: FloatArray, dt: float) -> None:
+    def _fuse_model(self, accel: FloatArray, gyro: FloatArray, dt: float, corrects: np.ndarray) -> None:
         """The model-aided acceleration, as an iterated EKF update when far off.
 
         Quadratic damping makes the prediction strongly nonlinear in the relative
@@ -480,7 +513,7 @@ class NavigationEkf:
             xi = x0 + pht @ np.linalg.solve(s, y)
             h, jac = self._model_fn(xi, gyro, self._tau)
             predicted = h + jac @ (x0 - xi)
-        self._fuse(Measurement("model", accel, predicted, jac, noise, np.zeros(3, dtype=bool)), inflate=True, corrects=self._model_corrects)
+        self._fuse(Measurement("model", accel, predicted, jac, noise, np.zeros(3, dtype=bool)), inflate=True, corrects=corrects)
 
     # ---- updates --------------------------------------------------------------
     def _apply_pressure(self, sample: PressureDepthSample) -> None:
@@ -493,6 +526,20 @@ class NavigationEkf:
             _bump(self.status.rejected, "pressure_bad")
             return
         self._fuse(Measurement("pressure", np.array([sample.depth]), self._kf.x[2:3].copy(), PRESSURE_JACOBIAN, np.array([[var]]), np.zeros(1, dtype=bool)))
+
+    def _apply_ahrs(self, sample: AttitudeSample) -> None:
+        cfg = self.settings.ahrs
+        if not cfg.enabled:
+            self.status.ignored += 1
+            return
+        z = np.asarray(sample.rpy, dtype=float)
+        cov = np.diag(np.square(cfg.noise_std)) if cfg.noise_std else np.asarray(sample.covariance, dtype=float) * cfg.noise_scale**2
+        if z.shape != (3,) or not np.all(np.isfinite(z)) or cov.shape != (3, 3) or not _positive_definite(cov):
+            _bump(self.status.rejected, "ahrs_bad")
+            return
+        predicted = ATTITUDE_JACOBIAN @ self._kf.x
+        mask = np.ones(3, dtype=bool) if cfg.components is None else np.asarray(cfg.components, dtype=bool)
+        self._fuse(Measurement("ahrs", z[mask], predicted[mask], ATTITUDE_JACOBIAN[mask], cov[np.ix_(mask, mask)], _AHRS_ANGLES[mask]))
 
     def _apply_vo(self, sample: VisualOdometrySample) -> None:
         cfg = self.settings.visual_odometry
@@ -518,10 +565,12 @@ class NavigationEkf:
                 return
             h, jac = self._vo_fn(self._kf.x)
             if cfg.components is None:
-                self._fuse(Measurement("visual_odometry", z, h, jac, cov, _VO_ANGLES))
+                fused = self._fuse(Measurement("visual_odometry", z, h, jac, cov, _VO_ANGLES))
             else:
                 mask = np.asarray(cfg.components, dtype=bool)
-                self._fuse(Measurement("visual_odometry", z[mask], h[mask], jac[mask], cov[np.ix_(mask, mask)], _VO_ANGLES[mask]))
+                fused = self._fuse(Measurement("visual_odometry", z[mask], h[mask], jac[mask], cov[np.ix_(mask, mask)], _VO_ANGLES[mask]))
+            if fused:
+                self._t_vo = max(self._t_vo, float(sample.t))
         finally:
             if cfg.enabled and math.isfinite(float(sample.t)):
                 self._clone(float(sample.t))
@@ -630,6 +679,15 @@ class NavigationEkf:
         return True
 
 
+def _state_mask(name: str, blocks: tuple[str, ...]) -> np.ndarray:
+    mask = np.zeros(N_STATE, dtype=bool)
+    for block in blocks:
+        if block not in STATE_LAYOUT:
+            raise ValueError(f"{name}: expected names from {sorted(STATE_LAYOUT)}, got {block!r}")
+        mask[STATE_LAYOUT[block]] = True
+    return mask
+
+
 def _finite(a: FloatArray) -> bool:
     # one reduction instead of an elementwise test: a NaN or inf anywhere makes the sum so
     return math.isfinite(float(np.sum(a)))
@@ -646,10 +704,11 @@ def _positive_definite(matrix: FloatArray) -> bool:
 
 
 def ekf_for_scenario(scenario: ScenarioConfig, model: VehicleModel, settings: EkfSettings | None = None) -> NavigationEkf:
-    """An EKF started at the scenario's initial pose with its IMU's noise figures.
+    """An EKF started at the scenario's initial pose with its IMU's noise figures and its
+    AHRS's heading-bias std.
 
     The current starts at zero (unknown); ``settings`` overrides everything else.
     """
     start = scenario.initial_pose
     eta = np.concatenate([np.asarray(start.position, dtype=float), np.radians(np.asarray(start.rpy_deg, dtype=float))])
-    return NavigationEkf(model, settings or EkfSettings().with_imu(scenario.sensors.imu), initial_eta=eta)
+    return NavigationEkf(model, settings or EkfSettings().with_imu(scenario.sensors.imu).with_ahrs(scenario.sensors.ahrs), initial_eta=eta)

@@ -4,8 +4,8 @@ Each model turns a message and the filter state into a :class:`Measurement` (the
 measured value, its prediction, the Jacobian, the noise and which components are
 angles), which :class:`merrow.estimation.ekf.NavigationEkf` gates and fuses the same
 way for every sensor. The state layout is :data:`STATE_LAYOUT` (NED position, ZYX
-Euler angles, FRD body velocity, IMU biases, NED water current, then the pose cloned
-at the last visual-odometry keyframe).
+Euler angles, FRD body velocity, IMU biases, NED water current, the pose cloned at
+the last visual-odometry keyframe, then the AHRS heading bias).
 
 Besides the simulator's messages (:mod:`merrow.types`) two optional sensors are
 defined here: a Doppler velocity log (:class:`DvlSample`) and an absolute position
@@ -31,15 +31,17 @@ STATE_LAYOUT: dict[str, slice] = {
     "current": slice(15, 18),
     "clone_position": slice(18, 21),
     "clone_attitude": slice(21, 24),
+    "heading_bias": slice(24, 25),
 }
 """Slices of the EKF state vector: position (m, NED), attitude ``[roll, pitch, yaw]``
 (rad), body velocity (m/s, FRD), gyro bias (rad/s), accelerometer bias (m/s^2), water
-current (m/s, NED), and the cloned keyframe pose."""
+current (m/s, NED), the cloned keyframe pose, and the constant heading bias of the
+AHRS compass (rad)."""
 
 N_CORE = 18
 """Size of the state without the keyframe clone."""
 
-N_STATE = 24
+N_STATE = 25
 """Size of the full state."""
 
 
@@ -81,7 +83,7 @@ class Measurement:
         name: Sensor name (for counters and logs).
         z: Measured values, shape (m,).
         predicted: ``h(x)`` at the current state, shape (m,).
-        jacobian: ``dh/dx``, shape (m, 24).
+        jacobian: ``dh/dx``, shape (m, N_STATE).
         noise: Measurement covariance, shape (m, m).
         angles: Mask of the components that are angles (their residual is wrapped).
     """
@@ -134,7 +136,7 @@ def inertial_prediction() -> ca.Function:
 
 
 def relative_pose_model() -> ca.Function:
-    """``h(x[24]) -> (delta[6], H[6x24])``: the pose now in the frame of the cloned keyframe pose."""
+    """``h(x[N_STATE]) -> (delta[6], H[6xN_STATE])``: the pose now in the frame of the cloned keyframe pose."""
     x = ca.SX.sym("x", N_STATE)
     rot = _rotation(x[3:6])
     rot_c = _rotation(x[21:24])
@@ -143,7 +145,7 @@ def relative_pose_model() -> ca.Function:
 
 
 def model_acceleration_model(model: VehicleModel) -> ca.Function:
-    """``h(x[24], gyro[3], tau[6]) -> (specific_force[3], H[3x24])``.
+    """``h(x[N_STATE], gyro[3], tau[6]) -> (specific_force[3], H[3xN_STATE])``.
 
     The accelerometer reading that the shared vehicle model predicts for the commanded
     wrench ``tau`` (N, N m): ``nu_dot + omega x v - R^T g + b_a`` with the water current
@@ -175,6 +177,11 @@ DVL_JACOBIAN: FloatArray = _selector(STATE_LAYOUT["velocity"])
 
 POSITION_JACOBIAN: FloatArray = _selector(STATE_LAYOUT["position"])
 """Jacobian of an absolute position fix."""
+
+ATTITUDE_JACOBIAN: FloatArray = _selector(STATE_LAYOUT["attitude"])
+ATTITUDE_JACOBIAN[2, STATE_LAYOUT["heading_bias"]] = 1.0
+ATTITUDE_JACOBIAN.setflags(write=False)
+"""Jacobian of an AHRS reading ``[roll, pitch, yaw + heading_bias]``."""
 
 
 

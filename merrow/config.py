@@ -516,6 +516,23 @@ class PressureConfig(_Model):
     noise_std: NonNegativeFloat = 0.02
 
 
+class AhrsConfig(_Model):
+    """Attitude and heading reference system (roll and pitch from gravity, compass heading).
+
+    Attributes:
+        rate: Sample rate (Hz).
+        roll_pitch_noise_deg: White noise of roll and pitch (deg, std).
+        heading_noise_deg: White noise of the heading (deg, std).
+        heading_bias_deg: Std of a constant heading bias drawn once per run (deg), e.g.
+            an uncompensated magnetic deviation.
+    """
+
+    rate: PositiveFloat = 10.0
+    roll_pitch_noise_deg: NonNegativeFloat = 0.5
+    heading_noise_deg: NonNegativeFloat = 2.0
+    heading_bias_deg: NonNegativeFloat = 1.0
+
+
 class SensorsConfig(_Model):
     """The sensor suite; every sensor has sensible defaults.
 
@@ -524,12 +541,14 @@ class SensorsConfig(_Model):
         imu: Inertial measurement unit.
         visual_odometry: Stereo visual odometry.
         pressure: Pressure depth sensor.
+        ahrs: Attitude and heading reference system.
     """
 
     depth_camera: DepthCameraConfig = DepthCameraConfig()
     imu: ImuConfig = ImuConfig()
     visual_odometry: VisualOdometryConfig = VisualOdometryConfig()
     pressure: PressureConfig = PressureConfig()
+    ahrs: AhrsConfig = AhrsConfig()
 
 
 class EstimatorSensorConfig(_Model):
@@ -550,6 +569,7 @@ class EstimatorConfig(_Model):
     Attributes:
         pressure: Use of the pressure depth sensor.
         visual_odometry: Use of stereo visual odometry.
+        ahrs: Use of the attitude and heading reference system.
         gate_probability: Chi-square probability of the Mahalanobis outlier gate.
         history_length: How far back (s) a late measurement is still fused at its time.
         use_model: Fuse the vehicle model with the commanded thrust (makes the water
@@ -558,6 +578,7 @@ class EstimatorConfig(_Model):
 
     pressure: EstimatorSensorConfig = EstimatorSensorConfig()
     visual_odometry: EstimatorSensorConfig = EstimatorSensorConfig()
+    ahrs: EstimatorSensorConfig = EstimatorSensorConfig()
     gate_probability: Annotated[float, Field(gt=0, lt=1)] = 0.999
     history_length: NonNegativeFloat = 1.0
     use_model: bool = True

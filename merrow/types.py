@@ -209,6 +209,23 @@ class PressureDepthSample:
 
 
 @dataclass(frozen=True)
+class AttitudeSample:
+    """An attitude and heading reference (AHRS) reading.
+
+    Attributes:
+        t: Time (s).
+        rpy: ZYX Euler angles ``[roll, pitch, yaw]`` of the body (FRD) in NED (rad);
+            roll and pitch from gravity, yaw from the compass.
+        covariance: 3x3 covariance of the per-sample (white) error (rad^2); a heading
+            bias that stays constant is not part of it.
+    """
+
+    t: float
+    rpy: FloatArray
+    covariance: FloatArray
+
+
+@dataclass(frozen=True)
 class CollisionEvent:
     """Contact between the vehicle and the scene reported by the simulator.
 
@@ -234,7 +251,7 @@ class Estimator(Protocol):
     changes, and :meth:`estimate` when the controller needs a state.
     """
 
-    def process(self, message: ImuSample | VisualOdometrySample | PressureDepthSample | DepthFrame) -> None:
+    def process(self, message: ImuSample | VisualOdometrySample | PressureDepthSample | AttitudeSample | DepthFrame) -> None:
         """Take one sensor message into account (its own ``t`` says when it was taken)."""
         ...
 

@@ -4,7 +4,7 @@ Known controllers: ``pd`` (:class:`merrow.control.pd.PdController`), ``mpc``
 (:class:`merrow.control.mpc.MPCController`, default settings). Known estimators:
 ``truth`` (no estimator: the controller sees the simulator's true state), ``ekf``
 (:class:`merrow.estimation.ekf.NavigationEkf` started at the scenario's initial pose,
-with its IMU's noise figures).
+with its IMU's noise figures and the AHRS fused).
 """
 
 from __future__ import annotations
@@ -49,8 +49,9 @@ def _ekf(scenario: ScenarioConfig, model: VehicleModel) -> Estimator | None:
 
     config = scenario.estimator
     settings = replace(
-        EkfSettings().with_imu(scenario.sensors.imu),
+        EkfSettings().with_imu(scenario.sensors.imu).with_ahrs(scenario.sensors.ahrs),
         pressure=SensorSettings(enabled=config.pressure.enabled, noise_scale=config.pressure.noise_scale),
+        ahrs=SensorSettings(enabled=config.ahrs.enabled, noise_scale=config.ahrs.noise_scale),
         visual_odometry=SensorSettings(enabled=config.visual_odometry.enabled, noise_scale=config.visual_odometry.noise_scale),
         gate_probability=config.gate_probability,
         history_length=config.history_length,

@@ -43,12 +43,14 @@ from numpy.typing import ArrayLike
 from merrow.config import ScenarioConfig
 from merrow.control.vehicle_model import VehicleModel
 from merrow.frames import FloatArray, Pose
+from merrow.sim.ahrs import Ahrs
 from merrow.sim.currents import CurrentModel, current_model
 from merrow.sim.imu import Imu
 from merrow.sim.pressure import PressureSensor
 from merrow.sim.references import HoldPose
 from merrow.sim.visual_odometry import VisualOdometry
 from merrow.types import (
+    AttitudeSample,
     CollisionEvent,
     Controller,
     DepthFrame,
@@ -63,7 +65,7 @@ from merrow.types import (
 
 logger = logging.getLogger(__name__)
 
-Message = ImuSample | PressureDepthSample | VisualOdometrySample | DepthFrame
+Message = ImuSample | PressureDepthSample | AttitudeSample | VisualOdometrySample | DepthFrame
 
 _EPS = 1e-9
 
@@ -183,6 +185,7 @@ class SimulationLog:
             of the relative pose), ``valid``.
         depth: ``t``, ``valid_fraction``, ``median_depth`` (m, nan when empty).
         collisions: One event per episode of contact.
+        ahrs: ``t``, ``rpy`` (3, rad).
     """
 
     states: Table
@@ -191,6 +194,7 @@ class SimulationLog:
     visual_odometry: Table
     depth: Table
     collisions: list[CollisionEvent] = field(default_factory=list)
+    ahrs: Table = field(default_factory=lambda: Table({"t": ((), np.float64), "rpy": ((3,), np.float64)}, 256))
 
     @classmethod
     def empty(cls, n_thrusters: int, capacity: int = 1024) -> SimulationLog:
@@ -218,7 +222,7 @@ class SimulationLog:
     def arrays(self) -> dict[str, np.ndarray]:
         """Flat name -> array mapping (``t``, ``eta``, ..., ``imu_t``, ``vo_valid``, ...)."""
         out: dict[str, np.ndarray] = {name: self.states[name] for name in self.states.names()}
-        for prefix, table in (("imu", self.imu), ("pressure", self.pressure), ("vo", self.visual_odometry), ("depth", self.depth)):
+        for prefix, table in (("imu", self.imu), ("pressure", self.pressure), ("ahrs", self.ahrs), ("vo", self.visual_odometry), ("depth", self.depth)):
             for name in table.names():
                 out[f"{prefix}_{name}"] = table[name]
         out["collision_t"] = np.array([c.t for c in self.collisions], dtype=float)
@@ -393,6 +397,7 @@ class Simulator:
         self.current: CurrentModel | None = None
         self.imu: Imu | None = None
         self.pressure: PressureSensor | None = None
+        self.ahrs: Ahrs | None = None
         self.visual_odometry: VisualOdometry | None = None
         self.depth_camera: Any = None
         self._last_depth: DepthFrame | None = None
@@ -439,7 +444,8 @@ class Simulator:
             scene: A ready :class:`merrow.sim.scene.Scene`; None builds one from the
                 scenario (unless ``settings.scene`` is off).
         """
-        seeds = np.random.SeedSequence(self.seed).spawn(4)
+        # a fifth stream for the AHRS leaves the first four (and older runs) unchanged
+        seeds = np.random.SeedSequence(self.seed).spawn(5)
         rngs = [np.random.default_rng(s) for s in seeds]
         sensors = self.scenario.sensors
         if scene is None and self.settings.scene:
@@ -451,6 +457,7 @@ class Simulator:
         self.imu = Imu(sensors.imu, rngs[0])
         self.pressure = PressureSensor(sensors.pressure, rngs[1])
         self.visual_odometry = VisualOdometry(sensors.visual_odometry, rngs[2])
+        self.ahrs = Ahrs(sensors.ahrs, rngs[4])
         if self.settings.depth_camera and scene is not None:
             from merrow.sim.depth_camera import DepthCamera
 
@@ -458,6 +465,7 @@ class Simulator:
         self._schedules = {
             "imu": _Schedule(sensors.imu.rate, self.dt),
             "pressure": _Schedule(sensors.pressure.rate, self.dt),
+            "ahrs": _Schedule(sensors.ahrs.rate, self.dt),
             "depth": _Schedule(sensors.depth_camera.rate, self.dt),
             "vo": _Schedule(sensors.visual_odometry.rate, self.dt),
         }
@@ -535,6 +543,10 @@ class Simulator:
             reading = self.pressure.measure(t, eta)
             self.log.pressure.append(t, reading.depth)
             messages.append(reading)
+        if s["ahrs"].due(k):
+            attitude = self.ahrs.measure(t, eta)
+            self.log.ahrs.append(t, attitude.rpy)
+            messages.append(attitude)
         if self.depth_camera is not None and s["depth"].due(k):
             frame = self.depth_camera.capture(t, Pose.from_eta(eta))
             fraction, median = self.visual_odometry.view_statistics(frame)

@@ -1,4 +1,4 @@
-"""EKF: consistency (NEES), current estimate, VO dropout and outliers, bad and late input."""
+"""EKF: consistency (NEES), current estimate, VO dropout and outliers, AHRS, bad and late input."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from merrow.estimation.sensors import DvlSample, PositionFixSample
 from merrow.frames import Pose, wrap_angle
 from merrow.launch_configs import __file__ as _configs_init
 from merrow.sim.simulator import Simulator, SimulatorSettings
-from merrow.types import ImuSample, PressureDepthSample, VisualOdometrySample
+from merrow.types import AttitudeSample, ImuSample, PressureDepthSample, VisualOdometrySample
 
 SCENARIO = Path(_configs_init).parent / "scenarios" / "monopile.yaml"
 CURRENT = (0.4, -0.2, 0.0)
@@ -88,6 +88,7 @@ def test_nees_is_within_the_chi_square_bounds_on_average(scenario, model) -> Non
         steps, tau, _ = _truth_run(scenario, seed=100 + seed, duration=40.0)
         ekf = ekf_for_scenario(scenario, model)
         samples = _feed(ekf, steps, tau, every=lambda r: r.t >= 5.0 and abs(r.t % 1.0) < 1e-6)
+        assert ekf.status.accepted["ahrs"] > 300  # consistent with the AHRS fused (the default)
         idx = [0, 1, 2, 3, 4, 5, 6, 7, 8]
         nees.append([float(_error(r, est) @ np.linalg.solve(p[np.ix_(idx, idx)], _error(r, est))) for r, est, p in samples])
     mean_nees = float(np.mean(np.mean(nees, axis=0)))
@@ -118,7 +119,10 @@ def test_vo_dropout_grows_the_covariance_and_the_filter_recovers(run, scenario, 
     def keep(m) -> bool:
         return not (isinstance(m, VisualOdometrySample) and 20.0 < m.t <= 30.0)
 
-    ekf = ekf_for_scenario(scenario, model)
+    # inertial dead reckoning through the gap (the model keeps to the current), so that
+    # the uncertainty grows clearly and the recovery is VO's doing
+    settings = EkfSettings(model_corrects_without_vo=("current",)).with_imu(scenario.sensors.imu).with_ahrs(scenario.sensors.ahrs)
+    ekf = ekf_for_scenario(scenario, model, settings)
     record = _feed(ekf, steps, tau, keep=keep, every=lambda r: abs(r.t % 10.0) < 1e-6)
     by_time = {round(r.t): (r, est, p) for r, est, p in record}
     pos_sd = {t: math.sqrt(np.trace(p[:2, :2])) for t, (_, _, p) in by_time.items()}
@@ -251,10 +255,88 @@ def test_yaw_is_wrapped_through_plus_minus_pi(model) -> None:
     assert ekf.status.gated.get("visual_odometry", 0) <= 2
 
 
+def _without_ahrs(scenario: ScenarioConfig, settings: EkfSettings | None = None) -> EkfSettings:
+    s = settings or EkfSettings().with_imu(scenario.sensors.imu).with_ahrs(scenario.sensors.ahrs)
+    return replace(s, ahrs=replace(s.ahrs, enabled=False))
+
+
+def test_without_vo_the_attitude_stays_bounded_and_the_position_error_grows_smoothly(scenario, model) -> None:
+    # VO off for the whole minute: IMU, pressure depth, AHRS and the vehicle model only
+    steps, tau, sim = _truth_run(scenario, seed=12, duration=60.0)
+    no_vo = lambda m: not isinstance(m, VisualOdometrySample)  # noqa: E731
+    every = lambda r: abs(r.t % 1.0) < 1e-6  # noqa: E731
+    default = _feed(ekf_for_scenario(scenario, model), steps, tau, keep=no_vo, every=every)
+    errors = np.array([_error(r, est) for r, est, _ in default])
+    sds = np.array([np.sqrt(np.diag(p)[:9]) for _, _, p in default])
+    ahrs = scenario.sensors.ahrs
+    # roll and pitch within a few AHRS sigmas all the time; the heading within its bias and noise
+    assert np.abs(errors[1:, 3:5]).max() < 3.0 * math.radians(ahrs.roll_pitch_noise_deg)
+    assert np.abs(errors[1:, 5]).max() < abs(sim.ahrs.heading_bias) + 3.0 * math.radians(ahrs.heading_noise_deg) / math.sqrt(10.0)
+    # the compass bias is not averaged away: the heading is never believed better than about it
+    assert sds[-1, 5] > 0.5 * math.radians(ahrs.heading_bias_deg)
+    # position: smooth growth (the unknown current), covered by the filter's own uncertainty
+    position = np.linalg.norm(errors[:, :3], axis=1)
+    assert np.all(np.abs(errors[1:, :9]) < 4.5 * sds[1:])
+    assert position[-1] < 20.0
+    assert np.abs(np.diff(position)).max() < 0.5  # m per s: no jumps, no acceleration
+    # without the AHRS the tilt is worse
+    without_ahrs = _feed(ekf_for_scenario(scenario, model, _without_ahrs(scenario)), steps, tau, keep=no_vo, every=every)
+    tilt_without = np.abs([_error(r, est)[3:5] for r, est, _ in without_ahrs]).max()
+    assert np.abs(errors[1:, 3:5]).max() < 0.5 * tilt_without
+    # with neither the AHRS nor the model's velocity it is free inertial navigation: tilt
+    # error times gravity, integrated twice, runs away
+    inertial = _without_ahrs(scenario, EkfSettings(model_corrects_without_vo=("current",)).with_imu(scenario.sensors.imu))
+    free = _feed(ekf_for_scenario(scenario, model, inertial), steps, tau, keep=no_vo, every=every)
+    assert np.linalg.norm(_error(*free[-1][:2])[:3]) > 5.0 * position[-1]
+
+
+def test_the_ahrs_bounds_the_heading_drift_over_200_m(scenario, model) -> None:
+    steps, tau, sim = _truth_run(scenario, seed=5, duration=380.0)
+    eta = np.array([r.eta for r in steps])
+    assert np.linalg.norm(np.diff(eta[:, :3], axis=0), axis=1).sum() > 200.0
+    every = lambda r: abs(r.t % 10.0) < 1e-6  # noqa: E731
+    yaw = {}
+    for name, settings in (("ahrs", None), ("vo_only", _without_ahrs(scenario))):
+        record = _feed(ekf_for_scenario(scenario, model, settings), steps, tau, every=every)
+        yaw[name] = np.abs([_error(r, est)[5] for r, est, _ in record])
+    bound = abs(sim.ahrs.heading_bias) + math.radians(1.0)
+    assert yaw["ahrs"].max() < bound  # bounded by the compass, not growing with the distance
+    assert yaw["ahrs"][-1] < yaw["vo_only"][-1]
+    assert np.sqrt(np.mean(yaw["ahrs"] ** 2)) < np.sqrt(np.mean(yaw["vo_only"] ** 2))
+
+
+def test_ahrs_input_is_checked_and_can_be_disabled(scenario, model) -> None:
+    level = np.array([0.0, 0.0, -9.81])
+    cov = np.diag(np.radians([0.5, 0.5, 2.0]) ** 2)
+    ekf = ekf_for_scenario(scenario, model)
+    for k in range(20):
+        ekf.process(ImuSample(0.01 * k, np.zeros(3), level))
+    sd = np.sqrt(np.diag(ekf.P)[3:6])
+    ekf.process(AttitudeSample(0.19, np.array([0.001, -0.001, 0.0]), cov))
+    assert ekf.status.accepted["ahrs"] == 1
+    assert np.all(np.sqrt(np.diag(ekf.P)[3:5]) < 0.6 * sd[:2])
+    ekf.process(AttitudeSample(0.19, np.array([0.5, 0.0, 0.0]), cov))  # 0.5 rad off in roll
+    assert ekf.status.gated["ahrs"] == 1
+    ekf.process(AttitudeSample(0.19, np.array([np.nan, 0.0, 0.0]), cov))
+    ekf.process(AttitudeSample(0.19, np.zeros(3), np.zeros((3, 3))))
+    assert ekf.status.rejected["ahrs_bad"] == 2
+    # a heading just below +pi against a state at 0: wrapped, not a 2 pi residual
+    turned = ekf_for_scenario(_scenario(yaw_deg=180.0), model)
+    turned.process(AttitudeSample(0.0, np.array([0.0, 0.0, math.pi - 0.01]), cov))
+    assert turned.status.accepted["ahrs"] == 1
+    off = ekf_for_scenario(scenario, model, _without_ahrs(scenario))
+    off.process(AttitudeSample(0.0, np.zeros(3), cov))
+    assert off.status.ignored == 1 and not off.status.accepted
+
+
 def test_settings_are_validated() -> None:
     with pytest.raises(ValueError):
         EkfSettings(gate_probability=1.5)
     with pytest.raises(ValueError):
         NavigationEkf(VehicleModel(load_scenario(SCENARIO).vehicle), EkfSettings(model_corrects=("nonsense",)))
+    with pytest.raises(ValueError):
+        NavigationEkf(VehicleModel(load_scenario(SCENARIO).vehicle), EkfSettings(model_corrects_without_vo=("nonsense",)))
+    with pytest.raises(ValueError):
+        EkfSettings(vo_timeout=-1.0)
     with pytest.raises(ValueError):
         NavigationEkf(VehicleModel(load_scenario(SCENARIO).vehicle), initial_eta=[0.0, 0.0, math.nan, 0.0, 0.0, 0.0])

@@ -1,17 +1,21 @@
-"""IMU, pressure and visual-odometry models: statistics as configured, seeded."""
+"""IMU, pressure, AHRS and visual-odometry models: statistics as configured, seeded."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from merrow.config import ImuConfig, PressureConfig, VisualOdometryConfig
+from merrow.config import AhrsConfig, ImuConfig, PressureConfig, VisualOdometryConfig, load_scenario
 from merrow.control.vehicle_model import GRAVITY
-from merrow.frames import Pose, rotation_matrix
+from merrow.frames import Pose, rotation_matrix, wrap_angle
+from merrow.launch_configs import __file__ as configs_init
+from merrow.sim.ahrs import Ahrs
 from merrow.sim.imu import Imu
 from merrow.sim.pressure import PressureSensor
+from merrow.sim.simulator import Simulator, SimulatorSettings
 from merrow.sim.visual_odometry import VisualOdometry
 from merrow.types import CameraIntrinsics, DepthFrame
 
@@ -81,6 +85,49 @@ def test_pressure_noise_as_configured() -> None:
     assert readings.mean() == pytest.approx(17.5, abs=5 * 0.05 / 100)
     assert readings.std() == pytest.approx(0.05, rel=0.05)
     assert sensor.measure(0.0, eta).variance == pytest.approx(0.05**2)
+
+
+def test_ahrs_noise_and_heading_bias_as_configured() -> None:
+    config = AhrsConfig(rate=10.0, roll_pitch_noise_deg=0.5, heading_noise_deg=2.0, heading_bias_deg=1.0)
+    eta = np.array([1.0, 2.0, 15.0, 0.1, -0.2, 0.7])
+    ahrs = Ahrs(config, np.random.default_rng(4))
+    n = 10000
+    rpy = np.array([ahrs.measure(0.1 * i, eta).rpy for i in range(n)])
+    std = np.radians([0.5, 0.5, 2.0])
+    assert abs(ahrs.heading_bias) > 1e-3  # the test must see a bias
+    assert np.abs(rpy.mean(axis=0) - (eta[3:] + [0.0, 0.0, ahrs.heading_bias])).max() < 5 * std.max() / math.sqrt(n)
+    assert rpy.std(axis=0) == pytest.approx(std, rel=0.05)
+    assert np.allclose(ahrs.measure(0.0, eta).covariance, np.diag(std**2))
+    # the bias is drawn once per unit, with the configured spread over units
+    biases = np.array([Ahrs(config, np.random.default_rng(seed)).heading_bias for seed in range(400)])
+    assert biases.std() == pytest.approx(math.radians(1.0), rel=0.12)
+
+
+def test_ahrs_heading_is_wrapped_and_seeded() -> None:
+    config = AhrsConfig(heading_bias_deg=0.0)
+    eta = np.array([0.0, 0.0, 10.0, 0.0, 0.0, math.pi - 1e-3])
+    yaw = np.array([Ahrs(config, np.random.default_rng(seed)).measure(0.0, eta).rpy[2] for seed in range(200)])
+    assert np.all((-math.pi <= yaw) & (yaw < math.pi))
+    assert (yaw < 0).any() and (yaw > 0).any()  # readings on both sides of +-pi
+    assert np.abs(wrap_angle(yaw - eta[5])).max() < 5 * math.radians(2.0)
+    a = Ahrs(config, np.random.default_rng(7)).measure(0.0, eta).rpy
+    b = Ahrs(config, np.random.default_rng(7)).measure(0.0, eta).rpy
+    c = Ahrs(config, np.random.default_rng(8)).measure(0.0, eta).rpy
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_the_simulator_samples_and_logs_the_ahrs_at_its_rate() -> None:
+    base = load_scenario(Path(configs_init).parent / "scenarios" / "monopile.yaml")
+    scenario = base.model_copy(update={"sensors": base.sensors.model_copy(update={"ahrs": AhrsConfig(rate=5.0)})})
+    sim = Simulator(scenario, None, None, seed=3, settings=SimulatorSettings(depth_camera=False, scene=False, contact=False))
+    sim.setup()
+    log = sim.run(2.0)
+    assert log.ahrs.size == 10
+    assert np.allclose(log.ahrs["t"], np.arange(10) * 0.2)
+    error = wrap_angle(log.ahrs["rpy"] - log.states["eta"][::20, 3:6])
+    assert np.abs(error[:, :2]).max() < 5 * math.radians(0.5)
+    assert np.abs(error[:, 2] - sim.ahrs.heading_bias).max() < 5 * math.radians(2.0)
+    assert "ahrs_rpy" in log.arrays()
 
 
 def straight_run_error(config: VisualOdometryConfig, seed: int, steps: int, step_length: float) -> Pose:

@@ -13,7 +13,7 @@ from merrow.frames import Pose, wrap_angle
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.sim.references import HoldPose, Orbit, default_orbit
 from merrow.sim.simulator import Simulator, SimulatorSettings
-from merrow.types import DepthFrame, Estimator, ImuSample, PressureDepthSample, VehicleState, VisualOdometrySample
+from merrow.types import AttitudeSample, DepthFrame, Estimator, ImuSample, PressureDepthSample, VehicleState, VisualOdometrySample
 from merrow.wiring import make_controller, make_estimator
 
 NO_CAMERA = SimulatorSettings(depth_camera=False)
@@ -193,7 +193,7 @@ def test_estimator_feeds_the_controller(monopile: ScenarioConfig) -> None:
     times = [m.t for m in estimator.messages]
     assert times == sorted(times)
     kinds = {type(m) for m in estimator.messages}
-    assert kinds == {ImuSample, PressureDepthSample, VisualOdometrySample, DepthFrame}
+    assert kinds == {ImuSample, PressureDepthSample, AttitudeSample, VisualOdometrySample, DepthFrame}
     assert len(estimator.inputs) == 20  # 20 Hz controller
     assert np.allclose(log.states["eta_estimate"][-1], log.states["eta"][0] + estimator.offset)
     # The estimate says "0.5 m too far north": the controller pushes south.

@@ -13,7 +13,7 @@ from typing import Annotated, Optional
 import typer
 from rich.console import Console
 
-from merrow.config import ConfigError, load_config, load_scenario
+from merrow.config import ConfigError, MissionConfig, load_config, load_scenario
 
 app = typer.Typer(help="merrow: shared-autonomy underwater inspection.", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
 console = Console(stderr=True)
@@ -117,12 +117,18 @@ def mission(
     time_limit: Annotated[Optional[float], typer.Option(help="Override the mission's time limit (simulated s).")] = None,
     seed: Annotated[Optional[int], typer.Option(help="Override the mission's seed.")] = None,
     strategy: Annotated[Optional[str], typer.Option(help="Override the strategy: shared_autonomy, classic_frontier or greedy_nbv.")] = None,
+    with_console: Annotated[bool, typer.Option("--console", help="Serve the operator console and let it command every vehicle.")] = False,
+    host: Annotated[str, typer.Option(help="Console interface; anything but loopback needs --token.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Console TCP port.")] = 8080,
+    token: Annotated[Optional[str], typer.Option(help="Operator token (default: $MERROW_CONSOLE_TOKEN).")] = None,
+    speed: Annotated[Optional[float], typer.Option(help="Simulated s per wall s; default 1 with the console, as fast as possible without.")] = None,
 ) -> None:
     """Run a simulated inspection mission to its end (or its time limit) and write its results.
 
     The operator named in the mission file commands it; with none, the robot goes
-    autonomous after each timeout. Ctrl-C stops the mission and still writes the results
-    of what was done.
+    autonomous after each timeout. With --console the operator console commands it,
+    paced to real time. A mission with a ``fleet:`` section runs every vehicle listed.
+    Ctrl-C stops the mission and still writes the results of what was done.
     """
     from rich.progress import BarColumn, Progress, TextColumn
 
@@ -149,11 +155,16 @@ def mission(
             problems.append(f"--strategy: expected one of {list(known)}, got {strategy!r}")
         else:
             overrides["autonomy"] = config.autonomy.model_copy(update={"strategy": strategy})
-    if config.operator.type == "console":
-        problems.append(f"{path}: operator.type: 'console' needs `merrow console {path}`")
+    if config.operator.type == "console" and not with_console:
+        problems.append(f"{path}: operator.type: 'console' needs `merrow mission {path} --console` (or `merrow console {path}`)")
+    if speed is not None and not (speed > 0 and math.isfinite(speed)):
+        problems.append(f"--speed: expected simulated seconds per wall second > 0, got {speed}")
     if problems:
         raise fail(problems)
     config = config.model_copy(update=overrides)
+    if with_console or config.fleet is not None:
+        _run_fleet(config, path, out, with_console, host, port, token, speed if speed is not None else (1.0 if with_console else None))
+        return
     try:
         runner = MissionRunner(config)
         runner.setup()
@@ -191,6 +202,82 @@ def mission(
     if error is not None:
         console.print(f"[red]error:[/red] mission stopped at t={metrics['duration_s']:.1f} s: {type(error).__name__}: {error}", highlight=False)
         raise typer.Exit(1)
+
+
+def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool, host: str, port: int, token: Optional[str], speed: Optional[float]) -> None:
+    """Run a mission's vehicles (a fleet of one without a ``fleet:`` section), with the console if asked."""
+    import json
+
+    from merrow.console import ConsoleSecurityError, OperatorConsole
+    from merrow.fleet import FleetRunner, fleet_names, run_live
+    from merrow.mission import write_outputs
+    from merrow.planner.operators import Operator, QueueOperator
+
+    queues = {name: QueueOperator(name) for name in fleet_names(config)} if with_console else {}
+    console_server = None
+    if with_console:
+        try:
+            console_server = OperatorConsole(queues, host=host, port=port, token=token)
+        except (ConsoleSecurityError, ValueError) as exc:
+            raise fail([f"--host/--port/--token: {exc}"]) from None
+    try:
+        operators: dict[str, Operator] = dict(queues)
+        fleet = FleetRunner(config, operators)
+        fleet.setup()
+    except ValueError as exc:
+        raise fail([f"{path}: {exc}"]) from None
+    if console_server is not None:
+        try:
+            console_server.setup()
+        except OSError as exc:
+            raise fail([f"--host/--port: cannot serve the console on {host}:{port} ({exc})"]) from None
+        console.print(f"operator console: {console_server.url}", highlight=False)
+    error: BaseException | None = None
+    try:
+        if console_server is not None:
+            metrics = run_live(fleet, console_server, speed)
+        else:
+            metrics = fleet.run()
+    except (KeyboardInterrupt, Exception) as exc:  # keep the results of what was done
+        error = exc
+        metrics = fleet.metrics()
+    finally:
+        if console_server is not None:
+            metrics_actions = [vars(a) for a in console_server.actions]
+            console_server.close()
+        else:
+            metrics_actions = []
+    out.mkdir(parents=True, exist_ok=True)
+    for name, runner in fleet.runners.items():
+        write_outputs(runner, out / name if len(fleet.runners) > 1 else out, error)
+    metrics["console_actions"] = metrics_actions
+    metrics["interrupted"] = error is not None
+    (out / "fleet_metrics.json").write_text(json.dumps(metrics, indent=2, default=str) + "\n")
+    t95 = metrics["time_to_95_s"]
+    console.print(
+        f"{'[yellow]interrupted[/yellow]' if error else '[green]done[/green]'}: {len(fleet.runners)} vehicle(s), {metrics['duration_s']:.0f} s; "
+        f"coverage {100 * metrics['coverage_final']:.1f} %" + (f" (95 % at {t95:.0f} s)" if t95 is not None else "")
+        + f", {metrics['collisions']} collision(s), {metrics['vehicle_contacts']} vehicle contact(s); results in {out}",
+        highlight=False,
+    )
+    if isinstance(error, KeyboardInterrupt):
+        raise typer.Exit(130)
+    if error is not None:
+        console.print(f"[red]error:[/red] mission stopped at t={metrics['duration_s']:.1f} s: {type(error).__name__}: {error}", highlight=False)
+        raise typer.Exit(1)
+
+
+@app.command(name="console")
+def console_command(
+    mission_file: Annotated[Optional[Path], typer.Argument(metavar="MISSION", help="Mission file (YAML); default: the built-in gravity-base inspection.")] = None,
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("mission_out"),
+    host: Annotated[str, typer.Option(help="Console interface; anything but loopback needs --token.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Console TCP port.")] = 8080,
+    token: Annotated[Optional[str], typer.Option(help="Operator token (default: $MERROW_CONSOLE_TOKEN).")] = None,
+    speed: Annotated[float, typer.Option(help="Simulated s per wall s.")] = 1.0,
+) -> None:
+    """Short form of `merrow mission MISSION --console`: run a mission with the operator console."""
+    mission(mission_file, out, None, None, None, True, host, port, token, speed)
 
 
 @app.command()

@@ -27,13 +27,14 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import coal
 import numpy as np
+import trimesh
 
 from merrow.config import MissionConfig
-from merrow.frames import FloatArray
+from merrow.frames import FloatArray, rotation_matrix
 from merrow.mapping.occupancy import OccupancyMap
 from merrow.mission import COVERAGE_SPACING, MissionRunner, make_operator
 from merrow.planner.operators import NoOperator, Operator
@@ -41,12 +42,20 @@ from merrow.sim.coverage import CoverageTracker
 from merrow.sim.simulator import StepResult
 from merrow.types import CollisionEvent, DepthFrame, VehicleState
 
+if TYPE_CHECKING:
+    from merrow.console import ConsoleSnapshot, OperatorConsole, VehicleView
+
 logger = logging.getLogger(__name__)
 
 DEFAULT_VEHICLE_NAME = "rov"
 """Name of the vehicle of a mission without a ``fleet:`` section."""
 _SEED_STRIDE = 1009  # between the seeds of two vehicles (a prime: no overlap with small offsets)
 _TRAJECTORY_SAMPLE_PERIOD = 0.25  # s between trajectory samples turned into obstacles
+
+
+def fleet_names(config: MissionConfig) -> tuple[str, ...]:
+    """The vehicle names of a mission (``("rov",)`` without a ``fleet:`` section)."""
+    return (DEFAULT_VEHICLE_NAME,) if config.fleet is None else tuple(v.name for v in config.fleet.vehicles)
 
 
 @dataclass(frozen=True)
@@ -71,11 +80,11 @@ class _Member:
     estimate: VehicleState | None = None
     box: Any = None
     half_extents: FloatArray = field(default_factory=lambda: np.zeros(3))
+    rays_key: tuple[Any, ...] | None = None
+    rays: tuple[FloatArray, FloatArray] | None = None
 
 
 def _box_transform(eta: FloatArray) -> Any:
-    from merrow.frames import rotation_matrix
-
     tf = coal.Transform3s()
     tf.setTranslation(np.asarray(eta[:3], dtype=float))
     tf.setRotation(rotation_matrix(eta[3:6]))
@@ -140,8 +149,12 @@ class FleetRunner:
         self.min_separation = math.inf
         self.contacts: list[VehicleContact] = []
         self._touching: set[tuple[int, int]] = set()
+        self._checked_steps = 0
         self._ready = False
         self.wall_time = 0.0
+        self._map_cache: tuple[int | None, FloatArray, FloatArray] = (None, np.zeros((0, 3)), np.zeros((0, 3)))
+        self._structure: trimesh.Trimesh | None = None
+        self._structure_built = False
 
     # ------------------------------------------------------------------ lifecycle
     def setup(self) -> None:
@@ -153,15 +166,19 @@ class FleetRunner:
             self.shared_map = first.engine.map
         for member in self._members[1:]:
             member.runner.setup(self.shared_map, scene)
-        samples = scene.surface_samples(COVERAGE_SPACING, self.config.scenario.bounds, seed=self.config.seed)
-        self.coverage = CoverageTracker.for_camera(samples, scene, self.config.scenario.sensors.depth_camera)
+        single = len(self._members) == 1
+        if single:
+            self.coverage = first.coverage  # same samples (same seed): no second tracker
+        else:
+            samples = scene.surface_samples(COVERAGE_SPACING, self.config.scenario.bounds, seed=self.config.seed)
+            self.coverage = CoverageTracker.for_camera(samples, scene, self.config.scenario.sensors.depth_camera)
         for index, member in enumerate(self._members):
             runner = member.runner
             member.estimate = runner.simulator.state
             length, width, height = runner.config.scenario.vehicle.size
             member.box = coal.Box(float(length), float(width), float(height))
             member.half_extents = np.array([np.hypot(length, width) / 2.0, np.hypot(length, width) / 2.0, height / 2.0])
-            runner.add_listener(self._listener(member))
+            runner.add_listener(self._listener(member, observe=not single))
             if len(self._members) > 1:
                 engine = runner.engine
                 engine.claim_radius = self._claim_radius
@@ -169,9 +186,11 @@ class FleetRunner:
                 engine.dynamic_obstacles = self._obstacles_for(index)
         self._ready = True
 
-    def _listener(self, member: _Member) -> Callable[[StepResult], None]:
+    def _listener(self, member: _Member, observe: bool) -> Callable[[StepResult], None]:
         def on_step(result: StepResult) -> None:
             member.estimate = result.estimate
+            if not observe:
+                return
             for message in result.messages:
                 if isinstance(message, DepthFrame):
                     self.coverage.observe(message.t, message.camera_pose)
@@ -225,6 +244,11 @@ class FleetRunner:
 
     # ------------------------------------------------------------------ running
     @property
+    def ready(self) -> bool:
+        """True once :meth:`setup` has run."""
+        return self._ready
+
+    @property
     def t(self) -> float:
         """Mission time (s)."""
         return self._members[0].runner.t
@@ -264,11 +288,13 @@ class FleetRunner:
         if len(self._members) < 2:
             return
         logs = [m.runner.simulator.log.states for m in self._members]
-        steps = self._members[0].runner._steps_per_tick
-        etas = [log["eta"][-steps:] for log in logs]
-        times = logs[0]["t"][-steps:]
+        # Every simulator step since the last check, at the same times in every log.
+        start, stop = self._checked_steps, min(len(log["t"]) for log in logs)
+        self._checked_steps = stop
+        etas = [log["eta"][start:stop] for log in logs]
+        times = logs[0]["t"][start:stop]
         request, result = coal.DistanceRequest(), coal.DistanceResult()
-        n = min(len(e) for e in etas)
+        n = stop - start
         for i in range(len(self._members)):
             for j in range(i + 1, len(self._members)):
                 a, b = self._members[i], self._members[j]
@@ -291,8 +317,10 @@ class FleetRunner:
     # ------------------------------------------------------------------ results
     def metrics(self) -> dict[str, Any]:
         """The fleet's figures (JSON-ready): fleet coverage and times to 90/95 %,
-        collisions (structure and vehicle-vehicle), the smallest separation, and each
-        vehicle's own :meth:`MissionRunner.metrics` under ``vehicles``."""
+        ``collisions`` (contact episodes with the scene plus vehicle-vehicle episodes,
+        each of those counted once; ``vehicle_contacts`` the latter alone), the smallest
+        separation, and each vehicle's own :meth:`MissionRunner.metrics` (without its
+        coverage history) under ``vehicles``."""
         history = np.array(self.coverage.history, dtype=float).reshape(-1, 2)
 
         def reached(level: float) -> float | None:
@@ -316,3 +344,132 @@ class FleetRunner:
             "wall_time_s": self.wall_time,
             "vehicles": {name: {k: v for k, v in m.items() if k != "coverage_history"} for name, m in per_vehicle.items()},
         }
+
+    # ------------------------------------------------------------------ console
+    def snapshot(self, trail_points: int = 400) -> ConsoleSnapshot:
+        """What the console shows now: the map (the shared one, else the first
+        vehicle's) and one :class:`~merrow.console.VehicleView` per vehicle (NED).
+
+        Args:
+            trail_points: At most this many trail points per vehicle (evenly thinned).
+        """
+        from merrow.console import ConsoleSnapshot
+
+        if not self._ready:
+            self.setup()
+        first = self._members[0].runner
+        occupancy = first.engine.map
+        assert occupancy is not None
+        # The same arrays while the map is unchanged, so the console skips resending them.
+        if self._map_cache[0] != occupancy.revision:
+            self._map_cache = (occupancy.revision, occupancy.occupied_centers(), occupancy.frontier_centers())
+        _, occupied, frontier = self._map_cache
+        if not self._structure_built:
+            meshes = list(first.simulator.scene.structure_meshes().values())
+            self._structure = trimesh.util.concatenate(meshes) if meshes else None
+            self._structure_built = True
+        views = tuple(self._view(member, trail_points) for member in self._members)
+        return ConsoleSnapshot(self.t, occupied, frontier, occupancy.resolution, views, self._structure)
+
+    def _view(self, member: _Member, trail_points: int) -> VehicleView:
+        from merrow.console import VehicleView
+
+        runner = member.runner
+        engine = runner.engine
+        estimate = member.estimate if member.estimate is not None else runner.simulator.state
+        eta = runner.simulator.log.states["eta"]
+        stride = max(1, int(math.ceil(len(eta) / max(trail_points, 1))))
+        trail = np.vstack([eta[::stride, :3], eta[-1:, :3]]) if len(eta) else np.zeros((0, 3))
+        motion = engine.motion
+        planned = sampled = None
+        trajectory = None if motion is None else motion.trajectory
+        if trajectory is not None and trajectory.end_time > self.t:
+            planned = np.asarray(trajectory.nodes, dtype=float).reshape(-1, 4)
+            times = np.linspace(max(self.t, trajectory.start_time), trajectory.end_time, 60)
+            sampled = trajectory.sample_many(times)[0][:, :3]
+        suggestions = engine.state.suggestions
+        # The rays of the goal being flown, else of the best suggestion.
+        highlighted = engine.state.active_goal if engine.state.active_goal is not None else (suggestions[0].goal if suggestions else None)
+        rays = None
+        if highlighted is not None and engine.map is not None:
+            key = (tuple(np.round(highlighted, 6)), engine.map.revision)
+            if member.rays_key != key:
+                member.rays_key, member.rays = key, engine.sensor.visible_rays(engine.map.view, highlighted)
+            rays = member.rays
+        position = np.asarray(estimate.eta[:3], dtype=float)
+        half = np.asarray(runner.config.autonomy.local_box, dtype=float) / 2.0
+        return VehicleView(
+            name=member.name,
+            estimated_pose=np.asarray(estimate.eta, dtype=float),
+            true_pose=np.asarray(runner.simulator.state.eta, dtype=float),
+            trail=trail,
+            planned_path=planned,
+            trajectory=sampled,
+            status=engine.status(),
+            suggestions=tuple(s.presented(rank) for rank, s in enumerate(suggestions)),
+            suggestion_breakdowns={s.id: dict(s.breakdown) for s in suggestions},
+            selected_rays=rays,
+            sampling_box=(position - half, position + half),
+            current_ned=np.asarray(estimate.current_ned, dtype=float),
+            last_rejection=engine.state.last_rejection,
+        )
+
+
+def run_live(
+    fleet: FleetRunner,
+    console: OperatorConsole,
+    speed: float | None = 1.0,
+    should_stop: Callable[[], bool] | None = None,
+    clock: Callable[[], float] = time.monotonic,
+    sleep: Callable[[float], None] = time.sleep,
+    progress: Callable[[float, float], None] | None = None,
+) -> dict[str, Any]:
+    """Run a fleet with the console: publish a snapshot whenever the console is ready
+    (also between the simulator steps of a tick), and pace the mission to ``speed``
+    times wall time. Within a tick the vehicles step one after the other, so with
+    several vehicles only the last one moves smoothly between ticks on the page.
+
+    Args:
+        fleet: The fleet (set up here if needed).
+        console: A started console whose operators the fleet polls.
+        speed: Simulated seconds per wall second; None runs as fast as possible.
+        should_stop: Polled every tick; True ends the run early (e.g. a test is done).
+        clock: Wall clock (s), injectable for tests.
+        sleep: Waits (s), injectable for tests.
+        progress: Called after every tick with the mission time and the fleet coverage.
+
+    Returns:
+        :meth:`FleetRunner.metrics`.
+    """
+    if speed is not None and not (speed > 0 and math.isfinite(speed)):
+        raise ValueError(f"speed: expected simulated s per wall s > 0 (or None), got {speed}")
+    if not fleet.ready:
+        fleet.setup()
+    console.update(fleet.snapshot())
+    wall0, sim0 = clock(), fleet.t
+    active = [True]
+
+    def pace(result: StepResult) -> None:
+        # Within a tick: keep to wall time and publish, so the page moves between ticks.
+        if not active[0]:
+            return
+        if speed is not None:
+            ahead = (result.t - sim0) / speed - (clock() - wall0)
+            if ahead > 0:
+                sleep(ahead)
+        if console.ready():
+            console.update(fleet.snapshot())
+
+    # The last vehicle steps last in every tick: its time is the fleet's.
+    fleet.runners[fleet.names[-1]].add_listener(pace)
+    try:
+        while not fleet.done and not (should_stop is not None and should_stop()):
+            fleet.step()
+            if console.ready():
+                console.update(fleet.snapshot())
+            if progress is not None:
+                progress(fleet.t, fleet.coverage.fraction)
+    finally:
+        active[0] = False
+    console.update(fleet.snapshot())
+    return fleet.metrics()

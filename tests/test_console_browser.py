@@ -8,17 +8,23 @@ the vehicle's QueueOperator.
 from __future__ import annotations
 
 import os
+import re
 import shutil
+import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
+import yaml
 from playwright.sync_api import Browser, Locator, Page, sync_playwright
 
+from merrow.config import load_mission
 from merrow.console import ConsoleSnapshot, OperatorConsole, VehicleView
+from merrow.fleet import FleetRunner, run_live
+from merrow.frames import wrap_angle
 from merrow.planner.operators import Action, MissionStatus, OperatorCommand, PresentedSuggestion, QueueOperator
 
 
@@ -201,3 +207,93 @@ def test_token_exclusive_control_and_vehicle_switch(browser: Browser) -> None:
     assert [(r.action, r.vehicle) for r in refused] == [("take_control", "rov"), ("hold", "rov"), ("finish", "rov")]
     assert refused[-1].reason is not None and "view-only" in refused[-1].reason
     assert queues["rov"].poll(2.0) == [] and queues["rov2"].poll(2.0) == []
+
+
+# The small pile of tests/test_mission.py; the operator is never timed out, and
+# suggestions stay long enough (30 s of wall time) to be clicked and confirmed.
+SMALL_PILE = {
+    "kind": "scenario",
+    "name": "small_pile",
+    "vehicle": "vehicles/bluerov2_heavy.yaml",
+    "water": {"density": 1025.0, "depth": 12.0},
+    "bounds": {"min": [-6.0, -6.0, 5.0], "max": [6.0, 6.0, 11.6]},
+    "initial_pose": {"position": [-4.0, 0.0, 8.5], "rpy_deg": [0.0, 0.0, 0.0]},
+    "structures": [{"type": "monopile", "position": [0.0, 0.0, 12.0], "pile_radius": 1.0, "transition_piece_radius": 1.2, "transition_piece_bottom_depth": 7.0, "top_depth": 6.0}],
+    "current": {"type": "constant", "velocity": [0.1, 0.0, 0.0]},
+    "sensors": {"depth_camera": {"mount": {"position": [0.2, 0.0, 0.05], "rpy_deg": [0.0, -20.0, 0.0]}}},
+}
+
+
+def _wait(predicate: Callable[[], bool], timeout: float, what: str, log: Callable[[], object] = lambda: "") -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}; {log()}"
+        time.sleep(0.05)
+
+
+def test_live_mission_select_and_inject_from_the_page(browser: Browser, tmp_path: Path) -> None:
+    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(SMALL_PILE))
+    mission = {"kind": "mission", "name": "live", "scenario": "scenario.yaml", "time_limit": 2000.0, "autonomy": {"timeout": 1000.0, "cycle_period": 60.0}, "control": {"controller": "pd", "estimator": "truth"}}
+    (tmp_path / "mission.yaml").write_text(yaml.safe_dump(mission))
+    queue = QueueOperator("rov")
+    fleet = FleetRunner(load_mission(tmp_path / "mission.yaml"), {"rov": queue})
+    fleet.setup()
+    engine = fleet.runners["rov"].engine
+    stop = threading.Event()
+    outcome: dict[str, object] = {}
+
+    with OperatorConsole({"rov": queue}, port=0) as console:
+
+        def live() -> None:
+            try:
+                outcome["metrics"] = run_live(fleet, console, speed=2.0, should_stop=stop.is_set)
+            except BaseException as exc:  # reported by the test thread
+                outcome["error"] = exc
+
+        thread = threading.Thread(target=live, daemon=True)
+        thread.start()
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.goto(console.url)
+            page.get_by_text("t = ").first.wait_for(timeout=20_000)
+            page.get_by_role("button", name="Take control").click()
+            page.get_by_text("Controlling rov").wait_for(timeout=10_000)
+
+            # The real mission's suggestions appear as rows; pick the lowest-ranked one.
+            rows = page.get_by_role("button", name=re.compile(r"^#\d+ \w+ u=.*\[c\d+-"))
+            rows.first.wait_for(timeout=30_000)
+            label = rows.last.inner_text()
+            suggestion_id = re.search(r"\[(.+)\]", label).group(1)
+            rows.last.click()
+            page.get_by_text(f"Selected {suggestion_id}").wait_for(timeout=10_000)
+            shown = console._shown
+            assert shown is not None
+            goal = next(s.goal for s in shown.vehicles[0].suggestions if s.id == suggestion_id)
+            page.get_by_role("button", name="Confirm selection").click()
+            _wait(lambda: any(origin == "operator_select" for _, _, origin in engine.state.goals), 20.0, "the selected goal", lambda: engine.state.events[-6:])
+            selected = next(g for _, g, origin in engine.state.goals if origin == "operator_select")
+            np.testing.assert_allclose(selected, goal, atol=1e-9)
+
+            # Behind the start, away from the unknown shell the collision world keeps
+            # around the structure's region.
+            _fill_goal(page, (-5.0, -1.0, 8.5, 10.0))
+            page.get_by_role("button", name="Inject goal").click()
+            _wait(lambda: any(origin == "operator_inject" for _, _, origin in engine.state.goals), 20.0, "the injected goal", lambda: engine.state.events[-6:])
+            injected = next(g for _, g, origin in engine.state.goals if origin == "operator_inject")
+            np.testing.assert_allclose(injected[:3], [-5.0, -1.0, 8.5], atol=1e-6)
+            assert abs(wrap_angle(injected[3] - np.deg2rad(10.0))) < 1e-6
+            assert engine.state.active_origin == "operator_inject"
+            np.testing.assert_allclose(engine.state.active_goal, injected)
+            page.wait_for_timeout(1000)
+            page.screenshot(path=str(tmp_path / "live_console.png"))
+            if NOTES_SCREENSHOT.parent.is_dir():
+                page.screenshot(path=str(NOTES_SCREENSHOT.with_name("console_live.png")))
+            page.close()
+        finally:
+            stop.set()
+            thread.join(timeout=30.0)
+    assert "error" not in outcome, outcome.get("error")
+    assert outcome["metrics"]["collisions"] == 0
+    assert [r.action for r in console.actions if r.accepted] == ["take_control", "select", "inject"]
+    assert console.frames_rendered >= 5
+    assert (tmp_path / "live_console.png").stat().st_size > 10_000

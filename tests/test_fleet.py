@@ -1,0 +1,168 @@
+"""Two vehicles on a small pile: shared map, claimed viewpoints, each other as obstacles."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from merrow.config import ConfigError, load_mission
+from merrow.console import ConsoleSnapshot
+from merrow.fleet import FleetRunner, run_live
+
+# The small pile of tests/test_mission.py.
+SCENARIO = {
+    "kind": "scenario",
+    "name": "small_pile",
+    "vehicle": "vehicles/bluerov2_heavy.yaml",
+    "water": {"density": 1025.0, "depth": 12.0},
+    "bounds": {"min": [-6.0, -6.0, 5.0], "max": [6.0, 6.0, 11.6]},
+    "initial_pose": {"position": [-4.0, 0.0, 8.5], "rpy_deg": [0.0, 0.0, 0.0]},
+    "structures": [{"type": "monopile", "position": [0.0, 0.0, 12.0], "pile_radius": 1.0, "transition_piece_radius": 1.2, "transition_piece_bottom_depth": 7.0, "top_depth": 6.0}],
+    "current": {"type": "constant", "velocity": [0.1, 0.0, 0.0]},
+    "sensors": {"depth_camera": {"mount": {"position": [0.2, 0.0, 0.05], "rpy_deg": [0.0, -20.0, 0.0]}}},
+}
+
+FLEET = {
+    "shared_map": True,
+    "separation_margin": 0.8,
+    "claim_radius": 3.0,
+    "vehicles": [
+        {"name": "west", "initial_pose": {"position": [-4.0, 0.0, 8.5], "rpy_deg": [0.0, 0.0, 0.0]}},
+        {"name": "east", "initial_pose": {"position": [4.0, 0.5, 8.5], "rpy_deg": [0.0, 0.0, 180.0]}, "vehicle": "vehicles/bluerov2_heavy.yaml"},
+    ],
+}
+
+
+def _mission(tmp_path: Path, **mission: object) -> Path:
+    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(SCENARIO))
+    data = {"kind": "mission", "name": "small_fleet", "scenario": "scenario.yaml", "control": {"controller": "pd", "estimator": "truth"}} | mission
+    path = tmp_path / "mission.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_two_vehicles_share_the_map_spread_out_and_keep_their_separation(tmp_path: Path) -> None:
+    fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=150.0, fleet=FLEET)))
+    fleet.setup()
+    west, east = fleet.runners["west"], fleet.runners["east"]
+    assert west.engine.map is east.engine.map is fleet.shared_map
+    assert west.simulator.seed != east.simulator.seed
+    apart: list[float] = []
+
+    def record(t: float, coverage: float) -> None:
+        active = [west.engine.state.active_goal, east.engine.state.active_goal]
+        if all(goal is not None for goal in active):
+            apart.append(float(np.linalg.norm(active[0][:3] - active[1][:3])))
+
+    metrics = fleet.run(progress=record)
+    assert metrics["collisions"] == 0 and metrics["vehicle_contacts"] == 0
+    assert metrics["min_separation_m"] >= fleet.separation_margin
+    # Both explored, each its own goals: two goals flown at the same time are never
+    # within the claim radius (3 m) of each other.
+    assert len(west.engine.state.goals) >= 3 and len(east.engine.state.goals) >= 3
+    assert len(apart) > 20 and min(apart) >= 3.0
+    # The fleet's coverage is at least what either vehicle saw alone.
+    assert metrics["coverage_final"] >= max(v["coverage_final"] for v in metrics["vehicles"].values())
+    assert metrics["coverage_final"] > 0.6
+
+
+def test_other_vehicles_are_obstacles_of_the_collision_world(tmp_path: Path) -> None:
+    fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=10.0, fleet=FLEET)))
+    fleet.setup()
+    west = fleet.runners["west"]
+    obstacles = west.engine.dynamic_obstacles()
+    assert len(obstacles) > 0
+    # The east vehicle's start lies inside its own obstacle cloud, the west start far from it.
+    assert np.min(np.linalg.norm(obstacles - [4.0, 0.5, 8.5], axis=1)) < 0.2
+    assert np.min(np.linalg.norm(obstacles - [-4.0, 0.0, 8.5], axis=1)) > 5.0
+    west.engine._last_world_update = -np.inf
+    west.engine.update_world()
+    assert west.engine.world.in_collision([4.0, 0.5, 8.5], 0.0)
+    assert not west.engine.world.in_collision([-4.0, 0.0, 8.5], 0.0)
+
+
+def test_vehicle_contact_counts_as_a_collision(tmp_path: Path) -> None:
+    overlapping = {**FLEET, "vehicles": [FLEET["vehicles"][0], {"name": "east", "initial_pose": {"position": [-3.7, 0.0, 8.5]}}]}
+    fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=10.0, fleet=overlapping)))
+    fleet.step()
+    fleet.step()
+    metrics = fleet.metrics()
+    assert metrics["vehicle_contacts"] == 1 and metrics["collisions"] == 1  # one episode, not one per step
+    assert metrics["min_separation_m"] < 0.0
+    assert fleet.contacts[0].vehicles == ("west", "east") and fleet.contacts[0].t == pytest.approx(0.0, abs=0.1)
+    assert [c.what for c in fleet.runners["west"].simulator.log.collisions] == ["vehicle east"]
+
+
+def test_separate_maps_and_the_shipped_fleet_mission(tmp_path: Path) -> None:
+    fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=10.0, fleet={**FLEET, "shared_map": False})))
+    fleet.setup()
+    assert fleet.shared_map is None and fleet.runners["west"].engine.map is not fleet.runners["east"].engine.map
+    shipped = load_mission(Path(__file__).parents[1] / "launch_configs" / "missions" / "gravity_base_fleet.yaml")
+    assert shipped.fleet is not None and [v.name for v in shipped.fleet.vehicles] == ["rov1", "rov2", "rov3"]
+    assert shipped.fleet.vehicles[2].vehicle == shipped.scenario.vehicle
+
+
+def test_fleet_config_is_validated(tmp_path: Path) -> None:
+    bad = {**FLEET, "vehicles": [FLEET["vehicles"][0], {**FLEET["vehicles"][0], "initial_pose": {"position": [40.0, 0.0, 8.5]}}]}
+    with pytest.raises(ConfigError) as error:
+        load_mission(_mission(tmp_path, fleet=bad))
+    text = "\n".join(error.value.problems)
+    assert "vehicle names must be unique" in text
+    with pytest.raises(ConfigError) as error:
+        load_mission(_mission(tmp_path, fleet={**FLEET, "vehicles": [FLEET["vehicles"][0], {**FLEET["vehicles"][1], "initial_pose": {"position": [40.0, 0.0, 8.5]}}]}))
+    assert "outside the scenario bounds" in "\n".join(error.value.problems)
+
+
+class _FakeConsole:
+    """Takes every snapshot (a console that is always ready)."""
+
+    def __init__(self) -> None:
+        self.snapshots: list[ConsoleSnapshot] = []
+
+    def ready(self) -> bool:
+        return True
+
+    def update(self, snapshot: ConsoleSnapshot) -> None:
+        self.snapshots.append(snapshot)
+
+
+def test_live_run_is_paced_and_publishes_every_vehicle(tmp_path: Path) -> None:
+    fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=3.0, fleet=FLEET)))
+    wall = [100.0]
+    slept: list[float] = []
+
+    def sleep(seconds: float) -> None:
+        slept.append(seconds)
+        wall[0] += seconds
+
+    console = _FakeConsole()
+    metrics = run_live(fleet, console, speed=2.0, clock=lambda: wall[0], sleep=sleep)  # type: ignore[arg-type]
+    assert metrics["duration_s"] == pytest.approx(3.0)
+    # Nothing else advances the fake clock: the sleeps are the paced wall time.
+    assert sum(slept) == pytest.approx(3.0 / 2.0, abs=0.05)
+    last = console.snapshots[-1]
+    assert [v.name for v in last.vehicles] == ["west", "east"]
+    np.testing.assert_allclose(last.vehicles[1].true_pose, fleet.runners["east"].simulator.state.eta)
+    assert len(last.occupied) > 0 and last.resolution == pytest.approx(0.2)
+    # Snapshots come between ticks too (the last vehicle's simulator steps).
+    assert len(console.snapshots) > 3.0 / 0.5 + 2
+    with pytest.raises(ValueError, match="speed"):
+        run_live(fleet, console, speed=0.0)  # type: ignore[arg-type]
+
+
+def test_mission_command_runs_a_fleet_and_writes_each_vehicle(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from merrow.cli import app
+
+    path = _mission(tmp_path, time_limit=4.0, fleet=FLEET)
+    result = CliRunner().invoke(app, ["mission", str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((tmp_path / "out" / "fleet_metrics.json").read_text())
+    assert summary["vehicles_count"] == 2 and summary["vehicle_contacts"] == 0
+    for name in ("west", "east"):
+        assert (tmp_path / "out" / name / "metrics.json").stat().st_size > 0

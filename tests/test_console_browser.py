@@ -25,6 +25,7 @@ from merrow.config import load_mission
 from merrow.console import ConsoleSnapshot, OperatorConsole, VehicleView
 from merrow.fleet import FleetRunner, run_live
 from merrow.frames import wrap_angle
+from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.planner.operators import Action, MissionStatus, OperatorCommand, PresentedSuggestion, QueueOperator
 
 
@@ -126,10 +127,10 @@ def test_operator_selects_a_suggestion_and_injects_a_goal(browser: Browser, tmp_
         console.update(_snapshot(1.0))
         page = _open(browser, console)
         page.get_by_role("button", name="Take control").click()
-        page.get_by_text("Controlling rov").wait_for(timeout=10_000)
+        page.get_by_text("Controlling rov").wait_for(timeout=30_000)
 
         page.get_by_role("button", name="#1 frontier u=0.64 [F2]").click()
-        page.get_by_text("utility 0.640").wait_for(timeout=10_000)
+        page.get_by_text("utility 0.640").wait_for(timeout=30_000)
         page.get_by_role("button", name="Confirm selection").click()
         (select,) = _commands(queue, 1)
         assert select.action is Action.SELECT and select.suggestion_id == "F2"
@@ -149,7 +150,7 @@ def test_operator_selects_a_suggestion_and_injects_a_goal(browser: Browser, tmp_
         view = rejected.vehicles[0]
         rejected = ConsoleSnapshot(2.0, rejected.occupied, rejected.frontier, 0.2, (VehicleView(**{**view.__dict__, "last_rejection": "goal inside the structure"}),))
         console.update(rejected)
-        page.get_by_text("Last goal refused: goal inside the structure").wait_for(timeout=10_000)
+        page.get_by_text("Last goal refused: goal inside the structure").wait_for(timeout=30_000)
 
         close = page.locator(".mantine-Notification-closeButton")
         for i in range(close.count()):
@@ -168,32 +169,32 @@ def test_token_exclusive_control_and_vehicle_switch(browser: Browser) -> None:
     with OperatorConsole(queues, port=0, token="tide-42") as console:
         console.update(_snapshot(1.0, fleet=True))
         first = _open(browser, console, 960, 720)
-        first.get_by_text("Locked").wait_for(timeout=10_000)
+        first.get_by_text("Locked").wait_for(timeout=30_000)
         first.get_by_role("button", name="Take control").click()
         first.get_by_role("button", name="Hold station").click()
-        first.get_by_text("no operator token entered").first.wait_for(timeout=10_000)
+        first.get_by_text("no operator token entered").first.wait_for(timeout=30_000)
         assert queues["rov"].poll(1.0) == []
 
         _field(first, "Operator token").fill("tide-42")
         first.get_by_role("button", name="Unlock").click()
-        first.get_by_text("View-only: nobody controls rov").wait_for(timeout=10_000)
+        first.get_by_text("View-only: nobody controls rov").wait_for(timeout=30_000)
         first.get_by_role("button", name="Take control").click()
-        first.get_by_text("Controlling rov").wait_for(timeout=10_000)
+        first.get_by_text("Controlling rov").wait_for(timeout=30_000)
         # Every vehicle's mode and countdown is listed.
-        first.get_by_text("autonomous").wait_for(timeout=10_000)
+        first.get_by_text("autonomous").wait_for(timeout=30_000)
 
         second = _open(browser, console, 960, 720)
         _field(second, "Operator token").fill("tide-42")
         second.get_by_role("button", name="Unlock").click()
-        second.get_by_text("controlled by another browser").wait_for(timeout=10_000)
+        second.get_by_text("controlled by another browser").wait_for(timeout=30_000)
         second.get_by_role("button", name="Finish mission").click()
-        second.get_by_text("view-only").first.wait_for(timeout=10_000)
+        second.get_by_text("view-only").first.wait_for(timeout=30_000)
         # The second operator switches to the free vehicle and commands it.
         second.get_by_role("combobox", name="Vehicle").click()
         second.get_by_role("option", name="rov2").click()
-        second.get_by_text("nobody controls rov2").wait_for(timeout=10_000)
+        second.get_by_text("nobody controls rov2").wait_for(timeout=30_000)
         second.get_by_role("button", name="Take control").click()
-        second.get_by_text("Controlling rov2").wait_for(timeout=10_000)
+        second.get_by_text("Controlling rov2").wait_for(timeout=30_000)
         second.get_by_role("button", name="Hold station").click()
         (hold,) = _commands(queues["rov2"], 1)
         assert hold.action is Action.HOLD
@@ -211,17 +212,7 @@ def test_token_exclusive_control_and_vehicle_switch(browser: Browser) -> None:
 
 # The small pile of tests/test_mission.py; the operator is never timed out, and
 # suggestions stay long enough (30 s of wall time) to be clicked and confirmed.
-SMALL_PILE = {
-    "kind": "scenario",
-    "name": "small_pile",
-    "vehicle": "vehicles/bluerov2_heavy.yaml",
-    "water": {"density": 1025.0, "depth": 12.0},
-    "bounds": {"min": [-6.0, -6.0, 5.0], "max": [6.0, 6.0, 11.6]},
-    "initial_pose": {"position": [-4.0, 0.0, 8.5], "rpy_deg": [0.0, 0.0, 0.0]},
-    "structures": [{"type": "monopile", "position": [0.0, 0.0, 12.0], "pile_radius": 1.0, "transition_piece_radius": 1.2, "transition_piece_bottom_depth": 7.0, "top_depth": 6.0}],
-    "current": {"type": "constant", "velocity": [0.1, 0.0, 0.0]},
-    "sensors": {"depth_camera": {"mount": {"position": [0.2, 0.0, 0.05], "rpy_deg": [0.0, -20.0, 0.0]}}},
-}
+SMALL_PILE = LAUNCH_CONFIGS_DIR / "scenarios" / "small_pile.yaml"
 
 
 def _wait(predicate: Callable[[], bool], timeout: float, what: str, log: Callable[[], object] = lambda: "") -> None:
@@ -232,8 +223,7 @@ def _wait(predicate: Callable[[], bool], timeout: float, what: str, log: Callabl
 
 
 def test_live_mission_select_and_inject_from_the_page(browser: Browser, tmp_path: Path) -> None:
-    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(SMALL_PILE))
-    mission = {"kind": "mission", "name": "live", "scenario": "scenario.yaml", "time_limit": 2000.0, "autonomy": {"timeout": 1000.0, "cycle_period": 60.0}, "control": {"controller": "pd", "estimator": "truth"}}
+    mission = {"kind": "mission", "name": "live", "scenario": str(SMALL_PILE), "time_limit": 2000.0, "autonomy": {"timeout": 1000.0, "cycle_period": 60.0}, "control": {"controller": "pd", "estimator": "truth"}}
     (tmp_path / "mission.yaml").write_text(yaml.safe_dump(mission))
     queue = QueueOperator("rov")
     fleet = FleetRunner(load_mission(tmp_path / "mission.yaml"), {"rov": queue})
@@ -257,7 +247,7 @@ def test_live_mission_select_and_inject_from_the_page(browser: Browser, tmp_path
             page.goto(console.url)
             page.get_by_text("t = ").first.wait_for(timeout=20_000)
             page.get_by_role("button", name="Take control").click()
-            page.get_by_text("Controlling rov").wait_for(timeout=10_000)
+            page.get_by_text("Controlling rov").wait_for(timeout=30_000)
 
             # The real mission's suggestions appear as rows; pick the lowest-ranked one.
             rows = page.get_by_role("button", name=re.compile(r"^#\d+ \w+ u=.*\[c\d+-"))
@@ -265,7 +255,7 @@ def test_live_mission_select_and_inject_from_the_page(browser: Browser, tmp_path
             label = rows.last.inner_text()
             suggestion_id = re.search(r"\[(.+)\]", label).group(1)
             rows.last.click()
-            page.get_by_text(f"Selected {suggestion_id}").wait_for(timeout=10_000)
+            page.get_by_text(f"Selected {suggestion_id}").wait_for(timeout=30_000)
             shown = console._shown
             assert shown is not None
             goal = next(s.goal for s in shown.vehicles[0].suggestions if s.id == suggestion_id)

@@ -12,19 +12,10 @@ import yaml
 from merrow.config import ConfigError, load_mission
 from merrow.console import ConsoleSnapshot
 from merrow.fleet import FleetRunner, run_live
+from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 
 # The small pile of tests/test_mission.py.
-SCENARIO = {
-    "kind": "scenario",
-    "name": "small_pile",
-    "vehicle": "vehicles/bluerov2_heavy.yaml",
-    "water": {"density": 1025.0, "depth": 12.0},
-    "bounds": {"min": [-6.0, -6.0, 5.0], "max": [6.0, 6.0, 11.6]},
-    "initial_pose": {"position": [-4.0, 0.0, 8.5], "rpy_deg": [0.0, 0.0, 0.0]},
-    "structures": [{"type": "monopile", "position": [0.0, 0.0, 12.0], "pile_radius": 1.0, "transition_piece_radius": 1.2, "transition_piece_bottom_depth": 7.0, "top_depth": 6.0}],
-    "current": {"type": "constant", "velocity": [0.1, 0.0, 0.0]},
-    "sensors": {"depth_camera": {"mount": {"position": [0.2, 0.0, 0.05], "rpy_deg": [0.0, -20.0, 0.0]}}},
-}
+SCENARIO = LAUNCH_CONFIGS_DIR / "scenarios" / "small_pile.yaml"
 
 FLEET = {
     "shared_map": True,
@@ -38,8 +29,7 @@ FLEET = {
 
 
 def _mission(tmp_path: Path, **mission: object) -> Path:
-    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(SCENARIO))
-    data = {"kind": "mission", "name": "small_fleet", "scenario": "scenario.yaml", "control": {"controller": "pd", "estimator": "truth"}} | mission
+    data = {"kind": "mission", "name": "small_fleet", "scenario": str(SCENARIO), "control": {"controller": "pd", "estimator": "truth"}} | mission
     path = tmp_path / "mission.yaml"
     path.write_text(yaml.safe_dump(data))
     return path

@@ -284,19 +284,18 @@ def console_command(
 def tree() -> None:
     """Print the mission's behaviour tree."""
     from merrow.config import default_mission_path, load_mission
-    from merrow.planner.behaviour import render
-    from merrow.planner.engine import AutonomyEngine
-    from merrow.planner.operators import NoOperator
-
     from merrow.control.vehicle_model import VehicleModel
     from merrow.frames import Pose
+    from merrow.planner.behaviour import build_tree, render
+    from merrow.planner.engine import AutonomyEngine
+    from merrow.planner.operators import NoOperator
     from merrow.types import CameraIntrinsics
 
     config = load_mission(default_mission_path())
     model = VehicleModel(config.scenario.vehicle, config.scenario.water.density)
-    engine = AutonomyEngine(config, NoOperator(), model, CameraIntrinsics.from_fov(160, 120, 1.4), Pose())
-    from merrow.planner.behaviour import build_tree
-
+    camera = config.scenario.sensors.depth_camera
+    intrinsics = CameraIntrinsics.from_fov(camera.width, camera.height, math.radians(camera.horizontal_fov_deg))
+    engine = AutonomyEngine(config, NoOperator(), model, intrinsics, Pose())
     typer.echo(render(build_tree(engine)))
 
 

@@ -753,6 +753,9 @@ class MotionConfig(_Model):
         planner_refinement: Iterations the planner keeps improving a path once it has one.
         collision_update_period: Seconds between rebuilds of the collision octree.
         goal_tolerance: Distance to the goal that counts as arrived (m).
+        face_travel_distance: Paths at least this long (m) are flown facing the
+            direction of travel (the camera sees where the vehicle goes), turning to the
+            goal heading at the end; 0 keeps the interpolated headings.
     """
 
     margin: NonNegativeFloat = 0.5
@@ -763,6 +766,7 @@ class MotionConfig(_Model):
     planner_refinement: Annotated[int, Field(ge=0)] = 300
     collision_update_period: PositiveFloat = 2.0
     goal_tolerance: PositiveFloat = 0.5
+    face_travel_distance: NonNegativeFloat = 3.0
 
 
 class ControlConfig(_Model):

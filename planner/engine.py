@@ -163,6 +163,7 @@ class AutonomyEngine:
             time_budget=10.0,
             max_iterations=mission.motion.planner_iterations,
             iterations_after_solution=mission.motion.planner_refinement,
+            face_travel_distance=mission.motion.face_travel_distance,
             seed=mission.seed + 1,
         )
         weights = mission.autonomy.weights

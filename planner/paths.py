@@ -150,6 +150,10 @@ class PlannerSettings:
             pushed there), the nearest valid pose up to this distance (m) is searched and
             the path starts by backing out to it; 0 reports START_INVALID instead.
             Default 1.0 m.
+        face_travel_distance: Paths at least this long (m) turn to face each piece's
+            direction of travel before flying it (a forward camera then sees where the
+            vehicle goes), and to the goal heading at the end; 0 (default) keeps the
+            planner's interpolated headings.
         try_direct: Check the straight motion from start to goal first and return it
             when valid (it is optimal), before any sampling. Default True.
         planning_padding: Extra margin (m) the planner's own checks add to the world's
@@ -175,6 +179,7 @@ class PlannerSettings:
     alternative_goal_max_distance: float = 5.0
     seed: int = 1
     start_escape_distance: float = 1.0
+    face_travel_distance: float = 0.0
     try_direct: bool = True
     planning_padding: float = 0.1
 
@@ -537,6 +542,29 @@ class PathPlanner:
             return PathStatus.GOAL_IN_COLLISION
         return None
 
+    def _facing_travel(self, result: PathResult) -> PathResult:
+        """On long paths, turn to face each piece's direction of travel before flying it,
+        and to the goal's heading at the end (kept only when the turned path is valid)."""
+        reach = self.settings.face_travel_distance
+        if reach <= 0 or not result.solved or result.length_xyz < reach:
+            return result
+        w = result.waypoints
+        yaw = float(w[0, 3])
+        nodes = [w[0]]
+        for k in range(1, len(w)):
+            step = w[k, :3] - w[k - 1, :3]
+            if np.linalg.norm(step[:2]) > 0.5:
+                yaw += float(wrap_angle(math.atan2(step[1], step[0]) - yaw))
+                nodes.append(np.array([*w[k - 1, :3], yaw]))
+            nodes.append(np.array([*w[k, :3], yaw]))
+        goal_yaw = float(w[-1, 3])
+        nodes.append(np.array([*w[-1, :3], goal_yaw]))
+        turned = [nodes[0]] + [n for prev, n in zip(nodes, nodes[1:]) if not np.allclose(prev, n)]
+        waypoints = _split_long_turns(np.array(turned))
+        if not self.path_valid(waypoints):
+            return result
+        return dataclasses.replace(result, waypoints=waypoints, message=f"{result.message}; facing the direction of travel")
+
     def _escape(self, start: FloatArray) -> FloatArray | None:
         """Nearest valid pose within ``settings.start_escape_distance`` of a start that is
         inside the margin but clear of the obstacles themselves (same heading), on shells
@@ -632,11 +660,11 @@ class PathPlanner:
             scaled = waypoints * np.array([1.0, 1.0, 1.0, self.settings.yaw_scale])
             length = float(np.sum(np.linalg.norm(np.diff(scaled, axis=0), axis=1)))
             length_xyz = float(np.linalg.norm(g[:3] - s[:3]))
-            return PathResult(PathStatus.SOLVED, waypoints, length, length_xyz, goal_distance=0.0, planner=name, message=f"direct: {length_xyz:.2f} m")
+            return self._facing_travel(PathResult(PathStatus.SOLVED, waypoints, length, length_xyz, goal_distance=0.0, planner=name, message=f"direct: {length_xyz:.2f} m"))
         level = ou.getLogLevel()
         ou.setLogLevel(ou.LOG_NONE)  # OMPL logs through its own global handler
         try:
-            return self._solve(s, g, budget)
+            return self._facing_travel(self._solve(s, g, budget))
         except Exception as exc:  # nothing from inside OMPL escapes
             logger.warning("OMPL planning failed: %r", exc)
             return PathResult(PathStatus.PLANNER_ERROR, empty, planner=name, message=f"OMPL failed: {exc!r}")

@@ -237,3 +237,22 @@ def test_start_inside_the_margin_backs_out_first(pile_world: CollisionWorld) -> 
     assert planner.is_valid(result.waypoints[1]) and np.linalg.norm(result.waypoints[1, :3] - start[:3]) <= 1.0 + 1e-9
     strict = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2, start_escape_distance=0.0), seabed_depth=None)
     assert strict.plan(start, [-6.0, 0.0, 6.0, 0.0]).status is PathStatus.START_INVALID
+
+
+def test_long_paths_face_the_direction_of_travel(pile_world: CollisionWorld) -> None:
+    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.3, seed=3, face_travel_distance=3.0), seabed_depth=None)
+    start, goal = [-6.0, -6.0, 6.0, 0.0], [-6.0, 6.0, 6.0, math.pi]
+    result = planner.plan(start, goal)
+    assert result.solved and "facing the direction of travel" in result.message
+    w = result.waypoints
+    np.testing.assert_allclose(w[0], start)
+    np.testing.assert_allclose(w[-1, :3], goal[:3])
+    assert abs(math.remainder(w[-1, 3] - goal[3], 2 * math.pi)) < 1e-9
+    for a, b in zip(w, w[1:]):
+        step = b[:3] - a[:3]
+        if np.linalg.norm(step[:2]) > 0.5:  # every travelling piece is flown nose first
+            assert abs(math.remainder(math.atan2(step[1], step[0]) - a[3], 2 * math.pi)) < 1e-9
+            assert a[3] == b[3]
+    assert planner.path_valid(w)
+    short = planner.plan(start, [-5.0, -6.0, 6.0, 1.0])
+    assert "facing" not in short.message  # short moves keep their interpolated heading

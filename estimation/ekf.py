@@ -47,7 +47,7 @@ from typing import Union
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
 from merrow.config import AhrsConfig, ImuConfig, ScenarioConfig
@@ -528,18 +528,8 @@ class NavigationEkf:
         self._fuse(Measurement("pressure", np.array([sample.depth]), self._kf.x[2:3].copy(), PRESSURE_JACOBIAN, np.array([[var]]), np.zeros(1, dtype=bool)))
 
     def _apply_ahrs(self, sample: AttitudeSample) -> None:
-        cfg = self.settings.ahrs
-        if not cfg.enabled:
-            self.status.ignored += 1
-            return
-        z = np.asarray(sample.rpy, dtype=float)
-        cov = np.diag(np.square(cfg.noise_std)) if cfg.noise_std else np.asarray(sample.covariance, dtype=float) * cfg.noise_scale**2
-        if z.shape != (3,) or not np.all(np.isfinite(z)) or cov.shape != (3, 3) or not _positive_definite(cov):
-            _bump(self.status.rejected, "ahrs_bad")
-            return
         predicted = ATTITUDE_JACOBIAN @ self._kf.x
-        mask = np.ones(3, dtype=bool) if cfg.components is None else np.asarray(cfg.components, dtype=bool)
-        self._fuse(Measurement("ahrs", z[mask], predicted[mask], ATTITUDE_JACOBIAN[mask], cov[np.ix_(mask, mask)], _AHRS_ANGLES[mask]))
+        self._fuse_absolute("ahrs", self.settings.ahrs, sample.rpy, sample.covariance, predicted, ATTITUDE_JACOBIAN, _AHRS_ANGLES)
 
     def _apply_vo(self, sample: VisualOdometrySample) -> None:
         cfg = self.settings.visual_odometry
@@ -589,17 +579,20 @@ class NavigationEkf:
         self._fuse(Measurement("dvl", z[mask], self._kf.x[6:9][mask], DVL_JACOBIAN[mask], np.diag(np.broadcast_to(var, (3,))[mask]), np.zeros(int(mask.sum()), dtype=bool)))
 
     def _apply_fix(self, sample: PositionFixSample) -> None:
-        cfg = self.settings.position_fix
+        self._fuse_absolute("position_fix", self.settings.position_fix, sample.position, sample.covariance, self._kf.x[0:3].copy(), POSITION_JACOBIAN, np.zeros(3, dtype=bool))
+
+    def _fuse_absolute(self, name: str, cfg: SensorSettings, measured: ArrayLike, covariance: ArrayLike, predicted: FloatArray, jacobian: FloatArray, angles: NDArray[np.bool_]) -> None:
+        """Check a 3-component absolute measurement, keep its configured components, fuse it."""
         if not cfg.enabled:
             self.status.ignored += 1
             return
-        z = np.asarray(sample.position, dtype=float)
-        cov = np.diag(np.square(cfg.noise_std)) if cfg.noise_std else np.asarray(sample.covariance, dtype=float) * cfg.noise_scale**2
+        z = np.asarray(measured, dtype=float)
+        cov = np.diag(np.square(cfg.noise_std)) if cfg.noise_std else np.asarray(covariance, dtype=float) * cfg.noise_scale**2
         if z.shape != (3,) or not np.all(np.isfinite(z)) or cov.shape != (3, 3) or not _positive_definite(cov):
-            _bump(self.status.rejected, "position_fix_bad")
+            _bump(self.status.rejected, f"{name}_bad")
             return
         mask = np.ones(3, dtype=bool) if cfg.components is None else np.asarray(cfg.components, dtype=bool)
-        self._fuse(Measurement("position_fix", z[mask], self._kf.x[0:3][mask], POSITION_JACOBIAN[mask], cov[np.ix_(mask, mask)], np.zeros(int(mask.sum()), dtype=bool)))
+        self._fuse(Measurement(name, z[mask], predicted[mask], jacobian[mask], cov[np.ix_(mask, mask)], angles[mask]))
 
     def _clone(self, t: float) -> None:
         x, p = self._kf.x, self._kf.P

@@ -37,11 +37,7 @@ inexact.
 
 from __future__ import annotations
 
-import hashlib
 import logging
-import shutil
-import subprocess
-import tempfile
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,6 +46,7 @@ import casadi as ca
 import numpy as np
 
 from merrow.control.allocation import ThrusterAllocator
+from merrow.control.compiled import compile_function
 from merrow.control.vehicle_model import CASADI, VehicleModel
 from merrow.frames import FloatArray, wrap_angle
 from merrow.types import ReferenceSample, Trajectory, VehicleState
@@ -506,24 +503,9 @@ class _IpoptSolver:
 
 
 def _compiled(function: ca.Function, cache_dir: str | None) -> ca.Function:
-    """``function`` compiled to a shared library, built once per hash of its C code."""
-    cache = Path(cache_dir) if cache_dir else Path.home() / ".cache" / "merrow" / "mpc"
-    compiler = shutil.which("gcc") or shutil.which("cc")
-    if compiler is None:
+    """``function`` compiled once per problem (see :mod:`merrow.control.compiled`)."""
+    compiled = compile_function(function, cache_dir or Path.home() / ".cache" / "merrow" / "mpc", {"record_time": True})
+    if compiled is None:
         logger.warning("no C compiler found: the MPC runs without compiled code")
         return function
-    cache.mkdir(parents=True, exist_ok=True)
-    name = function.name()
-    with tempfile.TemporaryDirectory(dir=cache) as tmp:
-        generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        generator.add(function)
-        source = Path(generator.generate(tmp + "/"))
-        text = source.read_bytes()
-        key = hashlib.sha256(text + ca.__version__.encode()).hexdigest()[:16]
-        library = cache / f"{name}_{key}.so"
-        if not library.exists():
-            logger.info("compiling %s to %s (once per problem)", name, library)
-            partial = Path(tmp) / library.name
-            subprocess.run([compiler, "-O2", "-fPIC", "-shared", str(source), "-o", str(partial), "-lm"], check=True, capture_output=True)
-            partial.replace(library)  # atomic: a concurrent build never loads half a file
-    return ca.external(name, str(library), {"record_time": True})
+    return compiled

@@ -26,12 +26,9 @@ sensor, so a run is reproducible.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import math
-import shutil
 import subprocess
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -41,6 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from merrow.config import ScenarioConfig
+from merrow.control.compiled import compile_function
 from merrow.control.vehicle_model import VehicleModel
 from merrow.frames import FloatArray, Pose
 from merrow.sim.ahrs import Ahrs
@@ -282,32 +280,15 @@ class _Schedule:
 
 
 def _compiled(function: ca.Function, cache_dir: str | None) -> ca.Function | None:
-    """``function`` as a compiled shared library, built once per hash of its C code; None on failure."""
-    compiler = shutil.which("gcc") or shutil.which("cc")
-    if compiler is None:
-        logger.info("no C compiler found: the vehicle dynamics run in CasADi's virtual machine")
-        return None
-    cache = Path(cache_dir) if cache_dir else Path.home() / ".cache" / "merrow" / "sim"
-    name = function.name()
+    """``function`` compiled (see :mod:`merrow.control.compiled`); None when that is not possible."""
     try:
-        cache.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=cache) as tmp:
-            generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-            generator.add(function)
-            source = Path(generator.generate(tmp + "/"))
-            key = hashlib.sha256(source.read_bytes() + ca.__version__.encode()).hexdigest()[:16]
-            library = cache / f"{name}_{key}.so"
-            if not library.exists():
-                logger.info("compiling %s to %s (once per machine)", name, library)
-                partial = Path(tmp) / library.name
-                # -ffp-contract=off: no fused multiply-add, so the results equal the virtual machine's.
-                command = [compiler, "-O2", "-ffp-contract=off", "-fPIC", "-shared", str(source), "-o", str(partial), "-lm"]
-                subprocess.run(command, check=True, capture_output=True, timeout=120)
-                partial.replace(library)  # atomic: a concurrent build never loads half a file
-        return ca.external(name, str(library))
+        compiled = compile_function(function, cache_dir or Path.home() / ".cache" / "merrow" / "sim")
     except (OSError, RuntimeError, subprocess.SubprocessError) as error:
         logger.warning("could not compile the vehicle dynamics (%s): using CasADi's virtual machine", error)
         return None
+    if compiled is None:
+        logger.info("no C compiler found: the vehicle dynamics run in CasADi's virtual machine")
+    return compiled
 
 
 class _Block:

@@ -275,6 +275,6 @@ def test_compiled_dynamics_equal_the_virtual_machine_bit_for_bit(monopile: Scena
     interpreted = run(SimulatorSettings(depth_camera=False, compiled_dynamics=False))
     assert np.array_equal(compiled, interpreted)
     # Without a compiler the simulator falls back to the virtual machine.
-    monkeypatch.setattr("merrow.sim.simulator.shutil.which", lambda name: None)
+    monkeypatch.setattr("merrow.control.compiled.shutil.which", lambda name: None)
     fallback = run(SimulatorSettings(depth_camera=False, compile_cache_dir=str(tmp_path / "none")))
     assert np.array_equal(fallback, interpreted) and not (tmp_path / "none").exists()

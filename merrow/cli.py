@@ -103,11 +103,7 @@ def sim(
         f"{summary['realtime_factor'] or 0:.0f}x real time; outputs in {out}",
         highlight=False,
     )
-    if isinstance(outcome.error, KeyboardInterrupt):
-        raise typer.Exit(130)
-    if outcome.error is not None:
-        console.print(f"[red]error:[/red] simulation stopped at t={summary['duration']:.2f} s: {type(outcome.error).__name__}: {outcome.error}", highlight=False)
-        raise typer.Exit(1)
+    _exit_on_error(outcome.error, "simulation", summary["duration"])
 
 
 @app.command()
@@ -197,11 +193,7 @@ def mission(
         + f", {metrics['path_length_m']:.0f} m flown, {metrics['collisions']} collision(s), {metrics['realtime_factor'] or 0:.0f}x real time; results in {out}",
         highlight=False,
     )
-    if isinstance(error, KeyboardInterrupt):
-        raise typer.Exit(130)
-    if error is not None:
-        console.print(f"[red]error:[/red] mission stopped at t={metrics['duration_s']:.1f} s: {type(error).__name__}: {error}", highlight=False)
-        raise typer.Exit(1)
+    _exit_on_error(error, "mission", metrics["duration_s"])
 
 
 def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool, host: str, port: int, token: Optional[str], speed: Optional[float]) -> None:
@@ -260,11 +252,7 @@ def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool,
         + f", {metrics['collisions']} collision(s), {metrics['vehicle_contacts']} vehicle contact(s); results in {out}",
         highlight=False,
     )
-    if isinstance(error, KeyboardInterrupt):
-        raise typer.Exit(130)
-    if error is not None:
-        console.print(f"[red]error:[/red] mission stopped at t={metrics['duration_s']:.1f} s: {type(error).__name__}: {error}", highlight=False)
-        raise typer.Exit(1)
+    _exit_on_error(error, "mission", metrics["duration_s"])
 
 
 @app.command(name="console")
@@ -297,6 +285,15 @@ def tree() -> None:
     intrinsics = CameraIntrinsics.from_fov(camera.width, camera.height, math.radians(camera.horizontal_fov_deg))
     engine = AutonomyEngine(config, NoOperator(), model, intrinsics, Pose())
     typer.echo(render(build_tree(engine)))
+
+
+def _exit_on_error(error: BaseException | None, what: str, t: float) -> None:
+    """Exit 130 after Ctrl-C, 1 after an error (reported), and return otherwise."""
+    if isinstance(error, KeyboardInterrupt):
+        raise typer.Exit(130)
+    if error is not None:
+        console.print(f"[red]error:[/red] {what} stopped at t={t:.1f} s: {type(error).__name__}: {error}", highlight=False)
+        raise typer.Exit(1)
 
 
 def main() -> None:

@@ -108,6 +108,46 @@ class _Snapshot:
     tree: object | None
     collide: object | None
     version: int
+    reach: _Reachability | None = None
+
+
+@dataclass(frozen=True)
+class _Reachability:
+    """Connected water on a coarse grid: where the vehicle could possibly get to.
+
+    A coarse cell (``factor`` voxels a side) is blocked when it holds an obstacle voxel;
+    ``factor`` is chosen so that then every point of the cell lies closer to that voxel
+    than the radius of the sphere inscribed in the vehicle box plus margin, i.e. the
+    vehicle centre cannot be anywhere in the cell. Any collision-free path hence only
+    crosses unblocked cells, and a place in another 26-connected component of unblocked
+    cells than the vehicle is certainly unreachable (the converse need not hold).
+    """
+
+    labels: NDArray[np.int32]
+    origin: FloatArray
+    cell: float
+
+    def label_at(self, positions: FloatArray) -> NDArray[np.int64]:
+        """Component label of each position (0 blocked, -1 outside the grid)."""
+        cells = np.floor((positions - self.origin) / self.cell).astype(np.int64)
+        inside = np.all((cells >= 0) & (cells < np.asarray(self.labels.shape)), axis=1)
+        out = np.full(len(positions), -1, dtype=np.int64)
+        out[inside] = self.labels[tuple(cells[inside].T)]
+        return out
+
+    def labels_around(self, position: FloatArray) -> NDArray[np.int64]:
+        """Labels of the components the vehicle at ``position`` is in: its cell's, or when
+        that cell is blocked (the vehicle was pushed into the margin) its neighbours'."""
+        cell = np.floor((position - self.origin) / self.cell).astype(np.int64)
+        lo = np.maximum(cell - 1, 0)
+        hi = np.minimum(cell + 2, np.asarray(self.labels.shape))
+        if np.any(lo >= hi):
+            return np.zeros(0, dtype=np.int64)
+        own = self.labels[tuple(np.clip(cell, 0, np.asarray(self.labels.shape) - 1))]
+        if np.all(cell == np.clip(cell, 0, np.asarray(self.labels.shape) - 1)) and own > 0:
+            return np.array([own], dtype=np.int64)
+        around = np.unique(self.labels[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]])
+        return around[around > 0].astype(np.int64)
 
 
 def _yaw_rotations(yaws: FloatArray) -> FloatArray:
@@ -221,7 +261,7 @@ class CollisionWorld:
         if source is not None and source._snapshot.version != self._own_snapshot.version:
             shared = source._snapshot
             functor = coal.ComputeCollision(self._box, shared.tree) if shared.tree is not None else None
-            self._own_snapshot = _Snapshot(shared.obstacles, shared.resolution, shared.tree, functor, shared.version)
+            self._own_snapshot = _Snapshot(shared.obstacles, shared.resolution, shared.tree, functor, shared.version, shared.reach)
         return self._own_snapshot
 
     @property
@@ -282,11 +322,46 @@ class CollisionWorld:
         keys = np.unique(np.floor(pts / res).astype(np.int64), axis=0)
         self._build((keys + 0.5) * res, res)
 
-    def _build(self, centers: FloatArray, res: float) -> None:
+    def _build(self, centers: FloatArray, res: float, reach: _Reachability | None = None) -> None:
         """Build from distinct voxel centres and swap the snapshot in one assignment."""
         tree = coal.makeOctree(centers, res) if len(centers) else None
         functor = coal.ComputeCollision(self._box, tree) if tree is not None else None
-        self._own_snapshot = _Snapshot(centers, res, tree, functor, self._own_snapshot.version + 1)
+        self._own_snapshot = _Snapshot(centers, res, tree, functor, self._own_snapshot.version + 1, reach)
+
+    def _reachability(self, blocked: NDArray[np.int64], shape: tuple[int, ...], origin: FloatArray, res: float) -> _Reachability:
+        """Components of unblocked coarse cells, from the blocked voxel indices of a grid."""
+        inscribed = float(self._size.min()) / 2.0 + self._settings.margin
+        # Largest factor k with (k - 1) * res * sqrt(3) < inscribed: the farthest point of a
+        # k-voxel cell from a voxel inside it is (k - 1) voxel diagonals away.
+        factor = 1 + int(np.floor(inscribed / (res * np.sqrt(3.0)) - 1e-9))
+        coarse = np.zeros([-(-n // factor) for n in shape], dtype=bool)
+        if len(blocked):
+            coarse[tuple((blocked // factor).T)] = True
+        labels, _ = ndimage.label(~coarse, structure=np.ones((3, 3, 3), dtype=bool))
+        return _Reachability(labels.astype(np.int32), np.asarray(origin, dtype=float), factor * res)
+
+    def reachable(self, positions: ArrayLike, start: ArrayLike) -> NDArray[np.bool_]:
+        """False where a position certainly cannot be reached from ``start``.
+
+        Uses the connected water of the last :meth:`update_from_map` (see
+        :class:`_Reachability`); unreachable are positions in water enclosed by
+        obstacles (e.g. the unseen inside of a hollow structure) and positions the
+        vehicle cannot occupy at all. True everywhere for worlds not built from a map,
+        and for positions outside the map grid.
+
+        Args:
+            positions: (N, 3) positions, NED (m).
+            start: (3,) the vehicle's position, NED (m).
+        """
+        p = _as_positions(positions)
+        reach = self._snapshot.reach
+        if reach is None:
+            return np.ones(len(p), dtype=bool)
+        own = reach.labels_around(_as_positions(start, "start")[0])
+        if len(own) == 0:
+            return np.ones(len(p), dtype=bool)
+        labels = reach.label_at(p)
+        return (labels < 0) | np.isin(labels, own)
 
     def update_from_map(self, occupancy_map: OccupancyMap, vehicle_positions: ArrayLike | None = None, extra_obstacles: ArrayLike | None = None) -> None:
         """Rebuild the obstacle octree from a map.
@@ -346,6 +421,10 @@ class CollisionWorld:
             reachable = np.pad(~unknown & (block != VoxelState.OCCUPIED), 2, constant_values=True)
             near = ndimage.binary_dilation(reachable, structure=np.ones((3, 3, 3), dtype=bool), iterations=2)[2:-2, 2:-2, 2:-2]
             obstacle_idx.append(np.argwhere(unknown & near) + lo)
+            blocked = np.concatenate([occ_idx, np.argwhere(unknown) + lo])
+        else:
+            blocked = occ_idx
+        reach = self._reachability(blocked, view.shape, view.origin, view.resolution)
         idx = np.concatenate(obstacle_idx, axis=0)
         centers = view.index_to_center(idx)  # view indices are distinct
         if extra_obstacles is not None:
@@ -358,7 +437,7 @@ class CollisionWorld:
                 known = np.floor((centers - view.origin) / res).astype(np.int64)
                 keys = np.unique(np.concatenate([known, keys]), axis=0)
                 centers = view.origin + (keys + 0.5) * res
-        self._build(centers, view.resolution)
+        self._build(centers, view.resolution, reach)
         self._map_revision = occupancy_map.revision
         logger.debug("collision world v%d: %d obstacle voxels (%d occupied)", self.version, len(idx), len(occ_idx))
 

@@ -6,7 +6,8 @@ current, sensors, controller and estimator) to one
 *estimated* camera pose, the engine's reference drives the controller, and the
 coverage of the true structure surface is measured from the *true* camera poses.
 Lifecycle: ``__init__`` builds, :meth:`setup` connects, :meth:`step` advances one
-autonomy tick, :meth:`run` goes to the end; :func:`write_outputs` saves the results.
+autonomy tick (:meth:`step_simulator` and :meth:`tick_engine` are its two halves),
+:meth:`run` goes to the end; :func:`write_outputs` saves the results.
 """
 
 from __future__ import annotations
@@ -90,7 +91,8 @@ class MissionRunner:
         coverage: Coverage of the true surface (after :meth:`setup`).
         min_clearance: Smallest distance between the vehicle centre and the true
             structure surface so far (m).
-        wall_time: Wall-clock seconds spent in :meth:`step`.
+        wall_time: Wall-clock seconds spent simulating and ticking (listeners, e.g. a
+            recorder or the pacing of a live run, not counted).
     """
 
     config: MissionConfig
@@ -136,6 +138,7 @@ class MissionRunner:
         self._reference = _EngineReference(self.engine)
         self._camera_mount = camera.mount
         self._steps_per_tick = max(1, int(round(TICK_PERIOD / sim.dt)))
+        self._last_estimate = sim.state
         self._ready = True
 
     @property
@@ -148,25 +151,47 @@ class MissionRunner:
         """True when the mission ended or reached its time limit."""
         return self.engine.state.finished or self.t >= self.config.time_limit - 1e-9
 
+    @property
+    def steps_per_tick(self) -> int:
+        """Simulator steps in one autonomy tick (after :meth:`setup`)."""
+        return self._steps_per_tick
+
     def step(self) -> None:
         """Simulate one autonomy tick (``TICK_PERIOD`` s), then tick the engine."""
         if not self._ready:
             self.setup()
+        for _ in range(self._steps_per_tick):
+            self.step_simulator()
+        self.tick_engine()
+
+    def step_simulator(self) -> StepResult:
+        """One simulator step: depth frames go into the map, listeners are called.
+
+        :meth:`step` is ``steps_per_tick`` of these and one :meth:`tick_engine`; a fleet
+        interleaves its vehicles' simulator steps with these two calls.
+        """
         started = time.perf_counter()
         sim = self.simulator
-        for _ in range(self._steps_per_tick):
-            result = sim.step(self._reference)
-            for message in result.messages:
-                if isinstance(message, DepthFrame):
-                    estimated = Pose.from_eta(result.estimate.eta).compose(self._camera_mount)
-                    self.engine.ingest_depth(message, estimated)
-                    self.coverage.observe(message.t, message.camera_pose)
-            for listener in self._listeners:
-                listener(result)
+        result = sim.step(self._reference)
+        for message in result.messages:
+            if isinstance(message, DepthFrame):
+                estimated = Pose.from_eta(result.estimate.eta).compose(self._camera_mount)
+                self.engine.ingest_depth(message, estimated)
+                self.coverage.observe(message.t, message.camera_pose)
+        self._last_estimate = result.estimate
+        self.wall_time += time.perf_counter() - started
+        for listener in self._listeners:
+            listener(result)
+        return result
+
+    def tick_engine(self) -> None:
+        """Tick the autonomy engine with the latest estimate (and track the clearance)."""
+        started = time.perf_counter()
+        sim = self.simulator
         if self._surface is not None:
             distance, _ = self._surface.query(sim.state.eta[:3])
             self.min_clearance = min(self.min_clearance, float(distance))
-        self.engine.tick(sim.t, result.estimate)
+        self.engine.tick(sim.t, self._last_estimate)
         self.wall_time += time.perf_counter() - started
 
     def run(self, progress: Callable[[float, float], None] | None = None) -> dict[str, Any]:

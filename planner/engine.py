@@ -163,6 +163,8 @@ class AutonomyEngine:
             time_budget=10.0,
             max_iterations=mission.motion.planner_iterations,
             iterations_after_solution=mission.motion.planner_refinement,
+            simplification_time=2.0,  # a guard only: the rounds bound it, reproducibly
+            simplification_rounds=3,
             face_travel_distance=mission.motion.face_travel_distance,
             seed=mission.seed + 1,
         )
@@ -329,7 +331,6 @@ class AutonomyEngine:
             suggestions, information = self._greedy_nbv(sets)
         else:
             suggestions, information = self._shared_autonomy(sets)
-        suggestions = [s for s in suggestions if not self._failed(s.goal)]
         self.state.suggestions = suggestions
         candidates = sum(len(s) for s in sets)
         elapsed = (time.perf_counter() - started) * 1e3
@@ -352,7 +353,14 @@ class AutonomyEngine:
         return MissionStatus(self._t, self.arbiter.mode.value, self.arbiter.seconds_to_autonomy(self._t), self.state.active_goal)
 
     def _failed(self, goal: FloatArray) -> bool:
-        return any(np.linalg.norm(goal[:3] - failed[:3]) < 0.5 for failed in self._failed_goals)
+        return bool(self._failed_mask(goal[None, :])[0])
+
+    def _failed_mask(self, poses: FloatArray) -> np.ndarray:
+        """Which poses (N, 4) lie within 0.5 m of a goal already flown or refused."""
+        if not self._failed_goals or len(poses) == 0:
+            return np.zeros(len(poses), dtype=bool)
+        failed = np.array([g[:3] for g in self._failed_goals])
+        return np.any(np.linalg.norm(poses[:, None, :3] - failed[None, :, :], axis=2) < 0.5, axis=1)
 
     def _generate_sets(self, strategy: str) -> list[ViewpointSet]:
         assert self.map is not None and self.world is not None
@@ -379,7 +387,10 @@ class AutonomyEngine:
         # suggestion is a goal the motion layer accepts.
         planner = self.motion.planner
         world = planner.planning_world
-        return [keep_valid(s, planner.bounds_min, planner.bounds_max, world.in_collision_batch(s.poses[:, :3], s.poses[:, 3]) | self._claimed(s.poses)) for s in sets]
+        return [
+            keep_valid(s, planner.bounds_min, planner.bounds_max, world.in_collision_batch(s.poses[:, :3], s.poses[:, 3]) | ~world.reachable(s.poses[:, :3], position) | self._failed_mask(s.poses) | self._claimed(s.poses))
+            for s in sets
+        ]
 
     def _claimed(self, poses: FloatArray) -> np.ndarray:
         """Which poses (N, 4) lie within ``claim_radius`` of a goal another vehicle chose."""
@@ -521,9 +532,10 @@ class AutonomyEngine:
         assert self.motion is not None
         t = self._t
         commands = self.operator.poll(t)
+        self._drop_claimed_suggestions()
         presented = [s.presented(rank) for rank, s in enumerate(self.state.suggestions)]
         busy = self.motion.mode is MotionMode.FOLLOWING
-        decision = self.arbiter.step(t, commands, presented, busy)
+        decision = self.arbiter.step(t, commands, presented, busy, self.goal_problem)
         if self.arbiter.mode is not self._last_mode:
             if {self.arbiter.mode, self._last_mode} == {Mode.SHARED, Mode.AUTONOMOUS}:
                 self.state.mode_switches += 1
@@ -535,6 +547,27 @@ class AutonomyEngine:
             self._hold()
         elif decision.kind is DecisionKind.FINISH:
             self.finish("operator finished the mission")
+
+    def _drop_claimed_suggestions(self) -> None:
+        # Another vehicle may have chosen a goal since this engine's cycle (earlier in
+        # the same tick): suggestions near it must not be flown, nor offered.
+        if self.claimed_goals is None or self.claim_radius <= 0 or not self.state.suggestions:
+            return
+        claimed = self._claimed(np.array([s.goal for s in self.state.suggestions]))
+        if claimed.any():
+            dropped = [s.id for s, c in zip(self.state.suggestions, claimed) if c]
+            self.state.suggestions = [s for s, c in zip(self.state.suggestions, claimed) if not c]
+            self.log("claimed", f"dropped {dropped}: another vehicle chose a goal within {self.claim_radius:g} m")
+
+    def goal_problem(self, goal: FloatArray) -> str | None:
+        """Why a suggestion's goal ``[x, y, z, yaw]`` (NED) should no longer be flown, or
+        None: it was flown or refused already, or another vehicle claimed it."""
+        goal = np.asarray(goal, dtype=float)
+        if self._failed(goal):
+            return "a goal within 0.5 m was already flown or refused"
+        if self._claimed(goal[None, :])[0]:
+            return f"another vehicle chose a goal within {self.claim_radius:g} m"
+        return None
 
     def _start_reference(self) -> ReferenceSample | FloatArray:
         assert self.motion is not None

@@ -83,6 +83,9 @@ class PlanningWorld(Protocol):
         """Signed distance (m) from the bare vehicle box to the nearest obstacle."""
         ...
 
+    # Optional: ``reachable(positions, start) -> (N,) bool``, False where a position is
+    # certainly cut off from ``start``; the planner then refuses such a goal at once.
+
 
 @dataclass(frozen=True)
 class DepthLimits:
@@ -120,6 +123,10 @@ class PlannerSettings:
         time_budget: Anytime planning budget (s) of wall-clock time. Default 0.5 s.
         simplification_time: Budget (s) of the path simplification afterwards (OMPL's
             PathSimplifier, then shortcut rounds on a densified path). Default 0.3 s.
+        simplification_rounds: When set, the simplification is bounded by this many
+            shortcut rounds instead (after OMPL's ``simplifyMax``), so its result does
+            not depend on the machine's speed; ``simplification_time`` is then only a
+            guard. Default None.
         yaw_scale: Metres of path length per radian of yaw in the planning metric.
             Default 0.5 m/rad.
         clearance_weight: Weight of the clearance term of the objective; 0 (default)
@@ -166,6 +173,7 @@ class PlannerSettings:
     planner: PlannerName = "rrtstar"
     time_budget: float = 0.5
     simplification_time: float = 0.3
+    simplification_rounds: int | None = None
     yaw_scale: float = 0.5
     clearance_weight: float = 0.0
     clearance_reference: float = 2.0
@@ -200,6 +208,8 @@ class PlannerSettings:
             raise ValueError(f"PlannerSettings.goal_bias: expected a probability in [0, 1], got {self.goal_bias!r}")
         if self.iterations_after_solution is not None and self.iterations_after_solution < 0:
             raise ValueError(f"PlannerSettings.iterations_after_solution: expected None or an integer >= 0, got {self.iterations_after_solution!r}")
+        if self.simplification_rounds is not None and self.simplification_rounds < 0:
+            raise ValueError(f"PlannerSettings.simplification_rounds: expected None or an integer >= 0, got {self.simplification_rounds!r}")
         if self.max_iterations is not None and self.max_iterations < 1:
             raise ValueError(f"PlannerSettings.max_iterations: expected None or an integer >= 1, got {self.max_iterations!r}")
         if self.seed < 0:
@@ -232,6 +242,9 @@ class PathStatus(Enum):
     ``GOAL_IN_COLLISION`` when the planner has an occupied-only world)."""
     GOAL_OUT_OF_BOUNDS = "goal_out_of_bounds"
     """The goal lies outside the exploration bounds or the depth limits."""
+    GOAL_UNREACHABLE = "goal_unreachable"
+    """The goal is valid but lies in water the start is cut off from (e.g. inside a
+    hollow structure): no path exists in the current world, so none is searched for."""
     PLANNER_ERROR = "planner_error"
     """OMPL failed or the found path did not pass re-validation; ``message`` says how."""
 
@@ -652,6 +665,9 @@ class PathPlanner:
             alt = self.alternative_goal(g)
             text = f"goal {g.tolist()}: {problem.value}" + ("" if alt is None else f"; valid alternative {np.round(alt, 3).tolist()}")
             return PathResult(problem, empty, alternative_goal=alt, planner=name, message=text)
+        reachable = getattr(self.world, "reachable", None)  # optional part of a PlanningWorld
+        if reachable is not None and not bool(reachable(g[None, :3], s[:3])[0]):
+            return PathResult(PathStatus.GOAL_UNREACHABLE, empty, planner=name, message=f"goal {np.round(g, 3).tolist()}: cut off from the start by obstacles (e.g. inside a structure)")
         if np.allclose(s, g):
             return PathResult(PathStatus.SOLVED, np.array([s, g]), 0.0, 0.0, goal_distance=0.0, planner=name, message="start equals goal")
         if self.settings.try_direct and self.motion_valid(s, g):
@@ -768,7 +784,7 @@ class PathPlanner:
                 return self.path_valid(_split_long_turns(_path_array(candidate, inv)))
 
             simplifier = og.PathSimplifier(si, pdef.getGoal(), objective)
-            best = _simplify(simplifier, path, st.simplification_time, self._interpolation_spacing(), path_ok)
+            best = _simplify(simplifier, path, st.simplification_time, self._interpolation_spacing(), path_ok, st.simplification_rounds)
             waypoints = _split_long_turns(_path_array(best, inv))
         simplification_time = time.perf_counter() - t1
         if counters.errors:
@@ -806,7 +822,7 @@ def _split_long_turns(waypoints: FloatArray) -> FloatArray:
     return np.array(out)
 
 
-def _simplify(simplifier: og.PathSimplifier, path: og.PathGeometric, budget: float, spacing: float, valid: Callable[[og.PathGeometric], bool]) -> og.PathGeometric:
+def _simplify(simplifier: og.PathSimplifier, path: og.PathGeometric, budget: float, spacing: float, valid: Callable[[og.PathGeometric], bool], rounds: int | None = None) -> og.PathGeometric:
     """OMPL's simplifier, then shortcut rounds on a densified path while time is left.
 
     Densifying first gives the shortcut steps interior points to start from, which
@@ -815,17 +831,26 @@ def _simplify(simplifier: og.PathSimplifier, path: og.PathGeometric, budget: flo
     valid and shorter: a state inserted between two swept samples can fall inside the
     margin even though the motion's samples did not.
 
+    With ``rounds`` set, OMPL's ``simplifyMax`` and at most ``rounds`` shortcut rounds
+    run (``budget`` only guards against a pathological case), so the result is
+    reproducible; otherwise the time budget bounds both.
+
     Returns:
         The best valid path (``path`` itself when nothing better was found).
     """
     t0 = time.perf_counter()
     best = path
     candidate = og.PathGeometric(path)
-    simplifier.simplify(candidate, budget)
+    if rounds is None:
+        simplifier.simplify(candidate, budget)
+    else:
+        simplifier.simplifyMax(candidate)
     if valid(candidate):
         best = candidate
     length = best.length()
-    while time.perf_counter() - t0 < budget:
+    done = 0
+    while time.perf_counter() - t0 < budget and (rounds is None or done < rounds):
+        done += 1
         candidate = og.PathGeometric(best)
         candidate.interpolate(max(candidate.getStateCount(), int(length / spacing)))
         simplifier.ropeShortcutPath(candidate)

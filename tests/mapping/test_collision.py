@@ -8,6 +8,7 @@ import pytest
 
 from merrow.mapping.collision import CollisionSettings, CollisionWorld
 from merrow.mapping.occupancy import MapSettings, OccupancyMap
+from merrow.planner.paths import PathPlanner, PathStatus, PlannerSettings
 
 VEHICLE = np.array([0.6, 0.5, 0.4])
 
@@ -95,6 +96,35 @@ def test_unknown_policy_guards_the_structure_without_trapping_the_vehicle(cyl, s
     tight.update_from_map(m, vehicle_positions=[vehicle_at])
     assert not tight.in_collision(vehicle_at, 0.0) and tight.version == 2
     assert tight.map_revision == m.revision == 1
+
+
+def _hollow_sphere_map(settings: MapSettings, centre: np.ndarray, radius: float) -> OccupancyMap:
+    """A closed sphere surface seen from six sides; its inside stays unknown."""
+    m = OccupancyMap(settings)
+    rng = np.random.default_rng(3)
+    normals = rng.normal(size=(40_000, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    for axis in np.vstack([np.eye(3), -np.eye(3)]):
+        facing = normals @ axis > 0.3
+        m.insert_point_cloud(centre + radius * normals[facing], centre + 5.0 * axis)
+    return m
+
+
+def test_water_enclosed_by_the_structure_is_unreachable_and_refused_by_the_planner(small_settings: MapSettings) -> None:
+    centre = np.array([0.0, 0.0, 5.0])
+    m = _hollow_sphere_map(small_settings, centre, 2.5)
+    outside = centre + [-5.0, 0.0, 0.0]
+    world = CollisionWorld(VEHICLE, CollisionSettings(unknown_margin=0.6))
+    world.update_from_map(m, vehicle_positions=[outside])
+    assert not world.in_collision(centre, 0.0)  # the unseen inside is passable water...
+    assert not world.reachable([centre], outside)[0]  # ...but there is no way in
+    assert world.reachable([outside + [0.0, 2.0, 0.0], [-7.0, 7.0, 0.0], [30.0, 0.0, 0.0]], outside).all()
+    assert not world.reachable([centre + [-2.5, 0.0, 0.0]], outside)[0]  # on the surface: nowhere to be
+    assert world.with_margin(0.8).reachable([centre], outside)[0] == world.reachable([centre], outside)[0]
+    assert CollisionWorld(VEHICLE).reachable([centre], outside).all()  # no map yet: nothing is known
+    planner = PathPlanner(world, small_settings.bounds_min, small_settings.bounds_max, PlannerSettings(max_iterations=50, seed=1))
+    refused = planner.plan([*outside, 0.0], [*centre, 0.0])
+    assert refused.status is PathStatus.GOAL_UNREACHABLE and refused.state_checks == 0  # refused without a search
 
 
 def test_bad_input_is_rejected() -> None:

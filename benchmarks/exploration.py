@@ -1,17 +1,26 @@
 """Exploration benchmark: shared autonomy against the classic-frontier and greedy-NBV baselines.
 
 Runs the default gravity-base mission and a monopile mission for several seeds with
-each strategy, in the same simulator with the same sensors, map, motion layer and
-limits (the strategy is the only difference), and measures the suggestion-cycle time
-and the whole-mission real-time factor. Prints one JSON object::
+each strategy, in the same simulator with the same sensors, map, motion layer, limits
+and the full stack (MPC + EKF unless told otherwise): the strategy is the only
+difference. Prints one JSON object on stdout; progress goes to stderr::
 
-    python benchmarks/exploration.py [--seeds 3] [--time-limit 1800] [--control mpc --estimator ekf]
+    python benchmarks/exploration.py [--seeds 3] [--time-limit 1200] [--jobs 2] [--out DIR]
+
+With ``--out`` every run writes its mission outputs (metrics.json, coverage.png,
+trajectory.png, map.png, map.bt, states.npz) to ``DIR/<scenario>/<strategy>/seed<k>``,
+and a run whose metrics.json is already there is read back instead of run again, so
+an interrupted benchmark resumes where it stopped.
 
 Baseline parameters are the ones their authors use: classic frontier (Yamauchi 1997)
 flies to the nearest reachable frontier region (free/unknown boundary, regions of at
 most 2 m), facing into the unknown; greedy NBV (Bircher et al. 2016) flies the sampled
 view with the best ``gain * exp(-0.1 * distance)``, gain = unknown voxels in view,
 sampling the same local box and global boundary as shared autonomy.
+
+``suggestion_cycle_ms_median`` and ``realtime_factor`` are medians over the shared-
+autonomy runs (wall-clock figures: they move with the machine's load, unlike the
+coverage figures, which are deterministic for a seed).
 """
 
 from __future__ import annotations
@@ -20,13 +29,35 @@ import argparse
 import json
 import platform
 import statistics
+import sys
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
 from typing import Any
 
 from merrow.config import LAUNCH_CONFIGS_DIR, MissionConfig, load_mission, load_scenario
-from merrow.mission import MissionRunner
+from merrow.mission import MissionRunner, write_outputs
 
 STRATEGIES = ("shared_autonomy", "classic_frontier", "greedy_nbv")
+SCENARIOS = ("gravity_base", "monopile")
+RUN_KEYS = (
+    "scenario",
+    "strategy",
+    "seed",
+    "coverage_final",
+    "time_to_90_s",
+    "time_to_95_s",
+    "path_length_m",
+    "path_length_to_95_m",
+    "collisions",
+    "min_clearance_m",
+    "finish_reason",
+    "duration_s",
+    "goals",
+    "realtime_factor",
+    "suggestion_cycle_ms_median",
+    "suggestion_cycle_candidates_median",
+)
 
 
 def _median(values: list[float | None]) -> float | None:
@@ -37,75 +68,108 @@ def _median(values: list[float | None]) -> float | None:
     return float(statistics.median(v for v in values if v is not None))
 
 
-def _missions(time_limit: float, controller: str, estimator: str) -> dict[str, MissionConfig]:
+def mission_for(scenario: str, strategy: str, seed: int, time_limit: float, controller: str, estimator: str) -> MissionConfig:
+    """The default inspection mission on ``scenario`` with one strategy and seed."""
     base = load_mission(LAUNCH_CONFIGS_DIR / "missions" / "gravity_base_inspection.yaml")
-    control = base.control.model_copy(update={"controller": controller, "estimator": estimator})
-    monopile = load_scenario(LAUNCH_CONFIGS_DIR / "scenarios" / "monopile.yaml")
-    return {
-        "gravity_base": base.model_copy(update={"time_limit": time_limit, "control": control}),
-        "monopile": base.model_copy(update={"name": "monopile_inspection", "scenario": monopile, "time_limit": time_limit, "control": control}),
+    update: dict[str, Any] = {
+        "time_limit": time_limit,
+        "seed": seed,
+        "control": base.control.model_copy(update={"controller": controller, "estimator": estimator}),
+        "autonomy": base.autonomy.model_copy(update={"strategy": strategy}),
     }
+    if scenario != base.scenario.name:
+        update["scenario"] = load_scenario(LAUNCH_CONFIGS_DIR / "scenarios" / f"{scenario}.yaml")
+        update["name"] = f"{scenario}_inspection"
+    return base.model_copy(update=update)
 
 
-def run(seeds: int, time_limit: float, controller: str, estimator: str) -> dict[str, Any]:
-    """Every scenario x strategy x seed; returns the benchmark's JSON object."""
-    cycle_ms: list[float] = []
-    factors: list[float] = []
-    scenarios: dict[str, Any] = {}
-    runs: list[dict[str, Any]] = []
-    for name, mission in _missions(time_limit, controller, estimator).items():
-        per_strategy: dict[str, list[dict[str, Any]]] = {s: [] for s in STRATEGIES}
+def run_one(scenario: str, strategy: str, seed: int, time_limit: float, controller: str, estimator: str, out: str | None) -> dict[str, Any]:
+    """One mission; its figures (and its outputs under ``out`` when given)."""
+    folder = Path(out) / scenario / strategy / f"seed{seed}" if out else None
+    if folder is not None and (folder / "metrics.json").exists():
+        return {k: v for k, v in json.loads((folder / "metrics.json").read_text()).items() if k in RUN_KEYS}
+    runner = MissionRunner(mission_for(scenario, strategy, seed, time_limit, controller, estimator), seed=seed)
+    metrics = runner.run()
+    if folder is not None:
+        write_outputs(runner, folder)
+    return {k: metrics[k] for k in RUN_KEYS}
+
+
+def summarise(runs: list[dict[str, Any]], scenarios: list[str]) -> dict[str, Any]:
+    """Medians over seeds per scenario and strategy, in the issue's key layout."""
+
+    def of(scenario: str, strategy: str) -> list[dict[str, Any]]:
+        return [r for r in runs if r["scenario"] == scenario and r["strategy"] == strategy]
+
+    out: dict[str, Any] = {}
+    for name in scenarios:
+        entry: dict[str, Any] = {}
         for strategy in STRATEGIES:
-            for seed in range(seeds):
-                config = mission.model_copy(update={"seed": seed, "autonomy": mission.autonomy.model_copy(update={"strategy": strategy})})
-                started = time.perf_counter()
-                metrics = MissionRunner(config, seed=seed).run()
-                metrics["wall_s"] = time.perf_counter() - started
-                per_strategy[strategy].append(metrics)
-                runs.append({k: metrics[k] for k in ("scenario", "strategy", "seed", "coverage_final", "time_to_90_s", "time_to_95_s", "path_length_m", "collisions", "finish_reason", "duration_s", "realtime_factor", "suggestion_cycle_ms_median")})
-                if strategy == "shared_autonomy":
-                    if metrics["suggestion_cycle_ms_median"] is not None:
-                        cycle_ms.append(metrics["suggestion_cycle_ms_median"])
-                    if metrics["realtime_factor"] is not None:
-                        factors.append(metrics["realtime_factor"])
-        ours = per_strategy["shared_autonomy"]
-        scenarios[name] = {
-            "coverage_final": statistics.median(m["coverage_final"] for m in ours),
-            "time_to_90_s": _median([m["time_to_90_s"] for m in ours]),
-            "time_to_95_s": _median([m["time_to_95_s"] for m in ours]),
-            "path_length_m": statistics.median(m["path_length_m"] for m in ours),
-            "collisions": sum(m["collisions"] for m in ours),
-            "classic_frontier_coverage_final": statistics.median(m["coverage_final"] for m in per_strategy["classic_frontier"]),
-            "classic_frontier_time_to_95_s": _median([m["time_to_95_s"] for m in per_strategy["classic_frontier"]]),
-            "classic_frontier_collisions": sum(m["collisions"] for m in per_strategy["classic_frontier"]),
-            "greedy_nbv_coverage_final": statistics.median(m["coverage_final"] for m in per_strategy["greedy_nbv"]),
-            "greedy_nbv_time_to_95_s": _median([m["time_to_95_s"] for m in per_strategy["greedy_nbv"]]),
-            "greedy_nbv_collisions": sum(m["collisions"] for m in per_strategy["greedy_nbv"]),
-        }
-    return {
-        "benchmark": "exploration",
-        "seeds": seeds,
-        "time_limit_s": time_limit,
-        "controller": controller,
-        "estimator": estimator,
-        "suggestion_cycle_ms_median": statistics.median(cycle_ms) if cycle_ms else None,
-        "realtime_factor": statistics.median(factors) if factors else None,
-        "scenarios": scenarios,
-        "runs": runs,
-        "machine": platform.machine(),
-        "python": platform.python_version(),
-    }
+            chosen = of(name, strategy)
+            if not chosen:
+                continue
+            prefix = "" if strategy == "shared_autonomy" else f"{strategy}_"
+            entry[f"{prefix}coverage_final"] = statistics.median(r["coverage_final"] for r in chosen)
+            entry[f"{prefix}time_to_90_s"] = _median([r["time_to_90_s"] for r in chosen])
+            entry[f"{prefix}time_to_95_s"] = _median([r["time_to_95_s"] for r in chosen])
+            entry[f"{prefix}path_length_m"] = statistics.median(r["path_length_m"] for r in chosen)
+            entry[f"{prefix}collisions"] = sum(r["collisions"] for r in chosen)
+        ours, classic, greedy = entry.get("time_to_95_s"), entry.get("classic_frontier_time_to_95_s"), entry.get("greedy_nbv_time_to_95_s")
+        entry["ratio_to_classic_frontier"] = None if ours is None or classic is None else ours / classic
+        entry["ratio_to_greedy_nbv"] = None if ours is None or greedy is None else ours / greedy
+        out[name] = entry
+    return out
 
 
 def main() -> None:
-    """Parse the options, run, print the JSON object."""
+    """Parse the options, run every scenario x strategy x seed, print the JSON object."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=3, help="seeds per scenario and strategy")
-    parser.add_argument("--time-limit", type=float, default=1800.0, help="mission time limit (simulated s)")
+    parser.add_argument("--seeds", type=int, default=3, help="seeds per scenario and strategy (0, 1, ...)")
+    parser.add_argument("--time-limit", type=float, default=1200.0, help="mission time limit (simulated s)")
     parser.add_argument("--controller", default="mpc", help="controller of every run (mpc or pd)")
     parser.add_argument("--estimator", default="ekf", help="estimator of every run (ekf or truth)")
+    parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS)
+    parser.add_argument("--strategies", nargs="+", default=list(STRATEGIES), choices=STRATEGIES)
+    parser.add_argument("--jobs", type=int, default=1, help="missions run at once (one per core at most)")
+    parser.add_argument("--out", default=None, help="folder for every run's outputs (and resuming)")
     args = parser.parse_args()
-    print(json.dumps(run(args.seeds, args.time_limit, args.controller, args.estimator)))
+    if args.seeds < 1 or args.jobs < 1:
+        parser.error("--seeds and --jobs must be >= 1")
+    tasks = [(sc, st, seed) for sc in args.scenarios for st in args.strategies for seed in range(args.seeds)]
+    started = time.perf_counter()
+    runs: list[dict[str, Any]] = []
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        futures = {pool.submit(run_one, sc, st, seed, args.time_limit, args.controller, args.estimator, args.out): (sc, st, seed) for sc, st, seed in tasks}
+        for future in as_completed(futures):
+            run = future.result()
+            runs.append(run)
+            print(
+                f"[{len(runs)}/{len(tasks)} {time.perf_counter() - started:7.0f} s] {run['scenario']} {run['strategy']} seed {run['seed']}: "
+                f"coverage {run['coverage_final']:.3f}, 95 % at {run['time_to_95_s']}, collisions {run['collisions']}, {run['finish_reason']}",
+                file=sys.stderr,
+                flush=True,
+            )
+    runs.sort(key=lambda r: (r["scenario"], STRATEGIES.index(r["strategy"]), r["seed"]))
+    ours = [r for r in runs if r["strategy"] == "shared_autonomy"]
+    cycle = [r["suggestion_cycle_ms_median"] for r in ours if r["suggestion_cycle_ms_median"] is not None]
+    factors = [r["realtime_factor"] for r in ours if r["realtime_factor"] is not None]
+    result = {
+        "benchmark": "exploration",
+        "seeds": args.seeds,
+        "time_limit_s": args.time_limit,
+        "controller": args.controller,
+        "estimator": args.estimator,
+        "jobs": args.jobs,
+        "suggestion_cycle_ms_median": statistics.median(cycle) if cycle else None,
+        "suggestion_cycle_candidates_median": statistics.median(r["suggestion_cycle_candidates_median"] for r in ours) if ours else None,
+        "realtime_factor": statistics.median(factors) if factors else None,
+        "scenarios": summarise(runs, args.scenarios),
+        "runs": runs,
+        "wall_s": time.perf_counter() - started,
+        "machine": platform.machine(),
+        "python": platform.python_version(),
+    }
+    print(json.dumps(result))
 
 
 if __name__ == "__main__":

@@ -328,17 +328,24 @@ class CollisionWorld:
         functor = coal.ComputeCollision(self._box, tree) if tree is not None else None
         self._own_snapshot = _Snapshot(centers, res, tree, functor, self._own_snapshot.version + 1, reach)
 
-    def _reachability(self, blocked: NDArray[np.int64], shape: tuple[int, ...], origin: FloatArray, res: float) -> _Reachability:
-        """Components of unblocked coarse cells, from the blocked voxel indices of a grid."""
+    def _reachability(self, blocked: NDArray[np.bool_], offset: NDArray[np.int64], shape: tuple[int, ...], origin: FloatArray, res: float) -> _Reachability:
+        """Components of unblocked coarse cells of a grid of ``shape`` voxels, of which the
+        block starting at voxel index ``offset`` is ``blocked`` where True (the rest is free)."""
         inscribed = float(self._size.min()) / 2.0 + self._settings.margin
         # Largest factor k with (k - 1) * res * sqrt(3) < inscribed: the farthest point of a
         # k-voxel cell from a voxel inside it is (k - 1) voxel diagonals away.
-        factor = 1 + int(np.floor(inscribed / (res * np.sqrt(3.0)) - 1e-9))
-        coarse = np.zeros([-(-n // factor) for n in shape], dtype=bool)
-        if len(blocked):
-            coarse[tuple((blocked // factor).T)] = True
+        k = 1 + int(np.floor(inscribed / (res * np.sqrt(3.0)) - 1e-9))
+        coarse = np.zeros([-(-n // k) for n in shape], dtype=bool)
+        start = (offset // k) * k
+        cells = -(-(offset + np.asarray(blocked.shape) - start) // k)
+        aligned = np.zeros(cells * k, dtype=bool)
+        a = offset - start
+        aligned[a[0] : a[0] + blocked.shape[0], a[1] : a[1] + blocked.shape[1], a[2] : a[2] + blocked.shape[2]] = blocked
+        pooled = aligned.reshape(cells[0], k, cells[1], k, cells[2], k).any(axis=(1, 3, 5))
+        c = start // k
+        coarse[c[0] : c[0] + cells[0], c[1] : c[1] + cells[1], c[2] : c[2] + cells[2]] = pooled
         labels, _ = ndimage.label(~coarse, structure=np.ones((3, 3, 3), dtype=bool))
-        return _Reachability(labels.astype(np.int32), np.asarray(origin, dtype=float), factor * res)
+        return _Reachability(labels.astype(np.int32), np.asarray(origin, dtype=float), k * res)
 
     def reachable(self, positions: ArrayLike, start: ArrayLike) -> NDArray[np.bool_]:
         """False where a position certainly cannot be reached from ``start``.
@@ -421,10 +428,9 @@ class CollisionWorld:
             reachable = np.pad(~unknown & (block != VoxelState.OCCUPIED), 2, constant_values=True)
             near = ndimage.binary_dilation(reachable, structure=np.ones((3, 3, 3), dtype=bool), iterations=2)[2:-2, 2:-2, 2:-2]
             obstacle_idx.append(np.argwhere(unknown & near) + lo)
-            blocked = np.concatenate([occ_idx, np.argwhere(unknown) + lo])
+            reach = self._reachability(unknown | (block == VoxelState.OCCUPIED), lo, view.shape, view.origin, view.resolution)
         else:
-            blocked = occ_idx
-        reach = self._reachability(blocked, view.shape, view.origin, view.resolution)
+            reach = self._reachability(view.state == VoxelState.OCCUPIED, np.zeros(3, dtype=np.int64), view.shape, view.origin, view.resolution)
         idx = np.concatenate(obstacle_idx, axis=0)
         centers = view.index_to_center(idx)  # view indices are distinct
         if extra_obstacles is not None:

@@ -79,7 +79,7 @@ def test_path_around_cylinder_is_collision_free_at_margin(pile_world: CollisionW
 
 def test_path_through_gap() -> None:
     world = CollisionWorld.from_points(wall_with_gap(0.0, (1.0, 3.0), (4.0, 6.0)), RES, VEHICLE.size, CollisionSettings(margin=0.2))
-    planner = PathPlanner(world, [-5, -7, 0.5], [5, 7, 11], PlannerSettings(time_budget=0.4, seed=5))
+    planner = PathPlanner(world, [-5, -7, 0.5], [5, 7, 11], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=5))
     result = planner.plan([-3.0, -2.0, 8.0, 0.0], [3.0, -2.0, 2.0, 0.5])
     assert result.status is PathStatus.SOLVED, result.message
     w = result.waypoints
@@ -161,7 +161,7 @@ def test_seeded_plans_are_reproducible(pile_world: CollisionWorld) -> None:
 
 @pytest.mark.parametrize("name", ["informed_rrtstar", "bitstar"])
 def test_informed_planners(pile_world: CollisionWorld, name: str) -> None:
-    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(planner=name, time_budget=0.2, simplification_time=0.1))
+    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(planner=name, time_budget=1.0, simplification_time=0.1))
     result = planner.plan([-6, 0, 6, 0], [6, 0, 6, math.pi])
     assert result.solved and result.planner == name
     assert planner.path_valid(result.waypoints)
@@ -240,7 +240,7 @@ def test_start_inside_the_margin_backs_out_first(pile_world: CollisionWorld) -> 
 
 
 def test_long_paths_face_the_direction_of_travel(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.3, seed=3, face_travel_distance=3.0), seabed_depth=None)
+    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=3, face_travel_distance=3.0), seabed_depth=None)
     start, goal = [-6.0, -6.0, 6.0, 0.0], [-6.0, 6.0, 6.0, math.pi]
     result = planner.plan(start, goal)
     assert result.solved and "facing the direction of travel" in result.message

@@ -706,8 +706,8 @@ class AutonomyConfig(_Model):
     cycle_period: PositiveFloat = 2.0
     suggestions_per_set: Annotated[int, Field(ge=1)] = 3
     local_box: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (8.0, 8.0, 4.0)
-    local_samples: Annotated[int, Field(ge=0)] = 250
-    global_samples: Annotated[int, Field(ge=0)] = 100
+    local_samples: Annotated[int, Field(ge=0)] = 350
+    global_samples: Annotated[int, Field(ge=0)] = 150
     global_distance: PositiveFloat = 6.0
     frontier_distance: PositiveFloat = 3.0
     optimal_range: PositiveFloat = 3.0

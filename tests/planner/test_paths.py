@@ -146,7 +146,7 @@ def test_depth_limits_and_seabed_clearance(pile_world: CollisionWorld) -> None:
 
 def test_seeded_plans_are_reproducible(pile_world: CollisionWorld) -> None:
     first = PlannerSettings(time_budget=1.0, stop_at_first_solution=True, simplification_time=0.0, seed=7)
-    capped = PlannerSettings(time_budget=5.0, max_iterations=300, simplification_time=0.3, seed=7)
+    capped = PlannerSettings(time_budget=5.0, max_iterations=300, simplification_time=5.0, simplification_rounds=3, seed=7)
     results = []
     for settings in (first, capped):
         planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], settings)

@@ -1,4 +1,5 @@
-"""Mapping speed: insertion, incremental frontier update, collision checks, dense ray casting.
+"""Mapping speed: insertion, incremental frontier update, collision checks, dense ray casting,
+per-view counts (also of every visited voxel, the greedy NBV gain) and frontier clustering.
 
 Scene: a 3 m radius pile (trimesh cylinder) in the monopile scenario's bounds, seen
 by the project's 160x120 depth camera (80 degree horizontal field of view, 10 m
@@ -117,14 +118,28 @@ def main() -> None:
     dirs = np.repeat(look, n_rays, axis=0) + rng.normal(0.0, 0.35, (n_views * n_rays, 3))
     origins = np.repeat(view_pos, n_rays, axis=0)
     m.view.cast(origins[:1000], dirs[:1000], 10.0)  # warm-up
-    cast_s = np.inf
+    cast_s = cast_cpu_s = np.inf
     for _ in range(3):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         cast = m.view.cast(origins, dirs, 10.0)
-        cast_s = min(cast_s, time.perf_counter() - t0)
+        cast_s, cast_cpu_s = min(cast_s, time.perf_counter() - t0), min(cast_cpu_s, time.process_time() - c0)
     t0 = time.perf_counter()
     counts = m.view.seen_counts(cast, np.repeat(np.arange(n_views), n_rays), n_views)
     count_ms = (time.perf_counter() - t0) * 1e3
+    # The greedy next-best-view gain: every visited voxel recorded, unknown ones counted.
+    record_s = unknown_s = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        recorded = m.view.cast(origins, dirs, 10.0, record=True)
+        t1 = time.perf_counter()
+        unknown = m.view.seen_counts(recorded, np.repeat(np.arange(n_views), n_rays), n_views).unknown
+        record_s, unknown_s = min(record_s, t1 - t0), min(unknown_s, time.perf_counter() - t1)
+    # Frontier clustering of the map (26-connectivity, the engine's setting).
+    cluster_s = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        clusters = m.frontier_clusters()
+        cluster_s = min(cluster_s, time.perf_counter() - t0)
 
     out = {
         "insert_points_per_s": n_points / sum(best.values()),
@@ -145,8 +160,15 @@ def main() -> None:
         "raycast_voxel_steps_per_s": cast.total_steps / cast_s,
         "raycast_rays": int(len(dirs)),
         "raycast_ms": cast_s * 1e3,
+        "raycast_cpu_ms": cast_cpu_s * 1e3,  # process CPU time: less sensitive to a loaded machine
         "raycast_hit_fraction": float(cast.hit.mean()),
         "seen_counts_ms": count_ms,
+        "raycast_record_ms": record_s * 1e3,
+        "seen_counts_record_ms": unknown_s * 1e3,
+        "recorded_voxels": int(recorded.voxels.size),
+        "mean_unknown_seen_per_view": float(unknown.mean()),
+        "frontier_clusters_ms": cluster_s * 1e3,
+        "frontier_clusters": len(clusters),
         "mean_frontier_seen_per_view": float(counts.frontier.mean()),
         "resolution_m": SETTINGS.resolution,
         "max_range_m": SETTINGS.max_range,

@@ -6,10 +6,11 @@ resolution), plus a boolean array of frontier flags. The occupancy map keeps it
 in step with the octree after every insertion, touching only the voxels that
 insertion changed.
 
-:meth:`DenseView.cast` traverses many rays at once with a vectorised 3D DDA
-(Amanatides and Woo): one numpy step advances every live ray by one voxel, so a
-batch of thousands of rays (e.g. the simulated sensor of hundreds of candidate
-viewpoints) costs a few hundred numpy operations in total, not a Python loop per ray.
+:meth:`DenseView.cast` traverses many rays with a 3D DDA (Amanatides and Woo)
+compiled by numba: one compiled loop per ray clips it to the grid box and walks
+its voxels. :meth:`DenseView.seen_counts` counts
+distinct voxels per group with a compiled counting sort by group and a per-voxel
+stamp array kept between calls (linear in the visited voxels).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -38,6 +40,158 @@ class VoxelState(IntEnum):
     OCCUPIED = 2
 
 
+@numba.njit(cache=True, nogil=True)
+def _cast_rays(
+    origins: FloatArray,
+    directions: FloatArray,
+    max_range: FloatArray,
+    grid_origin: FloatArray,
+    shape: IntArray,
+    strides: IntArray,
+    res: float,
+    flat_state: NDArray[np.int8],
+    stop_at_unknown: bool,
+    record: bool,
+    distance: FloatArray,
+    hit: NDArray[np.bool_],
+    hit_lin: IntArray,
+    steps: IntArray,
+) -> tuple[IntArray, IntArray, NDArray[np.int8]]:
+    """3D DDA of every ray through the grid (fills the per-ray outputs in place).
+
+    Per ray: normalise the direction, clip the ray to the grid box (slab method), then
+    step along the axis of the nearest face (ties go to the later axis) until a
+    stopping voxel or until the next face lies at or past the end (range, or a hair
+    before the grid's exit face so rounding never steps out of the grid). A ray
+    parallel to an axis' faces and outside that axis' slab misses the grid. Returns
+    the recorded (ray, voxel, state) triples, ray by ray in visiting order.
+    """
+    cap = 1024 if record else 1
+    rec_ray = np.empty(cap, dtype=np.int64)
+    rec_vox = np.empty(cap, dtype=np.int64)
+    rec_state = np.empty(cap, dtype=np.int8)
+    m = 0
+    occupied = np.int8(2)
+    unknown = np.int8(0)
+    d = np.empty(3)
+    g = np.empty(3)
+    t_max = np.empty(3)
+    t_delta = np.empty(3)
+    stride_step = np.empty(3, dtype=np.int64)
+    for r in range(directions.shape[0]):
+        norm = np.sqrt(directions[r, 0] * directions[r, 0] + directions[r, 1] * directions[r, 1] + directions[r, 2] * directions[r, 2])
+        t_enter = -np.inf
+        t_exit = np.inf
+        for k in range(3):
+            d[k] = directions[r, k] / norm
+            g[k] = (origins[r, k] - grid_origin[k]) / res
+            size = np.float64(shape[k])
+            if d[k] != 0.0:
+                inv = 1.0 / d[k]
+                t0 = -g[k] * inv * res
+                t1 = (size - g[k]) * inv * res
+                lo = min(t0, t1)
+                hi = max(t0, t1)
+            elif g[k] >= 0.0 and g[k] < size:
+                lo = -np.inf
+                hi = np.inf
+            else:
+                lo = np.inf
+                hi = -np.inf
+            t_enter = max(t_enter, lo)
+            t_exit = min(t_exit, hi)
+        t_enter = max(t_enter, 0.0)
+        t_end = min(t_exit, max_range[r])
+        distance[r] = max(t_end, 0.0)
+        if not t_enter < t_end:
+            continue
+        lin = 0
+        for k in range(3):
+            start = g[k] + d[k] * (t_enter / res)
+            i = np.int64(np.floor(start))
+            i = min(max(i, 0), shape[k] - 1)
+            lin += i * strides[k]
+            step = 1 if d[k] > 0.0 else (-1 if d[k] < 0.0 else 0)
+            stride_step[k] = step * strides[k]
+            if d[k] != 0.0:
+                t_max[k] = max((np.float64(i + (1 if step > 0 else 0)) - g[k]) * res / d[k], t_enter)
+                t_delta[k] = res / abs(d[k])
+            else:
+                t_max[k] = max(np.inf, t_enter)
+                t_delta[k] = np.inf
+        t_stop = min(t_end, t_exit - 1e-7)
+        t_cur = t_enter
+        it = 0
+        while True:
+            s = flat_state[lin]
+            if record:
+                if m == cap:
+                    cap *= 2
+                    grown_r = np.empty(cap, dtype=np.int64)
+                    grown_v = np.empty(cap, dtype=np.int64)
+                    grown_s = np.empty(cap, dtype=np.int8)
+                    grown_r[:m] = rec_ray[:m]
+                    grown_v[:m] = rec_vox[:m]
+                    grown_s[:m] = rec_state[:m]
+                    rec_ray, rec_vox, rec_state = grown_r, grown_v, grown_s
+                rec_ray[m] = r
+                rec_vox[m] = lin
+                rec_state[m] = s
+                m += 1
+            stop = s == occupied or (stop_at_unknown and s == unknown)
+            if stop:
+                hit[r] = True
+                hit_lin[r] = lin
+                distance[r] = t_cur
+            # Axis of the nearest face, without branches (they mispredict on
+            # slanted rays): x if it beats y and z, else y if it beats z, else z.
+            c01 = t_max[0] < t_max[1]
+            f = (2 - 2 * (t_max[0] < t_max[2])) if c01 else (2 - (t_max[1] < t_max[2]))
+            t_next = t_max[f]
+            t_max[f] = t_next + t_delta[f]
+            lin += stride_step[f]
+            it += 1
+            if stop or t_next >= t_stop:
+                steps[r] = it
+                break
+            t_cur = t_next
+    return rec_ray[:m], rec_vox[:m], rec_state[:m]
+
+
+@numba.njit(cache=True, nogil=True)
+def _distinct_per_group(group: IntArray, voxel: IntArray, mask: NDArray[np.bool_], n_groups: int, stamp: NDArray[np.int32], tag0: int) -> IntArray:
+    """Number of distinct voxels per group among the entries where ``mask`` holds.
+
+    Entries are bucketed by group (counting sort); a voxel counts for group ``g`` when
+    its stamp is not yet ``tag0 + g`` (stamps below ``tag0`` are from earlier calls).
+    """
+    n = group.size
+    start = np.zeros(n_groups + 1, dtype=np.int64)
+    for e in range(n):
+        if mask[e]:
+            start[group[e] + 1] += 1
+    for g in range(n_groups):
+        start[g + 1] += start[g]
+    fill = start[:-1].copy()
+    order = np.empty(start[n_groups], dtype=np.int64)
+    for e in range(n):
+        if mask[e]:
+            g = group[e]
+            order[fill[g]] = voxel[e]
+            fill[g] += 1
+    counts = np.zeros(n_groups, dtype=np.int64)
+    for g in range(n_groups):
+        tag = np.int32(tag0 + g)
+        c = 0
+        for k in range(start[g], start[g + 1]):
+            v = order[k]
+            if stamp[v] != tag:
+                stamp[v] = tag
+                c += 1
+        counts[g] = c
+    return counts
+
+
 @dataclass(frozen=True)
 class RayCastResult:
     """Outcome of :meth:`DenseView.cast` for N rays.
@@ -45,7 +199,7 @@ class RayCastResult:
     Attributes:
         distance: (N,) distance (m) from the ray origin to where the ray entered its
             stopping voxel; where nothing stopped it, the distance at which it left
-            the view or reached ``max_range``.
+            the view or reached ``max_range`` (0 for a ray that misses the view).
         hit: (N,) True when the ray stopped on a voxel of a stopping state within range.
         hit_index: (N, 3) grid index of the stopping voxel, -1 where ``hit`` is False.
         hit_state: (N,) state of the stopping voxel, -1 where ``hit`` is False.
@@ -125,6 +279,8 @@ class DenseView:
         self.state = np.zeros(self.shape, dtype=np.int8)
         self.frontier = np.zeros(self.shape, dtype=bool)
         self._strides = np.array([self.shape[1] * self.shape[2], self.shape[2], 1], dtype=np.int64)
+        self._stamp: NDArray[np.int32] | None = None  # scratch of seen_counts, made on first use
+        self._next_tag = 1
 
     # ------------------------------------------------------------------ indexing
     @property
@@ -169,11 +325,16 @@ class DenseView:
 
     def indices_with_state_occupied(self) -> IntArray:
         """Grid indices (M, 3) of all occupied voxels."""
-        return np.argwhere(self.state == VoxelState.OCCUPIED).astype(np.int64)
+        return self._argwhere(self.state.reshape(-1) == VoxelState.OCCUPIED)
 
     def frontier_indices(self) -> IntArray:
         """Grid indices (F, 3) of all frontier voxels."""
-        return np.argwhere(self.frontier).astype(np.int64)
+        return self._argwhere(self.frontier.reshape(-1))
+
+    def _argwhere(self, flat_mask: NDArray[np.bool_]) -> IntArray:
+        # np.argwhere of the grid, from a 1-D nonzero (several times faster), with
+        # argwhere's column-major layout so downstream reductions round alike.
+        return np.stack(np.unravel_index(np.flatnonzero(flat_mask), self.shape)).astype(np.int64).T
 
     def counts(self) -> dict[VoxelState, int]:
         """Number of voxels in each state."""
@@ -207,108 +368,35 @@ class DenseView:
         Returns:
             Per-ray results (see :class:`RayCastResult`).
         """
-        d = np.asarray(directions, dtype=float).reshape(-1, 3)
+        d = np.ascontiguousarray(np.asarray(directions, dtype=float).reshape(-1, 3))
         n = len(d)
-        o = np.broadcast_to(np.asarray(origins, dtype=float).reshape(-1, 3), (n, 3))
-        rng = np.broadcast_to(np.asarray(max_range, dtype=float), (n,))
-        norm = np.linalg.norm(d, axis=1)
-        if not (np.all(np.isfinite(o)) and np.all(np.isfinite(d)) and np.all(norm > 0.0)):
+        o = np.ascontiguousarray(np.broadcast_to(np.asarray(origins, dtype=float).reshape(-1, 3), (n, 3)))
+        rng = np.ascontiguousarray(np.broadcast_to(np.asarray(max_range, dtype=float), (n,)))
+        # A zero sum of squares is exactly a zero (or underflowing) norm.
+        if not (np.all(np.isfinite(o)) and np.all(np.isfinite(d)) and np.all((d * d).sum(axis=1) > 0.0)):
             raise ValueError("cast: origins and directions must be finite and directions non-zero")
         if np.any(~np.isfinite(rng) | (rng < 0.0)):
             raise ValueError(f"cast: max_range must be finite and >= 0 (m), got {max_range!r}")
-        d = d / norm[:, None]
-        res = self.resolution
-        shape = np.asarray(self.shape)
-
-        # Entry and exit of the grid box (slab method), in metres along each ray.
-        g = (o - self.origin) / res  # continuous voxel coordinates
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv_d = np.where(d != 0.0, 1.0 / d, np.inf)
-            t0 = -g * inv_d * res
-            t1 = (shape - g) * inv_d * res
-        t0 = np.where(d != 0.0, t0, np.where((g >= 0) & (g < shape), -np.inf, np.inf))
-        t1 = np.where(d != 0.0, t1, np.where((g >= 0) & (g < shape), np.inf, -np.inf))
-        t_enter = np.maximum(np.minimum(t0, t1).max(axis=1), 0.0)
-        t_exit = np.maximum(t0, t1).min(axis=1)
-        t_end = np.minimum(t_exit, rng)
-
-        distance = t_end.copy()
+        distance = np.empty(n)
         hit = np.zeros(n, dtype=bool)
         hit_lin = np.full(n, -1, dtype=np.int64)
         steps = np.zeros(n, dtype=np.int64)
-        rec_rays: list[IntArray] = []
-        rec_vox: list[IntArray] = []
-        rec_state: list[NDArray[np.int8]] = []
-
-        live = np.flatnonzero(t_enter < t_end)
-        if live.size:
-            te = t_enter[live]
-            start = g[live] + d[live] * (te / res)[:, None]
-            idx = np.clip(np.floor(start).astype(np.int64), 0, shape - 1)
-            dl = d[live]
-            step = np.sign(dl).astype(np.int64)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t_max = np.where(dl != 0.0, ((idx + (step > 0)) - g[live]) * res / dl, np.inf)
-                t_delta = np.where(dl != 0.0, res / np.abs(dl), np.inf)
-            t_max = np.maximum(t_max, te[:, None]).reshape(-1)
-            t_delta = t_delta.reshape(-1)
-            ray = live
-            lin = idx @ self._strides
-            t_cur = te
-            # Stop a hair before the exit face, so accumulated rounding can never step
-            # a ray out of the grid (its linear index would alias another voxel).
-            t_stop = np.minimum(t_end[live], t_exit[live] - 1e-7)
-            # Flat (A * 3) per-axis arrays: one gather per quantity and step.
-            stride_step = (step * self._strides).reshape(-1)
-            base = np.arange(live.size) * 3
-            # One extra FREE cell past the grid: finished rays park there (with a zero
-            # stride and an infinite stop distance), so the loop needs no alive mask.
-            sentinel = self.size
-            flat_state = np.append(self.state.reshape(-1), np.int8(VoxelState.FREE))
-            occupied = np.int8(VoxelState.OCCUPIED)
-            unknown_state = np.int8(VoxelState.UNKNOWN)
-            n_alive = live.size
-            n_rows = live.size
-            it = 0
-            while n_alive:
-                s = flat_state[lin]
-                if record:
-                    moving = lin != sentinel
-                    rec_rays.append(ray[moving])
-                    rec_vox.append(lin[moving])
-                    rec_state.append(s[moving])
-                stop = s == occupied
-                if stop_at_unknown:
-                    stop |= (s == unknown_state) & (lin != sentinel)
-                if stop.any():
-                    r = ray[stop]
-                    hit[r] = True
-                    hit_lin[r] = lin[stop]
-                    distance[r] = t_cur[stop]
-                # Advance every ray by one voxel along the axis of its nearest face.
-                t0, t1, t2 = t_max[base], t_max[base + 1], t_max[base + 2]
-                f = base + np.where(t0 < t1, np.where(t0 < t2, 0, 2), np.where(t1 < t2, 1, 2))
-                t_next = t_max[f]
-                t_max[f] = t_next + t_delta[f]
-                lin += stride_step[f]
-                it += 1
-                ended = stop | (t_next >= t_stop)
-                if ended.any():
-                    rows = np.flatnonzero(ended)
-                    steps[ray[rows]] = it
-                    n_alive -= rows.size
-                    lin[rows] = sentinel
-                    t_stop[rows] = np.inf
-                    stride_step[(rows[:, None] * 3 + np.arange(3)).reshape(-1)] = 0
-                t_cur = t_next
-                # Compact once a quarter of the rows are parked.
-                if n_alive and n_alive < 0.75 * n_rows:
-                    rows = np.flatnonzero(lin != sentinel)
-                    sel = (rows[:, None] * 3 + np.arange(3)).reshape(-1)
-                    ray, lin, t_cur, t_stop = ray[rows], lin[rows], t_cur[rows], t_stop[rows]
-                    t_max, t_delta, stride_step = t_max[sel], t_delta[sel], stride_step[sel]
-                    base = np.arange(rows.size) * 3
-                    n_rows = rows.size
+        rec_rays, rec_vox, rec_state = _cast_rays(
+            o,
+            d,
+            rng,
+            np.asarray(self.origin, dtype=float),
+            np.asarray(self.shape, dtype=np.int64),
+            self._strides,
+            self.resolution,
+            self.state.reshape(-1),
+            bool(stop_at_unknown),
+            bool(record),
+            distance,
+            hit,
+            hit_lin,
+            steps,
+        )
 
         hit_index = np.full((n, 3), -1, dtype=np.int64)
         hit_state = np.full(n, -1, dtype=np.int8)
@@ -318,7 +406,6 @@ class DenseView:
             hit_index[hit] = self.unravel(hl)
             hit_state[hit] = self.state.reshape(-1)[hl]
             hit_frontier[hit] = self.frontier.reshape(-1)[hl]
-        empty_i = np.zeros(0, dtype=np.int64)
         return RayCastResult(
             distance=distance,
             hit=hit,
@@ -326,9 +413,9 @@ class DenseView:
             hit_state=hit_state,
             hit_frontier=hit_frontier,
             steps=steps,
-            ray_ids=np.concatenate(rec_rays) if rec_rays else empty_i,
-            voxels=np.concatenate(rec_vox) if rec_vox else empty_i,
-            states=np.concatenate(rec_state) if rec_state else np.zeros(0, dtype=np.int8),
+            ray_ids=rec_rays,
+            voxels=rec_vox,
+            states=rec_state,
         )
 
     def seen_counts(self, result: RayCastResult, groups: ArrayLike, n_groups: int) -> SeenCounts:
@@ -344,12 +431,17 @@ class DenseView:
             raise ValueError(f"groups must have one entry per ray ({result.hit.size}), got {grp.size}")
         if grp.size and (grp.min() < 0 or grp.max() >= n_groups):
             raise ValueError(f"groups must lie in [0, {n_groups}), got range [{grp.min()}, {grp.max()}]")
-        size = self.size
         hit_lin = np.where(result.hit, self.linear(np.maximum(result.hit_index, 0)), -1)
 
         def distinct(mask: NDArray[np.bool_], g: IntArray, lin: IntArray) -> IntArray:
-            keys = np.unique(g[mask] * size + lin[mask])
-            return np.bincount(keys // size, minlength=n_groups).astype(np.int64)
+            # One stamp per voxel, kept between calls: every call takes fresh tags, so
+            # the array is only cleared when the int32 tags run out.
+            if self._stamp is None or self._next_tag + n_groups >= np.iinfo(np.int32).max:
+                self._stamp = np.zeros(self.size, dtype=np.int32)
+                self._next_tag = 1
+            counts = _distinct_per_group(g, lin, np.ascontiguousarray(mask, dtype=np.bool_), int(n_groups), self._stamp, self._next_tag)
+            self._next_tag += int(n_groups)
+            return counts
 
         occupied = distinct(result.hit & (result.hit_state == VoxelState.OCCUPIED), grp, hit_lin)
         if result.voxels.size:

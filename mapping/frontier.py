@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import coo_matrix
@@ -110,6 +111,58 @@ class FrontierCluster:
     extent: FloatArray
     points: FloatArray
     indices: IntArray
+
+
+@numba.njit(cache=True, nogil=True)
+def _touching_components(lin: IntArray, idx: IntArray, shape: IntArray) -> IntArray:
+    """Component labels of voxels (sorted C-order linear indices ``lin``, grid indices
+    ``idx``) under 26-connectivity, numbered by each component's first voxel.
+
+    Union-find over the 13 forward neighbours of every voxel (found by binary search in
+    ``lin``); the numbering matches a graph search started from voxel 0, 1, ... in turn.
+    """
+    n = lin.size
+    parent = np.arange(n)
+    s0 = shape[1] * shape[2]
+    s1 = shape[2]
+    for a in range(n):
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                for dk in range(-1, 2):
+                    off = di * s0 + dj * s1 + dk
+                    if off <= 0:
+                        continue  # each pair once, from its lower voxel
+                    i, j, k = idx[a, 0] + di, idx[a, 1] + dj, idx[a, 2] + dk
+                    if i < 0 or j < 0 or k < 0 or i >= shape[0] or j >= shape[1] or k >= shape[2]:
+                        continue
+                    b = np.searchsorted(lin, lin[a] + off)
+                    if b >= n or lin[b] != lin[a] + off:
+                        continue
+                    ra = a
+                    while parent[ra] != ra:
+                        parent[ra] = parent[parent[ra]]
+                        ra = parent[ra]
+                    rb = b
+                    while parent[rb] != rb:
+                        parent[rb] = parent[parent[rb]]
+                        rb = parent[rb]
+                    if ra != rb:
+                        if ra < rb:
+                            parent[rb] = ra
+                        else:
+                            parent[ra] = rb
+    labels = np.empty(n, dtype=np.int64)
+    label_of_root = np.full(n, -1, dtype=np.int64)
+    count = 0
+    for a in range(n):
+        r = a
+        while parent[r] != r:
+            r = parent[r]
+        if label_of_root[r] < 0:
+            label_of_root[r] = count
+            count += 1
+        labels[a] = label_of_root[r]
+    return labels
 
 
 def _neighbour_states(view: DenseView, idx: IntArray, offsets: IntArray) -> NDArray[np.int8]:
@@ -242,11 +295,13 @@ def cluster_frontiers(view: DenseView, settings: FrontierSettings) -> list[Front
     idx = view.frontier_indices()
     if len(idx) == 0:
         return []
-    radius = np.sqrt(3.0) + 1e-6 if settings.cluster_distance is None else settings.cluster_distance / view.resolution
-    pairs = cKDTree(idx.astype(float)).query_pairs(r=radius, output_type="ndarray")
-    n = len(idx)
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else coo_matrix((n, n))
-    n_comp, labels = connected_components(graph, directed=False)
+    if settings.cluster_distance is None:
+        labels = _touching_components(view.linear(idx), np.ascontiguousarray(idx), np.asarray(view.shape, dtype=np.int64))
+    else:
+        pairs = cKDTree(idx.astype(float)).query_pairs(r=settings.cluster_distance / view.resolution, output_type="ndarray")
+        n = len(idx)
+        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else coo_matrix((n, n))
+        _, labels = connected_components(graph, directed=False)
     _, direction = unknown_side(view, idx, settings)
     points = view.index_to_center(idx)
     order = np.argsort(labels, kind="stable")

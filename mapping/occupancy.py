@@ -12,8 +12,8 @@ Insertion of a point cloud at a sensor origin:
 2. End points are deduplicated per voxel and replaced by the voxel centre (a depth
    image has many pixels per voxel at range), which is what makes the insertion
    fast.
-3. The rays from the origin to those centres are traversed in numpy with OctoMap's
-   own key-ray rule (``computeRayKeys``, in OctoMap's single precision), giving the
+3. The rays from the origin to those centres are traversed (a loop compiled by numba)
+   with OctoMap's own key-ray rule (``computeRayKeys``, in OctoMap's single precision), giving the
    same free and occupied key sets ``insertPointCloud`` would. The octree receives
    exactly these sets (``updateNodes``: misses, then hits) and the same log-odds
    arithmetic is applied to a dense float32 mirror, so the two agree voxel for
@@ -31,6 +31,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 import octomap
 from numpy.typing import ArrayLike, NDArray
@@ -139,6 +140,79 @@ class InsertResult:
     skipped: str | None = None
 
 
+@numba.njit(cache=True, nogil=True)
+def _trace_octomap_rays(
+    origin32: NDArray[np.float32],
+    ends32: NDArray[np.float32],
+    res: float,
+    key_o: IntArray,
+    code_o: int,
+    code_e: IntArray,
+    pstride: IntArray,
+    mark: NDArray[np.bool_],
+) -> None:
+    """Mark the padded-box codes OctoMap's ``computeRayKeys`` visits on each ray.
+
+    Per ray, in OctoMap's arithmetic: the direction is normalised in single precision,
+    the face distances are stepped in double precision, a ray ends on its end key or
+    once its nearest face lies beyond its length; the end key itself is not marked.
+    """
+    inv_inf = np.inf
+    o0 = np.float64(origin32[0])
+    o1 = np.float64(origin32[1])
+    o2 = np.float64(origin32[2])
+    mark[code_o] = True
+    for e in range(ends32.shape[0]):
+        d0 = ends32[e, 0] - origin32[0]
+        d1 = ends32[e, 1] - origin32[1]
+        d2 = ends32[e, 2] - origin32[2]
+        length = np.float32(np.sqrt(np.float64(d0 * d0 + d1 * d1 + d2 * d2)))
+        d0 = d0 / length
+        d1 = d1 / length
+        d2 = d2 / length
+        length64 = np.float64(length)
+        s0 = 1 if d0 > 0 else (-1 if d0 < 0 else 0)
+        s1 = 1 if d1 > 0 else (-1 if d1 < 0 else 0)
+        s2 = 1 if d2 > 0 else (-1 if d2 < 0 else 0)
+        tx = inv_inf
+        ty = inv_inf
+        tz = inv_inf
+        dx = inv_inf
+        dy = inv_inf
+        dz = inv_inf
+        if s0 != 0:
+            half = np.float64(np.float32(s0 * res * 0.5))
+            tx = ((key_o[0] + 0.5) * res + half - o0) / np.float64(d0)
+            dx = res / abs(np.float64(d0))
+        if s1 != 0:
+            half = np.float64(np.float32(s1 * res * 0.5))
+            ty = ((key_o[1] + 0.5) * res + half - o1) / np.float64(d1)
+            dy = res / abs(np.float64(d1))
+        if s2 != 0:
+            half = np.float64(np.float32(s2 * res * 0.5))
+            tz = ((key_o[2] + 0.5) * res + half - o2) / np.float64(d2)
+            dz = res / abs(np.float64(d2))
+        cur = code_o
+        end = code_e[e]
+        while True:
+            if tx < ty:
+                if tx < tz:
+                    cur += s0 * pstride[0]
+                    tx += dx
+                else:
+                    cur += s2 * pstride[2]
+                    tz += dz
+            elif ty < tz:
+                cur += s1 * pstride[1]
+                ty += dy
+            else:
+                cur += s2 * pstride[2]
+                tz += dz
+            if cur == end or min(min(tx, ty), tz) > length64:
+                break
+            mark[cur] = True
+
+
 def _octomap_ray_keys(
     origin32: NDArray[np.float32], ends32: NDArray[np.float32], res: float, key_min: IntArray, shape: tuple[int, int, int]
 ) -> IntArray:
@@ -166,42 +240,17 @@ def _octomap_ray_keys(
     pstride = np.array([pshape[1] * pshape[2], pshape[2], 1], dtype=np.int64)
     code_o = int((key_o - lo) @ pstride)
     code_e = (key_e - lo) @ pstride
-    d = ends32 - origin32  # float32
-    length = np.sqrt((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]).astype(np.float64)).astype(np.float32)
-    d = d / length[:, None]
-    step = np.sign(d).astype(np.int64)
-    d64 = d.astype(np.float64)
-    half = (step * res * 0.5).astype(np.float32).astype(np.float64)
-    border = (key_o + 0.5) * res + half
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_max = np.where(step != 0, (border - o64) / d64, np.inf)
-        t_delta = np.where(step != 0, res / np.abs(d64), np.inf)
-    length64 = length.astype(np.float64)
-    # One contiguous array per axis: elementwise selects beat gathers at these sizes.
-    sx, sy, sz = (step[:, k] * pstride[k] for k in range(3))
-    tx, ty, tz = (t_max[:, k].copy() for k in range(3))
-    dx, dy, dz = (t_delta[:, k].copy() for k in range(3))
-    cur = np.full(len(code_e), code_o, dtype=np.int64)
-    out = [np.array([code_o], dtype=np.int64)]
-    while len(cur):
-        c01 = tx < ty
-        d0 = c01 & (tx < tz)
-        d1 = ~c01 & (ty < tz)
-        d2 = ~(d0 | d1)
-        cur = cur + np.where(d0, sx, np.where(d1, sy, sz))
-        tx = np.where(d0, tx + dx, tx)
-        ty = np.where(d1, ty + dy, ty)
-        tz = np.where(d2, tz + dz, tz)
-        keep = (cur != code_e) & (np.minimum(np.minimum(tx, ty), tz) <= length64)
-        if keep.all():
-            out.append(cur)
-            continue
-        cur, code_e, length64 = cur[keep], code_e[keep], length64[keep]
-        out.append(cur)
-        sx, sy, sz, tx, ty, tz, dx, dy, dz = (v[keep] for v in (sx, sy, sz, tx, ty, tz, dx, dy, dz))
     mark = np.zeros(int(np.prod(pshape)), dtype=bool)
-    for codes in out:
-        mark[codes] = True
+    _trace_octomap_rays(
+        np.ascontiguousarray(origin32, dtype=np.float32),
+        np.ascontiguousarray(ends32, dtype=np.float32),
+        float(res),
+        key_o,
+        code_o,
+        code_e,
+        pstride,
+        mark,
+    )
     keys = np.stack(np.unravel_index(np.flatnonzero(mark), tuple(pshape)), axis=1) + (lo - key_min)
     keys = keys[np.all((keys >= 0) & (keys < np.asarray(shape)), axis=1)]
     return keys[:, 0] * (shape[1] * shape[2]) + keys[:, 1] * shape[2] + keys[:, 2]

@@ -134,13 +134,17 @@ def surface_normals(points: FloatArray, tree: cKDTree, radius: float, indices: N
     """Unit normals (PCA: least-variance direction of the neighbours within ``radius``)
     of ``points[indices]``; the sign is arbitrary."""
     normals = np.zeros((len(indices), 3))
+    normals[:, 0] = 1.0
+    rows, covariances = [], []
     for row, neighbours in enumerate(tree.query_ball_point(points[indices], radius)):
         local = points[neighbours]
-        if len(local) < 3:
-            normals[row] = [1.0, 0.0, 0.0]
-            continue
-        _, vectors = np.linalg.eigh(np.cov((local - local.mean(axis=0)).T))
-        normals[row] = vectors[:, 0]
+        if len(local) >= 3:
+            rows.append(row)
+            covariances.append(np.cov((local - local.mean(axis=0)).T))
+    if rows:
+        # One batched call: the same symmetric solver runs on each matrix.
+        _, vectors = np.linalg.eigh(np.stack(covariances))
+        normals[rows] = vectors[:, :, 0]
     return normals
 
 
@@ -168,15 +172,19 @@ def global_viewpoints(
     occupied = np.asarray(occupied, dtype=float).reshape(-1, 3)
     if len(occupied) < 3 or count <= 0:
         return ViewpointSet("global", np.empty((0, 4)), np.empty((0, 3)))
-    tree = cKDTree(occupied)
+    # Unbalanced, non-compact nodes: several times faster to build for one cycle's
+    # queries, which return exactly the same neighbours and distances.
+    tree = cKDTree(occupied, balanced_tree=False, compact_nodes=False)
     picks = rng.choice(len(occupied), size=min(count, len(occupied)), replace=False)
     normals = surface_normals(occupied, tree, 3.0 * resolution, picks)
     targets = np.concatenate([occupied[picks], occupied[picks]])
     poses = camera.stand_off(targets, np.concatenate([normals, -normals]), distance)
     yaw_cos, yaw_sin = np.cos(poses[:, 3]), np.sin(poses[:, 3])
     lens = poses[:, :3] + np.column_stack([yaw_cos * camera.offset[0] - yaw_sin * camera.offset[1], yaw_sin * camera.offset[0] + yaw_cos * camera.offset[1], np.full(len(poses), camera.offset[2])])
-    nearest, _ = tree.query(lens)
-    keep = nearest >= (1.0 - tolerance) * distance
+    # Only whether something is closer than the bound matters (inf beyond it).
+    bound = (1.0 - tolerance) * distance
+    nearest, _ = tree.query(lens, distance_upper_bound=bound)
+    keep = nearest >= bound
     return ViewpointSet("global", poses[keep], targets[keep])
 
 

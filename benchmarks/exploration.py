@@ -5,12 +5,13 @@ each strategy, in the same simulator with the same sensors, map, motion layer, l
 and the full stack (MPC + EKF unless told otherwise): the strategy is the only
 difference. Prints one JSON object on stdout; progress goes to stderr::
 
-    python benchmarks/exploration.py [--seeds 3] [--time-limit 1200] [--jobs 2] [--out DIR]
+    python benchmarks/exploration.py [--seeds 3] [--time-limit 900] [--jobs 2] [--out DIR]
 
 With ``--out`` every run writes its mission outputs (metrics.json, coverage.png,
 trajectory.png, map.png, map.bt, states.npz) to ``DIR/<scenario>/<strategy>/seed<k>``,
-and a run whose metrics.json is already there is read back instead of run again, so
-an interrupted benchmark resumes where it stopped.
+a run whose metrics.json is already there is read back instead of run again (so an
+interrupted benchmark resumes where it stopped), and ``DIR/coverage_comparison.png``
+shows every run's coverage against time.
 
 Baseline parameters are the ones their authors use: classic frontier (Yamauchi 1997)
 flies to the nearest reachable frontier region (free/unknown boundary, regions of at
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import platform
 import statistics
 import sys
@@ -61,11 +63,17 @@ RUN_KEYS = (
 
 
 def _median(values: list[float | None]) -> float | None:
-    """Median of the reached values; None when any run never reached it (a median over
-    seeds that did not all reach 95 % is not a time to 95 %)."""
-    if not values or any(v is None for v in values):
+    """Median over seeds of a time that some runs may never have reached: an unreached
+    level counts as later than any reached one, so the median is None only when half
+    or more of the runs never got there."""
+    if not values:
         return None
-    return float(statistics.median(v for v in values if v is not None))
+    ordered = sorted(values, key=lambda v: math.inf if v is None else v)
+    middle = (len(ordered) - 1) / 2.0
+    low, high = ordered[math.floor(middle)], ordered[math.ceil(middle)]
+    if low is None or high is None:
+        return None
+    return float((low + high) / 2.0)
 
 
 def mission_for(scenario: str, strategy: str, seed: int, time_limit: float, controller: str, estimator: str) -> MissionConfig:
@@ -121,11 +129,42 @@ def summarise(runs: list[dict[str, Any]], scenarios: list[str]) -> dict[str, Any
     return out
 
 
+def plot_comparison(out: Path, scenarios: list[str]) -> Path:
+    """``out/coverage_comparison.png``: coverage against time of every run under ``out``,
+    one panel per scenario, one colour per strategy."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colours = dict(zip(STRATEGIES, ("tab:blue", "tab:orange", "tab:green")))
+    fig, axes = plt.subplots(1, len(scenarios), figsize=(6 * len(scenarios), 4.2), squeeze=False)
+    for ax, scenario in zip(axes[0], scenarios):
+        for strategy in STRATEGIES:
+            for k, path in enumerate(sorted((out / scenario / strategy).glob("seed*/metrics.json"))):
+                history = json.loads(path.read_text())["coverage_history"]
+                if history:
+                    t, c = zip(*history)
+                    ax.plot(t, [100 * v for v in c], color=colours[strategy], linewidth=1, label=strategy.replace("_", " ") if k == 0 else None)
+        ax.axhline(95, color="grey", linestyle=":")
+        ax.set_title(scenario.replace("_", " "))
+        ax.set_xlabel("mission time (s)")
+        ax.set_ylabel("surface coverage (%)")
+        ax.set_ylim(0, 100)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    target = out / "coverage_comparison.png"
+    fig.savefig(target, dpi=110)
+    plt.close(fig)
+    return target
+
+
 def main() -> None:
     """Parse the options, run every scenario x strategy x seed, print the JSON object."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=3, help="seeds per scenario and strategy (0, 1, ...)")
-    parser.add_argument("--time-limit", type=float, default=1200.0, help="mission time limit (simulated s)")
+    parser.add_argument("--time-limit", type=float, default=900.0, help="mission time limit (simulated s)")
     parser.add_argument("--controller", default="mpc", help="controller of every run (mpc or pd)")
     parser.add_argument("--estimator", default="ekf", help="estimator of every run (ekf or truth)")
     parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS)
@@ -150,6 +189,8 @@ def main() -> None:
                 flush=True,
             )
     runs.sort(key=lambda r: (r["scenario"], STRATEGIES.index(r["strategy"]), r["seed"]))
+    if args.out:
+        plot_comparison(Path(args.out), args.scenarios)
     ours = [r for r in runs if r["strategy"] == "shared_autonomy"]
     cycle = [r["suggestion_cycle_ms_median"] for r in ours if r["suggestion_cycle_ms_median"] is not None]
     factors = [r["realtime_factor"] for r in ours if r["realtime_factor"] is not None]

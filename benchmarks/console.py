@@ -41,20 +41,10 @@ import time
 
 import numpy as np
 
-from merrow.console import ConsoleSettings, ConsoleSnapshot, OperatorConsole, VehicleView
+from merrow.console import HEADLESS_CHROMIUM_ARGS, ConsoleSettings, ConsoleSnapshot, OperatorConsole, VehicleView
 from merrow.planner.operators import MissionStatus, PresentedSuggestion, QueueOperator
 
 CHROMIUM = os.environ.get("MERROW_CHROMIUM", "/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
 
 def shell_map(resolution: float = 0.2, radius: float = 12.0, height: float = 30.0) -> np.ndarray:
@@ -113,7 +103,7 @@ def measure(snapshots: list[ConsoleSnapshot], seconds: float, with_browser: bool
             from playwright.sync_api import sync_playwright
 
             playwright = sync_playwright().start()
-            browser = playwright.chromium.launch(executable_path=CHROMIUM, args=[*CHROMIUM_ARGS, "--js-flags=--expose-gc"])
+            browser = playwright.chromium.launch(executable_path=CHROMIUM, args=[*HEADLESS_CHROMIUM_ARGS, "--js-flags=--expose-gc"])
             page = browser.new_page(viewport={"width": 1280, "height": 800})
             page.goto(console.url)
             page.get_by_text("t = 0.0 s").wait_for(timeout=60_000)

@@ -1,12 +1,21 @@
 """Fleet benchmark on the gravity-base scenario: 1, 2 and 3 vehicles, and the console rate.
 
-Prints one JSON object: time to 90 % and 95 % surface coverage for 1, 2 and 3 vehicles
-(null where a level is not reached within the time limit), collisions (structure and
-vehicle-vehicle), the smallest gap between two vehicles and the separation margin, and
-the console's update rate (snapshots drawn per wall second while a two-vehicle mission
-runs paced to real time with the full map shown; no browser attached).
+One run measures, for fleets of 1, 2 and 3 vehicles (shared map, default mission
+controller and estimator, MPC + EKF), the time to 90 % and 95 % surface coverage (null
+where a level is not reached within the time limit). Each fleet runs until its mission
+ends, the time limit, or ``--stop-at`` coverage (default 0.95: the figures asked for
+are known then, and the rest would only cost wall time).
 
-Usage: python benchmarks/fleet.py [--time-limit S]
+Keys: ``time_to_95_s_by_vehicles`` and ``time_to_90_s_by_vehicles`` ({"1", "2", "3"}),
+``ratio_3_to_1`` (time to 95 % of three vehicles over one; null unless both reached
+it), ``collisions`` (structure and vehicle-vehicle contact episodes, all fleets),
+``vehicle_contacts``, ``min_separation_m`` (smallest gap between two vehicles' true
+boxes over all simulator steps of the multi-vehicle runs) and ``separation_margin_m``,
+``realtime_factor_by_vehicles`` (simulated s per wall s of each fleet run),
+``console_update_hz`` (snapshots drawn per wall second while a two-vehicle mission runs
+paced to real time with the full map shown; no browser attached).
+
+Usage: python benchmarks/fleet.py [--time-limit S] [--stop-at FRACTION] [--sizes 1,2,3]
 """
 
 from __future__ import annotations
@@ -65,32 +74,47 @@ def console_rate(seconds: float) -> dict[str, float | None]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--time-limit", type=float, default=60.0, help="simulated seconds per mission (60 keeps the run near 3 min; the coverage levels need 1000 or more)")
+    parser.add_argument("--time-limit", type=float, default=1500.0, help="simulated seconds per mission (one vehicle needs about 800-1200 s for 95 %%)")
+    parser.add_argument("--stop-at", type=float, default=0.95, help="end a fleet's run once its coverage reaches this fraction (1 runs to the mission's end)")
+    parser.add_argument("--sizes", default="1,2,3", help="fleet sizes to run, comma-separated")
     parser.add_argument("--console-seconds", type=float, default=20.0, help="wall seconds of the console rate measurement")
     args = parser.parse_args()
+    sizes = [int(n) for n in args.sizes.split(",")]
+    if not sizes or any(n not in (1, 2, 3) for n in sizes):
+        parser.error(f"--sizes: expected some of 1,2,3, got {args.sizes!r}")
     logging.basicConfig(level=logging.ERROR)
-    t90, t95, coverage, wall, collisions, contacts = {}, {}, {}, {}, 0, 0
+    t90, t95, coverage, wall, realtime, duration, collisions, contacts = {}, {}, {}, {}, {}, {}, 0, 0
     min_separation = None
-    for n in (1, 2, 3):
+    for n in sizes:
         runner = FleetRunner(mission(n, args.time_limit))
-        metrics = runner.run()
+        runner.setup()
+        while not runner.done and runner.coverage.fraction < args.stop_at:
+            runner.step()
+        metrics = runner.metrics()
         key = str(n)
         t90[key], t95[key] = metrics["time_to_90_s"], metrics["time_to_95_s"]
         coverage[key] = round(metrics["coverage_final"], 4)
         wall[key] = round(metrics["wall_time_s"], 1)
+        duration[key] = round(metrics["duration_s"], 1)
+        realtime[key] = round(metrics["duration_s"] / metrics["wall_time_s"], 3) if metrics["wall_time_s"] > 0 else None
         collisions += metrics["collisions"]  # structure contacts and vehicle-vehicle contacts
         contacts += metrics["vehicle_contacts"]
         # Progress on stderr (stdout carries only the final JSON object).
-        print(json.dumps({"vehicles": n, "time_to_90_s": t90[key], "time_to_95_s": t95[key], "coverage_final": coverage[key], "wall_time_s": wall[key], "collisions": metrics["collisions"], "min_separation_m": metrics["min_separation_m"]}), file=sys.stderr, flush=True)
+        print(json.dumps({"vehicles": n, "time_to_90_s": t90[key], "time_to_95_s": t95[key], "coverage_final": coverage[key], "duration_s": duration[key], "wall_time_s": wall[key], "collisions": metrics["collisions"], "min_separation_m": metrics["min_separation_m"]}), file=sys.stderr, flush=True)
         if metrics["min_separation_m"] is not None:
             min_separation = metrics["min_separation_m"] if min_separation is None else min(min_separation, metrics["min_separation_m"])
+    one, three = t95.get("1"), t95.get("3")
     result = {
         "scenario": "gravity_base",
         "time_limit_s": args.time_limit,
+        "stop_at_coverage": args.stop_at,
         "time_to_95_s_by_vehicles": t95,
         "time_to_90_s_by_vehicles": t90,
+        "ratio_3_to_1": round(three / one, 3) if one and three else None,
         "coverage_final_by_vehicles": coverage,
+        "duration_s_by_vehicles": duration,
         "wall_time_s_by_vehicles": wall,
+        "realtime_factor_by_vehicles": realtime,
         "collisions": collisions,
         "vehicle_contacts": contacts,
         "min_separation_m": min_separation,

@@ -47,6 +47,21 @@ TOKEN_ENV = "MERROW_CONSOLE_TOKEN"
 
 _LOOPBACK_NAMES = {"localhost", "localhost.localdomain", "ip6-localhost"}
 
+HEADLESS_CHROMIUM_ARGS: tuple[str, ...] = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+)
+"""Command-line flags a headless test browser (Chromium) needs to open the console: no
+display, no sandbox (containers, root), software WebGL, and none of the background
+traffic (updates, sync, QUIC) a machine without network would stall on. Used by the
+browser tests and the console benchmarks; an operator's own browser needs none."""
+
 
 # ----------------------------------------------------------------------------- data
 
@@ -554,12 +569,14 @@ class _ClientState:
         self.vehicle = vehicle
         self.pending: str | None = None
         self.rows: list[viser.GuiButtonHandle] = []
+        self.row_suggestions: list[str] = []  # suggestion id shown by each row ("" hidden)
         self.row_ids: tuple[str, ...] = ()
         self.gui: dict[str, Any] = {}
         self.highlight: viser.SceneNodeHandle | None = None
         self.gizmo: viser.TransformControlsHandle | None = None
         self.syncing = False
         self.goal_placed = False
+        self.connected = True
         # Render thread and GUI callbacks both rebuild this browser's widgets.
         self.lock = threading.RLock()
 
@@ -795,20 +812,24 @@ class OperatorConsole:
         self._lines(scene, f"{base}/path", v.path, _PATH, 0.05)
         self._lines(scene, f"{base}/trajectory", v.trajectory, _TRAJECTORY, 0.03)
         self._lines(scene, f"{base}/rays", v.rays, _RAYS, 0.01)
-        key = f"{base}/sampling_box"
-        if not _same_key(self._drawn.get(key), v.sampling_box):
-            if v.sampling_box is None:
-                scene.remove_by_name(key)
-            else:
-                scene.add_box(key, _BOX, tuple(v.sampling_box[1]), wireframe=True, position=v.sampling_box[0])
-            self._drawn[key] = v.sampling_box
-        key = f"{base}/current"
-        if not _same_key(self._drawn.get(key), v.current_arrow):
-            if v.current_arrow is None:
-                scene.remove_by_name(key)
-            else:
-                scene.add_arrows(key, v.current_arrow, _CURRENT, shaft_radius=0.04, head_radius=0.12, head_length=0.3)
-            self._drawn[key] = v.current_arrow
+        # The box and the current arrow follow the vehicle every update: their nodes are
+        # moved, and only made anew when their shape changes (a new node per update
+        # keeps the page busy building and freeing geometry for hours).
+        self._moving_node(
+            scene,
+            f"{base}/sampling_box",
+            None if v.sampling_box is None else v.sampling_box[0],
+            None if v.sampling_box is None else np.round(v.sampling_box[1], 3),
+            lambda name, dims: scene.add_box(name, _BOX, tuple(dims), wireframe=True),
+        )
+        arrow = None if v.current_arrow is None else v.current_arrow[0]
+        self._moving_node(
+            scene,
+            f"{base}/current",
+            None if arrow is None else arrow[0],
+            None if arrow is None else np.round(arrow[1] - arrow[0], 2),
+            lambda name, vector: scene.add_arrows(name, np.stack([np.zeros(3), vector])[None], _CURRENT, shaft_radius=0.04, head_radius=0.12, head_length=0.3),
+        )
         suggestion_key = tuple((s.id, s.rank, s.source, round(s.utility, 3), tuple(np.round(s.goal, 4))) for s in v.suggestions)
         if self._suggestion_keys.get(v.name) != suggestion_key:
             self._draw_suggestions(scene, base, v)
@@ -841,6 +862,22 @@ class OperatorConsole:
             elif box.visible:
                 box.visible = False
                 ids[index] = ""
+
+    def _moving_node(self, scene: viser.SceneApi, name: str, position: FloatArray | None, shape: FloatArray | None, make: Callable[[str, FloatArray], Any]) -> None:
+        """A node at ``position`` whose geometry depends only on ``shape``: made again only
+        when ``shape`` changes, else moved; hidden when ``shape`` is None."""
+        handle = self._drawn.get(name)
+        drawn_shape = self._drawn.get(name + ":shape")
+        if shape is None or position is None:
+            if handle is not None:
+                handle.visible = False
+            return
+        if handle is None or drawn_shape is None or not _same(drawn_shape, shape):  # type: ignore[arg-type]
+            handle = make(name, shape)
+            self._drawn[name] = handle
+            self._drawn[name + ":shape"] = shape
+        handle.position = position
+        handle.visible = True
 
     def _pose_node(self, scene: viser.SceneApi, name: str, pose: tuple[FloatArray, FloatArray], make: Callable[[str], Any]) -> None:
         handle = self._drawn.get(name)
@@ -916,7 +953,10 @@ class OperatorConsole:
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
-            self._clients.pop(client.client_id, None)
+            gone = self._clients.pop(client.client_id, None)
+        if gone is not None:
+            with gone.lock:
+                gone.connected = False  # the render thread may still hold it
         self.access.disconnect(client.client_id)
         with self._lock:
             others = list(self._clients.values())
@@ -1028,6 +1068,12 @@ class OperatorConsole:
         if self._shown is not None:
             self._refresh_client(state, self._shown)
 
+    def _pend_row(self, state: _ClientState, slot: int) -> None:
+        with state.lock:
+            suggestion_id = state.row_suggestions[slot] if slot < len(state.row_suggestions) else ""
+            if suggestion_id:
+                self._pend_locked(state, suggestion_id)
+
     def _pend(self, state: _ClientState, suggestion_id: str) -> None:
         with state.lock:
             self._pend_locked(state, suggestion_id)
@@ -1082,6 +1128,8 @@ class OperatorConsole:
             self._refresh_client_locked(state, snapshot)
 
     def _refresh_client_locked(self, state: _ClientState, snapshot: ConsoleSnapshot) -> None:
+        if not state.connected:
+            return
         rows = []
         for v in snapshot.vehicles:
             countdown = "-" if v.status.seconds_to_autonomy is None else f"{v.status.seconds_to_autonomy:.0f} s"
@@ -1096,19 +1144,34 @@ class OperatorConsole:
         state.gui["rejection"].content = "" if view.last_rejection is None else f"Last goal refused: {view.last_rejection}"
         ids = tuple(f"{s.id}:{s.utility:.3f}" for s in view.suggestions)
         if ids != state.row_ids:
-            for row in state.rows:
-                row.remove()
-            state.rows = []
-            with state.gui["rows"]:
-                for s in view.suggestions:
-                    row = state.client.gui.add_button(f"#{s.rank} {s.source} u={s.utility:.2f} [{s.id}]")
-                    row.on_click(lambda event, sid=s.id: self._pend(state, sid))
-                    state.rows.append(row)
+            # One button per rank position, relabelled at each cycle (removing and adding
+            # widgets every cycle churns the page for as long as the mission runs).
+            while len(state.rows) < len(view.suggestions):
+                with state.gui["rows"]:
+                    row = state.client.gui.add_button("")
+                row.on_click(lambda event, slot=len(state.rows): self._pend_row(state, slot))
+                state.rows.append(row)
+                state.row_suggestions.append("")
+            for index, row in enumerate(state.rows):
+                if index < len(view.suggestions):
+                    s = view.suggestions[index]
+                    label = f"#{s.rank} {s.source} u={s.utility:.2f} [{s.id}]"
+                    if row.label != label:
+                        row.label = label
+                    row.visible = True
+                    state.row_suggestions[index] = s.id
+                else:
+                    if row.visible:
+                        row.visible = False
+                    state.row_suggestions[index] = ""
             state.row_ids = ids
             if state.pending is not None and state.pending not in {s.id for s in view.suggestions}:
-                state.pending = None
-                self._clear_highlight(state)
-                state.gui["pending"].content = "Click a green vehicle or a row below."
+                # Kept: the operator may be about to confirm it. The vehicle still flies
+                # it shortly after a new cycle if its goal is valid, else logs why not.
+                state.gui["pending"].content = (
+                    f"Selected **{state.pending}** was replaced by a newer suggestion cycle: confirm now to fly it "
+                    "anyway (the vehicle checks that its goal is still valid), or pick another."
+                )
 
 
 def _array(value: ArrayLike, shape: tuple[int, ...], what: str) -> FloatArray:

@@ -1,8 +1,9 @@
 """Several vehicles in one scenario, and the live operator console of a mission.
 
 :class:`FleetRunner` runs one :class:`merrow.mission.MissionRunner` per vehicle of a
-mission's ``fleet:`` section (a mission without one is a fleet of one), in lockstep
-(same simulator step, one autonomy tick each per ``TICK_PERIOD``):
+mission's ``fleet:`` section (a mission without one is a fleet of one), in lockstep:
+every simulator step of a tick is taken by all vehicles in turn, then every autonomy
+engine ticks (once per ``TICK_PERIOD``), so the vehicles always share one time:
 
 * each vehicle has its own simulator (same scene, its own seed), its own autonomy
   engine and safe motion layer;
@@ -151,6 +152,7 @@ class FleetRunner:
         self._touching: set[tuple[int, int]] = set()
         self._checked_steps = 0
         self._ready = False
+        self._steps_per_tick = 1
         self.wall_time = 0.0
         self._map_cache: tuple[int | None, FloatArray, FloatArray] = (None, np.zeros((0, 3)), np.zeros((0, 3)))
         self._structure: trimesh.Trimesh | None = None
@@ -184,6 +186,10 @@ class FleetRunner:
                 engine.claim_radius = self._claim_radius
                 engine.claimed_goals = self._claims_for(index)
                 engine.dynamic_obstacles = self._obstacles_for(index)
+        steps = {m.runner.steps_per_tick for m in self._members}
+        if len(steps) != 1:
+            raise ValueError(f"fleet: every vehicle needs the same simulator steps per tick to step in lockstep, got {sorted(steps)}")
+        self._steps_per_tick = steps.pop()
         self._ready = True
 
     def _listener(self, member: _Member, observe: bool) -> Callable[[StepResult], None]:
@@ -260,13 +266,34 @@ class FleetRunner:
             return False
         return all(m.runner.engine.state.finished for m in self._members) or self.t >= self.config.time_limit - 1e-9
 
-    def step(self) -> None:
-        """One autonomy tick of every vehicle, then the vehicle-vehicle checks of the tick."""
+    @property
+    def steps_per_tick(self) -> int:
+        """Simulator steps of every vehicle in one autonomy tick (after :meth:`setup`)."""
+        return self._steps_per_tick
+
+    def step(self, between_steps: Callable[[], None] | None = None) -> None:
+        """One autonomy tick of the fleet, interleaved: ``steps_per_tick`` times every
+        vehicle's simulator steps once, then every engine ticks (each sees the others
+        at the same time), then the vehicle-vehicle checks of the tick.
+
+        Args:
+            between_steps: Called after each round of simulator steps (every vehicle
+                moved to the same time), e.g. to pace and publish a live run; its wall
+                time is not counted in :attr:`wall_time`.
+        """
         if not self._ready:
             self.setup()
+        runners = [m.runner for m in self._members]
+        for _ in range(self._steps_per_tick):
+            started = time.perf_counter()
+            for runner in runners:
+                runner.step_simulator()
+            self.wall_time += time.perf_counter() - started
+            if between_steps is not None:
+                between_steps()
         started = time.perf_counter()
-        for member in self._members:
-            member.runner.step()
+        for runner in runners:
+            runner.tick_engine()
         self._check_separation()
         self.wall_time += time.perf_counter() - started
 
@@ -424,10 +451,9 @@ def run_live(
     sleep: Callable[[float], None] = time.sleep,
     progress: Callable[[float, float], None] | None = None,
 ) -> dict[str, Any]:
-    """Run a fleet with the console: publish a snapshot whenever the console is ready
-    (also between the simulator steps of a tick), and pace the mission to ``speed``
-    times wall time. Within a tick the vehicles step one after the other, so with
-    several vehicles only the last one moves smoothly between ticks on the page.
+    """Run a fleet with the console: publish a snapshot whenever the console is ready,
+    also between the simulator steps of a tick (after each round in which every vehicle
+    moved), and pace the mission to ``speed`` times wall time.
 
     Args:
         fleet: The fleet (set up here if needed).
@@ -447,29 +473,21 @@ def run_live(
         fleet.setup()
     console.update(fleet.snapshot())
     wall0, sim0 = clock(), fleet.t
-    active = [True]
 
-    def pace(result: StepResult) -> None:
-        # Within a tick: keep to wall time and publish, so the page moves between ticks.
-        if not active[0]:
-            return
+    def between_steps() -> None:
+        # Every vehicle is at the fleet's time: keep to wall time and publish.
         if speed is not None:
-            ahead = (result.t - sim0) / speed - (clock() - wall0)
+            ahead = (fleet.t - sim0) / speed - (clock() - wall0)
             if ahead > 0:
                 sleep(ahead)
         if console.ready():
             console.update(fleet.snapshot())
 
-    # The last vehicle steps last in every tick: its time is the fleet's.
-    fleet.runners[fleet.names[-1]].add_listener(pace)
-    try:
-        while not fleet.done and not (should_stop is not None and should_stop()):
-            fleet.step()
-            if console.ready():
-                console.update(fleet.snapshot())
-            if progress is not None:
-                progress(fleet.t, fleet.coverage.fraction)
-    finally:
-        active[0] = False
+    while not fleet.done and not (should_stop is not None and should_stop()):
+        fleet.step(between_steps)
+        if console.ready():
+            console.update(fleet.snapshot())
+        if progress is not None:
+            progress(fleet.t, fleet.coverage.fraction)
     console.update(fleet.snapshot())
     return fleet.metrics()

@@ -11,6 +11,10 @@ The rules follow the paper (section II):
 * An operator select or inject at any time overrides the current action and returns
   to shared mode. Hold stops the vehicle (**hold** mode) until resume (back to shared,
   countdown restarted). Finish ends the mission (**finished**).
+* A select by id of a suggestion that a newer cycle replaced a moment ago (the operator
+  clicked the list just as it changed) is still obeyed within
+  ``ArbiterSettings.select_grace`` seconds, unless the mission says its goal is no
+  longer valid; otherwise it is refused with the reason in the log.
 
 The arbiter only decides; the mission flies the goal and tells the arbiter through
 ``busy`` whether a goal is being executed. Time is the mission clock, so a scripted
@@ -19,12 +23,16 @@ timeline gives the same decisions on every run.
 
 from __future__ import annotations
 
+import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Sequence
 
 from merrow.frames import FloatArray
 from merrow.planner.operators import Action, OperatorCommand, PresentedSuggestion
+
+logger = logging.getLogger(__name__)
 
 
 class Mode(str, Enum):
@@ -77,14 +85,19 @@ class ArbiterSettings:
     Attributes:
         timeout: Seconds of idle shared mode before the robot goes autonomous.
         start_autonomous: Start in autonomous mode (no first countdown).
+        select_grace: Seconds after a suggestion stopped being presented (a newer cycle
+            replaced it) during which a select by its id is still obeyed (0: never).
     """
 
     timeout: float = 20.0
     start_autonomous: bool = False
+    select_grace: float = 5.0
 
     def __post_init__(self) -> None:
         if not self.timeout >= 0:
             raise ValueError(f"ArbiterSettings.timeout: expected seconds >= 0, got {self.timeout}")
+        if not self.select_grace >= 0:
+            raise ValueError(f"ArbiterSettings.select_grace: expected seconds >= 0, got {self.select_grace}")
 
 
 @dataclass(frozen=True)
@@ -120,6 +133,9 @@ class Arbiter:
         if self.settings.start_autonomous:
             self.mode = Mode.AUTONOMOUS
         self._idle_since: float | None = None
+        self._presented: dict[str, PresentedSuggestion] = {}
+        # Suggestions no longer presented: id -> (suggestion, time it was replaced).
+        self._replaced: dict[str, tuple[PresentedSuggestion, float]] = {}
 
     def seconds_to_autonomy(self, t: float) -> float | None:
         """Countdown to autonomy at time ``t`` (s), or None when none is running."""
@@ -127,7 +143,14 @@ class Arbiter:
             return None
         return max(0.0, self.settings.timeout - (t - self._idle_since))
 
-    def step(self, t: float, commands: Sequence[OperatorCommand], suggestions: Sequence[PresentedSuggestion], busy: bool) -> Decision:
+    def step(
+        self,
+        t: float,
+        commands: Sequence[OperatorCommand],
+        suggestions: Sequence[PresentedSuggestion],
+        busy: bool,
+        goal_problem: Callable[[FloatArray], str | None] | None = None,
+    ) -> Decision:
         """Decide what to do at time ``t``.
 
         Args:
@@ -135,14 +158,18 @@ class Arbiter:
             commands: Operator commands issued since the last step, oldest first.
             suggestions: The suggestions currently presented, best first.
             busy: True while a goal is being flown.
+            goal_problem: Asked before a select of a replaced suggestion (see
+                ``ArbiterSettings.select_grace``) is obeyed: why its goal ``[x, y, z,
+                yaw]`` is no longer valid, or None when it still is.
 
         Returns:
             The decision; the latest operator command wins over earlier ones and over
             the autonomy.
         """
+        self._track(t, suggestions)
         decision = NO_DECISION
         for command in commands:
-            decision = self._apply(command, suggestions) or decision
+            decision = self._apply(command, suggestions, goal_problem) or decision
             if self.mode is Mode.FINISHED:
                 return decision
         if decision.kind is not DecisionKind.NONE:
@@ -171,7 +198,19 @@ class Arbiter:
         self._log(t, "refused", reason)
         self._idle_since = None
 
-    def _apply(self, command: OperatorCommand, suggestions: Sequence[PresentedSuggestion]) -> Decision | None:
+    def _track(self, t: float, suggestions: Sequence[PresentedSuggestion]) -> None:
+        """Remember the suggestions that left the presented list, and when."""
+        current = {s.id: s for s in suggestions}
+        for sid, s in self._presented.items():
+            if sid not in current:
+                self._replaced[sid] = (s, t)
+        for sid in current:
+            self._replaced.pop(sid, None)
+        grace = self.settings.select_grace
+        self._replaced = {sid: (s, since) for sid, (s, since) in self._replaced.items() if t - since <= grace}
+        self._presented = current
+
+    def _apply(self, command: OperatorCommand, suggestions: Sequence[PresentedSuggestion], goal_problem: Callable[[FloatArray], str | None] | None = None) -> Decision | None:
         t = command.t
         self._log(t, "command", f"{command.operator}: {command.action.value}")
         if command.action is Action.FINISH:
@@ -189,9 +228,19 @@ class Arbiter:
             self._set_mode(t, Mode.SHARED, "operator goal")
             return Decision(DecisionKind.GO, command.goal, None, "operator_inject")
         chosen = self._find(command, suggestions)
+        if chosen is None and command.suggestion_id in self._replaced:
+            replaced, since = self._replaced[command.suggestion_id]
+            age = max(0.0, t - since)
+            problem = goal_problem(replaced.goal) if goal_problem is not None else None
+            if age > self.settings.select_grace or problem is not None:
+                why = problem if problem is not None else f"more than the {self.settings.select_grace:g} s grace"
+                self._log(t, "refused", f"select {replaced.id}: replaced by a newer suggestion cycle {age:.1f} s before, and {why}")
+                return None
+            self._log(t, "decision", f"select {replaced.id}: replaced by a newer suggestion cycle {age:.1f} s before; its goal is still valid")
+            chosen = replaced
         if chosen is None:
             wanted = command.suggestion_id if command.suggestion_id is not None else f"rank {command.rank}"
-            self._log(t, "refused", f"select {wanted}: no such suggestion is presented")
+            self._log(t, "refused", f"select {wanted}: no such suggestion is presented (nor replaced within the last {self.settings.select_grace:g} s)")
             return None
         self._set_mode(t, Mode.SHARED, "operator selection")
         return Decision(DecisionKind.GO, chosen.goal, chosen.id, "operator_select")
@@ -210,3 +259,5 @@ class Arbiter:
 
     def _log(self, t: float, what: str, detail: str) -> None:
         self.events.append(ArbiterEvent(t, what, detail))
+        if what == "refused":
+            logger.warning("t=%.1f arbiter refused: %s", t, detail)

@@ -227,3 +227,33 @@ def test_console_draws_at_most_its_rate_and_says_when_it_is_ready() -> None:
         assert console.frames_rendered == 1
     with pytest.raises(ValueError, match="max_rate_hz"):
         ConsoleSettings(max_rate_hz=0.0)
+
+
+def test_a_moving_vehicle_moves_its_nodes_instead_of_making_new_ones(monkeypatch: pytest.MonkeyPatch) -> None:
+    with OperatorConsole({"rov": QueueOperator()}, port=0) as console:
+        empty = np.zeros((0, 3))
+        _draw(console, ConsoleSnapshot(0.0, empty, empty, 0.2, (_view(),)))
+        assert console._server is not None
+        scene = console._server.scene
+        made: list[str] = []
+        for method in ("add_box", "add_arrows", "add_label", "add_line_segments"):
+            original = getattr(scene, method)
+
+            def counting(name: str, *args: object, _original=original, **kwargs: object) -> object:
+                made.append(name)
+                return _original(name, *args, **kwargs)
+
+            monkeypatch.setattr(scene, method, counting)
+        base = _view()
+        for k in range(1, 6):
+            shift = np.array([0.3 * k, 0.0, 0.0])
+            box = (base.sampling_box[0] + shift, base.sampling_box[1] + shift)
+            moved = VehicleView(**{**base.__dict__, "estimated_pose": base.estimated_pose + np.r_[shift, 0.0, 0.0, 0.0], "sampling_box": box})
+            _draw(console, ConsoleSnapshot(float(k), empty, empty, 0.2, (moved,)))
+        # Same box size, same current, same suggestions: everything was moved, nothing made.
+        assert made == []
+        box_handle = console._drawn["/vehicles/rov/sampling_box"]
+        np.testing.assert_allclose(box_handle.position, vehicle_scene(moved).sampling_box[0], atol=1e-6)  # type: ignore[attr-defined]
+        # A different current is a new arrow.
+        _draw(console, ConsoleSnapshot(6.0, empty, empty, 0.2, (VehicleView(**{**moved.__dict__, "current_ned": np.array([0.0, 0.4, 0.0])}),)))
+        assert made == ["/vehicles/rov/current"]

@@ -22,7 +22,7 @@ import yaml
 from playwright.sync_api import Browser, Locator, Page, sync_playwright
 
 from merrow.config import load_mission
-from merrow.console import ConsoleSnapshot, OperatorConsole, VehicleView
+from merrow.console import HEADLESS_CHROMIUM_ARGS, ConsoleSnapshot, OperatorConsole, VehicleView
 from merrow.fleet import FleetRunner, run_live
 from merrow.frames import wrap_angle
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
@@ -30,16 +30,6 @@ from merrow.planner.operators import Action, MissionStatus, OperatorCommand, Pre
 
 
 CHROMIUM = os.environ.get("MERROW_CHROMIUM", "/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 NOTES_SCREENSHOT = Path("/work/notes/console.png")
 
 
@@ -84,7 +74,7 @@ def _snapshot(t: float, fleet: bool = False) -> ConsoleSnapshot:
 def browser() -> Iterator[Browser]:
     assert shutil.which(CHROMIUM), f"{CHROMIUM} is missing: install Debian's chromium (apt-get install -y chromium), as .ci/run does"
     with sync_playwright() as playwright:
-        launched = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        launched = playwright.chromium.launch(executable_path=CHROMIUM, args=list(HEADLESS_CHROMIUM_ARGS))
         yield launched
         launched.close()
 

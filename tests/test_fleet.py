@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +12,9 @@ import yaml
 
 from merrow.config import ConfigError, load_mission
 from merrow.console import ConsoleSnapshot
-from merrow.fleet import FleetRunner, run_live
+from merrow.fleet import FleetRunner, fleet_names, run_live
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
+from merrow.planner.operators import QueueOperator
 
 # The small pile of tests/test_mission.py.
 SCENARIO = LAUNCH_CONFIGS_DIR / "scenarios" / "small_pile.yaml"
@@ -108,16 +110,20 @@ def test_fleet_config_is_validated(tmp_path: Path) -> None:
 
 
 class _FakeConsole:
-    """Takes every snapshot (a console that is always ready)."""
+    """Takes every snapshot (a console that is always ready), noting each vehicle's
+    simulator time when it arrives."""
 
-    def __init__(self) -> None:
+    def __init__(self, fleet: FleetRunner) -> None:
+        self.fleet = fleet
         self.snapshots: list[ConsoleSnapshot] = []
+        self.times: list[list[float]] = []
 
     def ready(self) -> bool:
         return True
 
     def update(self, snapshot: ConsoleSnapshot) -> None:
         self.snapshots.append(snapshot)
+        self.times.append([runner.simulator.t for runner in self.fleet.runners.values()])
 
 
 def test_live_run_is_paced_and_publishes_every_vehicle(tmp_path: Path) -> None:
@@ -129,7 +135,7 @@ def test_live_run_is_paced_and_publishes_every_vehicle(tmp_path: Path) -> None:
         slept.append(seconds)
         wall[0] += seconds
 
-    console = _FakeConsole()
+    console = _FakeConsole(fleet)
     metrics = run_live(fleet, console, speed=2.0, clock=lambda: wall[0], sleep=sleep)  # type: ignore[arg-type]
     assert metrics["duration_s"] == pytest.approx(3.0)
     # Nothing else advances the fake clock: the sleeps are the paced wall time.
@@ -138,8 +144,13 @@ def test_live_run_is_paced_and_publishes_every_vehicle(tmp_path: Path) -> None:
     assert [v.name for v in last.vehicles] == ["west", "east"]
     np.testing.assert_allclose(last.vehicles[1].true_pose, fleet.runners["east"].simulator.state.eta)
     assert len(last.occupied) > 0 and last.resolution == pytest.approx(0.2)
-    # Snapshots come between ticks too (the last vehicle's simulator steps).
-    assert len(console.snapshots) > 3.0 / 0.5 + 2
+    # Snapshots come between ticks too, after every simulator step, and in each one
+    # both vehicles have moved to the snapshot's time.
+    steps = round(3.0 / fleet.runners["west"].simulator.dt)
+    assert len(console.snapshots) >= steps
+    for snapshot, times in zip(console.snapshots, console.times):
+        assert times == pytest.approx([snapshot.t, snapshot.t])
+    assert len({round(s.t, 6) for s in console.snapshots}) == steps + 1
     with pytest.raises(ValueError, match="speed"):
         run_live(fleet, console, speed=0.0)  # type: ignore[arg-type]
 
@@ -156,3 +167,51 @@ def test_mission_command_runs_a_fleet_and_writes_each_vehicle(tmp_path: Path) ->
     assert summary["vehicles_count"] == 2 and summary["vehicle_contacts"] == 0
     for name in ("west", "east"):
         assert (tmp_path / "out" / name / "metrics.json").stat().st_size > 0
+
+
+def _queued_fleet(tmp_path: Path, **mission: object) -> tuple[FleetRunner, dict[str, QueueOperator]]:
+    config = load_mission(_mission(tmp_path, **mission))
+    operators = {name: QueueOperator(name) for name in fleet_names(config)}
+    return FleetRunner(config, operators), operators
+
+
+def test_a_goal_chosen_in_this_tick_is_not_flown_by_another_vehicle(tmp_path: Path) -> None:
+    fleet, operators = _queued_fleet(tmp_path, time_limit=20.0, fleet=FLEET)
+    fleet.step()  # both engines ran their first suggestion cycle (t = 0.5 s)
+    west, east = fleet.runners["west"].engine, fleet.runners["east"].engine
+    assert west.state.suggestions and east.state.suggestions
+    # The race: west's best viewpoint is also among east's suggestions (presented at
+    # t = 1 s), and both operators pick it in the same tick (t = 1.5 s, no new cycle).
+    chosen = west.state.suggestions[0]
+    east.state.suggestions = [replace(chosen, id="east-copy"), *east.state.suggestions]
+    fleet.step()
+    operators["west"].push("select", suggestion_id=chosen.id)
+    operators["east"].push("select", suggestion_id="east-copy")
+    fleet.step()
+    assert len(west.state.cycles) == len(east.state.cycles) == 1
+    np.testing.assert_allclose(west.state.active_goal, chosen.goal)
+    # West ticked first; east saw its claim in the same tick: the copy was dropped, the
+    # select refused with the reason, and nothing left on offer is near west's goal.
+    assert east.state.active_goal is None
+    refused = [e.detail for e in east.arbiter.events if e.what == "refused"]
+    assert refused and "east-copy" in refused[-1] and "another vehicle chose a goal" in refused[-1]
+    assert all(np.linalg.norm(s.goal[:3] - chosen.goal[:3]) >= east.claim_radius for s in east.state.suggestions)
+    assert any(e.what == "claimed" and "east-copy" in e.detail for e in east.state.events)
+
+
+def test_a_select_from_the_previous_cycle_is_still_obeyed(tmp_path: Path) -> None:
+    fleet, operators = _queued_fleet(tmp_path, time_limit=20.0)
+    fleet.step()  # first cycle at t = 0.5 s
+    engine = fleet.runners["rov"].engine
+    first = list(engine.state.suggestions)
+    assert first
+    while len(engine.state.cycles) < 2:
+        fleet.step()  # the next cycle replaced the list
+    replaced_at = engine.time
+    old = next(s for s in first if s.id not in {n.id for n in engine.state.suggestions})
+    operators["rov"].push("select", suggestion_id=old.id)
+    fleet.step()
+    assert engine.time - replaced_at == pytest.approx(0.5)
+    np.testing.assert_allclose(engine.state.active_goal, old.goal)
+    assert engine.state.active_origin == "operator_select"
+    assert any(e.what == "decision" and old.id in e.detail and "still valid" in e.detail for e in engine.arbiter.events)

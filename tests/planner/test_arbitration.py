@@ -108,3 +108,48 @@ def test_queue_operator_stamps_with_mission_time() -> None:
     operator.push("inject", goal=[1.0, 2.0])  # malformed: refused, not raised
     commands = operator.poll(12.5)
     assert len(commands) == 1 and commands[0].t == 12.5 and commands[0].operator == "console"
+
+
+NEWER = [PresentedSuggestion(id=f"n{i}", rank=i, source="global", goal=np.array([0.0, float(i), 30.0, 0.0]), utility=0.9 - 0.1 * i) for i in range(2)]
+
+
+def _select_after_replacement(delay: float, goal_problem=None, grace: float = 5.0):
+    """Present SUGGESTIONS, replace them by NEWER at t = 2 s, then select s1 ``delay`` s later."""
+    arbiter = Arbiter(ArbiterSettings(timeout=100.0, select_grace=grace))
+    assert arbiter.step(1.0, [], SUGGESTIONS, busy=False).kind is DecisionKind.NONE
+    assert arbiter.step(2.0, [], NEWER, busy=False).kind is DecisionKind.NONE
+    t = 2.0 + delay
+    command = OperatorCommand(t=t, action=Action.SELECT, suggestion_id="s1", operator="console")
+    return arbiter, arbiter.step(t, [command], NEWER, busy=False, goal_problem=goal_problem)
+
+
+def test_select_of_a_just_replaced_suggestion_is_obeyed_while_its_goal_is_valid() -> None:
+    asked: list[np.ndarray] = []
+
+    def valid(goal: np.ndarray) -> None:
+        asked.append(goal)
+        return None
+
+    arbiter, decision = _select_after_replacement(0.5, valid)
+    assert decision.kind is DecisionKind.GO and decision.suggestion_id == "s1" and decision.origin == "operator_select"
+    np.testing.assert_allclose(decision.goal, SUGGESTIONS[1].goal)
+    np.testing.assert_allclose(asked[0], SUGGESTIONS[1].goal)  # the mission was asked about that goal
+    assert any(e.what == "decision" and "s1" in e.detail and "still valid" in e.detail for e in arbiter.events)
+
+
+def test_select_of_a_replaced_suggestion_is_refused_with_the_reason(caplog: pytest.LogCaptureFixture) -> None:
+    # The mission says the goal is no longer valid (e.g. another vehicle claimed it).
+    arbiter, decision = _select_after_replacement(0.5, lambda goal: "another vehicle chose a goal within 3 m")
+    assert decision.kind is DecisionKind.NONE
+    refused = [e.detail for e in arbiter.events if e.what == "refused"]
+    assert refused and "s1" in refused[-1] and "another vehicle chose a goal within 3 m" in refused[-1]
+    assert "another vehicle chose a goal" in caplog.text
+    # Too late: past the grace period the old suggestion is not obeyed.
+    arbiter, decision = _select_after_replacement(6.0)
+    assert decision.kind is DecisionKind.NONE
+    assert any(e.what == "refused" and "s1" in e.detail for e in arbiter.events)
+    # No grace period: refused.
+    arbiter, decision = _select_after_replacement(0.5, grace=0.0)
+    assert decision.kind is DecisionKind.NONE
+    with pytest.raises(ValueError, match="select_grace"):
+        ArbiterSettings(select_grace=-1.0)

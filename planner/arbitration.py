@@ -195,7 +195,7 @@ class Arbiter:
 
     def goal_failed(self, t: float, reason: str) -> None:
         """The mission could not fly the last goal; in shared mode the countdown restarts."""
-        self._log(t, "refused", reason)
+        self._log(t, "refused", reason, logging.INFO)  # routine for the autonomy; operator refusals warn
         self._idle_since = None
 
     def _track(self, t: float, suggestions: Sequence[PresentedSuggestion]) -> None:
@@ -257,7 +257,7 @@ class Arbiter:
             self._log(t, "mode", f"{self.mode.value} -> {mode.value}: {why}")
             self.mode = mode
 
-    def _log(self, t: float, what: str, detail: str) -> None:
+    def _log(self, t: float, what: str, detail: str, level: int = logging.WARNING) -> None:
         self.events.append(ArbiterEvent(t, what, detail))
         if what == "refused":
-            logger.warning("t=%.1f arbiter refused: %s", t, detail)
+            logger.log(level, "t=%.1f arbiter refused: %s", t, detail)

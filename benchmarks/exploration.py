@@ -5,7 +5,7 @@ each strategy, in the same simulator with the same sensors, map, motion layer, l
 and the full stack (MPC + EKF unless told otherwise): the strategy is the only
 difference. Prints one JSON object on stdout; progress goes to stderr::
 
-    python benchmarks/exploration.py [--seeds 3] [--time-limit 900] [--jobs 2] [--out DIR]
+    python benchmarks/exploration.py [--seeds 3] [--time-limit 1200] [--jobs 2] [--out DIR]
 
 With ``--out`` every run writes its mission outputs (metrics.json, coverage.png,
 trajectory.png, map.png, map.bt, states.npz) to ``DIR/<scenario>/<strategy>/seed<k>``,
@@ -164,7 +164,7 @@ def main() -> None:
     """Parse the options, run every scenario x strategy x seed, print the JSON object."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=3, help="seeds per scenario and strategy (0, 1, ...)")
-    parser.add_argument("--time-limit", type=float, default=900.0, help="mission time limit (simulated s)")
+    parser.add_argument("--time-limit", type=float, default=1200.0, help="mission time limit (simulated s)")
     parser.add_argument("--controller", default="mpc", help="controller of every run (mpc or pd)")
     parser.add_argument("--estimator", default="ekf", help="estimator of every run (ekf or truth)")
     parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS)

@@ -138,14 +138,14 @@ class _Reachability:
     def labels_around(self, position: FloatArray) -> NDArray[np.int64]:
         """Labels of the components the vehicle at ``position`` is in: its cell's, or when
         that cell is blocked (the vehicle was pushed into the margin) its neighbours'."""
+        own = self.label_at(position[None, :])
+        if own[0] > 0:
+            return own
         cell = np.floor((position - self.origin) / self.cell).astype(np.int64)
         lo = np.maximum(cell - 1, 0)
         hi = np.minimum(cell + 2, np.asarray(self.labels.shape))
         if np.any(lo >= hi):
             return np.zeros(0, dtype=np.int64)
-        own = self.labels[tuple(np.clip(cell, 0, np.asarray(self.labels.shape) - 1))]
-        if np.all(cell == np.clip(cell, 0, np.asarray(self.labels.shape) - 1)) and own > 0:
-            return np.array([own], dtype=np.int64)
         around = np.unique(self.labels[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]])
         return around[around > 0].astype(np.int64)
 
@@ -406,7 +406,8 @@ class CollisionWorld:
             block = view.state[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
             # Unknown within unknown_margin (per axis) of an occupied voxel: a box
             # dilation, separable, so cheap on large blocks.
-            near_structure = ndimage.maximum_filter(block == VoxelState.OCCUPIED, size=2 * grow + 1, mode="constant", cval=False)
+            occupied = block == VoxelState.OCCUPIED
+            near_structure = ndimage.maximum_filter(occupied, size=2 * grow + 1, mode="constant", cval=False)
             unknown = (block == VoxelState.UNKNOWN) & near_structure
             if vehicle_positions is not None:
                 vp = _as_positions(vehicle_positions, "vehicle_positions")
@@ -425,10 +426,10 @@ class CollisionWorld:
             # unknown behind that shell without crossing it, and a swept check (steps of
             # at most one voxel) cannot step over two voxels. This keeps the octree small
             # when the region holds a large unseen volume.
-            reachable = np.pad(~unknown & (block != VoxelState.OCCUPIED), 2, constant_values=True)
+            reachable = np.pad(~(unknown | occupied), 2, constant_values=True)
             near = ndimage.binary_dilation(reachable, structure=np.ones((3, 3, 3), dtype=bool), iterations=2)[2:-2, 2:-2, 2:-2]
             obstacle_idx.append(np.argwhere(unknown & near) + lo)
-            reach = self._reachability(unknown | (block == VoxelState.OCCUPIED), lo, view.shape, view.origin, view.resolution)
+            reach = self._reachability(unknown | occupied, lo, view.shape, view.origin, view.resolution)
         else:
             reach = self._reachability(view.state == VoxelState.OCCUPIED, np.zeros(3, dtype=np.int64), view.shape, view.origin, view.resolution)
         idx = np.concatenate(obstacle_idx, axis=0)

@@ -63,6 +63,14 @@ _FRONTIER_REGION = 2.0  # m, largest frontier region of the classic-frontier bas
 _NBV_DISTANCE_WEIGHT = 0.1  # lambda of Bircher et al.'s gain * exp(-lambda * distance), 1/m
 
 
+def _near_any(poses: FloatArray, goals: Sequence[FloatArray], radius: float) -> np.ndarray:
+    """Which poses (N, 4) have their position within ``radius`` (m) of one of ``goals``."""
+    if not goals or radius <= 0 or len(poses) == 0:
+        return np.zeros(len(poses), dtype=bool)
+    centres = np.array([g[:3] for g in goals], dtype=float)
+    return np.any(np.linalg.norm(poses[:, None, :3] - centres[None, :, :], axis=2) < radius, axis=1)
+
+
 @dataclass(frozen=True)
 class EngineEvent:
     """One entry of the engine's log.
@@ -357,10 +365,7 @@ class AutonomyEngine:
 
     def _failed_mask(self, poses: FloatArray) -> np.ndarray:
         """Which poses (N, 4) lie within 0.5 m of a goal already flown or refused."""
-        if not self._failed_goals or len(poses) == 0:
-            return np.zeros(len(poses), dtype=bool)
-        failed = np.array([g[:3] for g in self._failed_goals])
-        return np.any(np.linalg.norm(poses[:, None, :3] - failed[None, :, :], axis=2) < 0.5, axis=1)
+        return _near_any(poses, self._failed_goals, 0.5)
 
     def _generate_sets(self, strategy: str) -> list[ViewpointSet]:
         assert self.map is not None and self.world is not None
@@ -395,11 +400,7 @@ class AutonomyEngine:
     def _claimed(self, poses: FloatArray) -> np.ndarray:
         """Which poses (N, 4) lie within ``claim_radius`` of a goal another vehicle chose."""
         claimed = list(self.claimed_goals()) if self.claimed_goals is not None else []
-        if not claimed or self.claim_radius <= 0 or len(poses) == 0:
-            return np.zeros(len(poses), dtype=bool)
-        goals = np.array([g[:3] for g in claimed], dtype=float)
-        distance = np.linalg.norm(poses[:, None, :3] - goals[None, :, :], axis=2)
-        return np.any(distance < self.claim_radius, axis=1)
+        return _near_any(poses, claimed, self.claim_radius)
 
     def _classic_frontier_views(self, clusters: list[FrontierCluster]) -> ViewpointSet:
         """Yamauchi's goals: stand at a frontier region, on its free side, looking into the

@@ -27,7 +27,7 @@ import logging
 import sys
 import time
 
-from merrow.config import FleetConfig, FleetVehicleConfig, PoseConfig, default_mission_path, load_mission
+from merrow.config import FleetConfig, FleetVehicleConfig, PoseSettings, default_mission_path, load_mission
 from merrow.fleet import FleetRunner
 
 # Start poses around the foundation (slab radius 8 m, shaft 2.5 m), 32 m deep, facing it.
@@ -38,7 +38,7 @@ SEPARATION_MARGIN = 1.0
 def mission(vehicles: int, time_limit: float):
     config = load_mission(default_mission_path())
     fleet = FleetConfig(
-        vehicles=[FleetVehicleConfig(name=f"rov{i + 1}", initial_pose=PoseConfig(position=p, rpy_deg=(0.0, 0.0, yaw))) for i, (p, yaw) in enumerate(STARTS[:vehicles])],
+        vehicles=[FleetVehicleConfig(name=f"rov{i + 1}", initial_pose=PoseSettings(position=p, rpy_deg=(0.0, 0.0, yaw))) for i, (p, yaw) in enumerate(STARTS[:vehicles])],
         shared_map=True,
         separation_margin=SEPARATION_MARGIN,
     )

@@ -36,7 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError, Synchronization
 from ruckig import Trajectory as _RuckigSegment
 
-from merrow.config import VehicleLimits
+from merrow import checks
 from merrow.frames import FloatArray, wrap_angle
 from merrow.types import ReferenceSample
 
@@ -69,6 +69,27 @@ class CollisionChecker(Protocol):
     def in_collision_batch(self, positions: ArrayLike, yaws: ArrayLike) -> NDArray[np.bool_]:
         """True for each pose ``positions[i]`` (NED, m) / ``yaws[i]`` (rad) that is invalid."""
         ...
+
+
+@dataclass(frozen=True)
+class VehicleLimits:
+    """A vehicle's trajectory limits as written in its vehicle file, per axis ``[x, y, z, yaw]``.
+
+    Attributes:
+        velocity: Maximum speed (m/s, m/s, m/s, rad/s).
+        acceleration: Maximum acceleration (m/s^2, rad/s^2).
+        jerk: Maximum jerk (m/s^3, rad/s^3).
+    """
+
+    velocity: tuple[float, float, float, float]
+    acceleration: tuple[float, float, float, float]
+    jerk: tuple[float, float, float, float]
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        for name in ("velocity", "acceleration", "jerk"):
+            checks.length(self, name, _DOF)
+        checks.positive(self, "velocity", "acceleration", "jerk")
 
 
 @dataclass(frozen=True)

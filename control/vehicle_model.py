@@ -21,18 +21,96 @@ expressions for the MPC.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from merrow.config import VehicleConfig
+from merrow import checks
+from merrow.control.trajectory import VehicleLimits
 from merrow.frames import FloatArray
 
 GRAVITY = 9.81
 """Gravitational acceleration (m/s^2)."""
+
+
+@dataclass(frozen=True)
+class ThrusterSpec:
+    """One thruster.
+
+    Attributes:
+        name: Label used in logs.
+        position: Position in the body frame, FRD (m).
+        direction: Direction of positive thrust on the vehicle, FRD; normalised on construction.
+        max_forward: Largest positive thrust (N).
+        max_reverse: Largest thrust in reverse, as a positive number (N).
+    """
+
+    name: str
+    position: tuple[float, float, float]
+    direction: tuple[float, float, float]
+    max_forward: float
+    max_reverse: float
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.length(self, "position", 3)
+        checks.length(self, "direction", 3)
+        checks.positive(self, "max_forward", "max_reverse")
+        norm = math.sqrt(sum(c * c for c in self.direction))
+        checks.require(norm > 1e-9, "direction", f"expected a non-zero direction vector, got {list(self.direction)}")
+        object.__setattr__(self, "direction", tuple(float(c) / norm for c in self.direction))
+
+
+@dataclass(frozen=True, kw_only=True)
+class VehicleParameters:
+    """Hydrodynamic and actuator parameters of a vehicle (Fossen 6-DOF model).
+
+    Attributes:
+        name: Human-readable name.
+        source: Where the parameters come from (publication, estimate and reasoning).
+        estimated: True when the parameter set is estimated rather than published.
+        mass: Mass in air (kg).
+        displaced_volume: Displaced water volume (m^3); buoyancy = density * g * volume.
+        center_of_gravity: ``r_G`` in the body frame, FRD (m).
+        center_of_buoyancy: ``r_B`` in the body frame, FRD (m); above CG means negative z.
+        inertia: Principal moments about the body axes at the origin (kg m^2).
+        added_mass: Diagonal added mass ``[X_udot, Y_vdot, Z_wdot, K_pdot, M_qdot, N_rdot]``
+            as positive numbers (kg, kg m^2).
+        linear_damping: Diagonal linear damping, positive (N s/m, N m s/rad).
+        quadratic_damping: Diagonal quadratic damping, positive (N s^2/m^2, N m s^2/rad^2).
+        size: Bounding box ``[length, width, height]`` of the vehicle (m), centred on the
+            body origin; used for collision checking.
+        thrusters: The thrusters (at least one).
+        limits: Trajectory limits.
+    """
+
+    name: str
+    source: str
+    estimated: bool
+    mass: float
+    displaced_volume: float
+    center_of_gravity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    center_of_buoyancy: tuple[float, float, float]
+    inertia: tuple[float, float, float]
+    added_mass: tuple[float, float, float, float, float, float]
+    linear_damping: tuple[float, float, float, float, float, float]
+    quadratic_damping: tuple[float, float, float, float, float, float]
+    size: tuple[float, float, float]
+    thrusters: tuple[ThrusterSpec, ...] = field(default_factory=tuple)
+    limits: VehicleLimits
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.positive(self, "mass", "displaced_volume", "inertia", "size")
+        checks.non_negative(self, "added_mass", "linear_damping", "quadratic_damping")
+        for name, n in (("center_of_gravity", 3), ("center_of_buoyancy", 3), ("inertia", 3), ("size", 3), ("added_mass", 6), ("linear_damping", 6), ("quadratic_damping", 6)):
+            checks.length(self, name, n)
+        checks.require(len(self.thrusters) >= 1, "thrusters", "expected at least one thruster")
+        object.__setattr__(self, "thrusters", tuple(self.thrusters))
 
 
 @dataclass(frozen=True)
@@ -115,7 +193,7 @@ def _coriolis_times(b: Backend, mass: FloatArray, nu: Any) -> Any:
 
 
 class VehicleModel:
-    """The vehicle's dynamics, thruster geometry and limits built from a :class:`VehicleConfig`.
+    """The vehicle's dynamics, thruster geometry and limits built from :class:`VehicleParameters`.
 
     State ``x = [eta (6), nu (6)]`` as in :mod:`merrow.frames`; input ``tau`` a body
     wrench ``[X, Y, Z, K, M, N]`` (N, N m) or thruster forces through
@@ -126,7 +204,7 @@ class VehicleModel:
         water_density: Density of the water (kg/m^3).
     """
 
-    def __init__(self, config: VehicleConfig, water_density: float = 1025.0) -> None:
+    def __init__(self, config: VehicleParameters, water_density: float = 1025.0) -> None:
         self.config = config
         self.water_density = float(water_density)
         m = config.mass

@@ -38,7 +38,12 @@ from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from merrow.frames import FloatArray, ned_rotation_to_zup, ned_to_zup, rotation_matrix
-from merrow.planner.operators import Action, MissionStatus, PresentedSuggestion, QueueOperator
+from merrow.planner.operators import (
+    Action,
+    MissionStatus,
+    PresentedSuggestion,
+    QueueOperator,
+)
 
 logger = logging.getLogger(__name__)
 

@@ -11,15 +11,64 @@ carries the time ``t`` in seconds of the clock that produced it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from merrow import checks
 from merrow.frames import OPTICAL_TO_MOUNT, FloatArray, Pose
 
 
 def _zeros(n: int) -> FloatArray:
     return np.zeros(n)
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """An axis-aligned box in NED (m).
+
+    Attributes:
+        min: Lowest corner ``[x, y, z]``.
+        max: Highest corner ``[x, y, z]``; every component must exceed ``min``.
+    """
+
+    min: tuple[float, float, float]
+    max: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.length(self, "min", 3)
+        checks.length(self, "max", 3)
+        if any(lo >= hi for lo, hi in zip(self.min, self.max)):
+            raise ValueError(f"min, max: expected min < max on every axis, got min={list(self.min)} max={list(self.max)}")
+
+    def contains(self, point: Any, margin: float = 0.0) -> bool:
+        """True when ``point`` lies inside the box shrunk by ``margin``."""
+        p = np.asarray(point, dtype=float)
+        return bool(np.all(p >= np.asarray(self.min) + margin) and np.all(p <= np.asarray(self.max) - margin))
+
+
+@dataclass(frozen=True)
+class PoseSettings:
+    """A pose as written in a settings file: position in NED and ZYX Euler angles in degrees.
+
+    Attributes:
+        position: ``[x, y, z]`` (m).
+        rpy_deg: ``[roll, pitch, yaw]`` (degrees, ZYX order).
+    """
+
+    position: tuple[float, float, float]
+    rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.length(self, "position", 3)
+        checks.length(self, "rpy_deg", 3)
+
+    @property
+    def pose(self) -> Pose:
+        """The same pose with its angles in radians."""
+        return Pose(np.asarray(self.position, dtype=float), np.radians(self.rpy_deg))
 
 
 @dataclass

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from merrow.config import Bounds, DepthCameraConfig, HarbourWallConfig, PoseConfig
+from merrow.config import Bounds, DepthCameraConfig, HarbourWallConfig, PoseSettings
 from merrow.frames import OPTICAL_TO_MOUNT, Pose
 from merrow.sim.depth_camera import DepthCamera
 from merrow.sim.scene import Scene
@@ -40,7 +40,7 @@ def scene() -> Scene:
 
 
 def test_plane_facing_the_camera_has_constant_depth(scene: Scene) -> None:
-    config = DepthCameraConfig(depth_noise_coeff=0.0, mount=PoseConfig(position=(0.2, 0.0, 0.0)))
+    config = DepthCameraConfig(depth_noise_coeff=0.0, mount=PoseSettings(position=(0.2, 0.0, 0.0)))
     camera = DepthCamera(config, scene, seed=0)
     frame = camera.capture(1.5, Pose([-5.0, 3.0, 20.0], [0.0, 0.0, 0.0]))
     assert frame.depth.shape == (config.height, config.width)
@@ -54,7 +54,7 @@ def test_plane_facing_the_camera_has_constant_depth(scene: Scene) -> None:
 
 
 def test_tilted_plane_matches_the_analytic_depth_on_and_off_axis(scene: Scene) -> None:
-    config = DepthCameraConfig(depth_noise_coeff=0.0, max_range=20.0, mount=PoseConfig(position=(0.2, 0.1, -0.05), rpy_deg=(5.0, -10.0, 3.0)))
+    config = DepthCameraConfig(depth_noise_coeff=0.0, max_range=20.0, mount=PoseSettings(position=(0.2, 0.1, -0.05), rpy_deg=(5.0, -10.0, 3.0)))
     camera = DepthCamera(config, scene, seed=0)
     body = Pose([-6.0, 2.0, 25.0], np.radians([4.0, 8.0, 25.0]))
     depth = camera.capture(0.0, body).depth
@@ -119,7 +119,7 @@ def test_pixels_outside_the_depth_range_are_nan(scene: Scene) -> None:
 
 
 def test_mount_pitched_down_sees_the_seabed(scene: Scene) -> None:
-    config = DepthCameraConfig(depth_noise_coeff=0.0, max_range=15.0, mount=PoseConfig(position=(0.0, 0.0, 0.1), rpy_deg=(0.0, -90.0, 0.0)))
+    config = DepthCameraConfig(depth_noise_coeff=0.0, max_range=15.0, mount=PoseSettings(position=(0.0, 0.0, 0.1), rpy_deg=(0.0, -90.0, 0.0)))
     camera = DepthCamera(config, scene, seed=0)
     depth = camera.capture(0.0, Pose([-30.0, 0.0, 50.0], [0.0, 0.0, 0.0])).depth
     np.testing.assert_allclose(depth, SEABED_DEPTH - 50.1, atol=1e-4)
@@ -140,7 +140,7 @@ def test_hit_ids_name_the_surface(scene: Scene) -> None:
 def test_frame_camera_pose_is_the_body_pose_composed_with_the_mount(scene: Scene) -> None:
     rng = np.random.default_rng(5)
     for pitch_deg in (0.0, -90.0, 90.0, 37.0):
-        config = DepthCameraConfig(mount=PoseConfig(position=(0.2, -0.1, 0.05), rpy_deg=(3.0, pitch_deg, -20.0)))
+        config = DepthCameraConfig(mount=PoseSettings(position=(0.2, -0.1, 0.05), rpy_deg=(3.0, pitch_deg, -20.0)))
         camera = DepthCamera(config, scene, seed=0)
         body = Pose(rng.uniform(-5.0, -2.0, 3) + [0.0, 0.0, 25.0], rng.uniform(-0.5, 0.5, 3))
         expected = body.matrix() @ camera.mount.matrix()

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
-
-from merrow.config import ConstantCurrentConfig, ScenarioConfig, load_scenario
 from merrow.control.allocation import ThrusterAllocator
 from merrow.control.vehicle_model import GRAVITY, VehicleModel
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.sim.simulator import Simulator, SimulatorSettings
+
+from merrow.config import ConstantCurrentConfig, ScenarioConfig, load_scenario
 
 SCENARIO = LAUNCH_CONFIGS_DIR / "scenarios" / "monopile.yaml"
 OPEN_WATER = SimulatorSettings(depth_camera=False, contact=False, scene=False)
@@ -22,7 +24,7 @@ def neutral_scenario(current: tuple[float, float, float] = (0.0, 0.0, 0.0), cb_a
     update = {"displaced_volume": v.mass / scenario.water.density}
     if not cb_above_cg:
         update["center_of_buoyancy"] = v.center_of_gravity
-    vehicle = v.model_copy(update=update)
+    vehicle = replace(v, **update)
     return scenario.model_copy(update={"vehicle": vehicle, "current": ConstantCurrentConfig(type="constant", velocity=current)})
 
 
@@ -105,7 +107,7 @@ def test_energy_decays_with_damping_and_is_conserved_without() -> None:
     damped = kinetic_energy(model, integrate(model, x0, np.zeros(6), np.zeros(3), 0.01, 3000)[:, 6:])
     assert np.all(np.diff(damped) <= 1e-12)
     assert damped[-1] < 0.01 * damped[0]
-    free = scenario.vehicle.model_copy(update={"linear_damping": (0.0,) * 6, "quadratic_damping": (0.0,) * 6})
+    free = replace(scenario.vehicle, linear_damping=(0.0,) * 6, quadratic_damping=(0.0,) * 6)
     free_model = VehicleModel(free, scenario.water.density)
     conserved = kinetic_energy(free_model, integrate(free_model, x0, np.zeros(6), np.zeros(3), 0.005, 1000)[:, 6:])
     # Coriolis and centripetal forces do no work: energy stays (RK4 error only).

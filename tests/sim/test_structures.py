@@ -17,7 +17,7 @@ from merrow.config import (
     HarbourWallConfig,
     MeshConfig,
     MonopileConfig,
-    PoseConfig,
+    PoseSettings,
     QuarryFaceConfig,
     TestTankConfig as TankConfig,
     load_scenario,
@@ -135,7 +135,7 @@ def test_mesh_file_is_scaled_and_placed() -> None:
     path = LAUNCH_CONFIGS_DIR / "meshes" / "hull.stl"
     assert path.stat().st_size < 100_000
     reference = ship_hull_mesh()
-    placed = structure_mesh(MeshConfig(type="mesh", file=path, pose=PoseConfig(position=(100.0, 0.0, 0.0), rpy_deg=(0.0, 0.0, 90.0)), scale=2.0))
+    placed = structure_mesh(MeshConfig(type="mesh", file=path, pose=PoseSettings(position=(100.0, 0.0, 0.0), rpy_deg=(0.0, 0.0, 90.0)), scale=2.0))
     assert placed.is_watertight
     assert placed.volume == pytest.approx(8.0 * reference.volume, rel=1e-5)
     lo, hi = reference.bounds * 2.0
@@ -148,7 +148,7 @@ def test_unreadable_mesh_file_is_a_config_error(tmp_path: Path) -> None:
     bad = tmp_path / "broken.stl"
     bad.write_bytes(b"this is not a mesh")
     with pytest.raises(ConfigError, match="broken.stl"):
-        structure_mesh(MeshConfig(type="mesh", file=bad, pose=PoseConfig(position=(0.0, 0.0, 0.0))))
+        structure_mesh(MeshConfig(type="mesh", file=bad, pose=PoseSettings(position=(0.0, 0.0, 0.0))))
     scenario = yaml.safe_load((LAUNCH_CONFIGS_DIR / "scenarios" / "hull.yaml").read_text())
     scenario["vehicle"] = str(LAUNCH_CONFIGS_DIR / "vehicles" / "bluerov2_heavy.yaml")
     scenario["structures"][0]["file"] = str(bad)

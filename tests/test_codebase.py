@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import inspect
 import pkgutil
@@ -105,3 +106,44 @@ def test_no_star_imports_path_hacks_or_prints_in_library_code() -> None:
 
 def test_typed_package_marker_is_shipped() -> None:
     assert (REPO / "merrow" / "py.typed").exists()
+
+
+LIBRARY_PARTS = ["planner", "control", "estimation", "mapping", "sim"]
+APP_LAYER = re.compile(r"^\s*(?:from|import)\s+merrow\.(config|wiring|cli|mission|fleet|console)\b", re.M)
+
+
+def test_parts_do_not_import_the_app_layer() -> None:
+    # A vehicle computer builds the planner, controller and estimator without the
+    # mission schema: the parts never import the app layer (config, wiring, CLI, runners).
+    offenders = [
+        f"{path.relative_to(REPO)}: {match.group(0).strip()}"
+        for part in LIBRARY_PARTS
+        for path in (REPO / part).rglob("*.py")
+        for match in APP_LAYER.finditer(path.read_text())
+    ]
+    assert not offenders, offenders
+
+
+def test_settings_dataclasses_are_frozen() -> None:
+    # Settings are values: checked once on construction, never changed afterwards.
+    mutable = [
+        name
+        for module in MODULES
+        for name, obj in _public_members(module)
+        if inspect.isclass(obj) and name.endswith(("Settings", "Config", "Parameters")) and dataclasses.is_dataclass(obj) and not obj.__dataclass_params__.frozen
+    ]
+    assert not mutable, mutable
+
+
+LARGEST_LIBRARY_FILE = 650  # lines; split a file that grows past this along its seams
+
+
+def test_no_library_file_holds_several_responsibilities() -> None:
+    folders = ["merrow", *LIBRARY_PARTS]
+    too_long = {
+        str(path.relative_to(REPO)): n
+        for folder in folders
+        for path in (REPO / folder).rglob("*.py")
+        if (n := len(path.read_text().splitlines())) > LARGEST_LIBRARY_FILE
+    }
+    assert not too_long, too_long

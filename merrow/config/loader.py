@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Union
 
@@ -10,6 +11,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError, create_model
 
 from merrow.config._base import ConfigError
 from merrow.config.mission import MissionConfig
+from merrow.config.overrides import apply_overrides, config_data
 from merrow.config.scenario import ScenarioConfig
 from merrow.config.vehicle import VehicleConfig
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
@@ -151,12 +153,14 @@ def _check_meshes(data: dict[str, Any], path: Path, problems: list[str]) -> None
             problems.append(f"{path}: structures[{index}].file: expected a readable STL/OBJ/PLY mesh, {mesh_path} failed ({exc})")
 
 
-def load_config(path: str | Path, expected_kind: str | None = None) -> AnyConfig:
+def load_config(path: str | Path, expected_kind: str | None = None, overrides: Sequence[str] = ()) -> AnyConfig:
     """Load and validate one launch configuration file.
 
     Args:
         path: The YAML file.
         expected_kind: If given, the kind the file must be.
+        overrides: ``KEY.PATH=VALUE`` settings applied on top of the file (see
+            :mod:`merrow.config.overrides`); the result is validated like the file.
 
     Returns:
         The validated model.
@@ -169,6 +173,15 @@ def load_config(path: str | Path, expected_kind: str | None = None) -> AnyConfig
     kind = detect_kind(data, path)
     if expected_kind is not None and kind != expected_kind:
         raise ConfigError([f"{path}: kind: expected a {expected_kind} file, got a {kind} file"])
+    model = _validate(data, kind, path)
+    if not overrides:
+        return model
+    changed = apply_overrides(config_data(model), kind, overrides)
+    return _validate(changed, kind, Path(f"{path} with --set {' '.join(overrides)}"))
+
+
+def _validate(data: dict[str, Any], kind: str, path: Path) -> AnyConfig:
+    """Validate a file's data (nested files named by path are loaded relative to ``path``)."""
     problems: list[str] = []
     if kind == "scenario":
         _load_nested(data, "vehicle", "vehicle", path, problems)
@@ -200,19 +213,19 @@ def _is_consequence(problem: str, data: dict[str, Any]) -> bool:
     return problem.endswith("required key is missing") and any(f": {key}: " in problem for key in ("vehicle", "scenario") if key not in data)
 
 
-def load_vehicle(path: str | Path) -> VehicleConfig:
+def load_vehicle(path: str | Path, overrides: Sequence[str] = ()) -> VehicleConfig:
     """Load a vehicle file (see :func:`load_config`)."""
-    return load_config(path, "vehicle")  # type: ignore[return-value]
+    return load_config(path, "vehicle", overrides)  # type: ignore[return-value]
 
 
-def load_scenario(path: str | Path) -> ScenarioConfig:
+def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> ScenarioConfig:
     """Load a scenario file (see :func:`load_config`)."""
-    return load_config(path, "scenario")  # type: ignore[return-value]
+    return load_config(path, "scenario", overrides)  # type: ignore[return-value]
 
 
-def load_mission(path: str | Path) -> MissionConfig:
+def load_mission(path: str | Path, overrides: Sequence[str] = ()) -> MissionConfig:
     """Load a mission file (see :func:`load_config`)."""
-    return load_config(path, "mission")  # type: ignore[return-value]
+    return load_config(path, "mission", overrides)  # type: ignore[return-value]
 
 
 def default_mission_path() -> Path:

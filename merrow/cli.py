@@ -13,7 +13,9 @@ from typing import Annotated, Optional
 import typer
 from rich.console import Console
 
+from merrow import __version__
 from merrow.config import ConfigError, MissionConfig, load_config, load_scenario
+from merrow.config.overrides import write_resolved
 
 app = typer.Typer(help="merrow: shared-autonomy underwater inspection.", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
 console = Console(stderr=True)
@@ -33,13 +35,22 @@ def fail(problems: list[str]) -> typer.Exit:
     return typer.Exit(EXIT_BAD_INPUT)
 
 
+SetOption = Annotated[
+    Optional[list[str]],
+    typer.Option("--set", metavar="KEY.PATH=VALUE", help="Override any key of the file, e.g. --set vehicle.mpc.horizon=30 (repeatable; validated like the file)."),
+]
+
+
 @app.command()
-def validate(files: Annotated[list[Path], typer.Argument(help="Launch config files (vehicle, scenario or mission).")]) -> None:
+def validate(
+    files: Annotated[list[Path], typer.Argument(help="Launch config files (vehicle, scenario or mission).")],
+    overrides: SetOption = None,
+) -> None:
     """Check launch config files without running anything; report every error found."""
     problems: list[str] = []
     for file in files:
         try:
-            config = load_config(file)
+            config = load_config(file, overrides=overrides or ())
         except ConfigError as exc:
             problems.extend(exc.problems)
         else:
@@ -56,6 +67,7 @@ def sim(
     controller: Annotated[str, typer.Option(help="Controller: pd or mpc (merrow.wiring).")] = "pd",
     estimator: Annotated[str, typer.Option(help="Estimator: truth (the controller sees the true state) or ekf (merrow.wiring).")] = "truth",
     seed: Annotated[Optional[int], typer.Option(help="Seed of every random source; default: the scenario's.")] = None,
+    overrides: SetOption = None,
 ) -> None:
     """Run the closed-loop simulator on a scenario and write its outputs.
 
@@ -70,7 +82,7 @@ def sim(
     from merrow.wiring import controller_rate, make_controller, make_estimator
 
     try:
-        config = load_scenario(scenario)
+        config = load_scenario(scenario, overrides or ())
     except ConfigError as exc:
         raise fail(exc.problems) from None
     problems = []
@@ -91,7 +103,8 @@ def sim(
         problems.append(f"--{exc}")
     if problems:
         raise fail(problems)
-    names = {"scenario_file": str(scenario), "controller": controller, "estimator": estimator}
+    write_resolved(config, out, __version__)
+    names = {"scenario_file": str(scenario), "controller": controller, "estimator": estimator, "merrow_version": __version__}
     columns = (TextColumn("[bold]sim[/bold]"), BarColumn(), TextColumn("{task.completed:.1f}/{task.total:.1f} s"), TimeRemainingColumn())
     with Progress(*columns, console=console, transient=False) as bar:
         task = bar.add_task("sim", total=duration)
@@ -118,6 +131,7 @@ def mission(
     port: Annotated[int, typer.Option(help="Console TCP port.")] = 8080,
     token: Annotated[Optional[str], typer.Option(help="Operator token (default: $MERROW_CONSOLE_TOKEN).")] = None,
     speed: Annotated[Optional[float], typer.Option(help="Simulated s per wall s; default 1 with the console, as fast as possible without.")] = None,
+    overrides: SetOption = None,
 ) -> None:
     """Run a simulated inspection mission to its end (or its time limit) and write its results.
 
@@ -133,31 +147,27 @@ def mission(
     from merrow.sim.recording import McapRecorder, RecorderSettings
 
     path = mission_file or default_mission_path()
-    try:
-        config = load_mission(path)
-    except ConfigError as exc:
-        raise fail(exc.problems) from None
-    overrides: dict[str, object] = {}
+    settings = list(overrides or ())
     problems = []
     if time_limit is not None:
         if not (time_limit > 0 and math.isfinite(time_limit)):
             problems.append(f"--time-limit: expected a finite number of seconds > 0, got {time_limit}")
-        overrides["time_limit"] = time_limit
+        settings.append(f"time_limit={time_limit!r}")
     if seed is not None:
-        overrides["seed"] = seed
+        settings.append(f"seed={seed}")
     if strategy is not None:
-        known = ("shared_autonomy", "classic_frontier", "greedy_nbv")
-        if strategy not in known:
-            problems.append(f"--strategy: expected one of {list(known)}, got {strategy!r}")
-        else:
-            overrides["autonomy"] = config.autonomy.model_copy(update={"strategy": strategy})
-    if config.operator.type == "console" and not with_console:
-        problems.append(f"{path}: operator.type: 'console' needs `merrow mission {path} --console` (or `merrow console {path}`)")
+        settings.append(f"autonomy.strategy={strategy}")
     if speed is not None and not (speed > 0 and math.isfinite(speed)):
         problems.append(f"--speed: expected simulated seconds per wall second > 0, got {speed}")
     if problems:
         raise fail(problems)
-    config = config.model_copy(update=overrides)
+    try:
+        config = load_mission(path, settings)
+    except ConfigError as exc:
+        raise fail(exc.problems) from None
+    if config.operator.type == "console" and not with_console:
+        raise fail([f"{path}: operator.type: 'console' needs `merrow mission {path} --console` (or `merrow console {path}`)"])
+    write_resolved(config, out, __version__)
     if with_console or config.fleet is not None:
         _run_fleet(config, path, out, with_console, host, port, token, speed if speed is not None else (1.0 if with_console else None))
         return
@@ -263,9 +273,10 @@ def console_command(
     port: Annotated[int, typer.Option(help="Console TCP port.")] = 8080,
     token: Annotated[Optional[str], typer.Option(help="Operator token (default: $MERROW_CONSOLE_TOKEN).")] = None,
     speed: Annotated[float, typer.Option(help="Simulated s per wall s.")] = 1.0,
+    overrides: SetOption = None,
 ) -> None:
     """Short form of `merrow mission MISSION --console`: run a mission with the operator console."""
-    mission(mission_file, out, None, None, None, True, host, port, token, speed)
+    mission(mission_file, out, None, None, None, True, host, port, token, speed, overrides)
 
 
 @app.command()

@@ -81,7 +81,7 @@ def test_validate_negative_mass_and_reports_every_file(tmp_path: Path) -> None:
     assert result.exit_code == 2
     lines = error_lines(result.output)
     assert len(lines) == 2, result.output
-    assert str(bad_vehicle) in lines[0] and "mass: Input should be greater than 0, got -1" in lines[0]
+    assert str(bad_vehicle) in lines[0] and f"{bad_vehicle}: mass: expected numbers > 0, got -1" in lines[0]
     assert "colour: unknown key" in lines[1]
     assert "ok" in result.output  # the valid file is still reported
 

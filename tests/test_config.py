@@ -91,8 +91,9 @@ def test_error_in_referenced_vehicle_names_the_vehicle_file(tmp_path: Path) -> N
     vehicle_path = _write(tmp_path, "vehicle.yaml", vehicle)
     data = _scenario_data()
     data["vehicle"] = "vehicle.yaml"
-    problems = _problems(_write(tmp_path, "s.yaml", data))
-    assert len(problems) == 1 and problems[0].startswith(f"{vehicle_path}: added_mass")
+    scenario_path = _write(tmp_path, "s.yaml", data)
+    problems = _problems(scenario_path)
+    assert len(problems) == 1 and problems[0].startswith(f"{scenario_path}: vehicle: {vehicle_path}: added_mass")
 
 
 def test_kind_recognised_without_kind_key(tmp_path: Path) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from contextvars import ContextVar
 from pathlib import Path
 from typing import Any, Union
 
@@ -41,8 +42,16 @@ def resolve_path(reference: str | Path, relative_to: Path) -> Path:
     Returns:
         The path relative to ``relative_to`` if it exists there, else the path inside
         the shipped launch configs if that exists, else the first candidate.
+
+    Raises:
+        ValueError: for a path that cannot name a file (a NUL byte, an unknown ``~user``).
     """
-    reference = Path(reference).expanduser()
+    if "\0" in str(reference):
+        raise ValueError(f"expected a file path, got {str(reference)!r} (it holds a NUL byte)")
+    try:
+        reference = Path(reference).expanduser()
+    except RuntimeError as exc:  # ~nosuchuser/...
+        raise ValueError(f"expected a file path, cannot expand {str(reference)!r} ({exc})") from None
     if reference.is_absolute():
         return reference
     local = (relative_to / reference).resolve()
@@ -52,19 +61,79 @@ def resolve_path(reference: str | Path, relative_to: Path) -> Path:
     return shipped if shipped.exists() else local
 
 
+MAX_CONFIG_BYTES = 4 * 1024 * 1024
+"""Largest launch-config file read (a config is a few kB; this refuses devices and dumps)."""
+MAX_NESTING = 64
+"""Deepest nesting of mappings and lists accepted in a launch-config file."""
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """A safe YAML loader that rejects a key written twice in one mapping."""
+
+
+def _construct_unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+    first_line: dict[Any, int] = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        line = key_node.start_mark.line + 1
+        try:
+            if key in first_line:
+                raise yaml.constructor.ConstructorError(None, None, f"key {key!r} appears twice (first on line {first_line[key]})", key_node.start_mark)
+            first_line[key] = line
+        except TypeError:  # an unhashable key such as a list
+            raise yaml.constructor.ConstructorError(None, None, f"a key must be a plain value, got {key!r}", key_node.start_mark) from None
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_unique_mapping)
+
+
+def _depth(value: Any, limit: int) -> int:
+    """Nesting depth of mappings and lists, counted up to just past ``limit``."""
+    stack = [(value, 1)]
+    deepest = 0
+    while stack:
+        item, level = stack.pop()
+        if isinstance(item, (dict, list)):
+            deepest = max(deepest, level)
+            if deepest > limit:
+                return deepest
+            children = item.values() if isinstance(item, dict) else item
+            stack.extend((child, level + 1) for child in children)
+    return deepest
+
+
 def _read_yaml(path: Path) -> dict[str, Any]:
     try:
-        text = path.read_text()
+        if not path.is_file():
+            reason = "it is a folder" if path.is_dir() else "no such file" if not path.exists() else "not a regular file"
+            raise ConfigError([f"{path}: cannot read file ({reason})"])
+        with path.open("rb") as handle:
+            raw = handle.read(MAX_CONFIG_BYTES + 1)
     except OSError as exc:
         raise ConfigError([f"{path}: cannot read file ({exc.strerror or exc})"]) from None
+    except ValueError as exc:  # a NUL byte in the path
+        raise ConfigError([f"{str(path)!r}: not a usable file path ({exc})"]) from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError([f"{path}: expected a launch-config file of at most {MAX_CONFIG_BYTES // (1024 * 1024)} MiB, this one is larger"])
+    if b"\0" in raw:
+        raise ConfigError([f"{path}: expected YAML text, got a binary file (it holds NUL bytes)"])
     try:
-        data = yaml.safe_load(text)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError([f"{path}: expected UTF-8 text, byte {exc.start} is not ({exc.reason})"]) from None
+    try:
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader subclass
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
         raise ConfigError([f"{path}:{where}: not valid YAML ({getattr(exc, 'problem', exc)})"]) from None
+    except RecursionError:
+        raise ConfigError([f"{path}: expected at most {MAX_NESTING} levels of nesting, the file nests deeper"]) from None
     if not isinstance(data, dict):
         raise ConfigError([f"{path}: expected a mapping of keys at the top level, got {type(data).__name__}"])
+    if _depth(data, MAX_NESTING) > MAX_NESTING:
+        raise ConfigError([f"{path}: expected at most {MAX_NESTING} levels of nesting, the file nests deeper"])
     return data
 
 
@@ -72,7 +141,7 @@ def detect_kind(data: dict[str, Any], path: Path) -> str:
     """The kind of a loaded config file (``vehicle``, ``scenario`` or ``mission``)."""
     kind = data.get("kind")
     if kind is not None:
-        if kind not in _MODELS:
+        if not isinstance(kind, str) or kind not in _MODELS:
             raise ConfigError([f"{path}: kind: expected one of {sorted(_MODELS)}, got {kind!r}"])
         return str(kind)
     for key, hinted in _KIND_HINTS:
@@ -93,8 +162,8 @@ def _format_location(loc: tuple[int | str, ...]) -> str:
     return "".join(parts) or "(top level)"
 
 
-def _format_errors(path: Path, exc: ValidationError) -> list[str]:
-    problems = []
+def _format_errors(path: Path, exc: ValidationError) -> list[tuple[str, str]]:
+    problems: list[tuple[str, str]] = []
     short_sequences: dict[tuple[int | str, ...], list[int]] = {}
     for error in exc.errors():
         loc = tuple(error["loc"])[1:]  # drop the wrapper's "config"
@@ -113,44 +182,113 @@ def _format_errors(path: Path, exc: ValidationError) -> list[str]:
             got = error["input"]
             if not isinstance(got, (dict, list)):
                 message = f"{message}, got {got!r}"
-        problems.append(f"{path}: {where}: {message}")
+        if not loc and error["type"] == "value_error":  # a whole-file check names its own keys
+            problems.append((where, f"{path}: {message}"))
+        else:
+            problems.append((where, f"{path}: {where}: {message}"))
     for loc, missing in short_sequences.items():
-        problems.append(f"{path}: {_format_location(loc)}: expected {max(missing) + 1} values, got {min(missing)}")
+        where = _format_location(loc)
+        problems.append((where, f"{path}: {where}: expected {max(missing) + 1} values, got {min(missing)}"))
     return problems
 
 
-def _load_nested(data: dict[str, Any], key: str, kind: str, path: Path, problems: list[str]) -> None:
+class _Problems:
+    """Problems found before validation, with the locations they are about."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.lines: list[str] = []
+        self.locations: set[str] = set()
+
+    def add(self, where: str, message: str) -> None:
+        self.lines.append(f"{self.path}: {where}: {message}")
+        self.locations.add(where)
+
+    def extend(self, lines: list[str], where: str) -> None:
+        self.lines.extend(lines)
+        self.locations.add(where)
+
+
+_LOADING: ContextVar[tuple[Path, ...]] = ContextVar("merrow_config_loading", default=())
+"""The chain of files being loaded (each refers to the next), to report cycles."""
+
+
+def _load_nested(data: dict[str, Any], key: str, kind: str, problems: _Problems, where: str) -> None:
     """Replace ``data[key]`` (a path or an inline mapping) by the loaded nested model."""
     value = data.get(key)
-    if isinstance(value, (str, Path)):
-        nested_path = resolve_path(value, path.parent)
-        try:
-            nested = load_config(nested_path)
-        except ConfigError as exc:
-            problems.extend(exc.problems)
-            data.pop(key)
-            return
-        if nested.kind != kind:
-            problems.append(f"{path}: {key}: expected a {kind} file, {nested_path} is a {nested.kind}")
-            data.pop(key)
-            return
-        data[key] = nested
+    if not isinstance(value, (str, Path)):
+        return  # an inline mapping, or a wrong type that validation reports
+    try:
+        nested_path = resolve_path(value, problems.path.parent)
+    except ValueError as exc:
+        problems.add(where, str(exc))
+        return
+    chain = _LOADING.get()
+    if nested_path.resolve() in chain:
+        cycle = " -> ".join(str(p) for p in (*chain, nested_path))
+        problems.add(where, f"{nested_path} refers back to a file that includes it (a cycle: {cycle})")
+        return
+    try:
+        nested = load_config(nested_path)
+    except ConfigError as exc:  # each line names the nested file; say who refers to it
+        problems.extend([f"{problems.path}: {where}: {line}" for line in exc.problems], where)
+        return
+    if nested.kind != kind:
+        problems.add(where, f"expected a {kind} file, {nested_path} is a {nested.kind}")
+        return
+    data[key] = nested
 
 
-def _check_meshes(data: dict[str, Any], path: Path, problems: list[str]) -> None:
-    import trimesh
-
-    for index, structure in enumerate(data.get("structures") or []):
+def _check_meshes(data: dict[str, Any], problems: _Problems) -> None:
+    structures = data.get("structures")
+    if not isinstance(structures, list):
+        return  # validation reports the wrong type
+    for index, structure in enumerate(structures):
         if not isinstance(structure, dict) or structure.get("type") != "mesh" or "file" not in structure:
             continue
-        mesh_path = resolve_path(structure["file"], path.parent)
-        structure["file"] = mesh_path
+        where = f"structures[{index}].file"
+        if not isinstance(structure["file"], str):
+            problems.add(where, f"expected the path of an STL/OBJ/PLY mesh, got {structure['file']!r}")
+            continue
         try:
-            mesh = trimesh.load(mesh_path, force="mesh")
-            if len(mesh.faces) == 0:
-                raise ValueError("no triangles")
-        except Exception as exc:  # trimesh raises many types for unreadable files
-            problems.append(f"{path}: structures[{index}].file: expected a readable STL/OBJ/PLY mesh, {mesh_path} failed ({exc})")
+            mesh_path = resolve_path(structure["file"], problems.path.parent)
+        except ValueError as exc:
+            problems.add(where, str(exc))
+            continue
+        structure["file"] = mesh_path
+        problem = _mesh_problem(mesh_path)
+        if problem:
+            problems.add(where, f"expected a readable STL/OBJ/PLY mesh, {mesh_path} {problem}")
+
+
+def _check_timeline(data: dict[str, Any], problems: _Problems) -> None:
+    operator = data.get("operator")
+    if not (isinstance(operator, dict) and isinstance(operator.get("timeline"), str)):
+        return
+    where = "operator.timeline"
+    try:
+        timeline = resolve_path(operator["timeline"], problems.path.parent)
+    except ValueError as exc:
+        problems.add(where, str(exc))
+        return
+    if not timeline.is_file():
+        problems.add(where, f"expected a readable timeline file, {timeline} does not exist")
+    operator["timeline"] = timeline
+
+
+def _mesh_problem(mesh_path: Path) -> str | None:
+    """Why a mesh file cannot be used, or None."""
+    import trimesh
+
+    if not mesh_path.is_file():
+        return "does not exist" if not mesh_path.exists() else "is not a regular file"
+    try:
+        mesh = trimesh.load(mesh_path, force="mesh")
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        return f"failed ({type(exc).__name__}: {exc})"
+    if not hasattr(mesh, "faces") or len(mesh.faces) == 0:
+        return "holds no triangles"
+    return None
 
 
 def load_config(path: str | Path, expected_kind: str | None = None, overrides: Sequence[str] = ()) -> AnyConfig:
@@ -173,7 +311,11 @@ def load_config(path: str | Path, expected_kind: str | None = None, overrides: S
     kind = detect_kind(data, path)
     if expected_kind is not None and kind != expected_kind:
         raise ConfigError([f"{path}: kind: expected a {expected_kind} file, got a {kind} file"])
-    model = _validate(data, kind, path)
+    token = _LOADING.set((*_LOADING.get(), path.resolve()))
+    try:
+        model = _validate(data, kind, path)
+    finally:
+        _LOADING.reset(token)
     if not overrides:
         return model
     changed = apply_overrides(config_data(model), kind, overrides)
@@ -182,35 +324,26 @@ def load_config(path: str | Path, expected_kind: str | None = None, overrides: S
 
 def _validate(data: dict[str, Any], kind: str, path: Path) -> AnyConfig:
     """Validate a file's data (nested files named by path are loaded relative to ``path``)."""
-    problems: list[str] = []
+    problems = _Problems(path)
     if kind == "scenario":
-        _load_nested(data, "vehicle", "vehicle", path, problems)
-        _check_meshes(data, path, problems)
+        _load_nested(data, "vehicle", "vehicle", problems, "vehicle")
+        _check_meshes(data, problems)
     elif kind == "mission":
-        _load_nested(data, "scenario", "scenario", path, problems)
-        operator = data.get("operator")
-        if isinstance(operator, dict) and isinstance(operator.get("timeline"), str):
-            timeline = resolve_path(operator["timeline"], path.parent)
-            if not timeline.is_file():
-                problems.append(f"{path}: operator.timeline: expected a readable timeline file, {timeline} does not exist")
-            operator["timeline"] = timeline
+        _load_nested(data, "scenario", "scenario", problems, "scenario")
+        _check_timeline(data, problems)
         fleet = data.get("fleet")
         if isinstance(fleet, dict) and isinstance(fleet.get("vehicles"), list):
-            for entry in fleet["vehicles"]:
+            for index, entry in enumerate(fleet["vehicles"]):
                 if isinstance(entry, dict):
-                    _load_nested(entry, "vehicle", "vehicle", path, problems)
+                    _load_nested(entry, "vehicle", "vehicle", problems, f"fleet.vehicles[{index}].vehicle")
     try:
         model = _FILES[kind].model_validate({"config": data}).config  # type: ignore[attr-defined]
     except ValidationError as exc:
-        problems.extend(p for p in _format_errors(path, exc) if not _is_consequence(p, data))
-    if problems:
-        raise ConfigError(problems)
-    return model  # type: ignore[return-value]
-
-
-def _is_consequence(problem: str, data: dict[str, Any]) -> bool:
-    """Drop 'missing' errors for nested files whose own errors were already reported."""
-    return problem.endswith("required key is missing") and any(f": {key}: " in problem for key in ("vehicle", "scenario") if key not in data)
+        # a location already reported (e.g. a nested file's own errors) is not reported again
+        problems.lines.extend(line for where, line in _format_errors(path, exc) if not any(where == loc or where.startswith(loc + ".") for loc in problems.locations))
+    if problems.lines:
+        raise ConfigError(problems.lines)
+    return model  # type: ignore[no-any-return]
 
 
 def load_vehicle(path: str | Path, overrides: Sequence[str] = ()) -> VehicleConfig:

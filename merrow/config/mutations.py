@@ -1,0 +1,210 @@
+"""Hard launch-config inputs, for merrow's own fuzzing of the loader.
+
+:func:`mutants` derives variants of the shipped launch configs, each a file's bytes
+plus whether the loader must reject it: invalid numbers (NaN, infinity, text),
+unknown keys and choices, duplicate keys, negative seeds, binary and non-UTF-8 files,
+deep nesting, files that refer to themselves; and variants that may be valid or not
+(numbers set to 0, -1 or 1e9, keys deleted, lists shortened, values nulled, text cut
+off). The tests and ``benchmarks/hardening.py`` load every variant and require that
+none gives a traceback and none that must be rejected is accepted.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import random
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from merrow.config.loader import resolve_path
+from merrow.launch_configs import LAUNCH_CONFIGS_DIR
+
+CHOICE_KEYS = frozenset({"type", "solver", "qp_solver", "strategy", "controller", "estimator", "planner", "frontier_rule", "kind"})
+"""Keys whose value is one of a fixed set of names."""
+_NESTED_KEYS = ("vehicle", "scenario", "timeline", "file")
+
+
+@dataclass(frozen=True)
+class Mutant:
+    """One variant of a launch-config file.
+
+    Attributes:
+        name: What was changed, e.g. ``nan at scenario.current.velocity[0]``.
+        content: The file's bytes.
+        must_reject: True when every correct loader rejects it.
+    """
+
+    name: str
+    content: bytes
+    must_reject: bool
+
+
+def shipped_configs() -> list[Path]:
+    """Every shipped vehicle, scenario and mission file."""
+    return sorted(p for folder in ("vehicles", "scenarios", "missions") for p in (LAUNCH_CONFIGS_DIR / folder).glob("*.yaml"))
+
+
+def base_document(path: Path) -> dict[str, Any]:
+    """A shipped file's data with its nested file references made absolute, so a copy
+    of it loads from any folder."""
+    data = yaml.safe_load(path.read_text())
+
+    def absolute(node: Any) -> Any:
+        if isinstance(node, dict):
+            return {k: (str(resolve_path(v, path.parent)) if k in _NESTED_KEYS and isinstance(v, str) else absolute(v)) for k, v in node.items()}
+        if isinstance(node, list):
+            return [absolute(v) for v in node]
+        return node
+
+    result = absolute(data)
+    assert isinstance(result, dict)
+    return result
+
+
+def _leaves(node: Any, path: tuple[Any, ...] = ()) -> Iterator[tuple[tuple[Any, ...], Any]]:
+    if isinstance(node, dict):
+        for key, value in node.items():
+            yield from _leaves(value, (*path, key))
+    elif isinstance(node, list):
+        if not node:
+            yield path, node
+        for index, value in enumerate(node):
+            yield from _leaves(value, (*path, index))
+    else:
+        yield path, node
+
+
+def _containers(node: Any, path: tuple[Any, ...] = ()) -> Iterator[tuple[tuple[Any, ...], Any]]:
+    if isinstance(node, (dict, list)):
+        yield path, node
+        children = node.items() if isinstance(node, dict) else enumerate(node)
+        for key, value in children:
+            yield from _containers(value, (*path, key))
+
+
+def _set(data: dict[str, Any], path: tuple[Any, ...], value: Any) -> dict[str, Any]:
+    result = copy.deepcopy(data)
+    node: Any = result
+    for part in path[:-1]:
+        node = node[part]
+    node[path[-1]] = value
+    return result
+
+
+def _show(path: tuple[Any, ...]) -> str:
+    return "".join(f"[{p}]" if isinstance(p, int) else (f".{p}" if i else str(p)) for i, p in enumerate(path)) or "(top level)"
+
+
+def _dump(data: Any) -> bytes:
+    return yaml.safe_dump(data, sort_keys=False, allow_unicode=True).encode()
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _nested_reference(path: tuple[Any, ...]) -> bool:
+    return bool(path) and path[-1] in _NESTED_KEYS
+
+
+def mutants(seed: int, count: int, self_path: str = "config.yaml") -> list[Mutant]:
+    """``count`` seeded variants of the shipped launch configs.
+
+    Args:
+        seed: Seed of the choice of files, keys and mutations.
+        count: Number of variants.
+        self_path: The name the variant will be saved under (for self-references).
+    """
+    rng = random.Random(seed)
+    bases = [base_document(p) for p in shipped_configs()]
+    out: list[Mutant] = []
+    while len(out) < count:
+        data = rng.choice(bases)
+        kind = str(data.get("kind"))
+        leaves = [(p, v) for p, v in _leaves(data) if not _nested_reference(p)]
+        numbers = [(p, v) for p, v in leaves if _is_number(v)]
+        path, value = rng.choice(leaves)
+        operator = rng.randrange(16)
+        if operator == 0 and numbers:
+            path, _ = rng.choice(numbers)
+            bad = rng.choice([math.nan, math.inf, -math.inf])
+            out.append(Mutant(f"{kind}: {bad} at {_show(path)}", _dump(_set(data, path, bad)), True))
+        elif operator == 1 and numbers:
+            path, _ = rng.choice(numbers)
+            out.append(Mutant(f"{kind}: text at {_show(path)}", _dump(_set(data, path, "not-a-number")), True))
+        elif operator == 2:
+            containers = [(p, c) for p, c in _containers(data) if isinstance(c, dict)]
+            where, _ = rng.choice(containers)
+            out.append(Mutant(f"{kind}: unknown key in {_show(where)}", _dump(_set(data, (*where, "zz_unknown_key"), 1)) if where else _dump({**data, "zz_unknown_key": 1}), True))
+        elif operator == 3:
+            choices = [(p, v) for p, v in leaves if p and p[-1] in CHOICE_KEYS and isinstance(v, str)]
+            if choices:
+                path, _ = rng.choice(choices)
+                out.append(Mutant(f"{kind}: unknown choice at {_show(path)}", _dump(_set(data, path, "no_such_choice")), True))
+        elif operator == 4:
+            key = rng.choice(list(data))
+            text = _dump(data).decode() + f"{key}: {yaml.safe_dump(data[key], default_flow_style=True).strip()}\n"
+            out.append(Mutant(f"{kind}: duplicate top-level key {key}", text.encode(), True))
+        elif operator == 5:
+            seeds = [(p, v) for p, v in leaves if p and p[-1] == "seed"]
+            if seeds:
+                path, _ = rng.choice(seeds)
+                out.append(Mutant(f"{kind}: negative seed at {_show(path)}", _dump(_set(data, path, -rng.randint(1, 1000))), True))
+        elif operator == 6:
+            whole = rng.choice(["binary", "latin-1", "nesting", "list", "self"])
+            if whole == "binary":
+                content = _dump(data)[:40] + b"\x00\x01\x02" + _dump(data)[40:]
+            elif whole == "latin-1":
+                content = _dump({**data, "name": "caf\u00e9 \u00e6\u00f8\u00e5"}).decode().encode("latin-1")
+            elif whole == "nesting":
+                content = f"kind: {kind}\nname: deep\nextra: {'[' * 3000}{']' * 3000}\n".encode()
+            elif whole == "list":
+                content = _dump([data])
+            else:
+                key = {"scenario": "vehicle", "mission": "scenario"}.get(kind)
+                if key is None:
+                    continue
+                content = _dump({**data, key: self_path})
+            out.append(Mutant(f"{kind}: {whole} file", content, True))
+        elif operator in (7, 8) and numbers:
+            path, _ = rng.choice(numbers)
+            replacement = rng.choice([0, -1, -1.0e9, 1.0e9, 1.0e-9, 1.0e300])
+            out.append(Mutant(f"{kind}: {replacement} at {_show(path)}", _dump(_set(data, path, replacement)), False))
+        elif operator == 9:
+            out.append(Mutant(f"{kind}: null at {_show(path)}", _dump(_set(data, path, None)) if path else b"null\n", False))
+        elif operator == 10:
+            containers = [(p, c) for p, c in _containers(data) if p and isinstance(c, (dict, list)) and c]
+            where, container = rng.choice(containers)
+            if isinstance(container, dict):
+                key = rng.choice(list(container))
+                trimmed: Any = {k: v for k, v in container.items() if k != key}
+                label = f"{kind}: {key} deleted from {_show(where)}"
+            else:
+                trimmed = container[: rng.randrange(len(container))]
+                label = f"{kind}: {_show(where)} shortened to {len(trimmed)}"
+            out.append(Mutant(label, _dump(_set(data, where, trimmed)), False))
+        elif operator == 11:
+            text = _dump(data)
+            cut = rng.randrange(1, len(text))
+            out.append(Mutant(f"{kind}: cut after byte {cut}", text[:cut], False))
+        elif operator == 12:
+            replacement = rng.choice([{}, [], "", [1, 2], {"a": 1}, True, "x" * 10_000])
+            out.append(Mutant(f"{kind}: {type(replacement).__name__} at {_show(path)}", _dump(_set(data, path, replacement)) if path else _dump(replacement), False))
+        elif operator == 13 and numbers:
+            path, value = rng.choice(numbers)
+            out.append(Mutant(f"{kind}: {_show(path)} scaled", _dump(_set(data, path, value * rng.choice([-1, 10, 1000, 0.001]))), False))
+        elif operator == 14:
+            references = [(p, v) for p, v in _leaves(data) if _nested_reference(p) and isinstance(v, str)]
+            if references:
+                path, _ = rng.choice(references)
+                replacement = rng.choice(["/dev/zero", "/nonexistent/file.yaml", "~nosuchuser/x.yaml", "a\u0000b", "/", 5, None])
+                # a fleet vehicle without a file (null) uses the scenario's vehicle
+                out.append(Mutant(f"{kind}: {replacement!r} as {_show(path)}", _dump(_set(data, path, replacement)), replacement is not None))
+        elif operator == 15:
+            out.append(Mutant(f"{kind}: kind {value!r}", _dump({**data, "kind": rng.choice([[kind], 5, "rover", {"a": 1}])}), True))
+    return out

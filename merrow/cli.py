@@ -12,6 +12,7 @@ from typing import Annotated, Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from merrow import __version__
 from merrow.config import ConfigError, MissionConfig, load_config, load_scenario
@@ -31,7 +32,7 @@ def _root() -> None:
 def fail(problems: list[str]) -> typer.Exit:
     """Print each problem on its own line and return the exit for bad input."""
     for problem in problems:
-        console.print(f"[red]error:[/red] {problem}", highlight=False, soft_wrap=True)
+        console.print(f"[red]error:[/red] {escape(problem)}", highlight=False, soft_wrap=True)
     return typer.Exit(EXIT_BAD_INPUT)
 
 
@@ -54,7 +55,7 @@ def validate(
         except ConfigError as exc:
             problems.extend(exc.problems)
         else:
-            console.print(f"[green]ok[/green] {file} ({config.kind} '{config.name}')", highlight=False)
+            console.print(f"[green]ok[/green] {escape(str(file))} ({config.kind} '{escape(config.name)}')", highlight=False)
     if problems:
         raise fail(problems)
 
@@ -113,7 +114,7 @@ def sim(
     console.print(
         f"{'[yellow]interrupted[/yellow]' if outcome.interrupted else '[green]done[/green]'}: {summary['duration']:.1f} s simulated, "
         f"{summary['distance']:.1f} m travelled, {summary['collisions']} collision(s), "
-        f"{summary['realtime_factor'] or 0:.0f}x real time; outputs in {out}",
+        f"{summary['realtime_factor'] or 0:.0f}x real time; outputs in {escape(str(out))}",
         highlight=False,
     )
     _exit_on_error(outcome.error, "simulation", summary["duration"])
@@ -200,7 +201,7 @@ def mission(
         f"{'[yellow]interrupted[/yellow]' if error else '[green]done[/green]'}: {metrics['finish_reason']} after {metrics['duration_s']:.0f} s; "
         f"coverage {100 * metrics['coverage_final']:.1f} %"
         + (f" (95 % at {t95:.0f} s)" if t95 is not None else "")
-        + f", {metrics['path_length_m']:.0f} m flown, {metrics['collisions']} collision(s), {metrics['realtime_factor'] or 0:.0f}x real time; results in {out}",
+        + f", {metrics['path_length_m']:.0f} m flown, {metrics['collisions']} collision(s), {metrics['realtime_factor'] or 0:.0f}x real time; results in {escape(str(out))}",
         highlight=False,
     )
     _exit_on_error(error, "mission", metrics["duration_s"])
@@ -259,7 +260,7 @@ def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool,
     console.print(
         f"{'[yellow]interrupted[/yellow]' if error else '[green]done[/green]'}: {len(fleet.runners)} vehicle(s), {metrics['duration_s']:.0f} s; "
         f"coverage {100 * metrics['coverage_final']:.1f} %" + (f" (95 % at {t95:.0f} s)" if t95 is not None else "")
-        + f", {metrics['collisions']} collision(s), {metrics['vehicle_contacts']} vehicle contact(s); results in {out}",
+        + f", {metrics['collisions']} collision(s), {metrics['vehicle_contacts']} vehicle contact(s); results in {escape(str(out))}",
         highlight=False,
     )
     _exit_on_error(error, "mission", metrics["duration_s"])
@@ -303,7 +304,7 @@ def _exit_on_error(error: BaseException | None, what: str, t: float) -> None:
     if isinstance(error, KeyboardInterrupt):
         raise typer.Exit(130)
     if error is not None:
-        console.print(f"[red]error:[/red] {what} stopped at t={t:.1f} s: {type(error).__name__}: {error}", highlight=False)
+        console.print(f"[red]error:[/red] {what} stopped at t={t:.1f} s: {type(error).__name__}: {escape(str(error))}", highlight=False)
         raise typer.Exit(1)
 
 

@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError, create_model
 
 from merrow.config._base import ConfigError
 from merrow.config.mission import MissionConfig
-from merrow.config.overrides import apply_overrides, config_data
+from merrow.config.overrides import apply_overrides, config_data, shown
 from merrow.config.scenario import ScenarioConfig
 from merrow.config.vehicle import VehicleConfig
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
@@ -126,8 +126,9 @@ def _read_yaml(path: Path) -> dict[str, Any]:
         data = yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader subclass
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        where = f" line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError([f"{path}:{where}: not valid YAML ({getattr(exc, 'problem', exc)})"]) from None
+        where = f" line {mark.line + 1}:" if mark is not None else ""
+        reason = " ".join(str(getattr(exc, "problem", None) or exc).split())  # one line
+        raise ConfigError([f"{path}:{where} not valid YAML ({reason})"]) from None
     except RecursionError:
         raise ConfigError([f"{path}: expected at most {MAX_NESTING} levels of nesting, the file nests deeper"]) from None
     if not isinstance(data, dict):
@@ -319,7 +320,7 @@ def load_config(path: str | Path, expected_kind: str | None = None, overrides: S
     if not overrides:
         return model
     changed = apply_overrides(config_data(model), kind, overrides)
-    return _validate(changed, kind, Path(f"{path} with --set {' '.join(overrides)}"))
+    return _validate(changed, kind, Path(f"{path} with --set {' '.join(shown(o) for o in overrides)}"))
 
 
 def _validate(data: dict[str, Any], kind: str, path: Path) -> AnyConfig:

@@ -34,6 +34,12 @@ def config_data(config: Any) -> dict[str, Any]:
     return data
 
 
+def shown(text: str) -> str:
+    """``text`` as it can be printed on one line: quoted and escaped if it holds
+    control or other non-printable characters."""
+    return text if text.isprintable() else repr(text)
+
+
 def parse_override(text: str) -> tuple[list[str], Any]:
     """Split ``a.b.c=value`` into its key path and its value (parsed as YAML).
 
@@ -43,11 +49,12 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     key, sep, raw = text.partition("=")
     path = key.strip().split(".")
     if not sep or not key.strip() or any(not part for part in path):
-        raise ConfigError([f"--set {text}: expected KEY.PATH=VALUE, e.g. autonomy.timeout=5"])
+        raise ConfigError([f"--set {shown(text)}: expected KEY.PATH=VALUE, e.g. autonomy.timeout=5"])
     try:
         value = yaml.safe_load(raw) if raw.strip() else ""
     except yaml.YAMLError as exc:
-        raise ConfigError([f"--set {text}: the value is not valid YAML ({getattr(exc, 'problem', exc)})"]) from None
+        reason = " ".join(str(getattr(exc, "problem", None) or exc).split())
+        raise ConfigError([f"--set {shown(text)}: the value is not valid YAML ({reason})"]) from None
     return path, value
 
 
@@ -88,11 +95,11 @@ def apply_overrides(data: dict[str, Any], kind: str, overrides: Sequence[str]) -
             else:
                 if isinstance(node, dict):
                     known = ", ".join(sorted(node)) or "none"
-                    problems.append(f"--set {text}: unknown key {part!r} in {where} (known keys: {known})")
+                    problems.append(f"--set {shown(text)}: unknown key {part!r} in {shown(where)} (known keys: {known})")
                 elif node is None:
-                    problems.append(f"--set {text}: {where} is not set in this config, so it has no key {part!r}")
+                    problems.append(f"--set {shown(text)}: {shown(where)} is not set in this config, so it has no key {part!r}")
                 else:
-                    problems.append(f"--set {text}: {where} is a single value, it has no key {part!r}")
+                    problems.append(f"--set {shown(text)}: {shown(where)} is a single value, it has no key {part!r}")
                 break
             if depth == len(path) - 1:
                 node[index] = value

@@ -49,9 +49,9 @@ from merrow.config import ScenarioConfig, load_scenario
 from merrow.control.mpc import MPCController, MPCSettings
 from merrow.control.vehicle_model import VehicleModel
 from merrow.estimation.ekf import EkfSettings, NavigationEkf, ekf_for_scenario
+from merrow.frames import wrap_angle
 from merrow.sim.references import Orbit
 from merrow.sim.simulator import Simulator, SimulatorSettings
-from merrow.frames import wrap_angle
 from merrow.types import ImuSample, PressureDepthSample, VisualOdometrySample
 
 RADIUS = 8.0
@@ -64,9 +64,9 @@ SETTLE = 30.0
 
 def scenario(current_ned: tuple[float, float, float] = CURRENT) -> ScenarioConfig:
     base = load_scenario(_scenario_path())
-    current = base.current.model_copy(update={"velocity": current_ned})
-    start = base.initial_pose.model_copy(update={"position": (-RADIUS, 0.0, DEPTH), "rpy_deg": (0.0, 0.0, 0.0)})
-    return base.model_copy(update={"current": current, "initial_pose": start})
+    current = replace(base.current, velocity=current_ned)
+    start = replace(base.initial_pose, position=(-RADIUS, 0.0, DEPTH), rpy_deg=(0.0, 0.0, 0.0))
+    return replace(base, current=current, initial_pose=start)
 
 
 def _scenario_path() -> str:

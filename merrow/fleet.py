@@ -27,7 +27,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import coal
@@ -137,7 +137,7 @@ class FleetRunner:
         self.names: tuple[str, ...] = tuple(name for name, _, _ in entries)
         self._members: list[_Member] = []
         for index, (name, pose, vehicle) in enumerate(entries):
-            member_scenario = scenario.model_copy(update={"initial_pose": pose, "vehicle": vehicle})
+            member_scenario = replace(scenario, initial_pose=pose, vehicle=vehicle)
             member_config = config.model_copy(update={"scenario": member_scenario, "seed": config.seed + _SEED_STRIDE * index, "fleet": None, "name": f"{config.name}/{name}"})
             operator = operators.get(name)
             if operator is None:

@@ -3,7 +3,7 @@
 The reading is the true ZYX Euler attitude plus seeded white noise per sample, and a
 constant heading bias drawn once (an uncompensated magnetic deviation). The reported
 covariance holds the white part only; the bias std is in the config
-(:attr:`merrow.config.AhrsConfig.heading_bias_deg`) for the estimator to model.
+(:attr:`merrow.sim.sensor_settings.AhrsSettings.heading_bias_deg`) for the estimator to model.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from merrow.config import AhrsConfig
-from merrow.frames import FloatArray, wrap_angle
+from merrow.frames import wrap_angle
+from merrow.sim.sensor_settings import AhrsSettings
 from merrow.types import AttitudeSample
 
 
@@ -29,7 +29,7 @@ class Ahrs:
         heading_bias: The constant heading bias of this unit (rad).
     """
 
-    def __init__(self, config: AhrsConfig, rng: np.random.Generator) -> None:
+    def __init__(self, config: AhrsSettings, rng: np.random.Generator) -> None:
         self.config = config
         self._rng = rng
         self.heading_bias: float = math.radians(config.heading_bias_deg) * float(rng.standard_normal())

@@ -17,8 +17,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from merrow.config import DepthCameraConfig
 from merrow.frames import OPTICAL_TO_MOUNT, FloatArray, Pose
+from merrow.sim.sensor_settings import DepthCameraSettings
 from merrow.types import CameraIntrinsics
 
 if TYPE_CHECKING:
@@ -117,7 +117,7 @@ class CoverageTracker:
         self._seen_area = 0.0
 
     @classmethod
-    def for_camera(cls, samples: SurfaceSamples, scene: Scene, camera: DepthCameraConfig, max_incidence_deg: float = 70.0) -> CoverageTracker:
+    def for_camera(cls, samples: SurfaceSamples, scene: Scene, camera: DepthCameraSettings, max_incidence_deg: float = 70.0) -> CoverageTracker:
         """A tracker with the image size, field of view and depth range of a depth camera.
 
         Args:

@@ -3,26 +3,131 @@
 Every model answers ``velocity(t, position) -> (3,)``: the water velocity (m/s, NED)
 at time ``t`` (s) and NED ``position`` (m). The hydrodynamics use it through the
 relative velocity ``nu_r = nu - nu_c`` (see :mod:`merrow.control.vehicle_model`).
-Build one from the scenario's ``current`` entry with :func:`current_model`.
+Build one from its settings (the scenario's ``current`` entry, one of
+:data:`CurrentSettings`) with :func:`current_model`.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Protocol, runtime_checkable
+from dataclasses import dataclass
+from typing import Literal, Protocol, Union, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.signal import lfilter
 
-from merrow.config import (
-    ConstantCurrentConfig,
-    CurrentConfig,
-    DepthProfileCurrentConfig,
-    GustCurrentConfig,
-    TidalCurrentConfig,
-)
+from merrow import checks
 from merrow.frames import FloatArray
+
+
+@dataclass(frozen=True, kw_only=True)
+class ConstantCurrentSettings:
+    """Uniform, steady current.
+
+    Attributes:
+        type: ``"constant"``.
+        velocity: Water velocity ``[north, east, down]`` (m/s).
+    """
+
+    type: Literal["constant"] = "constant"
+    velocity: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.one_of(self, "type", ["constant"])
+        checks.length(self, "velocity", 3)
+
+
+@dataclass(frozen=True, kw_only=True)
+class DepthProfileCurrentSettings:
+    """Current varying with depth, linearly interpolated, held beyond the ends.
+
+    Attributes:
+        type: ``"depth_profile"``.
+        depths: Strictly increasing depths (m), at least two.
+        velocities: Water velocity ``[n, e, d]`` at each depth (m/s).
+    """
+
+    type: Literal["depth_profile"] = "depth_profile"
+    depths: tuple[float, ...]
+    velocities: tuple[tuple[float, float, float], ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "depths", tuple(self.depths))
+        object.__setattr__(self, "velocities", tuple(tuple(v) for v in self.velocities))
+        checks.finite(self)
+        checks.one_of(self, "type", ["depth_profile"])
+        checks.require(len(self.depths) >= 2, "depths", f"expected at least 2 depths, got {len(self.depths)}")
+        checks.require(
+            len(self.depths) == len(self.velocities), "velocities", f"expected as many velocities as depths, got {len(self.velocities)} and {len(self.depths)}"
+        )
+        checks.require(all(len(v) == 3 for v in self.velocities), "velocities", "expected 3 values [n, e, d] per velocity")
+        checks.require(all(b > a for a, b in zip(self.depths, self.depths[1:])), "depths", f"expected strictly increasing depths, got {list(self.depths)}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TidalCurrentSettings:
+    """A tidal current: speed varies sinusoidally, direction may rotate (tidal ellipse).
+
+    Attributes:
+        type: ``"tidal"``.
+        max_speed: Speed along the major axis at peak flow (m/s).
+        minor_axis_ratio: Minor/major axis of the tidal ellipse, in [0, 1]; 0 for a rectilinear tide.
+        direction_deg: Heading of the major axis (flood direction), degrees.
+        period: Tidal period (s); 44712 for the M2 constituent.
+        phase_deg: Phase at t = 0, degrees (90 starts at peak flow).
+    """
+
+    type: Literal["tidal"] = "tidal"
+    max_speed: float
+    minor_axis_ratio: float = 0.0
+    direction_deg: float = 0.0
+    period: float = 44712.0
+    phase_deg: float = 90.0
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.one_of(self, "type", ["tidal"])
+        checks.non_negative(self, "max_speed")
+        checks.in_range(self, "minor_axis_ratio", 0.0, 1.0)
+        checks.positive(self, "period")
+
+
+@dataclass(frozen=True, kw_only=True)
+class GustCurrentSettings:
+    """A mean current with seeded random gusts (Ornstein-Uhlenbeck per axis).
+
+    Attributes:
+        type: ``"gusts"``.
+        mean: Mean water velocity ``[n, e, d]`` (m/s).
+        std: Stationary standard deviation of the gusts, per horizontal axis (m/s);
+            the vertical component uses a quarter of it.
+        time_constant: Correlation time of the gusts (s).
+        seed: Seed of the random process.
+    """
+
+    type: Literal["gusts"] = "gusts"
+    mean: tuple[float, float, float]
+    std: float
+    time_constant: float = 20.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.one_of(self, "type", ["gusts"])
+        checks.length(self, "mean", 3)
+        checks.non_negative(self, "std")
+        checks.positive(self, "time_constant")
+
+
+CurrentSettings = Union[ConstantCurrentSettings, DepthProfileCurrentSettings, TidalCurrentSettings, GustCurrentSettings]
+"""Any current; its ``type`` tells which."""
+
+
+def still_water() -> ConstantCurrentSettings:
+    """No current: the default of a scenario's ``current``."""
+    return ConstantCurrentSettings(velocity=(0.0, 0.0, 0.0))
 
 
 @runtime_checkable
@@ -154,11 +259,11 @@ class GustCurrent:
         return self.mean + (1.0 - frac) * self._values[k] + frac * self._values[k + 1]
 
 
-def current_model(config: CurrentConfig, seed: int | None = None) -> CurrentModel:
+def current_model(config: CurrentSettings, seed: int | None = None) -> CurrentModel:
     """Build the current model described by a scenario's ``current`` entry.
 
     Args:
-        config: One of the current configs of :mod:`merrow.config`.
+        config: One of the current settings (:data:`CurrentSettings`).
         seed: Extra seed mixed with the config's own ``seed`` (gusts only), so one
             scenario can be run with several seeds; None uses the config's seed alone.
 
@@ -168,13 +273,13 @@ def current_model(config: CurrentConfig, seed: int | None = None) -> CurrentMode
     Raises:
         TypeError: for an unknown config type.
     """
-    if isinstance(config, ConstantCurrentConfig):
+    if isinstance(config, ConstantCurrentSettings):
         return ConstantCurrent(config.velocity)
-    if isinstance(config, DepthProfileCurrentConfig):
+    if isinstance(config, DepthProfileCurrentSettings):
         return DepthProfileCurrent(config.depths, config.velocities)
-    if isinstance(config, TidalCurrentConfig):
+    if isinstance(config, TidalCurrentSettings):
         return TidalCurrent(config.max_speed, config.minor_axis_ratio, math.radians(config.direction_deg), config.period, math.radians(config.phase_deg))
-    if isinstance(config, GustCurrentConfig):
+    if isinstance(config, GustCurrentSettings):
         entropy = [config.seed] if seed is None else [config.seed, seed]
         return GustCurrent(config.mean, config.std, config.time_constant, np.random.default_rng(np.random.SeedSequence(entropy)))
     raise TypeError(f"expected a constant, depth_profile, tidal or gusts current config, got {type(config).__name__}")

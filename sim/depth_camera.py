@@ -13,9 +13,9 @@ import math
 
 import numpy as np
 
-from merrow.config import DepthCameraConfig
 from merrow.frames import OPTICAL_TO_MOUNT, FloatArray, Pose
 from merrow.sim.scene import Scene
+from merrow.sim.sensor_settings import DepthCameraSettings
 from merrow.types import CameraIntrinsics, DepthFrame
 
 
@@ -29,7 +29,7 @@ class DepthCamera:
         scene: The scene the rays are cast against.
     """
 
-    def __init__(self, config: DepthCameraConfig, scene: Scene, seed: int) -> None:
+    def __init__(self, config: DepthCameraSettings, scene: Scene, seed: int) -> None:
         """Set up the camera.
 
         Args:

@@ -15,9 +15,9 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from merrow.config import ImuConfig
 from merrow.control.vehicle_model import GRAVITY
 from merrow.frames import FloatArray
+from merrow.sim.sensor_settings import ImuSettings
 from merrow.types import ImuSample
 
 
@@ -35,7 +35,7 @@ class Imu:
 
     _NOISE_BLOCK = 512
 
-    def __init__(self, config: ImuConfig, rng: np.random.Generator) -> None:
+    def __init__(self, config: ImuSettings, rng: np.random.Generator) -> None:
         self.config = config
         self._rng = rng
         self.gyro_bias: FloatArray = config.gyro_bias_initial_std * rng.standard_normal(3)

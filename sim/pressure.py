@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from merrow.config import PressureConfig
+from merrow.sim.sensor_settings import PressureSettings
 from merrow.types import PressureDepthSample
 
 
@@ -17,7 +17,7 @@ class PressureSensor:
         rng: Random generator (seeded by the caller).
     """
 
-    def __init__(self, config: PressureConfig, rng: np.random.Generator) -> None:
+    def __init__(self, config: PressureSettings, rng: np.random.Generator) -> None:
         self.config = config
         self._rng = rng
         self._variance = config.noise_std**2

@@ -12,8 +12,9 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from merrow.config import MeshConfig, ScenarioConfig
 from merrow.frames import FloatArray, Pose, wrap_angle
+from merrow.sim.structures import MeshFile
+from merrow.sim.world import World
 from merrow.types import ReferenceSample
 
 
@@ -126,13 +127,13 @@ class Orbit:
         return ReferenceSample(t=t, position=position, velocity=velocity, acceleration=acceleration)
 
 
-def structures_centroid(scenario: ScenarioConfig) -> FloatArray:
+def structures_centroid(scenario: World) -> FloatArray:
     """Mean of the structures' placement positions ``[x, y, z]`` (NED, m)."""
-    positions = [np.asarray(s.pose.position if isinstance(s, MeshConfig) else s.position, dtype=float) for s in scenario.structures]
+    positions = [np.asarray(s.pose.position if isinstance(s, MeshFile) else s.position, dtype=float) for s in scenario.structures]
     return np.mean(positions, axis=0)
 
 
-def default_orbit(scenario: ScenarioConfig, speed: float = 0.3, revolutions: float = 1.0) -> Orbit:
+def default_orbit(scenario: World, speed: float = 0.3, revolutions: float = 1.0) -> Orbit:
     """The reference ``merrow sim`` follows when none is given.
 
     One revolution around the structures' centroid at the start pose's horizontal

@@ -37,7 +37,6 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from merrow.config import ScenarioConfig
 from merrow.control.compiled import compile_function
 from merrow.control.vehicle_model import VehicleModel
 from merrow.frames import FloatArray, Pose
@@ -47,6 +46,7 @@ from merrow.sim.imu import Imu
 from merrow.sim.pressure import PressureSensor
 from merrow.sim.references import HoldPose
 from merrow.sim.visual_odometry import VisualOdometry
+from merrow.sim.world import World
 from merrow.types import (
     AttitudeSample,
     CollisionEvent,
@@ -336,7 +336,7 @@ class Simulator:
 
     def __init__(
         self,
-        scenario: ScenarioConfig,
+        scenario: World,
         controller: Controller | None = None,
         estimator: Estimator | None = None,
         seed: int | None = None,

@@ -11,22 +11,16 @@ quarry face a rough slab. A mesh file is loaded as it is (watertight if the file
 from __future__ import annotations
 
 import math
-from typing import Any
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar, Literal, Union
 
 import numpy as np
 import trimesh
 
-from merrow.config import (
-    Bounds,
-    ConfigError,
-    GravityBaseConfig,
-    HarbourWallConfig,
-    MeshConfig,
-    MonopileConfig,
-    QuarryFaceConfig,
-    TestTankConfig,
-)
+from merrow import checks
 from merrow.frames import FloatArray, rotation_matrix
+from merrow.types import Bounds, PoseSettings
 
 # Segments around a full circle for surfaces of revolution: the chord error is
 # r * (1 - cos(pi / n)), about 1 cm for an 8 m slab.
@@ -41,16 +35,200 @@ QUARRY_THICKNESS = 3.0
 QUARRY_CORRELATION = 1.5
 
 
-def structure_mesh(
-    config: GravityBaseConfig | MonopileConfig | HarbourWallConfig | TestTankConfig | QuarryFaceConfig | MeshConfig,
-) -> trimesh.Trimesh:
+@dataclass(frozen=True, kw_only=True)
+class GravityBase:
+    """A gravity-base wind-turbine foundation: base slab, cone, shaft to the surface.
+
+    Attributes:
+        type: ``"gravity_base"``.
+        name: Label of the structure.
+        position: Centre of the slab's underside, NED (m); usually on the seabed.
+        slab_radius: Radius of the circular base slab (m).
+        slab_height: Height of the slab (m).
+        cone_base_radius: Radius of the cone where it sits on the slab (m).
+        cone_top_radius: Radius at the top of the cone (m).
+        cone_height: Height of the cone (m).
+        shaft_radius: Radius of the shaft above the cone (m).
+        top_depth: Depth of the top of the shaft (m); 0 reaches the surface.
+    """
+
+    type: Literal["gravity_base"] = "gravity_base"
+    name: str = "gravity_base"
+    position: tuple[float, float, float]
+    slab_radius: float = 8.0
+    slab_height: float = 2.0
+    cone_base_radius: float = 6.0
+    cone_top_radius: float = 2.5
+    cone_height: float = 8.0
+    shaft_radius: float = 2.5
+    top_depth: float = 0.0
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.one_of(self, "type", ["gravity_base"])
+        checks.length(self, "position", 3)
+        checks.positive(self, "slab_radius", "slab_height", "cone_base_radius", "cone_top_radius", "cone_height", "shaft_radius")
+        checks.non_negative(self, "top_depth")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Monopile:
+    """A monopile with a transition piece.
+
+    Attributes:
+        type: ``"monopile"``.
+        name: Label of the structure.
+        position: Centre of the pile where it meets the seabed, NED (m).
+        pile_radius: Radius of the pile (m).
+        transition_piece_radius: Radius of the transition piece (m), larger than the pile.
+        transition_piece_bottom_depth: Depth of the transition piece's lower end (m).
+        top_depth: Depth of the top of the structure (m); 0 reaches the surface.
+        scour_protection_radius: Radius of the rock berm around the foot (m), 0 for none.
+    """
+
+    type: Literal["monopile"] = "monopile"
+    name: str = "monopile"
+    position: tuple[float, float, float]
+    pile_radius: float = 3.0
+    transition_piece_radius: float = 3.4
+    transition_piece_bottom_depth: float = 10.0
+    top_depth: float = 0.0
+    scour_protection_radius: float = 0.0
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.one_of(self, "type", ["monopile"])
+        checks.length(self, "position", 3)
+        checks.positive(self, "pile_radius", "transition_piece_radius")
+        checks.non_negative(self, "transition_piece_bottom_depth", "top_depth", "scour_protection_radius")
+
+
+@dataclass(frozen=True, kw_only=True)
+class HarbourWall:
+    """A straight quay or harbour wall rising from the seabed.
+
+    Attributes:
+        type: ``"harbour_wall"``.
+        name: Label of the structure.
+        position: Centre of the wall's foot on its water side, NED (m).
+        yaw_deg: Heading of the wall's outward normal (towards the water), degrees.
+        length: Length along the wall (m).
+        height: Height above its foot (m).
+        thickness: Thickness (m).
+    """
+
+    type: Literal["harbour_wall"] = "harbour_wall"
+    name: str = "harbour_wall"
+    position: tuple[float, float, float]
+    yaw_deg: float = 0.0
+    length: float = 30.0
+    height: float = 10.0
+    thickness: float = 2.0
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.one_of(self, "type", ["harbour_wall"])
+        checks.length(self, "position", 3)
+        checks.positive(self, "length", "height", "thickness")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TestTank:
+    """A rectangular test tank: four walls and a floor (the floor replaces the seabed).
+
+    Attributes:
+        type: ``"test_tank"``.
+        name: Label of the structure.
+        position: Centre of the tank floor, NED (m).
+        size: Inner ``[length (north), width (east), depth]`` (m).
+        wall_thickness: Thickness of walls and floor (m).
+    """
+
+    __test__: ClassVar[bool] = False  # not a pytest test class despite its name
+
+    type: Literal["test_tank"] = "test_tank"
+    name: str = "test_tank"
+    position: tuple[float, float, float]
+    size: tuple[float, float, float]
+    wall_thickness: float = 0.3
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.one_of(self, "type", ["test_tank"])
+        checks.length(self, "position", 3)
+        checks.length(self, "size", 3)
+        checks.positive(self, "size", "wall_thickness")
+
+
+@dataclass(frozen=True, kw_only=True)
+class QuarryFace:
+    """A rough, near-vertical rock face (as in a flooded quarry).
+
+    Attributes:
+        type: ``"quarry_face"``.
+        name: Label of the structure.
+        position: Centre of the face's foot, NED (m).
+        yaw_deg: Heading of the face's outward normal, degrees.
+        width: Width along the face (m).
+        height: Height above the foot (m).
+        roughness: Standard deviation of the face relief (m).
+        seed: Seed of the relief.
+    """
+
+    type: Literal["quarry_face"] = "quarry_face"
+    name: str = "quarry_face"
+    position: tuple[float, float, float]
+    yaw_deg: float = 0.0
+    width: float = 25.0
+    height: float = 12.0
+    roughness: float = 0.4
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.one_of(self, "type", ["quarry_face"])
+        checks.length(self, "position", 3)
+        checks.positive(self, "width", "height")
+        checks.non_negative(self, "roughness")
+
+
+@dataclass(frozen=True, kw_only=True)
+class MeshFile:
+    """Any triangle mesh file (STL, OBJ, PLY) placed with a pose.
+
+    Attributes:
+        type: ``"mesh"``.
+        name: Label of the structure.
+        file: Path of the mesh; the launch-config loader resolves it relative to the
+            scenario file.
+        pose: Placement of the mesh's frame in NED; the mesh's own axes are taken as NED.
+        scale: Uniform scale applied to the mesh's vertices.
+    """
+
+    type: Literal["mesh"] = "mesh"
+    name: str = "mesh"
+    file: Path
+    pose: PoseSettings
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.one_of(self, "type", ["mesh"])
+        checks.positive(self, "scale")
+        object.__setattr__(self, "file", Path(self.file))
+
+
+Structure = Union[GravityBase, Monopile, HarbourWall, TestTank, QuarryFace, MeshFile]
+"""Any structure; its ``type`` tells which."""
+
+
+def structure_mesh(config: Structure) -> trimesh.Trimesh:
     """Build the triangle mesh of one structure.
 
     Args:
-        config: One of the structure models of :mod:`merrow.config`
-            (:class:`GravityBaseConfig`, :class:`MonopileConfig`,
-            :class:`HarbourWallConfig`, :class:`TestTankConfig`,
-            :class:`QuarryFaceConfig`, :class:`MeshConfig`).
+        config: One of the structures (:class:`GravityBase`, :class:`Monopile`,
+            :class:`HarbourWall`, :class:`TestTank`, :class:`QuarryFace`,
+            :class:`MeshFile`).
 
     Returns:
         The mesh in NED (m), outward normals; watertight for every parametric type.
@@ -58,16 +236,16 @@ def structure_mesh(
     Raises:
         ValueError: when the parameters describe an impossible shape (the message
             names the structure, the fields and their values).
-        ConfigError: when a mesh file cannot be read.
+            A mesh file that cannot be read is one too (``structure 'name': file: ...``).
         TypeError: for an object that is not a structure config.
     """
     builders = {
-        GravityBaseConfig: _gravity_base,
-        MonopileConfig: _monopile,
-        HarbourWallConfig: _harbour_wall,
-        TestTankConfig: _test_tank,
-        QuarryFaceConfig: _quarry_face,
-        MeshConfig: _mesh_file,
+        GravityBase: _gravity_base,
+        Monopile: _monopile,
+        HarbourWall: _harbour_wall,
+        TestTank: _test_tank,
+        QuarryFace: _quarry_face,
+        MeshFile: _mesh_file,
     }
     builder: Any = builders.get(type(config))
     if builder is None:
@@ -118,7 +296,7 @@ def _revolved(profile: list[tuple[float, float]], foot: tuple[float, float, floa
     return _outward(mesh)
 
 
-def _gravity_base(c: GravityBaseConfig) -> trimesh.Trimesh:
+def _gravity_base(c: GravityBase) -> trimesh.Trimesh:
     foot_z = c.position[2]
     shaft_bottom = c.slab_height + c.cone_height
     total = foot_z - c.top_depth
@@ -144,7 +322,7 @@ def _gravity_base(c: GravityBaseConfig) -> trimesh.Trimesh:
     return _revolved(_dedupe(profile), c.position)
 
 
-def _monopile(c: MonopileConfig) -> trimesh.Trimesh:
+def _monopile(c: Monopile) -> trimesh.Trimesh:
     foot_z = c.position[2]
     total = foot_z - c.top_depth
     tp_bottom = foot_z - c.transition_piece_bottom_depth
@@ -192,7 +370,7 @@ def _placed(mesh: trimesh.Trimesh, position: tuple[float, float, float], yaw: fl
     return _outward(mesh)
 
 
-def _harbour_wall(c: HarbourWallConfig) -> trimesh.Trimesh:
+def _harbour_wall(c: HarbourWall) -> trimesh.Trimesh:
     # Local frame: x = outward normal (towards the water), y along the wall, z down;
     # the wall's water face passes through the origin (the foot's centre).
     box = trimesh.creation.box(extents=(c.thickness, c.length, c.height))
@@ -200,7 +378,7 @@ def _harbour_wall(c: HarbourWallConfig) -> trimesh.Trimesh:
     return _placed(box, c.position, math.radians(c.yaw_deg))
 
 
-def _test_tank(c: TestTankConfig) -> trimesh.Trimesh:
+def _test_tank(c: TestTank) -> trimesh.Trimesh:
     """One closed shell: outer box with the open-topped cavity cut out of it."""
     length, width, depth = c.size
     t = c.wall_thickness
@@ -233,7 +411,7 @@ def _test_tank(c: TestTankConfig) -> trimesh.Trimesh:
     return _placed(mesh, c.position, 0.0)
 
 
-def _quarry_face(c: QuarryFaceConfig) -> trimesh.Trimesh:
+def _quarry_face(c: QuarryFace) -> trimesh.Trimesh:
     """A rock slab whose water side carries smooth seeded relief of std ``roughness``."""
     ny = max(2, int(math.ceil(c.width / QUARRY_GRID_SPACING)) + 1)
     nz = max(2, int(math.ceil(c.height / QUARRY_GRID_SPACING)) + 1)
@@ -284,13 +462,13 @@ def _smooth_relief(ny: int, nz: int, correlation_cells: float, seed: int) -> Flo
     return field / std if std > 0 else field
 
 
-def _mesh_file(c: MeshConfig) -> trimesh.Trimesh:
+def _mesh_file(c: MeshFile) -> trimesh.Trimesh:
     try:
         loaded = trimesh.load(c.file, force="mesh")
         if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
             raise ValueError("no triangles")
     except Exception as exc:  # trimesh raises many types for unreadable files
-        raise ConfigError([f"structure {c.name!r}: file: expected a readable STL/OBJ/PLY mesh, {c.file} failed ({exc})"]) from None
+        raise ValueError(f"structure {c.name!r}: file: expected a readable STL/OBJ/PLY mesh, {c.file} failed ({exc})") from None
     mesh = loaded.copy()
     mesh.apply_scale(c.scale)
     transform = np.eye(4)

@@ -21,8 +21,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from merrow.config import VisualOdometryConfig
 from merrow.frames import FloatArray, Pose
+from merrow.sim.sensor_settings import VisualOdometrySettings
 from merrow.types import DepthFrame, VisualOdometrySample
 
 
@@ -57,7 +57,7 @@ class VisualOdometry:
         rng: Random generator (seeded by the caller).
     """
 
-    def __init__(self, config: VisualOdometryConfig, rng: np.random.Generator) -> None:
+    def __init__(self, config: VisualOdometrySettings, rng: np.random.Generator) -> None:
         self.config = config
         self._rng = rng
         self._keyframe: FloatArray | None = None

@@ -137,3 +137,32 @@ def test_controller_and_estimator_settings_come_from_the_launch_configs(tmp_path
     data["estimator"] = {"visual_odometry": {"enable": False}}
     problems = _problems(_write(tmp_path, "s.yaml", data))
     assert problems == [f"{tmp_path / 's.yaml'}: estimator.visual_odometry.enable: unknown key"]
+
+
+def test_bad_structure_field_names_structure_and_field(tmp_path: Path) -> None:
+    data = _scenario_data()
+    data["structures"] = [{"type": "monopile", "position": [0, 0, 40], "pile_radius": -2.0}]
+    problems = _problems(_write(tmp_path, "s.yaml", data))
+    assert problems == [f"{tmp_path / 's.yaml'}: structures[0]: pile_radius: expected numbers > 0, got -2.0"]
+
+
+def test_bad_current_and_sensor_fields_are_located(tmp_path: Path) -> None:
+    data = _scenario_data()
+    data["current"] = {"type": "tidal", "max_speed": 0.3, "periodd": 10.0}
+    data["sensors"] = {"imu": {"rate": "fast"}}
+    problems = _problems(_write(tmp_path, "s.yaml", data))
+    assert len(problems) == 2
+    assert any(p.startswith(f"{tmp_path / 's.yaml'}: current.periodd: unknown key") for p in problems)
+    assert any(p.startswith(f"{tmp_path / 's.yaml'}: sensors.imu.rate: ") and "'fast'" in p for p in problems)
+
+
+def test_scenario_copies_are_checked_again(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from merrow.types import PoseSettings
+
+    scenario = load_scenario(default_scenario_path())
+    moved = replace(scenario, initial_pose=PoseSettings(position=(0.0, 0.0, 30.0)))
+    assert moved.initial_pose.position == (0.0, 0.0, 30.0) and moved.name == scenario.name
+    with pytest.raises(ValueError, match="^initial_pose: position is at or below the seabed"):
+        replace(scenario, water=replace(scenario.water, depth=scenario.initial_pose.position[2]))

@@ -56,8 +56,6 @@ from merrow.config.scenario import (
     CurrentConfig,
     DepthCameraConfig,
     DepthProfileCurrentConfig,
-    EstimatorConfig,
-    EstimatorSensorConfig,
     GravityBaseConfig,
     GustCurrentConfig,
     HarbourWallConfig,
@@ -78,4 +76,4 @@ from merrow.config.scenario import (
 )
 from merrow.config.vehicle import MpcConfig, ThrusterSpec, VehicleConfig, VehicleLimits
 
-__all__ = ['AhrsConfig', 'AnyConfig', 'AutonomyConfig', 'Bounds', 'ConfigError', 'ConstantCurrentConfig', 'ControlConfig', 'CurrentConfig', 'DepthCameraConfig', 'DepthProfileCurrentConfig', 'EstimatorConfig', 'EstimatorSensorConfig', 'FleetConfig', 'FleetVehicleConfig', 'GravityBaseConfig', 'GustCurrentConfig', 'HarbourWallConfig', 'ImuConfig', 'LAUNCH_CONFIGS_DIR', 'MappingConfig', 'MeshConfig', 'MissionConfig', 'MonopileConfig', 'MotionConfig', 'MpcConfig', 'NonNegativeFloat', 'OperatorConfig', 'PoseSettings', 'PositiveFloat', 'PressureConfig', 'QuarryFaceConfig', 'ScenarioConfig', 'SensorsConfig', 'SimulationConfig', 'StructureConfig', 'TestTankConfig', 'ThrusterSpec', 'TidalCurrentConfig', 'UtilityWeightsConfig', 'Vec3', 'Vec4', 'Vec6', 'VehicleConfig', 'VehicleLimits', 'VisualOdometryConfig', 'WaterConfig', 'default_mission_path', 'default_scenario_path', 'detect_kind', 'load_config', 'load_mission', 'load_scenario', 'load_vehicle', 'resolve_path']
+__all__ = ['AhrsConfig', 'AnyConfig', 'AutonomyConfig', 'Bounds', 'ConfigError', 'ConstantCurrentConfig', 'ControlConfig', 'CurrentConfig', 'DepthCameraConfig', 'DepthProfileCurrentConfig', 'FleetConfig', 'FleetVehicleConfig', 'GravityBaseConfig', 'GustCurrentConfig', 'HarbourWallConfig', 'ImuConfig', 'LAUNCH_CONFIGS_DIR', 'MappingConfig', 'MeshConfig', 'MissionConfig', 'MonopileConfig', 'MotionConfig', 'MpcConfig', 'NonNegativeFloat', 'OperatorConfig', 'PoseSettings', 'PositiveFloat', 'PressureConfig', 'QuarryFaceConfig', 'ScenarioConfig', 'SensorsConfig', 'SimulationConfig', 'StructureConfig', 'TestTankConfig', 'ThrusterSpec', 'TidalCurrentConfig', 'UtilityWeightsConfig', 'Vec3', 'Vec4', 'Vec6', 'VehicleConfig', 'VehicleLimits', 'VisualOdometryConfig', 'WaterConfig', 'default_mission_path', 'default_scenario_path', 'detect_kind', 'load_config', 'load_mission', 'load_scenario', 'load_vehicle', 'resolve_path']

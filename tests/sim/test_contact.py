@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from merrow.config import Bounds, HarbourWallConfig, MonopileConfig, TestTankConfig as TankConfig
 from merrow.frames import Pose
 from merrow.sim.scene import Scene
-from merrow.sim.structures import REVOLVE_SECTIONS, seabed_mesh, structure_mesh
-from merrow.types import CollisionEvent
+from merrow.sim.structures import REVOLVE_SECTIONS, HarbourWall, Monopile, seabed_mesh, structure_mesh
+from merrow.sim.structures import TestTank as Tank
+from merrow.types import Bounds, CollisionEvent
 
 SIZE = (0.5, 0.4, 0.3)
 DEPTH = 30.0
@@ -19,8 +19,8 @@ DEPTH = 30.0
 
 @pytest.fixture(scope="module")
 def scene() -> Scene:
-    pile = MonopileConfig(type="monopile", name="pile", position=(0.0, 0.0, DEPTH), pile_radius=3.0, transition_piece_radius=3.4, transition_piece_bottom_depth=10.0)
-    wall = HarbourWallConfig(type="harbour_wall", name="quay", position=(0.0, 20.0, DEPTH), yaw_deg=-90.0, length=30.0, height=30.0, thickness=2.0)
+    pile = Monopile(name="pile", position=(0.0, 0.0, DEPTH), pile_radius=3.0, transition_piece_radius=3.4, transition_piece_bottom_depth=10.0)
+    wall = HarbourWall(name="quay", position=(0.0, 20.0, DEPTH), yaw_deg=-90.0, length=30.0, height=30.0, thickness=2.0)
     bounds = Bounds(min=(-25.0, -25.0, 1.0), max=(25.0, 25.0, 29.5))
     return Scene({"pile": structure_mesh(pile), "quay": structure_mesh(wall)}, DEPTH, seabed_mesh(DEPTH, bounds))
 
@@ -90,7 +90,7 @@ def test_boxes_buried_inside_a_solid_or_under_the_seabed_are_reported(scene: Sce
 
 
 def test_tank_floor_and_walls_without_a_seabed() -> None:
-    tank = TankConfig(type="test_tank", position=(0.0, 0.0, 4.0), size=(12.0, 8.0, 4.0))
+    tank = Tank(position=(0.0, 0.0, 4.0), size=(12.0, 8.0, 4.0))
     scene = Scene({"tank": structure_mesh(tank)})
     assert scene.names == ["tank"]
     assert scene.vehicle_contact(0.0, Pose([0.0, 0.0, 2.0]), SIZE) is None
@@ -109,7 +109,7 @@ def test_bad_size_is_rejected(scene: Scene) -> None:
 
 def _fresh(scene: Scene) -> Scene:
     """The same scene with nothing remembered from earlier checks."""
-    scene._clearances.clear()
+    scene.forget_clearances()
     return scene
 
 

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from merrow.config import Bounds, DepthCameraConfig, HarbourWallConfig, MonopileConfig
 from merrow.frames import Pose
 from merrow.sim.coverage import CoverageTracker, SurfaceSamples
 from merrow.sim.scene import Scene
-from merrow.sim.structures import seabed_mesh, structure_mesh
-from merrow.types import CameraIntrinsics
+from merrow.sim.sensor_settings import DepthCameraSettings
+from merrow.sim.structures import HarbourWall, Monopile, seabed_mesh, structure_mesh
+from merrow.types import Bounds, CameraIntrinsics
 
 RADIUS = 3.0
 STANDOFF = 6.0  # camera distance from the pile axis (m)
@@ -24,7 +24,7 @@ INTRINSICS = CameraIntrinsics.from_fov(64, 48, math.radians(90.0))
 
 
 def _monopile_scene(extra: dict | None = None) -> Scene:
-    pile = MonopileConfig(type="monopile", position=(0.0, 0.0, 30.0), pile_radius=RADIUS, transition_piece_radius=3.4, transition_piece_bottom_depth=10.0)
+    pile = Monopile(position=(0.0, 0.0, 30.0), pile_radius=RADIUS, transition_piece_radius=3.4, transition_piece_bottom_depth=10.0)
     structures = {"monopile": structure_mesh(pile)}
     structures.update(extra or {})
     return Scene(structures, 30.0, seabed_mesh(30.0, BOUNDS))
@@ -116,7 +116,7 @@ def test_orbiting_the_north_side_sees_the_north_half(scene: Scene, samples: Surf
 
 def test_occluded_samples_are_not_seen() -> None:
     # A wall between the camera and the pile hides it completely.
-    wall = HarbourWallConfig(type="harbour_wall", position=(4.5, 0.0, 30.0), yaw_deg=0.0, length=20.0, height=30.0, thickness=0.3)
+    wall = HarbourWall(position=(4.5, 0.0, 30.0), yaw_deg=0.0, length=20.0, height=30.0, thickness=0.3)
     blocked = _monopile_scene({"wall": structure_mesh(wall)})
     pile_only = blocked.surface_samples(0.25, BOUNDS, seed=1)
     pile_only = pile_only.subset(pile_only.structure == blocked.names.index("monopile"))
@@ -136,7 +136,7 @@ def test_occluded_samples_are_not_seen() -> None:
 def test_visibility_on_a_plane_matches_fov_range_and_incidence() -> None:
     # The face of a wall (plane x = 0, facing south) seen obliquely: no occluders, so
     # visibility is exactly FOV and depth range and incidence.
-    wall = HarbourWallConfig(type="harbour_wall", position=(0.0, 0.0, 40.0), yaw_deg=180.0, length=60.0, height=40.0, thickness=1.0)
+    wall = HarbourWall(position=(0.0, 0.0, 40.0), yaw_deg=180.0, length=60.0, height=40.0, thickness=1.0)
     bounds = Bounds(min=(-1.0, -29.0, 1.0), max=(0.5, 29.0, 39.0))
     scene = Scene({"wall": structure_mesh(wall)})
     samples = scene.surface_samples(0.3, bounds, seed=2)
@@ -167,7 +167,7 @@ def test_visibility_on_a_plane_matches_fov_range_and_incidence() -> None:
 
 
 def test_tracker_for_a_depth_camera_uses_its_image_and_ranges(scene: Scene, samples: SurfaceSamples) -> None:
-    camera = DepthCameraConfig(width=80, height=60, horizontal_fov_deg=70.0, min_range=0.4, max_range=6.5)
+    camera = DepthCameraSettings(width=80, height=60, horizontal_fov_deg=70.0, min_range=0.4, max_range=6.5)
     tracker = CoverageTracker.for_camera(samples, scene, camera, max_incidence_deg=65.0)
     assert (tracker.intrinsics.width, tracker.intrinsics.height) == (80, 60)
     assert tracker.intrinsics.fx == pytest.approx(40.0 / math.tan(math.radians(35.0)))

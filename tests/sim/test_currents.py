@@ -7,21 +7,28 @@ import math
 import numpy as np
 import pytest
 
-from merrow.config import ConstantCurrentConfig, DepthProfileCurrentConfig, GustCurrentConfig, TidalCurrentConfig
-from merrow.sim.currents import CurrentModel, GustCurrent, current_model
+from merrow.sim.currents import (
+    ConstantCurrentSettings,
+    CurrentModel,
+    DepthProfileCurrentSettings,
+    GustCurrent,
+    GustCurrentSettings,
+    TidalCurrentSettings,
+    current_model,
+)
 
 P = np.array([1.0, 2.0, 10.0])
 
 
 def test_constant_current() -> None:
-    model = current_model(ConstantCurrentConfig(type="constant", velocity=(0.2, -0.1, 0.0)))
+    model = current_model(ConstantCurrentSettings(velocity=(0.2, -0.1, 0.0)))
     assert isinstance(model, CurrentModel)
     assert np.allclose(model.velocity(0.0, P), [0.2, -0.1, 0.0])
     assert np.allclose(model.velocity(1e4, -P), [0.2, -0.1, 0.0])
 
 
 def test_depth_profile_interpolates_and_holds() -> None:
-    config = DepthProfileCurrentConfig(type="depth_profile", depths=[0.0, 20.0, 40.0], velocities=[(0.4, 0, 0), (0.2, 0.1, 0), (0.0, 0.0, 0)])
+    config = DepthProfileCurrentSettings(depths=[0.0, 20.0, 40.0], velocities=[(0.4, 0, 0), (0.2, 0.1, 0), (0.0, 0.0, 0)])
     model = current_model(config)
     assert np.allclose(model.velocity(0, [0, 0, 10.0]), [0.3, 0.05, 0])
     assert np.allclose(model.velocity(0, [0, 0, 30.0]), [0.1, 0.05, 0])
@@ -31,7 +38,7 @@ def test_depth_profile_interpolates_and_holds() -> None:
 
 def test_tidal_current_period_peak_and_ellipse() -> None:
     period = 600.0
-    config = TidalCurrentConfig(type="tidal", max_speed=0.5, minor_axis_ratio=0.2, direction_deg=30.0, period=period, phase_deg=90.0)
+    config = TidalCurrentSettings(max_speed=0.5, minor_axis_ratio=0.2, direction_deg=30.0, period=period, phase_deg=90.0)
     model = current_model(config)
     major = np.array([math.cos(math.radians(30)), math.sin(math.radians(30)), 0.0])
     assert np.allclose(model.velocity(0.0, P), 0.5 * major)  # phase 90 deg starts at peak flood
@@ -46,7 +53,7 @@ def test_tidal_current_period_peak_and_ellipse() -> None:
 
 
 def gust(seed: int = 3, std: float = 0.2, tau: float = 2.0) -> CurrentModel:
-    return current_model(GustCurrentConfig(type="gusts", mean=(0.1, 0.0, 0.0), std=std, time_constant=tau, seed=seed))
+    return current_model(GustCurrentSettings(mean=(0.1, 0.0, 0.0), std=std, time_constant=tau, seed=seed))
 
 
 def test_gusts_are_deterministic_whatever_the_query_pattern() -> None:

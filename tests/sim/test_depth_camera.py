@@ -7,18 +7,19 @@ import math
 import numpy as np
 import pytest
 
-from merrow.config import Bounds, DepthCameraConfig, HarbourWallConfig, PoseSettings
 from merrow.frames import OPTICAL_TO_MOUNT, Pose
 from merrow.sim.depth_camera import DepthCamera
 from merrow.sim.scene import Scene
-from merrow.sim.structures import seabed_mesh, structure_mesh
+from merrow.sim.sensor_settings import DepthCameraSettings
+from merrow.sim.structures import HarbourWall, seabed_mesh, structure_mesh
+from merrow.types import Bounds, PoseSettings
 
 SEABED_DEPTH = 60.0
 
 
 def _wall_scene() -> Scene:
     """A 400 m x 55 m plane x = 0 whose water side faces south (-x), over a seabed."""
-    wall = HarbourWallConfig(type="harbour_wall", position=(0.0, 0.0, SEABED_DEPTH), yaw_deg=180.0, length=400.0, height=55.0, thickness=2.0)
+    wall = HarbourWall(position=(0.0, 0.0, SEABED_DEPTH), yaw_deg=180.0, length=400.0, height=55.0, thickness=2.0)
     bounds = Bounds(min=(-50.0, -50.0, 0.0), max=(0.0, 50.0, SEABED_DEPTH))
     return Scene({"wall": structure_mesh(wall)}, SEABED_DEPTH, seabed_mesh(SEABED_DEPTH, bounds))
 
@@ -40,7 +41,7 @@ def scene() -> Scene:
 
 
 def test_plane_facing_the_camera_has_constant_depth(scene: Scene) -> None:
-    config = DepthCameraConfig(depth_noise_coeff=0.0, mount=PoseSettings(position=(0.2, 0.0, 0.0)))
+    config = DepthCameraSettings(depth_noise_coeff=0.0, mount=PoseSettings(position=(0.2, 0.0, 0.0)))
     camera = DepthCamera(config, scene, seed=0)
     frame = camera.capture(1.5, Pose([-5.0, 3.0, 20.0], [0.0, 0.0, 0.0]))
     assert frame.depth.shape == (config.height, config.width)
@@ -54,7 +55,7 @@ def test_plane_facing_the_camera_has_constant_depth(scene: Scene) -> None:
 
 
 def test_tilted_plane_matches_the_analytic_depth_on_and_off_axis(scene: Scene) -> None:
-    config = DepthCameraConfig(depth_noise_coeff=0.0, max_range=20.0, mount=PoseSettings(position=(0.2, 0.1, -0.05), rpy_deg=(5.0, -10.0, 3.0)))
+    config = DepthCameraSettings(depth_noise_coeff=0.0, max_range=20.0, mount=PoseSettings(position=(0.2, 0.1, -0.05), rpy_deg=(5.0, -10.0, 3.0)))
     camera = DepthCamera(config, scene, seed=0)
     body = Pose([-6.0, 2.0, 25.0], np.radians([4.0, 8.0, 25.0]))
     depth = camera.capture(0.0, body).depth
@@ -71,7 +72,7 @@ def test_tilted_plane_matches_the_analytic_depth_on_and_off_axis(scene: Scene) -
 
 def test_noise_std_grows_with_the_square_of_depth(scene: Scene) -> None:
     coeff = 0.01
-    config = DepthCameraConfig(depth_noise_coeff=coeff, max_range=20.0)
+    config = DepthCameraSettings(depth_noise_coeff=coeff, max_range=20.0)
     camera = DepthCamera(config, scene, seed=7)
     body = Pose([-6.0, 0.0, 25.0], np.radians([0.0, 0.0, 30.0]))
     truth = camera.true_depth(body)
@@ -94,7 +95,7 @@ def test_noise_std_grows_with_the_square_of_depth(scene: Scene) -> None:
 
 
 def test_noise_is_seeded(scene: Scene) -> None:
-    config = DepthCameraConfig(depth_noise_coeff=0.01)
+    config = DepthCameraSettings(depth_noise_coeff=0.01)
     body = Pose([-5.0, 0.0, 20.0], [0.0, 0.0, 0.0])
     a = DepthCamera(config, scene, seed=3).capture(0.0, body).depth
     b = DepthCamera(config, scene, seed=3).capture(0.0, body).depth
@@ -104,7 +105,7 @@ def test_noise_is_seeded(scene: Scene) -> None:
 
 
 def test_pixels_outside_the_depth_range_are_nan(scene: Scene) -> None:
-    config = DepthCameraConfig(depth_noise_coeff=0.0, min_range=0.5, max_range=10.0)
+    config = DepthCameraSettings(depth_noise_coeff=0.0, min_range=0.5, max_range=10.0)
     camera = DepthCamera(config, scene, seed=0)
     assert np.isnan(camera.capture(0.0, Pose([-12.2, 0.0, 20.0])).depth).all()  # 12 m away
     assert np.isnan(camera.capture(0.0, Pose([-0.6, 0.0, 20.0])).depth).all()  # 0.4 m away
@@ -119,7 +120,7 @@ def test_pixels_outside_the_depth_range_are_nan(scene: Scene) -> None:
 
 
 def test_mount_pitched_down_sees_the_seabed(scene: Scene) -> None:
-    config = DepthCameraConfig(depth_noise_coeff=0.0, max_range=15.0, mount=PoseSettings(position=(0.0, 0.0, 0.1), rpy_deg=(0.0, -90.0, 0.0)))
+    config = DepthCameraSettings(depth_noise_coeff=0.0, max_range=15.0, mount=PoseSettings(position=(0.0, 0.0, 0.1), rpy_deg=(0.0, -90.0, 0.0)))
     camera = DepthCamera(config, scene, seed=0)
     depth = camera.capture(0.0, Pose([-30.0, 0.0, 50.0], [0.0, 0.0, 0.0])).depth
     np.testing.assert_allclose(depth, SEABED_DEPTH - 50.1, atol=1e-4)
@@ -140,7 +141,7 @@ def test_hit_ids_name_the_surface(scene: Scene) -> None:
 def test_frame_camera_pose_is_the_body_pose_composed_with_the_mount(scene: Scene) -> None:
     rng = np.random.default_rng(5)
     for pitch_deg in (0.0, -90.0, 90.0, 37.0):
-        config = DepthCameraConfig(mount=PoseSettings(position=(0.2, -0.1, 0.05), rpy_deg=(3.0, pitch_deg, -20.0)))
+        config = DepthCameraSettings(mount=PoseSettings(position=(0.2, -0.1, 0.05), rpy_deg=(3.0, pitch_deg, -20.0)))
         camera = DepthCamera(config, scene, seed=0)
         body = Pose(rng.uniform(-5.0, -2.0, 3) + [0.0, 0.0, 25.0], rng.uniform(-0.5, 0.5, 3))
         expected = body.matrix() @ camera.mount.matrix()

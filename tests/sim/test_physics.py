@@ -6,12 +6,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+
+from merrow.config import ScenarioConfig, load_scenario
 from merrow.control.allocation import ThrusterAllocator
 from merrow.control.vehicle_model import GRAVITY, VehicleModel
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
+from merrow.sim.currents import ConstantCurrentSettings
 from merrow.sim.simulator import Simulator, SimulatorSettings
-
-from merrow.config import ConstantCurrentConfig, ScenarioConfig, load_scenario
 
 SCENARIO = LAUNCH_CONFIGS_DIR / "scenarios" / "monopile.yaml"
 OPEN_WATER = SimulatorSettings(depth_camera=False, contact=False, scene=False)
@@ -25,7 +26,7 @@ def neutral_scenario(current: tuple[float, float, float] = (0.0, 0.0, 0.0), cb_a
     if not cb_above_cg:
         update["center_of_buoyancy"] = v.center_of_gravity
     vehicle = replace(v, **update)
-    return scenario.model_copy(update={"vehicle": vehicle, "current": ConstantCurrentConfig(type="constant", velocity=current)})
+    return replace(scenario, vehicle=vehicle, current=ConstantCurrentSettings(velocity=current))
 
 
 def integrate(model: VehicleModel, x0: np.ndarray, tau: np.ndarray, current: np.ndarray, dt: float, steps: int) -> np.ndarray:
@@ -51,7 +52,7 @@ def test_neutrally_buoyant_vehicle_at_rest_stays_at_rest() -> None:
 
 def test_positively_buoyant_vehicle_rises() -> None:
     # The control case for the test above: the shipped BlueROV2 is 2.3 N buoyant.
-    sim = Simulator(load_scenario(SCENARIO).model_copy(update={"current": ConstantCurrentConfig(type="constant", velocity=(0, 0, 0))}), settings=OPEN_WATER)
+    sim = Simulator(replace(load_scenario(SCENARIO), current=ConstantCurrentSettings(velocity=(0, 0, 0))), settings=OPEN_WATER)
     sim.setup()
     z0 = sim.state.eta[2]
     sim.run(5.0)

@@ -3,18 +3,20 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from merrow.config import AhrsConfig, ImuConfig, PressureConfig, VisualOdometryConfig, load_scenario
+from merrow.config import load_scenario
 from merrow.control.vehicle_model import GRAVITY
 from merrow.frames import Pose, rotation_matrix, wrap_angle
 from merrow.launch_configs import __file__ as configs_init
 from merrow.sim.ahrs import Ahrs
 from merrow.sim.imu import Imu
 from merrow.sim.pressure import PressureSensor
+from merrow.sim.sensor_settings import AhrsSettings, ImuSettings, PressureSettings, VisualOdometrySettings
 from merrow.sim.simulator import Simulator, SimulatorSettings
 from merrow.sim.visual_odometry import VisualOdometry
 from merrow.types import CameraIntrinsics, DepthFrame
@@ -22,7 +24,7 @@ from merrow.types import CameraIntrinsics, DepthFrame
 ZERO6 = np.zeros(6)
 
 
-def imu_samples(config: ImuConfig, eta: np.ndarray, nu: np.ndarray, nu_dot: np.ndarray, n: int, seed: int = 1) -> tuple[Imu, np.ndarray, np.ndarray]:
+def imu_samples(config: ImuSettings, eta: np.ndarray, nu: np.ndarray, nu_dot: np.ndarray, n: int, seed: int = 1) -> tuple[Imu, np.ndarray, np.ndarray]:
     imu = Imu(config, np.random.default_rng(seed))
     gyro = np.empty((n, 3))
     accel = np.empty((n, 3))
@@ -33,7 +35,7 @@ def imu_samples(config: ImuConfig, eta: np.ndarray, nu: np.ndarray, nu_dot: np.n
 
 
 def test_imu_at_rest_reads_gravity_and_zero_rate_plus_bias() -> None:
-    config = ImuConfig(rate=100.0, gyro_bias_random_walk=0.0, accel_bias_random_walk=0.0, gyro_bias_initial_std=0.01, accel_bias_initial_std=0.05)
+    config = ImuSettings(rate=100.0, gyro_bias_random_walk=0.0, accel_bias_random_walk=0.0, gyro_bias_initial_std=0.01, accel_bias_initial_std=0.05)
     n = 20000
     imu, gyro, accel = imu_samples(config, ZERO6, ZERO6, ZERO6, n)
     gyro_std = config.gyro_noise_density * math.sqrt(config.rate)
@@ -46,7 +48,7 @@ def test_imu_at_rest_reads_gravity_and_zero_rate_plus_bias() -> None:
 
 
 def test_imu_tilted_and_turning() -> None:
-    config = ImuConfig(gyro_noise_density=0.0, accel_noise_density=0.0, gyro_bias_initial_std=0.0, accel_bias_initial_std=0.0, gyro_bias_random_walk=0.0, accel_bias_random_walk=0.0)
+    config = ImuSettings(gyro_noise_density=0.0, accel_noise_density=0.0, gyro_bias_initial_std=0.0, accel_bias_initial_std=0.0, gyro_bias_random_walk=0.0, accel_bias_random_walk=0.0)
     eta = np.array([0, 0, 10, 0.2, -0.1, 1.0])
     nu = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.3])  # surging while turning: centripetal acceleration
     _, gyro, accel = imu_samples(config, eta, nu, ZERO6, 1)
@@ -57,7 +59,7 @@ def test_imu_tilted_and_turning() -> None:
 
 
 def test_imu_bias_random_walk_grows_as_configured() -> None:
-    config = ImuConfig(rate=50.0, gyro_bias_initial_std=0.0, accel_bias_initial_std=0.0, gyro_bias_random_walk=1e-3, accel_bias_random_walk=2e-3)
+    config = ImuSettings(rate=50.0, gyro_bias_initial_std=0.0, accel_bias_initial_std=0.0, gyro_bias_random_walk=1e-3, accel_bias_random_walk=2e-3)
     duration, n_runs = 20.0, 150
     finals = []
     for seed in range(n_runs):
@@ -71,7 +73,7 @@ def test_imu_bias_random_walk_grows_as_configured() -> None:
 
 
 def test_imu_is_deterministic_per_seed() -> None:
-    config = ImuConfig()
+    config = ImuSettings()
     a = imu_samples(config, ZERO6, ZERO6, ZERO6, 50, seed=5)[2]
     b = imu_samples(config, ZERO6, ZERO6, ZERO6, 50, seed=5)[2]
     c = imu_samples(config, ZERO6, ZERO6, ZERO6, 50, seed=6)[2]
@@ -79,7 +81,7 @@ def test_imu_is_deterministic_per_seed() -> None:
 
 
 def test_pressure_noise_as_configured() -> None:
-    sensor = PressureSensor(PressureConfig(rate=10.0, noise_std=0.05), np.random.default_rng(2))
+    sensor = PressureSensor(PressureSettings(rate=10.0, noise_std=0.05), np.random.default_rng(2))
     eta = np.array([3.0, 4.0, 17.5, 0.0, 0.0, 0.0])
     readings = np.array([sensor.measure(i * 0.1, eta).depth for i in range(10000)])
     assert readings.mean() == pytest.approx(17.5, abs=5 * 0.05 / 100)
@@ -88,7 +90,7 @@ def test_pressure_noise_as_configured() -> None:
 
 
 def test_ahrs_noise_and_heading_bias_as_configured() -> None:
-    config = AhrsConfig(rate=10.0, roll_pitch_noise_deg=0.5, heading_noise_deg=2.0, heading_bias_deg=1.0)
+    config = AhrsSettings(rate=10.0, roll_pitch_noise_deg=0.5, heading_noise_deg=2.0, heading_bias_deg=1.0)
     eta = np.array([1.0, 2.0, 15.0, 0.1, -0.2, 0.7])
     ahrs = Ahrs(config, np.random.default_rng(4))
     n = 10000
@@ -104,7 +106,7 @@ def test_ahrs_noise_and_heading_bias_as_configured() -> None:
 
 
 def test_ahrs_heading_is_wrapped_and_seeded() -> None:
-    config = AhrsConfig(heading_bias_deg=0.0)
+    config = AhrsSettings(heading_bias_deg=0.0)
     eta = np.array([0.0, 0.0, 10.0, 0.0, 0.0, math.pi - 1e-3])
     yaw = np.array([Ahrs(config, np.random.default_rng(seed)).measure(0.0, eta).rpy[2] for seed in range(200)])
     assert np.all((-math.pi <= yaw) & (yaw < math.pi))
@@ -118,7 +120,7 @@ def test_ahrs_heading_is_wrapped_and_seeded() -> None:
 
 def test_the_simulator_samples_and_logs_the_ahrs_at_its_rate() -> None:
     base = load_scenario(Path(configs_init).parent / "scenarios" / "monopile.yaml")
-    scenario = base.model_copy(update={"sensors": base.sensors.model_copy(update={"ahrs": AhrsConfig(rate=5.0)})})
+    scenario = replace(base, sensors=replace(base.sensors, ahrs=AhrsSettings(rate=5.0)))
     sim = Simulator(scenario, None, None, seed=3, settings=SimulatorSettings(depth_camera=False, scene=False, contact=False))
     sim.setup()
     log = sim.run(2.0)
@@ -130,7 +132,7 @@ def test_the_simulator_samples_and_logs_the_ahrs_at_its_rate() -> None:
     assert "ahrs_rpy" in log.arrays()
 
 
-def straight_run_error(config: VisualOdometryConfig, seed: int, steps: int, step_length: float) -> Pose:
+def straight_run_error(config: VisualOdometrySettings, seed: int, steps: int, step_length: float) -> Pose:
     """Integrate VO over a straight run north at depth 10 m; return the final estimate."""
     vo = VisualOdometry(config, np.random.default_rng(seed))
     estimate = Pose(np.array([0.0, 0.0, 10.0]))
@@ -143,7 +145,7 @@ def straight_run_error(config: VisualOdometryConfig, seed: int, steps: int, step
 
 
 def test_visual_odometry_translation_drift_as_configured() -> None:
-    config = VisualOdometryConfig(rate=5.0, translation_noise=0.01, translation_noise_floor=0.002, rotation_noise=0.0, dropout_probability=0.0)
+    config = VisualOdometrySettings(rate=5.0, translation_noise=0.01, translation_noise_floor=0.002, rotation_noise=0.0, dropout_probability=0.0)
     steps, step_length, runs = 100, 0.1, 80
     errors = np.array([straight_run_error(config, seed, steps, step_length).position - [steps * step_length, 0.0, 10.0] for seed in range(runs)])
     per_keyframe = config.translation_noise * step_length + config.translation_noise_floor
@@ -153,7 +155,7 @@ def test_visual_odometry_translation_drift_as_configured() -> None:
 
 
 def test_visual_odometry_heading_drift_as_configured() -> None:
-    config = VisualOdometryConfig(rate=5.0, translation_noise=0.0, translation_noise_floor=0.0, rotation_noise=0.003, dropout_probability=0.0)
+    config = VisualOdometrySettings(rate=5.0, translation_noise=0.0, translation_noise_floor=0.0, rotation_noise=0.003, dropout_probability=0.0)
     steps, runs = 100, 80
     yaw = np.array([straight_run_error(config, seed, steps, 0.1).yaw for seed in range(runs)])
     assert yaw.std() == pytest.approx(math.sqrt(steps) * 0.003, rel=0.15)
@@ -167,7 +169,7 @@ def depth_frame(depth_value: float, valid_fraction: float) -> DepthFrame:
 
 
 def test_visual_odometry_fails_on_empty_or_too_close_views() -> None:
-    config = VisualOdometryConfig(min_valid_fraction=0.1, min_distance=0.5, dropout_probability=0.0)
+    config = VisualOdometrySettings(min_valid_fraction=0.1, min_distance=0.5, dropout_probability=0.0)
     vo = VisualOdometry(config, np.random.default_rng(0))
     assert vo.measure(0.0, ZERO6, depth_frame(3.0, 1.0)) is None
     assert vo.measure(0.2, [0.1, 0, 0, 0, 0, 0], depth_frame(3.0, 1.0)).valid
@@ -179,7 +181,7 @@ def test_visual_odometry_fails_on_empty_or_too_close_views() -> None:
 
 
 def test_visual_odometry_dropouts_seeded() -> None:
-    config = VisualOdometryConfig(dropout_probability=0.3)
+    config = VisualOdometrySettings(dropout_probability=0.3)
 
     def validity(seed: int) -> np.ndarray:
         vo = VisualOdometry(config, np.random.default_rng(seed))
@@ -192,7 +194,7 @@ def test_visual_odometry_dropouts_seeded() -> None:
 
 
 def test_visual_odometry_covariance_matches_noise() -> None:
-    config = VisualOdometryConfig(translation_noise=0.02, translation_noise_floor=0.001, rotation_noise=0.004)
+    config = VisualOdometrySettings(translation_noise=0.02, translation_noise_floor=0.001, rotation_noise=0.004)
     vo = VisualOdometry(config, np.random.default_rng(0))
     vo.measure(0.0, ZERO6)
     sample = vo.measure(0.2, [0.3, 0.4, 0, 0, 0, 0])
@@ -201,7 +203,7 @@ def test_visual_odometry_covariance_matches_noise() -> None:
 
 
 def test_visual_odometry_without_noise_reports_the_true_relative_pose() -> None:
-    config = VisualOdometryConfig(translation_noise=0.0, translation_noise_floor=0.0, rotation_noise=0.0, dropout_probability=0.0)
+    config = VisualOdometrySettings(translation_noise=0.0, translation_noise_floor=0.0, rotation_noise=0.0, dropout_probability=0.0)
     vo = VisualOdometry(config, np.random.default_rng(0))
     rng = np.random.default_rng(1)
     previous = np.r_[rng.uniform(-5, 5, 3), rng.uniform(-0.5, 0.5, 2), rng.uniform(-3, 3)]

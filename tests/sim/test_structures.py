@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -10,22 +11,24 @@ import pytest
 import trimesh
 import yaml
 
-from merrow.config import (
-    Bounds,
-    ConfigError,
-    GravityBaseConfig,
-    HarbourWallConfig,
-    MeshConfig,
-    MonopileConfig,
-    PoseSettings,
-    QuarryFaceConfig,
-    TestTankConfig as TankConfig,
-    load_scenario,
-)
+from merrow.config import ConfigError, load_scenario
 from merrow.frames import Pose
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.sim.scene import Scene
-from merrow.sim.structures import REVOLVE_SECTIONS, SCOUR_BERM_HEIGHT, seabed_mesh, ship_hull_mesh, structure_mesh
+from merrow.sim.structures import (
+    REVOLVE_SECTIONS,
+    SCOUR_BERM_HEIGHT,
+    GravityBase,
+    HarbourWall,
+    MeshFile,
+    Monopile,
+    QuarryFace,
+    seabed_mesh,
+    ship_hull_mesh,
+    structure_mesh,
+)
+from merrow.sim.structures import TestTank as Tank
+from merrow.types import Bounds, PoseSettings
 
 # A regular n-gon has this fraction of its circle's area.
 POLYGON_AREA = REVOLVE_SECTIONS / (2 * math.pi) * math.sin(2 * math.pi / REVOLVE_SECTIONS)
@@ -46,7 +49,7 @@ def _assert_outward(mesh: trimesh.Trimesh, offset: float = 0.01) -> None:
 
 
 def test_gravity_base_profile_volume_and_bounds() -> None:
-    c = GravityBaseConfig(type="gravity_base", position=(5.0, -3.0, 45.0), top_depth=2.0)
+    c = GravityBase(position=(5.0, -3.0, 45.0), top_depth=2.0)
     mesh = structure_mesh(c)
     assert mesh.is_watertight and mesh.is_winding_consistent
     analytic = (
@@ -62,7 +65,7 @@ def test_gravity_base_profile_volume_and_bounds() -> None:
 
 
 def test_monopile_with_transition_piece_and_scour_berm() -> None:
-    c = MonopileConfig(type="monopile", position=(0.0, 0.0, 30.0), transition_piece_bottom_depth=16.0, scour_protection_radius=6.0)
+    c = Monopile(position=(0.0, 0.0, 30.0), transition_piece_bottom_depth=16.0, scour_protection_radius=6.0)
     mesh = structure_mesh(c)
     assert mesh.is_watertight
     pile_height = 30.0 - 16.0 - SCOUR_BERM_HEIGHT
@@ -81,13 +84,13 @@ def test_monopile_with_transition_piece_and_scour_berm() -> None:
 
 def test_monopile_rejects_impossible_parameters_naming_them() -> None:
     with pytest.raises(ValueError, match="transition_piece_radius"):
-        structure_mesh(MonopileConfig(type="monopile", position=(0.0, 0.0, 30.0), pile_radius=3.0, transition_piece_radius=2.0))
+        structure_mesh(Monopile(position=(0.0, 0.0, 30.0), pile_radius=3.0, transition_piece_radius=2.0))
     with pytest.raises(ValueError, match="transition_piece_bottom_depth"):
-        structure_mesh(MonopileConfig(type="monopile", position=(0.0, 0.0, 30.0), transition_piece_bottom_depth=40.0))
+        structure_mesh(Monopile(position=(0.0, 0.0, 30.0), transition_piece_bottom_depth=40.0))
 
 
 def test_harbour_wall_faces_its_yaw_direction() -> None:
-    c = HarbourWallConfig(type="harbour_wall", position=(10.0, 0.0, 12.0), yaw_deg=90.0, length=30.0, height=12.0, thickness=2.0)
+    c = HarbourWall(position=(10.0, 0.0, 12.0), yaw_deg=90.0, length=30.0, height=12.0, thickness=2.0)
     mesh = structure_mesh(c)
     assert mesh.is_watertight
     assert mesh.volume == pytest.approx(30.0 * 12.0 * 2.0)
@@ -99,7 +102,7 @@ def test_harbour_wall_faces_its_yaw_direction() -> None:
 
 
 def test_test_tank_is_one_closed_shell_around_an_open_cavity() -> None:
-    c = TankConfig(type="test_tank", position=(0.0, 0.0, 4.0), size=(12.0, 8.0, 4.0), wall_thickness=0.3)
+    c = Tank(position=(0.0, 0.0, 4.0), size=(12.0, 8.0, 4.0), wall_thickness=0.3)
     mesh = structure_mesh(c)
     assert mesh.is_watertight and mesh.is_winding_consistent
     assert mesh.volume == pytest.approx(12.6 * 8.6 * 4.3 - 12.0 * 8.0 * 4.0)
@@ -114,7 +117,7 @@ def test_test_tank_is_one_closed_shell_around_an_open_cavity() -> None:
 
 
 def test_quarry_face_relief_is_seeded_and_sized() -> None:
-    c = QuarryFaceConfig(type="quarry_face", position=(0.0, 0.0, 20.0), yaw_deg=0.0, width=25.0, height=12.0, roughness=0.4, seed=1)
+    c = QuarryFace(position=(0.0, 0.0, 20.0), yaw_deg=0.0, width=25.0, height=12.0, roughness=0.4, seed=1)
     mesh = structure_mesh(c)
     assert mesh.is_watertight
     # Relief of the water side (outward normal north, mean plane x = 0).
@@ -124,10 +127,10 @@ def test_quarry_face_relief_is_seeded_and_sized() -> None:
     assert 0.6 * c.roughness < relief_std < 1.2 * c.roughness
     assert mesh.bounds[0][2] == pytest.approx(8.0) and mesh.bounds[1][2] == pytest.approx(20.0)
     assert np.allclose(structure_mesh(c).vertices, mesh.vertices)
-    other = structure_mesh(c.model_copy(update={"seed": 2}))
+    other = structure_mesh(replace(c, seed=2))
     assert not np.allclose(other.vertices, mesh.vertices)
     _assert_outward(mesh, offset=0.005)
-    flat = structure_mesh(c.model_copy(update={"roughness": 0.0}))
+    flat = structure_mesh(replace(c, roughness=0.0))
     assert np.allclose(flat.vertices[flat.vertices[:, 0] > -1.0][:, 0], 0.0)
 
 
@@ -135,7 +138,7 @@ def test_mesh_file_is_scaled_and_placed() -> None:
     path = LAUNCH_CONFIGS_DIR / "meshes" / "hull.stl"
     assert path.stat().st_size < 100_000
     reference = ship_hull_mesh()
-    placed = structure_mesh(MeshConfig(type="mesh", file=path, pose=PoseSettings(position=(100.0, 0.0, 0.0), rpy_deg=(0.0, 0.0, 90.0)), scale=2.0))
+    placed = structure_mesh(MeshFile(file=path, pose=PoseSettings(position=(100.0, 0.0, 0.0), rpy_deg=(0.0, 0.0, 90.0)), scale=2.0))
     assert placed.is_watertight
     assert placed.volume == pytest.approx(8.0 * reference.volume, rel=1e-5)
     lo, hi = reference.bounds * 2.0
@@ -144,11 +147,11 @@ def test_mesh_file_is_scaled_and_placed() -> None:
     _assert_outward(placed)
 
 
-def test_unreadable_mesh_file_is_a_config_error(tmp_path: Path) -> None:
+def test_unreadable_mesh_file_is_an_error(tmp_path: Path) -> None:
     bad = tmp_path / "broken.stl"
     bad.write_bytes(b"this is not a mesh")
-    with pytest.raises(ConfigError, match="broken.stl"):
-        structure_mesh(MeshConfig(type="mesh", file=bad, pose=PoseSettings(position=(0.0, 0.0, 0.0))))
+    with pytest.raises(ValueError, match="broken.stl"):
+        structure_mesh(MeshFile(file=bad, pose=PoseSettings(position=(0.0, 0.0, 0.0))))
     scenario = yaml.safe_load((LAUNCH_CONFIGS_DIR / "scenarios" / "hull.yaml").read_text())
     scenario["vehicle"] = str(LAUNCH_CONFIGS_DIR / "vehicles" / "bluerov2_heavy.yaml")
     scenario["structures"][0]["file"] = str(bad)

@@ -1,0 +1,92 @@
+"""What a simulated world is: a vehicle in a body of water with structures, a current and sensors.
+
+:class:`World` is everything the simulator needs to run (the launch config's scenario
+file adds only its name and description). Build one in plain Python, e.g.::
+
+    World(vehicle=params, water=Water(depth=45.0), bounds=Bounds((-30, -30, 0), (30, 30, 45)),
+          initial_pose=PoseSettings((-20.0, 0.0, 20.0)), structures=(Monopile(position=(0, 0, 45)),))
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from merrow import checks
+from merrow.control.vehicle_model import VehicleParameters
+from merrow.sim.currents import CurrentSettings, still_water
+from merrow.sim.sensor_settings import SensorSuite
+from merrow.sim.structures import Structure
+from merrow.types import Bounds, PoseSettings
+
+
+@dataclass(frozen=True, kw_only=True)
+class Water:
+    """The water body.
+
+    Attributes:
+        density: Water density (kg/m^3), in [900, 1100]; 1025 for sea water, 1000 fresh.
+        depth: Depth of the flat seabed below the surface (m).
+        seabed: Whether the seabed is part of the scene (rendered, sensed, collidable).
+    """
+
+    density: float = 1025.0
+    depth: float
+    seabed: bool = True
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.in_range(self, "density", 900.0, 1100.0)
+        checks.positive(self, "depth")
+
+
+@dataclass(frozen=True, kw_only=True)
+class IntegrationSettings:
+    """How the vehicle dynamics are integrated.
+
+    Attributes:
+        dt: Integration step of the vehicle dynamics (s), RK4; in (0, 0.1].
+    """
+
+    dt: float = 0.01
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.in_range(self, "dt", 0.0, 0.1, low_open=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class World:
+    """A simulated world: the vehicle, the water and what is in it, and where the vehicle starts.
+
+    Attributes:
+        vehicle: The vehicle's hydrodynamic and thruster parameters.
+        seed: Seed of every random source of the world's sensors (>= 0).
+        water: The water body and seabed.
+        bounds: The exploration volume (NED box); coverage counts only the structure
+            surface inside it.
+        initial_pose: Where the vehicle starts (NED, degrees); inside ``bounds`` and
+            above the seabed.
+        structures: The structures in the scene, at least one.
+        current: The water current.
+        sensors: The sensor suite.
+        simulation: Integration settings.
+    """
+
+    vehicle: VehicleParameters
+    seed: int = 0
+    water: Water
+    bounds: Bounds
+    initial_pose: PoseSettings
+    structures: tuple[Structure, ...]
+    current: CurrentSettings = field(default_factory=still_water)
+    sensors: SensorSuite = field(default_factory=SensorSuite)
+    simulation: IntegrationSettings = field(default_factory=IntegrationSettings)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "structures", tuple(self.structures))
+        checks.finite(self)
+        checks.non_negative(self, "seed")
+        checks.require(len(self.structures) >= 1, "structures", "expected at least one structure")
+        position = self.initial_pose.position
+        checks.require(self.bounds.contains(position), "initial_pose", f"position {list(position)} lies outside bounds")
+        checks.require(position[2] < self.water.depth, "initial_pose", f"position is at or below the seabed (water.depth {self.water.depth} m)")

@@ -109,12 +109,7 @@ def test_current_compensation_beats_ignoring_it(model, rk4) -> None:
 def test_closed_loop_with_the_current_estimated_by_the_ekf() -> None:
     """Simulator (6-DOF, IMU/VO/pressure) -> EKF -> MPC, current 0.5 m/s unknown at start."""
     base = load_scenario(SCENARIO)
-    scenario = base.model_copy(
-        update={
-            "current": base.current.model_copy(update={"velocity": (0.5, 0.0, 0.0)}),
-            "initial_pose": base.initial_pose.model_copy(update={"position": (-8.0, 0.0, 20.0)}),
-        }
-    )
+    scenario = replace(base, current=replace(base.current, velocity=(0.5, 0.0, 0.0)), initial_pose=replace(base.initial_pose, position=(-8.0, 0.0, 20.0)))
     model = VehicleModel(scenario.vehicle, scenario.water.density)
     orbit = _orbit()
     rms = {}

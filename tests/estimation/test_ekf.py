@@ -27,12 +27,7 @@ CURRENT = (0.4, -0.2, 0.0)
 
 def _scenario(yaw_deg: float = 0.0) -> ScenarioConfig:
     base = load_scenario(SCENARIO)
-    return base.model_copy(
-        update={
-            "current": base.current.model_copy(update={"velocity": CURRENT}),
-            "initial_pose": base.initial_pose.model_copy(update={"position": (-8.0, 0.0, 20.0), "rpy_deg": (0.0, 0.0, yaw_deg)}),
-        }
-    )
+    return replace(base, current=replace(base.current, velocity=CURRENT), initial_pose=replace(base.initial_pose, position=(-8.0, 0.0, 20.0), rpy_deg=(0.0, 0.0, yaw_deg)))
 
 
 def _truth_run(scenario: ScenarioConfig, seed: int, duration: float, wrench=(25.0, 8.0, 0.0, 0.0, 0.0, 0.6)):

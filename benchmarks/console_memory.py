@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import logging
 import os
@@ -75,8 +76,8 @@ def main() -> None:
     logging.basicConfig(level=logging.ERROR)
 
     config = load_mission(default_mission_path())
-    autonomy = config.autonomy.model_copy(update={"low_information_cycles": 1_000_000})
-    config = config.model_copy(update={"time_limit": 60.0 * args.minutes, "autonomy": autonomy})
+    autonomy = dataclasses.replace(config.autonomy, low_information_cycles=1_000_000)
+    config = dataclasses.replace(config, time_limit=60.0 * args.minutes, autonomy=autonomy)
     operators = {"rov": QueueOperator("rov")}
     fleet = FleetRunner(config, operators)
     fleet.setup()

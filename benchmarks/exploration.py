@@ -27,6 +27,7 @@ coverage figures, which are deterministic for a seed).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import platform
@@ -83,12 +84,12 @@ def mission_for(scenario: str, strategy: str, seed: int, time_limit: float, cont
         "time_limit": time_limit,
         "seed": seed,
         "control": base.control.model_copy(update={"controller": controller, "estimator": estimator}),
-        "autonomy": base.autonomy.model_copy(update={"strategy": strategy}),
+        "autonomy": dataclasses.replace(base.autonomy, strategy=strategy),
     }
     if scenario != base.scenario.name:
         update["scenario"] = load_scenario(LAUNCH_CONFIGS_DIR / "scenarios" / f"{scenario}.yaml")
         update["name"] = f"{scenario}_inspection"
-    return base.model_copy(update=update)
+    return dataclasses.replace(base, **update)
 
 
 def run_one(scenario: str, strategy: str, seed: int, time_limit: float, controller: str, estimator: str, out: str | None) -> dict[str, Any]:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import logging
 import sys
@@ -38,11 +39,11 @@ SEPARATION_MARGIN = 1.0
 def mission(vehicles: int, time_limit: float):
     config = load_mission(default_mission_path())
     fleet = FleetConfig(
-        vehicles=[FleetVehicleConfig(name=f"rov{i + 1}", initial_pose=PoseSettings(position=p, rpy_deg=(0.0, 0.0, yaw))) for i, (p, yaw) in enumerate(STARTS[:vehicles])],
+        vehicles=tuple(FleetVehicleConfig(name=f"rov{i + 1}", initial_pose=PoseSettings(position=p, rpy_deg=(0.0, 0.0, yaw))) for i, (p, yaw) in enumerate(STARTS[:vehicles])),
         shared_map=True,
         separation_margin=SEPARATION_MARGIN,
     )
-    return config.model_copy(update={"fleet": fleet, "time_limit": time_limit})
+    return dataclasses.replace(config, fleet=fleet, time_limit=time_limit)
 
 
 def console_rate(seconds: float) -> dict[str, float | None]:

@@ -20,13 +20,14 @@ import octomap
 import trimesh
 
 from merrow.frames import OPTICAL_TO_MOUNT, Pose
-from merrow.mapping.collision import CollisionWorld
+from merrow.mapping.collision import CollisionSettings, CollisionWorld
+from merrow.mapping.frontier import FrontierSettings
 from merrow.mapping.occupancy import MapSettings, OccupancyMap
 from merrow.types import CameraIntrinsics, DepthFrame
 
 RADIUS = 3.0
 CENTER = np.array([0.0, 0.0, 22.0])
-SETTINGS = MapSettings(resolution=0.2, max_range=10.0, bounds_min=(-12.0, -12.0, 14.0), bounds_max=(12.0, 12.0, 29.6))
+SETTINGS = MapSettings(resolution=0.2, max_range=10.0, bounds_min=(-12.0, -12.0, 14.0), bounds_max=(12.0, 12.0, 29.6), frontier=FrontierSettings(min_cluster_size=1))
 INTRINSICS = CameraIntrinsics.from_fov(160, 120, np.radians(80.0))
 
 
@@ -88,7 +89,7 @@ def main() -> None:
         octomap_s = min(octomap_s, time.perf_counter() - t0)
 
     # Collision checks of the vehicle box against the map's collision octree.
-    world = CollisionWorld([0.6, 0.5, 0.4])
+    world = CollisionWorld([0.6, 0.5, 0.4], CollisionSettings(margin=0.3, unknown_margin=1.0))
     t0 = time.perf_counter()
     world.update_from_map(m, vehicle_positions=[c[1] for c in clouds])
     rebuild_ms = (time.perf_counter() - t0) * 1e3

@@ -62,17 +62,17 @@ def main() -> None:
     out: dict[str, object] = {"platform": platform.platform(), "nproc": os.cpu_count(), "python": platform.python_version()}
 
     # --- standard problem: opposite sides of a 5 m radius pile ---------------------
-    world = CollisionWorld.from_points(pile_points(), RES, vehicle.size, CollisionSettings(margin=MARGIN))
+    world = CollisionWorld.from_points(pile_points(), RES, vehicle.size, CollisionSettings(margin=MARGIN, unknown_margin=1.0))
     lo, hi = [-12.0, -12.0, 1.0], [12.0, 12.0, 19.0]
     start, goal = np.array([-9.0, 0.0, 10.0, 0.0]), np.array([9.0, 0.0, 10.0, math.pi])
-    yaw_scale = PlannerSettings().yaw_scale
+    yaw_scale = PlannerSettings(time_budget=0.5, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0).yaw_scale
     optimum, optimum_xy = analytic_optimum(world, 9.0, math.pi, yaw_scale, MARGIN)
     # The planner's own checks use the margin plus the planning padding.
-    optimum_padded, _ = analytic_optimum(world, 9.0, math.pi, yaw_scale, MARGIN + PlannerSettings().planning_padding)
+    optimum_padded, _ = analytic_optimum(world, 9.0, math.pi, yaw_scale, MARGIN + PlannerSettings(time_budget=0.5, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0).planning_padding)
 
     first_ms = []
     for seed in range(1, 31):
-        planner = PathPlanner(world, lo, hi, PlannerSettings(seed=seed, stop_at_first_solution=True, simplification_time=0.0, time_budget=1.0))
+        planner = PathPlanner(world, lo, hi, PlannerSettings(seed=seed, stop_at_first_solution=True, simplification_time=0.0, time_budget=1.0, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
         r = planner.plan(start, goal)
         if r.solved:
             first_ms.append(r.planning_time * 1e3)
@@ -86,7 +86,7 @@ def main() -> None:
     invalid_trajectories = 0
     for name, seeds in (("rrtstar", range(1, 8)), ("informed_rrtstar", range(1, 4)), ("bitstar", range(1, 4))):
         for seed in seeds:
-            planner = PathPlanner(world, lo, hi, PlannerSettings(planner=name, seed=seed, time_budget=0.5, simplification_time=0.3))
+            planner = PathPlanner(world, lo, hi, PlannerSettings(planner=name, seed=seed, time_budget=0.5, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
             r = planner.plan(start, goal)
             if not r.solved:
                 continue
@@ -98,7 +98,7 @@ def main() -> None:
             collisions, samples, disagreements = collisions + c, samples + n, disagreements + d
             invalid_trajectories += int(not valid)
     # Reference optimum: the best of a long run (RRT*, 4 s + 1 s simplification) and every run above.
-    long_planner = PathPlanner(world, lo, hi, PlannerSettings(planner="rrtstar", seed=11, time_budget=4.0, simplification_time=1.0))
+    long_planner = PathPlanner(world, lo, hi, PlannerSettings(planner="rrtstar", seed=11, time_budget=4.0, simplification_time=1.0, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
     long = long_planner.plan(start, goal)
     best = min([long.length] + [r.length for rs in runs.values() for r in rs])
     out["reference_length_long_run"] = long.length
@@ -138,16 +138,17 @@ def main() -> None:
     # --- gravity-base scenario map --------------------------------------------------
     scene = Scene.from_scenario(scenario)
     surface = scene.surface_samples(0.1, scenario.bounds)
-    gb_world = CollisionWorld.from_points(surface.points, RES, vehicle.size, CollisionSettings(margin=MARGIN))
+    seabed = scenario.water.depth if scenario.water.seabed else None
+    gb_world = CollisionWorld.from_points(surface.points, RES, vehicle.size, CollisionSettings(margin=MARGIN, unknown_margin=1.0))
     x0 = np.array([*scenario.initial_pose.position, 0.0])
     goals = [[13.0, 0.0, 32.0, math.pi], [0.0, 12.0, 40.0, -math.pi / 2], [9.0, -9.0, 36.0, 2.4], [-2.0, -13.0, 29.0, math.pi / 2]]
     gb_first, gb_solved, gb_lengths = [], 0, []
     for i, g in enumerate(goals):
-        planner = PathPlanner.from_scenario(gb_world, scenario, PlannerSettings(seed=i + 1, stop_at_first_solution=True, simplification_time=0.0, time_budget=1.0))
+        planner = PathPlanner.from_bounds(gb_world, scenario.bounds, seabed_depth=seabed, settings=PlannerSettings(seed=i + 1, stop_at_first_solution=True, simplification_time=0.0, time_budget=1.0, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
         r = planner.plan(x0, g)
         if r.solved:
             gb_first.append(r.planning_time * 1e3)
-        planner = PathPlanner.from_scenario(gb_world, scenario, PlannerSettings(seed=i + 1, time_budget=0.5, simplification_time=0.3))
+        planner = PathPlanner.from_bounds(gb_world, scenario.bounds, seabed_depth=seabed, settings=PlannerSettings(seed=i + 1, time_budget=0.5, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
         r = planner.plan(x0, g)
         if r.solved:
             gb_solved += 1

@@ -19,7 +19,6 @@ thread at a time (give each thread its own world to query in parallel).
 from __future__ import annotations
 
 import dataclasses
-
 import logging
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -31,6 +30,7 @@ import octomap
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
+from merrow import checks
 from merrow.frames import FloatArray, wrap_angle
 from merrow.mapping.dense_view import VoxelState
 
@@ -60,23 +60,16 @@ class CollisionSettings:
         swept_yaw_step: Largest yaw change (rad) between two checked poses of a motion.
     """
 
-    margin: float = 0.3
+    margin: float = 0.5
     unknown_is_obstacle: bool = True
-    unknown_margin: float = 1.0
+    unknown_margin: float = 1.5
     swept_step: float | None = None
     swept_yaw_step: float = 0.1
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.margin) and self.margin >= 0.0):
-            raise ValueError(f"CollisionSettings.margin must be a finite value >= 0 (m), got {self.margin!r}")
-        if not (np.isfinite(self.unknown_margin) and self.unknown_margin >= 0.0):
-            raise ValueError(
-                f"CollisionSettings.unknown_margin must be a finite value >= 0 (m), got {self.unknown_margin!r}"
-            )
-        if self.swept_step is not None and not (np.isfinite(self.swept_step) and self.swept_step > 0.0):
-            raise ValueError(f"CollisionSettings.swept_step must be None or > 0 (m), got {self.swept_step!r}")
-        if not (np.isfinite(self.swept_yaw_step) and self.swept_yaw_step > 0.0):
-            raise ValueError(f"CollisionSettings.swept_yaw_step must be > 0 (rad), got {self.swept_yaw_step!r}")
+        checks.finite(self)
+        checks.non_negative(self, "margin", "unknown_margin")
+        checks.positive(self, "swept_step", "swept_yaw_step")
 
 
 @dataclass(frozen=True)

@@ -18,11 +18,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from merrow.frames import FloatArray
+from merrow.mapping.kernels import cast_rays, distinct_per_group
 
 __all__ = ["VoxelState", "DenseView", "RayCastResult", "SeenCounts", "OUTSIDE"]
 
@@ -38,158 +38,6 @@ class VoxelState(IntEnum):
     UNKNOWN = 0
     FREE = 1
     OCCUPIED = 2
-
-
-@numba.njit(cache=True, nogil=True)
-def _cast_rays(
-    origins: FloatArray,
-    directions: FloatArray,
-    max_range: FloatArray,
-    grid_origin: FloatArray,
-    shape: IntArray,
-    strides: IntArray,
-    res: float,
-    flat_state: NDArray[np.int8],
-    stop_at_unknown: bool,
-    record: bool,
-    distance: FloatArray,
-    hit: NDArray[np.bool_],
-    hit_lin: IntArray,
-    steps: IntArray,
-) -> tuple[IntArray, IntArray, NDArray[np.int8]]:
-    """3D DDA of every ray through the grid (fills the per-ray outputs in place).
-
-    Per ray: normalise the direction, clip the ray to the grid box (slab method), then
-    step along the axis of the nearest face (ties go to the later axis) until a
-    stopping voxel or until the next face lies at or past the end (range, or a hair
-    before the grid's exit face so rounding never steps out of the grid). A ray
-    parallel to an axis' faces and outside that axis' slab misses the grid. Returns
-    the recorded (ray, voxel, state) triples, ray by ray in visiting order.
-    """
-    cap = 1024 if record else 1
-    rec_ray = np.empty(cap, dtype=np.int64)
-    rec_vox = np.empty(cap, dtype=np.int64)
-    rec_state = np.empty(cap, dtype=np.int8)
-    m = 0
-    occupied = np.int8(2)
-    unknown = np.int8(0)
-    d = np.empty(3)
-    g = np.empty(3)
-    t_max = np.empty(3)
-    t_delta = np.empty(3)
-    stride_step = np.empty(3, dtype=np.int64)
-    for r in range(directions.shape[0]):
-        norm = np.sqrt(directions[r, 0] * directions[r, 0] + directions[r, 1] * directions[r, 1] + directions[r, 2] * directions[r, 2])
-        t_enter = -np.inf
-        t_exit = np.inf
-        for k in range(3):
-            d[k] = directions[r, k] / norm
-            g[k] = (origins[r, k] - grid_origin[k]) / res
-            size = np.float64(shape[k])
-            if d[k] != 0.0:
-                inv = 1.0 / d[k]
-                t0 = -g[k] * inv * res
-                t1 = (size - g[k]) * inv * res
-                lo = min(t0, t1)
-                hi = max(t0, t1)
-            elif g[k] >= 0.0 and g[k] < size:
-                lo = -np.inf
-                hi = np.inf
-            else:
-                lo = np.inf
-                hi = -np.inf
-            t_enter = max(t_enter, lo)
-            t_exit = min(t_exit, hi)
-        t_enter = max(t_enter, 0.0)
-        t_end = min(t_exit, max_range[r])
-        distance[r] = max(t_end, 0.0)
-        if not t_enter < t_end:
-            continue
-        lin = 0
-        for k in range(3):
-            start = g[k] + d[k] * (t_enter / res)
-            i = np.int64(np.floor(start))
-            i = min(max(i, 0), shape[k] - 1)
-            lin += i * strides[k]
-            step = 1 if d[k] > 0.0 else (-1 if d[k] < 0.0 else 0)
-            stride_step[k] = step * strides[k]
-            if d[k] != 0.0:
-                t_max[k] = max((np.float64(i + (1 if step > 0 else 0)) - g[k]) * res / d[k], t_enter)
-                t_delta[k] = res / abs(d[k])
-            else:
-                t_max[k] = max(np.inf, t_enter)
-                t_delta[k] = np.inf
-        t_stop = min(t_end, t_exit - 1e-7)
-        t_cur = t_enter
-        it = 0
-        while True:
-            s = flat_state[lin]
-            if record:
-                if m == cap:
-                    cap *= 2
-                    grown_r = np.empty(cap, dtype=np.int64)
-                    grown_v = np.empty(cap, dtype=np.int64)
-                    grown_s = np.empty(cap, dtype=np.int8)
-                    grown_r[:m] = rec_ray[:m]
-                    grown_v[:m] = rec_vox[:m]
-                    grown_s[:m] = rec_state[:m]
-                    rec_ray, rec_vox, rec_state = grown_r, grown_v, grown_s
-                rec_ray[m] = r
-                rec_vox[m] = lin
-                rec_state[m] = s
-                m += 1
-            stop = s == occupied or (stop_at_unknown and s == unknown)
-            if stop:
-                hit[r] = True
-                hit_lin[r] = lin
-                distance[r] = t_cur
-            # Axis of the nearest face, without branches (they mispredict on
-            # slanted rays): x if it beats y and z, else y if it beats z, else z.
-            c01 = t_max[0] < t_max[1]
-            f = (2 - 2 * (t_max[0] < t_max[2])) if c01 else (2 - (t_max[1] < t_max[2]))
-            t_next = t_max[f]
-            t_max[f] = t_next + t_delta[f]
-            lin += stride_step[f]
-            it += 1
-            if stop or t_next >= t_stop:
-                steps[r] = it
-                break
-            t_cur = t_next
-    return rec_ray[:m], rec_vox[:m], rec_state[:m]
-
-
-@numba.njit(cache=True, nogil=True)
-def _distinct_per_group(group: IntArray, voxel: IntArray, mask: NDArray[np.bool_], n_groups: int, stamp: NDArray[np.int32], tag0: int) -> IntArray:
-    """Number of distinct voxels per group among the entries where ``mask`` holds.
-
-    Entries are bucketed by group (counting sort); a voxel counts for group ``g`` when
-    its stamp is not yet ``tag0 + g`` (stamps below ``tag0`` are from earlier calls).
-    """
-    n = group.size
-    start = np.zeros(n_groups + 1, dtype=np.int64)
-    for e in range(n):
-        if mask[e]:
-            start[group[e] + 1] += 1
-    for g in range(n_groups):
-        start[g + 1] += start[g]
-    fill = start[:-1].copy()
-    order = np.empty(start[n_groups], dtype=np.int64)
-    for e in range(n):
-        if mask[e]:
-            g = group[e]
-            order[fill[g]] = voxel[e]
-            fill[g] += 1
-    counts = np.zeros(n_groups, dtype=np.int64)
-    for g in range(n_groups):
-        tag = np.int32(tag0 + g)
-        c = 0
-        for k in range(start[g], start[g + 1]):
-            v = order[k]
-            if stamp[v] != tag:
-                stamp[v] = tag
-                c += 1
-        counts[g] = c
-    return counts
 
 
 @dataclass(frozen=True)
@@ -381,7 +229,7 @@ class DenseView:
         hit = np.zeros(n, dtype=bool)
         hit_lin = np.full(n, -1, dtype=np.int64)
         steps = np.zeros(n, dtype=np.int64)
-        rec_rays, rec_vox, rec_state = _cast_rays(
+        rec_rays, rec_vox, rec_state = cast_rays(
             o,
             d,
             rng,
@@ -439,7 +287,7 @@ class DenseView:
             if self._stamp is None or self._next_tag + n_groups >= np.iinfo(np.int32).max:
                 self._stamp = np.zeros(self.size, dtype=np.int32)
                 self._next_tag = 1
-            counts = _distinct_per_group(g, lin, np.ascontiguousarray(mask, dtype=np.bool_), int(n_groups), self._stamp, self._next_tag)
+            counts = distinct_per_group(g, lin, np.ascontiguousarray(mask, dtype=np.bool_), int(n_groups), self._stamp, self._next_tag)
             self._next_tag += int(n_groups)
             return counts
 

@@ -26,15 +26,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from merrow import checks
 from merrow.frames import FloatArray
 from merrow.mapping.dense_view import OUTSIDE, DenseView, VoxelState
+from merrow.mapping.kernels import touching_components
 
 __all__ = [
     "FrontierSettings",
@@ -77,19 +78,15 @@ class FrontierSettings:
     behind_cos: float = 0.5
     front_cos: float = 0.5
     cluster_distance: float | None = None
-    min_cluster_size: int = 1
+    min_cluster_size: int = 3
 
     def __post_init__(self) -> None:
-        if self.rule not in ("surface", "classic"):
-            raise ValueError(f"FrontierSettings.rule must be 'surface' or 'classic', got {self.rule!r}")
-        if not (-1.0 <= self.behind_cos <= 1.0):
-            raise ValueError(f"FrontierSettings.behind_cos must lie in [-1, 1], got {self.behind_cos!r}")
-        if not (-1.0 <= self.front_cos <= 1.0):
-            raise ValueError(f"FrontierSettings.front_cos must lie in [-1, 1], got {self.front_cos!r}")
-        if self.cluster_distance is not None and not self.cluster_distance > 0.0:
-            raise ValueError(f"FrontierSettings.cluster_distance must be None or > 0 (m), got {self.cluster_distance!r}")
-        if self.min_cluster_size < 1:
-            raise ValueError(f"FrontierSettings.min_cluster_size must be >= 1, got {self.min_cluster_size!r}")
+        checks.finite(self)
+        checks.one_of(self, "rule", ("surface", "classic"))
+        checks.in_range(self, "behind_cos", -1.0, 1.0)
+        checks.in_range(self, "front_cos", -1.0, 1.0)
+        checks.positive(self, "cluster_distance")
+        checks.in_range(self, "min_cluster_size", 1)
 
 
 @dataclass(frozen=True)
@@ -111,58 +108,6 @@ class FrontierCluster:
     extent: FloatArray
     points: FloatArray
     indices: IntArray
-
-
-@numba.njit(cache=True, nogil=True)
-def _touching_components(lin: IntArray, idx: IntArray, shape: IntArray) -> IntArray:
-    """Component labels of voxels (sorted C-order linear indices ``lin``, grid indices
-    ``idx``) under 26-connectivity, numbered by each component's first voxel.
-
-    Union-find over the 13 forward neighbours of every voxel (found by binary search in
-    ``lin``); the numbering matches a graph search started from voxel 0, 1, ... in turn.
-    """
-    n = lin.size
-    parent = np.arange(n)
-    s0 = shape[1] * shape[2]
-    s1 = shape[2]
-    for a in range(n):
-        for di in range(-1, 2):
-            for dj in range(-1, 2):
-                for dk in range(-1, 2):
-                    off = di * s0 + dj * s1 + dk
-                    if off <= 0:
-                        continue  # each pair once, from its lower voxel
-                    i, j, k = idx[a, 0] + di, idx[a, 1] + dj, idx[a, 2] + dk
-                    if i < 0 or j < 0 or k < 0 or i >= shape[0] or j >= shape[1] or k >= shape[2]:
-                        continue
-                    b = np.searchsorted(lin, lin[a] + off)
-                    if b >= n or lin[b] != lin[a] + off:
-                        continue
-                    ra = a
-                    while parent[ra] != ra:
-                        parent[ra] = parent[parent[ra]]
-                        ra = parent[ra]
-                    rb = b
-                    while parent[rb] != rb:
-                        parent[rb] = parent[parent[rb]]
-                        rb = parent[rb]
-                    if ra != rb:
-                        if ra < rb:
-                            parent[rb] = ra
-                        else:
-                            parent[ra] = rb
-    labels = np.empty(n, dtype=np.int64)
-    label_of_root = np.full(n, -1, dtype=np.int64)
-    count = 0
-    for a in range(n):
-        r = a
-        while parent[r] != r:
-            r = parent[r]
-        if label_of_root[r] < 0:
-            label_of_root[r] = count
-            count += 1
-        labels[a] = label_of_root[r]
-    return labels
 
 
 def _neighbour_states(view: DenseView, idx: IntArray, offsets: IntArray) -> NDArray[np.int8]:
@@ -296,7 +241,7 @@ def cluster_frontiers(view: DenseView, settings: FrontierSettings) -> list[Front
     if len(idx) == 0:
         return []
     if settings.cluster_distance is None:
-        labels = _touching_components(view.linear(idx), np.ascontiguousarray(idx), np.asarray(view.shape, dtype=np.int64))
+        labels = touching_components(view.linear(idx), np.ascontiguousarray(idx), np.asarray(view.shape, dtype=np.int64))
     else:
         pairs = cKDTree(idx.astype(float)).query_pairs(r=settings.cluster_distance / view.resolution, output_type="ndarray")
         n = len(idx)

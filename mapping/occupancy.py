@@ -25,17 +25,15 @@ from __future__ import annotations
 
 import logging
 import os
-import tempfile
 from collections import Counter
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+from dataclasses import dataclass, field, fields
 from typing import Any
 
-import numba
 import numpy as np
 import octomap
 from numpy.typing import ArrayLike, NDArray
 
+from merrow import checks
 from merrow.frames import FloatArray
 from merrow.mapping.dense_view import DenseView, VoxelState
 from merrow.mapping.frontier import (
@@ -45,33 +43,30 @@ from merrow.mapping.frontier import (
     recompute_frontiers,
     update_frontiers,
 )
+from merrow.mapping.kernels import octomap_ray_keys
+from merrow.mapping.octomap_io import MapFileError, fill_from_tree, read_octree, write_octree
 from merrow.types import DepthFrame
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["MapSettings", "InsertResult", "OccupancyMap", "MapFileError"]
+__all__ = ["InsertResult", "MapFileError", "MapSettings", "OccupancyMap", "OccupancySettings"]
 
 IntArray = NDArray[np.int64]
 
 
-class MapFileError(Exception):
-    """A map file could not be read (corrupt, not an OctoMap file, other resolution)."""
-
-
-@dataclass(frozen=True)
-class MapSettings:
-    """Occupancy map settings.
+@dataclass(frozen=True, kw_only=True)
+class OccupancySettings:
+    """How the occupancy map fuses depth (everything of :class:`MapSettings` but its volume).
 
     Attributes:
         resolution: Voxel size (m).
         max_range: Points farther than this from the sensor (m) are dropped.
-        prob_hit: Probability of occupancy after a hit (OctoMap ``probHit``).
-        prob_miss: Probability after a ray passes through (OctoMap ``probMiss``).
+        prob_hit: Probability of occupancy after a hit (OctoMap ``probHit``), in (0.5, 1).
+        prob_miss: Probability after a ray passes through (OctoMap ``probMiss``), in (0, 0.5).
         clamp_min: Lower clamping probability (OctoMap ``clampingThresMin``).
         clamp_max: Upper clamping probability (OctoMap ``clampingThresMax``).
-        occupancy_threshold: Probability from which a voxel counts as occupied.
-        bounds_min: Lowest corner of the exploration volume, NED (m).
-        bounds_max: Highest corner of the exploration volume, NED (m).
+        occupancy_threshold: Probability from which a voxel counts as occupied
+            (``0 < clamp_min < occupancy_threshold < clamp_max < 1``).
         frontier: Frontier rule and clustering.
     """
 
@@ -82,32 +77,49 @@ class MapSettings:
     clamp_min: float = 0.1192
     clamp_max: float = 0.971
     occupancy_threshold: float = 0.5
-    bounds_min: tuple[float, float, float] = (-20.0, -20.0, 0.0)
-    bounds_max: tuple[float, float, float] = (20.0, 20.0, 30.0)
-    frontier: FrontierSettings = field(default_factory=FrontierSettings)
+    frontier: FrontierSettings = FrontierSettings()
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.resolution) and self.resolution > 0.0):
-            raise ValueError(f"MapSettings.resolution must be > 0 (m), got {self.resolution!r}")
-        if not (np.isfinite(self.max_range) and self.max_range > 0.0):
-            raise ValueError(f"MapSettings.max_range must be > 0 (m), got {self.max_range!r}")
-        if not 0.5 < self.prob_hit < 1.0:
-            raise ValueError(f"MapSettings.prob_hit must lie in (0.5, 1), got {self.prob_hit!r}")
-        if not 0.0 < self.prob_miss < 0.5:
-            raise ValueError(f"MapSettings.prob_miss must lie in (0, 0.5), got {self.prob_miss!r}")
-        if not 0.0 < self.clamp_min < self.occupancy_threshold < self.clamp_max < 1.0:
-            raise ValueError(
-                "MapSettings expects 0 < clamp_min < occupancy_threshold < clamp_max < 1, got "
-                f"{self.clamp_min!r}, {self.occupancy_threshold!r}, {self.clamp_max!r}"
-            )
-        lo, hi = np.asarray(self.bounds_min, dtype=float), np.asarray(self.bounds_max, dtype=float)
-        if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo) or not np.all(np.isfinite(np.r_[lo, hi])):
-            raise ValueError(f"MapSettings bounds must be finite with min < max per axis, got {self.bounds_min!r}, {self.bounds_max!r}")
+        checks.finite(self)
+        checks.positive(self, "resolution", "max_range")
+        checks.in_range(self, "prob_hit", 0.5, 1.0, low_open=True, high_open=True)
+        checks.in_range(self, "prob_miss", 0.0, 0.5, low_open=True, high_open=True)
+        checks.require(
+            0.0 < self.clamp_min < self.occupancy_threshold < self.clamp_max < 1.0,
+            "occupancy_threshold",
+            f"expected 0 < clamp_min < occupancy_threshold < clamp_max < 1, got {self.clamp_min!r}, {self.occupancy_threshold!r}, {self.clamp_max!r}",
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class MapSettings(OccupancySettings):
+    """Occupancy map settings: the fusion settings and the bounded exploration volume.
+
+    Attributes:
+        bounds_min: Lowest corner of the exploration volume, NED (m).
+        bounds_max: Highest corner of the exploration volume, NED (m).
+    """
+
+    bounds_min: tuple[float, float, float] = (-20.0, -20.0, 0.0)
+    bounds_max: tuple[float, float, float] = (20.0, 20.0, 30.0)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        checks.length(self, "bounds_min", 3)
+        checks.length(self, "bounds_max", 3)
+        checks.require(
+            all(lo < hi for lo, hi in zip(self.bounds_min, self.bounds_max)),
+            "bounds_min",
+            f"expected bounds_min < bounds_max per axis, got {list(self.bounds_min)}, {list(self.bounds_max)}",
+        )
 
     @classmethod
-    def from_bounds(cls, bounds: Any, base: MapSettings | None = None) -> MapSettings:
-        """``base`` (default settings when ``None``) with the exploration volume of a config ``Bounds``."""
-        return replace(base or cls(), bounds_min=tuple(map(float, bounds.min)), bounds_max=tuple(map(float, bounds.max)))
+    def from_bounds(cls, bounds: Any, base: OccupancySettings | None = None) -> MapSettings:
+        """The fusion settings of ``base`` (defaults when ``None``) over the volume of a
+        :class:`merrow.types.Bounds` (any object with ``min`` and ``max`` corners)."""
+        base = base if base is not None else OccupancySettings()
+        shared = {f.name: getattr(base, f.name) for f in fields(OccupancySettings)}
+        return cls(**shared, bounds_min=tuple(map(float, bounds.min)), bounds_max=tuple(map(float, bounds.max)))
 
 
 @dataclass(frozen=True)
@@ -138,122 +150,6 @@ class InsertResult:
     changed: IntArray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
     frontier_delta: int = 0
     skipped: str | None = None
-
-
-@numba.njit(cache=True, nogil=True)
-def _trace_octomap_rays(
-    origin32: NDArray[np.float32],
-    ends32: NDArray[np.float32],
-    res: float,
-    key_o: IntArray,
-    code_o: int,
-    code_e: IntArray,
-    pstride: IntArray,
-    mark: NDArray[np.bool_],
-) -> None:
-    """Mark the padded-box codes OctoMap's ``computeRayKeys`` visits on each ray.
-
-    Per ray, in OctoMap's arithmetic: the direction is normalised in single precision,
-    the face distances are stepped in double precision, a ray ends on its end key or
-    once its nearest face lies beyond its length; the end key itself is not marked.
-    """
-    inv_inf = np.inf
-    o0 = np.float64(origin32[0])
-    o1 = np.float64(origin32[1])
-    o2 = np.float64(origin32[2])
-    mark[code_o] = True
-    for e in range(ends32.shape[0]):
-        d0 = ends32[e, 0] - origin32[0]
-        d1 = ends32[e, 1] - origin32[1]
-        d2 = ends32[e, 2] - origin32[2]
-        length = np.float32(np.sqrt(np.float64(d0 * d0 + d1 * d1 + d2 * d2)))
-        d0 = d0 / length
-        d1 = d1 / length
-        d2 = d2 / length
-        length64 = np.float64(length)
-        s0 = 1 if d0 > 0 else (-1 if d0 < 0 else 0)
-        s1 = 1 if d1 > 0 else (-1 if d1 < 0 else 0)
-        s2 = 1 if d2 > 0 else (-1 if d2 < 0 else 0)
-        tx = inv_inf
-        ty = inv_inf
-        tz = inv_inf
-        dx = inv_inf
-        dy = inv_inf
-        dz = inv_inf
-        if s0 != 0:
-            half = np.float64(np.float32(s0 * res * 0.5))
-            tx = ((key_o[0] + 0.5) * res + half - o0) / np.float64(d0)
-            dx = res / abs(np.float64(d0))
-        if s1 != 0:
-            half = np.float64(np.float32(s1 * res * 0.5))
-            ty = ((key_o[1] + 0.5) * res + half - o1) / np.float64(d1)
-            dy = res / abs(np.float64(d1))
-        if s2 != 0:
-            half = np.float64(np.float32(s2 * res * 0.5))
-            tz = ((key_o[2] + 0.5) * res + half - o2) / np.float64(d2)
-            dz = res / abs(np.float64(d2))
-        cur = code_o
-        end = code_e[e]
-        while True:
-            if tx < ty:
-                if tx < tz:
-                    cur += s0 * pstride[0]
-                    tx += dx
-                else:
-                    cur += s2 * pstride[2]
-                    tz += dz
-            elif ty < tz:
-                cur += s1 * pstride[1]
-                ty += dy
-            else:
-                cur += s2 * pstride[2]
-                tz += dz
-            if cur == end or min(min(tx, ty), tz) > length64:
-                break
-            mark[cur] = True
-
-
-def _octomap_ray_keys(
-    origin32: NDArray[np.float32], ends32: NDArray[np.float32], res: float, key_min: IntArray, shape: tuple[int, int, int]
-) -> IntArray:
-    """Distinct voxels OctoMap's ``computeRayKeys`` visits from ``origin`` to the end points.
-
-    Keys are ``floor(x / res)`` per axis (OctoMap's key without its 2^15 offset). The
-    end voxel of a ray is excluded, its origin voxel included (unless it is the end
-    voxel). Single precision is used where OctoMap uses it. Returns the sorted C-order
-    linear indices in the grid of ``shape`` whose index 0 has key ``key_min``; keys
-    outside that grid are dropped.
-    """
-    inv = 1.0 / res
-    o64 = origin32.astype(np.float64)
-    key_o = np.floor(o64 * inv).astype(np.int64)
-    key_e = np.floor(ends32.astype(np.float64) * inv).astype(np.int64)
-    differ = np.any(key_e != key_o, axis=1)
-    ends32, key_e = ends32[differ], key_e[differ]
-    if len(ends32) == 0:
-        return np.zeros(0, dtype=np.int64)
-    # Codes in the rays' bounding box padded by one voxel on each side: a numerical
-    # overshoot of one voxel past an end point cannot alias another voxel, and the
-    # box is small enough to deduplicate by marking.
-    lo = np.minimum(key_o, key_e.min(axis=0)) - 1
-    pshape = np.maximum(key_o, key_e.max(axis=0)) + 2 - lo
-    pstride = np.array([pshape[1] * pshape[2], pshape[2], 1], dtype=np.int64)
-    code_o = int((key_o - lo) @ pstride)
-    code_e = (key_e - lo) @ pstride
-    mark = np.zeros(int(np.prod(pshape)), dtype=bool)
-    _trace_octomap_rays(
-        np.ascontiguousarray(origin32, dtype=np.float32),
-        np.ascontiguousarray(ends32, dtype=np.float32),
-        float(res),
-        key_o,
-        code_o,
-        code_e,
-        pstride,
-        mark,
-    )
-    keys = np.stack(np.unravel_index(np.flatnonzero(mark), tuple(pshape)), axis=1) + (lo - key_min)
-    keys = keys[np.all((keys >= 0) & (keys < np.asarray(shape)), axis=1)]
-    return keys[:, 0] * (shape[1] * shape[2]) + keys[:, 1] * shape[2] + keys[:, 2]
 
 
 class OccupancyMap:
@@ -378,7 +274,7 @@ class OccupancyMap:
         end_idx = view.unravel(end_lin)
         centers32 = view.index_to_center(end_idx).astype(np.float32)
         origin32 = o.astype(np.float32)
-        ray_lin = _octomap_ray_keys(origin32, centers32, res, view.key_min, view.shape)
+        ray_lin = octomap_ray_keys(origin32, centers32, res, view.key_min, view.shape)
         free_lin = np.setdiff1d(ray_lin, end_lin, assume_unique=True)
         n_touched = len(free_lin) + len(end_lin)
 
@@ -510,48 +406,7 @@ class OccupancyMap:
         The file is written next to the target and renamed over it, so a failed write
         leaves an existing file intact. Saving does not alter the map in memory.
         """
-        target = Path(path)
-        if target.suffix not in (".bt", ".ot"):
-            raise ValueError(f"map file must end in .bt or .ot, got {str(target)!r}")
-        full = self._tree.write()  # const in OctoMap; writeBinary would prune this tree
-        blob = octomap.OcTree.read(full).writeBinary() if target.suffix == ".bt" else full
-        fd, tmp = tempfile.mkstemp(dir=target.parent if str(target.parent) else ".", suffix=target.suffix)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(blob)
-            os.replace(tmp, target)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-
-    @staticmethod
-    def _read_header(path: Path) -> tuple[bytes, dict[str, str]]:
-        try:
-            blob = path.read_bytes()
-        except OSError as exc:
-            raise MapFileError(f"cannot read map file {str(path)!r}: {exc}") from exc
-        first = blob.split(b"\n", 1)[0]
-        if first not in (b"# Octomap OcTree binary file", b"# Octomap OcTree file"):
-            raise MapFileError(f"{str(path)!r} is not an OctoMap file (first line {first[:60]!r})")
-        header: dict[str, str] = {}
-        at = 0
-        for _ in range(64):
-            end = blob.find(b"\n", at)
-            if end < 0:
-                break
-            line = blob[at:end].decode("ascii", errors="replace").strip()
-            at = end + 1
-            if line.startswith("#") or not line:
-                continue
-            if line == "data":
-                header["data"] = str(at)
-                break
-            key, _, value = line.partition(" ")
-            header[key] = value.strip()
-        if "data" not in header or "res" not in header or header.get("id") != "OcTree":
-            raise MapFileError(f"{str(path)!r}: OctoMap header incomplete or not an OcTree (got {sorted(header)})")
-        return blob, header
+        write_octree(self._tree, path)
 
     def load(self, path: str | os.PathLike[str]) -> None:
         """Replace this map by a saved one; on any error the map is left as it was.
@@ -559,31 +414,7 @@ class OccupancyMap:
         Raises:
             MapFileError: The file is missing, corrupt, not an OcTree, or of another resolution.
         """
-        src = Path(path)
-        blob, header = self._read_header(src)
-        try:
-            res = float(header["res"])
-            size = int(header.get("size", "-1"))
-        except ValueError as exc:
-            raise MapFileError(f"{str(src)!r}: bad header value ({exc})") from exc
-        if abs(res - self.settings.resolution) > 1e-9:
-            raise MapFileError(f"{str(src)!r} has resolution {res} m, this map expects {self.settings.resolution} m")
-        try:
-            binary = blob.startswith(b"# Octomap OcTree binary file")
-            tree = octomap.OcTree(res) if binary else octomap.OcTree.read(blob)
-            ok = tree.readBinary(str(src)) if binary else True
-        except Exception as exc:  # the binding raises on malformed streams
-            raise MapFileError(f"{str(src)!r}: cannot parse OctoMap data ({exc})") from exc
-        if not ok or tree is None or (size >= 0 and tree.size() != size):
-            got = None if tree is None else tree.size()
-            raise MapFileError(f"{str(src)!r}: corrupt OctoMap data (header size {size}, read {got})")
-        if not binary:
-            # A full-probability file holds a fixed number of bytes per node: a cut-off
-            # tail still parses, so compare with the tree written back.
-            expected = len(tree.write()) - tree.write().find(b"\ndata\n")
-            found = len(blob) - blob.find(b"\ndata\n")
-            if expected != found:
-                raise MapFileError(f"{str(src)!r}: corrupt OctoMap data ({found} data bytes, expected {expected})")
+        tree = read_octree(path, self.settings.resolution)
         # The file's sensor model is not stored in .bt: apply ours for future updates.
         s = self.settings
         tree.setProbHit(s.prob_hit)
@@ -593,7 +424,7 @@ class OccupancyMap:
         tree.setOccupancyThres(s.occupancy_threshold)
         view = DenseView(s.bounds_min, s.bounds_max, s.resolution)
         logodds = np.zeros(view.shape, dtype=np.float32)
-        self._fill_from_tree(tree, view, logodds)
+        fill_from_tree(tree, view, logodds)
         recompute_frontiers(view, s.frontier)
         self._tree, self.view, self._logodds = tree, view, logodds
         self._read_tree_constants()
@@ -606,34 +437,3 @@ class OccupancyMap:
         m = cls(settings)
         m.load(path)
         return m
-
-    @staticmethod
-    def _fill_from_tree(tree: Any, view: DenseView, logodds: NDArray[np.float32]) -> None:
-        lo, hi = view.bounds
-        depth_max = tree.getTreeDepth()
-        occ = np.float32(tree.getOccupancyThresLog())
-        shape = np.asarray(view.shape)
-        keys, depths, values = [], [], []
-        for leaf in tree.begin_leafs_bbx(lo + 1e-6, hi - 1e-6):
-            key = leaf.getKey()
-            keys.append((key[0], key[1], key[2]))
-            depths.append(leaf.getDepth())
-            values.append(leaf.getValue())
-        if not keys:
-            return
-        offset = 1 << (depth_max - 1)
-        k = np.asarray(keys, dtype=np.int64) - offset
-        dep = np.asarray(depths, dtype=np.int64)
-        val = np.asarray(values, dtype=np.float32)
-        for d in np.unique(dep):
-            sel = dep == d
-            span = 1 << int(depth_max - d)
-            # A pruned leaf covers span^3 voxels starting at its key aligned down to span.
-            base = (k[sel] >> int(depth_max - d)) << int(depth_max - d) if span > 1 else k[sel]
-            offs = np.stack(np.meshgrid(*[np.arange(span)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
-            cells = (base[:, None, :] + offs[None, :, :]).reshape(-1, 3) - view.key_min
-            vals = np.repeat(val[sel], len(offs))
-            inside = np.all((cells >= 0) & (cells < shape), axis=1)
-            cells, vals = cells[inside], vals[inside]
-            logodds[cells[:, 0], cells[:, 1], cells[:, 2]] = vals
-            view.state[cells[:, 0], cells[:, 1], cells[:, 2]] = np.where(vals >= occ, VoxelState.OCCUPIED, VoxelState.FREE)

@@ -6,6 +6,7 @@ expectation, and exits with code 2; it never shows a traceback for a config erro
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Annotated, Optional
@@ -150,14 +151,14 @@ def mission(
         if strategy not in known:
             problems.append(f"--strategy: expected one of {list(known)}, got {strategy!r}")
         else:
-            overrides["autonomy"] = config.autonomy.model_copy(update={"strategy": strategy})
+            overrides["autonomy"] = dataclasses.replace(config.autonomy, strategy=strategy)
     if config.operator.type == "console" and not with_console:
         problems.append(f"{path}: operator.type: 'console' needs `merrow mission {path} --console` (or `merrow console {path}`)")
     if speed is not None and not (speed > 0 and math.isfinite(speed)):
         problems.append(f"--speed: expected simulated seconds per wall second > 0, got {speed}")
     if problems:
         raise fail(problems)
-    config = config.model_copy(update=overrides)
+    config = dataclasses.replace(config, **overrides)
     if with_console or config.fleet is not None:
         _run_fleet(config, path, out, with_console, host, port, token, speed if speed is not None else (1.0 if with_console else None))
         return
@@ -274,8 +275,8 @@ def tree() -> None:
     from merrow.config import default_mission_path, load_mission
     from merrow.control.vehicle_model import VehicleModel
     from merrow.frames import Pose
+    from merrow.mission import make_engine
     from merrow.planner.behaviour import build_tree, render
-    from merrow.planner.engine import AutonomyEngine
     from merrow.planner.operators import NoOperator
     from merrow.types import CameraIntrinsics
 
@@ -283,7 +284,7 @@ def tree() -> None:
     model = VehicleModel(config.scenario.vehicle, config.scenario.water.density)
     camera = config.scenario.sensors.depth_camera
     intrinsics = CameraIntrinsics.from_fov(camera.width, camera.height, math.radians(camera.horizontal_fov_deg))
-    engine = AutonomyEngine(config, NoOperator(), model, intrinsics, Pose())
+    engine = make_engine(config, NoOperator(), model, intrinsics, Pose())
     typer.echo(render(build_tree(engine)))
 
 

@@ -23,6 +23,7 @@ vehicles and :func:`run_live` runs a fleet with the console, paced to wall time.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -52,6 +53,13 @@ DEFAULT_VEHICLE_NAME = "rov"
 """Name of the vehicle of a mission without a ``fleet:`` section."""
 _SEED_STRIDE = 1009  # between the seeds of two vehicles (a prime: no overlap with small offsets)
 _TRAJECTORY_SAMPLE_PERIOD = 0.25  # s between trajectory samples turned into obstacles
+
+
+def _with(scenario: Any, **changes: Any) -> Any:
+    """A copy of a scenario with some fields changed (and validated again)."""
+    if dataclasses.is_dataclass(scenario):
+        return dataclasses.replace(scenario, **changes)
+    return scenario.model_copy(update=changes)  # a pydantic scenario model
 
 
 def fleet_names(config: MissionConfig) -> tuple[str, ...]:
@@ -137,8 +145,8 @@ class FleetRunner:
         self.names: tuple[str, ...] = tuple(name for name, _, _ in entries)
         self._members: list[_Member] = []
         for index, (name, pose, vehicle) in enumerate(entries):
-            member_scenario = scenario.model_copy(update={"initial_pose": pose, "vehicle": vehicle})
-            member_config = config.model_copy(update={"scenario": member_scenario, "seed": config.seed + _SEED_STRIDE * index, "fleet": None, "name": f"{config.name}/{name}"})
+            member_scenario = _with(scenario, initial_pose=pose, vehicle=vehicle)
+            member_config = dataclasses.replace(config, scenario=member_scenario, seed=config.seed + _SEED_STRIDE * index, fleet=None, name=f"{config.name}/{name}")
             operator = operators.get(name)
             if operator is None:
                 operator = make_operator(config) if index == 0 and config.operator.type != "console" else NoOperator()
@@ -214,7 +222,7 @@ class FleetRunner:
         resolution = own.config.mapping.resolution
         # Own box grown by the motion margin touches these voxels: grow the other box by
         # the rest of the separation margin, plus a voxel for the quantisation.
-        grow = max(self.separation_margin - own.config.motion.margin, 0.0) + resolution
+        grow = max(self.separation_margin - own.config.motion.collision.margin, 0.0) + resolution
         offsets: dict[int, FloatArray] = {}
 
         def box_offsets(k: int) -> FloatArray:
@@ -231,8 +239,7 @@ class FleetRunner:
                 if k == index:
                     continue
                 centres = [self._position(member)]
-                motion = member.runner.engine.motion
-                trajectory = None if motion is None else motion.trajectory
+                trajectory = member.runner.engine.motion.trajectory
                 if trajectory is not None and trajectory.end_time > t:
                     times = np.arange(max(t, trajectory.start_time), trajectory.end_time, _TRAJECTORY_SAMPLE_PERIOD)
                     times = np.append(times, trajectory.end_time)
@@ -407,9 +414,8 @@ class FleetRunner:
         eta = runner.simulator.log.states["eta"]
         stride = max(1, int(math.ceil(len(eta) / max(trail_points, 1))))
         trail = np.vstack([eta[::stride, :3], eta[-1:, :3]]) if len(eta) else np.zeros((0, 3))
-        motion = engine.motion
         planned = sampled = None
-        trajectory = None if motion is None else motion.trajectory
+        trajectory = engine.motion.trajectory
         if trajectory is not None and trajectory.end_time > self.t:
             planned = np.asarray(trajectory.nodes, dtype=float).reshape(-1, 4)
             times = np.linspace(max(self.t, trajectory.start_time), trajectory.end_time, 60)
@@ -418,7 +424,7 @@ class FleetRunner:
         # The rays of the goal being flown, else of the best suggestion.
         highlighted = engine.state.active_goal if engine.state.active_goal is not None else (suggestions[0].goal if suggestions else None)
         rays = None
-        if highlighted is not None and engine.map is not None:
+        if highlighted is not None:
             key = (tuple(np.round(highlighted, 6)), engine.map.revision)
             if member.rays_key != key:
                 member.rays_key, member.rays = key, engine.sensor.visible_rays(engine.map.view, highlighted)

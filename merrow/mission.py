@@ -24,13 +24,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from merrow.config import MissionConfig
+from merrow.control.vehicle_model import VehicleModel
 from merrow.frames import Pose
 from merrow.mapping.occupancy import OccupancyMap
 from merrow.planner.engine import AutonomyEngine
 from merrow.planner.operators import NoOperator, Operator, ScriptedOperator
 from merrow.sim.coverage import CoverageTracker
 from merrow.sim.simulator import Simulator, SimulatorSettings, StepResult
-from merrow.types import DepthFrame, ReferenceSample
+from merrow.types import CameraIntrinsics, DepthFrame, ReferenceSample, VehicleState
 from merrow.wiring import controller_rate, make_controller, make_estimator
 
 logger = logging.getLogger(__name__)
@@ -75,6 +76,39 @@ def make_operator(config: MissionConfig) -> Operator:
         assert operator.timeline is not None
         return ScriptedOperator.from_file(operator.timeline)
     raise ValueError("operator.type 'console': start the mission with `merrow mission --console`")
+
+
+def make_engine(
+    config: MissionConfig,
+    operator: Operator,
+    model: VehicleModel,
+    intrinsics: CameraIntrinsics,
+    camera_mount: Pose,
+    start: VehicleState | None = None,
+    occupancy_map: OccupancyMap | None = None,
+) -> AutonomyEngine:
+    """The autonomy engine of a mission: its sections, the scenario's bounds and seabed,
+    the mission seed, started at ``start`` (the scenario's initial pose at rest when None)."""
+    scenario = config.scenario
+    if start is None:
+        eta = np.zeros(6)
+        eta[:3] = scenario.initial_pose.position
+        eta[3:] = np.radians(scenario.initial_pose.rpy_deg)
+        start = VehicleState(eta=eta)
+    return AutonomyEngine(
+        config.autonomy,
+        config.mapping,
+        config.motion,
+        operator=operator,
+        model=model,
+        intrinsics=intrinsics,
+        camera_mount=camera_mount,
+        bounds=scenario.bounds,
+        start=start,
+        seabed_depth=scenario.water.depth if scenario.water.seabed else None,
+        seed=config.seed,
+        occupancy_map=occupancy_map,
+    )
 
 
 @dataclass
@@ -130,8 +164,7 @@ class MissionRunner:
         sim = self.simulator
         sim.setup(scene)
         camera = sim.depth_camera
-        self.engine = AutonomyEngine(self.config, self.operator, sim.model, camera.intrinsics, camera.mount)
-        self.engine.setup(sim.t, sim.state, occupancy_map)
+        self.engine = make_engine(self.config, self.operator, sim.model, camera.intrinsics, camera.mount, sim.state, occupancy_map)
         samples = sim.scene.surface_samples(COVERAGE_SPACING, self.config.scenario.bounds, seed=self.config.seed)
         self.coverage = CoverageTracker.for_camera(samples, sim.scene, self.config.scenario.sensors.depth_camera)
         self._surface = cKDTree(samples.points) if len(samples) else None
@@ -278,7 +311,6 @@ def write_outputs(runner: MissionRunner, out_dir: str | Path, error: BaseExcepti
     metrics["events"] = [{"t": e.t, "what": e.what, "detail": e.detail} for e in runner.engine.state.events]
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
     save_states(out / "states.npz", runner.simulator.log, [th.name for th in runner.config.scenario.vehicle.thrusters])
-    assert runner.engine.map is not None
     runner.engine.map.save(out / "map.bt")
     try:
         plot_mission(out, runner)
@@ -335,7 +367,6 @@ def plot_mission(out: Path, runner: MissionRunner) -> None:
     fig.savefig(out / "trajectory.png", dpi=110)
     plt.close(fig)
 
-    assert runner.engine.map is not None
     occupied = runner.engine.map.occupied_centers()
     frontier = runner.engine.map.frontier_centers()
     fig, (top, side) = plt.subplots(1, 2, figsize=(12, 5.5))

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Sequence
 
+from merrow import checks
 from merrow.frames import FloatArray
 from merrow.planner.operators import Action, OperatorCommand, PresentedSuggestion
 
@@ -94,10 +95,8 @@ class ArbiterSettings:
     select_grace: float = 5.0
 
     def __post_init__(self) -> None:
-        if not self.timeout >= 0:
-            raise ValueError(f"ArbiterSettings.timeout: expected seconds >= 0, got {self.timeout}")
-        if not self.select_grace >= 0:
-            raise ValueError(f"ArbiterSettings.select_grace: expected seconds >= 0, got {self.select_grace}")
+        checks.finite(self)
+        checks.non_negative(self, "timeout", "select_grace")
 
 
 @dataclass(frozen=True)

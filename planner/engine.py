@@ -7,20 +7,8 @@ estimates, ticks it with the mission time, and samples :meth:`AutonomyEngine.ref
 for the controller. Each tick runs the behaviour tree of
 :mod:`merrow.planner.behaviour` once.
 
-Strategies (``AutonomyConfig.strategy``):
-
-* ``shared_autonomy`` (the paper's): three viewpoint sets, the five-term utility,
-  ``n`` suggestions per set shown to the operator, autonomy after the timeout.
-* ``classic_frontier`` (Yamauchi 1997): frontier on the free/unknown boundary; go to
-  the nearest reachable frontier cluster (viewpoint at the cluster, facing the
-  unknown), no suggestions, no timeout. Ends when no frontier cluster is left.
-* ``greedy_nbv`` (receding-horizon next-best-view, Bircher et al. 2016): sample views
-  around the vehicle and on the map's boundary, fly the one with the best
-  ``gain * exp(-lambda * distance)``, gain = unknown voxels the simulated sensor would
-  see; no suggestion sets, no timeout. Ends when the best gain falls under the
-  information threshold.
-
-All three share the map, the simulated sensor, the motion layer and the limits.
+The strategies (:mod:`merrow.planner.strategies`) decide where to look next; all three
+share the map, the simulated sensor, the motion layer and the limits.
 
 One refinement of the paper's frontier score: a frontier voxel that was in view from
 two reached viewpoints and is still a frontier (occluded, seen only at grazing angles,
@@ -39,28 +27,26 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import py_trees
 
-from merrow.config import MissionConfig
 from merrow.control.vehicle_model import VehicleModel
 from merrow.frames import FloatArray, Pose
-from merrow.mapping.collision import CollisionSettings, CollisionWorld
-from merrow.mapping.frontier import FrontierCluster, FrontierSettings, unknown_side
+from merrow.mapping.collision import CollisionWorld
 from merrow.mapping.occupancy import MapSettings, OccupancyMap
-from merrow.planner.arbitration import Arbiter, ArbiterSettings, DecisionKind, Mode
-from merrow.planner.operators import MissionStatus, Operator, PresentedSuggestion
-from merrow.planner.paths import PathPlanner, PlannerSettings
-from merrow.planner.replanning import MotionMode, ReplanSettings, SafeMotion
-from merrow.planner.sensor_model import SensorModelSettings, SimulatedSensor
-from merrow.planner.suggestions import Suggestion, top_suggestions
-from merrow.planner.utility import UtilitySettings, UtilityWeights, current_feasibility, score_viewpoints
-from merrow.planner.viewpoints import CameraGeometry, ViewpointSet, frontier_viewpoints, global_viewpoints, keep_valid, local_viewpoints
-from merrow.types import CameraIntrinsics, DepthFrame, ReferenceSample, VehicleState
+from merrow.planner.arbitration import Arbiter, DecisionKind, Mode
+from merrow.planner.behaviour import build_tree
+from merrow.planner.operators import MissionStatus, Operator
+from merrow.planner.paths import PathPlanner
+from merrow.planner.replanning import MotionMode, SafeMotion
+from merrow.planner.sensor_model import SimulatedSensor
+from merrow.planner.settings import AutonomySettings, MappingSettings, MotionSettings
+from merrow.planner.strategies import Strategy, make_strategy
+from merrow.planner.suggestions import Suggestion
+from merrow.planner.utility import current_feasibility
+from merrow.planner.viewpoints import CameraGeometry, ViewpointSet, keep_valid
+from merrow.types import Bounds, CameraIntrinsics, DepthFrame, ReferenceSample, VehicleState
 
 logger = logging.getLogger(__name__)
 
 _FEASIBILITY_HEADINGS = 36
-_EXAMINED_ENOUGH = 2  # reached viewpoints that saw a frontier voxel before it stops counting
-_FRONTIER_REGION = 2.0  # m, largest frontier region of the classic-frontier baseline
-_NBV_DISTANCE_WEIGHT = 0.1  # lambda of Bircher et al.'s gain * exp(-lambda * distance), 1/m
 
 
 def _near_any(poses: FloatArray, goals: Sequence[FloatArray], radius: float) -> np.ndarray:
@@ -140,65 +126,68 @@ class EngineState:
 class AutonomyEngine:
     """Explores a structure with an operator, on the safe motion layer.
 
-    Lifecycle: ``__init__`` builds from the mission config; :meth:`setup` connects at
-    the start pose; :meth:`ingest_depth` and :meth:`tick` run.
+    Built in one step, connected at the start state: the map (or the given shared one),
+    the collision world, the planner, the motion layer and the behaviour tree exist
+    from construction on; :meth:`ingest_depth` and :meth:`tick` run it. The water the
+    vehicle occupies at the start is marked free in the map.
 
     Args:
-        mission: The mission config (autonomy, mapping and motion sections).
+        autonomy: Strategy, viewpoints, utility, suggestions and arbitration.
+        mapping: The occupancy map and how depth frames feed it.
+        motion: Collision checks, planning, replanning and arrival.
         operator: Who may command the robot.
-        model: The vehicle model (current feasibility, size, limits).
+        model: The vehicle model (current feasibility; its parameters give the vehicle
+            size and motion limits).
         intrinsics: The depth camera's pinhole model.
         camera_mount: Camera pose in the body frame.
+        bounds: The exploration volume, NED (m).
+        start: The vehicle state at the start.
+        seabed_depth: Depth of a flat seabed (m) for the planner's seabed clearance, or None.
+        seed: Seed of the viewpoint sampling; the planner uses ``seed + 1`` unless its
+            settings give a seed.
+        occupancy_map: An existing map to use (e.g. one shared by a fleet); None
+            creates this engine's own.
     """
 
-    def __init__(self, mission: MissionConfig, operator: Operator, model: VehicleModel, intrinsics: CameraIntrinsics, camera_mount: Pose) -> None:
-        self.mission = mission
+    def __init__(
+        self,
+        autonomy: AutonomySettings,
+        mapping: MappingSettings,
+        motion: MotionSettings,
+        *,
+        operator: Operator,
+        model: VehicleModel,
+        intrinsics: CameraIntrinsics,
+        camera_mount: Pose,
+        bounds: Bounds,
+        start: VehicleState,
+        seabed_depth: float | None = None,
+        seed: int = 0,
+        occupancy_map: OccupancyMap | None = None,
+    ) -> None:
+        self.autonomy = autonomy
+        self.mapping = mapping
+        self.motion_settings = motion
         self.operator = operator
         self.model = model
-        self.autonomy = mission.autonomy
-        scenario = mission.scenario
-        strategy = self.autonomy.strategy
-        rule = "classic" if strategy == "classic_frontier" else mission.mapping.frontier_rule
-        self.map_settings = replace(
-            MapSettings.from_bounds(scenario.bounds),
-            resolution=mission.mapping.resolution,
-            max_range=mission.mapping.max_range,
-            frontier=FrontierSettings(rule=rule, min_cluster_size=3),
-        )
-        self.collision_settings = CollisionSettings(margin=mission.motion.margin, unknown_is_obstacle=mission.motion.unknown_is_obstacle, unknown_margin=mission.motion.unknown_margin)
-        self.planner_settings = PlannerSettings(
-            planner=mission.motion.planner,
-            time_budget=10.0,
-            max_iterations=mission.motion.planner_iterations,
-            iterations_after_solution=mission.motion.planner_refinement,
-            simplification_time=2.0,  # a guard only: the rounds bound it, reproducibly
-            simplification_rounds=3,
-            face_travel_distance=mission.motion.face_travel_distance,
-            seed=mission.seed + 1,
-        )
-        weights = mission.autonomy.weights
-        self.utility = UtilitySettings(
-            weights=UtilityWeights(weights.frontier, weights.occupied, weights.distance_current, weights.distance_visited, weights.sensing_range),
-            optimal_range=self.autonomy.optimal_range,
-            travel_scale=self.autonomy.travel_scale,
-            novelty_scale=self.autonomy.novelty_scale,
-        )
-        columns, rows = self.autonomy.sensor_rays
-        self.sensor = SimulatedSensor(intrinsics, camera_mount, SensorModelSettings(columns, rows, self.autonomy.sensor_range))
+        self.strategy: Strategy = make_strategy(autonomy.strategy)
+        frontier = mapping.frontier if self.strategy.frontier_rule is None else replace(mapping.frontier, rule=self.strategy.frontier_rule)
+        self.map_settings = replace(MapSettings.from_bounds(bounds, mapping), frontier=frontier)
+        self.collision_settings = motion.collision
+        planner_seed = motion.planner.seed if motion.planner.seed is not None else seed + 1
+        self.planner_settings = replace(motion.planner, seed=planner_seed)
+        self.sensor = SimulatedSensor(intrinsics, camera_mount, autonomy.sensor)
         self.camera = CameraGeometry.from_mount(camera_mount)
-        pure_autonomy = strategy != "shared_autonomy"
-        self.arbiter = Arbiter(ArbiterSettings(timeout=0.0 if pure_autonomy else self.autonomy.timeout, start_autonomous=pure_autonomy))
-        self.rng = np.random.default_rng(mission.seed)
+        arbitration = replace(autonomy, timeout=0.0, start_autonomous=True) if not self.strategy.shared else autonomy
+        self.arbiter = Arbiter(arbitration)
+        self.rng = np.random.default_rng(seed)
         self.state = EngineState()
-        self.map: OccupancyMap | None = None
-        self.world: CollisionWorld | None = None
-        self.motion: SafeMotion | None = None
-        self.tree: py_trees.trees.BehaviourTree | None = None
-        self._estimate = VehicleState()
-        self._hold_pose: FloatArray | None = None
+        self.estimate = start
+        """The latest state estimate."""
+        self.cycle = 0
+        """Number of suggestion cycles run."""
         self._last_cycle = -math.inf
         self._last_world_update = -math.inf
-        self._cycle = 0
         self._low_information = 0
         self._failed_goals: list[FloatArray] = []
         self._arrived_at: float | None = None
@@ -208,6 +197,8 @@ class AutonomyEngine:
         self._low_information_reason = ""
         self.empty_frames = 0
         """Depth frames that saw nothing within range (not inserted)."""
+        self.frames_offered = 0
+        """Depth frames given to :meth:`ingest_depth` (every ``mapping.insert_every``-th is used)."""
         self._mapped = False
         self._feasibility_table: tuple[FloatArray, FloatArray] | None = None
         self.claimed_goals: Callable[[], Sequence[FloatArray]] | None = None
@@ -219,31 +210,21 @@ class AutonomyEngine:
         """Extra obstacle points (N, 3) NED, e.g. other vehicles and their planned
         trajectories; read at every collision world rebuild (then done every period)."""
 
-    def setup(self, t: float, start: VehicleState, occupancy_map: OccupancyMap | None = None) -> None:
-        """Create the map, collision world, planner, motion layer and behaviour tree.
-
-        The water the vehicle occupies at the start is marked free in the map.
-
-        Args:
-            t: Mission time (s).
-            start: The state at the start.
-            occupancy_map: An existing map to use (e.g. one shared by a fleet); None
-                creates this engine's own.
-        """
-        from merrow.planner.behaviour import build_tree
-
         self.map = occupancy_map if occupancy_map is not None else OccupancyMap(self.map_settings)
-        self._examined = np.zeros(self.map.view.shape, dtype=np.uint8)
+        self.examined = np.zeros(self.map.view.shape, dtype=np.uint8)
+        """Per voxel: reached viewpoints that had it in view as a frontier voxel."""
         # The vehicle at any heading, with its margin and the planner's padding.
-        length, width, height = self.mission.scenario.vehicle.size
+        self.vehicle_size = tuple(float(v) for v in model.config.size)
+        length, width, height = self.vehicle_size
         half_diagonal = float(np.hypot(length, width)) / 2.0
-        grow = self.mission.motion.margin + self.planner_settings.planning_padding + self.map_settings.resolution
+        self.clearance_radius = half_diagonal + motion.collision.margin + self.planner_settings.planning_padding + self.map_settings.resolution
+        """Horizontal distance (m) from the vehicle centre at which it clears an obstacle at any heading."""
+        grow = motion.collision.margin + self.planner_settings.planning_padding + self.map_settings.resolution
         self._carve_half_extents = np.array([half_diagonal, half_diagonal, 0.5 * height]) + grow
         self.map.mark_free_box(start.eta[:3], self._carve_half_extents)
-        self.world = CollisionWorld(self.mission.scenario.vehicle.size, self.collision_settings)
-        planner = PathPlanner.from_scenario(self.world, self.mission.scenario, self.planner_settings)
-        self.motion = SafeMotion(planner, self.mission.scenario.vehicle.limits, ReplanSettings(time_budget=None))
-        self._estimate = start
+        self.world = CollisionWorld(self.vehicle_size, self.collision_settings)
+        planner = PathPlanner.from_bounds(self.world, bounds, self.planner_settings, seabed_depth)
+        self.motion = SafeMotion(planner, model.config.limits, motion.replan)
         self._hold_pose = self._pose4(start)
         self.state.visited.append(start.eta[:3].copy())
         self.tree = build_tree(self)
@@ -256,13 +237,16 @@ class AutonomyEngine:
     def ingest_depth(self, frame: DepthFrame, camera_pose: Pose) -> None:
         """Insert a depth frame seen from ``camera_pose`` (the estimated camera pose).
 
-        Pixels are thinned by ``mapping.pixel_stride`` before insertion.
+        Only every ``mapping.insert_every``-th frame offered is inserted (the first one
+        included); its pixels are thinned by ``mapping.pixel_stride`` before insertion.
         """
-        assert self.map is not None, "call setup() first"
+        self.frames_offered += 1
+        if (self.frames_offered - 1) % self.mapping.insert_every != 0:
+            return
         if not np.isfinite(frame.depth).any():
             self.empty_frames += 1  # nothing in view: nothing to insert
             return
-        stride = self.mission.mapping.pixel_stride
+        stride = self.mapping.pixel_stride
         if stride > 1:
             k = frame.intrinsics
             depth = frame.depth[::stride, ::stride]
@@ -274,8 +258,7 @@ class AutonomyEngine:
 
     def tick(self, t: float, estimate: VehicleState) -> py_trees.common.Status:
         """Run the behaviour tree once at mission time ``t`` with the latest estimate."""
-        assert self.tree is not None, "call setup() first"
-        self._estimate = estimate
+        self.estimate = estimate
         self._t = t
         position = estimate.eta[:3]
         if np.linalg.norm(position - self.state.visited[-1]) >= 1.0:
@@ -283,18 +266,16 @@ class AutonomyEngine:
         # The water the vehicle (with its margin) is in cannot be solid: without this, a
         # forward-looking camera never sees the water behind and beside the vehicle, and
         # under "unknown is obstacle" the vehicle could not go back the way it came.
-        assert self.map is not None
         self.map.mark_free_box(position, self._carve_half_extents, only_unknown=True)
         self.tree.tick()
         return self.tree.root.status
 
     def reference(self, t: float) -> ReferenceSample:
         """The reference for the controller at time ``t``: the trajectory, or hold station."""
-        assert self.motion is not None, "call setup() first"
         ref = self.motion.reference(t)
         if ref is not None:
             return ref
-        hold = self._hold_pose if self._hold_pose is not None else self._pose4(self._estimate)
+        hold = self._hold_pose
         return ReferenceSample(t, hold.copy(), np.zeros(4), np.zeros(4))
 
     @property
@@ -309,16 +290,15 @@ class AutonomyEngine:
 
     def update_world(self) -> None:
         """Rebuild the collision world from the map when due and the map changed."""
-        assert self.map is not None and self.world is not None
         t = self._t
         dynamic = self.dynamic_obstacles is not None
-        if t - self._last_world_update < self.mission.motion.collision_update_period or (not dynamic and self.map.revision == self._world_revision):
+        if t - self._last_world_update < self.motion_settings.collision_update_period or (not dynamic and self.map.revision == self._world_revision):
             return
         self._last_world_update = t
         self._world_revision = self.map.revision
         extra = self.dynamic_obstacles() if self.dynamic_obstacles is not None else None
         # The water the vehicle has been in, and is in now, cannot be solid.
-        self.world.update_from_map(self.map, np.vstack([self.state.visited, self._estimate.eta[:3]]), extra_obstacles=extra)
+        self.world.update_from_map(self.map, np.vstack([self.state.visited, self.estimate.eta[:3]]), extra_obstacles=extra)
 
     def suggestion_due(self) -> bool:
         """True when a new suggestion cycle should run: every cycle period, and right
@@ -327,27 +307,20 @@ class AutonomyEngine:
 
     def run_suggestion_cycle(self) -> None:
         """Generate, evaluate and rank viewpoints; present the suggestions."""
-        assert self.map is not None and self.world is not None
         started = time.perf_counter()
         self._last_cycle = self._t
-        self._cycle += 1
-        strategy = self.autonomy.strategy
-        sets = self._generate_sets(strategy)
-        if strategy == "classic_frontier":
-            suggestions, information = self._classic_frontier(sets)
-        elif strategy == "greedy_nbv":
-            suggestions, information = self._greedy_nbv(sets)
-        else:
-            suggestions, information = self._shared_autonomy(sets)
+        self.cycle += 1
+        sets = self._candidate_sets()
+        suggestions, information = self.strategy.rank(self, sets)
         self.state.suggestions = suggestions
         candidates = sum(len(s) for s in sets)
         elapsed = (time.perf_counter() - started) * 1e3
         self.state.cycles.append(CycleRecord(self._t, candidates, elapsed, information, len(suggestions)))
         mapped = self._mapped
-        informative = information >= self.autonomy.min_frontier_seen and (strategy != "classic_frontier" or bool(suggestions))
+        informative = self.strategy.informative(self, information, suggestions)
         if informative:
             self._low_information = 0
-        elif self.motion is not None and self.motion.mode is not MotionMode.FOLLOWING:
+        elif self.motion.mode is not MotionMode.FOLLOWING:
             # Judged from where the vehicle stopped, not from mid-transit views.
             self._low_information += 1
         if not mapped and self._low_information >= self.autonomy.low_information_cycles:
@@ -367,27 +340,12 @@ class AutonomyEngine:
         """Which poses (N, 4) lie within 0.5 m of a goal already flown or refused."""
         return _near_any(poses, self._failed_goals, 0.5)
 
-    def _generate_sets(self, strategy: str) -> list[ViewpointSet]:
-        assert self.map is not None and self.world is not None
-        a = self.autonomy
-        position = self._estimate.eta[:3]
+    def _candidate_sets(self) -> list[ViewpointSet]:
+        """The strategy's viewpoint sets, keeping only goals the motion layer accepts."""
+        position = self.estimate.eta[:3]
         occupied = self.map.occupied_centers()
         self._mapped = len(occupied) > 0
-        sets: list[ViewpointSet] = []
-        if strategy in ("shared_autonomy", "greedy_nbv"):
-            sets.append(local_viewpoints(self.rng, position, a.local_box, a.local_samples))
-            sets.append(global_viewpoints(self.rng, occupied, a.global_distance, a.global_samples, self.map.resolution, self.camera))
-        if strategy in ("shared_autonomy", "classic_frontier"):
-            clusters = self.map.frontier_clusters()
-            if clusters:
-                centres = np.array([c.center for c in clusters])
-                normals = np.array([c.normal for c in clusters])
-                if strategy == "shared_autonomy":
-                    sets.append(frontier_viewpoints(centres, normals, a.frontier_distance, self.camera))
-                else:
-                    sets.append(self._classic_frontier_views(clusters))
-            else:
-                sets.append(ViewpointSet("frontier", np.empty((0, 4)), np.empty((0, 3))))
+        sets = self.strategy.candidate_sets(self, occupied)
         # The planner's own rules (bounds, depth limits, margin plus its padding), so a
         # suggestion is a goal the motion layer accepts.
         planner = self.motion.planner
@@ -402,57 +360,11 @@ class AutonomyEngine:
         claimed = list(self.claimed_goals()) if self.claimed_goals is not None else []
         return _near_any(poses, claimed, self.claim_radius)
 
-    def _classic_frontier_views(self, clusters: list[FrontierCluster]) -> ViewpointSet:
-        """Yamauchi's goals: stand at a frontier region, on its free side, looking into the
-        unknown.
-
-        Connected frontier voxels are split into regions of at most
-        ``_FRONTIER_REGION`` metres (a camera's view of open water is one connected
-        frontier otherwise); each region's heading follows the mean direction to its
-        unknown neighbours. The vehicle is kept back from the region on its free side,
-        at the first of a few growing distances where it is clear of the (possibly
-        obstacle) unknown.
-        """
-        assert self.map is not None and self.motion is not None
-        view = self.map.view
-        centres, normals = [], []
-        for cluster in clusters:
-            _, directions = unknown_side(view, cluster.indices, self.map_settings.frontier)
-            cells = np.floor(cluster.points / _FRONTIER_REGION).astype(np.int64)
-            _, labels = np.unique(cells, axis=0, return_inverse=True)
-            for label in range(labels.max() + 1):
-                members = labels.ravel() == label
-                if members.sum() < self.map_settings.frontier.min_cluster_size:
-                    continue
-                direction = directions[members].sum(axis=0)
-                if np.linalg.norm(direction) < 1e-9:
-                    continue
-                centres.append(cluster.points[members].mean(axis=0))
-                normals.append(direction / np.linalg.norm(direction))
-        if not centres:
-            return ViewpointSet("frontier", np.empty((0, 4)), np.empty((0, 3)))
-        centre, normal = np.array(centres), np.array(normals)
-        horizontal = np.linalg.norm(normal[:, :2], axis=1)
-        yaws = np.where(horizontal > 1e-6, np.arctan2(normal[:, 1], normal[:, 0]), 0.0)
-        length, width, _ = self.mission.scenario.vehicle.size
-        clear = float(np.hypot(length, width)) / 2.0 + self.mission.motion.margin + self.planner_settings.planning_padding + self.map_settings.resolution
-        positions = centre - clear * normal
-        pending = np.ones(len(centre), dtype=bool)
-        world = self.motion.planner.planning_world
-        for back in clear * np.array([1.0, 1.5, 2.0, 3.0]):
-            candidates = centre[pending] - back * normal[pending]
-            ok = ~np.asarray(world.in_collision_batch(candidates, yaws[pending]), dtype=bool)
-            index = np.flatnonzero(pending)[ok]
-            positions[index] = candidates[ok]
-            pending[index] = False
-            if not pending.any():
-                break
-        return ViewpointSet("frontier", np.column_stack([positions, yaws]), centre)
-
-    def _feasibility(self, yaws: FloatArray) -> FloatArray:
+    def feasibility(self, yaws: FloatArray) -> FloatArray:
+        """Current feasibility factor in [0, 1] of each heading (rad) in the estimated current."""
         # A table over headings for the estimated current, kept while the estimate moves
         # less than 2 cm/s (the current changes over minutes).
-        current = np.asarray(self._estimate.current_ned, dtype=float)
+        current = np.asarray(self.estimate.current_ned, dtype=float)
         if self._feasibility_table is None or np.linalg.norm(self._feasibility_table[0] - current) > 0.02:
             grid = np.linspace(-np.pi, np.pi, _FEASIBILITY_HEADINGS, endpoint=False)
             self._feasibility_table = (current.copy(), current_feasibility(self.model, grid, current, self.autonomy.current_margin))
@@ -460,77 +372,12 @@ class AutonomyEngine:
         index = np.round((np.mod(yaws + np.pi, 2 * np.pi)) / (2 * np.pi) * _FEASIBILITY_HEADINGS).astype(int) % _FEASIBILITY_HEADINGS
         return values[index]
 
-    def _shared_autonomy(self, sets: list[ViewpointSet]) -> tuple[list[Suggestion], int]:
-        assert self.map is not None
-        poses = np.concatenate([s.poses for s in sets]) if sets else np.empty((0, 4))
-        if len(poses) == 0:
-            return [], 0
-        stats = self.sensor.evaluate(self.map.view, poses, self._examined >= _EXAMINED_ENOUGH)
-        breakdown = score_viewpoints(
-            self.utility,
-            poses[:, :3],
-            stats.frontier_seen,
-            stats.occupied_seen,
-            stats.closest_occupied,
-            self._estimate.eta[:3],
-            np.asarray(self.state.visited),
-            self._feasibility(poses[:, 3]),
-        )
-        # Split the jointly normalised breakdown back per set.
-        breakdowns, seen, start = [], [], 0
-        for s in sets:
-            stop = start + len(s)
-            breakdowns.append(type(breakdown)(breakdown.scores[start:stop], breakdown.weights, breakdown.feasibility[start:stop], breakdown.utility[start:stop]))
-            seen.append(stats.frontier_seen[start:stop])
-            start = stop
-        # A viewpoint from which no structure is in view inspects nothing, and stereo
-        # odometry fails on open water: keep such views out while others exist.
-        in_view = np.isfinite(stats.closest_occupied)
-        if in_view.any():
-            start = 0
-            for k, s in enumerate(sets):
-                stop = start + len(s)
-                breakdowns[k] = type(breakdown)(breakdowns[k].scores, breakdowns[k].weights, breakdowns[k].feasibility, np.where(in_view[start:stop], breakdowns[k].utility, 0.0))
-                start = stop
-        suggestions = top_suggestions(self._cycle, sets, breakdowns, seen, self.autonomy.suggestions_per_set)
-        suggestions = [s for s in suggestions if s.breakdown["feasibility"] > 0 and (s.utility > 0 or not in_view.any())]
-        information = max((s.frontier_seen for s in suggestions), default=0)
-        return suggestions, information
-
-    def _classic_frontier(self, sets: list[ViewpointSet]) -> tuple[list[Suggestion], int]:
-        frontier = sets[-1]
-        if len(frontier) == 0:
-            return [], 0
-        distance = np.linalg.norm(frontier.poses[:, :3] - self._estimate.eta[:3], axis=1)
-        order = np.argsort(distance, kind="stable")[: self.autonomy.suggestions_per_set]
-        suggestions = [
-            Suggestion(f"c{self._cycle}-frontier-{k}", "frontier", frontier.poses[i].copy(), frontier.targets[i].copy(), float(1.0 / (1.0 + distance[i])), {"distance": float(distance[i])}, 0)
-            for k, i in enumerate(order)
-        ]
-        return suggestions, self.autonomy.min_frontier_seen  # informative while a frontier is left
-
-    def _greedy_nbv(self, sets: list[ViewpointSet]) -> tuple[list[Suggestion], int]:
-        assert self.map is not None
-        poses = np.concatenate([s.poses for s in sets]) if sets else np.empty((0, 4))
-        if len(poses) == 0:
-            return [], 0
-        origins, directions = self.sensor.rays(poses)
-        result = self.map.view.cast(origins, directions, self.sensor.settings.max_range, record=True)
-        gain = self.map.view.seen_counts(result, np.repeat(np.arange(len(poses)), self.sensor.rays_per_view), len(poses)).unknown
-        distance = np.linalg.norm(poses[:, :3] - self._estimate.eta[:3], axis=1)
-        score = gain * np.exp(-_NBV_DISTANCE_WEIGHT * distance) * (self._feasibility(poses[:, 3]) > 0)
-        best = int(np.argmax(score))
-        targets = np.concatenate([s.targets for s in sets])
-        suggestion = Suggestion(f"c{self._cycle}-nbv-0", "local", poses[best].copy(), targets[best].copy(), float(score[best] / max(score.max(), 1e-9)), {"gain": float(gain[best])}, int(gain[best]))
-        return [suggestion], int(gain[best])
-
     def low_information(self) -> bool:
         """True when the last cycles found nothing worth seeing."""
         return self._low_information >= self.autonomy.low_information_cycles
 
     def arbitrate(self) -> None:
         """Poll the operator, let the arbiter decide, and act on the decision."""
-        assert self.motion is not None
         t = self._t
         commands = self.operator.poll(t)
         self._drop_claimed_suggestions()
@@ -543,6 +390,8 @@ class AutonomyEngine:
             self.log("mode", f"{self._last_mode.value} -> {self.arbiter.mode.value}")
             self._last_mode = self.arbiter.mode
         if decision.kind is DecisionKind.GO:
+            if decision.goal is None:
+                raise RuntimeError("the arbiter decided GO without a goal")
             self._go(decision.goal, decision.origin or "autonomous", decision.suggestion_id)
         elif decision.kind is DecisionKind.HOLD:
             self._hold()
@@ -571,12 +420,10 @@ class AutonomyEngine:
         return None
 
     def _start_reference(self) -> ReferenceSample | FloatArray:
-        assert self.motion is not None
         ref = self.motion.reference(self._t)
-        return ref if ref is not None else self._pose4(self._estimate)
+        return ref if ref is not None else self._pose4(self.estimate)
 
-    def _go(self, goal: FloatArray | None, origin: str, suggestion_id: str | None) -> None:
-        assert self.motion is not None and goal is not None
+    def _go(self, goal: FloatArray, origin: str, suggestion_id: str | None) -> None:
         update = self.motion.set_goal(self._t, goal, self._start_reference())
         label = suggestion_id or "operator goal"
         if update.mode is MotionMode.FOLLOWING:
@@ -601,14 +448,12 @@ class AutonomyEngine:
         self.log("refused", f"{origin}: {label}: {reason}")
 
     def _hold(self) -> None:
-        assert self.motion is not None
         self.motion.hold(self._t)
         self.state.active_goal = None
         self.log("hold", "holding station")
 
     def execute(self) -> py_trees.common.Status:
         """Follow the trajectory and keep it safe; RUNNING while flying, SUCCESS when idle."""
-        assert self.motion is not None
         update = self.motion.update(self._t)
         if update.replanned:
             self.log("replan", update.reason)
@@ -621,10 +466,10 @@ class AutonomyEngine:
         if self.motion.mode is MotionMode.ARRIVED and self.state.active_goal is not None:
             if self._arrived_at is None:
                 self._arrived_at = self._t
-            close = np.linalg.norm(self._estimate.eta[:3] - self.state.active_goal[:3]) <= self.mission.motion.goal_tolerance
+            close = np.linalg.norm(self.estimate.eta[:3] - self.state.active_goal[:3]) <= self.motion_settings.goal_tolerance
             if close or self._t - self._arrived_at > 10.0:
                 self.log("arrived", f"{self.state.active_origin} goal {np.round(self.state.active_goal, 2).tolist()}")
-                self.state.visited.append(self._estimate.eta[:3].copy())
+                self.state.visited.append(self.estimate.eta[:3].copy())
                 self._examine(self.state.active_goal)
                 # A viewpoint is flown once: if arriving did not clear what drew the
                 # vehicle there, going again would not either (Yamauchi's rule too).
@@ -637,9 +482,8 @@ class AutonomyEngine:
 
     def _examine(self, pose: FloatArray) -> None:
         """Count the frontier voxels in view from a reached viewpoint as examined once more."""
-        assert self.map is not None
         hits = self.sensor.frontier_hits(self.map.view, pose)
-        flat = self._examined.reshape(-1)
+        flat = self.examined.reshape(-1)
         flat[hits] = np.minimum(flat[hits], 254) + 1
 
     def finish(self, reason: str) -> None:

@@ -28,20 +28,16 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum
-from typing import Literal, Protocol
+from typing import Literal, Protocol, get_args
 
 import numpy as np
-import ompl.base as ob
-import ompl.geometric as og
-import ompl.util as ou
 from numpy.typing import ArrayLike, NDArray
 
-from merrow.config import ScenarioConfig
+from merrow import checks
 from merrow.frames import FloatArray, wrap_angle
+from merrow.types import Bounds
 
 logger = logging.getLogger(__name__)
 
@@ -56,11 +52,7 @@ __all__ = [
 ]
 
 PlannerName = Literal["rrtstar", "informed_rrtstar", "bitstar"]
-_PLANNERS: dict[str, Callable[[ob.SpaceInformation], ob.Planner]] = {
-    "rrtstar": og.RRTstar,
-    "informed_rrtstar": og.InformedRRTstar,
-    "bitstar": og.BITstar,
-}
+_PLANNER_NAMES = get_args(PlannerName)
 _MAX_TURN = 0.95 * math.pi  # largest yaw change of one swept check or waypoint step (rad)
 
 
@@ -92,12 +84,10 @@ class DepthLimits:
     """Where in the water column the vehicle centre may go (depths positive down, m).
 
     Attributes:
-        min_depth: Smallest depth below the surface (keeps clear of waves and boats).
-            Default 1.0 m.
+        min_depth: Smallest depth below the surface (keeps clear of waves and boats), m.
         seabed_clearance: Height above the seabed to keep (when the seabed depth is
-            known). Default 1.0 m.
-        max_depth: Largest depth (rating of the vehicle or tether), None for no limit.
-            Default None.
+            known), m.
+        max_depth: Largest depth (rating of the vehicle or tether), m; None for no limit.
     """
 
     min_depth: float = 1.0
@@ -105,115 +95,95 @@ class DepthLimits:
     max_depth: float | None = None
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.min_depth) and self.min_depth >= 0):
-            raise ValueError(f"DepthLimits.min_depth: expected a depth >= 0 (m), got {self.min_depth!r}")
-        if not (math.isfinite(self.seabed_clearance) and self.seabed_clearance >= 0):
-            raise ValueError(f"DepthLimits.seabed_clearance: expected a distance >= 0 (m), got {self.seabed_clearance!r}")
-        if self.max_depth is not None and not (math.isfinite(self.max_depth) and self.max_depth > self.min_depth):
-            raise ValueError(f"DepthLimits.max_depth: expected None or a depth > min_depth ({self.min_depth} m), got {self.max_depth!r}")
+        checks.finite(self)
+        checks.non_negative(self, "min_depth", "seabed_clearance")
+        checks.require(self.max_depth is None or self.max_depth > self.min_depth, "max_depth", f"expected None or a depth > min_depth ({self.min_depth} m), got {self.max_depth!r}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PlannerSettings:
-    """Settings of :class:`PathPlanner`.
+    """Settings of :class:`PathPlanner` (the defaults are the missions').
 
     Attributes:
-        planner: ``"rrtstar"`` (default, the design card's planner),
-            ``"informed_rrtstar"`` or ``"bitstar"``.
-        time_budget: Anytime planning budget (s) of wall-clock time. Default 0.5 s.
+        planner: ``"rrtstar"`` (the design card's planner), ``"informed_rrtstar"`` or
+            ``"bitstar"``.
+        time_budget: Anytime planning budget (s) of wall-clock time; with
+            ``max_iterations`` set it is only a guard.
         simplification_time: Budget (s) of the path simplification afterwards (OMPL's
-            PathSimplifier, then shortcut rounds on a densified path). Default 0.3 s.
+            PathSimplifier, then shortcut rounds on a densified path).
         simplification_rounds: When set, the simplification is bounded by this many
             shortcut rounds instead (after OMPL's ``simplifyMax``), so its result does
             not depend on the machine's speed; ``simplification_time`` is then only a
-            guard. Default None.
-        yaw_scale: Metres of path length per radian of yaw in the planning metric.
-            Default 0.5 m/rad.
-        clearance_weight: Weight of the clearance term of the objective; 0 (default)
-            plans for path length only. With ``w > 0`` a motion costs
+            guard. None: bounded by time only.
+        yaw_scale: Metres of path length per radian of yaw in the planning metric (m/rad).
+        clearance_weight: Weight of the clearance term of the objective; 0 plans for
+            path length only. With ``w > 0`` a motion costs
             ``length * (1 + w * mean penalty of its ends)`` with penalty
             ``max(0, 1 - clearance / clearance_reference)``.
         clearance_reference: Clearance (m) beyond which the clearance term is zero.
-            Default 2.0 m.
         range: Longest motion RRT* adds in one step (planning metric, m); None uses
-            OMPL's default (a fifth of the space's extent). Default 5.0 m (measured on
-            the 5 m pile problem: faster first solutions and shorter paths than 3 m).
-        goal_bias: Probability of sampling the goal. Default 0.05 (OMPL's).
+            OMPL's default (a fifth of the space's extent). 5 m was measured on the 5 m
+            pile problem: faster first solutions and shorter paths than 3 m.
+        goal_bias: Probability of sampling the goal (OMPL's 0.05).
         stop_at_first_solution: Return as soon as any path is found (no anytime
-            improvement). Default False.
-        max_iterations: Optional cap on planner iterations (makes a plan reproducible
-            independently of the machine's speed). Default None.
-        iterations_after_solution: Optional number of iterations the anytime planner
-            keeps improving once it has a first solution (then stops); reproducible
-            like ``max_iterations``. Default None (improve until the budget ends).
+            improvement).
+        max_iterations: Cap on planner iterations of a plan without a solution (makes a
+            plan reproducible independently of the machine's speed); None: no cap.
+        iterations_after_solution: Iterations the anytime planner keeps improving once
+            it has a first solution (then stops); reproducible like ``max_iterations``.
+            None: improve until the budget ends.
         depth: Depth limits.
         alternative_goal_step: Step (m) of the search for an alternative goal along the
-            viewing direction. Default 0.2 m.
+            viewing direction.
         alternative_goal_max_distance: How far (m) back along the viewing direction an
-            alternative goal is searched. Default 5.0 m.
-        seed: Seed of OMPL's random generator (OMPL needs > 0; 0 is mapped to 1).
-            Default 1.
+            alternative goal is searched.
+        seed: Seed of OMPL's random generator (OMPL needs > 0; 0 is mapped to 1). None:
+            the autonomy engine uses its own seed + 1, a planner on its own uses 1.
         start_escape_distance: When the start lies inside the margin (the vehicle was
             pushed there), the nearest valid pose up to this distance (m) is searched and
             the path starts by backing out to it; 0 reports START_INVALID instead.
-            Default 1.0 m.
         face_travel_distance: Paths at least this long (m) turn to face each piece's
             direction of travel before flying it (a forward camera then sees where the
-            vehicle goes), and to the goal heading at the end; 0 (default) keeps the
-            planner's interpolated headings.
+            vehicle goes), and to the goal heading at the end; 0 keeps the planner's
+            interpolated headings.
         try_direct: Check the straight motion from start to goal first and return it
-            when valid (it is optimal), before any sampling. Default True.
+            when valid (it is optimal), before any sampling.
         planning_padding: Extra margin (m) the planner's own checks add to the world's
             margin. Swept checks are discrete and blended trajectories deviate a little
             from the straight pieces; the padding keeps every densely sampled trajectory
-            point valid at the world's margin. Default 0.1 m (half a 0.15 m swept step
-            plus the corner sweep of a 0.1 rad yaw step).
+            point valid at the world's margin (0.1 m: half a 0.15 m swept step plus the
+            corner sweep of a 0.1 rad yaw step).
     """
 
     planner: PlannerName = "rrtstar"
-    time_budget: float = 0.5
-    simplification_time: float = 0.3
-    simplification_rounds: int | None = None
+    time_budget: float = 10.0
+    simplification_time: float = 2.0
+    simplification_rounds: int | None = 3
     yaw_scale: float = 0.5
     clearance_weight: float = 0.0
     clearance_reference: float = 2.0
     range: float | None = 5.0
     goal_bias: float = 0.05
     stop_at_first_solution: bool = False
-    max_iterations: int | None = None
-    iterations_after_solution: int | None = None
-    depth: DepthLimits = field(default_factory=DepthLimits)
+    max_iterations: int | None = 3000
+    iterations_after_solution: int | None = 300
+    depth: DepthLimits = DepthLimits()
     alternative_goal_step: float = 0.2
     alternative_goal_max_distance: float = 5.0
-    seed: int = 1
+    seed: int | None = None
     start_escape_distance: float = 1.0
-    face_travel_distance: float = 0.0
+    face_travel_distance: float = 3.0
     try_direct: bool = True
     planning_padding: float = 0.1
 
     def __post_init__(self) -> None:
-        if self.planner not in _PLANNERS:
-            raise ValueError(f"PlannerSettings.planner: expected one of {sorted(_PLANNERS)}, got {self.planner!r}")
-        for name in ("time_budget", "yaw_scale", "clearance_reference", "alternative_goal_step"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"PlannerSettings.{name}: expected a number > 0, got {value!r}")
-        for name in ("simplification_time", "clearance_weight", "alternative_goal_max_distance", "planning_padding"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"PlannerSettings.{name}: expected a number >= 0, got {value!r}")
-        if self.range is not None and not (math.isfinite(self.range) and self.range > 0):
-            raise ValueError(f"PlannerSettings.range: expected None or a length > 0 (m), got {self.range!r}")
-        if not 0.0 <= self.goal_bias <= 1.0:
-            raise ValueError(f"PlannerSettings.goal_bias: expected a probability in [0, 1], got {self.goal_bias!r}")
-        if self.iterations_after_solution is not None and self.iterations_after_solution < 0:
-            raise ValueError(f"PlannerSettings.iterations_after_solution: expected None or an integer >= 0, got {self.iterations_after_solution!r}")
-        if self.simplification_rounds is not None and self.simplification_rounds < 0:
-            raise ValueError(f"PlannerSettings.simplification_rounds: expected None or an integer >= 0, got {self.simplification_rounds!r}")
-        if self.max_iterations is not None and self.max_iterations < 1:
-            raise ValueError(f"PlannerSettings.max_iterations: expected None or an integer >= 1, got {self.max_iterations!r}")
-        if self.seed < 0:
-            raise ValueError(f"PlannerSettings.seed: expected an integer >= 0, got {self.seed!r}")
+        checks.finite(self)
+        checks.one_of(self, "planner", _PLANNER_NAMES)
+        checks.positive(self, "time_budget", "yaw_scale", "clearance_reference", "alternative_goal_step", "range")
+        checks.non_negative(self, "simplification_time", "clearance_weight", "alternative_goal_max_distance", "planning_padding", "start_escape_distance", "face_travel_distance")
+        checks.in_range(self, "goal_bias", 0.0, 1.0)
+        checks.non_negative(self, "iterations_after_solution", "simplification_rounds", "seed")
+        checks.in_range(self, "max_iterations", 1)
 
 
 _ESCAPE_DIRECTIONS = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)], dtype=float)
@@ -326,75 +296,14 @@ def _bisection_order(n: int) -> NDArray[np.int64]:
     return np.array(order)
 
 
-class _Counters:
+class PlanCounters:
+    """Checks made for one plan and errors raised inside OMPL's callbacks."""
+
     def __init__(self) -> None:
         self.states = 0
         self.motions = 0
         self.poses = 0
         self.errors: list[str] = []
-
-
-class _MotionValidator(ob.MotionValidator):
-    """Swept motion check through the collision world, batched in bisection order."""
-
-    def __init__(self, si: ob.SpaceInformation, planner: PathPlanner, counters: _Counters) -> None:
-        super().__init__(si)
-        self._planner = planner
-        self._counters = counters
-        self._inv = 1.0 / planner.settings.yaw_scale
-
-    def checkMotion(self, s1: ob.State, s2: ob.State) -> bool:  # noqa: N802 (OMPL's name)
-        try:
-            self._counters.motions += 1
-            a = np.array([s1[0], s1[1], s1[2]])
-            b = np.array([s2[0], s2[1], s2[2]])
-            return not self._planner._motion_invalid(a, s1[3] * self._inv, b, s2[3] * self._inv, self._counters)
-        except Exception as exc:  # an exception must not cross into OMPL's C++
-            self._counters.errors.append(f"motion check: {exc!r}")
-            return False
-
-
-class _ClearanceObjective(ob.OptimizationObjective):
-    """Path length weighted up near obstacles.
-
-    OMPL calls ``motionCost`` (and ``stateCost`` in some planners) on this Python
-    subclass; a StateCostIntegralObjective subclass would be silently bypassed.
-    """
-
-    def __init__(self, si: ob.SpaceInformation, planner: PathPlanner, counters: _Counters) -> None:
-        super().__init__(si)
-        self._si = si
-        self._planner = planner
-        self._counters = counters
-        self._cache: dict[tuple[float, float, float, float], float] = {}
-        self.calls = 0
-        self.setCostThreshold(ob.Cost(0.0))  # never satisfied: keep improving for the whole budget
-
-    def _penalty(self, s: ob.State) -> float:
-        key = (s[0], s[1], s[2], s[3])
-        value = self._cache.get(key)
-        if value is None:
-            try:
-                c = self._planner.planning_world.clearance(np.array(key[:3]), key[3] / self._planner.settings.yaw_scale)
-            except Exception as exc:  # an exception must not cross into OMPL's C++
-                self._counters.errors.append(f"clearance: {exc!r}")
-                c = 0.0
-            value = max(0.0, 1.0 - c / self._planner.settings.clearance_reference)
-            self._cache[key] = value
-        return value
-
-    def stateCost(self, s: ob.State) -> ob.Cost:  # noqa: N802
-        self.calls += 1
-        return ob.Cost(self._planner.settings.clearance_weight * self._penalty(s))
-
-    def motionCost(self, s1: ob.State, s2: ob.State) -> ob.Cost:  # noqa: N802
-        self.calls += 1
-        d = self._si.distance(s1, s2)
-        w = self._planner.settings.clearance_weight
-        return ob.Cost(d * (1.0 + 0.5 * w * (self._penalty(s1) + self._penalty(s2))))
-
-    def motionCostHeuristic(self, s1: ob.State, s2: ob.State) -> ob.Cost:  # noqa: N802
-        return ob.Cost(self._si.distance(s1, s2))  # admissible: the cost is never below the length
 
 
 class PathPlanner:
@@ -446,10 +355,9 @@ class PathPlanner:
         self.seabed_depth = seabed_depth
 
     @classmethod
-    def from_scenario(cls, world: PlanningWorld, scenario: ScenarioConfig, settings: PlannerSettings = PlannerSettings(), occupied_world: PlanningWorld | None = None) -> PathPlanner:
-        """Planner on a scenario's exploration bounds and seabed (when it has one)."""
-        seabed = scenario.water.depth if scenario.water.seabed else None
-        return cls(world, scenario.bounds.min, scenario.bounds.max, settings, seabed, occupied_world)
+    def from_bounds(cls, world: PlanningWorld, bounds: Bounds, settings: PlannerSettings = PlannerSettings(), seabed_depth: float | None = None, occupied_world: PlanningWorld | None = None) -> PathPlanner:
+        """Planner on an exploration volume and, when known, the seabed depth (m)."""
+        return cls(world, bounds.min, bounds.max, settings, seabed_depth, occupied_world)
 
     # ------------------------------------------------------------------ checks
     @property
@@ -502,7 +410,7 @@ class PathPlanner:
         step = getattr(self.world, "swept_step", 0.15)
         return max(0.3, 3.0 * float(step))
 
-    def _motion_invalid(self, a: FloatArray, ya: float, b: FloatArray, yb: float, counters: _Counters | None = None) -> bool:
+    def _motion_invalid(self, a: FloatArray, ya: float, b: FloatArray, yb: float, counters: PlanCounters | None = None) -> bool:
         turn = yb - ya
         pieces = int(math.ceil(abs(turn) / _MAX_TURN - 1e-12))
         if pieces > 1:
@@ -573,7 +481,7 @@ class PathPlanner:
         goal_yaw = float(w[-1, 3])
         nodes.append(np.array([*w[-1, :3], goal_yaw]))
         turned = [nodes[0]] + [n for prev, n in zip(nodes, nodes[1:]) if not np.allclose(prev, n)]
-        waypoints = _split_long_turns(np.array(turned))
+        waypoints = split_long_turns(np.array(turned))
         if not self.path_valid(waypoints):
             return result
         return dataclasses.replace(result, waypoints=waypoints, message=f"{result.message}; facing the direction of travel")
@@ -672,146 +580,22 @@ class PathPlanner:
             return PathResult(PathStatus.SOLVED, np.array([s, g]), 0.0, 0.0, goal_distance=0.0, planner=name, message="start equals goal")
         if self.settings.try_direct and self.motion_valid(s, g):
             # The straight motion is the shortest path there is: no search needed.
-            waypoints = _split_long_turns(np.array([s, g]))
+            waypoints = split_long_turns(np.array([s, g]))
             scaled = waypoints * np.array([1.0, 1.0, 1.0, self.settings.yaw_scale])
             length = float(np.sum(np.linalg.norm(np.diff(scaled, axis=0), axis=1)))
             length_xyz = float(np.linalg.norm(g[:3] - s[:3]))
             return self._facing_travel(PathResult(PathStatus.SOLVED, waypoints, length, length_xyz, goal_distance=0.0, planner=name, message=f"direct: {length_xyz:.2f} m"))
-        level = ou.getLogLevel()
-        ou.setLogLevel(ou.LOG_NONE)  # OMPL logs through its own global handler
+        from merrow.planner.ompl_adapters import solve  # the adapters import this module
+
         try:
-            return self._facing_travel(self._solve(s, g, budget))
+            return self._facing_travel(solve(self, s, g, budget))
         except Exception as exc:  # nothing from inside OMPL escapes
             logger.warning("OMPL planning failed: %r", exc)
             return PathResult(PathStatus.PLANNER_ERROR, empty, planner=name, message=f"OMPL failed: {exc!r}")
-        finally:
-            ou.setLogLevel(level)
-
-    def _solve(self, s: FloatArray, g: FloatArray, budget: float) -> PathResult:
-        st = self.settings
-        k = st.yaw_scale
-        inv = 1.0 / k
-        counters = _Counters()
-        ou.RNG.setSeed(max(1, int(st.seed)))
-        space = ob.RealVectorStateSpace(4)
-        bounds = ob.RealVectorBounds(4)
-        # A yaw range reaching pi/2 beyond both ends covers every box orientation.
-        ylo, yhi = min(s[3], g[3]) - 0.5 * math.pi, max(s[3], g[3]) + 0.5 * math.pi
-        lo = [*self.bounds_min.tolist(), ylo * k]
-        hi = [*self.bounds_max.tolist(), yhi * k]
-        for i in range(4):
-            bounds.setLow(i, lo[i])
-            bounds.setHigh(i, hi[i])
-        space.setBounds(bounds)
-        si = ob.SpaceInformation(space)
-        world = self.planning_world
-
-        def valid(state: ob.State) -> bool:
-            try:
-                counters.states += 1
-                counters.poses += 1
-                return not world.in_collision(np.array([state[0], state[1], state[2]]), state[3] * inv)
-            except Exception as exc:  # an exception must not cross into OMPL's C++
-                counters.errors.append(f"state check: {exc!r}")
-                return False
-
-        si.setStateValidityChecker(valid)
-        motion_validator = _MotionValidator(si, self, counters)
-        si.setMotionValidator(motion_validator)
-        si.setup()
-        pdef = ob.ProblemDefinition(si)
-        start_state = space.allocState()
-        goal_state = space.allocState()
-        for i in range(4):
-            scale = k if i == 3 else 1.0
-            start_state[i] = float(s[i] * scale)
-            goal_state[i] = float(g[i] * scale)
-        pdef.setStartAndGoalStates(start_state, goal_state)
-        objective: ob.OptimizationObjective
-        if st.clearance_weight > 0:
-            objective = _ClearanceObjective(si, self, counters)
-        else:
-            objective = ob.PathLengthOptimizationObjective(si)
-        if st.stop_at_first_solution:
-            objective.setCostThreshold(ob.Cost(math.inf))  # any solution satisfies: stop at the first
-        pdef.setOptimizationObjective(objective)
-        planner = _PLANNERS[st.planner](si)
-        if st.range is not None and hasattr(planner, "setRange"):
-            planner.setRange(st.range)
-        if hasattr(planner, "setGoalBias"):
-            planner.setGoalBias(st.goal_bias)
-        planner.setProblemDefinition(pdef)
-        planner.setup()
-
-        t0 = time.perf_counter()
-        first: list[float] = []
-        iterations = [0]
-        best_cost = getattr(planner, "bestCost", None)
-
-        first_iteration = [0]
-
-        def terminate() -> bool:
-            iterations[0] += 1
-            # Python cannot register OMPL's intermediate-solution callback; poll the best cost.
-            if not first and best_cost is not None and math.isfinite(best_cost().value()):
-                first.append(time.perf_counter() - t0)
-                first_iteration[0] = iterations[0]
-            if first and st.iterations_after_solution is not None and iterations[0] - first_iteration[0] >= st.iterations_after_solution:
-                return True
-            return st.max_iterations is not None and iterations[0] > st.max_iterations
-
-        ptc = ob.plannerOrTerminationCondition(ob.timedPlannerTerminationCondition(budget), ob.PlannerTerminationCondition(terminate))
-        status = planner.solve(ptc)
-        planning_time = time.perf_counter() - t0
-        name = st.planner
-        counts = {"state_checks": counters.states, "motion_checks": counters.motions, "pose_checks": counters.poses, "planner": name}
-        if counters.errors:
-            return PathResult(PathStatus.PLANNER_ERROR, np.zeros((0, 4)), planning_time=planning_time, message="; ".join(counters.errors[:3]), **counts)
-        if not pdef.hasSolution():
-            spent = f"{iterations[0]} iterations" if st.max_iterations is not None and iterations[0] > st.max_iterations else f"{budget:.3f} s"
-            return PathResult(PathStatus.TIMEOUT, np.zeros((0, 4)), planning_time=planning_time, message=f"no path in {spent} ({status})", **counts)
-        exact = pdef.hasExactSolution()
-        if exact and not first:
-            first.append(planning_time)  # stopped at the first solution before the poll saw it
-        path = pdef.getSolutionPath()
-        t1 = time.perf_counter()
-        waypoints = _split_long_turns(_path_array(path, inv))
-        if not self.path_valid(waypoints):
-            return PathResult(PathStatus.PLANNER_ERROR, np.zeros((0, 4)), planning_time=planning_time, message="the found path failed re-validation", **counts)
-        if st.simplification_time > 0 and path.getStateCount() > 2:
-
-            def path_ok(candidate: og.PathGeometric) -> bool:
-                return self.path_valid(_split_long_turns(_path_array(candidate, inv)))
-
-            simplifier = og.PathSimplifier(si, pdef.getGoal(), objective)
-            best = _simplify(simplifier, path, st.simplification_time, self._interpolation_spacing(), path_ok, st.simplification_rounds)
-            waypoints = _split_long_turns(_path_array(best, inv))
-        simplification_time = time.perf_counter() - t1
-        if counters.errors:
-            return PathResult(PathStatus.PLANNER_ERROR, np.zeros((0, 4)), planning_time=planning_time, message="; ".join(counters.errors[:3]), **counts)
-        scaled = waypoints.copy()
-        scaled[:, 3] *= k
-        length = float(np.sum(np.linalg.norm(np.diff(scaled, axis=0), axis=1)))
-        length_xyz = float(np.sum(np.linalg.norm(np.diff(waypoints[:, :3], axis=0), axis=1)))
-        goal_scaled = g.copy()
-        goal_scaled[3] *= k
-        goal_distance = 0.0 if exact else float(np.linalg.norm(scaled[-1] - goal_scaled))
-        return PathResult(
-            PathStatus.SOLVED if exact else PathStatus.APPROXIMATE,
-            waypoints,
-            length,
-            length_xyz,
-            planning_time,
-            simplification_time,
-            first[0] if first else None,
-            None,
-            goal_distance,
-            message=f"{status}: {len(waypoints)} waypoints, {length_xyz:.2f} m",
-            **counts,
-        )
 
 
-def _split_long_turns(waypoints: FloatArray) -> FloatArray:
+
+def split_long_turns(waypoints: FloatArray) -> FloatArray:
     """Insert waypoints so no piece turns by pi or more (trajectories take the shortest turn)."""
     out = [waypoints[0]]
     for w in waypoints[1:]:
@@ -820,54 +604,3 @@ def _split_long_turns(waypoints: FloatArray) -> FloatArray:
         for f in np.linspace(0.0, 1.0, pieces + 1)[1:] if pieces > 1 else (1.0,):
             out.append(prev + f * (w - prev))
     return np.array(out)
-
-
-def _simplify(simplifier: og.PathSimplifier, path: og.PathGeometric, budget: float, spacing: float, valid: Callable[[og.PathGeometric], bool], rounds: int | None = None) -> og.PathGeometric:
-    """OMPL's simplifier, then shortcut rounds on a densified path while time is left.
-
-    Densifying first gives the shortcut steps interior points to start from, which
-    pulls a path wrapped around an obstacle tight (RRT*'s paths wander in depth and
-    yaw). Every round is re-validated with the planner's own checks and kept only when
-    valid and shorter: a state inserted between two swept samples can fall inside the
-    margin even though the motion's samples did not.
-
-    With ``rounds`` set, OMPL's ``simplifyMax`` and at most ``rounds`` shortcut rounds
-    run (``budget`` only guards against a pathological case), so the result is
-    reproducible; otherwise the time budget bounds both.
-
-    Returns:
-        The best valid path (``path`` itself when nothing better was found).
-    """
-    t0 = time.perf_counter()
-    best = path
-    candidate = og.PathGeometric(path)
-    if rounds is None:
-        simplifier.simplify(candidate, budget)
-    else:
-        simplifier.simplifyMax(candidate)
-    if valid(candidate):
-        best = candidate
-    length = best.length()
-    done = 0
-    while time.perf_counter() - t0 < budget and (rounds is None or done < rounds):
-        done += 1
-        candidate = og.PathGeometric(best)
-        candidate.interpolate(max(candidate.getStateCount(), int(length / spacing)))
-        simplifier.ropeShortcutPath(candidate)
-        simplifier.partialShortcutPath(candidate)
-        simplifier.reduceVertices(candidate)
-        simplifier.collapseCloseVertices(candidate)
-        new_length = candidate.length()
-        if new_length > length * (1.0 - 1e-4) or not valid(candidate):
-            break
-        best, length = candidate, new_length
-    return best
-
-
-def _path_array(path: og.PathGeometric, inv_yaw_scale: float) -> FloatArray:
-    n = path.getStateCount()
-    out = np.empty((n, 4))
-    for i in range(n):
-        state = path.getState(i)
-        out[i] = (state[0], state[1], state[2], state[3] * inv_yaw_scale)
-    return out

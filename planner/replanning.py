@@ -23,11 +23,12 @@ from enum import Enum
 import numpy as np
 from numpy.typing import ArrayLike
 
-from merrow.config import VehicleLimits
+from merrow import checks
 from merrow.control.trajectory import (
     MotionLimits,
     RuckigTrajectory,
     TrajectorySettings,
+    VehicleLimits,
     brake_trajectory,
     build_checked_trajectory,
     check_trajectory,
@@ -63,12 +64,17 @@ class ReplanSettings:
     """Settings of :class:`SafeMotion`.
 
     Attributes:
-        time_budget: Planning budget (s) for a replan; None uses the planner's. Default 0.2 s.
+        time_budget: Planning budget (s) of a plan or replan; None uses the planner's
+            (whose iteration caps then bound it reproducibly).
         trajectory: Blending and re-check settings of the trajectories.
     """
 
-    time_budget: float | None = 0.2
+    time_budget: float | None = None
     trajectory: TrajectorySettings = TrajectorySettings()
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.positive(self, "time_budget")
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from merrow import checks
 from merrow.frames import OPTICAL_TO_MOUNT, FloatArray, Pose
 from merrow.mapping.dense_view import DenseView, VoxelState
 from merrow.types import CameraIntrinsics
@@ -31,15 +32,15 @@ class SensorModelSettings:
         max_range: Range of the simulated sensor (m).
     """
 
-    columns: int = 16
-    rows: int = 12
+    columns: int = 10
+    rows: int = 7
     max_range: float = 8.0
 
     def __post_init__(self) -> None:
-        if self.columns < 1 or self.rows < 1:
-            raise ValueError(f"SensorModelSettings: expected at least one ray per axis, got {self.columns} x {self.rows}")
-        if not self.max_range > 0:
-            raise ValueError(f"SensorModelSettings.max_range: expected metres > 0, got {self.max_range}")
+        checks.finite(self)
+        checks.in_range(self, "columns", 1)
+        checks.in_range(self, "rows", 1)
+        checks.positive(self, "max_range")
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import ArrayLike
 
+from merrow import checks
 from merrow.control.allocation import ThrusterAllocator
 from merrow.control.vehicle_model import VehicleModel
 from merrow.frames import FloatArray
@@ -52,9 +53,9 @@ class UtilityWeights:
     sensing_range: float = 0.15
 
     def __post_init__(self) -> None:
-        values = self.as_array()
-        if np.any(values < 0) or not np.all(np.isfinite(values)) or values.sum() <= 0:
-            raise ValueError(f"UtilityWeights: expected finite weights >= 0 with a positive sum, got {dict(zip(SCORE_NAMES, values))}")
+        checks.finite(self)
+        checks.non_negative(self, *SCORE_NAMES)
+        checks.require(self.as_array().sum() > 0, "frontier", f"expected weights with a positive sum, got {dict(zip(SCORE_NAMES, self.as_array()))}")
 
     def as_array(self) -> FloatArray:
         """The weights in :data:`SCORE_NAMES` order, as given."""
@@ -83,10 +84,8 @@ class UtilitySettings:
     novelty_scale: float = 3.0
 
     def __post_init__(self) -> None:
-        for name in ("optimal_range", "travel_scale", "novelty_scale"):
-            value = getattr(self, name)
-            if not value > 0:
-                raise ValueError(f"UtilitySettings.{name}: expected a distance > 0 m, got {value}")
+        checks.finite(self)
+        checks.positive(self, "optimal_range", "travel_scale", "novelty_scale")
 
 
 @dataclass(frozen=True)

@@ -137,3 +137,35 @@ def test_controller_and_estimator_settings_come_from_the_launch_configs(tmp_path
     data["estimator"] = {"visual_odometry": {"enable": False}}
     problems = _problems(_write(tmp_path, "s.yaml", data))
     assert problems == [f"{tmp_path / 's.yaml'}: estimator.visual_odometry.enable: unknown key"]
+
+
+def _mission_data(**sections: object) -> dict:
+    return {"kind": "mission", "name": "m", "scenario": str(default_scenario_path())} | sections
+
+
+def test_mission_sections_are_the_parts_settings_with_the_missions_defaults(tmp_path: Path) -> None:
+    from merrow.mapping.collision import CollisionSettings
+    from merrow.planner.paths import PlannerSettings
+
+    config = load_config(_write(tmp_path, "m.yaml", _mission_data(motion={"collision": {"margin": 0.4}, "planner": {"max_iterations": 100}})))
+    assert isinstance(config.motion.collision, CollisionSettings) and isinstance(config.motion.planner, PlannerSettings)
+    assert config.motion.collision.margin == 0.4 and config.motion.collision.unknown_margin == 1.5
+    assert config.motion.planner.max_iterations == 100 and config.motion.planner.face_travel_distance == 3.0
+    assert config.autonomy.sensor.columns == 10 and config.mapping.frontier.min_cluster_size == 3
+
+
+@pytest.mark.parametrize(
+    ("sections", "expected"),
+    [
+        ({"motion": {"margin": 0.5}}, "motion.margin: unknown key"),
+        ({"motion": {"collision": {"margin": -1.0}}}, "motion.collision: margin: expected numbers >= 0, got -1.0"),
+        ({"mapping": {"insert_every": 0}}, "mapping: insert_every: expected numbers in [1, inf], got 0"),
+        ({"mapping": {"frontier": {"rule": "edge"}}}, "mapping.frontier.rule: Input should be 'surface' or 'classic'"),
+        ({"autonomy": {"strategy": "random"}}, "autonomy.strategy: Input should be"),
+        ({"autonomy": {"utility": {"weights": {"frontier": -0.1}}}}, "autonomy.utility.weights: frontier: expected numbers >= 0"),
+        ({"operator": {"type": "scripted"}}, "operator: timeline: a scripted operator needs a timeline file"),
+    ],
+)
+def test_bad_mission_values_name_the_key(tmp_path: Path, sections: dict, expected: str) -> None:
+    problems = _problems(_write(tmp_path, "m.yaml", _mission_data(**sections)))
+    assert len(problems) == 1 and expected in problems[0], problems

@@ -30,7 +30,7 @@ def test_autonomous_mission_inspects_a_small_pile_and_ends_on_low_information(tm
     assert metrics["duration_s"] < 600.0
     assert metrics["collisions"] == 0
     assert metrics["coverage_final"] > 0.7
-    assert metrics["min_clearance_m"] > runner.config.motion.margin
+    assert metrics["min_clearance_m"] > runner.config.motion.collision.margin
     assert metrics["goals"] >= 3 and metrics["mode_switches"] == 1  # autonomy after the first timeout
     written = write_outputs(runner, tmp_path / "out")
     for name in ("metrics.json", "map.bt", "states.npz", "coverage.png", "trajectory.png", "map.png"):

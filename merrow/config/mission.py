@@ -1,21 +1,46 @@
-"""The mission file (``kind: mission``): a scenario plus operator, autonomy, map, motion and control."""
+"""The mission file (``kind: mission``): a scenario plus operator, autonomy, map, motion and control.
+
+The ``autonomy``, ``mapping`` and ``motion`` sections are the autonomy engine's own
+settings (:mod:`merrow.planner.settings`); this module only composes them.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Literal
 
-from pydantic import (
-    Field,
-    model_validator,
-)
-
-from merrow.config._base import NonNegativeFloat, PositiveFloat, _Model
+from merrow import checks
+from merrow.config._base import _Model
 from merrow.config.scenario import PoseSettings, ScenarioConfig
 from merrow.config.vehicle import VehicleConfig
+from merrow.planner.settings import AutonomySettings, MappingSettings, MotionSettings
+from merrow.planner.utility import UtilityWeights
+
+__all__ = [
+    "AutonomyConfig",
+    "ControlConfig",
+    "FleetConfig",
+    "FleetVehicleConfig",
+    "MappingConfig",
+    "MissionConfig",
+    "MotionConfig",
+    "OperatorConfig",
+    "UtilityWeightsConfig",
+]
+
+AutonomyConfig = AutonomySettings
+"""The ``autonomy:`` section (the engine's :class:`~merrow.planner.settings.AutonomySettings`)."""
+MappingConfig = MappingSettings
+"""The ``mapping:`` section (the engine's :class:`~merrow.planner.settings.MappingSettings`)."""
+MotionConfig = MotionSettings
+"""The ``motion:`` section (the engine's :class:`~merrow.planner.settings.MotionSettings`)."""
+UtilityWeightsConfig = UtilityWeights
+"""``autonomy.utility.weights`` (the utility's :class:`~merrow.planner.utility.UtilityWeights`)."""
 
 
-class OperatorConfig(_Model):
+@dataclass(frozen=True)
+class OperatorConfig:
     """Who commands the mission.
 
     Attributes:
@@ -28,123 +53,9 @@ class OperatorConfig(_Model):
     type: Literal["none", "scripted", "console"] = "none"
     timeline: Path | None = None
 
-    @model_validator(mode="after")
-    def _timeline_needed(self) -> OperatorConfig:
-        if self.type == "scripted" and self.timeline is None:
-            raise ValueError("a scripted operator needs a timeline file")
-        return self
-
-
-class UtilityWeightsConfig(_Model):
-    """Weights of the paper's five utility scores (normalised to sum 1).
-
-    Attributes:
-        frontier: Frontier voxels seen.
-        occupied: Occupied voxels seen.
-        distance_current: Closeness to the vehicle.
-        distance_visited: Distance from previously visited positions.
-        sensing_range: Closest occupied distance near the optimal sensing range.
-    """
-
-    frontier: NonNegativeFloat = 0.4
-    occupied: NonNegativeFloat = 0.1
-    distance_current: NonNegativeFloat = 0.2
-    distance_visited: NonNegativeFloat = 0.15
-    sensing_range: NonNegativeFloat = 0.15
-
-
-class AutonomyConfig(_Model):
-    """The autonomy engine: viewpoints, utility, suggestions, arbitration.
-
-    Attributes:
-        strategy: ``shared_autonomy`` (the paper's), or a baseline: ``classic_frontier``
-            (nearest frontier cluster, Yamauchi) or ``greedy_nbv`` (best single sampled
-            view by information gain).
-        timeout: Seconds of idle shared mode before the robot goes autonomous.
-        cycle_period: Seconds between suggestion cycles.
-        suggestions_per_set: ``n``: suggestions kept per viewpoint set.
-        local_box: Size ``[x, y, z]`` of the local sampling box around the vehicle (m).
-        local_samples: Viewpoints sampled in the local box per cycle.
-        global_samples: Occupied voxels sampled for global viewpoints per cycle.
-        global_distance: Dilation of the occupied map for global viewpoints (m).
-        frontier_distance: Stand-off along a frontier cluster's normal (m).
-        optimal_range: Best viewing distance to the structure (m).
-        travel_scale: Distance at which closeness to the vehicle falls to 1/e (m).
-        novelty_scale: Distance from visited positions at which novelty reaches 1 - 1/e (m).
-        sensor_rays: Rays ``[columns, rows]`` of the simulated sensor per viewpoint.
-        sensor_range: Range of the simulated sensor (m).
-        min_frontier_seen: Least frontier voxels a suggestion must see to count as informative.
-        low_information_cycles: Consecutive uninformative cycles that end the mission.
-        current_margin: Thrust margin regarded as comfortable in the current (fraction).
-        weights: Utility weights.
-    """
-
-    strategy: Literal["shared_autonomy", "classic_frontier", "greedy_nbv"] = "shared_autonomy"
-    timeout: NonNegativeFloat = 20.0
-    cycle_period: PositiveFloat = 2.0
-    suggestions_per_set: Annotated[int, Field(ge=1)] = 3
-    local_box: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (8.0, 8.0, 4.0)
-    local_samples: Annotated[int, Field(ge=0)] = 350
-    global_samples: Annotated[int, Field(ge=0)] = 150
-    global_distance: PositiveFloat = 6.0
-    frontier_distance: PositiveFloat = 3.0
-    optimal_range: PositiveFloat = 3.0
-    travel_scale: PositiveFloat = 15.0
-    novelty_scale: PositiveFloat = 3.0
-    sensor_rays: tuple[Annotated[int, Field(ge=1)], Annotated[int, Field(ge=1)]] = (10, 7)
-    sensor_range: PositiveFloat = 8.0
-    min_frontier_seen: Annotated[int, Field(ge=0)] = 3
-    low_information_cycles: Annotated[int, Field(ge=1)] = 4
-    current_margin: Annotated[float, Field(gt=0, le=1)] = 0.2
-    weights: UtilityWeightsConfig = UtilityWeightsConfig()
-
-
-class MappingConfig(_Model):
-    """The occupancy map.
-
-    Attributes:
-        resolution: Voxel size (m).
-        max_range: Depth beyond this is not inserted (m).
-        frontier_rule: ``surface`` (occupied/unknown, the paper's) or ``classic``
-            (free/unknown).
-        insert_every: Insert every k-th depth frame (1 = all).
-        pixel_stride: Use every k-th pixel of a depth frame in each direction.
-    """
-
-    resolution: PositiveFloat = 0.2
-    max_range: PositiveFloat = 10.0
-    frontier_rule: Literal["surface", "classic"] = "surface"
-    insert_every: Annotated[int, Field(ge=1)] = 1
-    pixel_stride: Annotated[int, Field(ge=1)] = 2
-
-
-class MotionConfig(_Model):
-    """The safe motion layer.
-
-    Attributes:
-        margin: Safety margin around the vehicle box (m).
-        unknown_is_obstacle: Treat unknown voxels near the structure as obstacles.
-        unknown_margin: How near (m) to a mapped surface unknown voxels are obstacles.
-        planner: ``rrtstar``, ``informed_rrtstar`` or ``bitstar``.
-        planner_iterations: Iteration cap of each plan without a solution (keeps missions
-            reproducible).
-        planner_refinement: Iterations the planner keeps improving a path once it has one.
-        collision_update_period: Seconds between rebuilds of the collision octree.
-        goal_tolerance: Distance to the goal that counts as arrived (m).
-        face_travel_distance: Paths at least this long (m) are flown facing the
-            direction of travel (the camera sees where the vehicle goes), turning to the
-            goal heading at the end; 0 keeps the interpolated headings.
-    """
-
-    margin: NonNegativeFloat = 0.5
-    unknown_is_obstacle: bool = True
-    unknown_margin: NonNegativeFloat = 1.5
-    planner: Literal["rrtstar", "informed_rrtstar", "bitstar"] = "rrtstar"
-    planner_iterations: Annotated[int, Field(ge=1)] = 3000
-    planner_refinement: Annotated[int, Field(ge=0)] = 300
-    collision_update_period: PositiveFloat = 2.0
-    goal_tolerance: PositiveFloat = 0.5
-    face_travel_distance: NonNegativeFloat = 3.0
+    def __post_init__(self) -> None:
+        checks.one_of(self, "type", ("none", "scripted", "console"))
+        checks.require(self.type != "scripted" or self.timeline is not None, "timeline", "a scripted operator needs a timeline file")
 
 
 class ControlConfig(_Model):
@@ -159,7 +70,8 @@ class ControlConfig(_Model):
     estimator: str = "ekf"
 
 
-class FleetVehicleConfig(_Model):
+@dataclass(frozen=True, kw_only=True)
+class FleetVehicleConfig:
     """One vehicle of a fleet.
 
     Attributes:
@@ -169,12 +81,16 @@ class FleetVehicleConfig(_Model):
             scenario's.
     """
 
-    name: Annotated[str, Field(min_length=1)]
+    name: str
     initial_pose: PoseSettings
     vehicle: VehicleConfig | None = None
 
+    def __post_init__(self) -> None:
+        checks.require(len(self.name) >= 1, "name", "expected a non-empty name")
 
-class FleetConfig(_Model):
+
+@dataclass(frozen=True, kw_only=True)
+class FleetConfig:
     """Several vehicles in one scenario, each with its own autonomy and safe motion.
 
     Attributes:
@@ -186,27 +102,29 @@ class FleetConfig(_Model):
             are not offered (m).
     """
 
-    vehicles: Annotated[list[FleetVehicleConfig], Field(min_length=1)]
+    vehicles: tuple[FleetVehicleConfig, ...]
     shared_map: bool = True
-    separation_margin: PositiveFloat = 1.0
-    claim_radius: NonNegativeFloat = 4.0
+    separation_margin: float = 1.0
+    claim_radius: float = 4.0
 
-    @model_validator(mode="after")
-    def _unique_names(self) -> FleetConfig:
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.positive(self, "separation_margin")
+        checks.non_negative(self, "claim_radius")
+        checks.require(len(self.vehicles) >= 1, "vehicles", "expected at least one vehicle")
         names = [v.name for v in self.vehicles]
-        if len(set(names)) != len(names):
-            raise ValueError(f"vehicle names must be unique, got {names}")
-        return self
+        checks.require(len(set(names)) == len(names), "vehicles", f"vehicle names must be unique, got {names}")
 
 
-class MissionConfig(_Model):
+@dataclass(frozen=True, kw_only=True)
+class MissionConfig:
     """A simulated inspection mission on a scenario.
 
     Attributes:
         kind: Always ``"mission"``.
         name: Short name.
         scenario: The scenario (given as a path to a scenario file, loaded on load).
-        time_limit: Mission time limit in simulated seconds.
+        time_limit: Mission time limit in simulated seconds (s).
         seed: Seed of the mission's own random sources (viewpoint sampling, planner).
         operator: Who commands the mission.
         autonomy: Viewpoints, utility, suggestions and arbitration.
@@ -219,21 +137,20 @@ class MissionConfig(_Model):
     kind: Literal["mission"] = "mission"
     name: str
     scenario: ScenarioConfig
-    time_limit: PositiveFloat = 1800.0
+    time_limit: float = 1800.0
     seed: int = 0
     operator: OperatorConfig = OperatorConfig()
-    autonomy: AutonomyConfig = AutonomyConfig()
-    mapping: MappingConfig = MappingConfig()
-    motion: MotionConfig = MotionConfig()
-    control: ControlConfig = ControlConfig()
+    autonomy: AutonomySettings = AutonomySettings()
+    mapping: MappingSettings = MappingSettings()
+    motion: MotionSettings = MotionSettings()
+    control: ControlConfig = field(default_factory=lambda: ControlConfig())
     fleet: FleetConfig | None = None
 
-    @model_validator(mode="after")
-    def _fleet_inside_bounds(self) -> MissionConfig:
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.one_of(self, "kind", ("mission",))
+        checks.positive(self, "time_limit")
         if self.fleet is not None:
             for index, vehicle in enumerate(self.fleet.vehicles):
-                if not self.scenario.bounds.contains(vehicle.initial_pose.position):
-                    raise ValueError(f"fleet.vehicles[{index}].initial_pose.position {list(vehicle.initial_pose.position)} lies outside the scenario bounds")
-        return self
-
-
+                position = vehicle.initial_pose.position
+                checks.require(self.scenario.bounds.contains(position), "fleet", f"vehicles[{index}].initial_pose.position {list(position)} lies outside the scenario bounds")

@@ -7,6 +7,7 @@ import pytest
 import trimesh
 
 from merrow.frames import OPTICAL_TO_MOUNT, Pose
+from merrow.mapping.frontier import FrontierSettings
 from merrow.mapping.occupancy import MapSettings
 from merrow.types import CameraIntrinsics, DepthFrame
 
@@ -49,7 +50,7 @@ def cylinder() -> trimesh.Trimesh:
 
 @pytest.fixture(scope="session")
 def small_settings() -> MapSettings:
-    return MapSettings(bounds_min=(-8.0, -8.0, -1.0), bounds_max=(8.0, 8.0, 11.0))
+    return MapSettings(bounds_min=(-8.0, -8.0, -1.0), bounds_max=(8.0, 8.0, 11.0), frontier=FrontierSettings(min_cluster_size=1))
 
 
 @pytest.fixture(scope="session")

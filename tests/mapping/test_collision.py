@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 
@@ -22,7 +21,7 @@ def _shell_points(seed: int = 0) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def world() -> CollisionWorld:
-    return CollisionWorld.from_points(_shell_points(), 0.2, VEHICLE)
+    return CollisionWorld.from_points(_shell_points(), 0.2, VEHICLE, CollisionSettings(margin=0.3, unknown_margin=1.0))
 
 
 def test_coal_and_fcl_agree_on_random_poses(world: CollisionWorld) -> None:
@@ -38,7 +37,7 @@ def test_coal_and_fcl_agree_on_random_poses(world: CollisionWorld) -> None:
 
 
 def test_box_against_a_single_voxel() -> None:
-    w = CollisionWorld.from_points([[2.1, 0.1, 0.1]], 0.2, [1.0, 1.0, 1.0], CollisionSettings(margin=0.3))
+    w = CollisionWorld.from_points([[2.1, 0.1, 0.1]], 0.2, [1.0, 1.0, 1.0], CollisionSettings(margin=0.3, unknown_margin=1.0))
     # voxel spans x in [2.0, 2.2]; box half length 0.5 plus margin 0.3 reaches x + 0.8
     assert w.in_collision([1.25, 0.1, 0.1], 0.0)
     assert not w.in_collision([1.15, 0.1, 0.1], 0.0)
@@ -59,7 +58,7 @@ def test_batch_matches_single_queries(world: CollisionWorld) -> None:
 def test_swept_check_catches_a_thin_wall_between_free_ends() -> None:
     ys, zs = np.meshgrid(np.arange(-3, 3, 0.1), np.arange(-3, 3, 0.1))
     wall = np.stack([np.full(ys.size, 0.1), ys.ravel(), zs.ravel()], axis=1)
-    w = CollisionWorld.from_points(wall, 0.2, VEHICLE, CollisionSettings(margin=0.1))
+    w = CollisionWorld.from_points(wall, 0.2, VEHICLE, CollisionSettings(margin=0.1, unknown_margin=1.0))
     start, end = np.array([-1.0, 0.0, 0.0]), np.array([1.2, 0.0, 0.0])
     assert not w.in_collision(start, 0.0) and not w.in_collision(end, 0.0)
     assert w.motion_in_collision(start, 0.0, end, 0.0)
@@ -73,13 +72,13 @@ def test_swept_check_catches_a_thin_wall_between_free_ends() -> None:
 def test_unknown_policy_guards_the_structure_without_trapping_the_vehicle(cyl, small_settings: MapSettings, front_frame) -> None:
     m = OccupancyMap(small_settings)
     vehicle_at = front_frame.camera_pose.position
-    empty = CollisionWorld(VEHICLE)
+    empty = CollisionWorld(VEHICLE, CollisionSettings(margin=0.3, unknown_margin=1.0))
     empty.update_from_map(m, vehicle_positions=[vehicle_at])
     assert empty.version == 1 and len(empty.obstacle_centers) == 0  # nothing seen: nothing blocks
     m.insert_depth_frame(front_frame)
-    strict = CollisionWorld(VEHICLE)
+    strict = CollisionWorld(VEHICLE, CollisionSettings(margin=0.3, unknown_margin=1.0))
     strict.update_from_map(m, vehicle_positions=[vehicle_at])
-    lenient = CollisionWorld(VEHICLE, CollisionSettings(unknown_is_obstacle=False))
+    lenient = CollisionWorld(VEHICLE, CollisionSettings(unknown_is_obstacle=False, margin=0.3, unknown_margin=1.0))
     lenient.update_from_map(m)
     behind = cyl.center + [0.0, cyl.radius + 0.3, 0.0]  # the unseen flank, close to the pile
     assert strict.in_collision(cyl.center, 0.0) and strict.in_collision(behind, 0.0)
@@ -90,7 +89,7 @@ def test_unknown_policy_guards_the_structure_without_trapping_the_vehicle(cyl, s
     assert not strict.in_collision(far, 0.0)
     assert strict.in_collision(cyl.center - [cyl.radius, 0.0, 0.0], 0.0)  # the seen surface
     # The vehicle's own box is exempt even where unknown near the structure.
-    tight = CollisionWorld(VEHICLE, CollisionSettings(unknown_margin=4.0))
+    tight = CollisionWorld(VEHICLE, CollisionSettings(unknown_margin=4.0, margin=0.3))
     tight.update_from_map(m)
     assert tight.in_collision(vehicle_at, 0.0)
     tight.update_from_map(m, vehicle_positions=[vehicle_at])
@@ -114,7 +113,7 @@ def test_water_enclosed_by_the_structure_is_unreachable_and_refused_by_the_plann
     centre = np.array([0.0, 0.0, 5.0])
     m = _hollow_sphere_map(small_settings, centre, 2.5)
     outside = centre + [-5.0, 0.0, 0.0]
-    world = CollisionWorld(VEHICLE, CollisionSettings(unknown_margin=0.6))
+    world = CollisionWorld(VEHICLE, CollisionSettings(unknown_margin=0.6, margin=0.3))
     world.update_from_map(m, vehicle_positions=[outside])
     assert not world.in_collision(centre, 0.0)  # the unseen inside is passable water...
     assert not world.reachable([centre], outside)[0]  # ...but there is no way in
@@ -122,7 +121,7 @@ def test_water_enclosed_by_the_structure_is_unreachable_and_refused_by_the_plann
     assert not world.reachable([centre + [-2.5, 0.0, 0.0]], outside)[0]  # on the surface: nowhere to be
     assert world.with_margin(0.8).reachable([centre], outside)[0] == world.reachable([centre], outside)[0]
     assert CollisionWorld(VEHICLE).reachable([centre], outside).all()  # no map yet: nothing is known
-    planner = PathPlanner(world, small_settings.bounds_min, small_settings.bounds_max, PlannerSettings(max_iterations=50, seed=1))
+    planner = PathPlanner(world, small_settings.bounds_min, small_settings.bounds_max, PlannerSettings(max_iterations=50, seed=1, time_budget=0.5, simplification_time=0.3, simplification_rounds=None, iterations_after_solution=None, face_travel_distance=0.0))
     refused = planner.plan([*outside, 0.0], [*centre, 0.0])
     assert refused.status is PathStatus.GOAL_UNREACHABLE and refused.state_checks == 0  # refused without a search
 
@@ -131,8 +130,8 @@ def test_bad_input_is_rejected() -> None:
     with pytest.raises(ValueError, match="vehicle_size"):
         CollisionWorld([1.0, -1.0, 1.0])
     with pytest.raises(ValueError, match="margin"):
-        CollisionSettings(margin=-0.1)
-    w = CollisionWorld(VEHICLE)
+        CollisionSettings(margin=-0.1, unknown_margin=1.0)
+    w = CollisionWorld(VEHICLE, CollisionSettings(margin=0.3, unknown_margin=1.0))
     with pytest.raises(ValueError, match="shape"):
         w.in_collision_batch(np.zeros((3, 2)), np.zeros(3))
     with pytest.raises(ValueError, match="resolution"):

@@ -24,7 +24,7 @@ def _face_states(m: OccupancyMap, idx: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("rule", ["surface", "classic"])
 def test_frontier_voxels_lie_on_the_known_unknown_border_only(cyl, small_settings: MapSettings, rule: str) -> None:
-    m = OccupancyMap(replace(small_settings, frontier=FrontierSettings(rule=rule)))
+    m = OccupancyMap(replace(small_settings, frontier=FrontierSettings(rule=rule, min_cluster_size=1)))
     for angle in (np.pi, np.pi - 0.8):
         m.insert_depth_frame(cyl.render(cyl.ring_pose(angle)))
     idx = m.view.frontier_indices()
@@ -51,7 +51,7 @@ def test_surface_frontier_excludes_the_unseen_inside_of_the_structure(cyl, small
 
 @pytest.mark.parametrize("rule", ["surface", "classic"])
 def test_incremental_frontiers_match_a_full_recompute(cyl, small_settings: MapSettings, rule: str) -> None:
-    m = OccupancyMap(replace(small_settings, frontier=FrontierSettings(rule=rule)))
+    m = OccupancyMap(replace(small_settings, frontier=FrontierSettings(rule=rule, min_cluster_size=1)))
     for angle in (np.pi, np.pi / 2, 0.3, -2.0):
         m.insert_depth_frame(cyl.render(cyl.ring_pose(angle, distance=5.5)))
         full = copy.deepcopy(m.view)
@@ -89,14 +89,14 @@ def test_classic_cluster_normals_point_into_unknown_space(cyl, small_settings: M
 
 def test_frontier_settings_reject_bad_values() -> None:
     with pytest.raises(ValueError, match="rule"):
-        FrontierSettings(rule="edge")  # type: ignore[arg-type]
+        FrontierSettings(rule="edge", min_cluster_size=1)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="min_cluster_size"):
         FrontierSettings(min_cluster_size=0)
 
 
 @pytest.mark.parametrize("rule", ["surface", "classic"])
 def test_incremental_frontiers_at_the_bounds_match_a_full_recompute(rule: str) -> None:
-    m = OccupancyMap(MapSettings(bounds_min=(0.0, 0.0, 0.0), bounds_max=(3.0, 3.0, 2.0), frontier=FrontierSettings(rule=rule)))
+    m = OccupancyMap(MapSettings(bounds_min=(0.0, 0.0, 0.0), bounds_max=(3.0, 3.0, 2.0), frontier=FrontierSettings(rule=rule, min_cluster_size=1)))
     rng = np.random.default_rng(5)
     for origin in ([1.5, 1.5, 1.0], [0.1, 0.1, 0.1], [2.9, 2.9, 1.9]):
         # End points on and near every face of the bounds.

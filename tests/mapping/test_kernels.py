@@ -8,8 +8,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from merrow.mapping.dense_view import DenseView, VoxelState
-from merrow.mapping.frontier import _touching_components
-from merrow.mapping.occupancy import _octomap_ray_keys
+from merrow.mapping.kernels import octomap_ray_keys, touching_components
 
 
 def _random_view(seed: int) -> DenseView:
@@ -144,7 +143,7 @@ def test_octomap_ray_keys_equal_octomaps_own_rays() -> None:
         end = (origin + rng.normal(size=3) * rng.uniform(0.1, 3.0)).astype(np.float32)
         if trial % 5 == 0:  # a ray along a grid plane
             end[trial % 3] = origin[trial % 3]
-        keys = _octomap_ray_keys(origin, end.reshape(1, 3), resolution, key_min, shape)
+        keys = octomap_ray_keys(origin, end.reshape(1, 3), resolution, key_min, shape)
         mine = {tuple(int(v) for v in k) for k in np.stack(np.unravel_index(keys, shape), axis=1) + key_min}
         expected = _octomap_free_keys(origin, end, resolution)
         assert mine == expected, trial
@@ -156,7 +155,7 @@ def test_touching_components_equal_a_graph_of_all_touching_pairs() -> None:
     for density in (0.05, 0.2, 0.45):
         idx = np.argwhere(rng.random(shape) < density).astype(np.int64)
         lin = idx @ np.array([shape[1] * shape[2], shape[2], 1])
-        labels = _touching_components(lin, np.ascontiguousarray(idx), np.asarray(shape, dtype=np.int64))
+        labels = touching_components(lin, np.ascontiguousarray(idx), np.asarray(shape, dtype=np.int64))
         # Reference: every pair of distinct voxels whose indices differ by at most 1 per axis.
         diff = np.abs(idx[:, None, :] - idx[None, :, :]).max(axis=2)
         a, b = np.nonzero(np.triu(diff <= 1, k=1))

@@ -11,7 +11,6 @@ from merrow.mapping.occupancy import MapFileError, MapSettings, OccupancyMap
 from merrow.types import DepthFrame
 
 
-
 def _all_centers(m: OccupancyMap) -> np.ndarray:
     return m.view.index_to_center(np.argwhere(np.ones(m.view.shape, dtype=bool)))
 

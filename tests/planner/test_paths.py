@@ -34,7 +34,7 @@ def wall_with_gap(x: float, gap_y: tuple[float, float], gap_z: tuple[float, floa
 
 @pytest.fixture(scope="module")
 def pile_world() -> CollisionWorld:
-    return CollisionWorld.from_points(cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3))
+    return CollisionWorld.from_points(cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0))
 
 
 def sampled_trajectory_is_safe(planner: PathPlanner, world: CollisionWorld, waypoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -60,7 +60,7 @@ def sampled_trajectory_is_safe(planner: PathPlanner, world: CollisionWorld, wayp
 
 
 def test_path_around_cylinder_is_collision_free_at_margin(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=5.0, max_iterations=600, simplification_time=0.2, seed=2), seabed_depth=None)
+    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=5.0, max_iterations=600, simplification_time=0.2, seed=2, simplification_rounds=None, iterations_after_solution=None, face_travel_distance=0.0), seabed_depth=None)
     start, goal = np.array([-6.0, 0.0, 6.0, 0.0]), np.array([6.0, 0.0, 6.0, math.pi])
     result = planner.plan(start, goal)
     assert result.status is PathStatus.SOLVED, result.message
@@ -78,8 +78,8 @@ def test_path_around_cylinder_is_collision_free_at_margin(pile_world: CollisionW
 
 
 def test_path_through_gap() -> None:
-    world = CollisionWorld.from_points(wall_with_gap(0.0, (1.0, 3.0), (4.0, 6.0)), RES, VEHICLE.size, CollisionSettings(margin=0.2))
-    planner = PathPlanner(world, [-5, -7, 0.5], [5, 7, 11], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=5))
+    world = CollisionWorld.from_points(wall_with_gap(0.0, (1.0, 3.0), (4.0, 6.0)), RES, VEHICLE.size, CollisionSettings(margin=0.2, unknown_margin=1.0))
+    planner = PathPlanner(world, [-5, -7, 0.5], [5, 7, 11], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=5, simplification_time=0.3, simplification_rounds=None, face_travel_distance=0.0))
     result = planner.plan([-3.0, -2.0, 8.0, 0.0], [3.0, -2.0, 2.0, 0.5])
     assert result.status is PathStatus.SOLVED, result.message
     w = result.waypoints
@@ -92,7 +92,7 @@ def test_path_through_gap() -> None:
 
 
 def test_goal_errors_are_typed_with_alternative(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2), seabed_depth=None)
+    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0), seabed_depth=None)
     start = [-6.0, 0.0, 6.0, 0.0]
     # Looking at the pile from too close: inside the margin.
     inside = planner.plan(start, [3.2, 0.0, 6.0, math.pi])
@@ -111,10 +111,10 @@ def test_goal_errors_are_typed_with_alternative(pile_world: CollisionWorld) -> N
 
 
 def test_goal_in_unknown_told_apart_with_occupied_world(pile_world: CollisionWorld) -> None:
-    occupied = CollisionWorld.from_points(cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3))
+    occupied = CollisionWorld.from_points(cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0))
     unknown_block = np.stack(np.meshgrid(np.arange(5.0, 7.0, 0.1), np.arange(-1.0, 1.0, 0.1), np.arange(5.0, 7.0, 0.1)), -1).reshape(-1, 3)
-    world = CollisionWorld.from_points(np.vstack([occupied.obstacle_centers, unknown_block]), RES, VEHICLE.size)
-    planner = PathPlanner(world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2), occupied_world=occupied)
+    world = CollisionWorld.from_points(np.vstack([occupied.obstacle_centers, unknown_block]), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0))
+    planner = PathPlanner(world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0), occupied_world=occupied)
     assert planner.plan([-6, 0, 6, 0], [6.0, 0.0, 6.0, 0.0]).status is PathStatus.GOAL_IN_UNKNOWN
     assert planner.plan([-6, 0, 6, 0], [3.3, 0.0, 6.0, 0.0]).status is PathStatus.GOAL_IN_COLLISION
 
@@ -122,8 +122,8 @@ def test_goal_in_unknown_told_apart_with_occupied_world(pile_world: CollisionWor
 def test_unreachable_goal_is_approximate() -> None:
     # Goal inside a closed hollow cylinder (a cage): valid pose, no way in.
     cage = np.vstack([cylinder_points(2.0, 2.0, 10.0), *[np.stack([r * np.cos(t), r * np.sin(t), np.full_like(t, z)], 1) for z in (2.0, 9.9) for r in np.arange(0.0, 2.05, 0.1) for t in [np.linspace(0, 2 * np.pi, max(4, int(2 * np.pi * r / 0.1)), endpoint=False)]]])
-    world = CollisionWorld.from_points(cage, RES, VEHICLE.size, CollisionSettings(margin=0.2))
-    planner = PathPlanner(world, [-6, -6, 0.5], [6, 6, 11.5], PlannerSettings(time_budget=0.15, simplification_time=0.05))
+    world = CollisionWorld.from_points(cage, RES, VEHICLE.size, CollisionSettings(margin=0.2, unknown_margin=1.0))
+    planner = PathPlanner(world, [-6, -6, 0.5], [6, 6, 11.5], PlannerSettings(time_budget=0.15, simplification_time=0.05, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
     goal = [0.0, 0.0, 6.0, 0.0]
     assert planner.is_valid(goal)
     result = planner.plan([-5.0, 0.0, 6.0, 0.0], goal)
@@ -132,7 +132,7 @@ def test_unreachable_goal_is_approximate() -> None:
 
 
 def test_depth_limits_and_seabed_clearance(pile_world: CollisionWorld) -> None:
-    settings = PlannerSettings(time_budget=0.2, depth=DepthLimits(min_depth=4.0, seabed_clearance=2.0, max_depth=20.0), stop_at_first_solution=True)
+    settings = PlannerSettings(time_budget=0.2, depth=DepthLimits(min_depth=4.0, seabed_clearance=2.0, max_depth=20.0), stop_at_first_solution=True, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0)
     planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], settings, seabed_depth=12.0)
     assert planner.bounds_min[2] == 4.0 and planner.bounds_max[2] == 10.0
     assert planner.plan([-6, 0, 6, 0], [6, 0, 2.0, 0]).status is PathStatus.GOAL_OUT_OF_BOUNDS
@@ -145,8 +145,8 @@ def test_depth_limits_and_seabed_clearance(pile_world: CollisionWorld) -> None:
 
 
 def test_seeded_plans_are_reproducible(pile_world: CollisionWorld) -> None:
-    first = PlannerSettings(time_budget=1.0, stop_at_first_solution=True, simplification_time=0.0, seed=7)
-    capped = PlannerSettings(time_budget=5.0, max_iterations=300, simplification_time=5.0, simplification_rounds=3, seed=7)
+    first = PlannerSettings(time_budget=1.0, stop_at_first_solution=True, simplification_time=0.0, seed=7, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0)
+    capped = PlannerSettings(time_budget=5.0, max_iterations=300, simplification_time=5.0, simplification_rounds=3, seed=7, iterations_after_solution=None, face_travel_distance=0.0)
     results = []
     for settings in (first, capped):
         planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], settings)
@@ -161,14 +161,14 @@ def test_seeded_plans_are_reproducible(pile_world: CollisionWorld) -> None:
 
 @pytest.mark.parametrize("name", ["informed_rrtstar", "bitstar"])
 def test_informed_planners(pile_world: CollisionWorld, name: str) -> None:
-    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(planner=name, time_budget=1.0, simplification_time=0.1))
+    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(planner=name, time_budget=1.0, simplification_time=0.1, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
     result = planner.plan([-6, 0, 6, 0], [6, 0, 6, math.pi])
     assert result.solved and result.planner == name
     assert planner.path_valid(result.waypoints)
 
 
 def test_clearance_objective_keeps_away_from_the_pile(pile_world: CollisionWorld) -> None:
-    base = PlannerSettings(time_budget=5.0, max_iterations=400, simplification_time=0.0, seed=3)
+    base = PlannerSettings(time_budget=5.0, max_iterations=400, simplification_time=0.0, seed=3, simplification_rounds=None, iterations_after_solution=None, face_travel_distance=0.0)
     plain = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], base).plan([-6, 0, 6, 0], [6, 0, 6, 0])
     careful_settings = dataclasses.replace(base, clearance_weight=5.0, clearance_reference=3.0)
     careful = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], careful_settings).plan([-6, 0, 6, 0], [6, 0, 6, 0])
@@ -184,9 +184,9 @@ def test_clearance_objective_keeps_away_from_the_pile(pile_world: CollisionWorld
 
 def test_bad_settings_are_rejected() -> None:
     with pytest.raises(ValueError, match="planner"):
-        PlannerSettings(planner="prm")  # type: ignore[arg-type]
+        PlannerSettings(planner="prm", time_budget=0.5, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="time_budget"):
-        PlannerSettings(time_budget=0.0)
+        PlannerSettings(time_budget=0.0, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0)
 
 
 class _FailingWorld:
@@ -218,14 +218,14 @@ class _FailingWorld:
 
 
 def test_errors_inside_ompl_callbacks_come_back_typed(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(_FailingWorld(pile_world, fail_after=20), [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2))
+    planner = PathPlanner(_FailingWorld(pile_world, fail_after=20), [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
     result = planner.plan([-6, 0, 6, 0], [6, 0, 6, 0])
     assert result.status is PathStatus.PLANNER_ERROR
     assert "sensor map lost" in result.message and result.waypoints.shape == (0, 4)
 
 
 def test_start_inside_the_margin_backs_out_first(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2), seabed_depth=None)
+    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0), seabed_depth=None)
     margin = pile_world.settings.margin
     # Clear of the pile but inside its margin: a disturbance pushed the vehicle there.
     radial = 3.0 + 0.5 * VEHICLE.size[0] + 0.5 * margin
@@ -235,12 +235,12 @@ def test_start_inside_the_margin_backs_out_first(pile_world: CollisionWorld) -> 
     assert result.solved and "backed out" in result.message
     np.testing.assert_allclose(result.waypoints[0], start)
     assert planner.is_valid(result.waypoints[1]) and np.linalg.norm(result.waypoints[1, :3] - start[:3]) <= 1.0 + 1e-9
-    strict = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2, start_escape_distance=0.0), seabed_depth=None)
+    strict = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2, start_escape_distance=0.0, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0), seabed_depth=None)
     assert strict.plan(start, [-6.0, 0.0, 6.0, 0.0]).status is PathStatus.START_INVALID
 
 
 def test_long_paths_face_the_direction_of_travel(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=3, face_travel_distance=3.0), seabed_depth=None)
+    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=3, face_travel_distance=3.0, simplification_time=0.3, simplification_rounds=None), seabed_depth=None)
     start, goal = [-6.0, -6.0, 6.0, 0.0], [-6.0, 6.0, 6.0, math.pi]
     result = planner.plan(start, goal)
     assert result.solved and "facing the direction of travel" in result.message

@@ -30,8 +30,8 @@ def block(lo: list[float], hi: list[float]) -> np.ndarray:
 
 def make_motion() -> tuple[CollisionWorld, SafeMotion]:
     far = block([20, 20, 1], [20.4, 20.4, 1.4])  # something far away: a non-empty map
-    world = CollisionWorld.from_points(far, RES, VEHICLE.size, CollisionSettings(margin=0.3))
-    planner = PathPlanner(world, [-10, -10, 1], [25, 25, 10], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, simplification_time=0.1, seed=4))
+    world = CollisionWorld.from_points(far, RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0))
+    planner = PathPlanner(world, [-10, -10, 1], [25, 25, 10], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, simplification_time=0.1, seed=4, simplification_rounds=None, face_travel_distance=0.0))
     return world, SafeMotion(planner, VEHICLE.limits, ReplanSettings(time_budget=None))
 
 
@@ -87,9 +87,9 @@ def test_blocked_goal_brings_vehicle_to_a_safe_stop_and_hold() -> None:
 
 
 def test_a_vehicle_pushed_into_the_margin_backs_out_and_goes_on() -> None:
-    world = CollisionWorld.from_points(cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3))
-    planner = PathPlanner(world, [-9, -9, 0.5], [9, 9, 11.5], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=2))
-    motion = SafeMotion(planner, VEHICLE.limits)
+    world = CollisionWorld.from_points(cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0))
+    planner = PathPlanner(world, [-9, -9, 0.5], [9, 9, 11.5], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=2, simplification_time=0.3, simplification_rounds=None, face_travel_distance=0.0))
+    motion = SafeMotion(planner, VEHICLE.limits, ReplanSettings(time_budget=0.2))
     start = np.array([-(3.0 + 0.5 * VEHICLE.size[0] + 0.15), 0.0, 6.0, 0.0])
     assert world.clearance(start[:3], 0.0) > 0 and not planner.is_valid(start)
     update = motion.set_goal(0.0, [-7.0, 2.0, 6.0, 0.0], start)
@@ -105,9 +105,9 @@ def test_a_vehicle_pushed_into_the_margin_backs_out_and_goes_on() -> None:
 
 
 def test_hold_brakes_to_a_stop_and_forgets_the_goal() -> None:
-    world = CollisionWorld.from_points(cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3))
-    planner = PathPlanner(world, [-9, -9, 0.5], [9, 9, 11.5], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=2))
-    motion = SafeMotion(planner, VEHICLE.limits)
+    world = CollisionWorld.from_points(cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0))
+    planner = PathPlanner(world, [-9, -9, 0.5], [9, 9, 11.5], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=2, simplification_time=0.3, simplification_rounds=None, face_travel_distance=0.0))
+    motion = SafeMotion(planner, VEHICLE.limits, ReplanSettings(time_budget=0.2))
     assert motion.set_goal(0.0, [-7.0, 5.0, 6.0, 0.0], [-7.0, -5.0, 6.0, 0.0]).mode is MotionMode.FOLLOWING
     moving = motion.reference(4.0)
     assert moving is not None and np.linalg.norm(moving.velocity[:3]) > 0.1

@@ -48,7 +48,7 @@ def test_utility_is_in_unit_range_and_zero_counts_are_safe() -> None:
 
 
 def test_weights_must_be_valid() -> None:
-    with pytest.raises(ValueError, match="UtilityWeights"):
+    with pytest.raises(ValueError, match="frontier: expected numbers >= 0"):
         UtilityWeights(-1.0, 0.0, 0.0, 0.0, 0.0)
     with pytest.raises(ValueError, match="optimal_range"):
         UtilitySettings(optimal_range=0.0)

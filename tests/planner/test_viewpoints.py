@@ -3,7 +3,13 @@
 import numpy as np
 
 from merrow.frames import Pose
-from merrow.planner.viewpoints import CameraGeometry, frontier_viewpoints, global_viewpoints, keep_valid, local_viewpoints
+from merrow.planner.viewpoints import (
+    CameraGeometry,
+    frontier_viewpoints,
+    global_viewpoints,
+    keep_valid,
+    local_viewpoints,
+)
 
 
 def _cylinder_voxels(radius: float = 3.0, resolution: float = 0.2) -> np.ndarray:

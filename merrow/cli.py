@@ -6,6 +6,7 @@ expectation, and exits with code 2; it never shows a traceback for a config erro
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Annotated, Optional
@@ -286,8 +287,8 @@ def tree() -> None:
     from merrow.config import default_mission_path, load_mission
     from merrow.control.vehicle_model import VehicleModel
     from merrow.frames import Pose
+    from merrow.mission import make_engine
     from merrow.planner.behaviour import build_tree, render
-    from merrow.planner.engine import AutonomyEngine
     from merrow.planner.operators import NoOperator
     from merrow.types import CameraIntrinsics
 
@@ -295,7 +296,7 @@ def tree() -> None:
     model = VehicleModel(config.scenario.vehicle, config.scenario.water.density)
     camera = config.scenario.sensors.depth_camera
     intrinsics = CameraIntrinsics.from_fov(camera.width, camera.height, math.radians(camera.horizontal_fov_deg))
-    engine = AutonomyEngine(config, NoOperator(), model, intrinsics, Pose())
+    engine = make_engine(config, NoOperator(), model, intrinsics, Pose())
     typer.echo(render(build_tree(engine)))
 
 

@@ -6,7 +6,6 @@ expectation, and exits with code 2; it never shows a traceback for a config erro
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from pathlib import Path
 from typing import Annotated, Optional

@@ -117,7 +117,7 @@ class GustCurrentSettings:
         checks.finite(self)
         checks.one_of(self, "type", ["gusts"])
         checks.length(self, "mean", 3)
-        checks.non_negative(self, "std")
+        checks.non_negative(self, "std", "seed")
         checks.positive(self, "time_constant")
 
 

@@ -189,7 +189,7 @@ class QuarryFace:
         checks.one_of(self, "type", ["quarry_face"])
         checks.length(self, "position", 3)
         checks.positive(self, "width", "height")
-        checks.non_negative(self, "roughness")
+        checks.non_negative(self, "roughness", "seed")
 
 
 @dataclass(frozen=True, kw_only=True)

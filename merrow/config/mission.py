@@ -150,6 +150,7 @@ class MissionConfig:
         checks.finite(self)
         checks.one_of(self, "kind", ("mission",))
         checks.positive(self, "time_limit")
+        checks.non_negative(self, "seed")
         if self.fleet is not None:
             for index, vehicle in enumerate(self.fleet.vehicles):
                 position = vehicle.initial_pose.position

@@ -48,7 +48,7 @@ import numpy as np
 from merrow.config import ScenarioConfig, load_scenario
 from merrow.control.mpc import MPCController, MPCSettings
 from merrow.control.vehicle_model import VehicleModel
-from merrow.estimation.ekf import EkfSettings, NavigationEkf, ekf_for_scenario
+from merrow.estimation.ekf import NavigationEkf, ekf_for_scenario
 from merrow.sim.references import Orbit
 from merrow.sim.simulator import Simulator, SimulatorSettings
 from merrow.frames import wrap_angle
@@ -82,9 +82,9 @@ POSITION_PRIORITY = MPCSettings(position_weight=(200.0, 200.0, 200.0, 0.5), velo
 def closed_loop(sc: ScenarioConfig, duration: float, compensate: bool, record: bool = False, base: MPCSettings | None = None) -> dict[str, object]:
     model = VehicleModel(sc.vehicle, sc.water.density)
     orbit = Orbit([0.0, 0.0], RADIUS, DEPTH, SPEED, start_angle=math.pi, revolutions=duration * SPEED / (2 * math.pi * RADIUS) + 1.0)
-    settings = replace(base or MPCSettings(), compensate_current=compensate)
+    settings = replace(base or sc.vehicle.mpc, compensate_current=compensate)
     mpc = MPCController(model, settings, trajectory=orbit)
-    ekf = ekf_for_scenario(sc, model)
+    ekf = ekf_for_scenario(sc.initial_pose.pose, model, sc.vehicle.estimator)
     sim = Simulator(sc, mpc, ekf, seed=7, settings=SimulatorSettings(controller_rate=1.0 / settings.dt, depth_camera=False, scene=False, contact=False))
     sim.setup()
     messages: list[object] = []
@@ -130,7 +130,7 @@ def closed_loop(sc: ScenarioConfig, duration: float, compensate: bool, record: b
 def ekf_timing(sc: ScenarioConfig, model: VehicleModel, messages: list[object], taus: list[tuple[float, np.ndarray]]) -> dict[str, float]:
     out: dict[str, float] = {}
     for use_model in (False, True):
-        ekf = NavigationEkf(model, EkfSettings(use_model=use_model).with_imu(sc.sensors.imu), initial_eta=ekf_for_scenario(sc, model).x[:6])
+        ekf = NavigationEkf(model, replace(sc.vehicle.estimator, use_model=use_model), initial_eta=ekf_for_scenario(sc.initial_pose.pose, model).x[:6])
         costs: dict[str, list[float]] = {"imu": [], "vo": [], "pressure": []}
         tau_iter = iter(taus)
         pending = next(tau_iter, None)

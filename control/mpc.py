@@ -41,10 +41,12 @@ import logging
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal, get_args
 
 import casadi as ca
 import numpy as np
 
+from merrow import checks
 from merrow.control.allocation import ThrusterAllocator
 from merrow.control.compiled import compile_function
 from merrow.control.vehicle_model import CASADI, VehicleModel
@@ -60,18 +62,28 @@ SOLVE_TIME_HISTORY = 100_000
 """Number of solve times kept in :attr:`MPCStatus.solve_times` (about 3 h at 10 Hz)."""
 
 _FULL_FROM_REDUCED = (0, 1, 2, 5, 6, 7, 8, 11)  # indices of the 12-state x kept in 4 DOF
-_SOLVERS = ("rti", "ipopt")
-_QP_SOLVERS = ("hpipm", "qrqp")
 _USABLE_QP_STATUS = ("1", "2")  # HPIPM: iteration limit, minimum step: a usable iterate
 
+Solver = Literal["rti", "ipopt"]
+"""NLP scheme: one real-time iteration per tick, or IPOPT to convergence."""
 
-@dataclass(frozen=True)
+QpSolver = Literal["hpipm", "qrqp"]
+"""QP solver of the RTI scheme."""
+
+HORIZON_RANGE = (2, 200)
+"""Allowed ``horizon`` (shooting intervals), both ends included: with fewer than 2 the
+shifted-plan fallback has no step to shift to; 200 is 20 s at 10 Hz, beyond which the
+QP (linear in the horizon) no longer fits a control tick."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class MPCSettings:
-    """Settings of :class:`MPCController`.
+    """Settings of :class:`MPCController` (the vehicle file's ``mpc:`` section).
 
     Attributes:
-        horizon: Number of shooting intervals ``N``.
-        dt: Interval length (s); the controller is meant to be stepped at this rate.
+        horizon: Number of shooting intervals ``N``, in :data:`HORIZON_RANGE`.
+        dt: Interval length (s), in (0, 1]; the controller is meant to be stepped at
+            ``1 / dt``.
         position_weight: Weights on the errors of ``[x, y, z]`` (1/m^2) and yaw (1/rad^2).
         velocity_weight: Weights on the errors of ``[u, v, w]`` (s^2/m^2) and ``r`` (s^2/rad^2).
         terminal_factor: Multiplier of the position and velocity weights at the last node.
@@ -81,7 +93,8 @@ class MPCSettings:
             (1/(N m)^2); the 4-DOF model does not see them.
         tilt_gains: ``(kp, kd)`` of the roll/pitch damper added after the optimisation
             (N m/rad, N m s/rad).
-        solver: ``"rti"`` (one SQP iteration per tick) or ``"ipopt"`` (converged).
+        solver: ``"rti"`` (one SQP iteration per tick) or ``"ipopt"`` (converged, several
+            times slower; for reference).
         qp_solver: QP solver of the RTI scheme, ``"hpipm"`` or ``"qrqp"``.
         deadline: Longest accepted solve (s, CasADi's wall-clock statistics); ``None``
             (the default) disables the check, which keeps simulations deterministic; on
@@ -109,8 +122,8 @@ class MPCSettings:
     thrust_rate_weight: float = 2e-3
     tilt_moment_weight: float = 100.0
     tilt_gains: tuple[float, float] = (20.0, 5.0)
-    solver: str = "rti"
-    qp_solver: str = "hpipm"
+    solver: Solver = "rti"
+    qp_solver: QpSolver = "hpipm"
     deadline: float | None = None
     max_shifted_steps: int = 5
     station_gains: tuple[float, float] = (1.0, 2.0)
@@ -121,22 +134,18 @@ class MPCSettings:
     jit_cache_dir: str | None = None
 
     def __post_init__(self) -> None:
-        if self.horizon < 1:
-            raise ValueError(f"horizon must be >= 1, got {self.horizon}")
-        if not self.dt > 0:
-            raise ValueError(f"dt must be > 0 s, got {self.dt}")
-        if self.solver not in _SOLVERS:
-            raise ValueError(f"solver must be one of {_SOLVERS}, got {self.solver!r}")
-        if self.qp_solver not in _QP_SOLVERS:
-            raise ValueError(f"qp_solver must be one of {_QP_SOLVERS}, got {self.qp_solver!r}")
-        if len(self.position_weight) != 4 or len(self.velocity_weight) != 4 or min(self.position_weight + self.velocity_weight) < 0:
-            raise ValueError(f"expected 4 non-negative position and velocity weights, got {self.position_weight}, {self.velocity_weight}")
-        if self.deadline is not None and not self.deadline > 0:
-            raise ValueError(f"deadline must be > 0 s or None, got {self.deadline}")
-        if not (self.max_position_error > 0 and self.max_yaw_error > 0):
-            raise ValueError(f"max_position_error and max_yaw_error must be > 0, got {self.max_position_error}, {self.max_yaw_error}")
-        if self.max_shifted_steps < 0:
-            raise ValueError(f"max_shifted_steps must be >= 0, got {self.max_shifted_steps}")
+        checks.finite(self)
+        checks.in_range(self, "horizon", *HORIZON_RANGE)
+        checks.in_range(self, "dt", 0.0, 1.0, low_open=True)
+        checks.length(self, "position_weight", 4)
+        checks.length(self, "velocity_weight", 4)
+        checks.length(self, "tilt_gains", 2)
+        checks.length(self, "station_gains", 2)
+        checks.non_negative(self, "position_weight", "velocity_weight", "terminal_factor", "thrust_weight", "thrust_rate_weight", "tilt_moment_weight", "tilt_gains", "station_gains", "max_shifted_steps")
+        checks.positive(self, "deadline", "max_position_error", "max_yaw_error")
+        checks.one_of(self, "solver", get_args(Solver))
+        checks.one_of(self, "qp_solver", get_args(QpSolver))
+        checks.require(self.jit_cache_dir is None or self.jit_cache_dir != "", "jit_cache_dir", "expected a directory or null, got an empty string")
 
 
 @dataclass

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from merrow import checks
 from merrow.control.allocation import AllocationResult, ThrusterAllocator
 from merrow.control.vehicle_model import VehicleModel
 from merrow.frames import FloatArray, rotation_matrix
@@ -28,16 +29,17 @@ from merrow.types import ReferenceSample, VehicleState
 _TWO_PI = 2.0 * math.pi
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PdGains:
-    """Gains of :class:`PdController`.
+    """Gains of :class:`PdController` (the vehicle file's ``pd:`` section).
 
     Attributes:
         kp: Proportional gains on ``[x, y, z, yaw]`` (N/m, N/m, N/m, N m/rad).
-        kd: Derivative gains on ``[x, y, z, yaw]`` (N s/m, N m s/rad).
+        kd: Derivative gains on ``[x, y, z, yaw]`` (N s/m, N s/m, N s/m, N m s/rad).
         kp_roll_pitch: Proportional gain holding roll and pitch at zero (N m/rad).
         kd_roll_pitch: Derivative gain on roll and pitch rates (N m s/rad).
         feedforward: Add the model's inertia and damping for the reference motion.
+        rate: Rate the controller is stepped at (Hz).
     """
 
     kp: tuple[float, float, float, float] = (12.0, 12.0, 20.0, 2.5)
@@ -45,14 +47,14 @@ class PdGains:
     kp_roll_pitch: float = 2.0
     kd_roll_pitch: float = 0.5
     feedforward: bool = True
+    rate: float = 20.0
 
     def __post_init__(self) -> None:
-        for name in ("kp", "kd"):
-            values = getattr(self, name)
-            if len(values) != 4 or any(v < 0 for v in values):
-                raise ValueError(f"PdGains.{name}: expected 4 gains >= 0 for [x, y, z, yaw], got {values}")
-        if self.kp_roll_pitch < 0 or self.kd_roll_pitch < 0:
-            raise ValueError(f"PdGains: expected roll/pitch gains >= 0, got {self.kp_roll_pitch}, {self.kd_roll_pitch}")
+        checks.finite(self)
+        checks.length(self, "kp", 4)
+        checks.length(self, "kd", 4)
+        checks.non_negative(self, "kp", "kd", "kp_roll_pitch", "kd_roll_pitch")
+        checks.positive(self, "rate")
 
 
 class PdController:

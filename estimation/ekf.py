@@ -42,7 +42,7 @@ from __future__ import annotations
 import bisect
 import logging
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Union
 
 import numpy as np
@@ -50,10 +50,11 @@ from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
-from merrow.config import AhrsConfig, ImuConfig, ScenarioConfig
+from merrow import checks
 from merrow.control.vehicle_model import VehicleModel
 from merrow.estimation.sensors import (
     ATTITUDE_JACOBIAN,
+    DEPTH,
     DVL_JACOBIAN,
     N_CORE,
     N_STATE,
@@ -67,8 +68,9 @@ from merrow.estimation.sensors import (
     inertial_prediction,
     model_acceleration_model,
     relative_pose_model,
+    state_span,
 )
-from merrow.frames import FloatArray, wrap_angle
+from merrow.frames import FloatArray, Pose, wrap_angle
 from merrow.types import AttitudeSample, DepthFrame, ImuSample, PressureDepthSample, VehicleState, VisualOdometrySample
 
 logger = logging.getLogger(__name__)
@@ -76,23 +78,33 @@ logger = logging.getLogger(__name__)
 EkfMessage = Union[ImuSample, VisualOdometrySample, PressureDepthSample, AttitudeSample, DvlSample, PositionFixSample, DepthFrame]
 """Everything :meth:`NavigationEkf.process` accepts (depth frames are ignored)."""
 
+_POSITION = STATE_LAYOUT["position"]
+_ATTITUDE = STATE_LAYOUT["attitude"]
+_VELOCITY = STATE_LAYOUT["velocity"]
+_GYRO_BIAS = STATE_LAYOUT["gyro_bias"]
+_ACCEL_BIAS = STATE_LAYOUT["accel_bias"]
+_CURRENT = STATE_LAYOUT["current"]
+_HEADING_BIAS = STATE_LAYOUT["heading_bias"]
+_POSE = state_span("position", "attitude")
+_CLONE = state_span("clone_position", "clone_attitude")
 _ANGLES = np.zeros(N_STATE, dtype=bool)
-_ANGLES[3:6] = True
-_ANGLES[21:24] = True
+_ANGLES[_ATTITUDE] = True
+_ANGLES[STATE_LAYOUT["clone_attitude"]] = True
 _VO_ANGLES = np.array([False, False, False, True, True, True])
 _AHRS_ANGLES = np.ones(3, dtype=bool)
 _ITERATE_ABOVE = float(chi2.ppf(0.99, 3))  # squared Mahalanobis distance that triggers re-linearisation
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SensorSettings:
     """How one aiding sensor is used.
 
     Attributes:
         enabled: Fuse this sensor at all.
         components: Which measured components are used (e.g. 6 flags ``[dx, dy, dz,
-            droll, dpitch, dyaw]`` for VO); None uses all.
-        noise_scale: Factor on the standard deviation the message reports.
+            droll, dpitch, dyaw]`` for VO, 3 for the other sensors); None uses all.
+        noise_scale: Factor on the standard deviation the message reports (above 1
+            trusts the sensor less).
         noise_std: Per-component standard deviation that replaces the message's own
             (sensor units); None trusts the message.
     """
@@ -103,15 +115,14 @@ class SensorSettings:
     noise_std: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        if not self.noise_scale > 0:
-            raise ValueError(f"noise_scale must be > 0, got {self.noise_scale}")
-        if self.noise_std is not None and min(self.noise_std) <= 0:
-            raise ValueError(f"noise_std must be > 0, got {self.noise_std}")
+        checks.finite(self)
+        checks.positive(self, "noise_scale", "noise_std")
+        checks.require(self.components is None or any(self.components), "components", "expected at least one component used (or null for all)")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class InitialUncertainty:
-    """Initial standard deviations of the state.
+    """Initial standard deviations of the state (all > 0).
 
     Attributes:
         position: Position (m).
@@ -127,15 +138,23 @@ class InitialUncertainty:
     position: float = 0.05
     attitude: float = 0.02
     velocity: float = 0.05
-    gyro_bias: float = 3e-3
-    accel_bias: float = 0.05
+    gyro_bias: float = 1e-3
+    accel_bias: float = 2e-2
     current: tuple[float, float, float] = (0.3, 0.3, 0.05)
     heading_bias: float = math.radians(1.0)
 
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.length(self, "current", 3)
+        checks.positive(self, "position", "attitude", "velocity", "gyro_bias", "accel_bias", "current", "heading_bias")
 
-@dataclass(frozen=True)
+
+@dataclass(frozen=True, kw_only=True)
 class EkfSettings:
-    """Settings of :class:`NavigationEkf`.
+    """Settings of :class:`NavigationEkf` (the vehicle file's ``estimator:`` section).
+
+    The noise figures are the filter's tuning, not the sensors' truth: they start at
+    the data-sheet values of the default IMU and AHRS and may be set apart from them.
 
     Attributes:
         gyro_noise_density: Gyro white noise (rad/s/sqrt(Hz)).
@@ -163,7 +182,7 @@ class EkfSettings:
         visual_odometry: Stereo VO use (6 components ``[dx, dy, dz, droll, dpitch, dyaw]``).
         dvl: DVL use (3 components).
         position_fix: Absolute position fix use (3 components).
-        gate_probability: Chi-square probability of the Mahalanobis gate (0-1).
+        gate_probability: Chi-square probability of the Mahalanobis gate, in (0, 1).
         history_length: How far back (s) a late measurement is still fused at its time.
         max_imu_gap: Longest IMU interval (s) that is integrated; longer gaps are counted,
             not integrated, and only grow the covariance.
@@ -185,44 +204,31 @@ class EkfSettings:
     model_corrects: tuple[str, ...] = ("current",)
     model_corrects_without_vo: tuple[str, ...] = ("current", "velocity")
     vo_timeout: float = 1.0
-    pressure: SensorSettings = SensorSettings()
-    ahrs: SensorSettings = SensorSettings()
-    visual_odometry: SensorSettings = SensorSettings()
-    dvl: SensorSettings = SensorSettings()
-    position_fix: SensorSettings = SensorSettings()
+    pressure: SensorSettings = field(default_factory=SensorSettings)
+    ahrs: SensorSettings = field(default_factory=SensorSettings)
+    visual_odometry: SensorSettings = field(default_factory=SensorSettings)
+    dvl: SensorSettings = field(default_factory=SensorSettings)
+    position_fix: SensorSettings = field(default_factory=SensorSettings)
     gate_probability: float = 0.999
     history_length: float = 1.0
     max_imu_gap: float = 0.25
     keyframe_tolerance: float = 1e-3
-    initial: InitialUncertainty = InitialUncertainty()
+    initial: InitialUncertainty = field(default_factory=InitialUncertainty)
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.gate_probability < 1.0:
-            raise ValueError(f"gate_probability must be in (0, 1), got {self.gate_probability}")
-        if not self.model_rate > 0:
-            raise ValueError(f"model_rate must be > 0 Hz, got {self.model_rate}")
-        if self.model_iterations < 1:
-            raise ValueError(f"model_iterations must be >= 1, got {self.model_iterations}")
-        if not self.vo_timeout >= 0:
-            raise ValueError(f"vo_timeout must be >= 0 s, got {self.vo_timeout}")
-        if self.history_length < 0 or not self.max_imu_gap > 0 or not self.model_accel_std > 0:
-            raise ValueError(f"expected history_length >= 0 s, max_imu_gap > 0 s, model_accel_std > 0, got {self.history_length}, {self.max_imu_gap}, {self.model_accel_std}")
-
-    def with_imu(self, imu: ImuConfig) -> EkfSettings:
-        """A copy whose IMU noise figures and initial bias uncertainty are those of an IMU config."""
-        return replace(
-            self,
-            gyro_noise_density=imu.gyro_noise_density,
-            accel_noise_density=imu.accel_noise_density,
-            gyro_bias_random_walk=imu.gyro_bias_random_walk,
-            accel_bias_random_walk=imu.accel_bias_random_walk,
-            initial=replace(self.initial, gyro_bias=imu.gyro_bias_initial_std, accel_bias=imu.accel_bias_initial_std),
-        )
-
-    def with_ahrs(self, ahrs: AhrsConfig) -> EkfSettings:
-        """A copy whose initial heading-bias uncertainty is the AHRS config's bias std."""
-        # a floor keeps the bias state's variance positive for a bias-free config
-        return replace(self, initial=replace(self.initial, heading_bias=max(math.radians(ahrs.heading_bias_deg), 1e-6)))
+        checks.finite(self)
+        checks.non_negative(self, "gyro_noise_density", "accel_noise_density", "gyro_bias_random_walk", "accel_bias_random_walk", "velocity_noise_density", "current_random_walk")
+        checks.non_negative(self, "vo_timeout", "history_length", "keyframe_tolerance")
+        checks.positive(self, "model_accel_std", "model_rate", "max_imu_gap")
+        checks.in_range(self, "model_iterations", 1)
+        checks.in_range(self, "gate_probability", 0.0, 1.0, low_open=True, high_open=True)
+        for name in ("model_corrects", "model_corrects_without_vo"):
+            for block in getattr(self, name):
+                checks.require(block in STATE_LAYOUT, name, f"expected names from {sorted(STATE_LAYOUT)}, got {block!r}")
+        for name, n in (("ahrs", 3), ("visual_odometry", 6), ("dvl", 3), ("position_fix", 3), ("pressure", 1)):
+            sensor: SensorSettings = getattr(self, name)
+            checks.require(sensor.components is None or len(sensor.components) == n, name, f"components: expected {n} flags, got {sensor.components and len(sensor.components)}")
+            checks.require(sensor.noise_std is None or len(sensor.noise_std) == n, name, f"noise_std: expected {n} values, got {sensor.noise_std and len(sensor.noise_std)}")
 
 
 @dataclass
@@ -300,22 +306,28 @@ class NavigationEkf:
             raise ValueError(f"expected a finite initial pose of 6 values and a current of 3, got {eta}, {current}")
         self._kf = ExtendedKalmanFilter(dim_x=N_STATE, dim_z=1)
         x = np.zeros(N_STATE)
-        x[0:6] = eta
-        x[15:18] = current
-        x[18:24] = eta
+        x[_POSE] = eta
+        x[_CURRENT] = current
+        x[_CLONE] = eta
         self._kf.x = x
         i = s.initial
-        std = np.concatenate([[i.position] * 3, [i.attitude] * 3, [i.velocity] * 3, [i.gyro_bias] * 3, [i.accel_bias] * 3, i.current])
+        std = np.zeros(N_CORE)
+        std[_POSITION] = i.position
+        std[_ATTITUDE] = i.attitude
+        std[_VELOCITY] = i.velocity
+        std[_GYRO_BIAS] = i.gyro_bias
+        std[_ACCEL_BIAS] = i.accel_bias
+        std[_CURRENT] = i.current
         p = np.pad(np.diag(np.square(std)), (0, N_STATE - N_CORE))
-        p[STATE_LAYOUT["heading_bias"], STATE_LAYOUT["heading_bias"]] = i.heading_bias**2
+        p[_HEADING_BIAS, _HEADING_BIAS] = i.heading_bias**2
         self._kf.P = self._with_clone(p)
         q = np.zeros(N_CORE)
-        q[0:3] = 1e-8
-        q[3:6] = s.gyro_noise_density**2
-        q[6:9] = s.accel_noise_density**2 + s.velocity_noise_density**2
-        q[9:12] = s.gyro_bias_random_walk**2
-        q[12:15] = s.accel_bias_random_walk**2
-        q[15:18] = s.current_random_walk**2
+        q[_POSITION] = 1e-8
+        q[_ATTITUDE] = s.gyro_noise_density**2
+        q[_VELOCITY] = s.accel_noise_density**2 + s.velocity_noise_density**2
+        q[_GYRO_BIAS] = s.gyro_bias_random_walk**2
+        q[_ACCEL_BIAS] = s.accel_bias_random_walk**2
+        q[_CURRENT] = s.current_random_walk**2
         self._q_rate = q
         self._predict_fn = PackedFunction(inertial_prediction())
         self._vo_fn = PackedFunction(relative_pose_model())
@@ -323,8 +335,8 @@ class NavigationEkf:
         self._t = float(t0)
         self._t_imu: float | None = None
         self._t_model = -math.inf
-        self._model_corrects = _state_mask("model_corrects", s.model_corrects)
-        self._model_corrects_without_vo = _state_mask("model_corrects_without_vo", s.model_corrects_without_vo)
+        self._model_corrects = _state_mask(s.model_corrects)
+        self._model_corrects_without_vo = _state_mask(s.model_corrects_without_vo)
         # the start counts as a VO fix: the initial pose and velocity are known
         self._t_vo = float(t0)
         self._gyro = np.zeros(3)
@@ -354,8 +366,8 @@ class NavigationEkf:
         """The latest estimate, stamped ``t`` (s): pose, body velocity with the
         bias-corrected gyro rates, and the NED current."""
         x = self._kf.x
-        nu = np.concatenate([x[6:9], self._gyro - x[9:12]])
-        return VehicleState(t=float(t), eta=x[0:6].copy(), nu=nu, current_ned=x[15:18].copy())
+        nu = np.concatenate([x[_VELOCITY], self._gyro - x[_GYRO_BIAS]])
+        return VehicleState(t=float(t), eta=x[_POSE].copy(), nu=nu, current_ned=x[_CURRENT].copy())
 
     def control_input(self, t: float, wrench: FloatArray) -> None:
         """The body wrench ``[X, Y, Z, K, M, N]`` (N, N m) commanded from ``t`` (s) on."""
@@ -470,13 +482,15 @@ class NavigationEkf:
             _bump(self.status.rejected, "imu_time_jump")
             logger.warning("EKF: IMU gap of %.3f s at t=%.3f s not integrated; covariance grown", dt, t)
             # nothing is known about the motion in the gap: grow the position by a 0.5 m/s guess
-            self._kf.P[:N_CORE, :N_CORE] += np.diag(self._q_rate * dt) + np.diag(np.r_[[dt * 0.5] * 3, np.zeros(N_CORE - 3)]) ** 2
+            guess = np.zeros(N_CORE)
+            guess[_POSITION] = dt * 0.5
+            self._kf.P[:N_CORE, :N_CORE] += np.diag(self._q_rate * dt) + np.diag(guess) ** 2
             self._t_imu, self._gyro = t, gyro
             return
         x = self._kf.x
         x_next, f = self._predict_fn(x[:N_CORE], gyro, accel, dt)
         x[:N_CORE] = x_next
-        x[3:6] = wrap_angle(x[3:6])
+        x[_ATTITUDE] = wrap_angle(x[_ATTITUDE])
         p = self._kf.P
         p_cc = f @ p[:N_CORE, :N_CORE] @ f.T
         p_cc[np.diag_indices(N_CORE)] += self._q_rate * dt
@@ -525,7 +539,7 @@ class NavigationEkf:
         if not (math.isfinite(sample.depth) and math.isfinite(var) and var > 0):
             _bump(self.status.rejected, "pressure_bad")
             return
-        self._fuse(Measurement("pressure", np.array([sample.depth]), self._kf.x[2:3].copy(), PRESSURE_JACOBIAN, np.array([[var]]), np.zeros(1, dtype=bool)))
+        self._fuse(Measurement("pressure", np.array([sample.depth]), self._kf.x[DEPTH].copy(), PRESSURE_JACOBIAN, np.array([[var]]), np.zeros(1, dtype=bool)))
 
     def _apply_ahrs(self, sample: AttitudeSample) -> None:
         predicted = ATTITUDE_JACOBIAN @ self._kf.x
@@ -576,10 +590,10 @@ class NavigationEkf:
             _bump(self.status.rejected, "dvl_bad")
             return
         mask = np.ones(3, dtype=bool) if cfg.components is None else np.asarray(cfg.components, dtype=bool)
-        self._fuse(Measurement("dvl", z[mask], self._kf.x[6:9][mask], DVL_JACOBIAN[mask], np.diag(np.broadcast_to(var, (3,))[mask]), np.zeros(int(mask.sum()), dtype=bool)))
+        self._fuse(Measurement("dvl", z[mask], self._kf.x[_VELOCITY][mask], DVL_JACOBIAN[mask], np.diag(np.broadcast_to(var, (3,))[mask]), np.zeros(int(mask.sum()), dtype=bool)))
 
     def _apply_fix(self, sample: PositionFixSample) -> None:
-        self._fuse_absolute("position_fix", self.settings.position_fix, sample.position, sample.covariance, self._kf.x[0:3].copy(), POSITION_JACOBIAN, np.zeros(3, dtype=bool))
+        self._fuse_absolute("position_fix", self.settings.position_fix, sample.position, sample.covariance, self._kf.x[_POSITION].copy(), POSITION_JACOBIAN, np.zeros(3, dtype=bool))
 
     def _fuse_absolute(self, name: str, cfg: SensorSettings, measured: ArrayLike, covariance: ArrayLike, predicted: FloatArray, jacobian: FloatArray, angles: NDArray[np.bool_]) -> None:
         """Check a 3-component absolute measurement, keep its configured components, fuse it."""
@@ -596,16 +610,16 @@ class NavigationEkf:
 
     def _clone(self, t: float) -> None:
         x, p = self._kf.x, self._kf.P
-        x[18:24] = x[0:6]
-        p[18:24, :] = p[0:6, :]
-        p[:, 18:24] = p[:, 0:6]
+        x[_CLONE] = x[_POSE]
+        p[_CLONE, :] = p[_POSE, :]
+        p[:, _CLONE] = p[:, _POSE]
         self._clone_t = t
 
     @staticmethod
     def _with_clone(p: FloatArray) -> FloatArray:
         p = p.copy()
-        p[18:24, :] = p[0:6, :]
-        p[:, 18:24] = p[:, 0:6]
+        p[_CLONE, :] = p[_POSE, :]
+        p[:, _CLONE] = p[:, _POSE]
         return p
 
     def _gate(self, dof: int) -> float:
@@ -672,11 +686,9 @@ class NavigationEkf:
         return True
 
 
-def _state_mask(name: str, blocks: tuple[str, ...]) -> np.ndarray:
+def _state_mask(blocks: tuple[str, ...]) -> np.ndarray:
     mask = np.zeros(N_STATE, dtype=bool)
     for block in blocks:
-        if block not in STATE_LAYOUT:
-            raise ValueError(f"{name}: expected names from {sorted(STATE_LAYOUT)}, got {block!r}")
         mask[STATE_LAYOUT[block]] = True
     return mask
 
@@ -696,12 +708,13 @@ def _positive_definite(matrix: FloatArray) -> bool:
     return bool(np.min(np.diag(chol)) > 1e-12)
 
 
-def ekf_for_scenario(scenario: ScenarioConfig, model: VehicleModel, settings: EkfSettings | None = None) -> NavigationEkf:
-    """An EKF started at the scenario's initial pose with its IMU's noise figures and its
-    AHRS's heading-bias std.
+def ekf_for_scenario(start: Pose, model: VehicleModel, settings: EkfSettings | None = None) -> NavigationEkf:
+    """An EKF started at rest at the pose ``start`` (NED, radians), the current at zero (unknown).
 
-    The current starts at zero (unknown); ``settings`` overrides everything else.
+    Args:
+        start: The initial pose (for a launch config, its ``initial_pose.pose``).
+        model: The shared vehicle model.
+        settings: The filter's tuning; None uses :class:`EkfSettings` defaults.
     """
-    start = scenario.initial_pose
-    eta = np.concatenate([np.asarray(start.position, dtype=float), np.radians(np.asarray(start.rpy_deg, dtype=float))])
-    return NavigationEkf(model, settings or EkfSettings().with_imu(scenario.sensors.imu).with_ahrs(scenario.sensors.ahrs), initial_eta=eta)
+    eta = np.concatenate([np.asarray(start.position, dtype=float), np.asarray(start.rpy, dtype=float)])
+    return NavigationEkf(model, settings, initial_eta=eta)

@@ -38,11 +38,31 @@ STATE_LAYOUT: dict[str, slice] = {
 current (m/s, NED), the cloned keyframe pose, and the constant heading bias of the
 AHRS compass (rad)."""
 
-N_CORE = 18
-"""Size of the state without the keyframe clone."""
 
-N_STATE = 25
-"""Size of the full state."""
+
+def state_span(first: str, last: str) -> slice:
+    """The contiguous slice of :data:`STATE_LAYOUT` from block ``first`` to block ``last`` (both included)."""
+    return slice(STATE_LAYOUT[first].start, STATE_LAYOUT[last].stop)
+
+
+N_CORE = STATE_LAYOUT["current"].stop
+"""Size of the state without the keyframe clone and the heading bias (18)."""
+
+N_STATE = STATE_LAYOUT["heading_bias"].stop
+"""Size of the full state (25)."""
+
+DEPTH = slice(STATE_LAYOUT["position"].start + 2, STATE_LAYOUT["position"].start + 3)
+"""The NED z of the position (depth), as a one-element slice."""
+
+_POSITION = STATE_LAYOUT["position"]
+_ATTITUDE = STATE_LAYOUT["attitude"]
+_VELOCITY = STATE_LAYOUT["velocity"]
+_GYRO_BIAS = STATE_LAYOUT["gyro_bias"]
+_ACCEL_BIAS = STATE_LAYOUT["accel_bias"]
+_CURRENT = STATE_LAYOUT["current"]
+_CLONE_POSITION = STATE_LAYOUT["clone_position"]
+_CLONE_ATTITUDE = STATE_LAYOUT["clone_attitude"]
+_CONSTANT_IN_PREDICTION = state_span("gyro_bias", "current")
 
 
 @dataclass(frozen=True)
@@ -122,25 +142,25 @@ def inertial_prediction() -> ca.Function:
     gyro = ca.SX.sym("gyro", 3)
     accel = ca.SX.sym("specific_force", 3)
     dt = ca.SX.sym("dt")
-    rpy, v = x[3:6], x[6:9]
+    rpy, v = x[_ATTITUDE], x[_VELOCITY]
     rot = _rotation(rpy)
-    omega = gyro - x[9:12]
+    omega = gyro - x[_GYRO_BIAS]
     sr, cr = ca.sin(rpy[0]), ca.cos(rpy[0])
     cp, tp = ca.cos(rpy[1]), ca.tan(rpy[1])
     euler_rates = ca.vertcat(omega[0] + sr * tp * omega[1] + cr * tp * omega[2], cr * omega[1] - sr * omega[2], sr / cp * omega[1] + cr / cp * omega[2])
     gravity_body = ca.mtimes(rot.T, ca.vertcat(0, 0, GRAVITY))
-    v_dot = accel - x[12:15] + gravity_body - ca.cross(omega, v)
+    v_dot = accel - x[_ACCEL_BIAS] + gravity_body - ca.cross(omega, v)
     # position with the mid-interval velocity: second order in dt at no extra cost
-    x_next = ca.vertcat(x[0:3] + dt * ca.mtimes(rot, v + 0.5 * dt * v_dot), rpy + dt * euler_rates, v + dt * v_dot, x[9:18])
+    x_next = ca.vertcat(x[_POSITION] + dt * ca.mtimes(rot, v + 0.5 * dt * v_dot), rpy + dt * euler_rates, v + dt * v_dot, x[_CONSTANT_IN_PREDICTION])
     return ca.Function("ekf_predict", [x, gyro, accel, dt], [x_next, ca.jacobian(x_next, x)])
 
 
 def relative_pose_model() -> ca.Function:
     """``h(x[N_STATE]) -> (delta[6], H[6xN_STATE])``: the pose now in the frame of the cloned keyframe pose."""
     x = ca.SX.sym("x", N_STATE)
-    rot = _rotation(x[3:6])
-    rot_c = _rotation(x[21:24])
-    delta = ca.vertcat(ca.mtimes(rot_c.T, x[0:3] - x[18:21]), _rpy(ca.mtimes(rot_c.T, rot)))
+    rot = _rotation(x[_ATTITUDE])
+    rot_c = _rotation(x[_CLONE_ATTITUDE])
+    delta = ca.vertcat(ca.mtimes(rot_c.T, x[_POSITION] - x[_CLONE_POSITION]), _rpy(ca.mtimes(rot_c.T, rot)))
     return ca.Function("ekf_relative_pose", [x], [delta, ca.jacobian(delta, x)])
 
 
@@ -154,12 +174,12 @@ def model_acceleration_model(model: VehicleModel) -> ca.Function:
     x = ca.SX.sym("x", N_STATE)
     gyro = ca.SX.sym("gyro", 3)
     tau = ca.SX.sym("tau", 6)
-    omega = gyro - x[9:12]
-    eta = ca.vertcat(x[0:3], x[3:6])
-    nu = ca.vertcat(x[6:9], omega)
-    nu_dot = model.acceleration(eta, nu, tau, x[15:18], CASADI)
-    rot = _rotation(x[3:6])
-    h = nu_dot[0:3] + ca.cross(omega, x[6:9]) - ca.mtimes(rot.T, ca.vertcat(0, 0, GRAVITY)) + x[12:15]
+    omega = gyro - x[_GYRO_BIAS]
+    eta = ca.vertcat(x[_POSITION], x[_ATTITUDE])
+    nu = ca.vertcat(x[_VELOCITY], omega)
+    nu_dot = model.acceleration(eta, nu, tau, x[_CURRENT], CASADI)
+    rot = _rotation(x[_ATTITUDE])
+    h = nu_dot[0:3] + ca.cross(omega, x[_VELOCITY]) - ca.mtimes(rot.T, ca.vertcat(0, 0, GRAVITY)) + x[_ACCEL_BIAS]
     return ca.Function("ekf_model_acceleration", [x, gyro, tau], [h, ca.jacobian(h, x)])
 
 
@@ -169,7 +189,7 @@ def _selector(rows: slice, size: int = N_STATE) -> FloatArray:
     return h
 
 
-PRESSURE_JACOBIAN: FloatArray = _selector(slice(2, 3))
+PRESSURE_JACOBIAN: FloatArray = _selector(DEPTH)
 """Jacobian of the pressure depth (the NED z of the body origin)."""
 
 DVL_JACOBIAN: FloatArray = _selector(STATE_LAYOUT["velocity"])

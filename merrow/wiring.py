@@ -1,15 +1,18 @@
-"""Builds controllers and estimators by name, for the CLI, benchmarks and tests.
+"""Builds controllers and estimators by name from a scenario's vehicle, for the CLI, benchmarks and tests.
 
-Known controllers: ``pd`` (:class:`merrow.control.pd.PdController`), ``mpc``
-(:class:`merrow.control.mpc.MPCController`, default settings). Known estimators:
-``truth`` (no estimator: the controller sees the simulator's true state), ``ekf``
-(:class:`merrow.estimation.ekf.NavigationEkf` started at the scenario's initial pose,
-with its IMU's noise figures and the AHRS fused).
+All mapping from the launch configs to the parts' objects is here; the parts take their
+own settings dataclasses, which the vehicle file composes (``mpc:``, ``pd:``,
+``estimator:``), so nothing is copied field by field.
+
+Known controllers: ``pd`` (:class:`merrow.control.pd.PdController` with the vehicle's
+``pd:`` gains), ``mpc`` (:class:`merrow.control.mpc.MPCController` with the vehicle's
+``mpc:`` settings). Known estimators: ``truth`` (no estimator: the controller sees the
+simulator's true state), ``ekf`` (:class:`merrow.estimation.ekf.NavigationEkf` with the
+vehicle's ``estimator:`` settings, started at the scenario's initial pose).
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Callable
 
 from merrow.config import ScenarioConfig
@@ -19,25 +22,13 @@ from merrow.types import Controller, Estimator
 
 
 def _pd(scenario: ScenarioConfig, model: VehicleModel) -> Controller:
-    return PdController(model)
+    return PdController(model, scenario.vehicle.pd)
 
 
 def _mpc(scenario: ScenarioConfig, model: VehicleModel) -> Controller:
-    from merrow.control.mpc import MPCController, MPCSettings
+    from merrow.control.mpc import MPCController
 
-    tuning = scenario.vehicle.mpc
-    settings = MPCSettings(
-        horizon=tuning.horizon,
-        dt=tuning.dt,
-        position_weight=tuning.position_weight,
-        velocity_weight=tuning.velocity_weight,
-        thrust_weight=tuning.thrust_weight,
-        thrust_rate_weight=tuning.thrust_rate_weight,
-        solver=tuning.solver,
-        compensate_current=tuning.compensate_current,
-        deadline=tuning.deadline,
-    )
-    return MPCController(model, settings)
+    return MPCController(model, scenario.vehicle.mpc)
 
 
 def _truth(scenario: ScenarioConfig, model: VehicleModel) -> Estimator | None:
@@ -45,31 +36,21 @@ def _truth(scenario: ScenarioConfig, model: VehicleModel) -> Estimator | None:
 
 
 def _ekf(scenario: ScenarioConfig, model: VehicleModel) -> Estimator | None:
-    from merrow.estimation.ekf import EkfSettings, SensorSettings, ekf_for_scenario
+    from merrow.estimation.ekf import ekf_for_scenario
 
-    config = scenario.estimator
-    settings = replace(
-        EkfSettings().with_imu(scenario.sensors.imu).with_ahrs(scenario.sensors.ahrs),
-        pressure=SensorSettings(enabled=config.pressure.enabled, noise_scale=config.pressure.noise_scale),
-        ahrs=SensorSettings(enabled=config.ahrs.enabled, noise_scale=config.ahrs.noise_scale),
-        visual_odometry=SensorSettings(enabled=config.visual_odometry.enabled, noise_scale=config.visual_odometry.noise_scale),
-        gate_probability=config.gate_probability,
-        history_length=config.history_length,
-        use_model=config.use_model,
-    )
-    return ekf_for_scenario(scenario, model, settings)
+    return ekf_for_scenario(scenario.initial_pose.pose, model, scenario.vehicle.estimator)
 
 
 CONTROLLERS: dict[str, Callable[[ScenarioConfig, VehicleModel], Controller]] = {"pd": _pd, "mpc": _mpc}
-"""Controller factories by name (read-only registry)."""
+"""Controller factories by name (read-only registry); the names of ``control.controller``."""
 
 ESTIMATORS: dict[str, Callable[[ScenarioConfig, VehicleModel], Estimator | None]] = {"truth": _truth, "ekf": _ekf}
-"""Estimator factories by name (read-only registry); ``truth`` builds none."""
+"""Estimator factories by name (read-only registry); ``truth`` builds none; the names of ``control.estimator``."""
 
 
 def controller_rate(name: str, scenario: ScenarioConfig) -> float:
-    """Rate (Hz) the named controller runs at: the MPC at its own step, others at 20 Hz."""
-    return 1.0 / scenario.vehicle.mpc.dt if name == "mpc" else 20.0
+    """Rate (Hz) the named controller runs at: the MPC at its own step, the PD at its ``rate``."""
+    return 1.0 / scenario.vehicle.mpc.dt if name == "mpc" else scenario.vehicle.pd.rate
 
 
 def make_controller(name: str, scenario: ScenarioConfig, model: VehicleModel) -> Controller:

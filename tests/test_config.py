@@ -1,11 +1,14 @@
 """Launch configs: the shipped files validate, bad input is reported precisely."""
 
+import math
+import typing
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
-from merrow.config import ConfigError, default_scenario_path, load_config, load_scenario
+from merrow.config import ConfigError, default_mission_path, default_scenario_path, load_config, load_scenario, resolve_path
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 
 SHIPPED = sorted(LAUNCH_CONFIGS_DIR.glob("*/*.yaml"))
@@ -120,20 +123,68 @@ def test_missing_file(tmp_path: Path) -> None:
     assert problems[0].startswith(str(tmp_path / "nope.yaml")) and "cannot read" in problems[0]
 
 
-def test_controller_and_estimator_settings_come_from_the_launch_configs(tmp_path: Path) -> None:
+def test_controller_and_estimator_settings_come_from_the_vehicle_file(tmp_path: Path) -> None:
     from merrow.control.vehicle_model import VehicleModel
     from merrow.wiring import controller_rate, make_controller, make_estimator
 
-    vehicle = _vehicle_data() | {"mpc": {"horizon": 15, "dt": 0.05, "position_weight": [100, 100, 300, 20]}}
-    _write(tmp_path, "vehicle.yaml", vehicle)
-    data = _scenario_data() | {"vehicle": "vehicle.yaml", "estimator": {"visual_odometry": {"enabled": False}, "gate_probability": 0.99}}
-    scenario = load_scenario(_write(tmp_path, "s.yaml", data))
+    tuning = {
+        "mpc": {"horizon": 15, "dt": 0.05, "position_weight": [100, 100, 300, 20], "terminal_factor": 2.0, "qp_solver": "qrqp", "station_gains": [0.5, 1.5]},
+        "pd": {"kp": [10, 10, 15, 2], "rate": 25.0},
+        "estimator": {"visual_odometry": {"enabled": False}, "gate_probability": 0.99, "model_accel_std": 0.3, "vo_timeout": 2.0, "initial": {"heading_bias": 0.05}},
+    }
+    _write(tmp_path, "vehicle.yaml", _vehicle_data() | tuning)
+    scenario = load_scenario(_write(tmp_path, "s.yaml", _scenario_data() | {"vehicle": "vehicle.yaml"}))
     model = VehicleModel(scenario.vehicle, scenario.water.density)
     mpc = make_controller("mpc", scenario, model)
+    assert mpc.settings is scenario.vehicle.mpc
     assert mpc.settings.horizon == 15 and mpc.settings.position_weight == (100, 100, 300, 20)
+    assert mpc.settings.terminal_factor == 2.0 and mpc.settings.qp_solver == "qrqp" and mpc.settings.station_gains == (0.5, 1.5)
     assert controller_rate("mpc", scenario) == pytest.approx(20.0)
+    pd = make_controller("pd", scenario, model)
+    assert pd.gains.kp == (10, 10, 15, 2) and pd.gains.kd == (24.0, 24.0, 30.0, 2.0)
+    assert controller_rate("pd", scenario) == 25.0
     ekf = make_estimator("ekf", scenario, model)
-    assert ekf is not None and not ekf.settings.visual_odometry.enabled and ekf.settings.gate_probability == 0.99
-    data["estimator"] = {"visual_odometry": {"enable": False}}
-    problems = _problems(_write(tmp_path, "s.yaml", data))
-    assert problems == [f"{tmp_path / 's.yaml'}: estimator.visual_odometry.enable: unknown key"]
+    assert ekf is not None and ekf.settings is scenario.vehicle.estimator
+    assert not ekf.settings.visual_odometry.enabled and ekf.settings.gate_probability == 0.99
+    assert ekf.settings.model_accel_std == 0.3 and ekf.settings.vo_timeout == 2.0 and ekf.settings.initial.heading_bias == 0.05
+    assert np.allclose(ekf.x[:3], scenario.initial_pose.position) and ekf.P[24, 24] == pytest.approx(0.05**2)
+
+
+def test_default_tuning_is_the_one_missions_ran_with() -> None:
+    vehicle = load_config(LAUNCH_CONFIGS_DIR / "vehicles" / "bluerov2_heavy.yaml")
+    assert (vehicle.mpc.horizon, vehicle.mpc.dt, vehicle.mpc.solver, vehicle.mpc.deadline) == (20, 0.1, "rti", None)
+    # the EKF's former copies of the simulated IMU's and AHRS's figures
+    est = vehicle.estimator
+    assert (est.gyro_noise_density, est.accel_noise_density, est.gyro_bias_random_walk, est.accel_bias_random_walk) == (1.7e-4, 2.0e-3, 2.0e-5, 3.0e-4)
+    assert (est.initial.gyro_bias, est.initial.accel_bias, est.initial.heading_bias) == (1e-3, 2e-2, math.radians(1.0))
+
+
+@pytest.mark.parametrize(
+    ("tuning", "problem"),
+    [
+        ({"mpc": {"horizon": 1}}, "mpc: horizon: expected numbers in [2, 200], got 1"),
+        ({"mpc": {"solver": "acados"}}, "mpc.solver: Input should be 'rti' or 'ipopt', got 'acados'"),
+        ({"mpc": {"horizonn": 3}}, "mpc.horizonn: unknown key"),
+        ({"pd": {"kd": [1, 2, 3, -4]}}, "pd: kd: expected numbers >= 0, got [1.0, 2.0, 3.0, -4.0]"),
+        ({"estimator": {"visual_odometry": {"enable": False}}}, "estimator.visual_odometry.enable: unknown key"),
+        ({"estimator": {"model_accel_std": -1}}, "estimator: model_accel_std: expected numbers > 0, got -1.0"),
+        ({"estimator": {"initial": {"current": [0.1, 0.1]}}}, "estimator.initial.current: expected 3 values, got 2"),
+    ],
+)
+def test_bad_tuning_in_the_vehicle_file_is_one_line_naming_the_key(tmp_path: Path, tuning: dict, problem: str) -> None:
+    path = _write(tmp_path, "v.yaml", _vehicle_data() | tuning)
+    assert _problems(path) == [f"{path}: {problem}"]
+
+
+def test_controller_and_estimator_names_are_checked_on_load(tmp_path: Path) -> None:
+    from merrow.config.mission import ControlConfig
+    from merrow.wiring import CONTROLLERS, ESTIMATORS
+
+    hints = typing.get_type_hints(ControlConfig)
+    assert set(typing.get_args(hints["controller"])) == set(CONTROLLERS)
+    assert set(typing.get_args(hints["estimator"])) == set(ESTIMATORS)
+    data = yaml.safe_load(default_mission_path().read_text())
+    data["scenario"] = str(resolve_path(data["scenario"], default_mission_path().parent))
+    for key, value, problem in (("controller", "lqr", "'mpc' or 'pd'"), ("estimator", "magic", "'ekf' or 'truth'")):
+        path = _write(tmp_path, "m.yaml", data | {"control": {key: value}})
+        assert _problems(path) == [f"{path}: control.{key}: Input should be {problem}, got {value!r}"]

@@ -33,3 +33,46 @@ limits:
   velocity: [1.0, 0.7, 0.4, 0.5]
   acceleration: [0.3, 0.25, 0.15, 0.3]
   jerk: [0.5, 0.4, 0.3, 0.6]
+# Tuning of the stack that flies this vehicle; every key is optional (defaults shown).
+# mpc:                          # merrow.control.mpc.MPCSettings
+#   horizon: 20                 # shooting intervals, 2..200
+#   dt: 0.1                     # s; the MPC runs at 1/dt
+#   position_weight: [200.0, 200.0, 200.0, 50.0]
+#   velocity_weight: [10.0, 10.0, 10.0, 2.0]
+#   terminal_factor: 5.0
+#   thrust_weight: 1.0e-4
+#   thrust_rate_weight: 2.0e-3
+#   tilt_moment_weight: 100.0
+#   tilt_gains: [20.0, 5.0]     # roll/pitch damper kp, kd
+#   solver: rti                 # rti | ipopt
+#   qp_solver: hpipm            # hpipm | qrqp
+#   deadline: null              # s; set it on the vehicle (e.g. 0.05)
+#   max_shifted_steps: 5
+#   station_gains: [1.0, 2.0]
+#   max_position_error: 2.0     # m
+#   max_yaw_error: 1.0          # rad
+#   compensate_current: true
+#   jit: false
+# pd:                           # merrow.control.pd.PdGains
+#   kp: [12.0, 12.0, 20.0, 2.5]
+#   kd: [24.0, 24.0, 30.0, 2.0]
+#   kp_roll_pitch: 2.0
+#   kd_roll_pitch: 0.5
+#   feedforward: true
+#   rate: 20.0                  # Hz
+# estimator:                    # merrow.estimation.ekf.EkfSettings
+#   gyro_noise_density: 1.7e-4  # rad/s/sqrt(Hz)
+#   accel_noise_density: 2.0e-3 # m/s^2/sqrt(Hz)
+#   gyro_bias_random_walk: 2.0e-5
+#   accel_bias_random_walk: 3.0e-4
+#   velocity_noise_density: 2.0e-3
+#   current_random_walk: 2.0e-3
+#   use_model: true
+#   model_accel_std: 0.1        # m/s^2
+#   vo_timeout: 1.0             # s
+#   gate_probability: 0.999
+#   history_length: 1.0         # s
+#   visual_odometry: {enabled: true, noise_scale: 1.0, noise_std: null, components: null}
+#   pressure: {enabled: true, noise_scale: 1.0}
+#   ahrs: {enabled: true, noise_scale: 1.0}
+#   initial: {position: 0.05, attitude: 0.02, velocity: 0.05, gyro_bias: 1.0e-3, accel_bias: 2.0e-2, heading_bias: 0.01745}

@@ -155,8 +155,8 @@ class ControlConfig(_Model):
         estimator: ``ekf`` (IMU + stereo VO + depth) or ``truth`` (the simulator's state).
     """
 
-    controller: str = "mpc"
-    estimator: str = "ekf"
+    controller: Literal["mpc", "pd"] = "mpc"
+    estimator: Literal["ekf", "truth"] = "ekf"
 
 
 class FleetVehicleConfig(_Model):

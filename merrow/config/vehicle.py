@@ -1,58 +1,32 @@
-"""The vehicle file (``kind: vehicle``): hydrodynamics, thrusters, limits and tuning."""
+"""The vehicle file (``kind: vehicle``): hydrodynamics, thrusters, limits and the tuning of the stack that flies it."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Annotated, Literal
+from typing import Literal
 
-from pydantic import (
-    Field,
-)
-
-from merrow.config._base import NonNegativeFloat, PositiveFloat, _Model
+from merrow.control.mpc import MPCSettings
+from merrow.control.pd import PdGains
 from merrow.control.trajectory import VehicleLimits
 from merrow.control.vehicle_model import ThrusterSpec, VehicleParameters
+from merrow.estimation.ekf import EkfSettings
 
-__all__ = ["MpcConfig", "ThrusterSpec", "VehicleConfig", "VehicleLimits"]
-
-
-class MpcConfig(_Model):
-    """Tuning of the model-predictive controller for this vehicle (see
-    :class:`merrow.control.mpc.MPCSettings` for the exact cost).
-
-    Attributes:
-        horizon: Prediction steps.
-        dt: Step length (s); the controller runs at ``1 / dt``.
-        position_weight: Weights on the ``[x, y, z, yaw]`` error.
-        velocity_weight: Weights on the ``[x, y, z, yaw]`` rate error.
-        thrust_weight: Weight on the thruster forces (1/N^2).
-        thrust_rate_weight: Weight on the change of thruster forces between steps.
-        solver: ``rti`` (one SQP step per tick, fast) or ``ipopt`` (converged, reference).
-        compensate_current: Give the model the estimated water current.
-        deadline: Longest solve (s) before the shifted previous plan is used; None
-            waits (deterministic, for simulation), set it on the vehicle.
-    """
-
-    horizon: Annotated[int, Field(ge=2, le=200)] = 20
-    dt: Annotated[float, Field(gt=0, le=1)] = 0.1
-    position_weight: tuple[NonNegativeFloat, NonNegativeFloat, NonNegativeFloat, NonNegativeFloat] = (200.0, 200.0, 200.0, 50.0)
-    velocity_weight: tuple[NonNegativeFloat, NonNegativeFloat, NonNegativeFloat, NonNegativeFloat] = (10.0, 10.0, 10.0, 2.0)
-    thrust_weight: NonNegativeFloat = 1e-4
-    thrust_rate_weight: NonNegativeFloat = 2e-3
-    solver: Literal["rti", "ipopt"] = "rti"
-    compensate_current: bool = True
-    deadline: PositiveFloat | None = None
+__all__ = ["ThrusterSpec", "VehicleConfig", "VehicleLimits"]
 
 
 @dataclass(frozen=True, kw_only=True)
 class VehicleConfig(VehicleParameters):
     """A vehicle file: the vehicle's parameters (:class:`merrow.control.vehicle_model.VehicleParameters`)
-    plus the tuning of the stack that flies it.
+    plus the tuning of the controllers and the estimator that fly it.
 
     Attributes:
         kind: Always ``"vehicle"``.
-        mpc: Tuning of the model-predictive controller.
+        mpc: Tuning of the model-predictive controller (:class:`merrow.control.mpc.MPCSettings`).
+        pd: Gains of the PD controller (:class:`merrow.control.pd.PdGains`).
+        estimator: Tuning of the navigation EKF (:class:`merrow.estimation.ekf.EkfSettings`).
     """
 
     kind: Literal["vehicle"] = "vehicle"
-    mpc: MpcConfig = field(default_factory=MpcConfig)
+    mpc: MPCSettings = field(default_factory=MPCSettings)
+    pd: PdGains = field(default_factory=PdGains)
+    estimator: EkfSettings = field(default_factory=EkfSettings)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 
 from merrow.config import load_scenario
-from merrow.control.mpc import MPCController, MPCSettings, reduced_dynamics
+from merrow.control.mpc import HORIZON_RANGE, MPCController, MPCSettings, reduced_dynamics
 from merrow.control.vehicle_model import VehicleModel
 from merrow.estimation.ekf import ekf_for_scenario
 from merrow.frames import Pose
@@ -20,6 +21,11 @@ from merrow.sim.simulator import Simulator, SimulatorSettings
 from merrow.types import ReferenceSample, VehicleState
 
 SCENARIO = Path(_configs_init).parent / "scenarios" / "monopile.yaml"
+
+
+def _replaced(obj, **changes):
+    """A copy with ``changes``; the schema is moving from pydantic models to dataclasses, so take either."""
+    return dataclasses.replace(obj, **changes) if dataclasses.is_dataclass(obj) else obj.model_copy(update=changes)
 
 
 @pytest.fixture(scope="module")
@@ -109,18 +115,13 @@ def test_current_compensation_beats_ignoring_it(model, rk4) -> None:
 def test_closed_loop_with_the_current_estimated_by_the_ekf() -> None:
     """Simulator (6-DOF, IMU/VO/pressure) -> EKF -> MPC, current 0.5 m/s unknown at start."""
     base = load_scenario(SCENARIO)
-    scenario = base.model_copy(
-        update={
-            "current": base.current.model_copy(update={"velocity": (0.5, 0.0, 0.0)}),
-            "initial_pose": base.initial_pose.model_copy(update={"position": (-8.0, 0.0, 20.0)}),
-        }
-    )
+    scenario = _replaced(base, current=_replaced(base.current, velocity=(0.5, 0.0, 0.0)), initial_pose=_replaced(base.initial_pose, position=(-8.0, 0.0, 20.0)))
     model = VehicleModel(scenario.vehicle, scenario.water.density)
     orbit = _orbit()
     rms = {}
     for compensate in (True, False):
         mpc = MPCController(model, MPCSettings(compensate_current=compensate), trajectory=orbit)
-        ekf = ekf_for_scenario(scenario, model)
+        ekf = ekf_for_scenario(scenario.initial_pose.pose, model)
         sim = Simulator(scenario, mpc, ekf, seed=5, settings=SimulatorSettings(controller_rate=10.0, depth_camera=False, scene=False, contact=False))
         sim.setup()
         control_errors = []
@@ -222,11 +223,32 @@ def test_ipopt_mode_agrees_with_rti_near_convergence(model) -> None:
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"horizon": 0}, {"dt": -0.1}, {"solver": "acados"}, {"qp_solver": "osqp"}, {"deadline": 0.0}, {"position_weight": (1.0, 1.0, 1.0)}],
+    [
+        {"horizon": 1},
+        {"horizon": 201},
+        {"dt": -0.1},
+        {"dt": 1.5},
+        {"solver": "acados"},
+        {"qp_solver": "osqp"},
+        {"deadline": 0.0},
+        {"position_weight": (1.0, 1.0, 1.0)},
+        {"velocity_weight": (1.0, 1.0, -1.0, 1.0)},
+        {"terminal_factor": math.nan},
+        {"tilt_gains": (1.0,)},
+        {"station_gains": (1.0, -2.0)},
+        {"max_position_error": 0.0},
+        {"max_shifted_steps": -1},
+    ],
 )
-def test_bad_settings_are_rejected(kwargs) -> None:
-    with pytest.raises(ValueError):
+def test_bad_settings_are_rejected_naming_the_field(kwargs) -> None:
+    (name,) = kwargs
+    with pytest.raises(ValueError, match=f"^{name}: "):
         MPCSettings(**kwargs)
+
+
+def test_horizon_bounds_are_inclusive() -> None:
+    assert MPCSettings(horizon=HORIZON_RANGE[0]).horizon == 2
+    assert MPCSettings(horizon=HORIZON_RANGE[1]).horizon == 200
 
 
 def test_compiled_solver_is_cached_on_disk_and_gives_the_same_commands(model, tmp_path) -> None:

@@ -102,7 +102,7 @@ class SensorSettings:
     Attributes:
         enabled: Fuse this sensor at all.
         components: Which measured components are used (e.g. 6 flags ``[dx, dy, dz,
-            droll, dpitch, dyaw]`` for VO, 3 for the other sensors); None uses all.
+            droll, dpitch, dyaw]`` for VO, 1 for pressure, 3 for the others); None uses all.
         noise_scale: Factor on the standard deviation the message reports (above 1
             trusts the sensor less).
         noise_std: Per-component standard deviation that replaces the message's own

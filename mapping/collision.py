@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import coal
-import fcl
 import numpy as np
 import octomap
 from numpy.typing import ArrayLike, NDArray
@@ -543,6 +542,10 @@ class CollisionWorld:
         Returns:
             How often coal (this world) and fcl agree.
         """
+        try:
+            import fcl  # only this cross-check needs python-fcl
+        except ImportError as error:
+            raise ImportError("fcl_cross_check needs python-fcl: pip install 'merrow[fcl]'") from error
         p = _as_positions(positions)
         y = np.broadcast_to(np.asarray(yaws, dtype=float), (len(p),))
         ours = self.in_collision_batch(p, y)

@@ -5,4 +5,9 @@ The parts import as ``merrow.mapping``, ``merrow.planner``, ``merrow.control``,
 message types, configuration loading, the mission runtime and the command line.
 """
 
-__version__ = "0.1.0"
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("merrow")
+except PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"

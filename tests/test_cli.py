@@ -144,6 +144,7 @@ def test_sim_writes_all_outputs_and_the_mcap_reads_back(tmp_path: Path) -> None:
     assert (out / "trajectory.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_interrupted_run_leaves_readable_outputs(tmp_path: Path) -> None:
     out = tmp_path / "run"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}

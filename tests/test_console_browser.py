@@ -28,9 +28,12 @@ from merrow.frames import wrap_angle
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.planner.operators import Action, MissionStatus, OperatorCommand, PresentedSuggestion, QueueOperator
 
-
 CHROMIUM = os.environ.get("MERROW_CHROMIUM", "/usr/bin/chromium")
+# .ci/run sets it, so CI fails instead of skipping when the browser is missing.
+REQUIRE_BROWSER = os.environ.get("MERROW_REQUIRE_BROWSER", "") not in ("", "0")
 NOTES_SCREENSHOT = Path("/work/notes/console.png")
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
 def _snapshot(t: float, fleet: bool = False) -> ConsoleSnapshot:
@@ -72,7 +75,11 @@ def _snapshot(t: float, fleet: bool = False) -> ConsoleSnapshot:
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Browser]:
-    assert shutil.which(CHROMIUM), f"{CHROMIUM} is missing: install Debian's chromium (apt-get install -y chromium), as .ci/run does"
+    if not shutil.which(CHROMIUM):
+        reason = f"no Chromium at {CHROMIUM}: apt-get install chromium, or set MERROW_CHROMIUM=/path/to/chromium"
+        if REQUIRE_BROWSER:
+            pytest.fail(f"MERROW_REQUIRE_BROWSER is set and {reason}", pytrace=False)
+        pytest.skip(reason)
     with sync_playwright() as playwright:
         launched = playwright.chromium.launch(executable_path=CHROMIUM, args=list(HEADLESS_CHROMIUM_ARGS))
         yield launched

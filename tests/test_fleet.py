@@ -37,6 +37,7 @@ def _mission(tmp_path: Path, **mission: object) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_two_vehicles_share_the_map_spread_out_and_keep_their_separation(tmp_path: Path) -> None:
     fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=150.0, fleet=FLEET)))
     fleet.setup()
@@ -155,6 +156,7 @@ def test_live_run_is_paced_and_publishes_every_vehicle(tmp_path: Path) -> None:
         run_live(fleet, console, speed=0.0)  # type: ignore[arg-type]
 
 
+@pytest.mark.slow
 def test_mission_command_runs_a_fleet_and_writes_each_vehicle(tmp_path: Path) -> None:
     from typer.testing import CliRunner
 

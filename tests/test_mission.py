@@ -23,6 +23,7 @@ def _mission(tmp_path: Path, **mission: object) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_autonomous_mission_inspects_a_small_pile_and_ends_on_low_information(tmp_path: Path) -> None:
     runner = MissionRunner(load_mission(_mission(tmp_path, time_limit=600.0)))
     metrics = runner.run()
@@ -38,6 +39,7 @@ def test_autonomous_mission_inspects_a_small_pile_and_ends_on_low_information(tm
     assert written["coverage_final"] == metrics["coverage_final"]
 
 
+@pytest.mark.slow
 def test_scripted_operator_selects_injects_and_finishes(tmp_path: Path) -> None:
     timeline = tmp_path / "timeline.yaml"
     timeline.write_text(

@@ -8,6 +8,8 @@ import sysconfig
 import venv
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 
 IMPORT_EVERY_PART = """
@@ -21,6 +23,7 @@ sys.stdout.write(merrow.__file__)
 """
 
 
+@pytest.mark.slow
 def test_wheel_installs_and_imports_every_part_outside_the_checkout(tmp_path: Path) -> None:
     wheel_dir = tmp_path / "wheel"
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(wheel_dir), str(REPO)], check=True, capture_output=True)
@@ -41,3 +44,13 @@ def test_wheel_installs_and_imports_every_part_outside_the_checkout(tmp_path: Pa
     result = subprocess.run([str(python), "-c", IMPORT_EVERY_PART], cwd=tmp_path, capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     assert str(env_dir) in result.stdout
+
+
+def test_version_is_the_package_metadata_one() -> None:
+    import tomllib
+    from importlib.metadata import version
+
+    import merrow
+
+    declared = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["version"]
+    assert merrow.__version__ == version("merrow") == declared

@@ -94,6 +94,7 @@ def test_tracks_a_circle(model, rk4) -> None:
     assert np.sqrt(np.mean(errors**2)) < 0.03
 
 
+@pytest.mark.slow
 def test_current_compensation_beats_ignoring_it(model, rk4) -> None:
     orbit = _orbit()
     current = (0.5, 0.0, 0.0)
@@ -245,6 +246,7 @@ def test_compiled_solver_is_cached_on_disk_and_gives_the_same_commands(model, tm
         plain = MPCController(model, replace(settings, jit=False))
 
 
+@pytest.mark.slow
 def test_a_full_circle_in_half_a_metre_per_second_with_heading_freedom(model, rk4) -> None:
     """Facing the pile, the part of the circle run with the current needs about 140 N of
     sway (0.8 m/s sideways through the water) against 99 N available, and the vehicle is

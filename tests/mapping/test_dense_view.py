@@ -32,6 +32,7 @@ def _march(view: DenseView, origin: np.ndarray, direction: np.ndarray, max_range
     return int(view.linear(idx[k : k + 1])[0]), float(t[k])
 
 
+@pytest.mark.slow
 def test_cast_finds_the_same_first_occupied_voxel_as_a_fine_march() -> None:
     view = _view_with_blocks()
     rng = np.random.default_rng(1)
@@ -68,6 +69,7 @@ def test_rays_from_outside_enter_the_grid_and_report_their_path() -> None:
     assert result.distance[0] <= 12.0 + 1e-9  # the wall at x = 2 stops it at the latest
 
 
+@pytest.mark.slow
 def test_stop_at_unknown_and_max_range() -> None:
     view = DenseView((0.0, 0.0, 0.0), (4.0, 1.0, 1.0), 0.5)
     view.state[...] = VoxelState.FREE

@@ -56,6 +56,7 @@ def test_imu_tilted_and_turning() -> None:
     assert accel[0][1] == pytest.approx(0.15 + GRAVITY * math.cos(-0.1) * math.sin(0.2) * -1)
 
 
+@pytest.mark.slow
 def test_imu_bias_random_walk_grows_as_configured() -> None:
     config = ImuConfig(rate=50.0, gyro_bias_initial_std=0.0, accel_bias_initial_std=0.0, gyro_bias_random_walk=1e-3, accel_bias_random_walk=2e-3)
     duration, n_runs = 20.0, 150

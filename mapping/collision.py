@@ -25,6 +25,14 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import coal
+
+# Optional (merrow[fcl]); only fcl_cross_check uses it. Loading it at import time, when it is
+# installed, keeps mission results as they were: it bundles octomap 1.9.8, and whether and when
+# it is loaded changes them (C++ symbols of two octomap versions in one process).
+try:
+    import fcl
+except ImportError:
+    fcl = None  # type: ignore[assignment]
 import numpy as np
 import octomap
 from numpy.typing import ArrayLike, NDArray
@@ -542,10 +550,8 @@ class CollisionWorld:
         Returns:
             How often coal (this world) and fcl agree.
         """
-        try:
-            import fcl  # only this cross-check needs python-fcl
-        except ImportError as error:
-            raise ImportError("fcl_cross_check needs python-fcl: pip install 'merrow[fcl]'") from error
+        if fcl is None:
+            raise ImportError("fcl_cross_check needs python-fcl: pip install 'merrow[fcl]'")
         p = _as_positions(positions)
         y = np.broadcast_to(np.asarray(yaws, dtype=float), (len(p),))
         ours = self.in_collision_batch(p, y)

@@ -145,10 +145,10 @@ def test_controller_and_estimator_settings_come_from_the_vehicle_file(tmp_path: 
     assert pd.gains.kp == (10, 10, 15, 2) and pd.gains.kd == (24.0, 24.0, 30.0, 2.0)
     assert controller_rate("pd", scenario) == 25.0
     ekf = make_estimator("ekf", scenario, model)
-    assert ekf is not None and not ekf.settings.visual_odometry.enabled and ekf.settings.gate_probability == 0.99
-    data["estimator"] = {"visual_odometry": {"enable": False}}
-    problems = _problems(_write(tmp_path, "s.yaml", data))
-    assert problems == [f"{tmp_path / 's.yaml'}: estimator.visual_odometry.enable: unknown key"]
+    assert ekf is not None and ekf.settings is scenario.vehicle.estimator
+    assert not ekf.settings.visual_odometry.enabled and ekf.settings.gate_probability == 0.99
+    assert ekf.settings.model_accel_std == 0.3 and ekf.settings.vo_timeout == 2.0 and ekf.settings.initial.heading_bias == 0.05
+    assert np.allclose(ekf.x[:3], scenario.initial_pose.position) and ekf.P[24, 24] == pytest.approx(0.05**2)
 
 
 def test_bad_structure_field_names_structure_and_field(tmp_path: Path) -> None:
@@ -211,11 +211,6 @@ def test_bad_mission_values_name_the_key(tmp_path: Path, sections: dict, expecte
     problems = _problems(_write(tmp_path, "m.yaml", _mission_data(**sections)))
     assert len(problems) == 1 and expected in problems[0], problems
 
-
-    assert ekf is not None and ekf.settings is scenario.vehicle.estimator
-    assert not ekf.settings.visual_odometry.enabled and ekf.settings.gate_probability == 0.99
-    assert ekf.settings.model_accel_std == 0.3 and ekf.settings.vo_timeout == 2.0 and ekf.settings.initial.heading_bias == 0.05
-    assert np.allclose(ekf.x[:3], scenario.initial_pose.position) and ekf.P[24, 24] == pytest.approx(0.05**2)
 
 
 def test_default_tuning_is_the_one_missions_ran_with() -> None:

@@ -48,7 +48,7 @@ import numpy as np
 from merrow.config import ScenarioConfig, load_scenario
 from merrow.control.mpc import MPCController, MPCSettings
 from merrow.control.vehicle_model import VehicleModel
-from merrow.estimation.ekf import NavigationEkf, ekf_for_scenario
+from merrow.estimation.ekf import NavigationEkf, ekf_at_start
 from merrow.frames import wrap_angle
 from merrow.sim.references import Orbit
 from merrow.sim.simulator import Simulator, SimulatorSettings
@@ -84,7 +84,7 @@ def closed_loop(sc: ScenarioConfig, duration: float, compensate: bool, record: b
     orbit = Orbit([0.0, 0.0], RADIUS, DEPTH, SPEED, start_angle=math.pi, revolutions=duration * SPEED / (2 * math.pi * RADIUS) + 1.0)
     settings = replace(base or sc.vehicle.mpc, compensate_current=compensate)
     mpc = MPCController(model, settings, trajectory=orbit)
-    ekf = ekf_for_scenario(sc.initial_pose.pose, model, sc.vehicle.estimator)
+    ekf = ekf_at_start(sc.initial_pose.pose, model, sc.vehicle.estimator)
     sim = Simulator(sc, mpc, ekf, seed=7, settings=SimulatorSettings(controller_rate=1.0 / settings.dt, depth_camera=False, scene=False, contact=False))
     sim.setup()
     messages: list[object] = []
@@ -130,7 +130,7 @@ def closed_loop(sc: ScenarioConfig, duration: float, compensate: bool, record: b
 def ekf_timing(sc: ScenarioConfig, model: VehicleModel, messages: list[object], taus: list[tuple[float, np.ndarray]]) -> dict[str, float]:
     out: dict[str, float] = {}
     for use_model in (False, True):
-        ekf = NavigationEkf(model, replace(sc.vehicle.estimator, use_model=use_model), initial_eta=ekf_for_scenario(sc.initial_pose.pose, model).x[:6])
+        ekf = NavigationEkf(model, replace(sc.vehicle.estimator, use_model=use_model), initial_eta=ekf_at_start(sc.initial_pose.pose, model).x[:6])
         costs: dict[str, list[float]] = {"imu": [], "vo": [], "pressure": []}
         tau_iter = iter(taus)
         pending = next(tau_iter, None)

@@ -36,9 +36,9 @@ def _truth(scenario: ScenarioConfig, model: VehicleModel) -> Estimator | None:
 
 
 def _ekf(scenario: ScenarioConfig, model: VehicleModel) -> Estimator | None:
-    from merrow.estimation.ekf import ekf_for_scenario
+    from merrow.estimation.ekf import ekf_at_start
 
-    return ekf_for_scenario(scenario.initial_pose.pose, model, scenario.vehicle.estimator)
+    return ekf_at_start(scenario.initial_pose.pose, model, scenario.vehicle.estimator)
 
 
 CONTROLLERS: dict[str, Callable[[ScenarioConfig, VehicleModel], Controller]] = {"pd": _pd, "mpc": _mpc}

@@ -10,8 +10,9 @@ import numpy as np
 from merrow.control.mpc import MPCController, MPCSettings
 from merrow.control.trajectory import VehicleLimits
 from merrow.control.vehicle_model import ThrusterSpec, VehicleModel, VehicleParameters
-from merrow.estimation.ekf import EkfSettings, InitialUncertainty, NavigationEkf, SensorSettings
+from merrow.estimation.ekf import NavigationEkf
 from merrow.estimation.sensors import PositionFixSample
+from merrow.estimation.settings import EkfSettings, InitialUncertainty, SensorSettings
 from merrow.types import ImuSample, PressureDepthSample, ReferenceSample, VehicleState
 
 GRAVITY_UP = np.array([0.0, 0.0, -9.81])  # specific force of a vehicle at rest, level (FRD)

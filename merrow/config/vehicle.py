@@ -9,7 +9,7 @@ from merrow.control.mpc import MPCSettings
 from merrow.control.pd import PdGains
 from merrow.control.trajectory import VehicleLimits
 from merrow.control.vehicle_model import ThrusterSpec, VehicleParameters
-from merrow.estimation.ekf import EkfSettings
+from merrow.estimation.settings import EkfSettings
 
 __all__ = ["ThrusterSpec", "VehicleConfig", "VehicleLimits"]
 

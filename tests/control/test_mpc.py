@@ -12,7 +12,7 @@ import pytest
 from merrow.config import load_scenario
 from merrow.control.mpc import HORIZON_RANGE, MPCController, MPCSettings, reduced_dynamics
 from merrow.control.vehicle_model import VehicleModel
-from merrow.estimation.ekf import ekf_for_scenario
+from merrow.estimation.ekf import ekf_at_start
 from merrow.frames import Pose
 from merrow.launch_configs import __file__ as _configs_init
 from merrow.sim.references import HoldPose, Orbit
@@ -117,7 +117,7 @@ def test_closed_loop_with_the_current_estimated_by_the_ekf() -> None:
     rms = {}
     for compensate in (True, False):
         mpc = MPCController(model, MPCSettings(compensate_current=compensate), trajectory=orbit)
-        ekf = ekf_for_scenario(scenario.initial_pose.pose, model)
+        ekf = ekf_at_start(scenario.initial_pose.pose, model)
         sim = Simulator(scenario, mpc, ekf, seed=5, settings=SimulatorSettings(controller_rate=10.0, depth_camera=False, scene=False, contact=False))
         sim.setup()
         control_errors = []

@@ -14,8 +14,9 @@ from scipy.stats import chi2
 from merrow.config import ScenarioConfig, load_scenario
 from merrow.control.allocation import ThrusterAllocator
 from merrow.control.vehicle_model import VehicleModel
-from merrow.estimation.ekf import EkfSettings, InitialUncertainty, NavigationEkf, SensorSettings, ekf_for_scenario
+from merrow.estimation.ekf import NavigationEkf, ekf_at_start
 from merrow.estimation.sensors import DvlSample, PositionFixSample
+from merrow.estimation.settings import EkfSettings, InitialUncertainty, SensorSettings
 from merrow.frames import Pose, wrap_angle
 from merrow.launch_configs import __file__ as _configs_init
 from merrow.sim.simulator import Simulator, SimulatorSettings
@@ -82,7 +83,7 @@ def test_nees_is_within_the_chi_square_bounds_on_average(scenario, model) -> Non
     nees = []
     for seed in range(runs):
         steps, tau, _ = _truth_run(scenario, seed=100 + seed, duration=40.0)
-        ekf = ekf_for_scenario(scenario.initial_pose.pose, model)
+        ekf = ekf_at_start(scenario.initial_pose.pose, model)
         samples = _feed(ekf, steps, tau, every=lambda r: r.t >= 5.0 and abs(r.t % 1.0) < 1e-6)
         assert ekf.status.accepted["ahrs"] > 300  # consistent with the AHRS fused (the default)
         idx = [0, 1, 2, 3, 4, 5, 6, 7, 8]
@@ -95,7 +96,7 @@ def test_nees_is_within_the_chi_square_bounds_on_average(scenario, model) -> Non
 
 def test_current_estimate_converges(run, scenario, model) -> None:
     steps, tau, _ = run
-    ekf = ekf_for_scenario(scenario.initial_pose.pose, model)
+    ekf = ekf_at_start(scenario.initial_pose.pose, model)
     _feed(ekf, steps, tau)
     error = ekf.estimate(steps[-1].t).current_ned - np.array(CURRENT)
     assert np.linalg.norm(error) < 0.05
@@ -104,7 +105,7 @@ def test_current_estimate_converges(run, scenario, model) -> None:
 
 def test_without_the_model_the_current_stays_unknown(run, scenario, model) -> None:
     steps, tau, _ = run
-    ekf = ekf_for_scenario(scenario.initial_pose.pose, model, EkfSettings(use_model=False))
+    ekf = ekf_at_start(scenario.initial_pose.pose, model, EkfSettings(use_model=False))
     _feed(ekf, steps, tau)
     assert np.allclose(ekf.estimate(steps[-1].t).current_ned, 0.0)  # nothing else observes it
 
@@ -118,7 +119,7 @@ def test_vo_dropout_grows_the_covariance_and_the_filter_recovers(run, scenario, 
     # inertial dead reckoning through the gap (the model keeps to the current), so that
     # the uncertainty grows clearly and the recovery is VO's doing
     settings = EkfSettings(model_corrects_without_vo=("current",))
-    ekf = ekf_for_scenario(scenario.initial_pose.pose, model, settings)
+    ekf = ekf_at_start(scenario.initial_pose.pose, model, settings)
     record = _feed(ekf, steps, tau, keep=keep, every=lambda r: abs(r.t % 10.0) < 1e-6)
     by_time = {round(r.t): (r, est, p) for r, est, p in record}
     pos_sd = {t: math.sqrt(np.trace(p[:2, :2])) for t, (_, _, p) in by_time.items()}
@@ -136,7 +137,7 @@ def test_vo_dropout_grows_the_covariance_and_the_filter_recovers(run, scenario, 
 
 def test_an_injected_vo_outlier_is_rejected(run, scenario, model) -> None:
     steps, tau, _ = run
-    ekf = ekf_for_scenario(scenario.initial_pose.pose, model)
+    ekf = ekf_at_start(scenario.initial_pose.pose, model)
     injected = []
 
     def corrupt(m):
@@ -163,7 +164,7 @@ def test_an_injected_vo_outlier_is_rejected(run, scenario, model) -> None:
 
 
 def test_bad_input_is_rejected_and_counted_and_the_state_stays_finite(scenario, model) -> None:
-    ekf = ekf_for_scenario(scenario.initial_pose.pose, model)
+    ekf = ekf_at_start(scenario.initial_pose.pose, model)
     level = np.array([0.0, 0.0, -9.81])
     ekf.process(ImuSample(0.0, np.zeros(3), level))
     ekf.process(ImuSample(0.01, np.zeros(3), level))
@@ -191,9 +192,9 @@ def test_bad_input_is_rejected_and_counted_and_the_state_stays_finite(scenario, 
 def test_a_late_measurement_is_fused_at_its_own_time(run, scenario, model) -> None:
     steps, tau, _ = run
     steps = steps[:1500]
-    in_order = ekf_for_scenario(scenario.initial_pose.pose, model)
+    in_order = ekf_at_start(scenario.initial_pose.pose, model)
     _feed(in_order, steps, tau)
-    late = ekf_for_scenario(scenario.initial_pose.pose, model)
+    late = ekf_at_start(scenario.initial_pose.pose, model)
     late.control_input(0.0, tau)
     held: list[PressureDepthSample] = []
     for r in steps:
@@ -204,7 +205,7 @@ def test_a_late_measurement_is_fused_at_its_own_time(run, scenario, model) -> No
             late.process(m)
         if held and r.t >= 10.3 - 1e-9:
             late.process(held.pop())
-    dropped = ekf_for_scenario(scenario.initial_pose.pose, model)
+    dropped = ekf_at_start(scenario.initial_pose.pose, model)
     _feed(dropped, steps, tau, keep=lambda m: not (isinstance(m, PressureDepthSample) and abs(m.t - 10.0) < 1e-6))
     assert late.status.late_fused == 1
     # fused at its time: the result of in-order processing, while dropping it makes a difference
@@ -214,7 +215,7 @@ def test_a_late_measurement_is_fused_at_its_own_time(run, scenario, model) -> No
 
 
 def test_a_measurement_older_than_the_history_is_dropped(scenario, model) -> None:
-    ekf = ekf_for_scenario(scenario.initial_pose.pose, model, EkfSettings(history_length=0.5))
+    ekf = ekf_at_start(scenario.initial_pose.pose, model, EkfSettings(history_length=0.5))
     level = np.array([0.0, 0.0, -9.81])
     for k in range(200):
         ekf.process(ImuSample(0.01 * k, np.zeros(3), level))
@@ -224,7 +225,7 @@ def test_a_measurement_older_than_the_history_is_dropped(scenario, model) -> Non
 
 
 def test_dvl_and_position_fix_share_the_update_interface(scenario, model) -> None:
-    ekf = ekf_for_scenario(scenario.initial_pose.pose, model)
+    ekf = ekf_at_start(scenario.initial_pose.pose, model)
     level = np.array([0.0, 0.0, -9.81])
     for k in range(100):
         ekf.process(ImuSample(0.01 * k, np.zeros(3), level))
@@ -243,7 +244,7 @@ def test_yaw_is_wrapped_through_plus_minus_pi(model) -> None:
     scenario = _scenario(yaw_deg=178.0)
     steps, tau, _ = _truth_run(scenario, seed=3, duration=20.0, wrench=(10.0, 0.0, 0.0, 0.0, 0.0, -0.8))
     assert min(r.eta[5] for r in steps) < -3.0 and max(r.eta[5] for r in steps) > 3.0  # the truth crosses pi
-    ekf = ekf_for_scenario(scenario.initial_pose.pose, model)
+    ekf = ekf_at_start(scenario.initial_pose.pose, model)
     samples = _feed(ekf, steps, tau, every=lambda r: True)
     yaw_errors = [abs(float(wrap_angle(est.eta[5] - r.eta[5]))) for r, est, _ in samples]
     assert max(yaw_errors) < 0.05
@@ -261,7 +262,7 @@ def test_without_vo_the_attitude_stays_bounded_and_the_position_error_grows_smoo
     steps, tau, sim = _truth_run(scenario, seed=12, duration=60.0)
     no_vo = lambda m: not isinstance(m, VisualOdometrySample)  # noqa: E731
     every = lambda r: abs(r.t % 1.0) < 1e-6  # noqa: E731
-    default = _feed(ekf_for_scenario(scenario.initial_pose.pose, model), steps, tau, keep=no_vo, every=every)
+    default = _feed(ekf_at_start(scenario.initial_pose.pose, model), steps, tau, keep=no_vo, every=every)
     errors = np.array([_error(r, est) for r, est, _ in default])
     sds = np.array([np.sqrt(np.diag(p)[:9]) for _, _, p in default])
     ahrs = scenario.sensors.ahrs
@@ -276,13 +277,13 @@ def test_without_vo_the_attitude_stays_bounded_and_the_position_error_grows_smoo
     assert position[-1] < 20.0
     assert np.abs(np.diff(position)).max() < 0.5  # m per s: no jumps, no acceleration
     # without the AHRS the tilt is worse
-    without_ahrs = _feed(ekf_for_scenario(scenario.initial_pose.pose, model, _without_ahrs()), steps, tau, keep=no_vo, every=every)
+    without_ahrs = _feed(ekf_at_start(scenario.initial_pose.pose, model, _without_ahrs()), steps, tau, keep=no_vo, every=every)
     tilt_without = np.abs([_error(r, est)[3:5] for r, est, _ in without_ahrs]).max()
     assert np.abs(errors[1:, 3:5]).max() < 0.5 * tilt_without
     # with neither the AHRS nor the model's velocity it is free inertial navigation: tilt
     # error times gravity, integrated twice, runs away
     inertial = _without_ahrs(EkfSettings(model_corrects_without_vo=("current",)))
-    free = _feed(ekf_for_scenario(scenario.initial_pose.pose, model, inertial), steps, tau, keep=no_vo, every=every)
+    free = _feed(ekf_at_start(scenario.initial_pose.pose, model, inertial), steps, tau, keep=no_vo, every=every)
     assert np.linalg.norm(_error(*free[-1][:2])[:3]) > 5.0 * position[-1]
 
 
@@ -293,7 +294,7 @@ def test_the_ahrs_bounds_the_heading_drift_over_200_m(scenario, model) -> None:
     every = lambda r: abs(r.t % 10.0) < 1e-6  # noqa: E731
     yaw = {}
     for name, settings in (("ahrs", None), ("vo_only", _without_ahrs())):
-        record = _feed(ekf_for_scenario(scenario.initial_pose.pose, model, settings), steps, tau, every=every)
+        record = _feed(ekf_at_start(scenario.initial_pose.pose, model, settings), steps, tau, every=every)
         yaw[name] = np.abs([_error(r, est)[5] for r, est, _ in record])
     bound = abs(sim.ahrs.heading_bias) + math.radians(1.0)
     assert yaw["ahrs"].max() < bound  # bounded by the compass, not growing with the distance
@@ -304,7 +305,7 @@ def test_the_ahrs_bounds_the_heading_drift_over_200_m(scenario, model) -> None:
 def test_ahrs_input_is_checked_and_can_be_disabled(scenario, model) -> None:
     level = np.array([0.0, 0.0, -9.81])
     cov = np.diag(np.radians([0.5, 0.5, 2.0]) ** 2)
-    ekf = ekf_for_scenario(scenario.initial_pose.pose, model)
+    ekf = ekf_at_start(scenario.initial_pose.pose, model)
     for k in range(20):
         ekf.process(ImuSample(0.01 * k, np.zeros(3), level))
     sd = np.sqrt(np.diag(ekf.P)[3:6])
@@ -317,10 +318,10 @@ def test_ahrs_input_is_checked_and_can_be_disabled(scenario, model) -> None:
     ekf.process(AttitudeSample(0.19, np.zeros(3), np.zeros((3, 3))))
     assert ekf.status.rejected["ahrs_bad"] == 2
     # a heading just below +pi against a state at 0: wrapped, not a 2 pi residual
-    turned = ekf_for_scenario(_scenario(yaw_deg=180.0).initial_pose.pose, model)
+    turned = ekf_at_start(_scenario(yaw_deg=180.0).initial_pose.pose, model)
     turned.process(AttitudeSample(0.0, np.array([0.0, 0.0, math.pi - 0.01]), cov))
     assert turned.status.accepted["ahrs"] == 1
-    off = ekf_for_scenario(scenario.initial_pose.pose, model, _without_ahrs())
+    off = ekf_at_start(scenario.initial_pose.pose, model, _without_ahrs())
     off.process(AttitudeSample(0.0, np.zeros(3), cov))
     assert off.status.ignored == 1 and not off.status.accepted
 

@@ -28,8 +28,9 @@ import logging
 import sys
 import time
 
-from merrow.config import FleetConfig, FleetVehicleConfig, PoseSettings, default_mission_path, load_mission
+from merrow.config import FleetConfig, FleetVehicleConfig, default_mission_path, load_mission
 from merrow.fleet import FleetRunner
+from merrow.types import PoseSettings
 
 # Start poses around the foundation (slab radius 8 m, shaft 2.5 m), 32 m deep, facing it.
 STARTS = [((-8.0, 0.0, 32.0), 0.0), ((8.0, 0.0, 32.0), 180.0), ((0.0, 8.0, 32.0), -90.0)]

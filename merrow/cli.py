@@ -42,6 +42,18 @@ SetOption = Annotated[
 ]
 
 
+_EXTRAS = {"sim": ("trimesh", "foxglove", "matplotlib"), "console": ("viser",)}
+
+
+def require_extra(extra: str, what: str) -> None:
+    """Stop with one clear line when a command needs an extra that is not installed."""
+    import importlib.util
+
+    missing = [name for name in _EXTRAS[extra] if importlib.util.find_spec(name) is None]
+    if missing:
+        raise fail([f"{what} needs merrow's {extra} packages ({', '.join(missing)} missing): pip install 'merrow[{extra}]'"])
+
+
 @app.command()
 def validate(
     files: Annotated[list[Path], typer.Argument(help="Launch config files (vehicle, scenario or mission).")],
@@ -75,6 +87,7 @@ def sim(
     Without a reference the vehicle orbits the structures once at its start distance
     and depth, facing them. Ctrl-C stops the run and still writes readable outputs.
     """
+    require_extra("sim", "merrow sim")
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     from merrow.sim.recording import record_run
@@ -141,6 +154,9 @@ def mission(
     paced to real time. A mission with a ``fleet:`` section runs every vehicle listed.
     Ctrl-C stops the mission and still writes the results of what was done.
     """
+    require_extra("sim", "merrow mission")
+    if with_console:
+        require_extra("console", "merrow mission --console")
     from rich.progress import BarColumn, Progress, TextColumn
 
     from merrow.config import default_mission_path, load_mission

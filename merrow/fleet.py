@@ -33,9 +33,9 @@ from typing import TYPE_CHECKING, Any
 
 import coal
 import numpy as np
-import trimesh
 
 from merrow.config import MissionConfig
+from merrow import __version__
 from merrow.frames import FloatArray, rotation_matrix
 from merrow.mapping.occupancy import OccupancyMap
 from merrow.mission import COVERAGE_SPACING, MissionRunner, make_operator
@@ -45,6 +45,7 @@ from merrow.sim.simulator import StepResult
 from merrow.types import CollisionEvent, DepthFrame, VehicleState
 
 if TYPE_CHECKING:
+    import trimesh
     from merrow.console import ConsoleSnapshot, OperatorConsole, VehicleView
 
 logger = logging.getLogger(__name__)
@@ -357,6 +358,7 @@ class FleetRunner:
         per_vehicle = {m.name: m.runner.metrics() for m in self._members}
         return {
             "mission": self.config.name,
+            "merrow_version": __version__,
             "scenario": self.config.scenario.name,
             "vehicles_count": len(self._members),
             "shared_map": self.shared_map is not None,
@@ -393,6 +395,8 @@ class FleetRunner:
         _, occupied, frontier = self._map_cache
         if not self._structure_built:
             meshes = list(first.simulator.scene.structure_meshes().values())
+            import trimesh
+
             self._structure = trimesh.util.concatenate(meshes) if meshes else None
             self._structure_built = True
         views = tuple(self._view(member, trail_points) for member in self._members)

@@ -25,6 +25,7 @@ from scipy.spatial import cKDTree
 
 from merrow.config import MissionConfig
 from merrow.control.vehicle_model import VehicleModel
+from merrow import __version__
 from merrow.frames import Pose
 from merrow.mapping.occupancy import OccupancyMap
 from merrow.planner.engine import AutonomyEngine
@@ -262,6 +263,7 @@ class MissionRunner:
         operator_actions = [{"t": e.t, "detail": e.detail} for e in self.engine.arbiter.events if e.what == "command"]
         return {
             "mission": self.config.name,
+            "merrow_version": __version__,
             "scenario": self.config.scenario.name,
             "strategy": self.config.autonomy.strategy,
             "seed": self.config.seed,

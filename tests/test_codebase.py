@@ -7,8 +7,8 @@ import importlib
 import inspect
 import pkgutil
 import re
-from pathlib import Path
 from enum import Enum
+from pathlib import Path
 from types import ModuleType
 
 import pytest

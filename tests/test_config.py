@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 import yaml
 
-from merrow.config import ConfigError, default_mission_path, default_scenario_path, load_config, load_scenario, resolve_path
+from merrow.config import (
+    ConfigError,
+    default_mission_path,
+    default_scenario_path,
+    load_config,
+    load_scenario,
+    resolve_path,
+)
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 
 SHIPPED = sorted(LAUNCH_CONFIGS_DIR.glob("*/*.yaml"))

@@ -10,8 +10,8 @@ from scipy.spatial.transform import Rotation
 
 from merrow.console import (
     ConsoleAccess,
-    ConsoleSettings,
     ConsoleSecurityError,
+    ConsoleSettings,
     ConsoleSnapshot,
     OperatorConsole,
     VehicleView,

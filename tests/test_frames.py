@@ -3,7 +3,16 @@
 import numpy as np
 import pytest
 
-from merrow.frames import Pose, euler_rate_matrix, ned_to_zup, ned_rotation_to_zup, rotation_matrix, rpy_from_matrix, skew, wrap_angle
+from merrow.frames import (
+    Pose,
+    euler_rate_matrix,
+    ned_rotation_to_zup,
+    ned_to_zup,
+    rotation_matrix,
+    rpy_from_matrix,
+    skew,
+    wrap_angle,
+)
 
 
 def test_yaw_turns_forward_axis_from_north_to_east() -> None:

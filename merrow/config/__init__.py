@@ -9,7 +9,11 @@ NED (z is depth, positive down), body vectors FRD, see :mod:`merrow.frames`.
 Every problem is reported as a :class:`ConfigError` whose lines name the file, the key
 and what was expected, e.g.::
 
-    bluerov2.yaml: mass: expected a number > 0, got -1
+    bluerov2.yaml: mass: expected numbers > 0, got -1.0
+
+The settings themselves are the parts' frozen dataclasses (declared once, beside the
+code that uses them); the schema modules here compose them, and :mod:`.overrides`
+applies ``--set KEY.PATH=VALUE`` and writes the fully resolved config of a run.
 
 Paths inside a file (a scenario's ``vehicle``, a mesh ``file``) are relative to that
 file's folder; a path that does not exist there is also looked up in the launch
@@ -18,14 +22,7 @@ configs shipped with merrow, so ``vehicle: vehicles/bluerov2_heavy.yaml`` always
 
 from __future__ import annotations
 
-from merrow.config._base import (
-    ConfigError,
-    NonNegativeFloat,
-    PositiveFloat,
-    Vec3,
-    Vec4,
-    Vec6,
-)
+from merrow.config.errors import ConfigError
 from merrow.config.loader import (
     LAUNCH_CONFIGS_DIR,
     AnyConfig,
@@ -38,42 +35,29 @@ from merrow.config.loader import (
     load_vehicle,
     resolve_path,
 )
-from merrow.config.mission import (
-    AutonomyConfig,
-    ControlConfig,
-    FleetConfig,
-    FleetVehicleConfig,
-    MappingConfig,
-    MissionConfig,
-    MotionConfig,
-    OperatorConfig,
-    UtilityWeightsConfig,
-)
-from merrow.config.scenario import (
-    AhrsConfig,
-    Bounds,
-    ConstantCurrentConfig,
-    CurrentConfig,
-    DepthCameraConfig,
-    DepthProfileCurrentConfig,
-    GravityBaseConfig,
-    GustCurrentConfig,
-    HarbourWallConfig,
-    ImuConfig,
-    MeshConfig,
-    MonopileConfig,
-    PoseSettings,
-    PressureConfig,
-    QuarryFaceConfig,
-    ScenarioConfig,
-    SensorsConfig,
-    SimulationConfig,
-    StructureConfig,
-    TestTankConfig,
-    TidalCurrentConfig,
-    VisualOdometryConfig,
-    WaterConfig,
-)
-from merrow.config.vehicle import ThrusterSpec, VehicleConfig, VehicleLimits
+from merrow.config.mission import ControlConfig, FleetConfig, FleetVehicleConfig, MissionConfig, OperatorConfig
+from merrow.config.scenario import CurrentConfig, ScenarioConfig, StructureConfig
+from merrow.config.vehicle import VehicleConfig
 
-__all__ = ['AhrsConfig', 'AnyConfig', 'AutonomyConfig', 'Bounds', 'ConfigError', 'ConstantCurrentConfig', 'ControlConfig', 'CurrentConfig', 'DepthCameraConfig', 'DepthProfileCurrentConfig', 'FleetConfig', 'FleetVehicleConfig', 'GravityBaseConfig', 'GustCurrentConfig', 'HarbourWallConfig', 'ImuConfig', 'LAUNCH_CONFIGS_DIR', 'MappingConfig', 'MeshConfig', 'MissionConfig', 'MonopileConfig', 'MotionConfig', 'NonNegativeFloat', 'OperatorConfig', 'PoseSettings', 'PositiveFloat', 'PressureConfig', 'QuarryFaceConfig', 'ScenarioConfig', 'SensorsConfig', 'SimulationConfig', 'StructureConfig', 'TestTankConfig', 'ThrusterSpec', 'TidalCurrentConfig', 'UtilityWeightsConfig', 'Vec3', 'Vec4', 'Vec6', 'VehicleConfig', 'VehicleLimits', 'VisualOdometryConfig', 'WaterConfig', 'default_mission_path', 'default_scenario_path', 'detect_kind', 'load_config', 'load_mission', 'load_scenario', 'load_vehicle', 'resolve_path']
+__all__ = [
+    "LAUNCH_CONFIGS_DIR",
+    "AnyConfig",
+    "ConfigError",
+    "ControlConfig",
+    "CurrentConfig",
+    "FleetConfig",
+    "FleetVehicleConfig",
+    "MissionConfig",
+    "OperatorConfig",
+    "ScenarioConfig",
+    "StructureConfig",
+    "VehicleConfig",
+    "default_mission_path",
+    "default_scenario_path",
+    "detect_kind",
+    "load_config",
+    "load_mission",
+    "load_scenario",
+    "load_vehicle",
+    "resolve_path",
+]

@@ -10,7 +10,7 @@ from typing import Any, Union
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError, create_model
 
-from merrow.config._base import ConfigError
+from merrow.config.errors import ConfigError
 from merrow.config.mission import MissionConfig
 from merrow.config.overrides import apply_overrides, config_data, shown
 from merrow.config.scenario import ScenarioConfig
@@ -279,7 +279,10 @@ def _check_timeline(data: dict[str, Any], problems: _Problems) -> None:
 
 def _mesh_problem(mesh_path: Path) -> str | None:
     """Why a mesh file cannot be used, or None."""
-    import trimesh
+    try:
+        import trimesh
+    except ImportError:
+        return "cannot be read without trimesh: pip install 'merrow[sim]'"
 
     if not mesh_path.is_file():
         return "does not exist" if not mesh_path.exists() else "is not a regular file"

@@ -11,32 +11,12 @@ from pathlib import Path
 from typing import Literal
 
 from merrow import checks
-from merrow.config._base import _Model
-from merrow.config.scenario import PoseSettings, ScenarioConfig
+from merrow.config.scenario import ScenarioConfig
 from merrow.config.vehicle import VehicleConfig
 from merrow.planner.settings import AutonomySettings, MappingSettings, MotionSettings
-from merrow.planner.utility import UtilityWeights
+from merrow.types import PoseSettings
 
-__all__ = [
-    "AutonomyConfig",
-    "ControlConfig",
-    "FleetConfig",
-    "FleetVehicleConfig",
-    "MappingConfig",
-    "MissionConfig",
-    "MotionConfig",
-    "OperatorConfig",
-    "UtilityWeightsConfig",
-]
-
-AutonomyConfig = AutonomySettings
-"""The ``autonomy:`` section (the engine's :class:`~merrow.planner.settings.AutonomySettings`)."""
-MappingConfig = MappingSettings
-"""The ``mapping:`` section (the engine's :class:`~merrow.planner.settings.MappingSettings`)."""
-MotionConfig = MotionSettings
-"""The ``motion:`` section (the engine's :class:`~merrow.planner.settings.MotionSettings`)."""
-UtilityWeightsConfig = UtilityWeights
-"""``autonomy.utility.weights`` (the utility's :class:`~merrow.planner.utility.UtilityWeights`)."""
+__all__ = ["ControlConfig", "FleetConfig", "FleetVehicleConfig", "MissionConfig", "OperatorConfig"]
 
 
 @dataclass(frozen=True)
@@ -58,8 +38,9 @@ class OperatorConfig:
         checks.require(self.type != "scripted" or self.timeline is not None, "timeline", "a scripted operator needs a timeline file")
 
 
-class ControlConfig(_Model):
-    """Controller and estimator of the simulated vehicle.
+@dataclass(frozen=True)
+class ControlConfig:
+    """Controller and estimator of the simulated vehicle, by the names :mod:`merrow.wiring` builds.
 
     Attributes:
         controller: ``mpc`` (CasADi MPC) or ``pd``.
@@ -68,6 +49,10 @@ class ControlConfig(_Model):
 
     controller: Literal["mpc", "pd"] = "mpc"
     estimator: Literal["ekf", "truth"] = "ekf"
+
+    def __post_init__(self) -> None:
+        checks.one_of(self, "controller", ("mpc", "pd"))
+        checks.one_of(self, "estimator", ("ekf", "truth"))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -143,7 +128,7 @@ class MissionConfig:
     autonomy: AutonomySettings = AutonomySettings()
     mapping: MappingSettings = MappingSettings()
     motion: MotionSettings = MotionSettings()
-    control: ControlConfig = field(default_factory=lambda: ControlConfig())
+    control: ControlConfig = field(default_factory=ControlConfig)
     fleet: FleetConfig | None = None
 
     def __post_init__(self) -> None:

@@ -21,7 +21,7 @@ from typing import Any
 import yaml
 from pydantic import TypeAdapter
 
-from merrow.config._base import ConfigError
+from merrow.config.errors import ConfigError
 
 _SHORTCUTS = {"mission": (("vehicle", ("scenario", "vehicle")),)}
 

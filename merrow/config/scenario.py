@@ -15,57 +15,11 @@ from pydantic import Field
 
 from merrow import checks
 from merrow.config.vehicle import VehicleConfig
-from merrow.sim.currents import ConstantCurrentSettings as ConstantCurrentConfig
-from merrow.sim.currents import (
-    CurrentSettings,
-    still_water,
-)
-from merrow.sim.currents import DepthProfileCurrentSettings as DepthProfileCurrentConfig
-from merrow.sim.currents import GustCurrentSettings as GustCurrentConfig
-from merrow.sim.currents import TidalCurrentSettings as TidalCurrentConfig
-from merrow.sim.sensor_settings import AhrsSettings as AhrsConfig
-from merrow.sim.sensor_settings import DepthCameraSettings as DepthCameraConfig
-from merrow.sim.sensor_settings import ImuSettings as ImuConfig
-from merrow.sim.sensor_settings import PressureSettings as PressureConfig
-from merrow.sim.sensor_settings import SensorSuite as SensorsConfig
-from merrow.sim.sensor_settings import VisualOdometrySettings as VisualOdometryConfig
-from merrow.sim.structures import GravityBase as GravityBaseConfig
-from merrow.sim.structures import HarbourWall as HarbourWallConfig
-from merrow.sim.structures import MeshFile as MeshConfig
-from merrow.sim.structures import Monopile as MonopileConfig
-from merrow.sim.structures import QuarryFace as QuarryFaceConfig
+from merrow.sim.currents import CurrentSettings, still_water
 from merrow.sim.structures import Structure
-from merrow.sim.structures import TestTank as TestTankConfig
-from merrow.sim.world import IntegrationSettings as SimulationConfig
-from merrow.sim.world import Water as WaterConfig
 from merrow.sim.world import World
-from merrow.types import Bounds, PoseSettings
 
-__all__ = [
-    "AhrsConfig",
-    "Bounds",
-    "ConstantCurrentConfig",
-    "CurrentConfig",
-    "DepthCameraConfig",
-    "DepthProfileCurrentConfig",
-    "GravityBaseConfig",
-    "GustCurrentConfig",
-    "HarbourWallConfig",
-    "ImuConfig",
-    "MeshConfig",
-    "MonopileConfig",
-    "PoseSettings",
-    "PressureConfig",
-    "QuarryFaceConfig",
-    "ScenarioConfig",
-    "SensorsConfig",
-    "SimulationConfig",
-    "StructureConfig",
-    "TestTankConfig",
-    "TidalCurrentConfig",
-    "VisualOdometryConfig",
-    "WaterConfig",
-]
+__all__ = ["CurrentConfig", "ScenarioConfig", "StructureConfig"]
 
 # Tagged unions: pydantic picks the member by ``type`` and reports only its errors.
 StructureConfig = Annotated[Structure, Field(discriminator="type")]

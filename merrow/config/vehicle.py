@@ -7,11 +7,10 @@ from typing import Literal
 
 from merrow.control.mpc import MPCSettings
 from merrow.control.pd import PdGains
-from merrow.control.trajectory import VehicleLimits
-from merrow.control.vehicle_model import ThrusterSpec, VehicleParameters
+from merrow.control.vehicle_model import VehicleParameters
 from merrow.estimation.settings import EkfSettings
 
-__all__ = ["ThrusterSpec", "VehicleConfig", "VehicleLimits"]
+__all__ = ["VehicleConfig"]
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -13,7 +13,15 @@ from merrow.frames import Pose, wrap_angle
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.sim.references import HoldPose, Orbit, default_orbit
 from merrow.sim.simulator import Simulator, SimulatorSettings
-from merrow.types import AttitudeSample, DepthFrame, Estimator, ImuSample, PressureDepthSample, VehicleState, VisualOdometrySample
+from merrow.types import (
+    AttitudeSample,
+    DepthFrame,
+    Estimator,
+    ImuSample,
+    PressureDepthSample,
+    VehicleState,
+    VisualOdometrySample,
+)
 from merrow.wiring import make_controller, make_estimator
 
 NO_CAMERA = SimulatorSettings(depth_camera=False)

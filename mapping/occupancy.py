@@ -24,6 +24,7 @@ Insertion of a point cloud at a sensor origin:
 from __future__ import annotations
 
 import logging
+import math
 import os
 from collections import Counter
 from dataclasses import dataclass, field, fields
@@ -414,7 +415,9 @@ class OccupancyMap:
         Raises:
             MapFileError: The file is missing, corrupt, not an OcTree, or of another resolution.
         """
-        tree = read_octree(path, self.settings.resolution)
+        s = self.settings
+        clamping = (math.log(s.clamp_min / (1.0 - s.clamp_min)), math.log(s.clamp_max / (1.0 - s.clamp_max)))
+        tree = read_octree(path, s.resolution, clamping)
         # The file's sensor model is not stored in .bt: apply ours for future updates.
         s = self.settings
         tree.setProbHit(s.prob_hit)

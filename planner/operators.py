@@ -69,12 +69,21 @@ class OperatorCommand:
     operator: str = "operator"
 
     def __post_init__(self) -> None:
+        if isinstance(self.t, bool) or not isinstance(self.t, (int, float, np.integer, np.floating)) or not np.isfinite(self.t) or self.t < 0:
+            raise ValueError(f"t: expected a time >= 0 in seconds, got {self.t!r}")
+        if self.rank is not None and (isinstance(self.rank, bool) or not isinstance(self.rank, (int, np.integer)) or self.rank < 0):
+            raise ValueError(f"rank: expected an integer >= 0 (0 is the best suggestion), got {self.rank!r}")
+        if self.suggestion_id is not None and not isinstance(self.suggestion_id, str):
+            raise ValueError(f"suggestion_id: expected a string, got {self.suggestion_id!r}")
         if self.action is Action.SELECT and self.suggestion_id is None and self.rank is None:
             raise ValueError("a select command needs a suggestion_id or a rank")
         if self.action is Action.INJECT:
-            goal = None if self.goal is None else np.asarray(self.goal, dtype=float)
+            try:
+                goal = None if self.goal is None else np.asarray(self.goal, dtype=float)
+            except (TypeError, ValueError):
+                goal = None
             if goal is None or goal.shape != (4,) or not np.all(np.isfinite(goal)):
-                raise ValueError(f"an inject command needs a finite goal [x, y, z, yaw], got {self.goal}")
+                raise ValueError(f"goal: an inject command needs a finite goal [x, y, z, yaw], got {self.goal!r}")
             object.__setattr__(self, "goal", goal)
 
 
@@ -164,10 +173,18 @@ class ScriptedOperator:
         """
         path = Path(path)
         try:
-            text = path.read_text()
+            if not path.is_file():
+                raise OSError("not a regular file" if path.exists() else "no such file")
+            with path.open("rb") as handle:
+                raw = handle.read(MAX_TIMELINE_BYTES + 1)
+            if len(raw) > MAX_TIMELINE_BYTES:
+                raise ValueError(f"larger than {MAX_TIMELINE_BYTES // (1024 * 1024)} MiB")
+            text = raw.decode("utf-8")
             data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
         except (OSError, ValueError, yaml.YAMLError) as exc:
-            raise ValueError(f"{path}: cannot read operator timeline ({exc})") from None
+            raise ValueError(f"{path}: cannot read operator timeline ({' '.join(str(exc).split())})") from None
+        except RecursionError:
+            raise ValueError(f"{path}: cannot read operator timeline (nested too deeply)") from None
         entries = data.get("commands") if isinstance(data, dict) else data
         if not isinstance(entries, list):
             raise ValueError(f"{path}: expected a list of commands (or a mapping with key 'commands')")
@@ -187,6 +204,8 @@ class ScriptedOperator:
 
 
 _COMMAND_KEYS = {"t", "action", "id", "rank", "goal", "operator"}
+MAX_TIMELINE_BYTES = 4 * 1024 * 1024
+"""Largest operator timeline file read (a timeline is a few kB; this refuses devices and dumps)."""
 
 
 def command_from_mapping(entry: Any, where: str = "command") -> OperatorCommand:
@@ -199,25 +218,31 @@ def command_from_mapping(entry: Any, where: str = "command") -> OperatorCommand:
         raise ValueError(f"{where}: expected a mapping with keys t and action, got {entry!r}")
     unknown = set(entry) - _COMMAND_KEYS
     if unknown:
-        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; expected some of {sorted(_COMMAND_KEYS)}")
+        raise ValueError(f"{where}: unknown key(s) {sorted(map(str, unknown))}; expected some of {sorted(_COMMAND_KEYS)}")
     try:
         action = Action(entry.get("action"))
-    except ValueError:
+    except (TypeError, ValueError):
         raise ValueError(f"{where}: action: expected one of {[a.value for a in Action]}, got {entry.get('action')!r}") from None
     t = entry.get("t")
-    if not isinstance(t, (int, float)) or not np.isfinite(t) or t < 0:
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not np.isfinite(t) or t < 0:
         raise ValueError(f"{where}: t: expected a time >= 0 in seconds, got {t!r}")
     try:
         return OperatorCommand(
             t=float(t),
             action=action,
-            suggestion_id=None if entry.get("id") is None else str(entry["id"]),
+            suggestion_id=None if entry.get("id") is None else _identifier(entry["id"]),
             rank=entry.get("rank"),
             goal=entry.get("goal"),
-            operator=str(entry.get("operator", "script")),
+            operator=_identifier(entry.get("operator", "script"), "operator"),
         )
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{where}: {exc}") from None
+
+
+def _identifier(value: Any, key: str = "id") -> str:
+    if isinstance(value, bool) or not isinstance(value, (str, int)):
+        raise ValueError(f"{key}: expected a name or number, got {value!r}")
+    return str(value)
 
 
 class QueueOperator:
@@ -246,7 +271,7 @@ class QueueOperator:
                 return commands
             try:
                 commands.append(OperatorCommand(t=t, operator=self.name, **item))
-            except ValueError as exc:
+            except (TypeError, ValueError) as exc:
                 logger.warning("%s: command refused at t=%.2f s: %s", self.name, t, exc)
 
     def present(self, status: MissionStatus, suggestions: Sequence[PresentedSuggestion]) -> None:

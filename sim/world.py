@@ -11,11 +11,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from merrow import checks
 from merrow.control.vehicle_model import VehicleParameters
 from merrow.sim.currents import CurrentSettings, still_water
 from merrow.sim.sensor_settings import SensorSuite
-from merrow.sim.structures import Structure
+from merrow.sim.structures import Structure, structure_contains, structure_extent
 from merrow.types import Bounds, PoseSettings
 
 
@@ -64,9 +66,10 @@ class World:
         water: The water body and seabed.
         bounds: The exploration volume (NED box); coverage counts only the structure
             surface inside it.
-        initial_pose: Where the vehicle starts (NED, degrees); inside ``bounds`` and
-            above the seabed.
-        structures: The structures in the scene, at least one.
+        initial_pose: Where the vehicle starts (NED, degrees); inside ``bounds``, above
+            the seabed and outside every structure.
+        structures: The structures in the scene, at least one; each must overlap
+            ``bounds`` (one entirely outside them would add no surface to cover).
         current: The water current.
         sensors: The sensor suite.
         simulation: Integration settings.
@@ -90,3 +93,20 @@ class World:
         position = self.initial_pose.position
         checks.require(self.bounds.contains(position), "initial_pose", f"position {list(position)} lies outside bounds")
         checks.require(position[2] < self.water.depth, "initial_pose", f"position is at or below the seabed (water.depth {self.water.depth} m)")
+        for index, structure in enumerate(self.structures):
+            try:
+                low, high = structure_extent(structure)
+                inside = bool(structure_contains(structure, position)[0])
+            except ValueError as exc:  # a mesh file that cannot be read
+                raise ValueError(f"structures[{index}]: {exc}") from None
+            overlaps = bool(np.all(high >= self.bounds.min) and np.all(low <= self.bounds.max))
+            checks.require(
+                overlaps,
+                f"structures[{index}]",
+                f"{structure.name!r} spans {_corners(low, high)}, entirely outside bounds {_corners(self.bounds.min, self.bounds.max)} (coverage would be empty)",
+            )
+            checks.require(not inside, "initial_pose", f"position {list(position)} lies inside structure {structure.name!r} (structures[{index}])")
+
+
+def _corners(low: object, high: object) -> str:
+    return f"{np.round(np.asarray(low, dtype=float), 3).tolist()}..{np.round(np.asarray(high, dtype=float), 3).tolist()}"

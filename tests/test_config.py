@@ -163,8 +163,10 @@ def test_scenario_copies_are_checked_again(tmp_path: Path) -> None:
     from merrow.types import PoseSettings
 
     scenario = load_scenario(default_scenario_path())
-    moved = replace(scenario, initial_pose=PoseSettings(position=(0.0, 0.0, 30.0)))
-    assert moved.initial_pose.position == (0.0, 0.0, 30.0) and moved.name == scenario.name
+    moved = replace(scenario, initial_pose=PoseSettings(position=(-5.0, 0.0, 30.0)))
+    assert moved.initial_pose.position == (-5.0, 0.0, 30.0) and moved.name == scenario.name
+    with pytest.raises(ValueError, match="^initial_pose: position .* lies inside structure 'gravity_base'"):
+        replace(scenario, initial_pose=PoseSettings(position=(0.0, 0.0, 30.0)))  # in the shaft
     with pytest.raises(ValueError, match="^initial_pose: position is at or below the seabed"):
         replace(scenario, water=replace(scenario.water, depth=scenario.initial_pose.position[2]))
 

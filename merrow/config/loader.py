@@ -184,7 +184,7 @@ def _format_errors(path: Path, exc: ValidationError) -> list[tuple[str, str]]:
             if not isinstance(got, (dict, list)):
                 message = f"{message}, got {got!r}"
         if not loc and error["type"] == "value_error":  # a whole-file check names its own keys
-            problems.append((where, f"{path}: {message}"))
+            problems.append((message.split(":", 1)[0], f"{path}: {message}"))
         else:
             problems.append((where, f"{path}: {where}: {message}"))
     for loc, missing in short_sequences.items():
@@ -272,9 +272,16 @@ def _check_timeline(data: dict[str, Any], problems: _Problems) -> None:
     except ValueError as exc:
         problems.add(where, str(exc))
         return
+    operator["timeline"] = timeline
     if not timeline.is_file():
         problems.add(where, f"expected a readable timeline file, {timeline} does not exist")
-    operator["timeline"] = timeline
+        return
+    from merrow.planner.operators import ScriptedOperator
+
+    try:
+        ScriptedOperator.from_file(timeline)
+    except ValueError as exc:  # names the file, the entry and the key
+        problems.add(where, " ".join(str(exc).split()))
 
 
 def _mesh_problem(mesh_path: Path) -> str | None:
@@ -341,10 +348,15 @@ def _validate(data: dict[str, Any], kind: str, path: Path) -> AnyConfig:
         model = _FILES[kind].model_validate({"config": data}).config  # type: ignore[attr-defined]
     except ValidationError as exc:
         # a location already reported (e.g. a nested file's own errors) is not reported again
-        problems.lines.extend(line for where, line in _format_errors(path, exc) if not any(where == loc or where.startswith(loc + ".") for loc in problems.locations))
+        problems.lines.extend(line for where, line in _format_errors(path, exc) if not any(_same_place(where, loc) for loc in problems.locations))
     if problems.lines:
         raise ConfigError(problems.lines)
     return model  # type: ignore[no-any-return]
+
+
+def _same_place(where: str, reported: str) -> bool:
+    """Whether a validation error at ``where`` is about a key already reported at ``reported``."""
+    return where == reported or where.startswith(reported + ".") or where.startswith(reported + "[") or reported.startswith(where + ".")
 
 
 def load_vehicle(path: str | Path, overrides: Sequence[str] = ()) -> VehicleConfig:

@@ -10,12 +10,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
+
 from merrow import checks
+from merrow.config import resources
 from merrow.config._base import _Model
 from merrow.config.scenario import PoseSettings, ScenarioConfig
 from merrow.config.vehicle import VehicleConfig
 from merrow.planner.settings import AutonomySettings, MappingSettings, MotionSettings
 from merrow.planner.utility import UtilityWeights
+from merrow.sim.structures import structure_contains
 
 __all__ = [
     "AutonomyConfig",
@@ -76,7 +80,9 @@ class FleetVehicleConfig:
 
     Attributes:
         name: Unique vehicle name (the console lists it).
-        initial_pose: Where it starts (NED); must lie inside the scenario's bounds.
+        initial_pose: Where it starts (NED); inside the scenario's bounds, above the
+            seabed, outside every structure, and clear of the other vehicles (centres
+            at least half of each box's diagonal plus ``separation_margin`` apart).
         vehicle: Its vehicle (a path to a vehicle file, loaded on load); None uses the
             scenario's.
     """
@@ -152,6 +158,48 @@ class MissionConfig:
         checks.positive(self, "time_limit")
         checks.non_negative(self, "seed")
         if self.fleet is not None:
-            for index, vehicle in enumerate(self.fleet.vehicles):
-                position = vehicle.initial_pose.position
-                checks.require(self.scenario.bounds.contains(position), "fleet", f"vehicles[{index}].initial_pose.position {list(position)} lies outside the scenario bounds")
+            self._check_fleet(self.fleet)
+        self._check_memory()
+
+    def _check_fleet(self, fleet: FleetConfig) -> None:
+        scenario = self.scenario
+        for index, vehicle in enumerate(fleet.vehicles):
+            position = vehicle.initial_pose.position
+            where = f"vehicles[{index}].initial_pose.position {list(position)}"
+            checks.require(scenario.bounds.contains(position), "fleet", f"{where} lies outside the scenario bounds")
+            checks.require(position[2] < scenario.water.depth, "fleet", f"{where} is at or below the seabed (water.depth {scenario.water.depth} m)")
+            for number, structure in enumerate(scenario.structures):
+                inside = bool(structure_contains(structure, position)[0])
+                checks.require(not inside, "fleet", f"{where} lies inside structure {structure.name!r} (scenario structures[{number}])")
+        radii = [0.5 * float(np.linalg.norm((v.vehicle or scenario.vehicle).size)) for v in fleet.vehicles]
+        for i, a in enumerate(fleet.vehicles):
+            for j in range(i + 1, len(fleet.vehicles)):
+                b = fleet.vehicles[j]
+                gap = float(np.linalg.norm(np.subtract(a.initial_pose.position, b.initial_pose.position)))
+                needed = radii[i] + radii[j] + fleet.separation_margin
+                checks.require(
+                    gap >= needed,
+                    "fleet",
+                    f"vehicles[{i}] ({a.name}) and vehicles[{j}] ({b.name}) start {gap:.3g} m apart, expected at least {needed:.3g} m "
+                    "(half of each vehicle's size diagonal plus separation_margin)",
+                )
+
+    def _check_memory(self) -> None:
+        """Reject map and sensor sizes whose arrays would not fit the memory budget (before any is allocated)."""
+        bounds = self.scenario.bounds
+        maps = 1 if self.fleet is None or self.fleet.shared_map else len(self.fleet.vehicles)
+        voxels = resources.map_voxels(bounds.min, bounds.max, self.mapping.resolution) * maps
+        each = "" if maps == 1 else f" in each of {maps} maps"
+        resources.check_memory(
+            "mapping.resolution",
+            f"{self.mapping.resolution} m over the bounds needs about {voxels:.2g} voxels{each}",
+            voxels * resources.MAP_BYTES_PER_VOXEL,
+        )
+        sensor = self.autonomy.sensor
+        candidates = self.autonomy.local_samples + self.autonomy.global_samples
+        rays = resources.sensor_rays(sensor.columns, sensor.rows, candidates)
+        resources.check_memory(
+            "autonomy.sensor",
+            f"{sensor.columns} x {sensor.rows} rays for each of {candidates} candidate viewpoints need about {rays:.2g} rays in one batch",
+            rays * resources.SENSOR_BYTES_PER_RAY,
+        )

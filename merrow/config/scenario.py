@@ -14,6 +14,7 @@ from typing import Annotated, Literal
 from pydantic import Field
 
 from merrow import checks
+from merrow.config import resources
 from merrow.config.vehicle import VehicleConfig
 from merrow.sim.currents import ConstantCurrentSettings as ConstantCurrentConfig
 from merrow.sim.currents import (
@@ -96,3 +97,9 @@ class ScenarioConfig(World):
     def __post_init__(self) -> None:
         super().__post_init__()
         checks.one_of(self, "kind", ["scenario"])
+        camera = self.sensors.depth_camera
+        resources.check_memory(
+            "sensors.depth_camera",
+            f"{camera.width} x {camera.height} px needs about {resources.camera_bytes(camera.width, camera.height):.2g} bytes of frame buffers",
+            resources.camera_bytes(camera.width, camera.height),
+        )

@@ -5,15 +5,20 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Annotated, Literal
 
+import numpy as np
 from pydantic import (
     Field,
 )
 
+from merrow import checks
 from merrow.config._base import NonNegativeFloat, PositiveFloat, _Model
 from merrow.control.trajectory import VehicleLimits
 from merrow.control.vehicle_model import ThrusterSpec, VehicleParameters
 
-__all__ = ["MpcConfig", "ThrusterSpec", "VehicleConfig", "VehicleLimits"]
+__all__ = ["MpcConfig", "ThrusterSpec", "VehicleConfig", "VehicleLimits", "controllable_axes_rank"]
+
+CONTROLLED_AXES = ("surge", "sway", "heave", "yaw")
+"""The body axes the controllers command; the thrusters must drive each independently."""
 
 
 class MpcConfig(_Model):
@@ -56,3 +61,28 @@ class VehicleConfig(VehicleParameters):
 
     kind: Literal["vehicle"] = "vehicle"
     mpc: MpcConfig = field(default_factory=MpcConfig)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        rank = controllable_axes_rank(self.thrusters)
+        checks.require(
+            rank == len(CONTROLLED_AXES),
+            "thrusters",
+            f"the {len(self.thrusters)} thruster(s) can drive only {rank} of {', '.join(CONTROLLED_AXES)} independently "
+            "(rank of the surge, sway, heave and yaw rows of the thruster matrix), the controllers need all 4",
+        )
+
+
+def controllable_axes_rank(thrusters: tuple[ThrusterSpec, ...]) -> int:
+    """Rank of the surge, sway, heave and yaw rows (0, 1, 2, 5) of the thruster matrix.
+
+    The matrix maps thruster forces to the body wrench: a thruster contributes its
+    direction to the forces and ``position x direction`` to the moments (as
+    :class:`merrow.control.vehicle_model.VehicleModel` builds it).
+    """
+    if not thrusters:
+        return 0
+    positions = np.array([t.position for t in thrusters], dtype=float)
+    directions = np.array([t.direction for t in thrusters], dtype=float)
+    rows = np.vstack([directions.T, np.cross(positions, directions)[:, 2]])
+    return int(np.linalg.matrix_rank(rows, tol=1e-6 * max(1.0, float(np.abs(rows).max()))))

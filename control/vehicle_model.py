@@ -111,6 +111,32 @@ class VehicleParameters:
             checks.length(self, name, n)
         checks.require(len(self.thrusters) >= 1, "thrusters", "expected at least one thruster")
         object.__setattr__(self, "thrusters", tuple(self.thrusters))
+        rank = controllable_axes_rank(self.thrusters)
+        checks.require(
+            rank == len(CONTROLLED_AXES),
+            "thrusters",
+            f"the {len(self.thrusters)} thruster(s) can drive only {rank} of {', '.join(CONTROLLED_AXES)} independently "
+            "(rank of the surge, sway, heave and yaw rows of the thruster matrix), the controllers need all 4",
+        )
+
+
+CONTROLLED_AXES = ("surge", "sway", "heave", "yaw")
+"""The body axes the controllers command; the thrusters must drive each independently."""
+
+
+def controllable_axes_rank(thrusters: tuple[ThrusterSpec, ...]) -> int:
+    """Rank of the surge, sway, heave and yaw rows (0, 1, 2, 5) of the thruster matrix.
+
+    The matrix maps thruster forces to the body wrench: a thruster contributes its
+    direction to the forces and ``position x direction`` to the moments, as
+    :class:`VehicleModel` builds it.
+    """
+    if not thrusters:
+        return 0
+    positions = np.array([t.position for t in thrusters], dtype=float)
+    directions = np.array([t.direction for t in thrusters], dtype=float)
+    rows = np.vstack([directions.T, np.cross(positions, directions)[:, 2]])
+    return int(np.linalg.matrix_rank(rows, tol=1e-6 * max(1.0, float(np.abs(rows).max()))))
 
 
 @dataclass(frozen=True)

@@ -34,8 +34,8 @@ from typing import TYPE_CHECKING, Any
 import coal
 import numpy as np
 
-from merrow.config import MissionConfig
 from merrow import __version__
+from merrow.config import MissionConfig
 from merrow.frames import FloatArray, rotation_matrix
 from merrow.mapping.occupancy import OccupancyMap
 from merrow.mission import COVERAGE_SPACING, MissionRunner, make_operator
@@ -46,6 +46,7 @@ from merrow.types import CollisionEvent, DepthFrame, VehicleState
 
 if TYPE_CHECKING:
     import trimesh
+
     from merrow.console import ConsoleSnapshot, OperatorConsole, VehicleView
 
 logger = logging.getLogger(__name__)

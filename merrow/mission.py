@@ -23,9 +23,9 @@ from typing import Any, Callable
 import numpy as np
 from scipy.spatial import cKDTree
 
+from merrow import __version__
 from merrow.config import MissionConfig
 from merrow.control.vehicle_model import VehicleModel
-from merrow import __version__
 from merrow.frames import Pose
 from merrow.mapping.occupancy import OccupancyMap
 from merrow.planner.engine import AutonomyEngine

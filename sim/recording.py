@@ -33,7 +33,13 @@ from typing import Any, Callable
 import foxglove
 import numpy as np
 import trimesh
-from foxglove.channels import FrameTransformsChannel, LogChannel, PointCloudChannel, PoseInFrameChannel, SceneUpdateChannel
+from foxglove.channels import (
+    FrameTransformsChannel,
+    LogChannel,
+    PointCloudChannel,
+    PoseInFrameChannel,
+    SceneUpdateChannel,
+)
 from foxglove.messages import (
     Color,
     FrameTransform,

@@ -79,8 +79,10 @@ def test_other_vehicles_are_obstacles_of_the_collision_world(tmp_path: Path) -> 
 
 
 def test_vehicle_contact_counts_as_a_collision(tmp_path: Path) -> None:
-    overlapping = {**FLEET, "vehicles": [FLEET["vehicles"][0], {"name": "east", "initial_pose": {"position": [-3.7, 0.0, 8.5]}}]}
-    fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=10.0, fleet=overlapping)))
+    # A fleet cannot be configured to start overlapping: put east against west after setup.
+    fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=10.0, fleet=FLEET)))
+    fleet.setup()
+    fleet.runners["east"].simulator.set_state([-3.7, 0.0, 8.5, 0.0, 0.0, 0.0])
     fleet.step()
     fleet.step()
     metrics = fleet.metrics()

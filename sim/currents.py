@@ -20,6 +20,18 @@ from scipy.signal import lfilter
 from merrow import checks
 from merrow.frames import FloatArray
 
+MAX_CURRENT_SPEED = 5.0
+"""Fastest water speed a current may have anywhere (m/s): above the strongest tidal races
+(about 4-5 m/s); any ROV would be swept away long before, so a larger value is a typo."""
+
+
+def _speed_ok(settings: object, name: str, speed: float) -> None:
+    checks.require(speed <= MAX_CURRENT_SPEED, name, f"expected a water speed of at most {MAX_CURRENT_SPEED} m/s, got {speed:.3g} m/s")
+
+
+def _norm(v: tuple[float, ...]) -> float:
+    return math.sqrt(sum(c * c for c in v))
+
 
 @dataclass(frozen=True, kw_only=True)
 class ConstantCurrentSettings:
@@ -37,6 +49,7 @@ class ConstantCurrentSettings:
         checks.finite(self)
         checks.one_of(self, "type", ["constant"])
         checks.length(self, "velocity", 3)
+        _speed_ok(self, "velocity", _norm(self.velocity))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -64,6 +77,7 @@ class DepthProfileCurrentSettings:
         )
         checks.require(all(len(v) == 3 for v in self.velocities), "velocities", "expected 3 values [n, e, d] per velocity")
         checks.require(all(b > a for a, b in zip(self.depths, self.depths[1:])), "depths", f"expected strictly increasing depths, got {list(self.depths)}")
+        _speed_ok(self, "velocities", max(_norm(v) for v in self.velocities))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -91,6 +105,7 @@ class TidalCurrentSettings:
         checks.one_of(self, "type", ["tidal"])
         checks.non_negative(self, "max_speed")
         checks.in_range(self, "minor_axis_ratio", 0.0, 1.0)
+        _speed_ok(self, "max_speed", self.max_speed)
         checks.positive(self, "period")
 
 
@@ -119,6 +134,7 @@ class GustCurrentSettings:
         checks.length(self, "mean", 3)
         checks.non_negative(self, "std", "seed")
         checks.positive(self, "time_constant")
+        _speed_ok(self, "mean", _norm(self.mean) + 3.0 * self.std)  # the gusts stay under it 99.7 % of the time
 
 
 CurrentSettings = Union[ConstantCurrentSettings, DepthProfileCurrentSettings, TidalCurrentSettings, GustCurrentSettings]

@@ -71,6 +71,10 @@ class GravityBase:
         checks.length(self, "position", 3)
         checks.positive(self, "slab_radius", "slab_height", "cone_base_radius", "cone_top_radius", "cone_height", "shaft_radius")
         checks.non_negative(self, "top_depth")
+        cone_top = self.position[2] - self.slab_height - self.cone_height
+        checks.require(self.top_depth < cone_top, "top_depth", f"{self.top_depth} must be shallower than the cone top at depth {cone_top}")
+        checks.require(self.cone_base_radius <= self.slab_radius, "cone_base_radius", f"{self.cone_base_radius} must not exceed slab_radius {self.slab_radius}")
+        checks.require(self.shaft_radius <= self.slab_radius, "shaft_radius", f"{self.shaft_radius} must not exceed slab_radius {self.slab_radius}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -103,6 +107,25 @@ class Monopile:
         checks.length(self, "position", 3)
         checks.positive(self, "pile_radius", "transition_piece_radius")
         checks.non_negative(self, "transition_piece_bottom_depth", "top_depth", "scour_protection_radius")
+        foot = self.position[2]
+        checks.require(
+            self.top_depth < self.transition_piece_bottom_depth < foot,
+            "transition_piece_bottom_depth",
+            f"{self.transition_piece_bottom_depth} must lie between top_depth {self.top_depth} and the foot at depth {foot}",
+        )
+        checks.require(
+            self.transition_piece_radius > self.pile_radius, "transition_piece_radius", f"{self.transition_piece_radius} must exceed pile_radius {self.pile_radius}"
+        )
+        checks.require(
+            self.scour_protection_radius == 0.0 or self.scour_protection_radius > self.pile_radius,
+            "scour_protection_radius",
+            f"{self.scour_protection_radius} must be 0 or exceed pile_radius {self.pile_radius}",
+        )
+        checks.require(
+            self.scour_protection_radius == 0.0 or foot - self.transition_piece_bottom_depth > SCOUR_BERM_HEIGHT,
+            "transition_piece_bottom_depth",
+            f"the transition piece must start above the {SCOUR_BERM_HEIGHT} m scour berm",
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -302,15 +325,6 @@ def _gravity_base(c: GravityBase) -> trimesh.Trimesh:
     foot_z = c.position[2]
     shaft_bottom = c.slab_height + c.cone_height
     total = foot_z - c.top_depth
-    problems = []
-    if total <= shaft_bottom:
-        problems.append(f"top_depth {c.top_depth} must be shallower than the cone top at depth {foot_z - shaft_bottom}")
-    if c.cone_base_radius > c.slab_radius:
-        problems.append(f"cone_base_radius {c.cone_base_radius} must not exceed slab_radius {c.slab_radius}")
-    if c.shaft_radius > c.slab_radius:
-        problems.append(f"shaft_radius {c.shaft_radius} must not exceed slab_radius {c.slab_radius}")
-    if problems:
-        raise ValueError(f"gravity_base {c.name!r}: " + "; ".join(problems))
     profile = [
         (0.0, 0.0),
         (c.slab_radius, 0.0),
@@ -328,19 +342,7 @@ def _monopile(c: Monopile) -> trimesh.Trimesh:
     foot_z = c.position[2]
     total = foot_z - c.top_depth
     tp_bottom = foot_z - c.transition_piece_bottom_depth
-    problems = []
-    if not 0.0 < tp_bottom < total:
-        problems.append(
-            f"transition_piece_bottom_depth {c.transition_piece_bottom_depth} must lie between top_depth {c.top_depth} and the foot at depth {foot_z}"
-        )
-    if c.transition_piece_radius <= c.pile_radius:
-        problems.append(f"transition_piece_radius {c.transition_piece_radius} must exceed pile_radius {c.pile_radius}")
-    if 0.0 < c.scour_protection_radius <= c.pile_radius:
-        problems.append(f"scour_protection_radius {c.scour_protection_radius} must be 0 or exceed pile_radius {c.pile_radius}")
-    if c.scour_protection_radius > 0.0 and tp_bottom <= SCOUR_BERM_HEIGHT:
-        problems.append(f"the transition piece must start above the {SCOUR_BERM_HEIGHT} m scour berm")
-    if problems:
-        raise ValueError(f"monopile {c.name!r}: " + "; ".join(problems))
+    # the shape was checked when the settings were built (Monopile.__post_init__)
     profile = [(0.0, 0.0)]
     if c.scour_protection_radius > 0.0:
         profile += [(c.scour_protection_radius, 0.0), (c.pile_radius, SCOUR_BERM_HEIGHT)]

@@ -232,6 +232,24 @@ CASES: list[tuple[str, Case, str]] = [
         _yaml_file(FLEET, lambda d: _set(d, "fleet.vehicles.2.initial_pose.position", [0.0, 0.0, 40.0])),
         "lies inside structure",
     ),
+    (
+        "current of 1e9 m/s",
+        _yaml_file(SCENARIO, lambda d: d | {"current": {"type": "constant", "velocity": [0.0, 0.0, -1.0e9]}}),
+        "current: velocity: expected a water speed of at most 5.0 m/s",
+    ),
+    (
+        "gusts beyond any real current",
+        _yaml_file(SCENARIO, lambda d: d | {"current": {"type": "gusts", "mean": [1.0, 0.0, 0.0], "std": 2.0}}),
+        "current: mean: expected a water speed of at most",
+    ),
+    (
+        "monopile transition piece narrower than the pile",
+        _yaml_file(
+            LAUNCH_CONFIGS_DIR / "scenarios" / "monopile.yaml",
+            lambda d: _set(d, "structures.0.transition_piece_radius", 0.0034),
+        ),
+        "structures[0]: transition_piece_radius: 0.0034 must exceed pile_radius",
+    ),
 ]
 
 

@@ -16,7 +16,7 @@ repos:
         types_or: [python, pyi]
       - id: mypy
         name: mypy
-        entry: mypy
+        entry: .ci/typecheck
         language: system
         types: [python]
         pass_filenames: false

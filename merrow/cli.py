@@ -6,9 +6,11 @@ expectation, and exits with code 2; it never shows a traceback for a config erro
 
 from __future__ import annotations
 
+import functools
 import math
+import os
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Any, Callable, Optional, TypeVar
 
 import typer
 from rich.console import Console
@@ -17,6 +19,7 @@ from rich.markup import escape
 from merrow import __version__
 from merrow.config import ConfigError, MissionConfig, load_config, load_scenario
 from merrow.config.overrides import write_resolved
+from merrow.signals import exit_code, hold_signals, stop_signals
 
 app = typer.Typer(help="merrow: shared-autonomy underwater inspection.", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
 console = Console(stderr=True)
@@ -34,6 +37,36 @@ def fail(problems: list[str]) -> typer.Exit:
     for problem in problems:
         console.print(f"[red]error:[/red] {escape(problem)}", highlight=False, soft_wrap=True)
     return typer.Exit(EXIT_BAD_INPUT)
+
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def _long_running(command: F) -> F:
+    """A command that SIGINT and SIGTERM stop gracefully (exit 130 and 143), even when SIGINT
+    was inherited as ignored; a stop before the run started exits the same way."""
+
+    @functools.wraps(command)
+    def run(*args: Any, **kwargs: Any) -> Any:
+        with stop_signals():
+            try:
+                return command(*args, **kwargs)
+            except KeyboardInterrupt as exc:
+                raise typer.Exit(exit_code(exc) or 130) from None
+
+    return run  # type: ignore[return-value]
+
+
+def _output_folder(out: Path) -> None:
+    """Create the ``--out`` folder, or exit 2 with one line when it is a file or cannot be written."""
+    if out.exists() and not out.is_dir():
+        raise fail([f"--out: {out} is a file; expected a folder (new or existing)"])
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise fail([f"--out: cannot create the folder {out} ({exc.strerror or exc})"]) from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise fail([f"--out: the folder {out} is not writable"])
 
 
 SetOption = Annotated[
@@ -61,6 +94,7 @@ def validate(
 
 
 @app.command()
+@_long_running
 def sim(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (YAML).")],
     duration: Annotated[float, typer.Option(help="Simulated time (s).")] = 60.0,
@@ -104,12 +138,13 @@ def sim(
         problems.append(f"--{exc}")
     if problems:
         raise fail(problems)
+    _output_folder(out)
     write_resolved(config, out, __version__)
     names = {"scenario_file": str(scenario), "controller": controller, "estimator": estimator, "merrow_version": __version__}
     columns = (TextColumn("[bold]sim[/bold]"), BarColumn(), TextColumn("{task.completed:.1f}/{task.total:.1f} s"), TimeRemainingColumn())
     with Progress(*columns, console=console, transient=False) as bar:
         task = bar.add_task("sim", total=duration)
-        outcome = record_run(simulator, duration, out, reference, progress=lambda t: bar.update(task, completed=t), names=names)
+        outcome = record_run(simulator, duration, out, reference, progress=lambda t: bar.update(task, completed=t), names=names, before_outputs=hold_signals)
     summary = outcome.summary
     console.print(
         f"{'[yellow]interrupted[/yellow]' if outcome.interrupted else '[green]done[/green]'}: {summary['duration']:.1f} s simulated, "
@@ -121,6 +156,7 @@ def sim(
 
 
 @app.command()
+@_long_running
 def mission(
     mission_file: Annotated[Optional[Path], typer.Argument(metavar="MISSION", help="Mission file (YAML); default: the built-in gravity-base inspection.")] = None,
     out: Annotated[Path, typer.Option(help="Output folder for metrics.json, plots, map.bt, states.npz and log.mcap.")] = Path("mission_out"),
@@ -146,6 +182,7 @@ def mission(
     from merrow.config import default_mission_path, load_mission
     from merrow.mission import MissionRunner, write_outputs
     from merrow.sim.recording import McapRecorder, RecorderSettings
+    from merrow.snapshots import MissionJournal
 
     path = mission_file or default_mission_path()
     settings = list(overrides or ())
@@ -168,6 +205,7 @@ def mission(
         raise fail(exc.problems) from None
     if config.operator.type == "console" and not with_console:
         raise fail([f"{path}: operator.type: 'console' needs `merrow mission {path} --console` (or `merrow console {path}`)"])
+    _output_folder(out)
     write_resolved(config, out, __version__)
     if with_console or config.fleet is not None:
         _run_fleet(config, path, out, with_console, host, port, token, speed if speed is not None else (1.0 if with_console else None))
@@ -181,6 +219,7 @@ def mission(
     recorder = McapRecorder(out / "log.mcap", RecorderSettings(point_stride=8))
     recorder.write_scene(runner.simulator.scene.structure_meshes())
     runner.add_listener(recorder)
+    journal = MissionJournal(runner, out)
     error: BaseException | None = None
     columns = (TextColumn("[bold]mission[/bold]"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f} s  coverage {task.fields[coverage]:5.1f} %  {task.fields[mode]}"))
     with Progress(*columns, console=console, transient=False) as bar:
@@ -188,10 +227,13 @@ def mission(
         try:
             while not runner.done:
                 runner.step()
+                journal.after_tick()
                 bar.update(task, completed=runner.t, coverage=100 * runner.coverage.fraction, mode=runner.engine.arbiter.mode.value)
         except (KeyboardInterrupt, Exception) as exc:  # keep the results of what was done
             error = exc
         finally:
+            hold_signals()
+            journal.close()
             for event in runner.engine.state.events:
                 recorder.write_event(event.t, f"{event.what}: {event.detail}")
             recorder.close()
@@ -215,6 +257,8 @@ def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool,
     from merrow.fleet import FleetRunner, fleet_names, run_live
     from merrow.mission import write_outputs
     from merrow.planner.operators import Operator, QueueOperator
+    from merrow.sim.recording import atomic_write_text
+    from merrow.snapshots import FleetJournal
 
     queues = {name: QueueOperator(name) for name in fleet_names(config)} if with_console else {}
     console_server = None
@@ -236,15 +280,18 @@ def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool,
             raise fail([f"--host/--port: cannot serve the console on {host}:{port} ({exc})"]) from None
         console.print(f"operator console: {console_server.url}", highlight=False)
     error: BaseException | None = None
+    journal = FleetJournal(fleet, out)
     try:
         if console_server is not None:
-            metrics = run_live(fleet, console_server, speed)
+            metrics = run_live(fleet, console_server, speed, progress=journal.after_tick)
         else:
-            metrics = fleet.run()
+            metrics = fleet.run(progress=journal.after_tick)
     except (KeyboardInterrupt, Exception) as exc:  # keep the results of what was done
         error = exc
         metrics = fleet.metrics()
     finally:
+        hold_signals()
+        journal.close()
         if console_server is not None:
             metrics_actions = [vars(a) for a in console_server.actions]
             console_server.close()
@@ -254,8 +301,9 @@ def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool,
     for name, runner in fleet.runners.items():
         write_outputs(runner, out / name if len(fleet.runners) > 1 else out, error)
     metrics["console_actions"] = metrics_actions
+    metrics["complete"] = True
     metrics["interrupted"] = error is not None
-    (out / "fleet_metrics.json").write_text(json.dumps(metrics, indent=2, default=str) + "\n")
+    atomic_write_text(out / "fleet_metrics.json", json.dumps(metrics, indent=2, default=str) + "\n")
     t95 = metrics["time_to_95_s"]
     console.print(
         f"{'[yellow]interrupted[/yellow]' if error else '[green]done[/green]'}: {len(fleet.runners)} vehicle(s), {metrics['duration_s']:.0f} s; "
@@ -267,6 +315,7 @@ def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool,
 
 
 @app.command(name="console")
+@_long_running
 def console_command(
     mission_file: Annotated[Optional[Path], typer.Argument(metavar="MISSION", help="Mission file (YAML); default: the built-in gravity-base inspection.")] = None,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("mission_out"),
@@ -278,6 +327,50 @@ def console_command(
 ) -> None:
     """Short form of `merrow mission MISSION --console`: run a mission with the operator console."""
     mission(mission_file, out, None, None, None, True, host, port, token, speed, overrides)
+
+
+@app.command()
+def recover(
+    path: Annotated[Path, typer.Argument(metavar="LOG.mcap|RUN_FOLDER", help="A cut-off MCAP log, or the output folder of a run.")],
+    out: Annotated[Optional[Path], typer.Option(help="Write the recovered MCAP here (default: replace the file, keeping the original as .partial).")] = None,
+) -> None:
+    """Make the outputs of a killed run readable: the MCAP log, metrics.json (from its
+    snapshot and events.jsonl), and check map.bt and states.npz."""
+    from merrow.recover import NotMcapError, recover_mcap, recover_run
+
+    if path.is_dir():
+        if out is not None:
+            raise fail(["--out: only for an MCAP file, not a run folder"])
+        reports = recover_run(path)
+        if not reports:
+            raise fail([f"{path}: no run outputs found (log.mcap, metrics.json, summary.json, events.jsonl)"])
+        unreadable = []
+        for report in reports:
+            for line in report.findings:
+                console.print(f"{escape(str(report.folder))}: {escape(line)}", highlight=False, soft_wrap=True)
+            unreadable += [f"{report.folder / name}" for name, ok in report.readable.items() if not ok]
+        if unreadable:
+            console.print(f"[yellow]not readable:[/yellow] {escape(', '.join(unreadable))}", highlight=False, soft_wrap=True)
+            raise typer.Exit(1)
+        return
+    if not path.exists():
+        raise fail([f"{path}: no such file or folder"])
+    try:
+        result = recover_mcap(path, out)
+    except NotMcapError as exc:
+        raise fail([str(exc)]) from None
+    except OSError as exc:
+        raise fail([f"{out or path}: cannot write ({exc.strerror or exc})"]) from None
+    if result.valid and result.output is None:
+        console.print(f"[green]valid[/green]: {escape(str(path))} reads whole ({result.messages} messages, {result.channels} channels); nothing to recover", highlight=False)
+        return
+    kept = f"; the original is kept as {escape(str(result.partial))}" if result.partial is not None else ""
+    cut = f" (the file was cut off: {escape(result.stopped_by)})" if result.stopped_by else ""
+    console.print(
+        f"[green]recovered[/green] {result.messages} messages on {result.channels} channels from {escape(str(path))}{cut} into {escape(str(result.output))}{kept}",
+        highlight=False,
+        soft_wrap=True,
+    )
 
 
 @app.command()
@@ -300,9 +393,9 @@ def tree() -> None:
 
 
 def _exit_on_error(error: BaseException | None, what: str, t: float) -> None:
-    """Exit 130 after Ctrl-C, 1 after an error (reported), and return otherwise."""
+    """Exit 130 after Ctrl-C (SIGINT), 143 after SIGTERM, 1 after an error (reported), and return otherwise."""
     if isinstance(error, KeyboardInterrupt):
-        raise typer.Exit(130)
+        raise typer.Exit(exit_code(error) or 130)
     if error is not None:
         console.print(f"[red]error:[/red] {what} stopped at t={t:.1f} s: {type(error).__name__}: {escape(str(error))}", highlight=False)
         raise typer.Exit(1)

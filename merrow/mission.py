@@ -290,8 +290,35 @@ class MissionRunner:
         }
 
 
+def mission_metrics(runner: MissionRunner, error: BaseException | None = None, complete: bool = True) -> dict[str, Any]:
+    """:meth:`MissionRunner.metrics` with the events and how the run ended, as ``metrics.json`` holds them.
+
+    Args:
+        runner: A runner that was set up.
+        error: What stopped the run early, if anything.
+        complete: False for a snapshot written while the run goes on.
+    """
+    metrics = runner.metrics()
+    metrics["complete"] = complete
+    metrics["interrupted"] = error is not None
+    metrics["error"] = None if error is None else f"{type(error).__name__}: {error}"
+    metrics["events"] = [{"t": e.t, "what": e.what, "detail": e.detail} for e in runner.engine.state.events]
+    return metrics
+
+
+def save_map(runner: MissionRunner, path: Path) -> None:
+    """Write the runner's map (atomically, with the permissions of any new output file)."""
+    from merrow.sim.recording import fix_mode
+
+    runner.engine.map.save(path)
+    fix_mode(path)
+
+
 def write_outputs(runner: MissionRunner, out_dir: str | Path, error: BaseException | None = None) -> dict[str, Any]:
     """Write metrics.json, the final map (.bt), the state log and the plots into ``out_dir``.
+
+    Every file is written atomically: one a killed run snapshotted (``"complete": false``
+    in metrics.json) is replaced only by a whole new one.
 
     Args:
         runner: A runner that was set up (and run, possibly only in part).
@@ -301,17 +328,15 @@ def write_outputs(runner: MissionRunner, out_dir: str | Path, error: BaseExcepti
     Returns:
         The metrics written.
     """
-    from merrow.sim.recording import save_states
+    from merrow.sim.recording import atomic_write_text, save_states
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    metrics = runner.metrics()
-    metrics["interrupted"] = error is not None
-    metrics["error"] = None if error is None else f"{type(error).__name__}: {error}"
-    metrics["events"] = [{"t": e.t, "what": e.what, "detail": e.detail} for e in runner.engine.state.events]
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
+    metrics = mission_metrics(runner, error)
     save_states(out / "states.npz", runner.simulator.log, [th.name for th in runner.config.scenario.vehicle.thrusters])
-    runner.engine.map.save(out / "map.bt")
+    save_map(runner, out / "map.bt")
+    # Last: a complete metrics.json says every other output is complete too.
+    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2, default=float) + "\n")
     try:
         plot_mission(out, runner)
     except Exception:  # plots must never hide the run's data

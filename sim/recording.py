@@ -25,15 +25,24 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, BinaryIO, Callable
 
 import foxglove
 import numpy as np
 import trimesh
-from foxglove.channels import FrameTransformsChannel, LogChannel, PointCloudChannel, PoseInFrameChannel, SceneUpdateChannel
+from foxglove.channels import (
+    FrameTransformsChannel,
+    LogChannel,
+    PointCloudChannel,
+    PoseInFrameChannel,
+    SceneUpdateChannel,
+)
+from foxglove.mcap import MCAPWriteOptions
 from foxglove.messages import (
     Color,
     FrameTransform,
@@ -55,6 +64,7 @@ from foxglove.messages import (
 from foxglove.messages import Pose as FoxglovePose
 from scipy.spatial.transform import Rotation
 
+from merrow import checks
 from merrow.frames import FloatArray, ned_rotation_to_zup, ned_to_zup, rotation_matrix
 from merrow.sim.simulator import SimulationLog, Simulator, StepResult
 from merrow.sim.structures import seabed_mesh
@@ -78,22 +88,119 @@ _SEABED_COLOR = (0.45, 0.38, 0.28, 1.0)
 
 @dataclass(frozen=True)
 class RecorderSettings:
-    """What goes into the MCAP log.
+    """What goes into the MCAP log, and how often it reaches the disk.
+
+    The log is written in chunks of at most ``chunk_size`` bytes, each complete on disk
+    once written; :meth:`McapRecorder.flush` ends the current chunk early. A process
+    killed mid-run leaves every complete chunk readable (``merrow recover``).
 
     Attributes:
         pose_rate: Rate of the pose and transform messages (Hz).
         point_stride: Keep every ``point_stride``-th pixel along both image axes.
-        flush_period: Simulated time between flushes to disk (s), so a killed process
-            still leaves the data written up to then.
+        chunk_size: Target uncompressed size of an MCAP chunk (bytes).
+        flush_period: Simulated time between two flushes (s) ...
+        flush_wall_period: ... and wall time between two flushes (s): a flush needs both
+            to have passed, so a fast run does not flush on every step.
     """
 
     pose_rate: float = 20.0
     point_stride: int = 4
-    flush_period: float = 10.0
+    chunk_size: int = 256 * 1024
+    flush_period: float = 2.0
+    flush_wall_period: float = 2.0
 
     def __post_init__(self) -> None:
-        if not self.pose_rate > 0 or self.point_stride < 1 or not self.flush_period > 0:
-            raise ValueError(f"RecorderSettings: expected pose_rate > 0, point_stride >= 1, flush_period > 0, got {self}")
+        checks.finite(self)
+        checks.positive(self, "pose_rate", "point_stride", "chunk_size", "flush_period")
+        checks.non_negative(self, "flush_wall_period")
+
+
+@dataclass(frozen=True)
+class SnapshotSettings:
+    """How often a run rewrites its outputs while it goes, so a killed run leaves them.
+
+    Every snapshot is written atomically (a temporary file in the same folder, synced,
+    then renamed over the output), so a reader sees the previous snapshot or the new one.
+
+    Attributes:
+        metrics_period: Simulated time between two snapshots of the metrics or summary (s).
+        map_period: Simulated time between two snapshots of the map (s).
+        states_period: Simulated time between two snapshots of the state log (s).
+    """
+
+    metrics_period: float = 10.0
+    map_period: float = 30.0
+    states_period: float = 60.0
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.positive(self, "metrics_period", "map_period", "states_period")
+
+
+class Periodic:
+    """True once every ``period`` of simulated time: ``due(t)`` after each step."""
+
+    def __init__(self, period: float, start: float = 0.0) -> None:
+        self.period = period
+        self._next = start + period
+
+    def due(self, t: float) -> bool:
+        """True (once) when ``t`` reached the next multiple of the period."""
+        if t + 1e-9 < self._next:
+            return False
+        while self._next <= t + 1e-9:
+            self._next += self.period
+        return True
+
+
+def file_mode() -> int:
+    """Permissions of a new output file under the process umask (0644 under umask 022)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+def fix_mode(path: str | Path) -> None:
+    """Give an output written through a ``tempfile`` (mode 0600) the mode of any new file."""
+    os.chmod(path, file_mode())
+
+
+def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
+    """Write a file atomically: ``write`` fills a temporary file in the same folder, which
+    is synced to disk and renamed over ``path`` (a reader never sees a partial file)."""
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fchmod(fh.fileno(), file_mode())
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    sync_folder(target.parent)
+
+
+def sync_folder(folder: str | Path) -> None:
+    """Sync a folder's entries (a rename in it survives a power loss)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # some file systems cannot sync a folder
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write a text file (UTF-8) atomically (see :func:`atomic_write`)."""
+    atomic_write(path, lambda fh: fh.write(text.encode()))
 
 
 def _stamp(t: float) -> Timestamp:
@@ -141,7 +248,8 @@ class McapRecorder:
         self.path = Path(path)
         self.settings = settings or RecorderSettings()
         self._context = foxglove.Context()
-        self._writer = foxglove.open_mcap(str(self.path), allow_overwrite=True, context=self._context)
+        options = MCAPWriteOptions(chunk_size=self.settings.chunk_size)
+        self._writer = foxglove.open_mcap(str(self.path), allow_overwrite=True, context=self._context, writer_options=options)
         ctx = self._context
         self._pose = PoseInFrameChannel("/vehicle/pose", context=ctx)
         self._estimate = PoseInFrameChannel("/vehicle/pose_estimate", context=ctx)
@@ -151,6 +259,7 @@ class McapRecorder:
         self._events = LogChannel("/events", context=ctx)
         self._next_pose = 0.0
         self._next_flush = self.settings.flush_period
+        self._last_flush_wall = time.monotonic()
         self._closed = False
         self.messages_written = 0
 
@@ -225,9 +334,25 @@ class McapRecorder:
         if result.collision is not None:
             c = result.collision
             self.write_event(t, f"collision with {c.what} at {np.round(c.position, 2).tolist()} (penetration {c.penetration:.3f} m)", LogLevel.Warning)
-        if t >= self._next_flush:
-            self._writer.flush()
-            self._next_flush += self.settings.flush_period
+        if t + 1e-9 >= self._next_flush and time.monotonic() - self._last_flush_wall >= self.settings.flush_wall_period:
+            self.flush()
+            self._next_flush = t + self.settings.flush_period
+
+    def flush(self) -> None:
+        """End the current chunk and sync the file: what was logged so far survives a kill
+        or a power loss."""
+        if self._closed:
+            return
+        self._writer.flush()
+        self._last_flush_wall = time.monotonic()
+        try:
+            fd = os.open(self.path, os.O_RDONLY)
+        except OSError:
+            return
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
     def close(self) -> None:
         """Finish the file (summary and footer); safe to call twice."""
@@ -241,7 +366,7 @@ def save_states(path: str | Path, log: SimulationLog, thruster_names: list[str] 
     arrays = log.arrays()
     if thruster_names is not None:
         arrays["thruster_names"] = np.array(thruster_names, dtype=str)
-    np.savez_compressed(path, **arrays)
+    atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
 
 
 def travelled_distance(eta: FloatArray) -> float:
@@ -252,8 +377,8 @@ def travelled_distance(eta: FloatArray) -> float:
 
 
 def write_summary(path: str | Path, summary: dict[str, Any]) -> None:
-    """Write the summary dictionary as indented JSON."""
-    Path(path).write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    """Write the summary dictionary as indented JSON (atomically)."""
+    atomic_write_text(path, json.dumps(summary, indent=2, default=float) + "\n")
 
 
 def _radial_outline(mesh: trimesh.Trimesh, centre: FloatArray, n: int = 120) -> tuple[FloatArray, FloatArray]:
@@ -363,13 +488,17 @@ def record_run(
     progress: Callable[[float], None] | None = None,
     names: dict[str, str] | None = None,
     settings: RecorderSettings | None = None,
+    snapshots: SnapshotSettings | None = None,
+    before_outputs: Callable[[], None] | None = None,
 ) -> RunOutcome:
     """Run a simulator and write the four outputs into ``out_dir``.
 
-    Ctrl-C (KeyboardInterrupt) and exceptions raised during the run are caught: the
-    MCAP file is closed properly, ``states.npz``, ``summary.json`` (with
+    Ctrl-C (KeyboardInterrupt, SIGTERM included) and exceptions raised during the run
+    are caught: the MCAP file is closed properly, ``states.npz``, ``summary.json`` (with
     ``"interrupted": true`` and the error) and the plot hold what was simulated up to
-    then, and the exception is returned in the outcome for the caller to report.
+    then, and the exception is returned in the outcome for the caller to report. While
+    the run goes, ``summary.json`` (``"complete": false``) and ``states.npz`` are
+    rewritten atomically every few simulated seconds, so a killed run leaves them too.
 
     Args:
         simulator: A simulator (set up here if it is not yet).
@@ -379,6 +508,9 @@ def record_run(
         progress: Called with the simulated time as the run advances.
         names: Extra names for the summary (scenario file, controller, estimator, ...).
         settings: MCAP recording settings.
+        snapshots: How often the summary and the states are rewritten during the run.
+        before_outputs: Called when the run ended, before the final outputs are written
+            (e.g. to stop signals from interrupting those).
 
     Returns:
         The outcome.
@@ -391,30 +523,16 @@ def record_run(
     if simulator.scene is not None:
         meshes = simulator.scene.structure_meshes()
     recorder = McapRecorder(out / MCAP_NAME, settings)
+    snapshots = snapshots or SnapshotSettings()
+    thrusters = [th.name for th in simulator.scenario.vehicle.thrusters]
     error: BaseException | None = None
     wall_start = time.perf_counter()
-    try:
-        scene_meshes = dict(meshes)
-        if simulator.scene is not None and simulator.scene.seabed_depth is not None:
-            scene_meshes["seabed"] = seabed_mesh(simulator.scene.seabed_depth, simulator.scenario.bounds)
-        recorder.write_scene(scene_meshes, simulator.t)
-        recorder.write_event(simulator.t, f"simulation of {simulator.scenario.name} started (seed {simulator.seed})")
-        simulator.run(duration, reference, progress=progress, listener=recorder)
-        recorder.write_event(simulator.t, "simulation finished")
-    except (KeyboardInterrupt, Exception) as exc:  # leave readable outputs whatever stopped the run
-        error = exc
-        reason = "interrupted (Ctrl-C)" if isinstance(exc, KeyboardInterrupt) else f"stopped by {type(exc).__name__}: {exc}"
-        logger.info("simulation %s at t=%.2f s", reason, simulator.t)
-        try:
-            recorder.write_event(simulator.t, f"simulation {reason}", LogLevel.Error)
-        except Exception:  # the recorder itself may be what failed
-            logger.exception("could not log the interruption")
-    finally:
+
+    def summary_now(error: BaseException | None, complete: bool) -> dict[str, Any]:
         wall = time.perf_counter() - wall_start
-        recorder.close()
         log = simulator.log
         simulated = float(log.states["t"][-1] + simulator.dt) if log.states.size else 0.0
-        summary: dict[str, Any] = {
+        return {
             "scenario": simulator.scenario.name,
             "vehicle": simulator.scenario.vehicle.name,
             "seed": simulator.seed,
@@ -427,15 +545,51 @@ def record_run(
             "min_clearance": simulator.min_clearance,  # m, vehicle box to the nearest structure; null without contact checks
             "wall_time": wall,
             "realtime_factor": simulated / wall if wall > 0 else None,
+            "complete": complete,
             "interrupted": error is not None,
             "error": None if error is None else f"{type(error).__name__}: {error}",
             **(names or {}),
         }
-        save_states(out / STATES_NAME, log, [th.name for th in simulator.scenario.vehicle.thrusters])
+
+    summary_due, states_due = Periodic(snapshots.metrics_period, simulator.t), Periodic(snapshots.states_period, simulator.t)
+
+    def listener(result: StepResult) -> None:
+        recorder(result)
+        if summary_due.due(result.t):
+            write_summary(out / SUMMARY_NAME, summary_now(None, complete=False))
+        if states_due.due(result.t):
+            save_states(out / STATES_NAME, simulator.log, thrusters)
+
+    try:
+        scene_meshes = dict(meshes)
+        if simulator.scene is not None and simulator.scene.seabed_depth is not None:
+            scene_meshes["seabed"] = seabed_mesh(simulator.scene.seabed_depth, simulator.scenario.bounds)
+        recorder.write_scene(scene_meshes, simulator.t)
+        recorder.write_event(simulator.t, f"simulation of {simulator.scenario.name} started (seed {simulator.seed})")
+        simulator.run(duration, reference, progress=progress, listener=listener)
+        recorder.write_event(simulator.t, "simulation finished")
+    except (KeyboardInterrupt, Exception) as exc:  # leave readable outputs whatever stopped the run
+        error = exc
+        if isinstance(exc, KeyboardInterrupt):
+            reason = f"interrupted ({exc.args[0] if exc.args and exc.args[0] != 'SIGINT' else 'Ctrl-C'})"
+        else:
+            reason = f"stopped by {type(exc).__name__}: {exc}"
+        logger.info("simulation %s at t=%.2f s", reason, simulator.t)
+        try:
+            recorder.write_event(simulator.t, f"simulation {reason}", LogLevel.Error)
+        except Exception:  # the recorder itself may be what failed
+            logger.exception("could not log the interruption")
+    finally:
+        if before_outputs is not None:
+            before_outputs()
+        recorder.close()
+        summary = summary_now(error, complete=True)
+        log = simulator.log
+        save_states(out / STATES_NAME, log, thrusters)
         write_summary(out / SUMMARY_NAME, summary)
         try:
             seabed = simulator.scene.seabed_depth if simulator.scene is not None else None
-            plot_trajectory(out / PLOT_NAME, log, meshes, reference, title=f"{simulator.scenario.name}: {simulated:.1f} s", seabed_depth=seabed)
+            plot_trajectory(out / PLOT_NAME, log, meshes, reference, title=f"{simulator.scenario.name}: {summary['duration']:.1f} s", seabed_depth=seabed)
         except Exception:  # a plot must never hide the run's data
             logger.exception("could not draw the trajectory plot")
     return RunOutcome(summary=summary, interrupted=error is not None, error=error)

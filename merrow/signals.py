@@ -1,0 +1,109 @@
+"""Stop signals of the long-running commands: SIGTERM is handled like Ctrl-C.
+
+:func:`stop_signals` installs, for the time of a run, a handler that turns SIGINT into
+:class:`KeyboardInterrupt` (even when the process inherited SIGINT as ignored, as a
+command started with ``&`` from a script does) and SIGTERM (sent by ``timeout``,
+``kill``, systemd, docker) into :class:`TerminationRequested`. Both derive from
+``KeyboardInterrupt``, so the run loops that keep the results of what was done on
+Ctrl-C do the same on SIGTERM; :func:`exit_code` gives 130 and 143 for them.
+
+Only the first signal raises, and none after :meth:`StopSignals.hold`: a signal that
+arrives while the outputs are written is logged and ignored, so those outputs are complete.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from types import FrameType
+from typing import Any
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["EXIT_SIGINT", "EXIT_SIGTERM", "StopSignals", "TerminationRequested", "exit_code", "hold_signals", "stop_signals"]
+
+EXIT_SIGINT = 128 + signal.SIGINT
+"""Exit code of a run stopped by SIGINT (130)."""
+EXIT_SIGTERM = 128 + signal.SIGTERM
+"""Exit code of a run stopped by SIGTERM (143)."""
+
+
+class TerminationRequested(KeyboardInterrupt):
+    """SIGTERM arrived: stop like Ctrl-C, keeping the results of what was done."""
+
+    def __init__(self, signal_name: str = "SIGTERM") -> None:
+        super().__init__(signal_name)
+        self.signal_name = signal_name
+
+
+def exit_code(error: BaseException) -> int | None:
+    """The exit code for a run stopped by ``error``: 143 after SIGTERM, 130 after SIGINT,
+    None for anything else."""
+    if isinstance(error, TerminationRequested):
+        return EXIT_SIGTERM
+    if isinstance(error, KeyboardInterrupt):
+        return EXIT_SIGINT
+    return None
+
+
+class StopSignals:
+    """The state of :func:`stop_signals` within its block.
+
+    Attributes:
+        received: Name of the first stop signal received (None before one arrives).
+        holding: True once :meth:`hold` was called: signals are logged and ignored.
+    """
+
+    def __init__(self) -> None:
+        self.received: str | None = None
+        self.holding = False
+
+    def hold(self) -> None:
+        """From now on stop signals are logged and ignored (the outputs are being written)."""
+        self.holding = True
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        name = signal.Signals(signum).name
+        if self.holding or self.received is not None:
+            logger.warning("%s ignored: the outputs of the run are being written", name)
+            return
+        self.received = name
+        if signum == signal.SIGTERM:
+            raise TerminationRequested(name)
+        raise KeyboardInterrupt(name)
+
+
+_active: list[StopSignals] = []
+
+
+def hold_signals() -> None:
+    """:meth:`StopSignals.hold` every active :func:`stop_signals` block (a run writes its outputs)."""
+    for state in _active:
+        state.hold()
+
+
+@contextmanager
+def stop_signals() -> Iterator[StopSignals]:
+    """Within the block SIGINT raises KeyboardInterrupt and SIGTERM TerminationRequested
+    (the first one only, and not after :meth:`StopSignals.hold`); the previous handlers are
+    restored on exit.
+
+    Outside the main thread (where handlers cannot be installed) the handlers are left alone.
+    """
+    state = StopSignals()
+    if threading.current_thread() is not threading.main_thread():
+        yield state
+        return
+    previous: dict[int, Any] = {}
+    _active.append(state)
+    try:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous[signum] = signal.signal(signum, state._handle)
+        yield state
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old if old is not None else signal.SIG_DFL)
+        _active.remove(state)

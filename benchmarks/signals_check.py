@@ -2,7 +2,7 @@
 
 :func:`outputs_readable_after` starts ``merrow mission`` on the small pile (PD controller,
 true state: a quick mission) in a temporary folder, waits until the first snapshots are
-on disk (the map is snapshotted every 30 simulated seconds), waits a further seeded
+on disk (the map and the states are snapshotted every 30 simulated seconds), waits a further seeded
 random time, sends the signal, then runs ``merrow recover`` on the folder (needed after
 SIGKILL, harmless otherwise) and checks each output with its own reader: ``log.mcap``
 with the ``mcap`` reader, ``metrics.json`` as JSON, ``map.bt`` with merrow's map
@@ -105,13 +105,13 @@ def outputs_readable_after(signal_name: str, seed: int, folder: str | Path | Non
         after the first map snapshot).
     """
     signum = signal.Signals[signal_name]
-    rng = random.Random(seed)
+    rng = random.Random(f"{seed}-{signal_name}")
     with tempfile.TemporaryDirectory(dir=folder) as tmp:
         base = Path(tmp)
         out = base / "out"
         process = start_mission(write_mission(base), out)
         try:
-            wait_for(out / "map.bt", process)
+            wait_for(out / "states.npz", process)  # the map and the states are snapshotted every 30 s simulated
             delay = rng.uniform(0.0, 3.0)
             time.sleep(delay)
             process.send_signal(signum)

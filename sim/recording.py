@@ -130,7 +130,7 @@ class SnapshotSettings:
 
     metrics_period: float = 10.0
     map_period: float = 30.0
-    states_period: float = 60.0
+    states_period: float = 30.0
 
     def __post_init__(self) -> None:
         checks.finite(self)

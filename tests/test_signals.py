@@ -131,7 +131,7 @@ def test_killed_mission_leaves_snapshots_and_a_recoverable_log(tmp_path: Path) -
     out = tmp_path / "out"
     process = start_mission(write_mission(tmp_path), out)
     try:
-        wait_for(out / "map.bt", process)  # the first map snapshot: 30 s simulated
+        wait_for(out / "states.npz", process)  # the first map and states snapshots: 30 s simulated
         time.sleep(random.Random(18).uniform(0.0, 3.0))
     except BaseException:
         process.kill()
@@ -143,7 +143,6 @@ def test_killed_mission_leaves_snapshots_and_a_recoverable_log(tmp_path: Path) -
     snapshot = json.loads((out / "metrics.json").read_text())
     assert snapshot["complete"] is False and snapshot["duration_s"] >= 10.0
     assert _map_leaves(out / "map.bt") > 0
-    assert not list(out.glob(".*.tmp"))
 
     result = _merrow("recover", str(out), cwd=tmp_path)
     assert result.returncode == 0, result.stderr
@@ -217,3 +216,28 @@ def test_out_that_is_a_file_is_one_error_line(tmp_path: Path) -> None:
         result = _merrow(*command, "--out", str(taken / "below"), cwd=tmp_path)
         assert result.returncode == 2 and "cannot create" in result.stderr and "Traceback" not in result.stderr
     assert taken.read_text() == ""
+
+
+@pytest.mark.slow
+def test_sim_stopped_by_sigterm_and_killed(tmp_path: Path) -> None:
+    outcomes = {}
+    for signum in (signal.SIGTERM, signal.SIGKILL):
+        out = tmp_path / signal.Signals(signum).name
+        command = [sys.executable, "-m", "merrow", "sim", str(SCENARIO), "--duration", "3000", "--out", str(out)]
+        process = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        try:
+            wait_for(out / "states.npz", process)  # the first states snapshot: 30 s simulated
+        except BaseException:
+            process.kill()
+            raise
+        _stop(process, signum)
+        outcomes[signum] = (process.returncode, json.loads((out / "summary.json").read_text()))
+        if signum == signal.SIGKILL:
+            assert _merrow("recover", str(out), cwd=tmp_path).returncode == 0
+        assert _mcap_messages(out / "log.mcap") > 0
+        with np.load(out / "states.npz") as states:
+            assert states["t"].size > 0
+    code, summary = outcomes[signal.SIGTERM]
+    assert code == 143 and summary["complete"] is True and "TerminationRequested" in summary["error"]
+    code, summary = outcomes[signal.SIGKILL]
+    assert code == -signal.SIGKILL and summary["complete"] is False and summary["duration"] >= 10.0

@@ -35,7 +35,13 @@ FILES = ("log.mcap", "metrics.json", "map.bt", "states.npz")
 
 def write_mission(folder: Path, time_limit: float = 600.0) -> Path:
     """A small mission file (the small pile, PD controller, true state) in ``folder``."""
-    data = {"kind": "mission", "name": "small", "scenario": str(SCENARIO), "control": {"controller": "pd", "estimator": "truth"}, "time_limit": time_limit}
+    data = {
+        "kind": "mission",
+        "name": "small",
+        "scenario": str(SCENARIO),
+        "control": {"controller": "pd", "estimator": "truth"},
+        "time_limit": time_limit,
+    }
     path = folder / "mission.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -43,7 +49,8 @@ def write_mission(folder: Path, time_limit: float = 600.0) -> Path:
 
 def start_mission(mission: Path, out: Path, ignore_sigint: bool = False) -> subprocess.Popen[bytes]:
     """``merrow mission MISSION --out OUT`` as a child process (SIGINT ignored if asked, as
-    a command started with ``&`` from a script inherits it)."""
+    a command started with ``&`` from a script inherits it).
+    """
 
     def preexec() -> None:
         if ignore_sigint:
@@ -51,7 +58,9 @@ def start_mission(mission: Path, out: Path, ignore_sigint: bool = False) -> subp
 
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     command = [sys.executable, "-m", "merrow", "mission", str(mission), "--out", str(out)]
-    return subprocess.Popen(command, cwd=mission.parent, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, preexec_fn=preexec)
+    return subprocess.Popen(
+        command, cwd=mission.parent, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, preexec_fn=preexec
+    )
 
 
 def wait_for(path: Path, process: subprocess.Popen[bytes], timeout: float = 240.0) -> None:
@@ -103,6 +112,7 @@ def outputs_readable_after(signal_name: str, seed: int, folder: str | Path | Non
     Returns:
         File name -> readable, plus ``exit_code`` and ``stopped_after_s`` (wall time
         after the first map snapshot).
+
     """
     signum = signal.Signals[signal_name]
     rng = random.Random(f"{seed}-{signal_name}")

@@ -144,7 +144,15 @@ def sim(
     columns = (TextColumn("[bold]sim[/bold]"), BarColumn(), TextColumn("{task.completed:.1f}/{task.total:.1f} s"), TimeRemainingColumn())
     with Progress(*columns, console=console, transient=False) as bar:
         task = bar.add_task("sim", total=duration)
-        outcome = record_run(simulator, duration, out, reference, progress=lambda t: bar.update(task, completed=t), names=names, before_outputs=hold_signals)
+        outcome = record_run(
+            simulator,
+            duration,
+            out,
+            reference,
+            progress=lambda t: bar.update(task, completed=t),
+            names=names,
+            before_outputs=hold_signals,
+        )
     summary = outcome.summary
     console.print(
         f"{'[yellow]interrupted[/yellow]' if outcome.interrupted else '[green]done[/green]'}: {summary['duration']:.1f} s simulated, "
@@ -331,8 +339,11 @@ def console_command(
 
 @app.command()
 def recover(
-    path: Annotated[Path, typer.Argument(metavar="LOG.mcap|RUN_FOLDER", help="A cut-off MCAP log, or the output folder of a run.")],
-    out: Annotated[Optional[Path], typer.Option(help="Write the recovered MCAP here (default: replace the file, keeping the original as .partial).")] = None,
+    path: Annotated[Path, typer.Argument(metavar="LOG.mcap|RUN_FOLDER", help="A cut-off MCAP log, or a run's folder.")],
+    out: Annotated[
+        Optional[Path],
+        typer.Option(help="Write the recovered MCAP here (default: replace it, keeping the original as .partial)."),
+    ] = None,
 ) -> None:
     """Make the outputs of a killed run readable: the MCAP log, metrics.json (from its
     snapshot and events.jsonl), and check map.bt and states.npz."""
@@ -350,7 +361,8 @@ def recover(
                 console.print(f"{escape(str(report.folder))}: {escape(line)}", highlight=False, soft_wrap=True)
             unreadable += [f"{report.folder / name}" for name, ok in report.readable.items() if not ok]
         if unreadable:
-            console.print(f"[yellow]not readable:[/yellow] {escape(', '.join(unreadable))}", highlight=False, soft_wrap=True)
+            listed = escape(", ".join(unreadable))
+            console.print(f"[yellow]not readable:[/yellow] {listed}", highlight=False, soft_wrap=True)
             raise typer.Exit(1)
         return
     if not path.exists():
@@ -362,12 +374,17 @@ def recover(
     except OSError as exc:
         raise fail([f"{out or path}: cannot write ({exc.strerror or exc})"]) from None
     if result.valid and result.output is None:
-        console.print(f"[green]valid[/green]: {escape(str(path))} reads whole ({result.messages} messages, {result.channels} channels); nothing to recover", highlight=False)
+        console.print(
+            f"[green]valid[/green]: {escape(str(path))} reads whole "
+            f"({result.messages} messages, {result.channels} channels); nothing to recover",
+            highlight=False,
+        )
         return
     kept = f"; the original is kept as {escape(str(result.partial))}" if result.partial is not None else ""
     cut = f" (the file was cut off: {escape(result.stopped_by)})" if result.stopped_by else ""
     console.print(
-        f"[green]recovered[/green] {result.messages} messages on {result.channels} channels from {escape(str(path))}{cut} into {escape(str(result.output))}{kept}",
+        f"[green]recovered[/green] {result.messages} messages on {result.channels} channels "
+        f"from {escape(str(path))}{cut} into {escape(str(result.output))}{kept}",
         highlight=False,
         soft_wrap=True,
     )

@@ -23,7 +23,15 @@ from typing import Any
 
 from merrow.sim.recording import atomic_write_text, file_mode, sync_folder
 
-__all__ = ["McapRecovery", "NotMcapError", "RunRecovery", "map_resolution", "mcap_is_valid", "recover_mcap", "recover_run"]
+__all__ = [
+    "McapRecovery",
+    "NotMcapError",
+    "RunRecovery",
+    "map_resolution",
+    "mcap_is_valid",
+    "recover_mcap",
+    "recover_run",
+]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -44,6 +52,7 @@ class McapRecovery:
         channels: Channels in the output.
         stopped_by: Why reading the source stopped before its end (None at a clean end).
         partial: Where the unreadable original was kept when it was replaced in place.
+
     """
 
     source: Path
@@ -66,8 +75,12 @@ def _check_magic(path: Path) -> None:
 
 
 def mcap_is_valid(path: str | Path) -> tuple[bool, int]:
-    """Whether the MCAP reader reads the whole file (summary and every message), and
-    how many messages it holds (0 when it is not valid)."""
+    """Tell whether the MCAP reader reads the whole file, and how many messages it holds.
+
+    Returns:
+        (valid, messages): valid means a summary and every message read; 0 messages when not valid.
+
+    """
     from mcap.reader import make_reader
 
     try:
@@ -90,6 +103,7 @@ def recover_mcap(path: str | Path, out: str | Path | None = None) -> McapRecover
 
     Raises:
         NotMcapError: The file is not MCAP at all (or cannot be read).
+
     """
     from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
@@ -123,12 +137,22 @@ def recover_mcap(path: str | Path, out: str | Path | None = None) -> McapRecover
                     if isinstance(record, Schema):
                         schema_ids[record.id] = writer.register_schema(record.name, record.encoding, record.data)
                     elif isinstance(record, Channel) and record.schema_id in schema_ids:
-                        channel_ids[record.id] = writer.register_channel(record.topic, record.message_encoding, schema_ids[record.schema_id], dict(record.metadata))
+                        channel_ids[record.id] = writer.register_channel(
+                            record.topic, record.message_encoding, schema_ids[record.schema_id], dict(record.metadata)
+                        )
                     elif isinstance(record, Message) and record.channel_id in channel_ids:
-                        writer.add_message(channel_ids[record.channel_id], record.log_time, record.data, record.publish_time, record.sequence)
+                        writer.add_message(
+                            channel_ids[record.channel_id],
+                            record.log_time,
+                            record.data,
+                            record.publish_time,
+                            record.sequence,
+                        )
                         messages += 1
                     elif isinstance(record, Attachment):
-                        writer.add_attachment(record.create_time, record.log_time, record.name, record.media_type, record.data)
+                        writer.add_attachment(
+                            record.create_time, record.log_time, record.name, record.media_type, record.data
+                        )
                     elif isinstance(record, Metadata):
                         writer.add_metadata(record.name, dict(record.metadata))
             except Exception as exc:  # the cut: every complete record before it is kept
@@ -168,6 +192,7 @@ class RunRecovery:
         folder: The run folder.
         findings: One line per file checked (``"map.bt: loads (...)"``).
         readable: File name -> readable after the recovery.
+
     """
 
     folder: Path
@@ -193,7 +218,7 @@ def _load_json(path: Path) -> tuple[dict[str, Any] | None, str]:
 
 
 def _read_events(path: Path) -> tuple[list[dict[str, Any]], int]:
-    """The journal's events and how many lines could not be read (a cut last line)."""
+    """Read the journal's events; also say how many lines could not be read (a cut last line)."""
     events: list[dict[str, Any]] = []
     bad = 0
     for line in path.read_text(encoding="utf-8", errors="replace").splitlines():
@@ -212,7 +237,7 @@ def _read_events(path: Path) -> tuple[list[dict[str, Any]], int]:
 
 
 def map_resolution(path: Path) -> float | None:
-    """The resolution (m) an OctoMap file declares in its header (None when it declares none)."""
+    """Read the resolution (m) an OctoMap file declares in its header (None when it declares none)."""
     with open(path, "rb") as fh:
         head = fh.read(4096)
     for line in head.split(b"\n")[:16]:
@@ -271,7 +296,12 @@ def _check_log(path: Path, report: RunRecovery) -> None:
     if result.valid:
         report.note(path.name, True, f"valid ({result.messages} messages)")
     else:
-        report.note(path.name, True, f"cut off ({result.stopped_by}); {result.messages} messages recovered, the original kept as {result.partial.name if result.partial else '?'}")
+        report.note(
+            path.name,
+            True,
+            f"cut off ({result.stopped_by}); {result.messages} messages recovered, "
+            f"the original kept as {result.partial.name if result.partial else '?'}",
+        )
 
 
 def _rebuild_metrics(folder: Path, name: str, report: RunRecovery, states_end: float | None) -> None:
@@ -279,14 +309,22 @@ def _rebuild_metrics(folder: Path, name: str, report: RunRecovery, states_end: f
     snapshot, state = _load_json(path)
     journal = folder / "events.jsonl"
     if snapshot is not None and snapshot.get("complete", True) is True:
-        report.note(name, True, "complete" + (f" (the run was stopped: {snapshot.get('error')})" if snapshot.get("interrupted") else ""))
+        report.note(
+            name,
+            True,
+            "complete" + (f" (the run was stopped: {snapshot.get('error')})" if snapshot.get("interrupted") else ""),
+        )
         return
     events, bad = _read_events(journal) if journal.exists() else ([], 0)
     if snapshot is None and not journal.exists():
         report.note(name, False, f"{state}, and no events.jsonl to rebuild it from")
         return
     metrics: dict[str, Any] = dict(snapshot or {})
-    base = f"snapshot at t={metrics.get('duration_s', metrics.get('duration', 0.0)):.1f} s" if snapshot is not None else f"no snapshot ({state})"
+    base = (
+        f"snapshot at t={metrics.get('duration_s', metrics.get('duration', 0.0)):.1f} s"
+        if snapshot is not None
+        else f"no snapshot ({state})"
+    )
     if journal.exists():
         metrics["events"] = events
     metrics["complete"] = False
@@ -296,7 +334,11 @@ def _rebuild_metrics(folder: Path, name: str, report: RunRecovery, states_end: f
     if states_end is not None:
         metrics["states_end_s"] = states_end
     atomic_write_text(path, json.dumps(metrics, indent=2, default=float) + "\n")
-    extra = f", {len(events)} events from events.jsonl" + (f" ({bad} unreadable line(s) skipped)" if bad else "") if journal.exists() else ""
+    extra = (
+        f", {len(events)} events from events.jsonl" + (f" ({bad} unreadable line(s) skipped)" if bad else "")
+        if journal.exists()
+        else ""
+    )
     report.note(name, True, f"rebuilt from the {base}{extra}")
 
 
@@ -305,15 +347,22 @@ def recover_run(folder: str | Path) -> list[RunRecovery]:
 
     Returns:
         One report for the folder and one per vehicle folder found in it.
+
     """
     root = Path(folder)
     reports = []
-    folders = [root] + sorted(p for p in root.iterdir() if p.is_dir() and ((p / "metrics.json").exists() or (p / "events.jsonl").exists()))
+    folders = [root] + sorted(
+        p for p in root.iterdir() if p.is_dir() and ((p / "metrics.json").exists() or (p / "events.jsonl").exists())
+    )
     for run in folders:
         report = RunRecovery(run)
         if (run / "log.mcap").exists() or run == root and (run / "metrics.json").exists():
             _check_log(run / "log.mcap", report)
-        states_end = _check_states(run / "states.npz", report) if (run / "states.npz").exists() or (run / "metrics.json").exists() else None
+        states_end = (
+            _check_states(run / "states.npz", report)
+            if (run / "states.npz").exists() or (run / "metrics.json").exists()
+            else None
+        )
         if (run / "summary.json").exists():
             _rebuild_metrics(run, "summary.json", report, states_end)
         if (run / "metrics.json").exists() or (run / "events.jsonl").exists():

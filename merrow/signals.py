@@ -23,7 +23,15 @@ from typing import Any
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["EXIT_SIGINT", "EXIT_SIGTERM", "StopSignals", "TerminationRequested", "exit_code", "hold_signals", "stop_signals"]
+__all__ = [
+    "EXIT_SIGINT",
+    "EXIT_SIGTERM",
+    "StopSignals",
+    "TerminationRequested",
+    "exit_code",
+    "hold_signals",
+    "stop_signals",
+]
 
 EXIT_SIGINT = 128 + signal.SIGINT
 """Exit code of a run stopped by SIGINT (130)."""
@@ -40,8 +48,7 @@ class TerminationRequested(KeyboardInterrupt):
 
 
 def exit_code(error: BaseException) -> int | None:
-    """The exit code for a run stopped by ``error``: 143 after SIGTERM, 130 after SIGINT,
-    None for anything else."""
+    """Give the exit code for a run stopped by ``error``: 143 after SIGTERM, 130 after SIGINT, else None."""
     if isinstance(error, TerminationRequested):
         return EXIT_SIGTERM
     if isinstance(error, KeyboardInterrupt):
@@ -55,6 +62,7 @@ class StopSignals:
     Attributes:
         received: Name of the first stop signal received (None before one arrives).
         holding: True once :meth:`hold` was called: signals are logged and ignored.
+
     """
 
     def __init__(self) -> None:
@@ -87,9 +95,10 @@ def hold_signals() -> None:
 
 @contextmanager
 def stop_signals() -> Iterator[StopSignals]:
-    """Within the block SIGINT raises KeyboardInterrupt and SIGTERM TerminationRequested
-    (the first one only, and not after :meth:`StopSignals.hold`); the previous handlers are
-    restored on exit.
+    """Stop the run in the block on SIGINT (KeyboardInterrupt) or SIGTERM (TerminationRequested).
+
+    Only the first signal raises, and none after :meth:`StopSignals.hold`; the previous
+    handlers are restored on exit.
 
     Outside the main thread (where handlers cannot be installed) the handlers are left alone.
     """

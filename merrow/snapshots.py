@@ -39,6 +39,7 @@ class MissionJournal:
 
     Call :meth:`after_tick` after every :meth:`MissionRunner.step` and :meth:`close` at
     the end (before the final :func:`merrow.mission.write_outputs`).
+
     """
 
     def __init__(self, runner: MissionRunner, folder: str | Path, settings: SnapshotSettings | None = None) -> None:
@@ -65,7 +66,11 @@ class MissionJournal:
         if self._map_due.due(t):
             save_map(self.runner, self.folder / "map.bt")
         if self._states_due.due(t):
-            save_states(self.folder / "states.npz", self.runner.simulator.log, [th.name for th in self.runner.config.scenario.vehicle.thrusters])
+            save_states(
+                self.folder / "states.npz",
+                self.runner.simulator.log,
+                [th.name for th in self.runner.config.scenario.vehicle.thrusters],
+            )
 
     def write_events(self) -> None:
         """Append the events since the last call to ``events.jsonl`` (flushed)."""
@@ -73,7 +78,9 @@ class MissionJournal:
         if self._events is None or self._events_written >= len(events):
             return
         for event in events[self._events_written :]:
-            self._events.write(json.dumps({"t": event.t, "what": event.what, "detail": event.detail}, default=str) + "\n")
+            self._events.write(
+                json.dumps({"t": event.t, "what": event.what, "detail": event.detail}, default=str) + "\n"
+            )
         self._events_written = len(events)
         self._events.flush()
 
@@ -102,6 +109,7 @@ class FleetJournal:
         out: The mission's output folder (each vehicle in its own sub-folder when there
             are several, as :func:`merrow.mission.write_outputs` does).
         settings: Snapshot periods.
+
     """
 
     def __init__(self, fleet: FleetRunner, out: str | Path, settings: SnapshotSettings | None = None) -> None:
@@ -109,7 +117,10 @@ class FleetJournal:
         self.out = Path(out)
         self.settings = settings or SnapshotSettings()
         several = len(fleet.runners) > 1
-        self.vehicles = {name: MissionJournal(runner, self.out / name if several else self.out, self.settings) for name, runner in fleet.runners.items()}
+        self.vehicles = {
+            name: MissionJournal(runner, self.out / name if several else self.out, self.settings)
+            for name, runner in fleet.runners.items()
+        }
         self._metrics_due = Periodic(self.settings.metrics_period, fleet.t)
 
     def after_tick(self, t: float | None = None, coverage: float | None = None) -> None:

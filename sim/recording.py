@@ -249,8 +249,8 @@ class McapRecorder:
         self.settings = settings or RecorderSettings()
         self._context = foxglove.Context()
         options = MCAPWriteOptions(chunk_size=self.settings.chunk_size)
-        self._writer = foxglove.open_mcap(str(self.path), allow_overwrite=True, context=self._context, writer_options=options)
         ctx = self._context
+        self._writer = foxglove.open_mcap(str(self.path), allow_overwrite=True, context=ctx, writer_options=options)
         self._pose = PoseInFrameChannel("/vehicle/pose", context=ctx)
         self._estimate = PoseInFrameChannel("/vehicle/pose_estimate", context=ctx)
         self._tf = FrameTransformsChannel("/tf", context=ctx)
@@ -551,7 +551,8 @@ def record_run(
             **(names or {}),
         }
 
-    summary_due, states_due = Periodic(snapshots.metrics_period, simulator.t), Periodic(snapshots.states_period, simulator.t)
+    summary_due = Periodic(snapshots.metrics_period, simulator.t)
+    states_due = Periodic(snapshots.states_period, simulator.t)
 
     def listener(result: StepResult) -> None:
         recorder(result)
@@ -589,7 +590,8 @@ def record_run(
         write_summary(out / SUMMARY_NAME, summary)
         try:
             seabed = simulator.scene.seabed_depth if simulator.scene is not None else None
-            plot_trajectory(out / PLOT_NAME, log, meshes, reference, title=f"{simulator.scenario.name}: {summary['duration']:.1f} s", seabed_depth=seabed)
+            title = f"{simulator.scenario.name}: {summary['duration']:.1f} s"
+            plot_trajectory(out / PLOT_NAME, log, meshes, reference, title=title, seabed_depth=seabed)
         except Exception:  # a plot must never hide the run's data
             logger.exception("could not draw the trajectory plot")
     return RunOutcome(summary=summary, interrupted=error is not None, error=error)

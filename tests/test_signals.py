@@ -17,14 +17,20 @@ from mcap.reader import make_reader
 
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.mapping.octomap_io import read_octree
-from merrow.recover import map_resolution, recover_mcap
+from merrow.recover import map_resolution, mcap_is_valid, recover_mcap
 from merrow.signals import EXIT_SIGINT, EXIT_SIGTERM, TerminationRequested, exit_code, stop_signals
 
 SCENARIO = LAUNCH_CONFIGS_DIR / "scenarios" / "small_pile.yaml"
 
 
 def write_mission(folder: Path) -> Path:
-    data = {"kind": "mission", "name": "small", "scenario": str(SCENARIO), "control": {"controller": "pd", "estimator": "truth"}, "time_limit": 600.0}
+    data = {
+        "kind": "mission",
+        "name": "small",
+        "scenario": str(SCENARIO),
+        "control": {"controller": "pd", "estimator": "truth"},
+        "time_limit": 600.0,
+    }
     path = folder / "mission.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -36,7 +42,9 @@ def start_mission(mission: Path, out: Path, ignore_sigint: bool = False) -> subp
             signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     command = [sys.executable, "-m", "merrow", "mission", str(mission), "--out", str(out)]
-    return subprocess.Popen(command, cwd=mission.parent, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, preexec_fn=preexec)
+    return subprocess.Popen(
+        command, cwd=mission.parent, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, preexec_fn=preexec
+    )
 
 
 def wait_for(path: Path, process: subprocess.Popen[bytes], timeout: float = 240.0) -> None:
@@ -101,7 +109,11 @@ def test_handlers_are_restored_and_an_ignored_sigint_is_rearmed() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("signum, code, ignore_sigint", [(signal.SIGTERM, 143, False), (signal.SIGINT, 130, True)], ids=["SIGTERM", "SIGINT-inherited-ignored"])
+@pytest.mark.parametrize(
+    "signum, code, ignore_sigint",
+    [(signal.SIGTERM, 143, False), (signal.SIGINT, 130, True)],
+    ids=["SIGTERM", "SIGINT-inherited-ignored"],
+)
 def test_stopped_mission_writes_every_output(tmp_path: Path, signum: int, code: int, ignore_sigint: bool) -> None:
     out = tmp_path / "out"
     process = start_mission(write_mission(tmp_path), out, ignore_sigint=ignore_sigint)
@@ -138,8 +150,7 @@ def test_killed_mission_leaves_snapshots_and_a_recoverable_log(tmp_path: Path) -
         raise
     _stop(process, signal.SIGKILL)
     assert process.returncode == -signal.SIGKILL
-    with pytest.raises(Exception):
-        _mcap_messages(out / "log.mcap")  # cut off: no summary, an unfinished chunk
+    assert mcap_is_valid(out / "log.mcap") == (False, 0)  # cut off: no summary, an unfinished chunk
     snapshot = json.loads((out / "metrics.json").read_text())
     assert snapshot["complete"] is False and snapshot["duration_s"] >= 10.0
     assert _map_leaves(out / "map.bt") > 0
@@ -201,13 +212,20 @@ def test_recover_a_valid_mcap_and_a_file_that_is_not_one(tmp_path: Path) -> None
     other.write_text("not a log\n")
     result = _merrow("recover", str(other), cwd=tmp_path)
     assert result.returncode == 2
-    assert result.stderr.strip().count("\n") == 0 and "not an MCAP file" in result.stderr and "Traceback" not in result.stderr
+    assert (
+        result.stderr.strip().count("\n") == 0
+        and "not an MCAP file" in result.stderr
+        and "Traceback" not in result.stderr
+    )
 
 
 def test_out_that_is_a_file_is_one_error_line(tmp_path: Path) -> None:
     taken = tmp_path / "taken"
     taken.write_text("")
-    for command in (["mission", str(write_mission(tmp_path)), "--time-limit", "1"], ["sim", str(write_mission(tmp_path).parent / "x.yaml")]):
+    for command in (
+        ["mission", str(write_mission(tmp_path)), "--time-limit", "1"],
+        ["sim", str(write_mission(tmp_path).parent / "x.yaml")],
+    ):
         if command[0] == "sim":
             command = ["sim", str(SCENARIO), "--duration", "1"]
         result = _merrow(*command, "--out", str(taken), cwd=tmp_path)

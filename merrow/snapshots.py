@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 from merrow.mission import MissionRunner, mission_metrics, save_map
-from merrow.sim.recording import Periodic, SnapshotSettings, atomic_write_text, file_mode, save_states
+from merrow.sim.recording import Periodic, SnapshotSettings, atomic_write_text, save_states
 
 if TYPE_CHECKING:
     from merrow.fleet import FleetRunner
@@ -54,7 +54,6 @@ class MissionJournal:
         self._events_written = 0
         path = self.folder / EVENTS_NAME
         self._events: IO[str] | None = open(path, "w", encoding="utf-8")  # open for the whole run
-        os.chmod(path, file_mode())
         self.snapshots_written = 0
 
     def after_tick(self) -> None:

@@ -19,7 +19,7 @@ from rich.markup import escape
 from merrow import __version__
 from merrow.config import ConfigError, MissionConfig, load_config, load_scenario
 from merrow.config.overrides import write_resolved
-from merrow.signals import exit_code, hold_signals, stop_signals
+from merrow.signals import checkpoint, exit_code, hold_signals, stop_signals
 
 app = typer.Typer(help="merrow: shared-autonomy underwater inspection.", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
 console = Console(stderr=True)
@@ -151,6 +151,7 @@ def sim(
             reference,
             progress=lambda t: bar.update(task, completed=t),
             names=names,
+            after_step=checkpoint,
             before_outputs=hold_signals,
         )
     summary = outcome.summary
@@ -236,6 +237,7 @@ def mission(
             while not runner.done:
                 runner.step()
                 journal.after_tick()
+                checkpoint()
                 bar.update(task, completed=runner.t, coverage=100 * runner.coverage.fraction, mode=runner.engine.arbiter.mode.value)
         except (KeyboardInterrupt, Exception) as exc:  # keep the results of what was done
             error = exc
@@ -289,11 +291,16 @@ def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool,
         console.print(f"operator console: {console_server.url}", highlight=False)
     error: BaseException | None = None
     journal = FleetJournal(fleet, out)
+
+    def after_tick(t: float, coverage: float) -> None:
+        journal.after_tick()
+        checkpoint()
+
     try:
         if console_server is not None:
-            metrics = run_live(fleet, console_server, speed, progress=journal.after_tick)
+            metrics = run_live(fleet, console_server, speed, progress=after_tick)
         else:
-            metrics = fleet.run(progress=journal.after_tick)
+            metrics = fleet.run(progress=after_tick)
     except (KeyboardInterrupt, Exception) as exc:  # keep the results of what was done
         error = exc
         metrics = fleet.metrics()

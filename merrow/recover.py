@@ -309,11 +309,10 @@ def _rebuild_metrics(folder: Path, name: str, report: RunRecovery, states_end: f
     snapshot, state = _load_json(path)
     journal = folder / "events.jsonl"
     if snapshot is not None and snapshot.get("complete", True) is True:
-        report.note(
-            name,
-            True,
-            "complete" + (f" (the run was stopped: {snapshot.get('error')})" if snapshot.get("interrupted") else ""),
+        stopped = snapshot.get("interrupted") and (
+            f"the run was stopped: {snapshot['error']}" if snapshot.get("error") else "the run was stopped"
         )
+        report.note(name, True, f"complete ({stopped})" if stopped else "complete")
         return
     events, bad = _read_events(journal) if journal.exists() else ([], 0)
     if snapshot is None and not journal.exists():

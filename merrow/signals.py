@@ -7,8 +7,9 @@ command started with ``&`` from a script does) and SIGTERM (sent by ``timeout``,
 ``KeyboardInterrupt``, so the run loops that keep the results of what was done on
 Ctrl-C do the same on SIGTERM; :func:`exit_code` gives 130 and 143 for them.
 
-Only the first signal raises, and none after :meth:`StopSignals.hold`: a signal that
-arrives while the outputs are written is logged and ignored, so those outputs are complete.
+The first signal stops the run at the next :func:`checkpoint`, between two steps (a
+second one stops it at once); a signal that arrives after :meth:`StopSignals.hold`, while
+the outputs are written, is logged and ignored, so those outputs are complete.
 """
 
 from __future__ import annotations
@@ -61,27 +62,44 @@ class StopSignals:
 
     Attributes:
         received: Name of the first stop signal received (None before one arrives).
+        raised: True once the stop was raised in the run.
+        running: True after the first :meth:`checkpoint`: from then on a signal waits for
+            the next one (before, while the run is set up, it is raised at once).
         holding: True once :meth:`hold` was called: signals are logged and ignored.
-
     """
 
     def __init__(self) -> None:
         self.received: str | None = None
+        self.raised = False
+        self.running = False
         self.holding = False
 
     def hold(self) -> None:
         """From now on stop signals are logged and ignored (the outputs are being written)."""
         self.holding = True
 
+    def checkpoint(self) -> None:
+        """Raise the stop now if a signal arrived since the block started (once)."""
+        self.running = True
+        if self.received is not None and not self.raised and not self.holding:
+            self._raise()
+
+    def _raise(self) -> None:
+        self.raised = True
+        if self.received == "SIGTERM":
+            raise TerminationRequested(self.received)
+        raise KeyboardInterrupt(self.received)
+
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         name = signal.Signals(signum).name
-        if self.holding or self.received is not None:
+        if self.holding or self.raised:
             logger.warning("%s ignored: the outputs of the run are being written", name)
             return
-        self.received = name
-        if signum == signal.SIGTERM:
-            raise TerminationRequested(name)
-        raise KeyboardInterrupt(name)
+        if self.received is None:
+            self.received = name
+            if self.running:
+                return  # stop at the next checkpoint, between two steps
+        self._raise()  # a second signal before a checkpoint: stop wherever the run is
 
 
 _active: list[StopSignals] = []
@@ -93,12 +111,20 @@ def hold_signals() -> None:
         state.hold()
 
 
+def checkpoint() -> None:
+    """Raise the stop of every active :func:`stop_signals` block whose signal arrived (call between steps)."""
+    for state in _active:
+        state.checkpoint()
+
+
 @contextmanager
 def stop_signals() -> Iterator[StopSignals]:
     """Stop the run in the block on SIGINT (KeyboardInterrupt) or SIGTERM (TerminationRequested).
 
-    Only the first signal raises, and none after :meth:`StopSignals.hold`; the previous
-    handlers are restored on exit.
+    Once the run loop called :func:`checkpoint` (between two steps), the first signal is
+    raised at the next checkpoint, so every output is of whole steps; before that (while
+    the run is set up), or for a second signal, it is raised at once; none is raised after :meth:`StopSignals.hold`. The previous handlers
+    are restored on exit.
 
     Outside the main thread (where handlers cannot be installed) the handlers are left alone.
     """

@@ -489,6 +489,7 @@ def record_run(
     names: dict[str, str] | None = None,
     settings: RecorderSettings | None = None,
     snapshots: SnapshotSettings | None = None,
+    after_step: Callable[[], None] | None = None,
     before_outputs: Callable[[], None] | None = None,
 ) -> RunOutcome:
     """Run a simulator and write the four outputs into ``out_dir``.
@@ -509,6 +510,8 @@ def record_run(
         names: Extra names for the summary (scenario file, controller, estimator, ...).
         settings: MCAP recording settings.
         snapshots: How often the summary and the states are rewritten during the run.
+        after_step: Called after every simulator step; may raise KeyboardInterrupt to stop
+            the run between two steps (e.g. on a stop signal).
         before_outputs: Called when the run ended, before the final outputs are written
             (e.g. to stop signals from interrupting those).
 
@@ -560,6 +563,8 @@ def record_run(
             write_summary(out / SUMMARY_NAME, summary_now(None, complete=False))
         if states_due.due(result.t):
             save_states(out / STATES_NAME, simulator.log, thrusters)
+        if after_step is not None:
+            after_step()
 
     try:
         scene_meshes = dict(meshes)

@@ -18,7 +18,15 @@ from mcap.reader import make_reader
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.mapping.octomap_io import read_octree
 from merrow.recover import map_resolution, mcap_is_valid, recover_mcap
-from merrow.signals import EXIT_SIGINT, EXIT_SIGTERM, TerminationRequested, exit_code, stop_signals
+from merrow.signals import (
+    EXIT_SIGINT,
+    EXIT_SIGTERM,
+    TerminationRequested,
+    checkpoint,
+    exit_code,
+    hold_signals,
+    stop_signals,
+)
 
 SCENARIO = LAUNCH_CONFIGS_DIR / "scenarios" / "small_pile.yaml"
 
@@ -86,24 +94,31 @@ def _map_leaves(path: Path) -> int:
 def test_sigterm_is_a_keyboard_interrupt_with_its_own_exit_code() -> None:
     with stop_signals():
         with pytest.raises(TerminationRequested):
-            signal.raise_signal(signal.SIGTERM)
-            time.sleep(1.0)
+            signal.raise_signal(signal.SIGTERM)  # before the run loop: at once
     assert exit_code(TerminationRequested()) == EXIT_SIGTERM == 143
     assert exit_code(KeyboardInterrupt()) == EXIT_SIGINT == 130
     assert exit_code(ValueError()) is None
 
 
-def test_handlers_are_restored_and_an_ignored_sigint_is_rearmed() -> None:
+def test_a_running_loop_stops_at_its_next_checkpoint_and_an_ignored_sigint_is_rearmed() -> None:
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         with stop_signals() as state:
+            checkpoint()  # the run loop started
+            signal.raise_signal(signal.SIGINT)
+            assert state.received == "SIGINT" and not state.raised  # the step goes on
             with pytest.raises(KeyboardInterrupt):
-                signal.raise_signal(signal.SIGINT)
-                time.sleep(1.0)
-            assert state.received == "SIGINT"
-            signal.raise_signal(signal.SIGINT)  # a second signal is ignored
+                checkpoint()
+            hold_signals()
+            signal.raise_signal(signal.SIGTERM)  # while the outputs are written: ignored
+            checkpoint()
         assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
         assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+        with stop_signals():
+            checkpoint()
+            signal.raise_signal(signal.SIGTERM)
+            with pytest.raises(TerminationRequested):
+                signal.raise_signal(signal.SIGTERM)  # a second signal: at once
     finally:
         signal.signal(signal.SIGINT, previous)
 

@@ -107,7 +107,8 @@ def sim(
     """Run the closed-loop simulator on a scenario and write its outputs.
 
     Without a reference the vehicle orbits the structures once at its start distance
-    and depth, facing them. Ctrl-C stops the run and still writes readable outputs.
+    and depth, facing them. Ctrl-C (exit 130) or SIGTERM (exit 143) stops the run and
+    still writes readable outputs.
     """
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -184,7 +185,8 @@ def mission(
     The operator named in the mission file commands it; with none, the robot goes
     autonomous after each timeout. With --console the operator console commands it,
     paced to real time. A mission with a ``fleet:`` section runs every vehicle listed.
-    Ctrl-C stops the mission and still writes the results of what was done.
+    Ctrl-C (exit 130) or SIGTERM (exit 143) stops the mission and still writes the
+    results of what was done.
     """
     from rich.progress import BarColumn, Progress, TextColumn
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import TYPE_CHECKING, Annotated, Optional
 
 import typer
 from rich.console import Console
@@ -17,6 +17,9 @@ from rich.markup import escape
 from merrow import __version__
 from merrow.config import ConfigError, MissionConfig, load_config, load_scenario
 from merrow.config.overrides import write_resolved
+
+if TYPE_CHECKING:
+    from merrow.console import AccessSettings
 
 app = typer.Typer(help="merrow: shared-autonomy underwater inspection.", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
 console = Console(stderr=True)
@@ -40,6 +43,32 @@ SetOption = Annotated[
     Optional[list[str]],
     typer.Option("--set", metavar="KEY.PATH=VALUE", help="Override any key of the file, e.g. --set vehicle.mpc.horizon=30 (repeatable; validated like the file)."),
 ]
+
+
+TokenOption = Annotated[Optional[str], typer.Option("--token", hidden=True, help="Refused: the process list shows it.")]
+TokenFileOption = Annotated[
+    Optional[Path],
+    typer.Option("--token-file", help="Console operator token from this file (mode 600); default: $MERROW_CONSOLE_TOKEN, else a new one."),
+]
+PublicViewOption = Annotated[bool, typer.Option("--public-view", help="Console: let anyone who reaches it view; commanding still needs the token.")]
+OriginOption = Annotated[
+    Optional[list[str]],
+    typer.Option("--origin", metavar="URL", help="Console: another origin it is reached under, e.g. https://console.example.org (TLS proxy)."),
+]
+
+
+def _console_access(token_file: Optional[Path], public_view: bool, origins: Optional[list[str]]) -> tuple[str, "AccessSettings"]:
+    """The operator token and access settings from the console options (exit 2 on a bad one)."""
+    from merrow.console import AccessSettings, ConsoleSecurityError, load_token
+
+    try:
+        secret, _ = load_token(token_file)
+        settings = AccessSettings(public_view=public_view, origins=tuple(origins or ()))
+    except ConsoleSecurityError as exc:
+        raise fail([f"--token-file: {exc}"]) from None
+    except ValueError as exc:
+        raise fail([f"--origin: {exc}"]) from None
+    return secret, settings
 
 
 @app.command()
@@ -128,9 +157,12 @@ def mission(
     seed: Annotated[Optional[int], typer.Option(help="Override the mission's seed.")] = None,
     strategy: Annotated[Optional[str], typer.Option(help="Override the strategy: shared_autonomy, classic_frontier or greedy_nbv.")] = None,
     with_console: Annotated[bool, typer.Option("--console", help="Serve the operator console and let it command every vehicle.")] = False,
-    host: Annotated[str, typer.Option(help="Console interface; anything but loopback needs --token.")] = "127.0.0.1",
+    host: Annotated[str, typer.Option(help="Console interface (the page and websocket check Host and Origin on every bind).")] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Console TCP port.")] = 8080,
-    token: Annotated[Optional[str], typer.Option(help="Operator token (default: $MERROW_CONSOLE_TOKEN).")] = None,
+    token: TokenOption = None,
+    token_file: TokenFileOption = None,
+    public_view: PublicViewOption = False,
+    origins: OriginOption = None,
     speed: Annotated[Optional[float], typer.Option(help="Simulated s per wall s; default 1 with the console, as fast as possible without.")] = None,
     overrides: SetOption = None,
 ) -> None:
@@ -150,6 +182,8 @@ def mission(
     path = mission_file or default_mission_path()
     settings = list(overrides or ())
     problems = []
+    if token is not None:
+        problems.append("--token: a token on the command line is visible to every local user; use MERROW_CONSOLE_TOKEN or --token-file PATH (mode 600)")
     if time_limit is not None:
         if not (time_limit > 0 and math.isfinite(time_limit)):
             problems.append(f"--time-limit: expected a finite number of seconds > 0, got {time_limit}")
@@ -162,6 +196,7 @@ def mission(
         problems.append(f"--speed: expected simulated seconds per wall second > 0, got {speed}")
     if problems:
         raise fail(problems)
+    access = _console_access(token_file, public_view, origins) if with_console else None
     try:
         config = load_mission(path, settings)
     except ConfigError as exc:
@@ -170,7 +205,7 @@ def mission(
         raise fail([f"{path}: operator.type: 'console' needs `merrow mission {path} --console` (or `merrow console {path}`)"])
     write_resolved(config, out, __version__)
     if with_console or config.fleet is not None:
-        _run_fleet(config, path, out, with_console, host, port, token, speed if speed is not None else (1.0 if with_console else None))
+        _run_fleet(config, path, out, with_console, host, port, access, speed if speed is not None else (1.0 if with_console else None))
         return
     try:
         runner = MissionRunner(config)
@@ -207,22 +242,23 @@ def mission(
     _exit_on_error(error, "mission", metrics["duration_s"])
 
 
-def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool, host: str, port: int, token: Optional[str], speed: Optional[float]) -> None:
+def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool, host: str, port: int, access: Optional[tuple[str, "AccessSettings"]], speed: Optional[float]) -> None:
     """Run a mission's vehicles (a fleet of one without a ``fleet:`` section), with the console if asked."""
     import json
 
-    from merrow.console import ConsoleSecurityError, OperatorConsole
+    from merrow.console import OperatorConsole
     from merrow.fleet import FleetRunner, fleet_names, run_live
     from merrow.mission import write_outputs
     from merrow.planner.operators import Operator, QueueOperator
 
     queues = {name: QueueOperator(name) for name in fleet_names(config)} if with_console else {}
     console_server = None
-    if with_console:
+    if with_console and access is not None:
         try:
-            console_server = OperatorConsole(queues, host=host, port=port, token=token)
-        except (ConsoleSecurityError, ValueError) as exc:
-            raise fail([f"--host/--port/--token: {exc}"]) from None
+            token, access_settings = access
+            console_server = OperatorConsole(queues, host=host, port=port, token=token, access_settings=access_settings)
+        except ValueError as exc:
+            raise fail([f"--host/--port: {exc}"]) from None
     try:
         operators: dict[str, Operator] = dict(queues)
         fleet = FleetRunner(config, operators)
@@ -234,7 +270,8 @@ def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool,
             console_server.setup()
         except OSError as exc:
             raise fail([f"--host/--port: cannot serve the console on {host}:{port} ({exc})"]) from None
-        console.print(f"operator console: {console_server.url}", highlight=False)
+        # Printed once, as Jupyter does: opening this URL unlocks the console.
+        console.print(f"operator console: {console_server.url}", highlight=False, soft_wrap=True)
     error: BaseException | None = None
     try:
         if console_server is not None:
@@ -270,14 +307,17 @@ def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool,
 def console_command(
     mission_file: Annotated[Optional[Path], typer.Argument(metavar="MISSION", help="Mission file (YAML); default: the built-in gravity-base inspection.")] = None,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("mission_out"),
-    host: Annotated[str, typer.Option(help="Console interface; anything but loopback needs --token.")] = "127.0.0.1",
+    host: Annotated[str, typer.Option(help="Console interface (the page and websocket check Host and Origin on every bind).")] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Console TCP port.")] = 8080,
-    token: Annotated[Optional[str], typer.Option(help="Operator token (default: $MERROW_CONSOLE_TOKEN).")] = None,
+    token: TokenOption = None,
+    token_file: TokenFileOption = None,
+    public_view: PublicViewOption = False,
+    origins: OriginOption = None,
     speed: Annotated[float, typer.Option(help="Simulated s per wall s.")] = 1.0,
     overrides: SetOption = None,
 ) -> None:
     """Short form of `merrow mission MISSION --console`: run a mission with the operator console."""
-    mission(mission_file, out, None, None, None, True, host, port, token, speed, overrides)
+    mission(mission_file, out, None, None, None, True, host, port, token, token_file, public_view, origins, speed, overrides)
 
 
 @app.command()

@@ -11,7 +11,6 @@ from scipy.spatial.transform import Rotation
 from merrow.console import (
     ConsoleAccess,
     ConsoleSettings,
-    ConsoleSecurityError,
     ConsoleSnapshot,
     OperatorConsole,
     VehicleView,
@@ -80,20 +79,25 @@ def test_bad_goals_and_unknown_vehicles_are_refused_and_logged() -> None:
 
 def test_token_must_be_entered_before_commands_are_accepted() -> None:
     queue = QueueOperator()
-    access = ConsoleAccess({"rov": queue}, token="s3cret")
+    now = [0.0]
+    access = ConsoleAccess({"rov": queue}, token="s3cret", clock=lambda: now[0])
     assert access.token_required and not access.is_authenticated(7)
     assert access.take_control(7, "rov").reason == "no operator token entered"
     assert access.command(7, "rov", Action.FINISH).reason == "no operator token entered"
-    assert not access.unlock(7, "wrong")
-    assert access.unlock(7, "s3cret")
+    assert not access.unlock(7, "wrong", "10.0.0.7")
+    assert not access.unlock(7, "s3cret", "10.0.0.7").checked  # too early after a wrong one
+    now[0] = 0.6
+    assert access.unlock(7, "s3cret", "10.0.0.7")
     assert access.take_control(7, "rov").accepted
     assert access.command(7, "rov", Action.FINISH).accepted
     assert [c.action for c in queue.poll(1.0)] == [Action.FINISH]
     refused = [r for r in access.actions if not r.accepted]
-    assert [r.action for r in refused] == ["take_control", "finish", "unlock"]
+    assert [r.action for r in refused] == ["take_control", "finish", "unlock", "unlock"]
     # A reconnecting browser must enter the token again.
     access.disconnect(7)
     assert not access.is_authenticated(7)
+    access.authenticate(8, "10.0.0.8")  # presented the session cookie when it connected
+    assert access.is_authenticated(8)
 
 
 def test_one_controlling_client_per_vehicle() -> None:
@@ -113,16 +117,18 @@ def test_one_controlling_client_per_vehicle() -> None:
     assert [c.action for c in a.poll(1.0)] == [] and [c.action for c in b.poll(1.0)] == [Action.HOLD]
 
 
-def test_non_loopback_host_needs_a_token(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_every_console_has_a_token_from_code_the_environment_or_a_new_one(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("MERROW_CONSOLE_TOKEN", raising=False)
     operators = {"rov": QueueOperator()}
-    with pytest.raises(ConsoleSecurityError, match="MERROW_CONSOLE_TOKEN"):
-        OperatorConsole(operators, host="0.0.0.0")
-    assert not OperatorConsole(operators).access.token_required
-    assert OperatorConsole(operators, host="0.0.0.0", token="t").access.token_required
+    generated = OperatorConsole(operators)
+    assert generated.access.token_required and generated.token_source == "generated"
+    assert len(generated._token) >= 40 and generated._token != OperatorConsole(operators)._token
+    assert OperatorConsole(operators, host="0.0.0.0").access.token_required
     monkeypatch.setenv("MERROW_CONSOLE_TOKEN", "from-env")
     console = OperatorConsole(operators, host="192.168.1.20")
-    assert console.access.token_required and console.access.unlock(1, "from-env")
+    assert console.token_source == "environment" and console.access.unlock(1, "from-env")
+    with pytest.raises(ValueError, match="token"):
+        OperatorConsole(operators, token="two words")
     assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost")
     assert not is_loopback("0.0.0.0") and not is_loopback("rov-console.local")
 

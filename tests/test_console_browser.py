@@ -7,12 +7,14 @@ the vehicle's QueueOperator.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
 import threading
 import time
 from collections.abc import Callable, Iterator
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +24,7 @@ import yaml
 from playwright.sync_api import Browser, Locator, Page, sync_playwright
 
 from merrow.config import load_mission
-from merrow.console import HEADLESS_CHROMIUM_ARGS, ConsoleSnapshot, OperatorConsole, VehicleView
+from merrow.console import HEADLESS_CHROMIUM_ARGS, AccessSettings, ConsoleSnapshot, OperatorConsole, VehicleView
 from merrow.fleet import FleetRunner, run_live
 from merrow.frames import wrap_angle
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
@@ -86,9 +88,9 @@ def browser() -> Iterator[Browser]:
         launched.close()
 
 
-def _open(browser: Browser, console: OperatorConsole, width: int = 1280, height: int = 800) -> Page:
+def _open(browser: Browser, console: OperatorConsole, width: int = 1280, height: int = 800, url: str | None = None) -> Page:
     page = browser.new_page(viewport={"width": width, "height": height})
-    page.goto(console.url)
+    page.goto(console.url if url is None else url)  # the token URL logs the page in
     page.get_by_text("t = 1.0 s").wait_for(timeout=20_000)
     return page
 
@@ -163,9 +165,10 @@ def test_operator_selects_a_suggestion_and_injects_a_goal(browser: Browser, tmp_
 
 def test_token_exclusive_control_and_vehicle_switch(browser: Browser) -> None:
     queues = {"rov": QueueOperator("rov"), "rov2": QueueOperator("rov2")}
-    with OperatorConsole(queues, port=0, token="tide-42") as console:
+    # A public view: the first browser sees the page without the token, and must enter it to command.
+    with OperatorConsole(queues, port=0, token="tide-42", access_settings=AccessSettings(public_view=True)) as console:
         console.update(_snapshot(1.0, fleet=True))
-        first = _open(browser, console, 960, 720)
+        first = _open(browser, console, 960, 720, url=console.address)
         first.get_by_text("Locked").wait_for(timeout=30_000)
         first.get_by_role("button", name="Take control").click()
         first.get_by_role("button", name="Hold station").click()
@@ -180,10 +183,9 @@ def test_token_exclusive_control_and_vehicle_switch(browser: Browser) -> None:
         # Every vehicle's mode and countdown is listed.
         first.get_by_text("autonomous").wait_for(timeout=30_000)
 
-        second = _open(browser, console, 960, 720)
-        _field(second, "Operator token").fill("tide-42")
-        second.get_by_role("button", name="Unlock").click()
+        second = _open(browser, console, 960, 720)  # with the token URL: unlocked at once
         second.get_by_text("controlled by another browser").wait_for(timeout=30_000)
+        assert second.get_by_role("button", name="Unlock").count() == 0
         second.get_by_role("button", name="Finish mission").click()
         second.get_by_text("view-only").first.wait_for(timeout=30_000)
         # The second operator switches to the free vehicle and commands it.
@@ -284,3 +286,70 @@ def test_live_mission_select_and_inject_from_the_page(browser: Browser, tmp_path
     assert [r.action for r in console.actions if r.accepted] == ["take_control", "select", "inject"]
     assert console.frames_rendered >= 5
     assert (tmp_path / "live_console.png").stat().st_size > 10_000
+
+
+_ATTACK_PAGE = """<!doctype html><html><body><script>
+const ws = new WebSocket(%(target)s, [%(protocol)s]);
+const events = [];
+const report = (e) => { events.push(e); document.title = events.join(" "); };
+ws.onopen = () => {
+  report("open");
+  // What a page would send to press a console button (any uuid: it never gets that far).
+  ws.send(new Uint8Array([0x83, 0xa4, 0x74, 0x79, 0x70, 0x65, 0xb0]));
+};
+ws.onmessage = () => report("message");
+ws.onerror = () => report("error");
+ws.onclose = (e) => report("close" + e.code);
+</script></body></html>
+"""
+
+
+class _AttackerSite:
+    """A web page on another loopback origin whose script opens the console's websocket."""
+
+    def __init__(self, target: str) -> None:
+        import viser
+
+        page = (_ATTACK_PAGE % {"target": json.dumps(target), "protocol": json.dumps(f"viser-v{viser.__version__}")}).encode()
+
+        class Handler(BaseHTTPRequestHandler):
+            def log_message(self, *args: object) -> None:
+                pass
+
+            def do_GET(self) -> None:
+                self.send_response(200)
+                self.send_header("Content-Type", "text/html; charset=utf-8")
+                self.send_header("Content-Length", str(len(page)))
+                self.end_headers()
+                self.wfile.write(page)
+
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/"
+        threading.Thread(target=self.server.serve_forever, daemon=True).start()
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()
+
+
+def test_a_page_from_another_origin_cannot_command_the_console(browser: Browser) -> None:
+    queue = QueueOperator("rov")
+    with OperatorConsole({"rov": queue}, port=0) as console:
+        console.update(_snapshot(1.0, fleet=True))
+        context = browser.new_context()
+        operator = context.new_page()
+        operator.goto(console.url)  # the operator is logged in: this browser holds the session cookie
+        operator.get_by_text("t = 1.0 s").wait_for(timeout=30_000)
+        refused = console.requests_refused
+        site = _AttackerSite(f"ws://127.0.0.1:{console.port}/")
+        try:
+            attacker = context.new_page()
+            attacker.goto(site.url)
+            attacker.wait_for_function("document.title.includes('close')", timeout=20_000)
+            events = attacker.title().split()
+        finally:
+            site.close()
+        context.close()
+    assert "open" not in events and "message" not in events, events
+    assert console.requests_refused == refused + 1
+    assert queue.poll(10.0) == [] and not any(r.accepted for r in console.actions)

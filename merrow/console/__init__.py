@@ -5,15 +5,32 @@ per vehicle) through :meth:`OperatorConsole.update`; a render thread turns the l
 into a 3D scene. Operator actions from the page (select a suggestion, inject a goal, hold,
 resume, finish) are checked by :class:`ConsoleAccess` (token, one controlling browser per
 vehicle) and pushed to that vehicle's :class:`~merrow.planner.operators.QueueOperator`.
+Every request to the page passes :class:`RequestGate` first (Host and Origin must be the
+console's own; the operator token is needed to view, unless the view is public, and to command).
 
 The modules follow those seams: :mod:`~merrow.console.snapshot` (what the mission sends),
 :mod:`~merrow.console.scene` (NED -> z-up and the viser scene nodes),
-:mod:`~merrow.console.access` (token, loopback check, who controls which vehicle) and
+:mod:`~merrow.console.access` (token, origins, rate limits, who controls which vehicle),
+:mod:`~merrow.console.gate` (the check of every request) and
 :mod:`~merrow.console.server` (the web server and the per-browser panel). Needs the
 ``console`` extra (viser).
 """
 
-from merrow.console.access import TOKEN_ENV, ActionRecord, ConsoleAccess, ConsoleSecurityError, is_loopback
+from merrow.console.access import (
+    TOKEN_ENV,
+    AccessSettings,
+    ActionRecord,
+    ConsoleAccess,
+    ConsoleSecurityError,
+    OriginPolicy,
+    TokenCheck,
+    TokenGuard,
+    generate_token,
+    is_loopback,
+    load_token,
+    read_token_file,
+)
+from merrow.console.gate import RequestGate
 from merrow.console.scene import (
     ConsoleSettings,
     SceneNodes,
@@ -31,20 +48,28 @@ from merrow.console.snapshot import ConsoleSnapshot, VehicleView
 __all__ = [
     "HEADLESS_CHROMIUM_ARGS",
     "TOKEN_ENV",
+    "AccessSettings",
     "ActionRecord",
     "ConsoleAccess",
     "ConsoleSecurityError",
     "ConsoleSettings",
     "ConsoleSnapshot",
     "OperatorConsole",
+    "OriginPolicy",
+    "RequestGate",
     "SceneNodes",
     "SuggestionScene",
+    "TokenCheck",
+    "TokenGuard",
     "VehicleScene",
     "VehicleView",
     "depth_colors",
+    "generate_token",
     "goal_from_zup",
     "goal_to_eta",
     "is_loopback",
+    "load_token",
     "pose_to_zup",
+    "read_token_file",
     "vehicle_scene",
 ]

@@ -1,8 +1,13 @@
-"""Who may command the vehicles from the console: token, loopback check, one controller per vehicle.
+"""Who may see and command the vehicles from the console: token, origin, rate limits, one controller per vehicle.
 
-Security: binding to anything but loopback needs an operator token (argument or the
-``MERROW_CONSOLE_TOKEN`` environment variable). With a token, each browser must enter it
-before its commands are accepted; refused commands are logged and kept in the action log.
+Security model: every console has an operator token (given through ``MERROW_CONSOLE_TOKEN`` or a
+token file, otherwise generated at start and printed once as part of the page URL). Browsers
+present it once (``/?token=...``) and get a session cookie; the page, the websocket and so the
+scene, map, poses and suggestions go only to clients holding it, unless the view is public
+(:attr:`AccessSettings.public_view`: viewing without the token, commanding still needs it).
+Every request's ``Host`` must be one of the console's own names (DNS rebinding) and its
+``Origin``, when present, the console's own origin: a foreign web page cannot act through the
+operator's browser. Wrong tokens are logged and slowed down per client address, then locked out.
 Nothing here knows about viser, so it is testable without a browser.
 """
 
@@ -11,20 +16,30 @@ from __future__ import annotations
 import hmac
 import ipaddress
 import logging
+import os
+import secrets
+import socket
+import stat
 import threading
+import time
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
+from urllib.parse import urlsplit
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from merrow import checks
 from merrow.planner.operators import Action, QueueOperator
 
 logger = logging.getLogger(__name__)
 
 TOKEN_ENV = "MERROW_CONSOLE_TOKEN"
-"""Environment variable read for the operator token when none is passed."""
+"""Environment variable read for the operator token when no token file is given."""
 
 _LOOPBACK_NAMES = {"localhost", "localhost.localdomain", "ip6-localhost"}
+_LOOPBACK_ALIASES = ("127.0.0.1", "localhost", "[::1]")
+_WILDCARD_HOSTS = {"", "0.0.0.0", "::"}
 
 
 @dataclass(frozen=True)
@@ -52,7 +67,7 @@ class ActionRecord:
 
 
 class ConsoleSecurityError(RuntimeError):
-    """The console refuses to start with an unsafe setting (non-loopback host without token)."""
+    """The console refuses to start with an unsafe setting (e.g. a token file others can read)."""
 
 
 def is_loopback(host: str) -> bool:
@@ -65,6 +80,335 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+def generate_token() -> str:
+    """A new random operator token (URL-safe, 256 bits)."""
+    return secrets.token_urlsafe(32)
+
+
+def read_token_file(path: str | os.PathLike[str]) -> str:
+    """The operator token stored in ``path`` (surrounding whitespace stripped).
+
+    Raises:
+        ConsoleSecurityError: when the file is missing, not a regular file, readable or writable
+            by group or others (``chmod 600`` it), or empty.
+    """
+    name = str(path)
+    try:
+        # No symlinks (one could be swapped), no blocking on a FIFO; the checks below use this very file.
+        fd = os.open(name, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise ConsoleSecurityError(f"{name}: cannot open the token file ({exc.strerror})") from None
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        raise ConsoleSecurityError(f"{name}: the token file is not a regular file")
+    with os.fdopen(fd, "rb") as file:
+        if info.st_mode & 0o077:
+            raise ConsoleSecurityError(
+                f"{name}: the token file is open to group or others (mode {stat.S_IMODE(info.st_mode):03o}); "
+                f"run `chmod 600 {name}`"
+            )
+        data = file.read(4097)
+    if len(data) > 4096:
+        raise ConsoleSecurityError(f"{name}: the token file is larger than 4 KiB; expected one token")
+    try:
+        token = data.decode("utf-8").strip()
+    except UnicodeDecodeError:
+        raise ConsoleSecurityError(f"{name}: the token file is not UTF-8 text") from None
+    if not token or any(c.isspace() for c in token):
+        got = "nothing" if not token else "spaces"
+        raise ConsoleSecurityError(f"{name}: expected one token without spaces, got {got}")
+    return token
+
+
+def load_token(
+    token_file: str | os.PathLike[str] | None = None, environ: Mapping[str, str] | None = None
+) -> tuple[str, str]:
+    """The operator token and where it came from: the token file if given, else ``MERROW_CONSOLE_TOKEN``, else new.
+
+    Returns:
+        ``(token, source)`` with source ``"file"``, ``"environment"`` or ``"generated"``.
+    """
+    if token_file is not None:
+        return read_token_file(token_file), "file"
+    env = os.environ if environ is None else environ
+    value = env.get(TOKEN_ENV, "").strip()
+    if value:
+        return value, "environment"
+    return generate_token(), "generated"
+
+
+@dataclass(frozen=True, kw_only=True)
+class AccessSettings:
+    """Who may see the console and how hard wrong tokens are slowed down.
+
+    Attributes:
+        public_view: Serve the page, scene, map, poses and suggestions to clients without the
+            token (view-only); commanding still needs it.
+        origins: Further origins the page is reached under, e.g. ``https://console.example.org``
+            behind a TLS reverse proxy; each one's host (with its port, if any) is accepted as a
+            ``Host`` too. The served address and, on loopback, its aliases are always accepted.
+        first_delay: Wait imposed after the first wrong token from a client address (s); it
+            doubles with every further wrong token in a row.
+        max_delay: Longest wait between two tries from one client address (s).
+        lockout_after: Wrong tokens in a row from one client address that lock it out.
+        lockout_seconds: How long a locked-out address is refused without checking (s).
+    """
+
+    public_view: bool = False
+    origins: tuple[str, ...] = ()
+    first_delay: float = 0.5
+    max_delay: float = 30.0
+    lockout_after: int = 25
+    lockout_seconds: float = 900.0
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.positive(self, "first_delay", "max_delay", "lockout_seconds")
+        checks.require(
+            self.max_delay >= self.first_delay,
+            "max_delay",
+            f"expected >= first_delay ({self.first_delay} s), got {self.max_delay}",
+        )
+        checks.require(
+            isinstance(self.lockout_after, int) and self.lockout_after >= 1,
+            "lockout_after",
+            f"expected an integer >= 1, got {self.lockout_after!r}",
+        )
+        checks.require(
+            isinstance(self.origins, tuple), "origins", f"expected a tuple of URLs, got {type(self.origins).__name__}"
+        )
+        for origin in self.origins:
+            parts = urlsplit(origin) if isinstance(origin, str) else None
+            checks.require(
+                parts is not None
+                and parts.scheme in ("http", "https")
+                and bool(parts.hostname)
+                and parts.path in ("", "/")
+                and not parts.query
+                and not parts.username,
+                "origins",
+                f"expected origins like https://console.example.org (scheme and host, no path), got {origin!r}",
+            )
+
+
+def _split_netloc(netloc: str) -> tuple[str, int | None] | None:
+    """``(lowercase host without brackets or trailing dot, port or None)``; None when malformed."""
+    try:
+        parts = urlsplit(f"//{netloc}")
+        port = parts.port
+    except ValueError:
+        return None
+    host = parts.hostname
+    if not host or parts.username is not None or parts.path or parts.query or parts.fragment:
+        return None
+    return host.rstrip(".").lower(), port
+
+
+def _bracket(host: str) -> str:
+    return f"[{host}]" if ":" in host else host
+
+
+class OriginPolicy:
+    """Which ``Host`` and ``Origin`` headers a request to the console may carry.
+
+    A ``Host`` must name the console as served (``host:port``; on loopback also ``127.0.0.1``,
+    ``localhost`` and ``[::1]``; on a wildcard bind the machine's names and any IP address) or
+    one of the configured origins. An ``Origin`` must be ``http://`` plus such a host, or one of
+    the configured origins exactly.
+
+    Args:
+        host: Interface the console is bound to.
+        port: Its TCP port.
+        origins: Further origins (e.g. a TLS reverse proxy's ``https://console.example.org``).
+    """
+
+    def __init__(self, host: str, port: int, origins: Iterable[str] = ()) -> None:
+        self.port = int(port)
+        self.wildcard = host in _WILDCARD_HOSTS
+        names = {host.strip("[]").rstrip(".").lower()} if not self.wildcard else set()
+        if self.wildcard:
+            names |= {socket.gethostname().lower(), socket.getfqdn().lower()}
+        if self.wildcard or is_loopback(host):
+            names |= {a.strip("[]") for a in _LOOPBACK_ALIASES}
+        self.names = frozenset(n for n in names if n)
+        self.origins = frozenset(o.rstrip("/").lower() for o in origins)
+        self._origin_netlocs = frozenset(urlsplit(o).netloc for o in self.origins)
+
+    @property
+    def served_origin(self) -> str:
+        """The origin of the page as served, e.g. ``http://127.0.0.1:8080``."""
+        name = "127.0.0.1" if "127.0.0.1" in self.names else sorted(self.names)[0]
+        return f"http://{_bracket(name)}:{self.port}"
+
+    def host_allowed(self, value: str | None) -> bool:
+        """Whether a ``Host`` header names this console (refuses DNS-rebinding names)."""
+        if not value:
+            return False
+        value = value.strip().lower()
+        if value in self._origin_netlocs:
+            return True
+        split = _split_netloc(value)
+        if split is None:
+            return False
+        name, port = split
+        if port != self.port and not (port is None and self.port == 80):
+            return False
+        if name in self.names:
+            return True
+        if self.wildcard:
+            try:
+                ipaddress.ip_address(name)
+            except ValueError:
+                return False
+            return True  # an address literal cannot be rebound
+        return False
+
+    def origin_allowed(self, value: str | None) -> bool:
+        """Whether an ``Origin`` header is the console's own origin."""
+        if not value:
+            return False
+        value = value.strip().lower().rstrip("/")
+        if value in self.origins:
+            return True
+        if not value.startswith("http://"):
+            return False
+        netloc = value[len("http://"):]
+        return netloc not in self._origin_netlocs and self.host_allowed(netloc)
+
+    def refusal(self, host: str | None, origin: str | None, websocket: bool) -> str | None:
+        """Why a request with these headers is refused, or None when it may go on.
+
+        A websocket must carry an ``Origin`` (browsers always send one); a plain page request
+        may omit it (navigations do) but not carry a foreign one.
+        """
+        if not self.host_allowed(host):
+            return f"Host {host!r} is not a name of this console"
+        if origin is None:
+            return "a websocket without an Origin header" if websocket else None
+        if not self.origin_allowed(origin):
+            return f"Origin {origin!r} is not this console's origin"
+        return None
+
+
+@dataclass(frozen=True)
+class TokenCheck:
+    """The outcome of one token try.
+
+    Attributes:
+        ok: The token was right.
+        retry_after: Seconds before the next try from this address is checked at all (0 when ok).
+        reason: Why it was refused (None when ok).
+        checked: Whether the token was compared at all (False: refused unchecked, too early).
+    """
+
+    ok: bool
+    retry_after: float = 0.0
+    reason: str | None = None
+    checked: bool = True
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+
+class TokenGuard:
+    """Checks tokens and slows down wrong ones per client address.
+
+    After ``n`` wrong tokens in a row from one address its next try is only checked
+    ``min(first_delay * 2**(n-1), max_delay)`` seconds after the last one; tries before that
+    are refused unchecked. ``lockout_after`` wrong tokens in a row lock the address out for
+    ``lockout_seconds``, after which it starts afresh. A right token resets the address.
+    Thread-safe.
+
+    Args:
+        token: The operator token.
+        settings: Delays and lockout.
+        clock: Monotonic time source (s); injectable for tests.
+    """
+
+    _MAX_TRACKED = 4096
+
+    def __init__(
+        self, token: str, settings: AccessSettings = AccessSettings(), clock: Callable[[], float] = time.monotonic
+    ) -> None:
+        if not isinstance(token, str) or not token:
+            raise ValueError("token: expected a non-empty string")
+        self._token = token.encode()
+        self.settings = settings
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._failures: dict[str, tuple[int, float]] = {}  # address -> (wrong in a row, time of the last)
+
+    def delay(self, failures: int) -> float:
+        """Wait (s) imposed after ``failures`` wrong tokens in a row."""
+        if failures <= 0:
+            return 0.0
+        if failures >= self.settings.lockout_after:
+            return self.settings.lockout_seconds
+        return min(self.settings.first_delay * 2.0 ** min(failures - 1, 60), self.settings.max_delay)
+
+    def retry_after(self, address: str) -> float:
+        """Seconds before a try from ``address`` is checked (0: now)."""
+        with self._lock:
+            return self._retry_after(address, self._clock())
+
+    def _retry_after(self, address: str, now: float) -> float:
+        count, last = self._failures.get(address, (0, 0.0))
+        wait = last + self.delay(count) - now
+        if count >= self.settings.lockout_after and wait <= 0:
+            del self._failures[address]  # the lockout is over: start afresh
+            return 0.0
+        return max(wait, 0.0)
+
+    def matches(self, candidate: str) -> bool:
+        """Constant-time comparison with the token, without counting a try (for already admitted requests)."""
+        return hmac.compare_digest(candidate.encode(), self._token)
+
+    def check(self, address: str, candidate: str) -> TokenCheck:
+        """Check one token try from ``address``; wrong ones and early ones are logged."""
+        with self._lock:
+            now = self._clock()
+            wait = self._retry_after(address, now)
+            count = self._failures.get(address, (0, 0.0))[0]
+            if wait > 0:
+                if count >= self.settings.lockout_after:
+                    reason = f"locked out after {count} wrong tokens"
+                else:
+                    reason = f"too many wrong tokens ({count} in a row)"
+                logger.warning(
+                    "console: token try from %s refused unchecked: %s; retry in %.1f s", address, reason, wait
+                )
+                return TokenCheck(False, wait, f"{reason}; retry in {wait:.1f} s", checked=False)
+            if hmac.compare_digest(candidate.encode(), self._token):
+                self._failures.pop(address, None)
+                return TokenCheck(True)
+            count += 1
+            self._prune(now)
+            self._failures[address] = (count, now)
+            wait = self.delay(count)
+            if count >= self.settings.lockout_after:
+                logger.error("console: %d wrong tokens in a row from %s; locked out for %.0f s", count, address, wait)
+            else:
+                logger.warning(
+                    "console: wrong token from %s (%d in a row); next try checked in %.1f s", address, count, wait
+                )
+            return TokenCheck(False, wait, f"wrong token ({count} in a row); retry in {wait:.1f} s")
+
+    def failures(self, address: str) -> int:
+        """Wrong tokens in a row from ``address`` (0 after a lockout has expired)."""
+        with self._lock:
+            self._retry_after(address, self._clock())
+            return self._failures.get(address, (0, 0.0))[0]
+
+    def _prune(self, now: float) -> None:
+        if len(self._failures) < self._MAX_TRACKED:
+            return
+        for address in [a for a, (c, last) in self._failures.items() if last + self.delay(c) <= now]:
+            del self._failures[address]
+        while len(self._failures) >= self._MAX_TRACKED:  # all still waiting: forget the oldest
+            del self._failures[min(self._failures, key=lambda a: self._failures[a][1])]
+
+
 class ConsoleAccess:
     """Who may command which vehicle: token check, one controller per vehicle, the action log.
 
@@ -72,10 +416,19 @@ class ConsoleAccess:
 
     Args:
         operators: Vehicle name -> the queue its mission polls.
-        token: Operator token; None means every client is trusted (loopback only).
+        token: Operator token; None means every client is trusted (for tests and code only:
+            :class:`~merrow.console.server.OperatorConsole` always has one).
+        settings: Rate limits of wrong tokens (and the view settings the server reads).
+        clock: Monotonic time source for the rate limits (s).
     """
 
-    def __init__(self, operators: dict[str, QueueOperator], token: str | None = None) -> None:
+    def __init__(
+        self,
+        operators: dict[str, QueueOperator],
+        token: str | None = None,
+        settings: AccessSettings = AccessSettings(),
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         if not operators:
             raise ValueError("operators: expected at least one vehicle name -> QueueOperator")
         for name, operator in operators.items():
@@ -85,6 +438,9 @@ class ConsoleAccess:
             raise ValueError("token: expected a non-empty string or None")
         self._operators = dict(operators)
         self._token = token
+        self.settings = settings
+        self.guard = TokenGuard(token, settings, clock) if token is not None else None
+        """Checks and rate-limits token tries (None without a token)."""
         self._lock = threading.Lock()
         self._authenticated: set[int] = set()
         self._controllers: dict[str, int] = {}
@@ -122,14 +478,20 @@ class ConsoleAccess:
         with self._lock:
             return self._controllers.get(vehicle)
 
-    def unlock(self, client: int, token: str) -> bool:
-        """Check a token entered by ``client``; logged either way."""
+    def unlock(self, client: int, token: str, address: str = "local") -> TokenCheck:
+        """Check a token entered by ``client`` (from ``address``, for the rate limit); logged either way."""
+        check = TokenCheck(True) if self.guard is None else self.guard.check(address, token)
         with self._lock:
-            ok = self._token is None or hmac.compare_digest(token.encode(), self._token.encode())
-            if ok:
+            if check.ok:
                 self._authenticated.add(client)
-            self._record(client, "*", "unlock", ok, "", None if ok else "wrong token")
-        return ok
+            self._record(client, "*", "unlock", check.ok, address, check.reason)
+        return check
+
+    def authenticate(self, client: int, address: str = "local") -> None:
+        """Trust ``client``: it presented the token when it connected (session cookie)."""
+        with self._lock:
+            self._authenticated.add(client)
+        logger.info("console: client %d from %s connected with the session of a token", client, address)
 
     def take_control(self, client: int, vehicle: str) -> ActionRecord:
         """Make ``client`` the controller of ``vehicle`` if nobody else is."""

@@ -10,16 +10,19 @@ pushed to that vehicle's :class:`~merrow.planner.operators.QueueOperator`.
 from __future__ import annotations
 
 import logging
-import os
+import socket
 import threading
 import time
 from collections import deque
 from typing import Any, Callable
+from urllib.parse import quote
 
 import numpy as np
 import viser
 
-from merrow.console.access import TOKEN_ENV, ActionRecord, ConsoleAccess, ConsoleSecurityError, is_loopback
+from merrow.console import _viser_hooks
+from merrow.console.access import AccessSettings, ActionRecord, ConsoleAccess, OriginPolicy, load_token
+from merrow.console.gate import RequestGate
 from merrow.console.scene import ConsoleSettings, SceneNodes, goal_from_zup, goal_to_eta, pose_to_zup, vehicle_scene
 from merrow.console.snapshot import ConsoleSnapshot, VehicleView
 from merrow.frames import FloatArray, ned_to_zup
@@ -61,6 +64,7 @@ class _ClientState:
         self.syncing = False
         self.goal_placed = False
         self.connected = True
+        self.address = "unknown"  # the client's IP address, for the token rate limit
         # Render thread and GUI callbacks both rebuild this browser's widgets.
         self.lock = threading.RLock()
 
@@ -68,15 +72,18 @@ class _ClientState:
 class OperatorConsole:
     """Web operator console served by viser.
 
+    Every request is checked by a :class:`~merrow.console.gate.RequestGate` before viser sees
+    it: Host and Origin must be the console's own, and the page and its websocket (so the scene)
+    need the operator token unless ``access_settings.public_view``; commanding always needs it.
+
     Args:
         operators: Vehicle name -> :class:`QueueOperator` polled by that vehicle's mission.
-        host: Interface to bind; anything but loopback requires a token.
+        host: Interface to bind.
         port: TCP port (0 picks a free one; see :attr:`port`).
-        token: Operator token; when None, ``MERROW_CONSOLE_TOKEN`` is used if set.
+        token: Operator token (from code); when None, ``MERROW_CONSOLE_TOKEN`` if set, else a new
+            random one (see :attr:`url`, which carries it).
         settings: Drawing settings.
-
-    Raises:
-        ConsoleSecurityError: when binding to a non-loopback host without a token.
+        access_settings: Public view, extra origins (a TLS reverse proxy), wrong-token rate limits.
     """
 
     def __init__(
@@ -86,17 +93,19 @@ class OperatorConsole:
         port: int = 8080,
         token: str | None = None,
         settings: ConsoleSettings = ConsoleSettings(),
+        access_settings: AccessSettings = AccessSettings(),
     ) -> None:
         if token is None:
-            token = os.environ.get(TOKEN_ENV) or None
-        if not is_loopback(host) and token is None:
-            raise ConsoleSecurityError(
-                f"refusing to serve the operator console on {host!r} without an operator token: "
-                f"pass one (--token) or set {TOKEN_ENV}, or bind to 127.0.0.1"
-            )
+            token, self.token_source = load_token()
+        else:
+            self.token_source = "argument"
+        if not token or any(c.isspace() for c in token):
+            raise ValueError("token: expected a non-empty token without spaces")
         if not (0 <= int(port) <= 65535):
             raise ValueError(f"port: expected 0..65535, got {port}")
-        self.access = ConsoleAccess(operators, token)
+        self.access = ConsoleAccess(operators, token, access_settings)
+        self._token = token
+        self._gate: RequestGate | None = None
         self.host = host
         self._requested_port = int(port)
         self.settings = settings
@@ -124,6 +133,14 @@ class OperatorConsole:
             return
         self._stop.clear()
         self._server = viser.ViserServer(host=self.host, port=self._requested_port, label=self.settings.label, verbose=False)
+        try:
+            policy = OriginPolicy(self.host, self._server.get_port(), self.access.settings.origins)
+            self._gate = RequestGate(policy, self.access, f"merrow_console_{self._server.get_port()}")
+            _viser_hooks.install_request_gate(self._server, self._gate.process_request, self._gate.process_response)
+        except BaseException:
+            self._server.stop()  # never serve unguarded
+            self._server = None
+            raise
         # Any browser may ask viser for a public share tunnel; never open one from an
         # operator console (it would bypass the host binding and the token).
         self._server.request_share_url = self._refuse_share_url  # type: ignore[method-assign]
@@ -137,7 +154,9 @@ class OperatorConsole:
         self._server.on_client_disconnect(self._on_disconnect)
         self._thread = threading.Thread(target=self._run, name="merrow-console", daemon=True)
         self._thread.start()
-        logger.info("operator console on http://%s:%d (token %s)", self.host, self.port, "required" if self.access.token_required else "not required")
+        public = self.access.settings.public_view
+        view = "public view, commands need the token" if public else "the token is needed to view and command"
+        logger.info("operator console on %s (%s)", self.address, view)
 
     @staticmethod
     def _refuse_share_url(verbose: bool = True) -> None:
@@ -151,9 +170,20 @@ class OperatorConsole:
         return self._server.get_port()
 
     @property
+    def address(self) -> str:
+        """Address of the page without the token, e.g. ``http://127.0.0.1:8080`` (safe to log)."""
+        host = self.host if self.host not in ("", "0.0.0.0", "::") else socket.gethostname()
+        return f"http://{f'[{host}]' if ':' in host else host}:{self.port}"
+
+    @property
     def url(self) -> str:
-        """Address of the page."""
-        return f"http://{self.host}:{self.port}"
+        """Address of the page with the operator token: opening it unlocks the console (print it once, never log it)."""
+        return f"{self.address}/?token={quote(self._token, safe='')}"
+
+    @property
+    def requests_refused(self) -> int:
+        """HTTP requests and websocket handshakes refused so far (foreign Host or Origin, no or wrong token)."""
+        return 0 if self._gate is None else self._gate.refused
 
     @property
     def actions(self) -> tuple[ActionRecord, ...]:
@@ -283,7 +313,11 @@ class OperatorConsole:
         g = state.gui
         g["status"] = gui.add_markdown("Waiting for the mission...")
         g["access"] = gui.add_markdown("")
-        if self.access.token_required:
+        connection = None if self._server is None else _viser_hooks.client_connection(self._server, client.client_id)
+        state.address = "unknown" if connection is None else str(connection.remote_address[0])
+        if connection is not None and self._gate is not None and self._gate.has_session(connection.request):
+            self.access.authenticate(client.client_id, state.address)
+        if not self.access.is_authenticated(client.client_id):
             g["token"] = gui.add_text("Operator token", initial_value="")
             g["unlock"] = gui.add_button("Unlock")
             g["unlock"].on_click(lambda event: self._unlock(state))
@@ -354,13 +388,15 @@ class OperatorConsole:
             state.client.add_notification(f"{record.action} refused", record.reason or "", color="red", auto_close_seconds=5.0)
 
     def _unlock(self, state: _ClientState) -> None:
-        ok = self.access.unlock(state.client.client_id, str(state.gui["token"].value))
+        check = self.access.unlock(state.client.client_id, str(state.gui["token"].value), state.address)
         state.gui["token"].value = ""
-        if ok:
+        if check.ok:
             state.gui["token"].visible = False
             state.gui["unlock"].visible = False
         else:
-            state.client.add_notification("Wrong token", "commands stay refused", color="red", auto_close_seconds=5.0)
+            title = "Wrong token" if check.checked else "Token not checked"
+            body = f"{check.reason}; commands stay refused"
+            state.client.add_notification(title, body, color="red", auto_close_seconds=5.0)
         self._refresh_access(state)
 
     def _take(self, state: _ClientState) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import re
 import time
 import urllib.error
 import urllib.request
@@ -342,15 +343,15 @@ def test_the_right_origin_without_the_token_gets_no_scene(live: tuple[OperatorCo
     assert queue.poll(10.0) == [] and not any(r.accepted for r in console.actions)
 
 
+class _NoRedirect(urllib.request.HTTPRedirectHandler):
+    def redirect_request(self, *args: object, **kwargs: object) -> None:
+        return None
+
+
 def test_the_token_url_gives_a_session_that_views_and_commands(live: tuple[OperatorConsole, QueueOperator]) -> None:
     console, queue = live
-
-    class NoRedirect(urllib.request.HTTPRedirectHandler):
-        def redirect_request(self, *args: object, **kwargs: object) -> None:
-            return None
-
     with pytest.raises(urllib.error.HTTPError) as redirect:
-        urllib.request.build_opener(NoRedirect).open(console.url, timeout=5)
+        urllib.request.build_opener(_NoRedirect).open(console.url, timeout=5)
     assert redirect.value.code == 303 and redirect.value.headers["Location"] == "/"
     cookie = redirect.value.headers["Set-Cookie"]
     assert "HttpOnly" in cookie and "SameSite=Strict" in cookie and "tide-4242-secret" not in cookie
@@ -426,3 +427,38 @@ def test_has_session_needs_the_cookie_or_the_token(live: tuple[OperatorConsole, 
     assert gate.has_session(Request("/?token=tide-4242-secret", Headers()))
     assert not gate.has_session(Request("/", Headers(Cookie=f"{gate.cookie_name}=nope; other=1")))
     assert not gate.has_session(Request("/", Headers(Cookie='a="unterminated; ;;')))
+
+
+def test_token_guesses_from_another_site_are_refused_uncounted(live: tuple[OperatorConsole, QueueOperator]) -> None:
+    console, _ = live
+    for site in ("cross-site", "same-site"):
+        request = urllib.request.Request(f"{console.address}/?token=guess", headers={"Sec-Fetch-Site": site})
+        with pytest.raises(urllib.error.HTTPError) as refused:
+            urllib.request.urlopen(request, timeout=5)
+        assert refused.value.code == 403
+    assert console.access.guard.failures("127.0.0.1") == 0  # the operator's address is not slowed down
+    typed = urllib.request.Request(console.url, headers={"Sec-Fetch-Site": "none"})  # typed or opened from a link
+    with pytest.raises(urllib.error.HTTPError) as redirect:
+        urllib.request.build_opener(_NoRedirect).open(typed, timeout=5)
+    assert redirect.value.code == 303 and "Set-Cookie" in redirect.value.headers
+
+
+@pytest.mark.slow
+def test_a_console_mission_prints_the_token_url_once(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("MERROW_CONSOLE_TOKEN", raising=False)
+    args = [
+        "mission",
+        "--console",
+        "--port",
+        "0",
+        "--time-limit",
+        "3",
+        "--speed",
+        "100",
+        "--out",
+        str(tmp_path / "out"),
+    ]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    urls = re.findall(r"http://127\.0\.0\.1:\d+/\?token=[\w-]{40,}", result.output)
+    assert len(urls) == 1 and result.output.count("token=") == 1, result.output

@@ -93,6 +93,13 @@ class RequestGate:
         query = parse_qsl(parts.query, keep_blank_values=True)
         tokens = [value for key, value in query if key == "token"]
         if tokens:
+            # A page elsewhere could send token guesses from the operator's own browser (a plain
+            # GET carries no Origin) and lock the operator's address out: browsers mark them.
+            sites = [v.lower() for v in request.headers.get_all("Sec-Fetch-Site")]
+            if any(site not in ("same-origin", "none") for site in sites):
+                return self._refuse(
+                    http.HTTPStatus.FORBIDDEN, f"{what} from {address} refused: a token sent from another site", "Forbidden"
+                )
             check = self.guard.check(address, tokens[-1])
             if not check.ok:
                 status = http.HTTPStatus.UNAUTHORIZED if check.checked else http.HTTPStatus.TOO_MANY_REQUESTS

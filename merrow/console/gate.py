@@ -98,7 +98,9 @@ class RequestGate:
             sites = [v.lower() for v in request.headers.get_all("Sec-Fetch-Site")]
             if any(site not in ("same-origin", "none") for site in sites):
                 return self._refuse(
-                    http.HTTPStatus.FORBIDDEN, f"{what} from {address} refused: a token sent from another site", "Forbidden"
+                    http.HTTPStatus.FORBIDDEN,
+                    f"{what} from {address} refused: a token sent from another site",
+                    "Forbidden",
                 )
             check = self.guard.check(address, tokens[-1])
             if not check.ok:

@@ -356,6 +356,10 @@ def test_the_token_url_gives_a_session_that_views_and_commands(live: tuple[Opera
     cookie = redirect.value.headers["Set-Cookie"]
     assert "HttpOnly" in cookie and "SameSite=Strict" in cookie and "tide-4242-secret" not in cookie
     session = cookie.split(";")[0]
+    with pytest.raises(urllib.error.HTTPError) as kept:  # no open redirect (//host), other parameters kept
+        opener = urllib.request.build_opener(_NoRedirect)
+        opener.open(f"{console.address}//attacker.example?darkMode=1&token=tide-4242-secret", timeout=5)
+    assert kept.value.code == 303 and kept.value.headers["Location"] == "/?darkMode=1"
     page = urllib.request.urlopen(urllib.request.Request(f"{console.address}/", headers={"Cookie": session}), timeout=5)
     assert page.status == 200 and b"<title>Viser</title>" in page.read()
     status, messages = asyncio.run(_client(console.port, {"Origin": console.address, "Cookie": session}, seconds=4.0))

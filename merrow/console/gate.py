@@ -114,7 +114,7 @@ class RequestGate:
                 # Trade the token for the session cookie and take it out of the address bar.
                 rest = urlencode([(k, v) for k, v in query if k != "token"])
                 response = _response(http.HTTPStatus.SEE_OTHER, b"")
-                response.headers["Location"] = (parts.path or "/") + (f"?{rest}" if rest else "")
+                response.headers["Location"] = "/" + (f"?{rest}" if rest else "")  # never elsewhere (//host)
                 secure = (
                     "; Secure" if "https" in [v.lower() for v in request.headers.get_all("X-Forwarded-Proto")] else ""
                 )

@@ -64,7 +64,7 @@ class ThrusterAllocator:
         self.thrust_max = np.asarray(thrust_max, dtype=float)
         self.axis_weights = np.asarray(axis_weights, dtype=float)
         if self.thruster_matrix.shape != (6, self.thrust_min.size) or self.thrust_max.shape != self.thrust_min.shape:
-            raise ValueError(f"expected a (6, n) thruster matrix and n limits, got {self.thruster_matrix.shape}, {self.thrust_min.shape}, {self.thrust_max.shape}")
+            raise ValueError("expected a (6, n) thruster matrix and n limits, got " f"{self.thruster_matrix.shape}, {self.thrust_min.shape}, {self.thrust_max.shape}")
         if self.axis_weights.shape != (6,) or np.any(self.axis_weights <= 0):
             raise ValueError(f"expected 6 positive axis weights, got {self.axis_weights}")
         self._weighted = self.axis_weights[:, None] * self.thruster_matrix

@@ -45,7 +45,7 @@ def compile_function(function: ca.Function, cache_dir: str | Path, external_opti
         generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         generator.add(function)
         source = Path(generator.generate(tmp + "/"))
-        key = hashlib.sha256(source.read_bytes() + ca.__version__.encode()).hexdigest()[:16]
+        key = hashlib.sha256(source.read_bytes() + ca.__version__.encode()).hexdigest()[:16]  # type: ignore[attr-defined]  # missing from casadi's stubs
         library = cache / f"{name}_{key}.so"
         if not library.exists():
             logger.info("compiling %s to %s (once per machine)", name, library)

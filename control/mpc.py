@@ -210,8 +210,10 @@ def reduced_rk4(model: VehicleModel, dt: float) -> ca.Function:
 
 
 def extrapolated_reference(sample: ReferenceSample, times: FloatArray) -> FloatArray:
-    """Reference ``[x, y, z, yaw, vx, vy, vz, yaw_rate]`` (world frame) at ``times`` (s),
-    extrapolated from one sample with its constant acceleration."""
+    """Reference ``[x, y, z, yaw, vx, vy, vz, yaw_rate]`` (world frame) at ``times`` (s) from one sample.
+
+    The sample is extrapolated with its constant acceleration.
+    """
     tau = np.asarray(times, dtype=float)[:, None] - sample.t
     pos = sample.position[None, :] + sample.velocity[None, :] * tau + 0.5 * sample.acceleration[None, :] * tau**2
     vel = sample.velocity[None, :] + sample.acceleration[None, :] * tau
@@ -348,7 +350,7 @@ class MPCController:
         return thrust
 
     def _reference(self, t: float, state: VehicleState, reference: ReferenceSample) -> FloatArray:
-        times = t + self.settings.dt * np.arange(self._n + 1)
+        times = t + self.settings.dt * np.arange(self._n + 1, dtype=float)
         ref = trajectory_reference(self.trajectory, times) if self.trajectory is not None else extrapolated_reference(reference, times)
         yaw0 = float(state.eta[5])
         ref[:, 3] = yaw0 + np.unwrap(wrap_angle(ref[:, 3] - yaw0))
@@ -476,7 +478,7 @@ class _RtiSolver:
         self._lin = linearisation
         self._h = hessian
         jac_sparsity = linearisation.sparsity_out(2)
-        opts: dict[str, object] = {"error_on_fail": False, "record_time": True}
+        opts: dict[str, bool | int | str | list[int] | dict[str, int | str]] = {"error_on_fail": False, "record_time": True}
         if qp_solver == "hpipm":
             opts.update({"N": n, "nx": [nx] * (n + 1), "nu": [nu] * n + [0], "ng": [0] * (n + 1), "hpipm": {"iter_max": 50, "mode": "speed_abs"}})
         else:
@@ -484,8 +486,8 @@ class _RtiSolver:
         self._qp = ca.conic("mpc_qp", qp_solver, {"h": hessian.sparsity(), "a": jac_sparsity}, opts)
 
     def __call__(self, guess: FloatArray, p: FloatArray, lbw: FloatArray, ubw: FloatArray) -> tuple[FloatArray, bool, float, str]:
-        grad, g, jac = self._lin(guess, p)
-        g = np.asarray(g).ravel()
+        grad, g_dm, jac = self._lin(guess, p)
+        g = np.asarray(g_dm).ravel()
         sol = self._qp(h=self._h, g=grad, a=jac, lba=-g, uba=-g, lbx=lbw - guess, ubx=ubw - guess)
         lin_stats, qp_stats = self._lin.stats(), self._qp.stats()
         elapsed = float(lin_stats.get("t_wall_total", 0.0)) + float(qp_stats.get("t_wall_total", 0.0))
@@ -500,7 +502,7 @@ class _IpoptSolver:
     """The converged reference solve with IPOPT."""
 
     def __init__(self, nlp: dict[str, ca.SX]) -> None:
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 200, "error_on_fail": False}
+        opts: dict[str, bool | int | str] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 200, "error_on_fail": False}
         self._solver = ca.nlpsol("mpc_ipopt", "ipopt", nlp, opts)
 
     def __call__(self, guess: FloatArray, p: FloatArray, lbw: FloatArray, ubw: FloatArray) -> tuple[FloatArray, bool, float, str]:

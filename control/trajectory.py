@@ -242,8 +242,11 @@ class RuckigTrajectory:
         return out[0], out[1], out[2]
 
     def check_times(self, settings: TrajectorySettings = TrajectorySettings(), t_from: float | None = None) -> FloatArray:
-        """Sample times for a collision re-check: spaced so no two samples are further apart
-        than ``settings.check_position_step`` (m) or ``check_yaw_step`` (rad) at the limits."""
+        """Sample times for a collision re-check.
+
+        They are spaced so no two samples are further apart than
+        ``settings.check_position_step`` (m) or ``check_yaw_step`` (rad) at the limits.
+        """
         t0 = self._start_time if t_from is None else min(max(t_from, self._start_time), self.end_time)
         speed = float(np.linalg.norm(self._limits.velocity[:3]))
         dt = min(settings.check_position_step / speed, settings.check_yaw_step / float(self._limits.velocity[3]))
@@ -402,7 +405,7 @@ def _calculate(otg: Ruckig, inp: InputParameter) -> _RuckigSegment:
     except RuckigError as exc:
         raise TrajectoryError(f"ruckig rejected a segment: {str(exc).strip()}") from None
     if result not in (Result.Working, Result.Finished):
-        raise TrajectoryError(f"ruckig could not compute a segment ({result}) from {list(inp.current_position)} to {list(inp.target_position)}")
+        raise TrajectoryError(f"ruckig could not compute a segment ({result}) from " f"{list(inp.current_position)} to {list(inp.target_position)}")
     return seg
 
 

@@ -115,7 +115,7 @@ class VehicleParameters:
         checks.require(
             rank == len(CONTROLLED_AXES),
             "thrusters",
-            f"the {len(self.thrusters)} thruster(s) can drive only {rank} of {', '.join(CONTROLLED_AXES)} independently "
+            f"the {len(self.thrusters)} thruster(s) can drive only " f"{rank} of {', '.join(CONTROLLED_AXES)} independently "
             "(rank of the surge, sway, heave and yaw rows of the thruster matrix), the controllers need all 4",
         )
 
@@ -329,9 +329,10 @@ class VehicleModel:
         return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
     def casadi_rk4_step(self) -> ca.Function:
-        """``step(x[12], tau[6], current_ned[3], dt) -> x_next[12]``: :meth:`rk4_step` as a
-        CasADi function, about 6x faster to evaluate than the numpy path (the simulator's
-        integrator)."""
+        """``step(x[12], tau[6], current_ned[3], dt) -> x_next[12]``: :meth:`rk4_step` as a CasADi function.
+
+        It is about 6x faster to evaluate than the numpy path (the simulator's integrator).
+        """
         f = self.casadi_derivative()
         x = ca.SX.sym("x", 12)
         tau = ca.SX.sym("tau", 6)

@@ -1,2 +1,5 @@
-"""merrow.estimation: the navigation EKF (IMU prediction, stereo-VO / depth / DVL / fix
-updates, model-aided water-current estimate) and its per-sensor measurement models."""
+"""merrow.estimation: the navigation EKF and its per-sensor measurement models.
+
+The EKF runs the IMU prediction, the stereo-VO / depth / DVL / fix updates and a
+model-aided water-current estimate.
+"""

@@ -227,8 +227,10 @@ class NavigationEkf:
         return self._kf.P.copy()
 
     def estimate(self, t: float) -> VehicleState:
-        """The latest estimate, stamped ``t`` (s): pose, body velocity with the
-        bias-corrected gyro rates, and the NED current."""
+        """The latest estimate, stamped ``t`` (s).
+
+        Pose, body velocity with the bias-corrected gyro rates, and the NED current.
+        """
         x = self._kf.x
         nu = np.concatenate([x[_VELOCITY], self._gyro - x[_GYRO_BIAS]])
         return VehicleState(t=float(t), eta=x[_POSE].copy(), nu=nu, current_ned=x[_CURRENT].copy())
@@ -367,9 +369,9 @@ class NavigationEkf:
         if self.settings.use_model and self._tau is not None and t - self._t_model >= 1.0 / self.settings.model_rate - 1e-9:
             self._t_model = t
             corrects = self._model_corrects if t - self._t_vo <= self.settings.vo_timeout else self._model_corrects_without_vo
-            self._fuse_model(accel, gyro, dt, corrects)
+            self._fuse_model(accel, gyro, self._tau, dt, corrects)
 
-    def _fuse_model(self, accel: FloatArray, gyro: FloatArray, dt: float, corrects: np.ndarray) -> None:
+    def _fuse_model(self, accel: FloatArray, gyro: FloatArray, tau: FloatArray, dt: float, corrects: np.ndarray) -> None:
         """The model-aided acceleration, as an iterated EKF update when far off.
 
         Quadratic damping makes the prediction strongly nonlinear in the relative
@@ -380,7 +382,7 @@ class NavigationEkf:
         x0 = self._kf.x.copy()
         p = self._kf.P
         noise = np.eye(3) * (self.settings.model_accel_std**2 + self.settings.accel_noise_density**2 / dt)
-        h, jac = self._model_fn(x0, gyro, self._tau)
+        h, jac = self._model_fn(x0, gyro, tau)
         predicted = h
         for _ in range(self.settings.model_iterations - 1):
             pht = p @ jac.T
@@ -389,7 +391,7 @@ class NavigationEkf:
             if float(y @ np.linalg.solve(s, y)) < _ITERATE_ABOVE:
                 break
             xi = x0 + pht @ np.linalg.solve(s, y)
-            h, jac = self._model_fn(xi, gyro, self._tau)
+            h, jac = self._model_fn(xi, gyro, tau)
             predicted = h + jac @ (x0 - xi)
         self._fuse(Measurement("model", accel, predicted, jac, noise, np.zeros(3, dtype=bool)), inflate=True, corrects=corrects)
 

@@ -218,30 +218,31 @@ class PackedFunction:
 
     def __init__(self, function: ca.Function) -> None:
         ins = [ca.SX.sym(function.name_in(i), function.sparsity_in(i)) for i in range(function.n_in())]
-        outs = function(*ins)
-        outs = outs if isinstance(outs, (list, tuple)) else [outs]
+        called = function(*ins)
+        outs = called if isinstance(called, (list, tuple)) else [called]
         self.shapes_in = [function.size_in(i) for i in range(function.n_in())]
         self.shapes_out = [function.size_out(i) for i in range(function.n_out())]
         packed = ca.Function(function.name() + "_packed", [ca.vertcat(*[ca.vec(a) for a in ins])], [ca.densify(ca.vertcat(*[ca.vec(o) for o in outs]))])
         self._input = np.zeros(packed.size1_in(0))
         self._output = np.zeros(packed.size1_out(0))
         self._buffer, self._evaluate = packed.buffer()
-        self._buffer.set_arg(0, memoryview(self._input))
-        self._buffer.set_res(0, memoryview(self._output))
+        # casadi's stubs want a size and a Buffer; at run time any numpy buffer does
+        self._buffer.set_arg(0, memoryview(self._input))  # type: ignore[call-arg, arg-type]
+        self._buffer.set_res(0, memoryview(self._output))  # type: ignore[call-arg, arg-type]
         self._function = packed
         offsets = np.cumsum([0] + [r * c for r, c in self.shapes_out])
-        self._slices = [slice(int(a), int(b)) for a, b in zip(offsets[:-1], offsets[1:])]
+        self._slices = [slice(int(a), int(b)) for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
 
     def __call__(self, *args: FloatArray | float) -> list[FloatArray]:
         """Evaluates with numpy inputs; returns copies of the outputs (vectors as 1-D arrays)."""
         i = 0
-        for a, (r, c) in zip(args, self.shapes_in):
+        for a, (r, c) in zip(args, self.shapes_in, strict=True):
             n = r * c
             self._input[i : i + n] = a if c == 1 else np.asarray(a, dtype=float).reshape(-1, order="F")
             i += n
         self._evaluate()
         result = []
-        for sl, (r, c) in zip(self._slices, self.shapes_out):
+        for sl, (r, c) in zip(self._slices, self.shapes_out, strict=True):
             block = self._output[sl]
             result.append(block.copy() if c == 1 else block.reshape((r, c), order="F").copy())
         return result

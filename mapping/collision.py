@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import coal
 
@@ -31,7 +32,7 @@ import coal
 try:
     import fcl
 except ImportError:
-    fcl = None  # type: ignore[assignment]
+    fcl = None
 import numpy as np
 import octomap
 from numpy.typing import ArrayLike, NDArray
@@ -106,7 +107,7 @@ class _Snapshot:
     obstacles: FloatArray
     resolution: float
     tree: object | None
-    collide: object | None
+    collide: Callable[..., int] | None  # coal.ComputeCollision: (tf1, tf2, request, result) -> contacts
     version: int
     reach: _Reachability | None = None
 
@@ -136,8 +137,11 @@ class _Reachability:
         return out
 
     def labels_around(self, position: FloatArray) -> NDArray[np.int64]:
-        """Labels of the components the vehicle at ``position`` is in: its cell's, or when
-        that cell is blocked (the vehicle was pushed into the margin) its neighbours'."""
+        """Labels of the components the vehicle at ``position`` is in.
+
+        Its cell's, or when that cell is blocked (the vehicle was pushed into the margin)
+        its neighbours'.
+        """
         own = self.label_at(position[None, :])
         if own[0] > 0:
             return own
@@ -249,8 +253,10 @@ class CollisionWorld:
         return world
 
     def with_margin(self, margin: float) -> CollisionWorld:
-        """The same obstacles seen with another margin (m), without copying or rebuilding
-        them: the returned world shares this one's octree and follows its rebuilds."""
+        """The same obstacles seen with another margin (m), without copying or rebuilding them.
+
+        The returned world shares this one's octree and follows its rebuilds.
+        """
         view = CollisionWorld(self._size, dataclasses.replace(self._settings, margin=float(margin)))
         view._source = self
         return view
@@ -320,7 +326,7 @@ class CollisionWorld:
         if not np.all(np.isfinite(pts)):
             raise ValueError("obstacle points must be finite")
         keys = np.unique(np.floor(pts / res).astype(np.int64), axis=0)
-        self._build((keys + 0.5) * res, res)
+        self._build(cast(FloatArray, (keys + 0.5) * res), res)
 
     def _build(self, centers: FloatArray, res: float, reach: _Reachability | None = None) -> None:
         """Build from distinct voxel centres and swap the snapshot in one assignment."""
@@ -329,8 +335,11 @@ class CollisionWorld:
         self._own_snapshot = _Snapshot(centers, res, tree, functor, self._own_snapshot.version + 1, reach)
 
     def _reachability(self, blocked: NDArray[np.bool_], offset: NDArray[np.int64], shape: tuple[int, ...], origin: FloatArray, res: float) -> _Reachability:
-        """Components of unblocked coarse cells of a grid of ``shape`` voxels, of which the
-        block starting at voxel index ``offset`` is ``blocked`` where True (the rest is free)."""
+        """Components of unblocked coarse cells of a grid of ``shape`` voxels.
+
+        Of the grid, the block starting at voxel index ``offset`` is ``blocked`` where
+        True (the rest is free).
+        """
         inscribed = float(self._size.min()) / 2.0 + self._settings.margin
         # Largest factor k with (k - 1) * res * sqrt(3) < inscribed: the farthest point of a
         # k-voxel cell from a voxel inside it is (k - 1) voxel diagonals away.

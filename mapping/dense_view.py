@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -123,7 +124,7 @@ class DenseView:
         self.key_min = np.floor(lo * inv + 1e-9).astype(np.int64)
         key_max = np.ceil(hi * inv - 1e-9).astype(np.int64)
         self.shape: tuple[int, int, int] = tuple(int(v) for v in (key_max - self.key_min))  # type: ignore[assignment]
-        self.origin = self.key_min * self.resolution
+        self.origin = cast(FloatArray, self.key_min * self.resolution)  # numpy's stubs: floating, not float64
         self.state = np.zeros(self.shape, dtype=np.int8)
         self.frontier = np.zeros(self.shape, dtype=bool)
         self._strides = np.array([self.shape[1] * self.shape[2], self.shape[2], 1], dtype=np.int64)
@@ -153,7 +154,7 @@ class DenseView:
 
     def index_to_center(self, idx: ArrayLike) -> FloatArray:
         """World centres (N, 3) (m) of grid indices (N, 3)."""
-        return (np.asarray(idx, dtype=float).reshape(-1, 3) + self.key_min + 0.5) * self.resolution
+        return cast(FloatArray, (np.asarray(idx, dtype=float).reshape(-1, 3) + self.key_min + 0.5) * self.resolution)
 
     def linear(self, idx: ArrayLike) -> IntArray:
         """C-order linear indices of grid indices (N, 3) (inside the grid)."""

@@ -1,5 +1,7 @@
-"""The compiled loops of the map: ray walks over the dense view, distinct counts per
-group, 26-connected components and OctoMap's key rays.
+"""The compiled loops of the map.
+
+Ray walks over the dense view, distinct counts per group, 26-connected components and
+OctoMap's key rays.
 
 Each is a numba kernel (``cache=True``: compiled once per machine) with a plain NumPy
 interface; ``tests/mapping/test_kernels.py`` checks them against brute-force references.
@@ -87,7 +89,7 @@ def cast_rays(
         for k in range(3):
             start = g[k] + d[k] * (t_enter / res)
             i = np.int64(np.floor(start))
-            i = min(max(i, 0), shape[k] - 1)
+            i = min(max(i, np.int64(0)), shape[k] - 1)
             lin += i * strides[k]
             step = 1 if d[k] > 0.0 else (-1 if d[k] < 0.0 else 0)
             stride_step[k] = step * strides[k]
@@ -172,8 +174,9 @@ def distinct_per_group(group: IntArray, voxel: IntArray, mask: NDArray[np.bool_]
 
 @numba.njit(cache=True, nogil=True)
 def touching_components(lin: IntArray, idx: IntArray, shape: IntArray) -> IntArray:
-    """Component labels of voxels (sorted C-order linear indices ``lin``, grid indices
-    ``idx``) under 26-connectivity, numbered by each component's first voxel.
+    """Component labels of voxels under 26-connectivity, numbered by each component's first voxel.
+
+    The voxels are given by their sorted C-order linear indices ``lin`` and grid indices ``idx``.
 
     Union-find over the 13 forward neighbours of every voxel (found by binary search in
     ``lin``); the numbering matches a graph search started from voxel 0, 1, ... in turn.

@@ -28,7 +28,7 @@ import math
 import os
 from collections import Counter
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import octomap
@@ -88,7 +88,7 @@ class OccupancySettings:
         checks.require(
             0.0 < self.clamp_min < self.occupancy_threshold < self.clamp_max < 1.0,
             "occupancy_threshold",
-            f"expected 0 < clamp_min < occupancy_threshold < clamp_max < 1, got {self.clamp_min!r}, {self.occupancy_threshold!r}, {self.clamp_max!r}",
+            "expected 0 < clamp_min < occupancy_threshold < clamp_max < 1, got " f"{self.clamp_min!r}, {self.occupancy_threshold!r}, {self.clamp_max!r}",
         )
 
 
@@ -109,18 +109,23 @@ class MapSettings(OccupancySettings):
         checks.length(self, "bounds_min", 3)
         checks.length(self, "bounds_max", 3)
         checks.require(
-            all(lo < hi for lo, hi in zip(self.bounds_min, self.bounds_max)),
+            all(lo < hi for lo, hi in zip(self.bounds_min, self.bounds_max, strict=True)),
             "bounds_min",
             f"expected bounds_min < bounds_max per axis, got {list(self.bounds_min)}, {list(self.bounds_max)}",
         )
 
     @classmethod
     def from_bounds(cls, bounds: Any, base: OccupancySettings | None = None) -> MapSettings:
-        """The fusion settings of ``base`` (defaults when ``None``) over the volume of a
-        :class:`merrow.types.Bounds` (any object with ``min`` and ``max`` corners)."""
+        """The fusion settings of ``base`` (defaults when ``None``) over the volume of ``bounds``.
+
+        ``bounds`` is a :class:`merrow.types.Bounds` (any object with ``min`` and ``max`` corners).
+        """
         base = base if base is not None else OccupancySettings()
         shared = {f.name: getattr(base, f.name) for f in fields(OccupancySettings)}
-        return cls(**shared, bounds_min=tuple(map(float, bounds.min)), bounds_max=tuple(map(float, bounds.max)))
+        # __post_init__ checks that each corner holds three values
+        lo = cast(tuple[float, float, float], tuple(map(float, bounds.min)))
+        hi = cast(tuple[float, float, float], tuple(map(float, bounds.max)))
+        return cls(**shared, bounds_min=lo, bounds_max=hi)
 
 
 @dataclass(frozen=True)
@@ -357,7 +362,7 @@ class OccupancyMap:
         view = self.view
         lo = np.clip(view.index_of(c - h)[0], 0, np.asarray(view.shape) - 1)
         hi = np.clip(view.index_of(c + h)[0], 0, np.asarray(view.shape) - 1)
-        grid = np.stack(np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi)], indexing="ij"), axis=-1).reshape(-1, 3)
+        grid = np.stack(np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)], indexing="ij"), axis=-1).reshape(-1, 3)
         lin = view.linear(grid)
         flat_s = view.state.reshape(-1)
         if only_unknown:

@@ -118,8 +118,10 @@ def _parse_header(head: bytes) -> tuple[dict[str, str], int]:
 
 
 def _check_binary_data(shown: str, data: bytes, size: int) -> None:
-    """The 2-bit child codes of a ``.bt`` stream (pre-order, one record per inner node)
-    end exactly at the end of the data and give the declared node count."""
+    """Check the 2-bit child codes of a ``.bt`` stream (pre-order, one record per inner node).
+
+    They must end exactly at the end of the data and give the declared node count.
+    """
     if size == 0:
         if data:
             raise MapFileError(f"{shown!r}: corrupt OctoMap data ({len(data)} data bytes for an empty tree)")
@@ -133,29 +135,32 @@ def _check_binary_data(shown: str, data: bytes, size: int) -> None:
         raise MapFileError(f"{shown!r}: corrupt OctoMap data (the node stream is cut off: {len(data)} data bytes)")
     used = int(done[0]) + 1
     if used * _BT_NODE_BYTES != len(data):
-        raise MapFileError(f"{shown!r}: corrupt OctoMap data (trailing data: the tree ends after {used * _BT_NODE_BYTES} of {len(data)} data bytes)")
+        raise MapFileError(f"{shown!r}: corrupt OctoMap data (trailing data: the tree ends " f"after {used * _BT_NODE_BYTES} of {len(data)} data bytes)")
     leaves = int(((codes[:used] == 1) | (codes[:used] == 2)).sum())
     if used + leaves != size:
         raise MapFileError(f"{shown!r}: corrupt OctoMap data (header size {size}, the data holds {used + leaves} nodes)")
 
 
 def _check_full_data(shown: str, data: bytes, size: int, logodds_range: tuple[float, float] | None) -> None:
-    """A ``.ot`` stream: 5 bytes per node, pre-order; finite log-odds within the clamping
-    range, and every inner node holds the largest log-odds of its children (as OctoMap keeps it)."""
+    """Check a ``.ot`` stream: 5 bytes per node, pre-order.
+
+    The log-odds must be finite and within the clamping range, and every inner node must
+    hold the largest log-odds of its children (as OctoMap keeps it).
+    """
     if len(data) != size * _OT_NODE_BYTES:
-        raise MapFileError(f"{shown!r}: corrupt OctoMap data ({len(data)} data bytes, expected {size * _OT_NODE_BYTES} for {size} nodes)")
+        raise MapFileError(f"{shown!r}: corrupt OctoMap data ({len(data)} data bytes, " f"expected {size * _OT_NODE_BYTES} for {size} nodes)")
     if size == 0:
         return
     nodes = np.frombuffer(data, dtype=np.uint8).reshape(size, _OT_NODE_BYTES)
     values = nodes[:, :4].copy().view("<f4").reshape(size)
     counts = np.unpackbits(nodes[:, 4:5], axis=1).sum(axis=1)
     if not np.all(np.isfinite(values)):
-        raise MapFileError(f"{shown!r}: corrupt OctoMap data (node {int(np.flatnonzero(~np.isfinite(values))[0])} has log-odds {values[~np.isfinite(values)][0]})")
+        raise MapFileError(f"{shown!r}: corrupt OctoMap data (node {int(np.flatnonzero(~np.isfinite(values))[0])} " f"has log-odds {values[~np.isfinite(values)][0]})")
     if logodds_range is not None:
         low, high = logodds_range[0] - _LOGODDS_TOLERANCE, logodds_range[1] + _LOGODDS_TOLERANCE
         outside = np.flatnonzero((values < low) | (values > high))
         if len(outside):
-            raise MapFileError(f"{shown!r}: corrupt OctoMap data (node {int(outside[0])} has log-odds {float(values[outside[0]]):.6g}, outside the clamping range [{logodds_range[0]:.4g}, {logodds_range[1]:.4g}])")
+            raise MapFileError(f"{shown!r}: corrupt OctoMap data (node {int(outside[0])} has log-odds " f"{float(values[outside[0]]):.6g}, outside the clamping range " f"[{logodds_range[0]:.4g}, {logodds_range[1]:.4g}])")
     if int(counts.sum()) != size - 1:
         raise MapFileError(f"{shown!r}: corrupt OctoMap data (header size {size}, the child flags name {int(counts.sum()) + 1} nodes)")
     parents = _preorder_parents(counts.tolist())
@@ -166,7 +171,7 @@ def _check_full_data(shown: str, data: bytes, size: int, logodds_range: tuple[fl
     inner = counts > 0
     wrong = np.flatnonzero(inner & (np.abs(values - largest) > _LOGODDS_TOLERANCE))
     if len(wrong):
-        raise MapFileError(f"{shown!r}: corrupt OctoMap data (inner node {int(wrong[0])} has log-odds {float(values[wrong[0]]):.6g}, its children at most {float(largest[wrong[0]]):.6g})")
+        raise MapFileError(f"{shown!r}: corrupt OctoMap data (inner node {int(wrong[0])} has log-odds " f"{float(values[wrong[0]]):.6g}, its children at most {float(largest[wrong[0]]):.6g})")
 
 
 def _preorder_parents(counts: list[int]) -> NDArray[np.int64] | None:

@@ -39,7 +39,7 @@ class Bounds:
         checks.finite(self)
         checks.length(self, "min", 3)
         checks.length(self, "max", 3)
-        if any(lo >= hi for lo, hi in zip(self.min, self.max)):
+        if any(lo >= hi for lo, hi in zip(self.min, self.max, strict=True)):
             raise ValueError(f"min, max: expected min < max on every axis, got min={list(self.min)} max={list(self.max)}")
 
     def contains(self, point: Any, margin: float = 0.0) -> bool:

@@ -235,11 +235,11 @@ class Arbiter:
                 why = problem if problem is not None else f"more than the {self.settings.select_grace:g} s grace"
                 self._log(t, "refused", f"select {replaced.id}: replaced by a newer suggestion cycle {age:.1f} s before, and {why}")
                 return None
-            self._log(t, "decision", f"select {replaced.id}: replaced by a newer suggestion cycle {age:.1f} s before; its goal is still valid")
+            self._log(t, "decision", f"select {replaced.id}: replaced by a newer suggestion " f"cycle {age:.1f} s before; its goal is still valid")
             chosen = replaced
         if chosen is None:
             wanted = command.suggestion_id if command.suggestion_id is not None else f"rank {command.rank}"
-            self._log(t, "refused", f"select {wanted}: no such suggestion is presented (nor replaced within the last {self.settings.select_grace:g} s)")
+            self._log(t, "refused", f"select {wanted}: no such suggestion is presented (nor " f"replaced within the last {self.settings.select_grace:g} s)")
             return None
         self._set_mode(t, Mode.SHARED, "operator selection")
         return Decision(DecisionKind.GO, chosen.goal, chosen.id, "operator_select")

@@ -301,8 +301,10 @@ class AutonomyEngine:
         self.world.update_from_map(self.map, np.vstack([self.state.visited, self.estimate.eta[:3]]), extra_obstacles=extra)
 
     def suggestion_due(self) -> bool:
-        """True when a new suggestion cycle should run: every cycle period, and right
-        after arriving at a viewpoint."""
+        """True when a new suggestion cycle should run.
+
+        That is every cycle period, and right after arriving at a viewpoint.
+        """
         return self._t - self._last_cycle >= self.autonomy.cycle_period
 
     def run_suggestion_cycle(self) -> None:
@@ -350,10 +352,15 @@ class AutonomyEngine:
         # suggestion is a goal the motion layer accepts.
         planner = self.motion.planner
         world = planner.planning_world
-        return [
-            keep_valid(s, planner.bounds_min, planner.bounds_max, world.in_collision_batch(s.poses[:, :3], s.poses[:, 3]) | ~world.reachable(s.poses[:, :3], position) | self._failed_mask(s.poses) | self._claimed(s.poses))
-            for s in sets
-        ]
+        reachable = getattr(world, "reachable", None)  # optional part of a PlanningWorld
+
+        def invalid(s: ViewpointSet) -> np.ndarray:
+            mask = world.in_collision_batch(s.poses[:, :3], s.poses[:, 3])
+            if reachable is not None:
+                mask = mask | ~reachable(s.poses[:, :3], position)
+            return mask | self._failed_mask(s.poses) | self._claimed(s.poses)
+
+        return [keep_valid(s, planner.bounds_min, planner.bounds_max, invalid(s)) for s in sets]
 
     def _claimed(self, poses: FloatArray) -> np.ndarray:
         """Which poses (N, 4) lie within ``claim_radius`` of a goal another vehicle chose."""
@@ -405,13 +412,15 @@ class AutonomyEngine:
             return
         claimed = self._claimed(np.array([s.goal for s in self.state.suggestions]))
         if claimed.any():
-            dropped = [s.id for s, c in zip(self.state.suggestions, claimed) if c]
-            self.state.suggestions = [s for s, c in zip(self.state.suggestions, claimed) if not c]
+            dropped = [s.id for s, c in zip(self.state.suggestions, claimed, strict=True) if c]
+            self.state.suggestions = [s for s, c in zip(self.state.suggestions, claimed, strict=True) if not c]
             self.log("claimed", f"dropped {dropped}: another vehicle chose a goal within {self.claim_radius:g} m")
 
     def goal_problem(self, goal: FloatArray) -> str | None:
-        """Why a suggestion's goal ``[x, y, z, yaw]`` (NED) should no longer be flown, or
-        None: it was flown or refused already, or another vehicle claimed it."""
+        """Why a suggestion's goal ``[x, y, z, yaw]`` (NED) should no longer be flown, or None.
+
+        It should not when it was flown or refused already, or another vehicle claimed it.
+        """
         goal = np.asarray(goal, dtype=float)
         if self._failed(goal):
             return "a goal within 0.5 m was already flown or refused"

@@ -1,6 +1,7 @@
-"""OMPL behind :class:`merrow.planner.paths.PathPlanner`: the planning space, the
-validity checks and motion validator handed to OMPL, the clearance objective, the
-planners by name and the path simplification.
+"""OMPL behind :class:`merrow.planner.paths.PathPlanner`.
+
+The planning space, the validity checks and motion validator handed to OMPL, the
+clearance objective, the planners by name and the path simplification.
 
 Every callback OMPL makes into Python catches its exceptions (one must not cross into
 OMPL's C++) and records them on the plan's counters, which turn them into a
@@ -12,7 +13,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 import ompl.base as ob
@@ -32,6 +33,15 @@ PLANNERS: dict[str, Callable[[ob.SpaceInformation], ob.Planner]] = {
     "informed_rrtstar": og.InformedRRTstar,
     "bitstar": og.BITstar,
 }
+
+
+class _Counts(TypedDict):
+    """The counter fields of a :class:`PathResult`."""
+
+    state_checks: int
+    motion_checks: int
+    pose_checks: int
+    planner: str
 
 
 class _MotionValidator(ob.MotionValidator):
@@ -98,8 +108,10 @@ class _ClearanceObjective(ob.OptimizationObjective):
 
 
 def solve(planner: PathPlanner, s: FloatArray, g: FloatArray, budget: float) -> PathResult:
-    """Plan from ``s`` to ``g`` (validated, yaw unwrapped) with the planner's OMPL planner,
-    then simplify and re-validate; OMPL's own log is silenced meanwhile."""
+    """Plan from ``s`` to ``g`` (validated, yaw unwrapped) with the planner's OMPL planner.
+
+    The path is then simplified and re-validated; OMPL's own log is silenced meanwhile.
+    """
     level = ou.getLogLevel()
     ou.setLogLevel(ou.LOG_NONE)  # OMPL logs through its own global handler
     try:
@@ -185,7 +197,7 @@ def _solve(planner: PathPlanner, s: FloatArray, g: FloatArray, budget: float) ->
     status = ompl_planner.solve(ptc)
     planning_time = time.perf_counter() - t0
     name = st.planner
-    counts = {"state_checks": counters.states, "motion_checks": counters.motions, "pose_checks": counters.poses, "planner": name}
+    counts: _Counts = {"state_checks": counters.states, "motion_checks": counters.motions, "pose_checks": counters.poses, "planner": name}
     if counters.errors:
         return PathResult(PathStatus.PLANNER_ERROR, np.zeros((0, 4)), planning_time=planning_time, message="; ".join(counters.errors[:3]), **counts)
     if not pdef.hasSolution():

@@ -165,8 +165,10 @@ class ScriptedOperator:
 
     @classmethod
     def from_file(cls, path: str | Path) -> ScriptedOperator:
-        """Load a timeline from YAML or JSON: a list of mappings with ``t``, ``action`` and
-        the action's fields (``id`` or ``rank``; ``goal``).
+        """Load a timeline from YAML or JSON.
+
+        The file holds a list of mappings with ``t``, ``action`` and the action's fields
+        (``id`` or ``rank``; ``goal``).
 
         Raises:
             ValueError: naming the file, the entry and what was expected.
@@ -263,7 +265,7 @@ class QueueOperator:
 
     def poll(self, t: float) -> list[OperatorCommand]:
         """Queued commands, stamped with the mission time ``t``; malformed ones are dropped."""
-        commands = []
+        commands: list[OperatorCommand] = []
         while True:
             try:
                 item = self._queue.get_nowait()

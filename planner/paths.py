@@ -283,7 +283,7 @@ def _bisection_order(n: int) -> NDArray[np.int64]:
     seen = {0, n - 1}
     spans = [(0, n - 1)]
     while spans:
-        nxt = []
+        nxt: list[tuple[int, int]] = []
         for lo, hi in spans:
             if hi - lo < 2:
                 continue
@@ -345,7 +345,7 @@ class PathPlanner:
         if d.max_depth is not None:
             hi[2] = min(hi[2], d.max_depth)
         if np.any(lo >= hi):
-            raise ValueError(f"bounds: no volume left after the depth limits ({d}, seabed {seabed_depth}): min {lo.tolist()} max {hi.tolist()}")
+            raise ValueError(f"bounds: no volume left after the depth limits ({d}, seabed " f"{seabed_depth}): min {lo.tolist()} max {hi.tolist()}")
         self.world = world
         self.occupied_world = occupied_world
         self._padded: tuple[PlanningWorld, PlanningWorld] | None = None
@@ -362,8 +362,9 @@ class PathPlanner:
     # ------------------------------------------------------------------ checks
     @property
     def planning_world(self) -> PlanningWorld:
-        """The world the planner checks against: ``world`` with the margin grown by
-        ``settings.planning_padding`` (sharing its obstacles, so it follows every rebuild).
+        """The world the planner checks against: ``world`` with the margin grown by ``settings.planning_padding``.
+
+        It shares the obstacles of ``world``, so it follows every rebuild.
 
         Needs a ``CollisionWorld`` (obstacle voxels, resolution, vehicle size, settings);
         any other world is used as it is.
@@ -437,8 +438,10 @@ class PathPlanner:
         return False
 
     def motion_valid(self, start: ArrayLike, end: ArrayLike) -> bool:
-        """True when the straight motion between two poses (4,) is valid (swept check,
-        yaw interpolated linearly between the given values)."""
+        """True when the straight motion between two poses (4,) is valid.
+
+        The check is swept, with the yaw interpolated linearly between the given values.
+        """
         a = _as_pose(start, "start")
         b = _as_pose(end, "end")
         if not (self.in_bounds(a[:3]) and self.in_bounds(b[:3])):
@@ -464,8 +467,11 @@ class PathPlanner:
         return None
 
     def _facing_travel(self, result: PathResult) -> PathResult:
-        """On long paths, turn to face each piece's direction of travel before flying it,
-        and to the goal's heading at the end (kept only when the turned path is valid)."""
+        """On long paths, turn to face each piece's direction of travel before flying it.
+
+        At the end the path turns to the goal's heading; the turned path is kept only when
+        it is valid.
+        """
         reach = self.settings.face_travel_distance
         if reach <= 0 or not result.solved or result.length_xyz < reach:
             return result
@@ -480,16 +486,18 @@ class PathPlanner:
             nodes.append(np.array([*w[k, :3], yaw]))
         goal_yaw = float(w[-1, 3])
         nodes.append(np.array([*w[-1, :3], goal_yaw]))
-        turned = [nodes[0]] + [n for prev, n in zip(nodes, nodes[1:]) if not np.allclose(prev, n)]
+        turned = [nodes[0]] + [n for prev, n in zip(nodes, nodes[1:], strict=False) if not np.allclose(prev, n)]
         waypoints = split_long_turns(np.array(turned))
         if not self.path_valid(waypoints):
             return result
         return dataclasses.replace(result, waypoints=waypoints, message=f"{result.message}; facing the direction of travel")
 
     def _escape(self, start: FloatArray) -> FloatArray | None:
-        """Nearest valid pose within ``settings.start_escape_distance`` of a start that is
-        inside the margin but clear of the obstacles themselves (same heading), on shells
-        of growing radius; None when there is none."""
+        """Nearest valid pose within ``settings.start_escape_distance`` of a start inside the margin.
+
+        The start must be clear of the obstacles themselves; the pose keeps its heading and
+        is searched on shells of growing radius. None when there is none.
+        """
         reach = self.settings.start_escape_distance
         if reach <= 0 or self.world.clearance(start[:3], float(start[3])) <= 0.0:
             return None  # touching an obstacle is not a margin intrusion to back out of
@@ -555,7 +563,7 @@ class PathPlanner:
         g[3] = s[3] + float(wrap_angle(g[3] - s[3]))  # shortest turn, continuous yaw
         empty = np.zeros((0, 4))
         if not self.in_bounds(s[:3]):
-            return PathResult(PathStatus.START_INVALID, empty, planner=name, message=f"start {s[:3].tolist()} is outside the bounds / depth limits {self.bounds_min.tolist()}..{self.bounds_max.tolist()}")
+            return PathResult(PathStatus.START_INVALID, empty, planner=name, message=f"start {s[:3].tolist()} is outside the bounds / depth limits " f"{self.bounds_min.tolist()}..{self.bounds_max.tolist()}")
         if self.planning_world.in_collision(s[:3], float(s[3])):
             where = "in collision at the margin" if self.world.in_collision(s[:3], float(s[3])) else "within the planning padding of an obstacle"
             escape = self._escape(s)
@@ -575,7 +583,7 @@ class PathPlanner:
             return PathResult(problem, empty, alternative_goal=alt, planner=name, message=text)
         reachable = getattr(self.world, "reachable", None)  # optional part of a PlanningWorld
         if reachable is not None and not bool(reachable(g[None, :3], s[:3])[0]):
-            return PathResult(PathStatus.GOAL_UNREACHABLE, empty, planner=name, message=f"goal {np.round(g, 3).tolist()}: cut off from the start by obstacles (e.g. inside a structure)")
+            return PathResult(PathStatus.GOAL_UNREACHABLE, empty, planner=name, message=f"goal {np.round(g, 3).tolist()}: cut off from the " "start by obstacles (e.g. inside a structure)")
         if np.allclose(s, g):
             return PathResult(PathStatus.SOLVED, np.array([s, g]), 0.0, 0.0, goal_distance=0.0, planner=name, message="start equals goal")
         if self.settings.try_direct and self.motion_valid(s, g):

@@ -58,8 +58,10 @@ class Strategy(Protocol):
     frontier_rule: Literal["surface", "classic"] | None
 
     def candidate_sets(self, engine: AutonomyEngine, occupied: FloatArray) -> list[ViewpointSet]:
-        """Candidate viewpoint sets of this cycle (before the motion layer's filter), given
-        the occupied voxel centres (N, 3) of the map."""
+        """Candidate viewpoint sets of this cycle (before the motion layer's filter).
+
+        ``occupied`` holds the occupied voxel centres (N, 3) of the map.
+        """
         ...
 
     def rank(self, engine: AutonomyEngine, sets: list[ViewpointSet]) -> tuple[list[Suggestion], int]:
@@ -154,8 +156,7 @@ class ClassicFrontier:
         return [self._views(engine, clusters) if clusters else _empty_frontier_set()]
 
     def _views(self, engine: AutonomyEngine, clusters: list[FrontierCluster]) -> ViewpointSet:
-        """Yamauchi's goals: stand at a frontier region, on its free side, looking into the
-        unknown.
+        """Yamauchi's goals: stand at a frontier region, on its free side, looking into the unknown.
 
         Connected frontier voxels are split into regions of at most
         ``_FRONTIER_REGION`` metres (a camera's view of open water is one connected

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from merrow.frames import FloatArray
 from merrow.planner.operators import PresentedSuggestion
@@ -46,7 +47,7 @@ class Suggestion:
         return PresentedSuggestion(id=self.id, rank=rank, source=self.source, goal=self.goal, utility=self.utility)
 
 
-def top_suggestions(cycle: int, sets: list[ViewpointSet], breakdowns: list[UtilityBreakdown], frontier_seen: list[FloatArray], per_set: int) -> list[Suggestion]:
+def top_suggestions(cycle: int, sets: list[ViewpointSet], breakdowns: list[UtilityBreakdown], frontier_seen: list[NDArray[np.int64]], per_set: int) -> list[Suggestion]:
     """The ``per_set`` best viewpoints of every set, merged and sorted by utility (best first).
 
     Args:

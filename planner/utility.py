@@ -55,7 +55,7 @@ class UtilityWeights:
     def __post_init__(self) -> None:
         checks.finite(self)
         checks.non_negative(self, *SCORE_NAMES)
-        checks.require(self.as_array().sum() > 0, "frontier", f"expected weights with a positive sum, got {dict(zip(SCORE_NAMES, self.as_array()))}")
+        checks.require(self.as_array().sum() > 0, "frontier", f"expected weights with a positive sum, got {dict(zip(SCORE_NAMES, self.as_array(), strict=True))}")
 
     def as_array(self) -> FloatArray:
         """The weights in :data:`SCORE_NAMES` order, as given."""
@@ -188,7 +188,7 @@ def current_feasibility(model: VehicleModel, yaws: ArrayLike, currents_ned: Arra
     currents = np.broadcast_to(np.asarray(currents_ned, dtype=float), (len(yaws), 3))
     allocator = ThrusterAllocator(model.thruster_matrix, model.thrust_min, model.thrust_max)
     out = np.empty(len(yaws))
-    for i, (yaw, current) in enumerate(zip(yaws, currents)):
+    for i, (yaw, current) in enumerate(zip(yaws, currents, strict=True)):
         eta = np.array([0.0, 0.0, 0.0, 0.0, 0.0, yaw])
         # The wrench that keeps the vehicle still is the negative of the acceleration-
         # producing load at nu = 0: tau = M * 0 - (forces on a still vehicle).

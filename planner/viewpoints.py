@@ -98,8 +98,10 @@ class CameraGeometry:
         return cls(mount.rotation[:, 0], mount.position)
 
     def stand_off(self, targets: FloatArray, normals: FloatArray, distance: float) -> FloatArray:
-        """Poses (N, 4) that see each target on the optical axis from ``distance`` away,
-        heading against the normal's horizontal part (north where it has none)."""
+        """Poses (N, 4) that see each target on the optical axis from ``distance`` away.
+
+        Each heads against the normal's horizontal part (north where it has none).
+        """
         targets = np.asarray(targets, dtype=float).reshape(-1, 3)
         normals = np.asarray(normals, dtype=float).reshape(-1, 3)
         horizontal = np.linalg.norm(normals[:, :2], axis=1)
@@ -131,8 +133,10 @@ def local_viewpoints(rng: np.random.Generator, center: ArrayLike, box_size: Arra
 
 
 def surface_normals(points: FloatArray, tree: cKDTree, radius: float, indices: NDArray[np.intp]) -> FloatArray:
-    """Unit normals (PCA: least-variance direction of the neighbours within ``radius``)
-    of ``points[indices]``; the sign is arbitrary."""
+    """Unit normals of ``points[indices]``; the sign is arbitrary.
+
+    PCA: a normal is the least-variance direction of the neighbours within ``radius``.
+    """
     normals = np.zeros((len(indices), 3))
     normals[:, 0] = 1.0
     rows, covariances = [], []
@@ -189,8 +193,9 @@ def global_viewpoints(
 
 
 def frontier_viewpoints(centres: ArrayLike, normals: ArrayLike, distance: float, camera: CameraGeometry = CameraGeometry()) -> ViewpointSet:
-    """One pose per frontier cluster, ``distance`` from its centre on the side its
-    outward normal points to, with the centre on the camera's optical axis.
+    """One pose per frontier cluster, ``distance`` from its centre on the side its outward normal points to.
+
+    The centre lies on the camera's optical axis.
 
     Args:
         centres: (K, 3) cluster centres, NED (m).

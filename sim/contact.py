@@ -204,7 +204,7 @@ class ContactChecker:
             if len(extents) != 3 or not min(extents) > 0:
                 raise ValueError(f"size: expected [length, width, height] > 0 (m), got {list(extents)}")
             known = self._coal_boxes[extents] = (coal.Box(*extents), 0.5 * np.asarray(extents))
-        return extents, known[0], known[1]  # type: ignore[return-value]
+        return extents, known[0], known[1]
 
     def _clear_of(self, extents: tuple[float, float, float]) -> list[_Clear | None]:
         """Per mesh, the last pose at which a box of this size was proven clear of it."""
@@ -279,7 +279,7 @@ def _moved(record: _Clear, position: list[float], rotation: list[float], radius:
     """
     p0 = record.position
     dx, dy, dz = position[0] - p0[0], position[1] - p0[1], position[2] - p0[2]
-    trace = sum(a * b for a, b in zip(record.rotation, rotation))
+    trace = sum(a * b for a, b in zip(record.rotation, rotation, strict=True))
     return math.sqrt(dx * dx + dy * dy + dz * dz) + math.sqrt(max(3.0 - trace, 0.0)) * radius + _MOVED_SLACK
 
 

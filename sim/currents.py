@@ -76,7 +76,7 @@ class DepthProfileCurrentSettings:
             len(self.depths) == len(self.velocities), "velocities", f"expected as many velocities as depths, got {len(self.velocities)} and {len(self.depths)}"
         )
         checks.require(all(len(v) == 3 for v in self.velocities), "velocities", "expected 3 values [n, e, d] per velocity")
-        checks.require(all(b > a for a, b in zip(self.depths, self.depths[1:])), "depths", f"expected strictly increasing depths, got {list(self.depths)}")
+        checks.require(all(b > a for a, b in zip(self.depths, self.depths[1:], strict=False)), "depths", f"expected strictly increasing depths, got {list(self.depths)}")
         _speed_ok(self, "velocities", max(_norm(v) for v in self.velocities))
 
 

@@ -64,7 +64,8 @@ class Imu:
         Returns:
             The noisy sample.
         """
-        roll, pitch = float(eta[3]), float(eta[4])
+        pose = np.asarray(eta, dtype=float)
+        roll, pitch = float(pose[3]), float(pose[4])
         u, v, w, p, q, r = np.asarray(nu, dtype=float).tolist()
         du, dv, dw = np.asarray(nu_dot, dtype=float)[0:3].tolist()
         noise = self._next_noise()

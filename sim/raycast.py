@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import trimesh
@@ -48,7 +48,7 @@ class RayCaster:
         """
         self._meshes: list[trimesh.Trimesh] = list(meshes)
         self._watertight = np.array([m.is_watertight for m in self._meshes])
-        self.mesh: trimesh.Trimesh = trimesh.util.concatenate(self._meshes)
+        self.mesh = cast(trimesh.Trimesh, trimesh.util.concatenate(self._meshes))  # a Trimesh for Trimesh parts
         # Embree works in float32: shift coordinates to the scene's centre first.
         self._origin: FloatArray = 0.5 * (self.mesh.bounds[0] + self.mesh.bounds[1])
         self.uses_embree = use_embree and _embree_scene is not None
@@ -72,7 +72,7 @@ class RayCaster:
             try:  # trimesh's ray tracer needs rtree for its triangle tree
                 import rtree  # noqa: F401
             except ImportError:
-                raise ImportError("ray casting without embreex uses trimesh's ray tracer, which needs rtree: pip install embreex (or rtree)") from None
+                raise ImportError("ray casting without embreex uses trimesh's ray tracer, " "which needs rtree: pip install embreex (or rtree)") from None
             if use_embree:
                 LOG.warning("embreex is not installed: ray casting falls back to trimesh's slow ray tracer")
 

@@ -154,7 +154,7 @@ def default_orbit(scenario: World, speed: float = 0.3, revolutions: float = 1.0)
     offset = start[:2] - centre[:2]
     radius = float(np.linalg.norm(offset))
     if radius < 1.0:
-        raise ValueError(f"default orbit: the start position {start.tolist()} is within 1 m of the structures' centre {centre[:2].tolist()}; give a reference")
+        raise ValueError(f"default orbit: the start position {start.tolist()} is within 1 m " f"of the structures' centre {centre[:2].tolist()}; give a reference")
     limits = scenario.vehicle.limits.velocity
     speed = min(float(speed), 0.8 * min(limits[0], limits[1]), 0.8 * limits[3] * radius)
     depth = float(np.clip(start[2], scenario.bounds.min[2], scenario.bounds.max[2]))

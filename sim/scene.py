@@ -111,7 +111,10 @@ class Scene:
         return self._rays.raycast_ids(origins, directions, max_range, with_ids)
 
     def raycast_from(self, origin: ArrayLike, directions: ArrayLike, max_range: float | ArrayLike) -> FloatArray:
-        """Like :meth:`raycast` for rays that share one origin; see :meth:`merrow.sim.raycast.RayCaster.raycast_from`."""
+        """Like :meth:`raycast` for rays that share one origin.
+
+        See :meth:`merrow.sim.raycast.RayCaster.raycast_from`.
+        """
         return self._rays.raycast_from(origin, directions, max_range)
 
     def inside(self, points: ArrayLike) -> NDArray[np.int64]:
@@ -119,12 +122,17 @@ class Scene:
         return self._rays.inside(points)
 
     def vehicle_contact(self, t: float, pose: Pose, size: ArrayLike) -> CollisionEvent | None:
-        """Contact of the vehicle's bounding box with the scene; see :meth:`merrow.sim.contact.ContactChecker.vehicle_contact`."""
+        """Contact of the vehicle's bounding box with the scene.
+
+        See :meth:`merrow.sim.contact.ContactChecker.vehicle_contact`.
+        """
         return self._contact.vehicle_contact(t, pose, size)
 
     def vehicle_clearance(self, pose: Pose, size: ArrayLike, limit: float = math.inf) -> float:
-        """Distance from the vehicle's bounding box to the nearest structure (m), the seabed excluded;
-        see :meth:`merrow.sim.contact.ContactChecker.vehicle_clearance`."""
+        """Distance from the vehicle's bounding box to the nearest structure (m), the seabed excluded.
+
+        See :meth:`merrow.sim.contact.ContactChecker.vehicle_clearance`.
+        """
         return self._contact.vehicle_clearance(pose, size, limit)
 
     def forget_clearances(self) -> None:
@@ -156,7 +164,7 @@ class Scene:
         rng = np.random.default_rng(seed)
         cell = spacing * spacing
         points, normals, owners = [], [], []
-        for index, (name, mesh) in enumerate(zip(self.names, self._meshes)):
+        for index, (name, mesh) in enumerate(zip(self.names, self._meshes, strict=True)):
             if name == SEABED and not include_seabed:
                 continue
             p, n = _sample_mesh(mesh, cell, rng, bounds)

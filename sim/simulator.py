@@ -156,7 +156,7 @@ class Table:
         i = self.size
         if i >= self._arrays[0].shape[0]:
             self.reserve(2 * self._arrays[0].shape[0])
-        for array, value in zip(self._arrays, values):
+        for array, value in zip(self._arrays, values, strict=True):
             array[i] = value
         self.size = i + 1
 
@@ -306,8 +306,9 @@ class _Block:
         self._x = np.zeros(12)
         self._u = np.zeros((n, 10))  # one row per step: CasADi's 10 x n, column-major
         self._buffer, self._evaluate = function.buffer()
-        self._buffer.set_arg(0, memoryview(self._x))
-        self._buffer.set_arg(1, memoryview(self._u))
+        # casadi's stubs want a size and a Buffer; at run time any numpy buffer does
+        self._buffer.set_arg(0, memoryview(self._x))  # type: ignore[call-arg, arg-type]
+        self._buffer.set_arg(1, memoryview(self._u))  # type: ignore[call-arg, arg-type]
 
     def evaluate(self, x: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
         """States after steps 1..n and their derivatives, both ``(n, 12)`` (fresh arrays)."""
@@ -315,8 +316,8 @@ class _Block:
         self._u[:] = u
         states = np.empty((self.n, 12))
         derivatives = np.empty((self.n, 12))
-        self._buffer.set_res(0, memoryview(states))
-        self._buffer.set_res(1, memoryview(derivatives))
+        self._buffer.set_res(0, memoryview(states))  # type: ignore[call-arg, arg-type]
+        self._buffer.set_res(1, memoryview(derivatives))  # type: ignore[call-arg, arg-type]
         self._evaluate()
         return states, derivatives
 
@@ -516,6 +517,7 @@ class Simulator:
         messages: list[Message] = []
         s = self._schedules
         k = self._k
+        assert self.imu is not None and self.pressure is not None and self.ahrs is not None and self.visual_odometry is not None  # setup() made them
         if s["imu"].due(k):
             sample = self.imu.measure(t, eta, nu, self._xdot[6:])
             self.log.imu.append(t, sample.angular_velocity, sample.specific_force)
@@ -535,10 +537,10 @@ class Simulator:
             self._last_depth = frame
             messages.append(frame)
         if s["vo"].due(k):
-            sample = self.visual_odometry.measure(t, eta, self._last_depth)
-            if sample is not None:
-                self.log.visual_odometry.append(t, sample.t_previous, sample.delta.eta, sample.valid)
-                messages.append(sample)
+            odometry = self.visual_odometry.measure(t, eta, self._last_depth)
+            if odometry is not None:
+                self.log.visual_odometry.append(t, odometry.t_previous, odometry.delta.eta, odometry.valid)
+                messages.append(odometry)
         if self.estimator is not None:
             for message in messages:
                 self.estimator.process(message)
@@ -555,6 +557,7 @@ class Simulator:
             ref = reference
         else:
             ref = reference.sample(t)
+        assert self.controller is not None  # step() controls only with a controller
         self._thrust = np.clip(np.asarray(self.controller.step(t, self._estimate, ref), dtype=float), self.model.thrust_min, self.model.thrust_max)
         self._tau = self.model.thruster_matrix @ self._thrust
         if self.estimator is not None:
@@ -584,6 +587,7 @@ class Simulator:
         messages = self._sense(t, eta, nu)
         period_start = k % self._period_steps == 0
         if period_start or self._block_i >= self._block_n:
+            assert self.current is not None  # setup() made it
             current = self.current.velocity(t, eta[:3])
             if self.controller is not None and period_start:
                 self._control(t, eta, nu, current, reference)

@@ -111,7 +111,7 @@ class Monopile:
         checks.require(
             self.top_depth < self.transition_piece_bottom_depth < foot,
             "transition_piece_bottom_depth",
-            f"{self.transition_piece_bottom_depth} must lie between top_depth {self.top_depth} and the foot at depth {foot}",
+            f"{self.transition_piece_bottom_depth} must lie between " f"top_depth {self.top_depth} and the foot at depth {foot}",
         )
         checks.require(
             self.transition_piece_radius > self.pile_radius, "transition_piece_radius", f"{self.transition_piece_radius} must exceed pile_radius {self.pile_radius}"
@@ -506,7 +506,7 @@ def ship_hull_mesh(length: float = 30.0, beam: float = 8.0, draft: float = 4.0, 
     cos_t, sin_t = np.cos(theta), np.sin(theta)
     exponent = 2.0 / 4.0  # superellipse of order 4
     rings = []
-    for x, w, d in zip(s * 0.5 * length, half_beam, keel):
+    for x, w, d in zip(s * 0.5 * length, half_beam, keel, strict=True):
         y = w * np.sign(cos_t) * np.abs(cos_t) ** exponent
         z = d * np.abs(sin_t) ** exponent
         ys = np.concatenate([[w], y, [-w]])

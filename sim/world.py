@@ -103,7 +103,7 @@ class World:
             checks.require(
                 overlaps,
                 f"structures[{index}]",
-                f"{structure.name!r} spans {_corners(low, high)}, entirely outside bounds {_corners(self.bounds.min, self.bounds.max)} (coverage would be empty)",
+                f"{structure.name!r} spans {_corners(low, high)}, entirely outside bounds " f"{_corners(self.bounds.min, self.bounds.max)} (coverage would be empty)",
             )
             checks.require(not inside, "initial_pose", f"position {list(position)} lies inside structure {structure.name!r} (structures[{index}])")
 

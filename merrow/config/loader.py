@@ -22,8 +22,10 @@ _MODELS: dict[str, type[Any]] = {"vehicle": VehicleConfig, "scenario": ScenarioC
 
 
 def _file_model(kind: str, model: type[Any]) -> type[BaseModel]:
-    """A one-field strict model around a file's type: its config (no unknown keys, no
-    NaN or infinity) then applies to every dataclass nested in it."""
+    """A one-field strict model around a file's type.
+
+    Its config (no unknown keys, no NaN or infinity) then applies to every dataclass nested in it.
+    """
     return create_model(f"{kind.capitalize()}File", __config__=ConfigDict(extra="forbid", allow_inf_nan=False), config=(model, ...))
 
 
@@ -115,7 +117,7 @@ def _read_yaml(path: Path) -> dict[str, Any]:
     except ValueError as exc:  # a NUL byte in the path
         raise ConfigError([f"{str(path)!r}: not a usable file path ({exc})"]) from None
     if len(raw) > MAX_CONFIG_BYTES:
-        raise ConfigError([f"{path}: expected a launch-config file of at most {MAX_CONFIG_BYTES // (1024 * 1024)} MiB, this one is larger"])
+        raise ConfigError([f"{path}: expected a launch-config file of at most " f"{MAX_CONFIG_BYTES // (1024 * 1024)} MiB, this one is larger"])
     if b"\0" in raw:
         raise ConfigError([f"{path}: expected YAML text, got a binary file (it holds NUL bytes)"])
     try:
@@ -354,7 +356,7 @@ def _validate(data: dict[str, Any], kind: str, path: Path) -> AnyConfig:
         problems.lines.extend(line for where, line in _format_errors(path, exc) if not any(_same_place(where, loc) for loc in problems.locations))
     if problems.lines:
         raise ConfigError(problems.lines)
-    return model  # type: ignore[no-any-return]
+    return model
 
 
 def _same_place(where: str, reported: str) -> bool:

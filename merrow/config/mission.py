@@ -165,7 +165,7 @@ class MissionConfig:
                 checks.require(
                     gap >= needed,
                     "fleet",
-                    f"vehicles[{i}] ({a.name}) and vehicles[{j}] ({b.name}) start {gap:.3g} m apart, expected at least {needed:.3g} m "
+                    f"vehicles[{i}] ({a.name}) and vehicles[{j}] ({b.name}) " f"start {gap:.3g} m apart, expected at least {needed:.3g} m "
                     "(half of each vehicle's size diagonal plus separation_margin)",
                 )
 
@@ -185,6 +185,6 @@ class MissionConfig:
         rays = resources.sensor_rays(sensor.columns, sensor.rows, candidates)
         resources.check_memory(
             "autonomy.sensor",
-            f"{sensor.columns} x {sensor.rows} rays for each of {candidates} candidate viewpoints need about {rays:.2g} rays in one batch",
+            f"{sensor.columns} x {sensor.rows} rays for each of {candidates} " f"candidate viewpoints need about {rays:.2g} rays in one batch",
             rays * resources.SENSOR_BYTES_PER_RAY,
         )

@@ -61,8 +61,10 @@ def shipped_configs() -> list[Path]:
 
 
 def base_document(path: Path) -> dict[str, Any]:
-    """A shipped file's data with its nested file references made absolute, so a copy
-    of it loads from any folder."""
+    """A shipped file's data with its nested file references made absolute.
+
+    A copy of it then loads from any folder.
+    """
     data = yaml.safe_load(path.read_text())
 
     def absolute(node: Any) -> Any:
@@ -177,10 +179,10 @@ def mutants(seed: int, count: int, self_path: str = "config.yaml") -> list[Mutan
             elif whole == "list":
                 content = _dump([data])
             else:
-                key = {"scenario": "vehicle", "mission": "scenario"}.get(kind)
-                if key is None:
+                nested = {"scenario": "vehicle", "mission": "scenario"}.get(kind)
+                if nested is None:
                     continue
-                content = _dump({**data, key: self_path})
+                content = _dump({**data, nested: self_path})
             out.append(Mutant(f"{kind}: {whole} file", content, True))
         elif operator in (7, 8) and numbers:
             path, _ = rng.choice(numbers)
@@ -189,8 +191,8 @@ def mutants(seed: int, count: int, self_path: str = "config.yaml") -> list[Mutan
         elif operator == 9:
             out.append(Mutant(f"{kind}: null at {_show(path)}", _dump(_set(data, path, None)) if path else b"null\n", False))
         elif operator == 10:
-            containers = [(p, c) for p, c in _containers(data) if p and isinstance(c, (dict, list)) and c]
-            where, container = rng.choice(containers)
+            filled = [(p, c) for p, c in _containers(data) if p and isinstance(c, (dict, list)) and c]
+            where, container = rng.choice(filled)
             if isinstance(container, dict):
                 key = rng.choice(list(container))
                 trimmed: Any = {k: v for k, v in container.items() if k != key}
@@ -200,12 +202,12 @@ def mutants(seed: int, count: int, self_path: str = "config.yaml") -> list[Mutan
                 label = f"{kind}: {_show(where)} shortened to {len(trimmed)}"
             out.append(Mutant(label, _dump(_set(data, where, trimmed)), False))
         elif operator == 11:
-            text = _dump(data)
-            cut = rng.randrange(1, len(text))
-            out.append(Mutant(f"{kind}: cut after byte {cut}", text[:cut], False))
+            dumped = _dump(data)
+            cut = rng.randrange(1, len(dumped))
+            out.append(Mutant(f"{kind}: cut after byte {cut}", dumped[:cut], False))
         elif operator == 12:
-            replacement = rng.choice([{}, [], "", [1, 2], {"a": 1}, True, "x" * 10_000])
-            out.append(Mutant(f"{kind}: {type(replacement).__name__} at {_show(path)}", _dump(_set(data, path, replacement)) if path else _dump(replacement), False))
+            other = rng.choice([{}, [], "", [1, 2], {"a": 1}, True, "x" * 10_000])
+            out.append(Mutant(f"{kind}: {type(other).__name__} at {_show(path)}", _dump(_set(data, path, other)) if path else _dump(other), False))
         elif operator == 13 and numbers:
             path, value = rng.choice(numbers)
             out.append(Mutant(f"{kind}: {_show(path)} scaled", _dump(_set(data, path, value * rng.choice([-1, 10, 1000, 0.001]))), False))
@@ -213,9 +215,9 @@ def mutants(seed: int, count: int, self_path: str = "config.yaml") -> list[Mutan
             references = [(p, v) for p, v in _leaves(data) if _nested_reference(p) and isinstance(v, str)]
             if references:
                 path, _ = rng.choice(references)
-                replacement = rng.choice(["/dev/zero", "/nonexistent/file.yaml", "~nosuchuser/x.yaml", "a\u0000b", "/", 5, None])
+                reference = rng.choice(["/dev/zero", "/nonexistent/file.yaml", "~nosuchuser/x.yaml", "a\u0000b", "/", 5, None])
                 # a fleet vehicle without a file (null) uses the scenario's vehicle
-                out.append(Mutant(f"{kind}: {replacement!r} as {_show(path)}", _dump(_set(data, path, replacement)), replacement is not None))
+                out.append(Mutant(f"{kind}: {reference!r} as {_show(path)}", _dump(_set(data, path, reference)), reference is not None))
         elif operator == 15:
             out.append(Mutant(f"{kind}: kind {value!r}", _dump({**data, "kind": rng.choice([[kind], 5, "rover", {"a": 1}])}), True))
         else:

@@ -35,8 +35,10 @@ def config_data(config: Any) -> dict[str, Any]:
 
 
 def shown(text: str) -> str:
-    """``text`` as it can be printed on one line: quoted and escaped if it holds
-    control or other non-printable characters."""
+    """``text`` as it can be printed on one line.
+
+    It is quoted and escaped if it holds control or other non-printable characters.
+    """
     return text if text.isprintable() else repr(text)
 
 
@@ -112,7 +114,7 @@ def apply_overrides(data: dict[str, Any], kind: str, overrides: Sequence[str]) -
 
 def resolved_yaml(config: Any, version: str) -> str:
     """The config as YAML with every default filled in, loadable again as it is."""
-    header = f"# Fully resolved {getattr(config, 'kind', 'config')} config (merrow {version}): `merrow validate` or run it as it is.\n"
+    header = f"# Fully resolved {getattr(config, 'kind', 'config')} config " f"(merrow {version}): `merrow validate` or run it as it is.\n"
     return header + yaml.safe_dump(config_data(config), sort_keys=False, allow_unicode=True)
 
 

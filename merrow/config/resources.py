@@ -94,7 +94,7 @@ def check_memory(key: str, what: str, estimate: float) -> None:
     budget = memory_budget()
     if not estimate <= budget:
         raise ValueError(
-            f"{key}: {what} ({human_bytes(estimate)}), more than the memory budget of {human_bytes(budget)} (set {MEMORY_BUDGET_ENV} to change it)"
+            f"{key}: {what} ({human_bytes(estimate)}), more than the memory budget " f"of {human_bytes(budget)} (set {MEMORY_BUDGET_ENV} to change it)"
         )
 
 
@@ -109,7 +109,10 @@ def sensor_rays(columns: int, rows: int, candidates: int) -> float:
 
 
 def map_voxels(low: tuple[float, float, float], high: tuple[float, float, float], resolution: float) -> float:
-    """Voxels of a dense view over the box ``low``..``high`` at ``resolution`` (m), as a float (it may not fit an int64)."""
+    """Voxels of a dense view over the box ``low``..``high`` at ``resolution`` (m), as a float.
+
+    The count may not fit an int64.
+    """
     count = 1.0
     for a, b in zip(low, high, strict=True):
         cells = (b - a) / resolution

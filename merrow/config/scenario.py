@@ -54,6 +54,6 @@ class ScenarioConfig(World):
         camera = self.sensors.depth_camera
         resources.check_memory(
             "sensors.depth_camera",
-            f"{camera.width} x {camera.height} px needs about {resources.camera_bytes(camera.width, camera.height):.2g} bytes of frame buffers",
+            f"{camera.width} x {camera.height} px needs about " f"{resources.camera_bytes(camera.width, camera.height):.2g} bytes of frame buffers",
             resources.camera_bytes(camera.width, camera.height),
         )

@@ -15,8 +15,9 @@ __all__ = ["VehicleConfig"]
 
 @dataclass(frozen=True, kw_only=True)
 class VehicleConfig(VehicleParameters):
-    """A vehicle file: the vehicle's parameters (:class:`merrow.control.vehicle_model.VehicleParameters`)
-    plus the tuning of the controllers and the estimator that fly it.
+    """A vehicle file: the vehicle's parameters plus the tuning of the controllers and the estimator that fly it.
+
+    The parameters are :class:`merrow.control.vehicle_model.VehicleParameters`.
 
     Attributes:
         kind: Always ``"vehicle"``.

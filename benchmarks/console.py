@@ -66,12 +66,20 @@ def snapshot(k: int, occupied: np.ndarray, rng: np.random.Generator) -> ConsoleS
     angle = 0.05 * k
     x, y = 18.0 * np.cos(angle), 18.0 * np.sin(angle)
     suggestions = tuple(
-        PresentedSuggestion(f"s{k}_{i}", i, ("local", "global", "frontier")[i % 3], np.array([16 * np.cos(i), 16 * np.sin(i), 20.0, np.pi + i]), 1.0 - i / 15)
+        PresentedSuggestion(
+            f"s{k}_{i}",
+            i,
+            ("local", "global", "frontier")[i % 3],
+            np.array([16 * np.cos(i), 16 * np.sin(i), 20.0, np.pi + i]),
+            1.0 - i / 15,
+        )
         for i in range(15)
     )
     starts = np.tile([x, y, 20.0], (400, 1))
     ends = starts + rng.normal(0.0, 1.0, (400, 3)) * [2, 2, 2] + [-5 * np.cos(angle), -5 * np.sin(angle), 0.0]
-    trail = np.column_stack([18 * np.cos(np.linspace(0, angle, 200)), 18 * np.sin(np.linspace(0, angle, 200)), np.full(200, 20.0)])
+    trail = np.column_stack(
+        [18 * np.cos(np.linspace(0, angle, 200)), 18 * np.sin(np.linspace(0, angle, 200)), np.full(200, 20.0)]
+    )
     view = VehicleView(
         name="rov",
         estimated_pose=np.array([x, y, 20.0, 0.0, 0.0, angle + np.pi]),
@@ -103,7 +111,9 @@ def measure(snapshots: list[ConsoleSnapshot], seconds: float, with_browser: bool
             from playwright.sync_api import sync_playwright
 
             playwright = sync_playwright().start()
-            browser = playwright.chromium.launch(executable_path=CHROMIUM, args=[*HEADLESS_CHROMIUM_ARGS, "--js-flags=--expose-gc"])
+            browser = playwright.chromium.launch(
+                executable_path=CHROMIUM, args=[*HEADLESS_CHROMIUM_ARGS, "--js-flags=--expose-gc"]
+            )
             page = browser.new_page(viewport={"width": 1280, "height": 800})
             page.goto(console.url)
             page.get_by_text("t = 0.0 s").wait_for(timeout=60_000)
@@ -146,7 +156,10 @@ def measure(snapshots: list[ConsoleSnapshot], seconds: float, with_browser: bool
 
 def _heap_mb(page: object) -> float | None:
     """Used JS heap of the page after a full garbage collection (MB), if Chromium reports it."""
-    value = page.evaluate("() => { if (window.gc) { window.gc(); } return performance.memory ? performance.memory.usedJSHeapSize / 1e6 : null; }")  # type: ignore[attr-defined]
+    value = page.evaluate(
+        "() => { if (window.gc) { window.gc(); } "
+        "return performance.memory ? performance.memory.usedJSHeapSize / 1e6 : null; }"
+    )  # type: ignore[attr-defined]
     return None if value is None else round(float(value), 1)
 
 

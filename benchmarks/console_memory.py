@@ -87,7 +87,11 @@ def main() -> None:
     samples: list[dict[str, float]] = []
     failure: list[BaseException] = []
     # viser prints its banner on stdout, which must carry only the JSON result.
-    with contextlib.redirect_stdout(sys.stderr), OperatorConsole(operators, port=0) as console, sync_playwright() as playwright:
+    with (
+        contextlib.redirect_stdout(sys.stderr),
+        OperatorConsole(operators, port=0) as console,
+        sync_playwright() as playwright,
+    ):
         console.update(fleet.snapshot())
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=list(HEADLESS_CHROMIUM_ARGS))
         page = browser.new_page(viewport={"width": 1280, "height": 800})
@@ -105,19 +109,46 @@ def main() -> None:
 
         thread = threading.Thread(target=mission, name="mission", daemon=True)
         wall0, frames0, sim0 = time.perf_counter(), console.frames_rendered, fleet.t
-        samples.append({"minute": 0, "t": round(fleet.t, 1), "wall_s": 0.0, "heap_mb": round(_heap_mb(cdp), 2), "frames": 0, "rss_mb": round(rss_start, 1)})
+        samples.append(
+            {
+                "minute": 0,
+                "t": round(fleet.t, 1),
+                "wall_s": 0.0,
+                "heap_mb": round(_heap_mb(cdp), 2),
+                "frames": 0,
+                "rss_mb": round(rss_start, 1),
+            }
+        )
         thread.start()
         minute = 1
         # The page is driven from this thread only (playwright's sync API is not thread-safe).
         while thread.is_alive():
             if fleet.t >= 60.0 * minute - 1e-6:
-                samples.append({"minute": minute, "t": round(fleet.t, 1), "wall_s": round(time.perf_counter() - wall0, 1), "heap_mb": round(_heap_mb(cdp), 2), "frames": console.frames_rendered - frames0, "rss_mb": round(_rss_mb(), 1)})
+                samples.append(
+                    {
+                        "minute": minute,
+                        "t": round(fleet.t, 1),
+                        "wall_s": round(time.perf_counter() - wall0, 1),
+                        "heap_mb": round(_heap_mb(cdp), 2),
+                        "frames": console.frames_rendered - frames0,
+                        "rss_mb": round(_rss_mb(), 1),
+                    }
+                )
                 print(json.dumps(samples[-1]), file=sys.stderr, flush=True)
                 minute += 1
             page.wait_for_timeout(200)
         wall = time.perf_counter() - wall0
         frames = console.frames_rendered - frames0
-        samples.append({"minute": round(fleet.t / 60.0, 2), "t": round(fleet.t, 1), "wall_s": round(wall, 1), "heap_mb": round(_heap_mb(cdp), 2), "frames": frames, "rss_mb": round(_rss_mb(), 1)})
+        samples.append(
+            {
+                "minute": round(fleet.t / 60.0, 2),
+                "t": round(fleet.t, 1),
+                "wall_s": round(wall, 1),
+                "heap_mb": round(_heap_mb(cdp), 2),
+                "frames": frames,
+                "rss_mb": round(_rss_mb(), 1),
+            }
+        )
         browser.close()
     if failure:
         raise failure[0]

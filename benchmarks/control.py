@@ -79,13 +79,28 @@ POSITION_PRIORITY = MPCSettings(position_weight=(200.0, 200.0, 200.0, 0.5), velo
 """Weights that let the heading go where the thrust is needed (surge is the strongest axis)."""
 
 
-def closed_loop(sc: ScenarioConfig, duration: float, compensate: bool, record: bool = False, base: MPCSettings | None = None) -> dict[str, object]:
+def closed_loop(
+    sc: ScenarioConfig, duration: float, compensate: bool, record: bool = False, base: MPCSettings | None = None
+) -> dict[str, object]:
     model = VehicleModel(sc.vehicle, sc.water.density)
-    orbit = Orbit([0.0, 0.0], RADIUS, DEPTH, SPEED, start_angle=math.pi, revolutions=duration * SPEED / (2 * math.pi * RADIUS) + 1.0)
+    orbit = Orbit(
+        [0.0, 0.0],
+        RADIUS,
+        DEPTH,
+        SPEED,
+        start_angle=math.pi,
+        revolutions=duration * SPEED / (2 * math.pi * RADIUS) + 1.0,
+    )
     settings = replace(base or sc.vehicle.mpc, compensate_current=compensate)
     mpc = MPCController(model, settings, trajectory=orbit)
     ekf = ekf_at_start(sc.initial_pose.pose, model, sc.vehicle.estimator)
-    sim = Simulator(sc, mpc, ekf, seed=7, settings=SimulatorSettings(controller_rate=1.0 / settings.dt, depth_camera=False, scene=False, contact=False))
+    sim = Simulator(
+        sc,
+        mpc,
+        ekf,
+        seed=7,
+        settings=SimulatorSettings(controller_rate=1.0 / settings.dt, depth_camera=False, scene=False, contact=False),
+    )
     sim.setup()
     messages: list[object] = []
     taus: list[tuple[float, np.ndarray]] = []
@@ -127,10 +142,16 @@ def closed_loop(sc: ScenarioConfig, duration: float, compensate: bool, record: b
     }
 
 
-def ekf_timing(sc: ScenarioConfig, model: VehicleModel, messages: list[object], taus: list[tuple[float, np.ndarray]]) -> dict[str, float]:
+def ekf_timing(
+    sc: ScenarioConfig, model: VehicleModel, messages: list[object], taus: list[tuple[float, np.ndarray]]
+) -> dict[str, float]:
     out: dict[str, float] = {}
     for use_model in (False, True):
-        ekf = NavigationEkf(model, replace(sc.vehicle.estimator, use_model=use_model), initial_eta=ekf_at_start(sc.initial_pose.pose, model).x[:6])
+        ekf = NavigationEkf(
+            model,
+            replace(sc.vehicle.estimator, use_model=use_model),
+            initial_eta=ekf_at_start(sc.initial_pose.pose, model).x[:6],
+        )
         costs: dict[str, list[float]] = {"imu": [], "vo": [], "pressure": []}
         tau_iter = iter(taus)
         pending = next(tau_iter, None)
@@ -138,7 +159,15 @@ def ekf_timing(sc: ScenarioConfig, model: VehicleModel, messages: list[object], 
             while pending is not None and pending[0] < m.t - 1e-9:  # type: ignore[attr-defined]
                 ekf.control_input(*pending)
                 pending = next(tau_iter, None)
-            kind = "imu" if isinstance(m, ImuSample) else "vo" if isinstance(m, VisualOdometrySample) else "pressure" if isinstance(m, PressureDepthSample) else None
+            kind = (
+                "imu"
+                if isinstance(m, ImuSample)
+                else "vo"
+                if isinstance(m, VisualOdometrySample)
+                else "pressure"
+                if isinstance(m, PressureDepthSample)
+                else None
+            )
             t0 = time.perf_counter()
             ekf.process(m)  # type: ignore[arg-type]
             elapsed = time.perf_counter() - t0
@@ -207,7 +236,14 @@ def main() -> None:
         "mpc_overruns": mpc_status.overruns,  # type: ignore[attr-defined]
         "ekf_vo_accepted": ekf_status.accepted.get("visual_odometry", 0),  # type: ignore[attr-defined]
         "ekf_vo_gated": ekf_status.gated.get("visual_odometry", 0),  # type: ignore[attr-defined]
-        "settings": {"horizon": MPCSettings().horizon, "dt": MPCSettings().dt, "radius_m": RADIUS, "speed_mps": SPEED, "current_mps": list(CURRENT), "quick": args.quick},
+        "settings": {
+            "horizon": MPCSettings().horizon,
+            "dt": MPCSettings().dt,
+            "radius_m": RADIUS,
+            "speed_mps": SPEED,
+            "current_mps": list(CURRENT),
+            "quick": args.quick,
+        },
         "wall_time_s": time.perf_counter() - wall,
     }
     print(json.dumps(result))

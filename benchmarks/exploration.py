@@ -77,7 +77,9 @@ def _median(values: list[float | None]) -> float | None:
     return float((low + high) / 2.0)
 
 
-def mission_for(scenario: str, strategy: str, seed: int, time_limit: float, controller: str, estimator: str) -> MissionConfig:
+def mission_for(
+    scenario: str, strategy: str, seed: int, time_limit: float, controller: str, estimator: str
+) -> MissionConfig:
     """The default inspection mission on ``scenario`` with one strategy and seed."""
     base = load_mission(LAUNCH_CONFIGS_DIR / "missions" / "gravity_base_inspection.yaml")
     update: dict[str, Any] = {
@@ -92,7 +94,9 @@ def mission_for(scenario: str, strategy: str, seed: int, time_limit: float, cont
     return dataclasses.replace(base, **update)
 
 
-def run_one(scenario: str, strategy: str, seed: int, time_limit: float, controller: str, estimator: str, out: str | None) -> dict[str, Any]:
+def run_one(
+    scenario: str, strategy: str, seed: int, time_limit: float, controller: str, estimator: str, out: str | None
+) -> dict[str, Any]:
     """One mission; its figures (and its outputs under ``out`` when given)."""
     folder = Path(out) / scenario / strategy / f"seed{seed}" if out else None
     if folder is not None and (folder / "metrics.json").exists():
@@ -123,7 +127,11 @@ def summarise(runs: list[dict[str, Any]], scenarios: list[str]) -> dict[str, Any
             entry[f"{prefix}time_to_95_s"] = _median([r["time_to_95_s"] for r in chosen])
             entry[f"{prefix}path_length_m"] = statistics.median(r["path_length_m"] for r in chosen)
             entry[f"{prefix}collisions"] = sum(r["collisions"] for r in chosen)
-        ours, classic, greedy = entry.get("time_to_95_s"), entry.get("classic_frontier_time_to_95_s"), entry.get("greedy_nbv_time_to_95_s")
+        ours, classic, greedy = (
+            entry.get("time_to_95_s"),
+            entry.get("classic_frontier_time_to_95_s"),
+            entry.get("greedy_nbv_time_to_95_s"),
+        )
         entry["ratio_to_classic_frontier"] = None if ours is None or classic is None else ours / classic
         entry["ratio_to_greedy_nbv"] = None if ours is None or greedy is None else ours / greedy
         out[name] = entry
@@ -138,15 +146,21 @@ def plot_comparison(out: Path, scenarios: list[str]) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    colours = dict(zip(STRATEGIES, ("tab:blue", "tab:orange", "tab:green")))
+    colours = dict(zip(STRATEGIES, ("tab:blue", "tab:orange", "tab:green"), strict=True))
     fig, axes = plt.subplots(1, len(scenarios), figsize=(6 * len(scenarios), 4.2), squeeze=False)
-    for ax, scenario in zip(axes[0], scenarios):
+    for ax, scenario in zip(axes[0], scenarios, strict=True):
         for strategy in STRATEGIES:
             for k, path in enumerate(sorted((out / scenario / strategy).glob("seed*/metrics.json"))):
                 history = json.loads(path.read_text())["coverage_history"]
                 if history:
-                    t, c = zip(*history)
-                    ax.plot(t, [100 * v for v in c], color=colours[strategy], linewidth=1, label=strategy.replace("_", " ") if k == 0 else None)
+                    t, c = zip(*history, strict=True)
+                    ax.plot(
+                        t,
+                        [100 * v for v in c],
+                        color=colours[strategy],
+                        linewidth=1,
+                        label=strategy.replace("_", " ") if k == 0 else None,
+                    )
         ax.axhline(95, color="grey", linestyle=":")
         ax.set_title(scenario.replace("_", " "))
         ax.set_xlabel("mission time (s)")
@@ -179,13 +193,22 @@ def main() -> None:
     started = time.perf_counter()
     runs: list[dict[str, Any]] = []
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = {pool.submit(run_one, sc, st, seed, args.time_limit, args.controller, args.estimator, args.out): (sc, st, seed) for sc, st, seed in tasks}
+        futures = {
+            pool.submit(run_one, sc, st, seed, args.time_limit, args.controller, args.estimator, args.out): (
+                sc,
+                st,
+                seed,
+            )
+            for sc, st, seed in tasks
+        }
         for future in as_completed(futures):
             run = future.result()
             runs.append(run)
             print(
-                f"[{len(runs)}/{len(tasks)} {time.perf_counter() - started:7.0f} s] {run['scenario']} {run['strategy']} seed {run['seed']}: "
-                f"coverage {run['coverage_final']:.3f}, 95 % at {run['time_to_95_s']}, collisions {run['collisions']}, {run['finish_reason']}",
+                f"[{len(runs)}/{len(tasks)} {time.perf_counter() - started:7.0f} s] "
+                f"{run['scenario']} {run['strategy']} seed {run['seed']}: "
+                f"coverage {run['coverage_final']:.3f}, 95 % at {run['time_to_95_s']}, "
+                f"collisions {run['collisions']}, {run['finish_reason']}",
                 file=sys.stderr,
                 flush=True,
             )
@@ -203,7 +226,9 @@ def main() -> None:
         "estimator": args.estimator,
         "jobs": args.jobs,
         "suggestion_cycle_ms_median": statistics.median(cycle) if cycle else None,
-        "suggestion_cycle_candidates_median": statistics.median(r["suggestion_cycle_candidates_median"] for r in ours) if ours else None,
+        "suggestion_cycle_candidates_median": statistics.median(r["suggestion_cycle_candidates_median"] for r in ours)
+        if ours
+        else None,
         "realtime_factor": statistics.median(factors) if factors else None,
         "scenarios": summarise(runs, args.scenarios),
         "runs": runs,

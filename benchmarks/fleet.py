@@ -40,7 +40,10 @@ SEPARATION_MARGIN = 1.0
 def mission(vehicles: int, time_limit: float):
     config = load_mission(default_mission_path())
     fleet = FleetConfig(
-        vehicles=tuple(FleetVehicleConfig(name=f"rov{i + 1}", initial_pose=PoseSettings(position=p, rpy_deg=(0.0, 0.0, yaw))) for i, (p, yaw) in enumerate(STARTS[:vehicles])),
+        vehicles=tuple(
+            FleetVehicleConfig(name=f"rov{i + 1}", initial_pose=PoseSettings(position=p, rpy_deg=(0.0, 0.0, yaw)))
+            for i, (p, yaw) in enumerate(STARTS[:vehicles])
+        ),
         shared_map=True,
         separation_margin=SEPARATION_MARGIN,
     )
@@ -76,10 +79,22 @@ def console_rate(seconds: float) -> dict[str, float | None]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--time-limit", type=float, default=1500.0, help="simulated seconds per mission (one vehicle needs about 800-1200 s for 95 %%)")
-    parser.add_argument("--stop-at", type=float, default=0.95, help="end a fleet's run once its coverage reaches this fraction (1 runs to the mission's end)")
+    parser.add_argument(
+        "--time-limit",
+        type=float,
+        default=1500.0,
+        help="simulated seconds per mission (one vehicle needs about 800-1200 s for 95 %%)",
+    )
+    parser.add_argument(
+        "--stop-at",
+        type=float,
+        default=0.95,
+        help="end a fleet's run once its coverage reaches this fraction (1 runs to the mission's end)",
+    )
     parser.add_argument("--sizes", default="1,2,3", help="fleet sizes to run, comma-separated")
-    parser.add_argument("--console-seconds", type=float, default=20.0, help="wall seconds of the console rate measurement")
+    parser.add_argument(
+        "--console-seconds", type=float, default=20.0, help="wall seconds of the console rate measurement"
+    )
     args = parser.parse_args()
     sizes = [int(n) for n in args.sizes.split(",")]
     if not sizes or any(n not in (1, 2, 3) for n in sizes):
@@ -102,9 +117,28 @@ def main() -> None:
         collisions += metrics["collisions"]  # structure contacts and vehicle-vehicle contacts
         contacts += metrics["vehicle_contacts"]
         # Progress on stderr (stdout carries only the final JSON object).
-        print(json.dumps({"vehicles": n, "time_to_90_s": t90[key], "time_to_95_s": t95[key], "coverage_final": coverage[key], "duration_s": duration[key], "wall_time_s": wall[key], "collisions": metrics["collisions"], "min_separation_m": metrics["min_separation_m"]}), file=sys.stderr, flush=True)
+        print(
+            json.dumps(
+                {
+                    "vehicles": n,
+                    "time_to_90_s": t90[key],
+                    "time_to_95_s": t95[key],
+                    "coverage_final": coverage[key],
+                    "duration_s": duration[key],
+                    "wall_time_s": wall[key],
+                    "collisions": metrics["collisions"],
+                    "min_separation_m": metrics["min_separation_m"],
+                }
+            ),
+            file=sys.stderr,
+            flush=True,
+        )
         if metrics["min_separation_m"] is not None:
-            min_separation = metrics["min_separation_m"] if min_separation is None else min(min_separation, metrics["min_separation_m"])
+            min_separation = (
+                metrics["min_separation_m"]
+                if min_separation is None
+                else min(min_separation, metrics["min_separation_m"])
+            )
     one, three = t95.get("1"), t95.get("3")
     result = {
         "scenario": "gravity_base",

@@ -27,7 +27,13 @@ from merrow.types import CameraIntrinsics, DepthFrame
 
 RADIUS = 3.0
 CENTER = np.array([0.0, 0.0, 22.0])
-SETTINGS = MapSettings(resolution=0.2, max_range=10.0, bounds_min=(-12.0, -12.0, 14.0), bounds_max=(12.0, 12.0, 29.6), frontier=FrontierSettings(min_cluster_size=1))
+SETTINGS = MapSettings(
+    resolution=0.2,
+    max_range=10.0,
+    bounds_min=(-12.0, -12.0, 14.0),
+    bounds_max=(12.0, 12.0, 29.6),
+    frontier=FrontierSettings(min_cluster_size=1),
+)
 INTRINSICS = CameraIntrinsics.from_fov(160, 120, np.radians(80.0))
 
 
@@ -105,7 +111,7 @@ def main() -> None:
         hits = world.in_collision_batch(positions, yaws)
         batch_s = min(batch_s, time.perf_counter() - t0)
         t0 = time.perf_counter()
-        for p, y in zip(positions[:20_000], yaws[:20_000]):
+        for p, y in zip(positions[:20_000], yaws[:20_000], strict=True):
             world.in_collision(p, y)
         single_s = min(single_s, time.perf_counter() - t0)
 

@@ -33,7 +33,9 @@ def pile_points(radius: float = 5.0, z0: float = 0.0, z1: float = 20.0) -> np.nd
     return np.stack([radius * np.cos(t).ravel(), radius * np.sin(t).ravel(), z.ravel()], axis=1)
 
 
-def analytic_optimum(world: CollisionWorld, d: float, yaw_change: float, yaw_scale: float, margin: float) -> tuple[float, float]:
+def analytic_optimum(
+    world: CollisionWorld, d: float, yaw_change: float, yaw_scale: float, margin: float
+) -> tuple[float, float]:
     """Shortest path around the padded pile: tangent lines plus arc, yaw as a fourth axis.
 
     The padded radius is the outermost voxel face plus half the vehicle's shorter side
@@ -46,7 +48,9 @@ def analytic_optimum(world: CollisionWorld, d: float, yaw_change: float, yaw_sca
     return math.hypot(xy, yaw_scale * yaw_change), xy
 
 
-def sampled_collisions(planner: PathPlanner, world: CollisionWorld, waypoints: np.ndarray, limits: object) -> tuple[int, int, int, bool]:
+def sampled_collisions(
+    planner: PathPlanner, world: CollisionWorld, waypoints: np.ndarray, limits: object
+) -> tuple[int, int, int, bool]:
     checked = build_checked_trajectory(waypoints, limits, planner)  # type: ignore[arg-type]
     traj = checked.trajectory
     pos, _, _ = traj.sample_many(traj.check_times())
@@ -59,20 +63,61 @@ def main() -> None:
     logging.basicConfig(level=logging.WARNING)
     scenario = load_scenario(LAUNCH_CONFIGS_DIR / "scenarios" / "gravity_base.yaml")
     vehicle = scenario.vehicle
-    out: dict[str, object] = {"platform": platform.platform(), "nproc": os.cpu_count(), "python": platform.python_version()}
+    out: dict[str, object] = {
+        "platform": platform.platform(),
+        "nproc": os.cpu_count(),
+        "python": platform.python_version(),
+    }
 
     # --- standard problem: opposite sides of a 5 m radius pile ---------------------
-    world = CollisionWorld.from_points(pile_points(), RES, vehicle.size, CollisionSettings(margin=MARGIN, unknown_margin=1.0))
+    world = CollisionWorld.from_points(
+        pile_points(), RES, vehicle.size, CollisionSettings(margin=MARGIN, unknown_margin=1.0)
+    )
     lo, hi = [-12.0, -12.0, 1.0], [12.0, 12.0, 19.0]
     start, goal = np.array([-9.0, 0.0, 10.0, 0.0]), np.array([9.0, 0.0, 10.0, math.pi])
-    yaw_scale = PlannerSettings(time_budget=0.5, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0).yaw_scale
+    yaw_scale = PlannerSettings(
+        time_budget=0.5,
+        simplification_time=0.3,
+        simplification_rounds=None,
+        max_iterations=None,
+        iterations_after_solution=None,
+        face_travel_distance=0.0,
+    ).yaw_scale
     optimum, optimum_xy = analytic_optimum(world, 9.0, math.pi, yaw_scale, MARGIN)
     # The planner's own checks use the margin plus the planning padding.
-    optimum_padded, _ = analytic_optimum(world, 9.0, math.pi, yaw_scale, MARGIN + PlannerSettings(time_budget=0.5, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0).planning_padding)
+    optimum_padded, _ = analytic_optimum(
+        world,
+        9.0,
+        math.pi,
+        yaw_scale,
+        MARGIN
+        + PlannerSettings(
+            time_budget=0.5,
+            simplification_time=0.3,
+            simplification_rounds=None,
+            max_iterations=None,
+            iterations_after_solution=None,
+            face_travel_distance=0.0,
+        ).planning_padding,
+    )
 
     first_ms = []
     for seed in range(1, 31):
-        planner = PathPlanner(world, lo, hi, PlannerSettings(seed=seed, stop_at_first_solution=True, simplification_time=0.0, time_budget=1.0, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
+        planner = PathPlanner(
+            world,
+            lo,
+            hi,
+            PlannerSettings(
+                seed=seed,
+                stop_at_first_solution=True,
+                simplification_time=0.0,
+                time_budget=1.0,
+                simplification_rounds=None,
+                max_iterations=None,
+                iterations_after_solution=None,
+                face_travel_distance=0.0,
+            ),
+        )
         r = planner.plan(start, goal)
         if r.solved:
             first_ms.append(r.planning_time * 1e3)
@@ -86,7 +131,21 @@ def main() -> None:
     invalid_trajectories = 0
     for name, seeds in (("rrtstar", range(1, 8)), ("informed_rrtstar", range(1, 4)), ("bitstar", range(1, 4))):
         for seed in seeds:
-            planner = PathPlanner(world, lo, hi, PlannerSettings(planner=name, seed=seed, time_budget=0.5, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
+            planner = PathPlanner(
+                world,
+                lo,
+                hi,
+                PlannerSettings(
+                    planner=name,
+                    seed=seed,
+                    time_budget=0.5,
+                    simplification_time=0.3,
+                    simplification_rounds=None,
+                    max_iterations=None,
+                    iterations_after_solution=None,
+                    face_travel_distance=0.0,
+                ),
+            )
             r = planner.plan(start, goal)
             if not r.solved:
                 continue
@@ -98,7 +157,21 @@ def main() -> None:
             collisions, samples, disagreements = collisions + c, samples + n, disagreements + d
             invalid_trajectories += int(not valid)
     # Reference optimum: the best of a long run (RRT*, 4 s + 1 s simplification) and every run above.
-    long_planner = PathPlanner(world, lo, hi, PlannerSettings(planner="rrtstar", seed=11, time_budget=4.0, simplification_time=1.0, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
+    long_planner = PathPlanner(
+        world,
+        lo,
+        hi,
+        PlannerSettings(
+            planner="rrtstar",
+            seed=11,
+            time_budget=4.0,
+            simplification_time=1.0,
+            simplification_rounds=None,
+            max_iterations=None,
+            iterations_after_solution=None,
+            face_travel_distance=0.0,
+        ),
+    )
     long = long_planner.plan(start, goal)
     best = min([long.length] + [r.length for rs in runs.values() for r in rs])
     out["reference_length_long_run"] = long.length
@@ -139,16 +212,50 @@ def main() -> None:
     scene = Scene.from_scenario(scenario)
     surface = scene.surface_samples(0.1, scenario.bounds)
     seabed = scenario.water.depth if scenario.water.seabed else None
-    gb_world = CollisionWorld.from_points(surface.points, RES, vehicle.size, CollisionSettings(margin=MARGIN, unknown_margin=1.0))
+    gb_world = CollisionWorld.from_points(
+        surface.points, RES, vehicle.size, CollisionSettings(margin=MARGIN, unknown_margin=1.0)
+    )
     x0 = np.array([*scenario.initial_pose.position, 0.0])
-    goals = [[13.0, 0.0, 32.0, math.pi], [0.0, 12.0, 40.0, -math.pi / 2], [9.0, -9.0, 36.0, 2.4], [-2.0, -13.0, 29.0, math.pi / 2]]
+    goals = [
+        [13.0, 0.0, 32.0, math.pi],
+        [0.0, 12.0, 40.0, -math.pi / 2],
+        [9.0, -9.0, 36.0, 2.4],
+        [-2.0, -13.0, 29.0, math.pi / 2],
+    ]
     gb_first, gb_solved, gb_lengths = [], 0, []
     for i, g in enumerate(goals):
-        planner = PathPlanner.from_bounds(gb_world, scenario.bounds, seabed_depth=seabed, settings=PlannerSettings(seed=i + 1, stop_at_first_solution=True, simplification_time=0.0, time_budget=1.0, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
+        planner = PathPlanner.from_bounds(
+            gb_world,
+            scenario.bounds,
+            seabed_depth=seabed,
+            settings=PlannerSettings(
+                seed=i + 1,
+                stop_at_first_solution=True,
+                simplification_time=0.0,
+                time_budget=1.0,
+                simplification_rounds=None,
+                max_iterations=None,
+                iterations_after_solution=None,
+                face_travel_distance=0.0,
+            ),
+        )
         r = planner.plan(x0, g)
         if r.solved:
             gb_first.append(r.planning_time * 1e3)
-        planner = PathPlanner.from_bounds(gb_world, scenario.bounds, seabed_depth=seabed, settings=PlannerSettings(seed=i + 1, time_budget=0.5, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
+        planner = PathPlanner.from_bounds(
+            gb_world,
+            scenario.bounds,
+            seabed_depth=seabed,
+            settings=PlannerSettings(
+                seed=i + 1,
+                time_budget=0.5,
+                simplification_time=0.3,
+                simplification_rounds=None,
+                max_iterations=None,
+                iterations_after_solution=None,
+                face_travel_distance=0.0,
+            ),
+        )
         r = planner.plan(x0, g)
         if r.solved:
             gb_solved += 1

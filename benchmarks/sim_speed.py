@@ -26,7 +26,9 @@ from merrow.sim.references import default_orbit
 from merrow.sim.simulator import Simulator, SimulatorSettings
 
 
-def measure(duration: float, controller: bool = True, depth_camera: bool = True, contact: bool = True) -> dict[str, float]:
+def measure(
+    duration: float, controller: bool = True, depth_camera: bool = True, contact: bool = True
+) -> dict[str, float]:
     """Run the default scenario for ``duration`` simulated seconds and time it."""
     scenario = load_scenario(default_scenario_path())
     simulator = Simulator(scenario, settings=SimulatorSettings(depth_camera=depth_camera, contact=contact))

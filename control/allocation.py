@@ -58,13 +58,22 @@ class ThrusterAllocator:
         axis_weights: Priority of each wrench axis ``[X, Y, Z, K, M, N]``, all > 0.
     """
 
-    def __init__(self, thruster_matrix: ArrayLike, thrust_min: ArrayLike, thrust_max: ArrayLike, axis_weights: ArrayLike = DEFAULT_AXIS_WEIGHTS) -> None:
+    def __init__(
+        self,
+        thruster_matrix: ArrayLike,
+        thrust_min: ArrayLike,
+        thrust_max: ArrayLike,
+        axis_weights: ArrayLike = DEFAULT_AXIS_WEIGHTS,
+    ) -> None:
         self.thruster_matrix = np.asarray(thruster_matrix, dtype=float)
         self.thrust_min = np.asarray(thrust_min, dtype=float)
         self.thrust_max = np.asarray(thrust_max, dtype=float)
         self.axis_weights = np.asarray(axis_weights, dtype=float)
         if self.thruster_matrix.shape != (6, self.thrust_min.size) or self.thrust_max.shape != self.thrust_min.shape:
-            raise ValueError("expected a (6, n) thruster matrix and n limits, got " f"{self.thruster_matrix.shape}, {self.thrust_min.shape}, {self.thrust_max.shape}")
+            raise ValueError(
+                "expected a (6, n) thruster matrix and n limits, got "
+                f"{self.thruster_matrix.shape}, {self.thrust_min.shape}, {self.thrust_max.shape}"
+            )
         if self.axis_weights.shape != (6,) or np.any(self.axis_weights <= 0):
             raise ValueError(f"expected 6 positive axis weights, got {self.axis_weights}")
         self._weighted = self.axis_weights[:, None] * self.thruster_matrix
@@ -93,5 +102,7 @@ class ThrusterAllocator:
         if reached:  # nothing counts as saturated when the wrench was delivered
             saturated = np.zeros(thrust.shape, dtype=bool)
         else:
-            saturated = (np.abs(thrust - self.thrust_min) <= self._tol_min) | (np.abs(thrust - self.thrust_max) <= self._tol_max)
+            saturated = (np.abs(thrust - self.thrust_min) <= self._tol_min) | (
+                np.abs(thrust - self.thrust_max) <= self._tol_max
+            )
         return AllocationResult(thrust=thrust, achieved_wrench=achieved, saturated=saturated, wrench_error=error)

@@ -20,7 +20,9 @@ import casadi as ca
 logger = logging.getLogger(__name__)
 
 
-def compile_function(function: ca.Function, cache_dir: str | Path, external_options: dict[str, Any] | None = None) -> ca.Function | None:
+def compile_function(
+    function: ca.Function, cache_dir: str | Path, external_options: dict[str, Any] | None = None
+) -> ca.Function | None:
     """``function`` as a compiled shared library in ``cache_dir``, built when missing.
 
     Args:

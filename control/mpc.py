@@ -141,11 +141,26 @@ class MPCSettings:
         checks.length(self, "velocity_weight", 4)
         checks.length(self, "tilt_gains", 2)
         checks.length(self, "station_gains", 2)
-        checks.non_negative(self, "position_weight", "velocity_weight", "terminal_factor", "thrust_weight", "thrust_rate_weight", "tilt_moment_weight", "tilt_gains", "station_gains", "max_shifted_steps")
+        checks.non_negative(
+            self,
+            "position_weight",
+            "velocity_weight",
+            "terminal_factor",
+            "thrust_weight",
+            "thrust_rate_weight",
+            "tilt_moment_weight",
+            "tilt_gains",
+            "station_gains",
+            "max_shifted_steps",
+        )
         checks.positive(self, "deadline", "max_position_error", "max_yaw_error")
         checks.one_of(self, "solver", get_args(Solver))
         checks.one_of(self, "qp_solver", get_args(QpSolver))
-        checks.require(self.jit_cache_dir is None or self.jit_cache_dir != "", "jit_cache_dir", "expected a directory or null, got an empty string")
+        checks.require(
+            self.jit_cache_dir is None or self.jit_cache_dir != "",
+            "jit_cache_dir",
+            "expected a directory or null, got an empty string",
+        )
 
 
 @dataclass
@@ -193,7 +208,13 @@ def reduced_dynamics(model: VehicleModel) -> ca.Function:
     full = ca.vertcat(x[0], x[1], x[2], zero, zero, x[3], x[4], x[5], x[6], zero, zero, x[7])
     tau = ca.mtimes(ca.DM(model.thruster_matrix), thrust)
     x_dot = model.derivative(full, tau, current, CASADI)
-    return ca.Function("reduced_dynamics", [x, thrust, current], [x_dot[list(_FULL_FROM_REDUCED)]], ["x", "thrust", "current_ned"], ["x_dot"])
+    return ca.Function(
+        "reduced_dynamics",
+        [x, thrust, current],
+        [x_dot[list(_FULL_FROM_REDUCED)]],
+        ["x", "thrust", "current_ned"],
+        ["x_dot"],
+    )
 
 
 def reduced_rk4(model: VehicleModel, dt: float) -> ca.Function:
@@ -242,7 +263,9 @@ class MPCController:
         ValueError: on inconsistent settings.
     """
 
-    def __init__(self, model: VehicleModel, settings: MPCSettings | None = None, trajectory: Trajectory | None = None) -> None:
+    def __init__(
+        self, model: VehicleModel, settings: MPCSettings | None = None, trajectory: Trajectory | None = None
+    ) -> None:
         self.model = model
         self.settings = settings or MPCSettings()
         self.trajectory = trajectory
@@ -307,8 +330,17 @@ class MPCController:
             return _IpoptSolver({"x": w_all, "p": p, "f": cost, "g": g_all})
         # RTI: one QP around the shifted guess; the Hessian is the constant cost Hessian
         # (Gauss-Newton, no constraint curvature as the duals are not warm-started)
-        hessian = ca.Function("h", [w_all, p], [ca.hessian(cost, w_all)[0]])(np.zeros(w_all.shape[0]), np.zeros(p.shape[0]))
-        linearisation = ca.Function("mpc_linearisation", [w_all, p], [ca.gradient(cost, w_all), g_all, ca.jacobian(g_all, w_all)], ["w", "p"], ["grad", "g", "jac"], {"record_time": True})
+        hessian = ca.Function("h", [w_all, p], [ca.hessian(cost, w_all)[0]])(
+            np.zeros(w_all.shape[0]), np.zeros(p.shape[0])
+        )
+        linearisation = ca.Function(
+            "mpc_linearisation",
+            [w_all, p],
+            [ca.gradient(cost, w_all), g_all, ca.jacobian(g_all, w_all)],
+            ["w", "p"],
+            ["grad", "g", "jac"],
+            {"record_time": True},
+        )
         if s.jit:
             linearisation = _compiled(linearisation, s.jit_cache_dir)
         return _RtiSolver(linearisation, ca.sparsify(hessian), s.qp_solver, n, self._nx, nu)
@@ -351,7 +383,11 @@ class MPCController:
 
     def _reference(self, t: float, state: VehicleState, reference: ReferenceSample) -> FloatArray:
         times = t + self.settings.dt * np.arange(self._n + 1, dtype=float)
-        ref = trajectory_reference(self.trajectory, times) if self.trajectory is not None else extrapolated_reference(reference, times)
+        ref = (
+            trajectory_reference(self.trajectory, times)
+            if self.trajectory is not None
+            else extrapolated_reference(reference, times)
+        )
         yaw0 = float(state.eta[5])
         ref[:, 3] = yaw0 + np.unwrap(wrap_angle(ref[:, 3] - yaw0))
         # reference saturation: a far reference is pulled towards the vehicle, which keeps
@@ -457,7 +493,9 @@ class MPCController:
         err_b = np.array([c * err_w[0] + s * err_w[1], -s * err_w[0] + c * err_w[1], err_w[2]])
         current = np.asarray(state.current_ned, float) if self.settings.compensate_current else np.zeros(3)
         cur_b = self.model.current_in_body(eta, current)
-        drag = self.model.linear_damping.diagonal()[:3] * (-cur_b) + self.model.quadratic_damping[:3] * np.abs(cur_b) * (-cur_b)
+        drag = self.model.linear_damping.diagonal()[:3] * (-cur_b) + self.model.quadratic_damping[:3] * np.abs(
+            cur_b
+        ) * (-cur_b)
         wrench = np.zeros(6)
         wrench[:3] = m[:3] * (kp * err_b - kd * nu_b[:3]) + drag  # drag of the water streaming past
         wrench[2] += self.model.buoyancy - self.model.weight  # cancel net buoyancy
@@ -468,7 +506,9 @@ class MPCController:
 
 
 def _state_finite(state: VehicleState) -> bool:
-    return bool(np.all(np.isfinite(state.eta)) and np.all(np.isfinite(state.nu)) and np.all(np.isfinite(state.current_ned)))
+    return bool(
+        np.all(np.isfinite(state.eta)) and np.all(np.isfinite(state.nu)) and np.all(np.isfinite(state.current_ned))
+    )
 
 
 class _RtiSolver:
@@ -478,14 +518,27 @@ class _RtiSolver:
         self._lin = linearisation
         self._h = hessian
         jac_sparsity = linearisation.sparsity_out(2)
-        opts: dict[str, bool | int | str | list[int] | dict[str, int | str]] = {"error_on_fail": False, "record_time": True}
+        opts: dict[str, bool | int | str | list[int] | dict[str, int | str]] = {
+            "error_on_fail": False,
+            "record_time": True,
+        }
         if qp_solver == "hpipm":
-            opts.update({"N": n, "nx": [nx] * (n + 1), "nu": [nu] * n + [0], "ng": [0] * (n + 1), "hpipm": {"iter_max": 50, "mode": "speed_abs"}})
+            opts.update(
+                {
+                    "N": n,
+                    "nx": [nx] * (n + 1),
+                    "nu": [nu] * n + [0],
+                    "ng": [0] * (n + 1),
+                    "hpipm": {"iter_max": 50, "mode": "speed_abs"},
+                }
+            )
         else:
             opts.update({"print_iter": False, "print_header": False, "print_info": False})
         self._qp = ca.conic("mpc_qp", qp_solver, {"h": hessian.sparsity(), "a": jac_sparsity}, opts)
 
-    def __call__(self, guess: FloatArray, p: FloatArray, lbw: FloatArray, ubw: FloatArray) -> tuple[FloatArray, bool, float, str]:
+    def __call__(
+        self, guess: FloatArray, p: FloatArray, lbw: FloatArray, ubw: FloatArray
+    ) -> tuple[FloatArray, bool, float, str]:
         grad, g_dm, jac = self._lin(guess, p)
         g = np.asarray(g_dm).ravel()
         sol = self._qp(h=self._h, g=grad, a=jac, lba=-g, uba=-g, lbx=lbw - guess, ubx=ubw - guess)
@@ -502,10 +555,18 @@ class _IpoptSolver:
     """The converged reference solve with IPOPT."""
 
     def __init__(self, nlp: dict[str, ca.SX]) -> None:
-        opts: dict[str, bool | int | str] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 200, "error_on_fail": False}
+        opts: dict[str, bool | int | str] = {
+            "ipopt.print_level": 0,
+            "print_time": False,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": 200,
+            "error_on_fail": False,
+        }
         self._solver = ca.nlpsol("mpc_ipopt", "ipopt", nlp, opts)
 
-    def __call__(self, guess: FloatArray, p: FloatArray, lbw: FloatArray, ubw: FloatArray) -> tuple[FloatArray, bool, float, str]:
+    def __call__(
+        self, guess: FloatArray, p: FloatArray, lbw: FloatArray, ubw: FloatArray
+    ) -> tuple[FloatArray, bool, float, str]:
         sol = self._solver(x0=guess, p=p, lbx=lbw, ubx=ubw, lbg=0.0, ubg=0.0)
         stats = self._solver.stats()
         elapsed = sum(float(v) for k, v in stats.items() if k.startswith("t_wall_") and isinstance(v, float))

@@ -69,7 +69,9 @@ class PdController:
         last_allocation: Result of the most recent allocation (saturation flags), or None.
     """
 
-    def __init__(self, model: VehicleModel, gains: PdGains | None = None, allocator: ThrusterAllocator | None = None) -> None:
+    def __init__(
+        self, model: VehicleModel, gains: PdGains | None = None, allocator: ThrusterAllocator | None = None
+    ) -> None:
         self.model = model
         self.gains = gains or PdGains()
         self.allocator = allocator or ThrusterAllocator(model.thruster_matrix, model.thrust_min, model.thrust_max)
@@ -79,7 +81,11 @@ class PdController:
         self._d_lin = np.diag(model.linear_damping)
         self._d_quad = np.asarray(model.quadratic_damping, dtype=float)
         self._kp_yaw, self._kd_yaw = float(self._kp[3]), float(self._kd[3])
-        self._mass_n, self._d_lin_n, self._d_quad_n = float(self._mass[5]), float(self._d_lin[5]), float(self._d_quad[5])
+        self._mass_n, self._d_lin_n, self._d_quad_n = (
+            float(self._mass[5]),
+            float(self._d_lin[5]),
+            float(self._d_quad[5]),
+        )
         self.last_allocation: AllocationResult | None = None
 
     def wrench(self, state: VehicleState, reference: ReferenceSample) -> FloatArray:

@@ -110,7 +110,9 @@ class MotionLimits:
         for name in ("velocity", "acceleration", "jerk"):
             value = np.asarray(getattr(self, name), dtype=float)
             if value.shape != (_DOF,) or not np.all(np.isfinite(value)) or np.any(value <= 0):
-                raise TrajectoryError(f"MotionLimits.{name}: expected 4 finite numbers > 0 (x, y, z, yaw), got {getattr(self, name)!r}")
+                raise TrajectoryError(
+                    f"MotionLimits.{name}: expected 4 finite numbers > 0 (x, y, z, yaw), got {getattr(self, name)!r}"
+                )
             object.__setattr__(self, name, value)
 
     @classmethod
@@ -118,7 +120,9 @@ class MotionLimits:
         """Limits from a vehicle file's ``limits`` section (or pass a :class:`MotionLimits` through)."""
         if isinstance(limits, MotionLimits):
             return limits
-        return cls(np.asarray(limits.velocity, float), np.asarray(limits.acceleration, float), np.asarray(limits.jerk, float))
+        return cls(
+            np.asarray(limits.velocity, float), np.asarray(limits.acceleration, float), np.asarray(limits.jerk, float)
+        )
 
 
 @dataclass(frozen=True)
@@ -164,7 +168,16 @@ class RuckigTrajectory:
     trajectory holds its first / last state (with zero velocity at the end).
     """
 
-    def __init__(self, segments: Sequence[_RuckigSegment], start_time: float, limits: MotionLimits, nodes: FloatArray, node_velocities: FloatArray, node_stopped: NDArray[np.bool_], braked: bool) -> None:
+    def __init__(
+        self,
+        segments: Sequence[_RuckigSegment],
+        start_time: float,
+        limits: MotionLimits,
+        nodes: FloatArray,
+        node_velocities: FloatArray,
+        node_stopped: NDArray[np.bool_],
+        braked: bool,
+    ) -> None:
         self._limits = limits
         self._start_time = float(start_time)
         self._segments: list[_Segment] = []
@@ -241,7 +254,9 @@ class RuckigTrajectory:
             out[0, i], out[1, i], out[2, i] = p, v, a
         return out[0], out[1], out[2]
 
-    def check_times(self, settings: TrajectorySettings = TrajectorySettings(), t_from: float | None = None) -> FloatArray:
+    def check_times(
+        self, settings: TrajectorySettings = TrajectorySettings(), t_from: float | None = None
+    ) -> FloatArray:
         """Sample times for a collision re-check.
 
         They are spaced so no two samples are further apart than
@@ -292,7 +307,11 @@ class RuckigTrajectory:
             state = (pts[0].copy(), np.zeros(_DOF), np.zeros(_DOF))
             t_start = 0.0 if start_time is None else float(start_time)
         else:
-            state = (_as_vec4(start.position, "start.position"), _as_vec4(start.velocity, "start.velocity"), _as_vec4(start.acceleration, "start.acceleration"))
+            state = (
+                _as_vec4(start.position, "start.position"),
+                _as_vec4(start.velocity, "start.velocity"),
+                _as_vec4(start.acceleration, "start.acceleration"),
+            )
             t_start = float(start.t) if start_time is None else float(start_time)
         segments: list[_RuckigSegment] = []
         braked = False
@@ -323,7 +342,11 @@ class RuckigTrajectory:
             p, v, a = seg.at_time(seg.duration)
             current = (np.array(p), np.array(v), np.array(a))
         if not segments:  # start already on the only waypoint: hold there
-            seg = _segment(otg, current, nodes[0], np.zeros(_DOF), lim) if not at_rest else _hold_segment(otg, nodes[0], lim)
+            seg = (
+                _segment(otg, current, nodes[0], np.zeros(_DOF), lim)
+                if not at_rest
+                else _hold_segment(otg, nodes[0], lim)
+            )
             segments.append(seg)
         return cls(segments, t_start, lim, nodes, velocities, stopped, braked)
 
@@ -338,7 +361,9 @@ def _as_vec4(value: ArrayLike, name: str) -> FloatArray:
 def _as_waypoints(waypoints: ArrayLike) -> FloatArray:
     pts = np.asarray(waypoints, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != _DOF or pts.shape[0] < 1:
-        raise TrajectoryError(f"waypoints: expected an (N, 4) array of [x, y, z, yaw] with N >= 1, got shape {pts.shape}")
+        raise TrajectoryError(
+            f"waypoints: expected an (N, 4) array of [x, y, z, yaw] with N >= 1, got shape {pts.shape}"
+        )
     if not np.all(np.isfinite(pts)):
         raise TrajectoryError("waypoints: expected finite numbers, got NaN or inf")
     return pts
@@ -355,7 +380,9 @@ def _unwrapped_nodes(start: FloatArray, pts: FloatArray, tol: float) -> FloatArr
     return np.array(nodes)
 
 
-def _pass_through_velocities(nodes: FloatArray, lim: MotionLimits, blend: float, stopped: NDArray[np.bool_]) -> FloatArray:
+def _pass_through_velocities(
+    nodes: FloatArray, lim: MotionLimits, blend: float, stopped: NDArray[np.bool_]
+) -> FloatArray:
     """Blended velocity at every node (zero at stopped nodes and the end)."""
     n = len(nodes)
     vel = np.zeros((n, _DOF))
@@ -405,11 +432,20 @@ def _calculate(otg: Ruckig, inp: InputParameter) -> _RuckigSegment:
     except RuckigError as exc:
         raise TrajectoryError(f"ruckig rejected a segment: {str(exc).strip()}") from None
     if result not in (Result.Working, Result.Finished):
-        raise TrajectoryError(f"ruckig could not compute a segment ({result}) from " f"{list(inp.current_position)} to {list(inp.target_position)}")
+        raise TrajectoryError(
+            f"ruckig could not compute a segment ({result}) from "
+            f"{list(inp.current_position)} to {list(inp.target_position)}"
+        )
     return seg
 
 
-def _segment(otg: Ruckig, state: tuple[FloatArray, FloatArray, FloatArray], target: FloatArray, target_velocity: FloatArray, lim: MotionLimits) -> _RuckigSegment:
+def _segment(
+    otg: Ruckig,
+    state: tuple[FloatArray, FloatArray, FloatArray],
+    target: FloatArray,
+    target_velocity: FloatArray,
+    lim: MotionLimits,
+) -> _RuckigSegment:
     inp = _input(lim)
     inp.current_position = state[0].tolist()
     inp.current_velocity = state[1].tolist()
@@ -448,11 +484,17 @@ def brake_trajectory(start: ReferenceSample, limits: VehicleLimits | MotionLimit
         A trajectory that ends at rest and holds.
     """
     lim = MotionLimits.from_config(limits)
-    state = (_as_vec4(start.position, "start.position"), _as_vec4(start.velocity, "start.velocity"), _as_vec4(start.acceleration, "start.acceleration"))
+    state = (
+        _as_vec4(start.position, "start.position"),
+        _as_vec4(start.velocity, "start.velocity"),
+        _as_vec4(start.acceleration, "start.acceleration"),
+    )
     seg = _brake_segment(state, lim)
     p, _, _ = seg.at_time(seg.duration)
     nodes = np.array([state[0], p])
-    return RuckigTrajectory([seg], float(start.t), lim, nodes, np.array([state[1], np.zeros(_DOF)]), np.array([False, True]), braked=True)
+    return RuckigTrajectory(
+        [seg], float(start.t), lim, nodes, np.array([state[1], np.zeros(_DOF)]), np.array([False, True]), braked=True
+    )
 
 
 @dataclass(frozen=True)
@@ -474,7 +516,12 @@ class TrajectoryCheck:
     first_invalid_position: FloatArray | None = None
 
 
-def check_trajectory(trajectory: RuckigTrajectory, checker: CollisionChecker, settings: TrajectorySettings = TrajectorySettings(), t_from: float | None = None) -> TrajectoryCheck:
+def check_trajectory(
+    trajectory: RuckigTrajectory,
+    checker: CollisionChecker,
+    settings: TrajectorySettings = TrajectorySettings(),
+    t_from: float | None = None,
+) -> TrajectoryCheck:
     """Re-check the sampled trajectory (from ``t_from`` to its end) against ``checker``.
 
     Args:
@@ -564,7 +611,9 @@ def build_checked_trajectory(
     attempts = 0
     while True:
         attempts += 1
-        traj = RuckigTrajectory.from_waypoints(waypoints, limits, start, start_time, settings, stop_at=stop, brake_first=brake)
+        traj = RuckigTrajectory.from_waypoints(
+            waypoints, limits, start, start_time, settings, stop_at=stop, brake_first=brake
+        )
         t_from = None
         if lead_stop is not None:
             t_from = float(traj.segment_times()[min(unchecked_lead + int(traj.braked), traj.segment_count)])

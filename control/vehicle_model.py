@@ -107,7 +107,15 @@ class VehicleParameters:
         checks.finite(self)
         checks.positive(self, "mass", "displaced_volume", "inertia", "size")
         checks.non_negative(self, "added_mass", "linear_damping", "quadratic_damping")
-        for name, n in (("center_of_gravity", 3), ("center_of_buoyancy", 3), ("inertia", 3), ("size", 3), ("added_mass", 6), ("linear_damping", 6), ("quadratic_damping", 6)):
+        for name, n in (
+            ("center_of_gravity", 3),
+            ("center_of_buoyancy", 3),
+            ("inertia", 3),
+            ("size", 3),
+            ("added_mass", 6),
+            ("linear_damping", 6),
+            ("quadratic_damping", 6),
+        ):
             checks.length(self, name, n)
         checks.require(len(self.thrusters) >= 1, "thrusters", "expected at least one thruster")
         object.__setattr__(self, "thrusters", tuple(self.thrusters))
@@ -115,7 +123,8 @@ class VehicleParameters:
         checks.require(
             rank == len(CONTROLLED_AXES),
             "thrusters",
-            f"the {len(self.thrusters)} thruster(s) can drive only " f"{rank} of {', '.join(CONTROLLED_AXES)} independently "
+            f"the {len(self.thrusters)} thruster(s) can drive only "
+            f"{rank} of {', '.join(CONTROLLED_AXES)} independently "
             "(rank of the surge, sway, heave and yaw rows of the thruster matrix), the controllers need all 4",
         )
 
@@ -315,7 +324,9 @@ class VehicleModel:
     def derivative(self, x: Any, tau: Any, current_ned: Any, backend: Backend = NUMPY) -> Any:
         """State derivative ``[eta_dot, nu_dot]`` for ``x = [eta, nu]``."""
         eta, nu = x[0:6], x[6:12]
-        return backend.concat([self.kinematics(eta, nu, backend), self.acceleration(eta, nu, tau, current_ned, backend)])
+        return backend.concat(
+            [self.kinematics(eta, nu, backend), self.acceleration(eta, nu, tau, current_ned, backend)]
+        )
 
     def rk4_step(self, x: ArrayLike, tau: ArrayLike, current_ned: ArrayLike, dt: float) -> FloatArray:
         """One classic Runge-Kutta step of length ``dt`` (s) with inputs held constant (numpy)."""
@@ -342,14 +353,26 @@ class VehicleModel:
         k2 = f(x + 0.5 * dt * k1, tau, current)
         k3 = f(x + 0.5 * dt * k2, tau, current)
         k4 = f(x + dt * k3, tau, current)
-        return ca.Function("vehicle_rk4_step", [x, tau, current, dt], [x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)], ["x", "tau", "current_ned", "dt"], ["x_next"])
+        return ca.Function(
+            "vehicle_rk4_step",
+            [x, tau, current, dt],
+            [x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)],
+            ["x", "tau", "current_ned", "dt"],
+            ["x_next"],
+        )
 
     def casadi_derivative(self) -> ca.Function:
         """``f(x[12], tau[6], current_ned[3]) -> x_dot[12]`` as a CasADi function (SX)."""
         x = ca.SX.sym("x", 12)
         tau = ca.SX.sym("tau", 6)
         current = ca.SX.sym("current_ned", 3)
-        return ca.Function("vehicle_derivative", [x, tau, current], [self.derivative(x, tau, current, CASADI)], ["x", "tau", "current_ned"], ["x_dot"])
+        return ca.Function(
+            "vehicle_derivative",
+            [x, tau, current],
+            [self.derivative(x, tau, current, CASADI)],
+            ["x", "tau", "current_ned"],
+            ["x_dot"],
+        )
 
     def wrench_from_thrust(self, thrust: ArrayLike) -> FloatArray:
         """Body wrench produced by thruster forces (N), after clipping to their limits."""

@@ -75,7 +75,9 @@ from merrow.types import AttitudeSample, DepthFrame, ImuSample, PressureDepthSam
 
 logger = logging.getLogger(__name__)
 
-EkfMessage = Union[ImuSample, VisualOdometrySample, PressureDepthSample, AttitudeSample, DvlSample, PositionFixSample, DepthFrame]
+EkfMessage = Union[
+    ImuSample, VisualOdometrySample, PressureDepthSample, AttitudeSample, DvlSample, PositionFixSample, DepthFrame
+]
 """Everything :meth:`NavigationEkf.process` accepts (depth frames are ignored)."""
 
 _POSITION = STATE_LAYOUT["position"]
@@ -159,7 +161,14 @@ class NavigationEkf:
         initial_current: Initial current guess (m/s), NED.
     """
 
-    def __init__(self, model: VehicleModel, settings: EkfSettings | None = None, initial_eta: ArrayLike = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), t0: float = 0.0, initial_current: ArrayLike = (0.0, 0.0, 0.0)) -> None:
+    def __init__(
+        self,
+        model: VehicleModel,
+        settings: EkfSettings | None = None,
+        initial_eta: ArrayLike = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        t0: float = 0.0,
+        initial_current: ArrayLike = (0.0, 0.0, 0.0),
+    ) -> None:
         self.model = model
         self.settings = settings or EkfSettings()
         self.status = EkfStatus()
@@ -249,7 +258,10 @@ class NavigationEkf:
         if isinstance(message, DepthFrame):
             self.status.ignored += 1
             return
-        if not isinstance(message, (ImuSample, VisualOdometrySample, PressureDepthSample, AttitudeSample, DvlSample, PositionFixSample)):
+        if not isinstance(
+            message,
+            (ImuSample, VisualOdometrySample, PressureDepthSample, AttitudeSample, DvlSample, PositionFixSample),
+        ):
             raise TypeError(f"EKF.process: expected a sensor message, got {type(message).__name__}")
         t = float(message.t)
         if not math.isfinite(t):
@@ -259,12 +271,30 @@ class NavigationEkf:
 
     # ---- history and replay ---------------------------------------------------
     def _snapshot(self) -> _Snapshot:
-        return _Snapshot(self._kf.x.copy(), self._kf.P.copy(), self._t, self._t_imu, self._gyro.copy(), None if self._tau is None else self._tau.copy(), self._clone_t, self._t_model, self._t_vo)
+        return _Snapshot(
+            self._kf.x.copy(),
+            self._kf.P.copy(),
+            self._t,
+            self._t_imu,
+            self._gyro.copy(),
+            None if self._tau is None else self._tau.copy(),
+            self._clone_t,
+            self._t_model,
+            self._t_vo,
+        )
 
     def _restore(self, snap: _Snapshot) -> None:
         self._kf.x = snap.x.copy()
         self._kf.P = snap.P.copy()
-        self._t, self._t_imu, self._gyro, self._tau, self._clone_t, self._t_model, self._t_vo = snap.t, snap.t_imu, snap.gyro.copy(), snap.tau, snap.clone_t, snap.t_model, snap.t_vo
+        self._t, self._t_imu, self._gyro, self._tau, self._clone_t, self._t_model, self._t_vo = (
+            snap.t,
+            snap.t_imu,
+            snap.gyro.copy(),
+            snap.tau,
+            snap.clone_t,
+            snap.t_model,
+            snap.t_vo,
+        )
 
     def _record(self, t: float, message: object) -> None:
         late = t < self._t - 1e-9
@@ -285,7 +315,9 @@ class NavigationEkf:
                 i -= 1
             if i == 0 or i >= len(self._log) or t < self._t - self.settings.history_length:
                 self.status.too_late += 1
-                logger.warning("EKF: dropped a message at t=%.3f s older than the history (filter at %.3f s)", t, self._t)
+                logger.warning(
+                    "EKF: dropped a message at t=%.3f s older than the history (filter at %.3f s)", t, self._t
+                )
                 return
             self._restore(self._log[i].before)
             entry = _Entry(t, self._order, message, self._snapshot())
@@ -366,12 +398,20 @@ class NavigationEkf:
         p[N_CORE:, :N_CORE] = p_cx.T
         self._t_imu, self._gyro = t, gyro
         self.status.imu_samples += 1
-        if self.settings.use_model and self._tau is not None and t - self._t_model >= 1.0 / self.settings.model_rate - 1e-9:
+        if (
+            self.settings.use_model
+            and self._tau is not None
+            and t - self._t_model >= 1.0 / self.settings.model_rate - 1e-9
+        ):
             self._t_model = t
-            corrects = self._model_corrects if t - self._t_vo <= self.settings.vo_timeout else self._model_corrects_without_vo
+            corrects = (
+                self._model_corrects if t - self._t_vo <= self.settings.vo_timeout else self._model_corrects_without_vo
+            )
             self._fuse_model(accel, gyro, self._tau, dt, corrects)
 
-    def _fuse_model(self, accel: FloatArray, gyro: FloatArray, tau: FloatArray, dt: float, corrects: np.ndarray) -> None:
+    def _fuse_model(
+        self, accel: FloatArray, gyro: FloatArray, tau: FloatArray, dt: float, corrects: np.ndarray
+    ) -> None:
         """The model-aided acceleration, as an iterated EKF update when far off.
 
         Quadratic damping makes the prediction strongly nonlinear in the relative
@@ -393,7 +433,9 @@ class NavigationEkf:
             xi = x0 + pht @ np.linalg.solve(s, y)
             h, jac = self._model_fn(xi, gyro, tau)
             predicted = h + jac @ (x0 - xi)
-        self._fuse(Measurement("model", accel, predicted, jac, noise, np.zeros(3, dtype=bool)), inflate=True, corrects=corrects)
+        self._fuse(
+            Measurement("model", accel, predicted, jac, noise, np.zeros(3, dtype=bool)), inflate=True, corrects=corrects
+        )
 
     # ---- updates --------------------------------------------------------------
     def _apply_pressure(self, sample: PressureDepthSample) -> None:
@@ -405,11 +447,22 @@ class NavigationEkf:
         if not (math.isfinite(sample.depth) and math.isfinite(var) and var > 0):
             _bump(self.status.rejected, "pressure_bad")
             return
-        self._fuse(Measurement("pressure", np.array([sample.depth]), self._kf.x[DEPTH].copy(), PRESSURE_JACOBIAN, np.array([[var]]), np.zeros(1, dtype=bool)))
+        self._fuse(
+            Measurement(
+                "pressure",
+                np.array([sample.depth]),
+                self._kf.x[DEPTH].copy(),
+                PRESSURE_JACOBIAN,
+                np.array([[var]]),
+                np.zeros(1, dtype=bool),
+            )
+        )
 
     def _apply_ahrs(self, sample: AttitudeSample) -> None:
         predicted = ATTITUDE_JACOBIAN @ self._kf.x
-        self._fuse_absolute("ahrs", self.settings.ahrs, sample.rpy, sample.covariance, predicted, ATTITUDE_JACOBIAN, _AHRS_ANGLES)
+        self._fuse_absolute(
+            "ahrs", self.settings.ahrs, sample.rpy, sample.covariance, predicted, ATTITUDE_JACOBIAN, _AHRS_ANGLES
+        )
 
     def _apply_vo(self, sample: VisualOdometrySample) -> None:
         cfg = self.settings.visual_odometry
@@ -420,7 +473,10 @@ class NavigationEkf:
             if not sample.valid:
                 self.status.vo_invalid += 1
                 return
-            if self._clone_t is None or abs(float(sample.t_previous) - self._clone_t) > self.settings.keyframe_tolerance:
+            if (
+                self._clone_t is None
+                or abs(float(sample.t_previous) - self._clone_t) > self.settings.keyframe_tolerance
+            ):
                 self.status.vo_unmatched += 1
                 return
             cov = np.asarray(sample.covariance, dtype=float)
@@ -431,14 +487,21 @@ class NavigationEkf:
                 cov = cov * cfg.noise_scale**2
             if cov.shape != (6, 6) or not _positive_definite(cov) or not np.all(np.isfinite(z)):
                 _bump(self.status.rejected, "vo_bad_covariance")
-                logger.warning("EKF: rejected a VO sample at t=%.3f s with a non-positive-definite or non-finite covariance", sample.t)
+                logger.warning(
+                    "EKF: rejected a VO sample at t=%.3f s with a non-positive-definite or non-finite covariance",
+                    sample.t,
+                )
                 return
             h, jac = self._vo_fn(self._kf.x)
             if cfg.components is None:
                 fused = self._fuse(Measurement("visual_odometry", z, h, jac, cov, _VO_ANGLES))
             else:
                 mask = np.asarray(cfg.components, dtype=bool)
-                fused = self._fuse(Measurement("visual_odometry", z[mask], h[mask], jac[mask], cov[np.ix_(mask, mask)], _VO_ANGLES[mask]))
+                fused = self._fuse(
+                    Measurement(
+                        "visual_odometry", z[mask], h[mask], jac[mask], cov[np.ix_(mask, mask)], _VO_ANGLES[mask]
+                    )
+                )
             if fused:
                 self._t_vo = max(self._t_vo, float(sample.t))
         finally:
@@ -451,23 +514,55 @@ class NavigationEkf:
             self.status.ignored += 1
             return
         z = np.asarray(sample.velocity, dtype=float)
-        var = np.square(cfg.noise_std) if cfg.noise_std else np.asarray(sample.variance, dtype=float) * cfg.noise_scale**2
+        var = (
+            np.square(cfg.noise_std) if cfg.noise_std else np.asarray(sample.variance, dtype=float) * cfg.noise_scale**2
+        )
         if z.shape != (3,) or not np.all(np.isfinite(z)) or not np.all(np.asarray(var) > 0):
             _bump(self.status.rejected, "dvl_bad")
             return
         mask = np.ones(3, dtype=bool) if cfg.components is None else np.asarray(cfg.components, dtype=bool)
-        self._fuse(Measurement("dvl", z[mask], self._kf.x[_VELOCITY][mask], DVL_JACOBIAN[mask], np.diag(np.broadcast_to(var, (3,))[mask]), np.zeros(int(mask.sum()), dtype=bool)))
+        self._fuse(
+            Measurement(
+                "dvl",
+                z[mask],
+                self._kf.x[_VELOCITY][mask],
+                DVL_JACOBIAN[mask],
+                np.diag(np.broadcast_to(var, (3,))[mask]),
+                np.zeros(int(mask.sum()), dtype=bool),
+            )
+        )
 
     def _apply_fix(self, sample: PositionFixSample) -> None:
-        self._fuse_absolute("position_fix", self.settings.position_fix, sample.position, sample.covariance, self._kf.x[_POSITION].copy(), POSITION_JACOBIAN, np.zeros(3, dtype=bool))
+        self._fuse_absolute(
+            "position_fix",
+            self.settings.position_fix,
+            sample.position,
+            sample.covariance,
+            self._kf.x[_POSITION].copy(),
+            POSITION_JACOBIAN,
+            np.zeros(3, dtype=bool),
+        )
 
-    def _fuse_absolute(self, name: str, cfg: SensorSettings, measured: ArrayLike, covariance: ArrayLike, predicted: FloatArray, jacobian: FloatArray, angles: NDArray[np.bool_]) -> None:
+    def _fuse_absolute(
+        self,
+        name: str,
+        cfg: SensorSettings,
+        measured: ArrayLike,
+        covariance: ArrayLike,
+        predicted: FloatArray,
+        jacobian: FloatArray,
+        angles: NDArray[np.bool_],
+    ) -> None:
         """Check a 3-component absolute measurement, keep its configured components, fuse it."""
         if not cfg.enabled:
             self.status.ignored += 1
             return
         z = np.asarray(measured, dtype=float)
-        cov = np.diag(np.square(cfg.noise_std)) if cfg.noise_std else np.asarray(covariance, dtype=float) * cfg.noise_scale**2
+        cov = (
+            np.diag(np.square(cfg.noise_std))
+            if cfg.noise_std
+            else np.asarray(covariance, dtype=float) * cfg.noise_scale**2
+        )
         if z.shape != (3,) or not np.all(np.isfinite(z)) or cov.shape != (3, 3) or not _positive_definite(cov):
             _bump(self.status.rejected, f"{name}_bad")
             return

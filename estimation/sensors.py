@@ -39,7 +39,6 @@ current (m/s, NED), the cloned keyframe pose, and the constant heading bias of t
 AHRS compass (rad)."""
 
 
-
 def state_span(first: str, last: str) -> slice:
     """The contiguous slice of :data:`STATE_LAYOUT` from block ``first`` to block ``last`` (both included)."""
     return slice(STATE_LAYOUT[first].start, STATE_LAYOUT[last].stop)
@@ -128,7 +127,9 @@ def _rotation(rpy: ca.SX) -> ca.SX:
 
 
 def _rpy(m: ca.SX) -> ca.SX:
-    return ca.vertcat(ca.atan2(m[2, 1], m[2, 2]), ca.atan2(-m[2, 0], ca.sqrt(m[0, 0] ** 2 + m[1, 0] ** 2)), ca.atan2(m[1, 0], m[0, 0]))
+    return ca.vertcat(
+        ca.atan2(m[2, 1], m[2, 2]), ca.atan2(-m[2, 0], ca.sqrt(m[0, 0] ** 2 + m[1, 0] ** 2)), ca.atan2(m[1, 0], m[0, 0])
+    )
 
 
 def inertial_prediction() -> ca.Function:
@@ -147,11 +148,20 @@ def inertial_prediction() -> ca.Function:
     omega = gyro - x[_GYRO_BIAS]
     sr, cr = ca.sin(rpy[0]), ca.cos(rpy[0])
     cp, tp = ca.cos(rpy[1]), ca.tan(rpy[1])
-    euler_rates = ca.vertcat(omega[0] + sr * tp * omega[1] + cr * tp * omega[2], cr * omega[1] - sr * omega[2], sr / cp * omega[1] + cr / cp * omega[2])
+    euler_rates = ca.vertcat(
+        omega[0] + sr * tp * omega[1] + cr * tp * omega[2],
+        cr * omega[1] - sr * omega[2],
+        sr / cp * omega[1] + cr / cp * omega[2],
+    )
     gravity_body = ca.mtimes(rot.T, ca.vertcat(0, 0, GRAVITY))
     v_dot = accel - x[_ACCEL_BIAS] + gravity_body - ca.cross(omega, v)
     # position with the mid-interval velocity: second order in dt at no extra cost
-    x_next = ca.vertcat(x[_POSITION] + dt * ca.mtimes(rot, v + 0.5 * dt * v_dot), rpy + dt * euler_rates, v + dt * v_dot, x[_CONSTANT_IN_PREDICTION])
+    x_next = ca.vertcat(
+        x[_POSITION] + dt * ca.mtimes(rot, v + 0.5 * dt * v_dot),
+        rpy + dt * euler_rates,
+        v + dt * v_dot,
+        x[_CONSTANT_IN_PREDICTION],
+    )
     return ca.Function("ekf_predict", [x, gyro, accel, dt], [x_next, ca.jacobian(x_next, x)])
 
 
@@ -204,7 +214,6 @@ ATTITUDE_JACOBIAN.setflags(write=False)
 """Jacobian of an AHRS reading ``[roll, pitch, yaw + heading_bias]``."""
 
 
-
 class PackedFunction:
     """A CasADi function called through numpy buffers, without per-call conversions.
 
@@ -222,7 +231,11 @@ class PackedFunction:
         outs = called if isinstance(called, (list, tuple)) else [called]
         self.shapes_in = [function.size_in(i) for i in range(function.n_in())]
         self.shapes_out = [function.size_out(i) for i in range(function.n_out())]
-        packed = ca.Function(function.name() + "_packed", [ca.vertcat(*[ca.vec(a) for a in ins])], [ca.densify(ca.vertcat(*[ca.vec(o) for o in outs]))])
+        packed = ca.Function(
+            function.name() + "_packed",
+            [ca.vertcat(*[ca.vec(a) for a in ins])],
+            [ca.densify(ca.vertcat(*[ca.vec(o) for o in outs]))],
+        )
         self._input = np.zeros(packed.size1_in(0))
         self._output = np.zeros(packed.size1_out(0))
         self._buffer, self._evaluate = packed.buffer()

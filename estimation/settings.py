@@ -35,7 +35,11 @@ class SensorSettings:
     def __post_init__(self) -> None:
         checks.finite(self)
         checks.positive(self, "noise_scale", "noise_std")
-        checks.require(self.components is None or any(self.components), "components", "expected at least one component used (or null for all)")
+        checks.require(
+            self.components is None or any(self.components),
+            "components",
+            "expected at least one component used (or null for all)",
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -135,15 +139,33 @@ class EkfSettings:
 
     def __post_init__(self) -> None:
         checks.finite(self)
-        checks.non_negative(self, "gyro_noise_density", "accel_noise_density", "gyro_bias_random_walk", "accel_bias_random_walk", "velocity_noise_density", "current_random_walk")
+        checks.non_negative(
+            self,
+            "gyro_noise_density",
+            "accel_noise_density",
+            "gyro_bias_random_walk",
+            "accel_bias_random_walk",
+            "velocity_noise_density",
+            "current_random_walk",
+        )
         checks.non_negative(self, "vo_timeout", "history_length", "keyframe_tolerance")
         checks.positive(self, "model_accel_std", "model_rate", "max_imu_gap")
         checks.in_range(self, "model_iterations", 1)
         checks.in_range(self, "gate_probability", 0.0, 1.0, low_open=True, high_open=True)
         for name in ("model_corrects", "model_corrects_without_vo"):
             for block in getattr(self, name):
-                checks.require(block in STATE_LAYOUT, name, f"expected names from {sorted(STATE_LAYOUT)}, got {block!r}")
+                checks.require(
+                    block in STATE_LAYOUT, name, f"expected names from {sorted(STATE_LAYOUT)}, got {block!r}"
+                )
         for name, n in (("ahrs", 3), ("visual_odometry", 6), ("dvl", 3), ("position_fix", 3), ("pressure", 1)):
             sensor: SensorSettings = getattr(self, name)
-            checks.require(sensor.components is None or len(sensor.components) == n, name, f"components: expected {n} flags, got {sensor.components and len(sensor.components)}")
-            checks.require(sensor.noise_std is None or len(sensor.noise_std) == n, name, f"noise_std: expected {n} values, got {sensor.noise_std and len(sensor.noise_std)}")
+            checks.require(
+                sensor.components is None or len(sensor.components) == n,
+                name,
+                f"components: expected {n} flags, got {sensor.components and len(sensor.components)}",
+            )
+            checks.require(
+                sensor.noise_std is None or len(sensor.noise_std) == n,
+                name,
+                f"noise_std: expected {n} values, got {sensor.noise_std and len(sensor.noise_std)}",
+            )

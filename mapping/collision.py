@@ -172,7 +172,9 @@ def _as_positions(positions: ArrayLike, name: str = "positions") -> FloatArray:
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"{name} must have shape (N, 3) (NED, m), got shape {np.shape(positions)}")
     if not np.all(np.isfinite(p)):
-        raise ValueError(f"{name} must be finite, got non-finite values at rows {np.flatnonzero(~np.isfinite(p).all(1))[:5]}")
+        raise ValueError(
+            f"{name} must be finite, got non-finite values at rows {np.flatnonzero(~np.isfinite(p).all(1))[:5]}"
+        )
     return p
 
 
@@ -267,7 +269,9 @@ class CollisionWorld:
         if source is not None and source._snapshot.version != self._own_snapshot.version:
             shared = source._snapshot
             functor = coal.ComputeCollision(self._box, shared.tree) if shared.tree is not None else None
-            self._own_snapshot = _Snapshot(shared.obstacles, shared.resolution, shared.tree, functor, shared.version, shared.reach)
+            self._own_snapshot = _Snapshot(
+                shared.obstacles, shared.resolution, shared.tree, functor, shared.version, shared.reach
+            )
         return self._own_snapshot
 
     @property
@@ -334,7 +338,14 @@ class CollisionWorld:
         functor = coal.ComputeCollision(self._box, tree) if tree is not None else None
         self._own_snapshot = _Snapshot(centers, res, tree, functor, self._own_snapshot.version + 1, reach)
 
-    def _reachability(self, blocked: NDArray[np.bool_], offset: NDArray[np.int64], shape: tuple[int, ...], origin: FloatArray, res: float) -> _Reachability:
+    def _reachability(
+        self,
+        blocked: NDArray[np.bool_],
+        offset: NDArray[np.int64],
+        shape: tuple[int, ...],
+        origin: FloatArray,
+        res: float,
+    ) -> _Reachability:
         """Components of unblocked coarse cells of a grid of ``shape`` voxels.
 
         Of the grid, the block starting at voxel index ``offset`` is ``blocked`` where
@@ -349,7 +360,9 @@ class CollisionWorld:
         cells = -(-(offset + np.asarray(blocked.shape) - start) // k)
         aligned = np.zeros(cells * k, dtype=bool)
         a = offset - start
-        aligned[a[0] : a[0] + blocked.shape[0], a[1] : a[1] + blocked.shape[1], a[2] : a[2] + blocked.shape[2]] = blocked
+        aligned[a[0] : a[0] + blocked.shape[0], a[1] : a[1] + blocked.shape[1], a[2] : a[2] + blocked.shape[2]] = (
+            blocked
+        )
         pooled = aligned.reshape(cells[0], k, cells[1], k, cells[2], k).any(axis=(1, 3, 5))
         c = start // k
         coarse[c[0] : c[0] + cells[0], c[1] : c[1] + cells[1], c[2] : c[2] + cells[2]] = pooled
@@ -379,7 +392,12 @@ class CollisionWorld:
         labels = reach.label_at(p)
         return (labels < 0) | np.isin(labels, own)
 
-    def update_from_map(self, occupancy_map: OccupancyMap, vehicle_positions: ArrayLike | None = None, extra_obstacles: ArrayLike | None = None) -> None:
+    def update_from_map(
+        self,
+        occupancy_map: OccupancyMap,
+        vehicle_positions: ArrayLike | None = None,
+        extra_obstacles: ArrayLike | None = None,
+    ) -> None:
         """Rebuild the obstacle octree from a map.
 
         Obstacles are the map's occupied voxels and, when
@@ -422,7 +440,11 @@ class CollisionWorld:
                 vp = _as_positions(vehicle_positions, "vehicle_positions")
                 # Any heading: the horizontal half extent of the yawed box is its half diagonal.
                 half_diagonal = float(np.hypot(self._size[0], self._size[1])) / 2.0
-                half = np.array([half_diagonal, half_diagonal, 0.5 * self._size[2]]) + self._settings.margin + view.resolution
+                half = (
+                    np.array([half_diagonal, half_diagonal, 0.5 * self._size[2]])
+                    + self._settings.margin
+                    + view.resolution
+                )
                 for p in vp:
                     a = np.floor((p - half - view.origin) / view.resolution).astype(int) - lo
                     b = np.floor((p + half - view.origin) / view.resolution).astype(int) + 1 - lo
@@ -436,11 +458,15 @@ class CollisionWorld:
             # at most one voxel) cannot step over two voxels. This keeps the octree small
             # when the region holds a large unseen volume.
             reachable = np.pad(~(unknown | occupied), 2, constant_values=True)
-            near = ndimage.binary_dilation(reachable, structure=np.ones((3, 3, 3), dtype=bool), iterations=2)[2:-2, 2:-2, 2:-2]
+            near = ndimage.binary_dilation(reachable, structure=np.ones((3, 3, 3), dtype=bool), iterations=2)[
+                2:-2, 2:-2, 2:-2
+            ]
             obstacle_idx.append(np.argwhere(unknown & near) + lo)
             reach = self._reachability(unknown | occupied, lo, view.shape, view.origin, view.resolution)
         else:
-            reach = self._reachability(view.state == VoxelState.OCCUPIED, np.zeros(3, dtype=np.int64), view.shape, view.origin, view.resolution)
+            reach = self._reachability(
+                view.state == VoxelState.OCCUPIED, np.zeros(3, dtype=np.int64), view.shape, view.origin, view.resolution
+            )
         idx = np.concatenate(obstacle_idx, axis=0)
         centers = view.index_to_center(idx)  # view indices are distinct
         if extra_obstacles is not None:
@@ -462,7 +488,9 @@ class CollisionWorld:
         """True when the vehicle box plus margin at ``position`` (NED, m), ``yaw`` (rad) hits an obstacle."""
         p = np.asarray(position, dtype=float)
         if p.shape != (3,) or not (np.isfinite(p).all() and np.isfinite(yaw)):
-            raise ValueError(f"in_collision expects a finite position (3,) (NED, m) and yaw (rad), got {position!r}, {yaw!r}")
+            raise ValueError(
+                f"in_collision expects a finite position (3,) (NED, m) and yaw (rad), got {position!r}, {yaw!r}"
+            )
         snap = self._snapshot
         if snap.collide is None:
             return False
@@ -491,7 +519,9 @@ class CollisionWorld:
             out[i] = functor(tf, ident, req, res) > 0
         return out
 
-    def motion_samples(self, start: ArrayLike, start_yaw: float, end: ArrayLike, end_yaw: float) -> tuple[FloatArray, FloatArray]:
+    def motion_samples(
+        self, start: ArrayLike, start_yaw: float, end: ArrayLike, end_yaw: float
+    ) -> tuple[FloatArray, FloatArray]:
         """The poses a swept check visits: positions (K, 3) and yaws (K,), ends included."""
         a = np.asarray(start, dtype=float)
         b = np.asarray(end, dtype=float)

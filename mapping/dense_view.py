@@ -288,7 +288,9 @@ class DenseView:
             if self._stamp is None or self._next_tag + n_groups >= np.iinfo(np.int32).max:
                 self._stamp = np.zeros(self.size, dtype=np.int32)
                 self._next_tag = 1
-            counts = distinct_per_group(g, lin, np.ascontiguousarray(mask, dtype=np.bool_), int(n_groups), self._stamp, self._next_tag)
+            counts = distinct_per_group(
+                g, lin, np.ascontiguousarray(mask, dtype=np.bool_), int(n_groups), self._stamp, self._next_tag
+            )
             self._next_tag += int(n_groups)
             return counts
 

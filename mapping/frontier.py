@@ -50,7 +50,9 @@ __all__ = [
 IntArray = NDArray[np.int64]
 
 _FACE = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.int64)
-_CUBE = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)], dtype=np.int64)
+_CUBE = np.array(
+    [[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)], dtype=np.int64
+)
 _CUBE_UNIT = _CUBE / np.linalg.norm(_CUBE, axis=1, keepdims=True)
 _CUBE_SELF = np.vstack([np.zeros((1, 3), dtype=np.int64), _CUBE])
 
@@ -168,7 +170,12 @@ def unknown_side(view: DenseView, idx: ArrayLike, settings: FrontierSettings) ->
         free_side = np.where(has_free[:, None], free_side / np.where(has_free, norm, 1.0)[:, None], 0.0)
         seen_side = _surface_normal(cube == VoxelState.OCCUPIED, free_side)
         cos = seen_side @ _FACE.T.astype(float)  # (N, 6)
-        qualifying &= (cos >= -settings.behind_cos) & (cos <= settings.front_cos) & has_free[:, None] & (own == VoxelState.OCCUPIED)[:, None]
+        qualifying &= (
+            (cos >= -settings.behind_cos)
+            & (cos <= settings.front_cos)
+            & has_free[:, None]
+            & (own == VoxelState.OCCUPIED)[:, None]
+        )
     mask = qualifying.any(axis=1)
     direction = qualifying.astype(float) @ _FACE.astype(float)
     length = np.linalg.norm(direction, axis=1)
@@ -241,11 +248,19 @@ def cluster_frontiers(view: DenseView, settings: FrontierSettings) -> list[Front
     if len(idx) == 0:
         return []
     if settings.cluster_distance is None:
-        labels = touching_components(view.linear(idx), np.ascontiguousarray(idx), np.asarray(view.shape, dtype=np.int64))
+        labels = touching_components(
+            view.linear(idx), np.ascontiguousarray(idx), np.asarray(view.shape, dtype=np.int64)
+        )
     else:
-        pairs = cKDTree(idx.astype(float)).query_pairs(r=settings.cluster_distance / view.resolution, output_type="ndarray")
+        pairs = cKDTree(idx.astype(float)).query_pairs(
+            r=settings.cluster_distance / view.resolution, output_type="ndarray"
+        )
         n = len(idx)
-        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else coo_matrix((n, n))
+        graph = (
+            coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+            if len(pairs)
+            else coo_matrix((n, n))
+        )
         _, labels = connected_components(graph, directed=False)
     _, direction = unknown_side(view, idx, settings)
     points = view.index_to_center(idx)

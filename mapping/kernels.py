@@ -59,7 +59,11 @@ def cast_rays(
     t_delta = np.empty(3)
     stride_step = np.empty(3, dtype=np.int64)
     for r in range(directions.shape[0]):
-        norm = np.sqrt(directions[r, 0] * directions[r, 0] + directions[r, 1] * directions[r, 1] + directions[r, 2] * directions[r, 2])
+        norm = np.sqrt(
+            directions[r, 0] * directions[r, 0]
+            + directions[r, 1] * directions[r, 1]
+            + directions[r, 2] * directions[r, 2]
+        )
         t_enter = -np.inf
         t_exit = np.inf
         for k in range(3):
@@ -139,7 +143,9 @@ def cast_rays(
 
 
 @numba.njit(cache=True, nogil=True)
-def distinct_per_group(group: IntArray, voxel: IntArray, mask: NDArray[np.bool_], n_groups: int, stamp: NDArray[np.int32], tag0: int) -> IntArray:
+def distinct_per_group(
+    group: IntArray, voxel: IntArray, mask: NDArray[np.bool_], n_groups: int, stamp: NDArray[np.int32], tag0: int
+) -> IntArray:
     """Number of distinct voxels per group among the entries where ``mask`` holds.
 
     Entries are bucketed by group (counting sort); a voxel counts for group ``g`` when
@@ -299,7 +305,11 @@ def _trace_octomap_rays(
 
 
 def octomap_ray_keys(
-    origin32: NDArray[np.float32], ends32: NDArray[np.float32], res: float, key_min: IntArray, shape: tuple[int, int, int]
+    origin32: NDArray[np.float32],
+    ends32: NDArray[np.float32],
+    res: float,
+    key_min: IntArray,
+    shape: tuple[int, int, int],
 ) -> IntArray:
     """Distinct voxels OctoMap's ``computeRayKeys`` visits from ``origin`` to the end points.
 

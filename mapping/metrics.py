@@ -87,7 +87,9 @@ def surface_coverage(view: DenseView, points: ArrayLike, area: ArrayLike | None 
     return float(w[covered].sum() / w.sum())
 
 
-def map_metrics(occupancy_map: OccupancyMap, surface_points: ArrayLike | None = None, surface_area: ArrayLike | None = None) -> MapMetrics:
+def map_metrics(
+    occupancy_map: OccupancyMap, surface_points: ArrayLike | None = None, surface_area: ArrayLike | None = None
+) -> MapMetrics:
     """Metrics of a map, with coverage when ground-truth surface samples are given.
 
     Args:

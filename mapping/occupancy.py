@@ -88,7 +88,8 @@ class OccupancySettings:
         checks.require(
             0.0 < self.clamp_min < self.occupancy_threshold < self.clamp_max < 1.0,
             "occupancy_threshold",
-            "expected 0 < clamp_min < occupancy_threshold < clamp_max < 1, got " f"{self.clamp_min!r}, {self.occupancy_threshold!r}, {self.clamp_max!r}",
+            "expected 0 < clamp_min < occupancy_threshold < clamp_max < 1, got "
+            f"{self.clamp_min!r}, {self.occupancy_threshold!r}, {self.clamp_max!r}",
         )
 
 
@@ -268,7 +269,11 @@ class OccupancyMap:
         inside = view.contains_index(idx)
         n_out_of_bounds = int(len(pts) - inside.sum())
         idx = idx[inside]
-        for reason, count in (("invalid_points", n_invalid), ("out_of_range", n_out_of_range), ("out_of_bounds", n_out_of_bounds)):
+        for reason, count in (
+            ("invalid_points", n_invalid),
+            ("out_of_range", n_out_of_range),
+            ("out_of_bounds", n_out_of_bounds),
+        ):
             if count:
                 self.warnings[reason] += count
                 logger.debug("dropped %d points (%s)", count, reason)
@@ -358,11 +363,15 @@ class OccupancyMap:
         c = np.asarray(center, dtype=float).reshape(3)
         h = np.asarray(half_extents, dtype=float).reshape(3)
         if not (np.all(np.isfinite(c)) and np.all(np.isfinite(h)) and np.all(h >= 0.0)):
-            raise ValueError(f"mark_free_box expects a finite centre and half extents >= 0, got {center!r}, {half_extents!r}")
+            raise ValueError(
+                f"mark_free_box expects a finite centre and half extents >= 0, got {center!r}, {half_extents!r}"
+            )
         view = self.view
         lo = np.clip(view.index_of(c - h)[0], 0, np.asarray(view.shape) - 1)
         hi = np.clip(view.index_of(c + h)[0], 0, np.asarray(view.shape) - 1)
-        grid = np.stack(np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)], indexing="ij"), axis=-1).reshape(-1, 3)
+        grid = np.stack(
+            np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)], indexing="ij"), axis=-1
+        ).reshape(-1, 3)
         lin = view.linear(grid)
         flat_s = view.state.reshape(-1)
         if only_unknown:

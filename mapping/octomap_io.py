@@ -65,7 +65,9 @@ def _read_map_file(path: Path) -> tuple[bool, float, int, bytes]:
     shown = str(path)
     try:
         if not path.is_file():
-            raise MapFileError(f"cannot read map file {shown!r}: {'no such file' if not path.exists() else 'not a regular file'}")
+            raise MapFileError(
+                f"cannot read map file {shown!r}: {'no such file' if not path.exists() else 'not a regular file'}"
+            )
         with path.open("rb") as handle:
             head = handle.read(MAX_HEADER_BYTES)
             first = head.split(b"\n", 1)[0]
@@ -94,7 +96,9 @@ def _read_map_file(path: Path) -> tuple[bool, float, int, bytes]:
     except OSError as exc:
         raise MapFileError(f"cannot read map file {shown!r}: {exc}") from exc
     if len(data) > most:
-        raise MapFileError(f"{shown!r}: corrupt OctoMap data (trailing data after the {size} nodes the header declares)")
+        raise MapFileError(
+            f"{shown!r}: corrupt OctoMap data (trailing data after the {size} nodes the header declares)"
+        )
     return binary, res, size, data
 
 
@@ -135,10 +139,15 @@ def _check_binary_data(shown: str, data: bytes, size: int) -> None:
         raise MapFileError(f"{shown!r}: corrupt OctoMap data (the node stream is cut off: {len(data)} data bytes)")
     used = int(done[0]) + 1
     if used * _BT_NODE_BYTES != len(data):
-        raise MapFileError(f"{shown!r}: corrupt OctoMap data (trailing data: the tree ends " f"after {used * _BT_NODE_BYTES} of {len(data)} data bytes)")
+        raise MapFileError(
+            f"{shown!r}: corrupt OctoMap data (trailing data: the tree ends "
+            f"after {used * _BT_NODE_BYTES} of {len(data)} data bytes)"
+        )
     leaves = int(((codes[:used] == 1) | (codes[:used] == 2)).sum())
     if used + leaves != size:
-        raise MapFileError(f"{shown!r}: corrupt OctoMap data (header size {size}, the data holds {used + leaves} nodes)")
+        raise MapFileError(
+            f"{shown!r}: corrupt OctoMap data (header size {size}, the data holds {used + leaves} nodes)"
+        )
 
 
 def _check_full_data(shown: str, data: bytes, size: int, logodds_range: tuple[float, float] | None) -> None:
@@ -148,21 +157,33 @@ def _check_full_data(shown: str, data: bytes, size: int, logodds_range: tuple[fl
     hold the largest log-odds of its children (as OctoMap keeps it).
     """
     if len(data) != size * _OT_NODE_BYTES:
-        raise MapFileError(f"{shown!r}: corrupt OctoMap data ({len(data)} data bytes, " f"expected {size * _OT_NODE_BYTES} for {size} nodes)")
+        raise MapFileError(
+            f"{shown!r}: corrupt OctoMap data ({len(data)} data bytes, "
+            f"expected {size * _OT_NODE_BYTES} for {size} nodes)"
+        )
     if size == 0:
         return
     nodes = np.frombuffer(data, dtype=np.uint8).reshape(size, _OT_NODE_BYTES)
     values = nodes[:, :4].copy().view("<f4").reshape(size)
     counts = np.unpackbits(nodes[:, 4:5], axis=1).sum(axis=1)
     if not np.all(np.isfinite(values)):
-        raise MapFileError(f"{shown!r}: corrupt OctoMap data (node {int(np.flatnonzero(~np.isfinite(values))[0])} " f"has log-odds {values[~np.isfinite(values)][0]})")
+        raise MapFileError(
+            f"{shown!r}: corrupt OctoMap data (node {int(np.flatnonzero(~np.isfinite(values))[0])} "
+            f"has log-odds {values[~np.isfinite(values)][0]})"
+        )
     if logodds_range is not None:
         low, high = logodds_range[0] - _LOGODDS_TOLERANCE, logodds_range[1] + _LOGODDS_TOLERANCE
         outside = np.flatnonzero((values < low) | (values > high))
         if len(outside):
-            raise MapFileError(f"{shown!r}: corrupt OctoMap data (node {int(outside[0])} has log-odds " f"{float(values[outside[0]]):.6g}, outside the clamping range " f"[{logodds_range[0]:.4g}, {logodds_range[1]:.4g}])")
+            raise MapFileError(
+                f"{shown!r}: corrupt OctoMap data (node {int(outside[0])} has log-odds "
+                f"{float(values[outside[0]]):.6g}, outside the clamping range "
+                f"[{logodds_range[0]:.4g}, {logodds_range[1]:.4g}])"
+            )
     if int(counts.sum()) != size - 1:
-        raise MapFileError(f"{shown!r}: corrupt OctoMap data (header size {size}, the child flags name {int(counts.sum()) + 1} nodes)")
+        raise MapFileError(
+            f"{shown!r}: corrupt OctoMap data (header size {size}, the child flags name {int(counts.sum()) + 1} nodes)"
+        )
     parents = _preorder_parents(counts.tolist())
     if parents is None:
         raise MapFileError(f"{shown!r}: corrupt OctoMap data (the child flags do not form one tree of {size} nodes)")
@@ -171,7 +192,10 @@ def _check_full_data(shown: str, data: bytes, size: int, logodds_range: tuple[fl
     inner = counts > 0
     wrong = np.flatnonzero(inner & (np.abs(values - largest) > _LOGODDS_TOLERANCE))
     if len(wrong):
-        raise MapFileError(f"{shown!r}: corrupt OctoMap data (inner node {int(wrong[0])} has log-odds " f"{float(values[wrong[0]]):.6g}, its children at most {float(largest[wrong[0]]):.6g})")
+        raise MapFileError(
+            f"{shown!r}: corrupt OctoMap data (inner node {int(wrong[0])} has log-odds "
+            f"{float(values[wrong[0]]):.6g}, its children at most {float(largest[wrong[0]]):.6g})"
+        )
 
 
 def _preorder_parents(counts: list[int]) -> NDArray[np.int64] | None:
@@ -189,7 +213,9 @@ def _preorder_parents(counts: list[int]) -> NDArray[np.int64] | None:
     return parents if all(remaining == 0 for _, remaining in stack) else None
 
 
-def read_octree(path: str | os.PathLike[str], resolution: float, logodds_range: tuple[float, float] | None = None) -> Any:
+def read_octree(
+    path: str | os.PathLike[str], resolution: float, logodds_range: tuple[float, float] | None = None
+) -> Any:
     """The ``octomap.OcTree`` saved in ``path``, checked to have ``resolution`` (m).
 
     The header, the resolution and the declared node count are checked before any data

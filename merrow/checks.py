@@ -68,10 +68,20 @@ def non_negative(settings: Any, *names: str) -> None:
             raise ValueError(f"{name}: expected numbers >= 0, got {_show(getattr(settings, name))}")
 
 
-def in_range(settings: Any, name: str, low: Number | None = None, high: Number | None = None, *, low_open: bool = False, high_open: bool = False) -> None:
+def in_range(
+    settings: Any,
+    name: str,
+    low: Number | None = None,
+    high: Number | None = None,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> None:
     """Every number in the field lies in the interval; open ends exclude the bound."""
     for x in _values(settings, name):
-        bad = (low is not None and (x <= low if low_open else x < low)) or (high is not None and (x >= high if high_open else x > high))
+        bad = (low is not None and (x <= low if low_open else x < low)) or (
+            high is not None and (x >= high if high_open else x > high)
+        )
         if bad:
             left = "(" if low_open else "["
             right = ")" if high_open else "]"

@@ -24,7 +24,12 @@ from merrow.signals import checkpoint, exit_code, hold_signals, stop_signals
 if TYPE_CHECKING:
     from merrow.console import AccessSettings
 
-app = typer.Typer(help="merrow: shared-autonomy underwater inspection.", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
+app = typer.Typer(
+    help="merrow: shared-autonomy underwater inspection.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
 console = Console(stderr=True)
 
 EXIT_BAD_INPUT = 2
@@ -46,8 +51,11 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 
 def _long_running(command: F) -> F:
-    """A command that SIGINT and SIGTERM stop gracefully (exit 130 and 143), even when SIGINT
-    was inherited as ignored; a stop before the run started exits the same way."""
+    """A command that SIGINT and SIGTERM stop gracefully (exit 130 and 143).
+
+    That holds even when SIGINT was inherited as ignored; a stop before the run started
+    exits the same way.
+    """
 
     @functools.wraps(command)
     def run(*args: Any, **kwargs: Any) -> Any:
@@ -74,7 +82,11 @@ def _output_folder(out: Path) -> None:
 
 SetOption = Annotated[
     Optional[list[str]],
-    typer.Option("--set", metavar="KEY.PATH=VALUE", help="Override any key of the file, e.g. --set vehicle.mpc.horizon=30 (repeatable; validated like the file)."),
+    typer.Option(
+        "--set",
+        metavar="KEY.PATH=VALUE",
+        help="Override any key of the file, e.g. --set vehicle.mpc.horizon=30 (repeatable; validated like the file).",
+    ),
 ]
 
 
@@ -87,22 +99,36 @@ def require_extra(extra: str, what: str) -> None:
 
     missing = [name for name in _EXTRAS[extra] if importlib.util.find_spec(name) is None]
     if missing:
-        raise fail([f"{what} needs merrow's {extra} packages ({', '.join(missing)} missing): pip install 'merrow[{extra}]'"])
+        raise fail(
+            [f"{what} needs merrow's {extra} packages ({', '.join(missing)} missing): pip install 'merrow[{extra}]'"]
+        )
 
 
 TokenOption = Annotated[Optional[str], typer.Option("--token", hidden=True, help="Refused: the process list shows it.")]
 TokenFileOption = Annotated[
     Optional[Path],
-    typer.Option("--token-file", help="Console operator token from this file (mode 600); default: $MERROW_CONSOLE_TOKEN, else a new one."),
+    typer.Option(
+        "--token-file",
+        help="Console operator token from this file (mode 600); default: $MERROW_CONSOLE_TOKEN, else a new one.",
+    ),
 ]
-PublicViewOption = Annotated[bool, typer.Option("--public-view", help="Console: let anyone who reaches it view; commanding still needs the token.")]
+PublicViewOption = Annotated[
+    bool,
+    typer.Option("--public-view", help="Console: let anyone who reaches it view; commanding still needs the token."),
+]
 OriginOption = Annotated[
     Optional[list[str]],
-    typer.Option("--origin", metavar="URL", help="Console: another origin it is reached under, e.g. https://console.example.org (TLS proxy)."),
+    typer.Option(
+        "--origin",
+        metavar="URL",
+        help="Console: another origin it is reached under, e.g. https://console.example.org (TLS proxy).",
+    ),
 ]
 
 
-def _console_access(token_file: Optional[Path], public_view: bool, origins: Optional[list[str]]) -> tuple[str, "AccessSettings"]:
+def _console_access(
+    token_file: Optional[Path], public_view: bool, origins: Optional[list[str]]
+) -> tuple[str, "AccessSettings"]:
     """The operator token and access settings from the console options (exit 2 on a bad one)."""
     from merrow.console import AccessSettings, ConsoleSecurityError, load_token
 
@@ -129,7 +155,9 @@ def validate(
         except ConfigError as exc:
             problems.extend(exc.problems)
         else:
-            console.print(f"[green]ok[/green] {escape(str(file))} ({config.kind} '{escape(config.name)}')", highlight=False)
+            console.print(
+                f"[green]ok[/green] {escape(str(file))} ({config.kind} '{escape(config.name)}')", highlight=False
+            )
     if problems:
         raise fail(problems)
 
@@ -139,9 +167,13 @@ def validate(
 def sim(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (YAML).")],
     duration: Annotated[float, typer.Option(help="Simulated time (s).")] = 60.0,
-    out: Annotated[Path, typer.Option(help="Output folder for log.mcap, states.npz, summary.json, trajectory.png.")] = Path("sim_out"),
+    out: Annotated[
+        Path, typer.Option(help="Output folder for log.mcap, states.npz, summary.json, trajectory.png.")
+    ] = Path("sim_out"),
     controller: Annotated[str, typer.Option(help="Controller: pd or mpc (merrow.wiring).")] = "pd",
-    estimator: Annotated[str, typer.Option(help="Estimator: truth (the controller sees the true state) or ekf (merrow.wiring).")] = "truth",
+    estimator: Annotated[
+        str, typer.Option(help="Estimator: truth (the controller sees the true state) or ekf (merrow.wiring).")
+    ] = "truth",
     seed: Annotated[Optional[int], typer.Option(help="Seed of every random source; default: the scenario's.")] = None,
     overrides: SetOption = None,
 ) -> None:
@@ -170,7 +202,9 @@ def sim(
         reference = default_orbit(config)
     except ValueError as exc:
         problems.append(f"{scenario}: {exc}")
-    simulator = Simulator(config, seed=seed, settings=SimulatorSettings(controller_rate=controller_rate(controller, config)))
+    simulator = Simulator(
+        config, seed=seed, settings=SimulatorSettings(controller_rate=controller_rate(controller, config))
+    )
     try:
         simulator.controller = make_controller(controller, config, simulator.model)
     except ValueError as exc:
@@ -183,8 +217,18 @@ def sim(
         raise fail(problems)
     _output_folder(out)
     write_resolved(config, out, __version__)
-    names = {"scenario_file": str(scenario), "controller": controller, "estimator": estimator, "merrow_version": __version__}
-    columns = (TextColumn("[bold]sim[/bold]"), BarColumn(), TextColumn("{task.completed:.1f}/{task.total:.1f} s"), TimeRemainingColumn())
+    names = {
+        "scenario_file": str(scenario),
+        "controller": controller,
+        "estimator": estimator,
+        "merrow_version": __version__,
+    }
+    columns = (
+        TextColumn("[bold]sim[/bold]"),
+        BarColumn(),
+        TextColumn("{task.completed:.1f}/{task.total:.1f} s"),
+        TimeRemainingColumn(),
+    )
     with Progress(*columns, console=console, transient=False) as bar:
         task = bar.add_task("sim", total=duration)
         outcome = record_run(
@@ -199,7 +243,8 @@ def sim(
         )
     summary = outcome.summary
     console.print(
-        f"{'[yellow]interrupted[/yellow]' if outcome.interrupted else '[green]done[/green]'}: {summary['duration']:.1f} s simulated, "
+        f"{'[yellow]interrupted[/yellow]' if outcome.interrupted else '[green]done[/green]'}: "
+        f"{summary['duration']:.1f} s simulated, "
         f"{summary['distance']:.1f} m travelled, {summary['collisions']} collision(s), "
         f"{summary['realtime_factor'] or 0:.0f}x real time; outputs in {escape(str(out))}",
         highlight=False,
@@ -210,19 +255,35 @@ def sim(
 @app.command()
 @_long_running
 def mission(
-    mission_file: Annotated[Optional[Path], typer.Argument(metavar="MISSION", help="Mission file (YAML); default: the built-in gravity-base inspection.")] = None,
-    out: Annotated[Path, typer.Option(help="Output folder for metrics.json, plots, map.bt, states.npz and log.mcap.")] = Path("mission_out"),
-    time_limit: Annotated[Optional[float], typer.Option(help="Override the mission's time limit (simulated s).")] = None,
+    mission_file: Annotated[
+        Optional[Path],
+        typer.Argument(metavar="MISSION", help="Mission file (YAML); default: the built-in gravity-base inspection."),
+    ] = None,
+    out: Annotated[
+        Path, typer.Option(help="Output folder for metrics.json, plots, map.bt, states.npz and log.mcap.")
+    ] = Path("mission_out"),
+    time_limit: Annotated[
+        Optional[float], typer.Option(help="Override the mission's time limit (simulated s).")
+    ] = None,
     seed: Annotated[Optional[int], typer.Option(help="Override the mission's seed.")] = None,
-    strategy: Annotated[Optional[str], typer.Option(help="Override the strategy: shared_autonomy, classic_frontier or greedy_nbv.")] = None,
-    with_console: Annotated[bool, typer.Option("--console", help="Serve the operator console and let it command every vehicle.")] = False,
-    host: Annotated[str, typer.Option(help="Console interface (the page and websocket check Host and Origin on every bind).")] = "127.0.0.1",
+    strategy: Annotated[
+        Optional[str], typer.Option(help="Override the strategy: shared_autonomy, classic_frontier or greedy_nbv.")
+    ] = None,
+    with_console: Annotated[
+        bool, typer.Option("--console", help="Serve the operator console and let it command every vehicle.")
+    ] = False,
+    host: Annotated[
+        str, typer.Option(help="Console interface (the page and websocket check Host and Origin on every bind).")
+    ] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Console TCP port.")] = 8080,
     token: TokenOption = None,
     token_file: TokenFileOption = None,
     public_view: PublicViewOption = False,
     origins: OriginOption = None,
-    speed: Annotated[Optional[float], typer.Option(help="Simulated s per wall s; default 1 with the console, as fast as possible without.")] = None,
+    speed: Annotated[
+        Optional[float],
+        typer.Option(help="Simulated s per wall s; default 1 with the console, as fast as possible without."),
+    ] = None,
     overrides: SetOption = None,
 ) -> None:
     """Run a simulated inspection mission to its end (or its time limit) and write its results.
@@ -247,7 +308,10 @@ def mission(
     settings = list(overrides or ())
     problems = []
     if token is not None:
-        problems.append("--token: a token on the command line is visible to every local user; use MERROW_CONSOLE_TOKEN or --token-file PATH (mode 600)")
+        problems.append(
+            "--token: a token on the command line is visible to every local user; "
+            "use MERROW_CONSOLE_TOKEN or --token-file PATH (mode 600)"
+        )
     if time_limit is not None:
         if not (time_limit > 0 and math.isfinite(time_limit)):
             problems.append(f"--time-limit: expected a finite number of seconds > 0, got {time_limit}")
@@ -266,11 +330,22 @@ def mission(
     except ConfigError as exc:
         raise fail(exc.problems) from None
     if config.operator.type == "console" and not with_console:
-        raise fail([f"{path}: operator.type: 'console' needs `merrow mission {path} --console` (or `merrow console {path}`)"])
+        raise fail(
+            [f"{path}: operator.type: 'console' needs `merrow mission {path} --console` (or `merrow console {path}`)"]
+        )
     _output_folder(out)
     write_resolved(config, out, __version__)
     if with_console or config.fleet is not None:
-        _run_fleet(config, path, out, with_console, host, port, access, speed if speed is not None else (1.0 if with_console else None))
+        _run_fleet(
+            config,
+            path,
+            out,
+            with_console,
+            host,
+            port,
+            access,
+            speed if speed is not None else (1.0 if with_console else None),
+        )
         return
     try:
         runner = MissionRunner(config)
@@ -283,7 +358,13 @@ def mission(
     runner.add_listener(recorder)
     journal = MissionJournal(runner, out)
     error: BaseException | None = None
-    columns = (TextColumn("[bold]mission[/bold]"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f} s  coverage {task.fields[coverage]:5.1f} %  {task.fields[mode]}"))
+    columns = (
+        TextColumn("[bold]mission[/bold]"),
+        BarColumn(),
+        TextColumn(
+            "{task.completed:.0f}/{task.total:.0f} s  coverage {task.fields[coverage]:5.1f} %  {task.fields[mode]}"
+        ),
+    )
     with Progress(*columns, console=console, transient=False) as bar:
         task = bar.add_task("mission", total=config.time_limit, coverage=0.0, mode="")
         try:
@@ -291,7 +372,12 @@ def mission(
                 runner.step()
                 journal.after_tick()
                 checkpoint()
-                bar.update(task, completed=runner.t, coverage=100 * runner.coverage.fraction, mode=runner.engine.arbiter.mode.value)
+                bar.update(
+                    task,
+                    completed=runner.t,
+                    coverage=100 * runner.coverage.fraction,
+                    mode=runner.engine.arbiter.mode.value,
+                )
         except (KeyboardInterrupt, Exception) as exc:  # keep the results of what was done
             error = exc
         finally:
@@ -303,16 +389,27 @@ def mission(
             metrics = write_outputs(runner, out, error)
     t95 = metrics["time_to_95_s"]
     console.print(
-        f"{'[yellow]interrupted[/yellow]' if error else '[green]done[/green]'}: {metrics['finish_reason']} after {metrics['duration_s']:.0f} s; "
+        f"{'[yellow]interrupted[/yellow]' if error else '[green]done[/green]'}: "
+        f"{metrics['finish_reason']} after {metrics['duration_s']:.0f} s; "
         f"coverage {100 * metrics['coverage_final']:.1f} %"
         + (f" (95 % at {t95:.0f} s)" if t95 is not None else "")
-        + f", {metrics['path_length_m']:.0f} m flown, {metrics['collisions']} collision(s), {metrics['realtime_factor'] or 0:.0f}x real time; results in {escape(str(out))}",
+        + f", {metrics['path_length_m']:.0f} m flown, {metrics['collisions']} collision(s), "
+        f"{metrics['realtime_factor'] or 0:.0f}x real time; results in {escape(str(out))}",
         highlight=False,
     )
     _exit_on_error(error, "mission", metrics["duration_s"])
 
 
-def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool, host: str, port: int, access: Optional[tuple[str, "AccessSettings"]], speed: Optional[float]) -> None:
+def _run_fleet(
+    config: MissionConfig,
+    path: Path,
+    out: Path,
+    with_console: bool,
+    host: str,
+    port: int,
+    access: Optional[tuple[str, "AccessSettings"]],
+    speed: Optional[float],
+) -> None:
     """Run a mission's vehicles (a fleet of one without a ``fleet:`` section), with the console if asked."""
     import json
 
@@ -376,9 +473,12 @@ def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool,
     atomic_write_text(out / "fleet_metrics.json", json.dumps(metrics, indent=2, default=str) + "\n")
     t95 = metrics["time_to_95_s"]
     console.print(
-        f"{'[yellow]interrupted[/yellow]' if error else '[green]done[/green]'}: {len(fleet.runners)} vehicle(s), {metrics['duration_s']:.0f} s; "
-        f"coverage {100 * metrics['coverage_final']:.1f} %" + (f" (95 % at {t95:.0f} s)" if t95 is not None else "")
-        + f", {metrics['collisions']} collision(s), {metrics['vehicle_contacts']} vehicle contact(s); results in {escape(str(out))}",
+        f"{'[yellow]interrupted[/yellow]' if error else '[green]done[/green]'}: "
+        f"{len(fleet.runners)} vehicle(s), {metrics['duration_s']:.0f} s; "
+        f"coverage {100 * metrics['coverage_final']:.1f} %"
+        + (f" (95 % at {t95:.0f} s)" if t95 is not None else "")
+        + f", {metrics['collisions']} collision(s), {metrics['vehicle_contacts']} vehicle contact(s); "
+        f"results in {escape(str(out))}",
         highlight=False,
     )
     _exit_on_error(error, "mission", metrics["duration_s"])
@@ -387,9 +487,14 @@ def _run_fleet(config: MissionConfig, path: Path, out: Path, with_console: bool,
 @app.command(name="console")
 @_long_running
 def console_command(
-    mission_file: Annotated[Optional[Path], typer.Argument(metavar="MISSION", help="Mission file (YAML); default: the built-in gravity-base inspection.")] = None,
+    mission_file: Annotated[
+        Optional[Path],
+        typer.Argument(metavar="MISSION", help="Mission file (YAML); default: the built-in gravity-base inspection."),
+    ] = None,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("mission_out"),
-    host: Annotated[str, typer.Option(help="Console interface (the page and websocket check Host and Origin on every bind).")] = "127.0.0.1",
+    host: Annotated[
+        str, typer.Option(help="Console interface (the page and websocket check Host and Origin on every bind).")
+    ] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Console TCP port.")] = 8080,
     token: TokenOption = None,
     token_file: TokenFileOption = None,
@@ -399,7 +504,9 @@ def console_command(
     overrides: SetOption = None,
 ) -> None:
     """Short form of `merrow mission MISSION --console`: run a mission with the operator console."""
-    mission(mission_file, out, None, None, None, True, host, port, token, token_file, public_view, origins, speed, overrides)
+    mission(
+        mission_file, out, None, None, None, True, host, port, token, token_file, public_view, origins, speed, overrides
+    )
 
 
 @app.command()
@@ -410,8 +517,11 @@ def recover(
         typer.Option(help="Write the recovered MCAP here (default: replace it, keeping the original as .partial)."),
     ] = None,
 ) -> None:
-    """Make the outputs of a killed run readable: the MCAP log, metrics.json (from its
-    snapshot and events.jsonl), and check map.bt and states.npz."""
+    """Make the outputs of a killed run readable.
+
+    Recovers the MCAP log and metrics.json (from its snapshot and events.jsonl), and
+    checks map.bt and states.npz.
+    """
     from merrow.recover import NotMcapError, recover_mcap, recover_run
 
     if path.is_dir():
@@ -479,7 +589,10 @@ def _exit_on_error(error: BaseException | None, what: str, t: float) -> None:
     if isinstance(error, KeyboardInterrupt):
         raise typer.Exit(exit_code(error) or 130)
     if error is not None:
-        console.print(f"[red]error:[/red] {what} stopped at t={t:.1f} s: {type(error).__name__}: {escape(str(error))}", highlight=False)
+        console.print(
+            f"[red]error:[/red] {what} stopped at t={t:.1f} s: {type(error).__name__}: {escape(str(error))}",
+            highlight=False,
+        )
         raise typer.Exit(1)
 
 

@@ -118,7 +118,9 @@ class FleetRunner:
         separation_margin: Gap (m) the motion layers keep between vehicles.
     """
 
-    def __init__(self, config: MissionConfig, operators: dict[str, Operator] | None = None, seed: int | None = None) -> None:
+    def __init__(
+        self, config: MissionConfig, operators: dict[str, Operator] | None = None, seed: int | None = None
+    ) -> None:
         self.config = config
         fleet = config.fleet
         scenario = config.scenario
@@ -135,13 +137,21 @@ class FleetRunner:
         operators = dict(operators or {})
         unknown = set(operators) - {name for name, _, _ in entries}
         if unknown:
-            raise ValueError(f"operators: unknown vehicle names {sorted(unknown)}; expected some of {[n for n, _, _ in entries]}")
+            raise ValueError(
+                f"operators: unknown vehicle names {sorted(unknown)}; expected some of {[n for n, _, _ in entries]}"
+            )
         base_seed = int(scenario.seed if seed is None else seed)
         self.names: tuple[str, ...] = tuple(name for name, _, _ in entries)
         self._members: list[_Member] = []
         for index, (name, pose, vehicle) in enumerate(entries):
             member_scenario = dataclasses.replace(scenario, initial_pose=pose, vehicle=vehicle)
-            member_config = dataclasses.replace(config, scenario=member_scenario, seed=config.seed + _SEED_STRIDE * index, fleet=None, name=f"{config.name}/{name}")
+            member_config = dataclasses.replace(
+                config,
+                scenario=member_scenario,
+                seed=config.seed + _SEED_STRIDE * index,
+                fleet=None,
+                name=f"{config.name}/{name}",
+            )
             operator = operators.get(name)
             if operator is None:
                 operator = make_operator(config) if index == 0 and config.operator.type != "console" else NoOperator()
@@ -191,7 +201,9 @@ class FleetRunner:
                 engine.dynamic_obstacles = self._obstacles_for(index)
         steps = {m.runner.steps_per_tick for m in self._members}
         if len(steps) != 1:
-            raise ValueError(f"fleet: every vehicle needs the same simulator steps per tick to step in lockstep, got {sorted(steps)}")
+            raise ValueError(
+                f"fleet: every vehicle needs the same simulator steps per tick to step in lockstep, got {sorted(steps)}"
+            )
         self._steps_per_tick = steps.pop()
         self._ready = True
 
@@ -208,7 +220,11 @@ class FleetRunner:
 
     def _claims_for(self, index: int) -> Callable[[], list[FloatArray]]:
         def claims() -> list[FloatArray]:
-            return [m.runner.engine.state.active_goal for k, m in enumerate(self._members) if k != index and m.runner.engine.state.active_goal is not None]
+            return [
+                m.runner.engine.state.active_goal
+                for k, m in enumerate(self._members)
+                if k != index and m.runner.engine.state.active_goal is not None
+            ]
 
         return claims
 
@@ -274,9 +290,11 @@ class FleetRunner:
         return self._steps_per_tick
 
     def step(self, between_steps: Callable[[], None] | None = None) -> None:
-        """One autonomy tick of the fleet, interleaved: ``steps_per_tick`` times every
-        vehicle's simulator steps once, then every engine ticks (each sees the others
-        at the same time), then the vehicle-vehicle checks of the tick.
+        """One autonomy tick of the fleet, interleaved.
+
+        ``steps_per_tick`` times every vehicle's simulator steps once, then every engine
+        ticks (each sees the others at the same time), then the vehicle-vehicle checks
+        of the tick.
 
         Args:
             between_steps: Called after each round of simulator steps (every vehicle
@@ -329,7 +347,11 @@ class FleetRunner:
                 a, b = self._members[i], self._members[j]
                 for k in range(n):
                     result.clear()
-                    gap = float(coal.distance(a.box, _box_transform(etas[i][k]), b.box, _box_transform(etas[j][k]), request, result))
+                    gap = float(
+                        coal.distance(
+                            a.box, _box_transform(etas[i][k]), b.box, _box_transform(etas[j][k]), request, result
+                        )
+                    )
                     self.min_separation = min(self.min_separation, gap)
                     pair = (i, j)
                     if gap <= 0.0 and pair not in self._touching:
@@ -338,22 +360,27 @@ class FleetRunner:
                         positions = np.array([etas[i][k][:3], etas[j][k][:3]])
                         self.contacts.append(VehicleContact(t, (a.name, b.name), positions))
                         for member, other, p in ((a, b, positions[0]), (b, a, positions[1])):
-                            member.runner.simulator.log.collisions.append(CollisionEvent(t, p.copy(), -gap, f"vehicle {other.name}"))
+                            member.runner.simulator.log.collisions.append(
+                                CollisionEvent(t, p.copy(), -gap, f"vehicle {other.name}")
+                            )
                         logger.warning("t=%.2f vehicles %s and %s touch", t, a.name, b.name)
                     elif gap > 0.0:
                         self._touching.discard(pair)
 
     # ------------------------------------------------------------------ results
     def metrics(self) -> dict[str, Any]:
-        """The fleet's figures (JSON-ready): fleet coverage and times to 90/95 %,
-        ``collisions`` (contact episodes with the scene plus vehicle-vehicle episodes,
-        each of those counted once; ``vehicle_contacts`` the latter alone), the smallest
-        separation, and each vehicle's own :meth:`MissionRunner.metrics` (without its
-        coverage history) under ``vehicles``."""
+        """The fleet's figures (JSON-ready).
+
+        Fleet coverage and times to 90/95 %, ``collisions`` (contact episodes with the
+        scene plus vehicle-vehicle episodes, each of those counted once;
+        ``vehicle_contacts`` the latter alone), the smallest separation, and each
+        vehicle's own :meth:`MissionRunner.metrics` (without its coverage history) under
+        ``vehicles``.
+        """
         history = np.array(self.coverage.history, dtype=float).reshape(-1, 2)
 
         def reached(level: float) -> float | None:
-            hits = np.flatnonzero(history[:, 1] >= level) if len(history) else []
+            hits = np.flatnonzero(history[:, 1] >= level)  # history is (N, 2), N may be 0
             return float(history[hits[0], 0]) if len(hits) else None
 
         per_vehicle = {m.name: m.runner.metrics() for m in self._members}
@@ -372,13 +399,17 @@ class FleetRunner:
             "min_separation_m": None if not math.isfinite(self.min_separation) else self.min_separation,
             "separation_margin_m": self.separation_margin,
             "wall_time_s": self.wall_time,
-            "vehicles": {name: {k: v for k, v in m.items() if k != "coverage_history"} for name, m in per_vehicle.items()},
+            "vehicles": {
+                name: {k: v for k, v in m.items() if k != "coverage_history"} for name, m in per_vehicle.items()
+            },
         }
 
     # ------------------------------------------------------------------ console
     def snapshot(self, trail_points: int = 400) -> ConsoleSnapshot:
-        """What the console shows now: the map (the shared one, else the first
-        vehicle's) and one :class:`~merrow.console.VehicleView` per vehicle (NED).
+        """What the console shows now.
+
+        The map (the shared one, else the first vehicle's) and one
+        :class:`~merrow.console.VehicleView` per vehicle (NED).
 
         Args:
             trail_points: At most this many trail points per vehicle (evenly thinned).
@@ -398,7 +429,10 @@ class FleetRunner:
             meshes = list(first.simulator.scene.structure_meshes().values())
             import trimesh
 
-            self._structure = trimesh.util.concatenate(meshes) if meshes else None
+            structure = trimesh.util.concatenate(meshes) if meshes else None
+            # Concatenating meshes (Trimesh, from structure_meshes) gives a Trimesh.
+            assert structure is None or isinstance(structure, trimesh.Trimesh)
+            self._structure = structure
             self._structure_built = True
         views = tuple(self._view(member, trail_points) for member in self._members)
         return ConsoleSnapshot(self.t, occupied, frontier, occupancy.resolution, views, self._structure)
@@ -420,7 +454,11 @@ class FleetRunner:
             sampled = trajectory.sample_many(times)[0][:, :3]
         suggestions = engine.state.suggestions
         # The rays of the goal being flown, else of the best suggestion.
-        highlighted = engine.state.active_goal if engine.state.active_goal is not None else (suggestions[0].goal if suggestions else None)
+        highlighted = (
+            engine.state.active_goal
+            if engine.state.active_goal is not None
+            else (suggestions[0].goal if suggestions else None)
+        )
         rays = None
         if highlighted is not None:
             key = (tuple(np.round(highlighted, 6)), engine.map.revision)
@@ -455,9 +493,11 @@ def run_live(
     sleep: Callable[[float], None] = time.sleep,
     progress: Callable[[float, float], None] | None = None,
 ) -> dict[str, Any]:
-    """Run a fleet with the console: publish a snapshot whenever the console is ready,
-    also between the simulator steps of a tick (after each round in which every vehicle
-    moved), and pace the mission to ``speed`` times wall time.
+    """Run a fleet with the console.
+
+    Publish a snapshot whenever the console is ready, also between the simulator steps
+    of a tick (after each round in which every vehicle moved), and pace the mission to
+    ``speed`` times wall time.
 
     Args:
         fleet: The fleet (set up here if needed).

@@ -88,8 +88,11 @@ def make_engine(
     start: VehicleState | None = None,
     occupancy_map: OccupancyMap | None = None,
 ) -> AutonomyEngine:
-    """The autonomy engine of a mission: its sections, the scenario's bounds and seabed,
-    the mission seed, started at ``start`` (the scenario's initial pose at rest when None)."""
+    """The autonomy engine of a mission.
+
+    Built from its sections, the scenario's bounds and seabed and the mission seed,
+    started at ``start`` (the scenario's initial pose at rest when None).
+    """
     scenario = config.scenario
     if start is None:
         eta = np.zeros(6)
@@ -165,7 +168,10 @@ class MissionRunner:
         sim = self.simulator
         sim.setup(scene)
         camera = sim.depth_camera
-        self.engine = make_engine(self.config, self.operator, sim.model, camera.intrinsics, camera.mount, sim.state, occupancy_map)
+        assert self.operator is not None  # set in __post_init__
+        self.engine = make_engine(
+            self.config, self.operator, sim.model, camera.intrinsics, camera.mount, sim.state, occupancy_map
+        )
         samples = sim.scene.surface_samples(COVERAGE_SPACING, self.config.scenario.bounds, seed=self.config.seed)
         self.coverage = CoverageTracker.for_camera(samples, sim.scene, self.config.scenario.sensors.depth_camera)
         self._surface = cKDTree(samples.points) if len(samples) else None
@@ -248,14 +254,18 @@ class MissionRunner:
         history = np.array(self.coverage.history, dtype=float).reshape(-1, 2)
         eta = sim.log.states["eta"]
         times = sim.log.states["t"]
-        path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(eta[:, :3], axis=0), axis=1))]) if len(eta) else np.zeros(1)
+        path = (
+            np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(eta[:, :3], axis=0), axis=1))])
+            if len(eta)
+            else np.zeros(1)
+        )
 
         def reached(level: float) -> tuple[float | None, float | None]:
-            hits = np.flatnonzero(history[:, 1] >= level) if len(history) else []
+            hits = np.flatnonzero(history[:, 1] >= level)  # history is (N, 2), N may be 0
             if len(hits) == 0:
                 return None, None
             t_hit = float(history[hits[0], 0])
-            return t_hit, float(path[min(np.searchsorted(times, t_hit), len(path) - 1)])
+            return t_hit, float(path[min(int(np.searchsorted(times, t_hit)), len(path) - 1)])
 
         t90, p90 = reached(0.90)
         t95, p95 = reached(0.95)
@@ -281,7 +291,9 @@ class MissionRunner:
             "min_clearance_m": None if not math.isfinite(self.min_clearance) else self.min_clearance,
             "suggestion_cycles": len(state.cycles),
             "suggestion_cycle_ms_median": float(np.median(cycle_ms)) if cycle_ms else None,
-            "suggestion_cycle_candidates_median": float(np.median([c.candidates for c in state.cycles])) if state.cycles else None,
+            "suggestion_cycle_candidates_median": float(np.median([c.candidates for c in state.cycles]))
+            if state.cycles
+            else None,
             "goals": len(state.goals),
             "goals_refused": sum(1 for e in state.events if e.what == "refused"),
             "replans": sum(1 for e in state.events if e.what == "replan"),
@@ -347,9 +359,12 @@ def write_outputs(runner: MissionRunner, out_dir: str | Path, error: BaseExcepti
 
 
 def plot_mission(out: Path, runner: MissionRunner) -> None:
-    """coverage.png (coverage against time), trajectory.png (top view and side view
-    with the structure and the visited viewpoints) and map.png (the occupied and
-    frontier voxels)."""
+    """Draw the mission's plots into ``out``.
+
+    coverage.png (coverage against time), trajectory.png (top view and side view with
+    the structure and the visited viewpoints) and map.png (the occupied and frontier
+    voxels).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -413,4 +428,3 @@ def plot_mission(out: Path, runner: MissionRunner) -> None:
     fig.tight_layout()
     fig.savefig(out / "map.png", dpi=110)
     plt.close(fig)
-

@@ -123,8 +123,8 @@ def stop_signals() -> Iterator[StopSignals]:
 
     Once the run loop called :func:`checkpoint` (between two steps), the first signal is
     raised at the next checkpoint, so every output is of whole steps; before that (while
-    the run is set up), or for a second signal, it is raised at once; none is raised after :meth:`StopSignals.hold`. The previous handlers
-    are restored on exit.
+    the run is set up), or for a second signal, it is raised at once; none is raised
+    after :meth:`StopSignals.hold`. The previous handlers are restored on exit.
 
     Outside the main thread (where handlers cannot be installed) the handlers are left alone.
     """
@@ -132,7 +132,7 @@ def stop_signals() -> Iterator[StopSignals]:
     if threading.current_thread() is not threading.main_thread():
         yield state
         return
-    previous: dict[int, Any] = {}
+    previous: dict[signal.Signals, Any] = {}
     _active.append(state)
     try:
         for signum in (signal.SIGINT, signal.SIGTERM):

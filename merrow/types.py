@@ -40,7 +40,9 @@ class Bounds:
         checks.length(self, "min", 3)
         checks.length(self, "max", 3)
         if any(lo >= hi for lo, hi in zip(self.min, self.max, strict=True)):
-            raise ValueError(f"min, max: expected min < max on every axis, got min={list(self.min)} max={list(self.max)}")
+            raise ValueError(
+                f"min, max: expected min < max on every axis, got min={list(self.min)} max={list(self.max)}"
+            )
 
     def contains(self, point: Any, margin: float = 0.0) -> bool:
         """True when ``point`` lies inside the box shrunk by ``margin``."""
@@ -300,7 +302,9 @@ class Estimator(Protocol):
     changes, and :meth:`estimate` when the controller needs a state.
     """
 
-    def process(self, message: ImuSample | VisualOdometrySample | PressureDepthSample | AttitudeSample | DepthFrame) -> None:
+    def process(
+        self, message: ImuSample | VisualOdometrySample | PressureDepthSample | AttitudeSample | DepthFrame
+    ) -> None:
         """Take one sensor message into account (its own ``t`` says when it was taken)."""
         ...
 

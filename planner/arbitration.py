@@ -209,7 +209,12 @@ class Arbiter:
         self._replaced = {sid: (s, since) for sid, (s, since) in self._replaced.items() if t - since <= grace}
         self._presented = current
 
-    def _apply(self, command: OperatorCommand, suggestions: Sequence[PresentedSuggestion], goal_problem: Callable[[FloatArray], str | None] | None = None) -> Decision | None:
+    def _apply(
+        self,
+        command: OperatorCommand,
+        suggestions: Sequence[PresentedSuggestion],
+        goal_problem: Callable[[FloatArray], str | None] | None = None,
+    ) -> Decision | None:
         t = command.t
         self._log(t, "command", f"{command.operator}: {command.action.value}")
         if command.action is Action.FINISH:
@@ -233,13 +238,27 @@ class Arbiter:
             problem = goal_problem(replaced.goal) if goal_problem is not None else None
             if age > self.settings.select_grace or problem is not None:
                 why = problem if problem is not None else f"more than the {self.settings.select_grace:g} s grace"
-                self._log(t, "refused", f"select {replaced.id}: replaced by a newer suggestion cycle {age:.1f} s before, and {why}")
+                self._log(
+                    t,
+                    "refused",
+                    f"select {replaced.id}: replaced by a newer suggestion cycle {age:.1f} s before, and {why}",
+                )
                 return None
-            self._log(t, "decision", f"select {replaced.id}: replaced by a newer suggestion " f"cycle {age:.1f} s before; its goal is still valid")
+            self._log(
+                t,
+                "decision",
+                f"select {replaced.id}: replaced by a newer suggestion "
+                f"cycle {age:.1f} s before; its goal is still valid",
+            )
             chosen = replaced
         if chosen is None:
             wanted = command.suggestion_id if command.suggestion_id is not None else f"rank {command.rank}"
-            self._log(t, "refused", f"select {wanted}: no such suggestion is presented (nor " f"replaced within the last {self.settings.select_grace:g} s)")
+            self._log(
+                t,
+                "refused",
+                f"select {wanted}: no such suggestion is presented (nor "
+                f"replaced within the last {self.settings.select_grace:g} s)",
+            )
             return None
         self._set_mode(t, Mode.SHARED, "operator selection")
         return Decision(DecisionKind.GO, chosen.goal, chosen.id, "operator_select")

@@ -82,7 +82,10 @@ def build_tree(engine: AutonomyEngine) -> py_trees.trees.BehaviourTree:
     end = py_trees.composites.Sequence(
         "end",
         memory=False,
-        children=[EngineCondition("finish requested or nothing worth seeing left", should_finish), EngineAction("terminate", terminate)],
+        children=[
+            EngineCondition("finish requested or nothing worth seeing left", should_finish),
+            EngineAction("terminate", terminate),
+        ],
     )
     explore = py_trees.composites.Sequence(
         "explore",

@@ -171,7 +171,11 @@ class AutonomyEngine:
         self.operator = operator
         self.model = model
         self.strategy: Strategy = make_strategy(autonomy.strategy)
-        frontier = mapping.frontier if self.strategy.frontier_rule is None else replace(mapping.frontier, rule=self.strategy.frontier_rule)
+        frontier = (
+            mapping.frontier
+            if self.strategy.frontier_rule is None
+            else replace(mapping.frontier, rule=self.strategy.frontier_rule)
+        )
         self.map_settings = replace(MapSettings.from_bounds(bounds, mapping), frontier=frontier)
         self.collision_settings = motion.collision
         planner_seed = motion.planner.seed if motion.planner.seed is not None else seed + 1
@@ -217,7 +221,12 @@ class AutonomyEngine:
         self.vehicle_size = tuple(float(v) for v in model.config.size)
         length, width, height = self.vehicle_size
         half_diagonal = float(np.hypot(length, width)) / 2.0
-        self.clearance_radius = half_diagonal + motion.collision.margin + self.planner_settings.planning_padding + self.map_settings.resolution
+        self.clearance_radius = (
+            half_diagonal
+            + motion.collision.margin
+            + self.planner_settings.planning_padding
+            + self.map_settings.resolution
+        )
         """Horizontal distance (m) from the vehicle centre at which it clears an obstacle at any heading."""
         grow = motion.collision.margin + self.planner_settings.planning_padding + self.map_settings.resolution
         self._carve_half_extents = np.array([half_diagonal, half_diagonal, 0.5 * height]) + grow
@@ -250,7 +259,9 @@ class AutonomyEngine:
         if stride > 1:
             k = frame.intrinsics
             depth = frame.depth[::stride, ::stride]
-            intrinsics = CameraIntrinsics(depth.shape[1], depth.shape[0], k.fx / stride, k.fy / stride, k.cx / stride, k.cy / stride)
+            intrinsics = CameraIntrinsics(
+                depth.shape[1], depth.shape[0], k.fx / stride, k.fy / stride, k.cx / stride, k.cy / stride
+            )
             frame = DepthFrame(frame.t, camera_pose, intrinsics, depth, frame.max_range)
         else:
             frame = DepthFrame(frame.t, camera_pose, frame.intrinsics, frame.depth, frame.max_range)
@@ -292,13 +303,17 @@ class AutonomyEngine:
         """Rebuild the collision world from the map when due and the map changed."""
         t = self._t
         dynamic = self.dynamic_obstacles is not None
-        if t - self._last_world_update < self.motion_settings.collision_update_period or (not dynamic and self.map.revision == self._world_revision):
+        if t - self._last_world_update < self.motion_settings.collision_update_period or (
+            not dynamic and self.map.revision == self._world_revision
+        ):
             return
         self._last_world_update = t
         self._world_revision = self.map.revision
         extra = self.dynamic_obstacles() if self.dynamic_obstacles is not None else None
         # The water the vehicle has been in, and is in now, cannot be solid.
-        self.world.update_from_map(self.map, np.vstack([self.state.visited, self.estimate.eta[:3]]), extra_obstacles=extra)
+        self.world.update_from_map(
+            self.map, np.vstack([self.state.visited, self.estimate.eta[:3]]), extra_obstacles=extra
+        )
 
     def suggestion_due(self) -> bool:
         """True when a new suggestion cycle should run.
@@ -333,7 +348,9 @@ class AutonomyEngine:
 
     def status(self) -> MissionStatus:
         """What the operator is shown of the mission now."""
-        return MissionStatus(self._t, self.arbiter.mode.value, self.arbiter.seconds_to_autonomy(self._t), self.state.active_goal)
+        return MissionStatus(
+            self._t, self.arbiter.mode.value, self.arbiter.seconds_to_autonomy(self._t), self.state.active_goal
+        )
 
     def _failed(self, goal: FloatArray) -> bool:
         return bool(self._failed_mask(goal[None, :])[0])
@@ -374,9 +391,15 @@ class AutonomyEngine:
         current = np.asarray(self.estimate.current_ned, dtype=float)
         if self._feasibility_table is None or np.linalg.norm(self._feasibility_table[0] - current) > 0.02:
             grid = np.linspace(-np.pi, np.pi, _FEASIBILITY_HEADINGS, endpoint=False)
-            self._feasibility_table = (current.copy(), current_feasibility(self.model, grid, current, self.autonomy.current_margin))
+            self._feasibility_table = (
+                current.copy(),
+                current_feasibility(self.model, grid, current, self.autonomy.current_margin),
+            )
         values = self._feasibility_table[1]
-        index = np.round((np.mod(yaws + np.pi, 2 * np.pi)) / (2 * np.pi) * _FEASIBILITY_HEADINGS).astype(int) % _FEASIBILITY_HEADINGS
+        index = (
+            np.round((np.mod(yaws + np.pi, 2 * np.pi)) / (2 * np.pi) * _FEASIBILITY_HEADINGS).astype(int)
+            % _FEASIBILITY_HEADINGS
+        )
         return values[index]
 
     def low_information(self) -> bool:
@@ -475,7 +498,10 @@ class AutonomyEngine:
         if self.motion.mode is MotionMode.ARRIVED and self.state.active_goal is not None:
             if self._arrived_at is None:
                 self._arrived_at = self._t
-            close = np.linalg.norm(self.estimate.eta[:3] - self.state.active_goal[:3]) <= self.motion_settings.goal_tolerance
+            close = (
+                np.linalg.norm(self.estimate.eta[:3] - self.state.active_goal[:3])
+                <= self.motion_settings.goal_tolerance
+            )
             if close or self._t - self._arrived_at > 10.0:
                 self.log("arrived", f"{self.state.active_origin} goal {np.round(self.state.active_goal, 2).tolist()}")
                 self.state.visited.append(self.estimate.eta[:3].copy())

@@ -189,20 +189,47 @@ def _solve(planner: PathPlanner, s: FloatArray, g: FloatArray, budget: float) ->
         if not first and best_cost is not None and math.isfinite(best_cost().value()):
             first.append(time.perf_counter() - t0)
             first_iteration[0] = iterations[0]
-        if first and st.iterations_after_solution is not None and iterations[0] - first_iteration[0] >= st.iterations_after_solution:
+        if (
+            first
+            and st.iterations_after_solution is not None
+            and iterations[0] - first_iteration[0] >= st.iterations_after_solution
+        ):
             return True
         return st.max_iterations is not None and iterations[0] > st.max_iterations
 
-    ptc = ob.plannerOrTerminationCondition(ob.timedPlannerTerminationCondition(budget), ob.PlannerTerminationCondition(terminate))
+    ptc = ob.plannerOrTerminationCondition(
+        ob.timedPlannerTerminationCondition(budget), ob.PlannerTerminationCondition(terminate)
+    )
     status = ompl_planner.solve(ptc)
     planning_time = time.perf_counter() - t0
     name = st.planner
-    counts: _Counts = {"state_checks": counters.states, "motion_checks": counters.motions, "pose_checks": counters.poses, "planner": name}
+    counts: _Counts = {
+        "state_checks": counters.states,
+        "motion_checks": counters.motions,
+        "pose_checks": counters.poses,
+        "planner": name,
+    }
     if counters.errors:
-        return PathResult(PathStatus.PLANNER_ERROR, np.zeros((0, 4)), planning_time=planning_time, message="; ".join(counters.errors[:3]), **counts)
+        return PathResult(
+            PathStatus.PLANNER_ERROR,
+            np.zeros((0, 4)),
+            planning_time=planning_time,
+            message="; ".join(counters.errors[:3]),
+            **counts,
+        )
     if not pdef.hasSolution():
-        spent = f"{iterations[0]} iterations" if st.max_iterations is not None and iterations[0] > st.max_iterations else f"{budget:.3f} s"
-        return PathResult(PathStatus.TIMEOUT, np.zeros((0, 4)), planning_time=planning_time, message=f"no path in {spent} ({status})", **counts)
+        spent = (
+            f"{iterations[0]} iterations"
+            if st.max_iterations is not None and iterations[0] > st.max_iterations
+            else f"{budget:.3f} s"
+        )
+        return PathResult(
+            PathStatus.TIMEOUT,
+            np.zeros((0, 4)),
+            planning_time=planning_time,
+            message=f"no path in {spent} ({status})",
+            **counts,
+        )
     exact = pdef.hasExactSolution()
     if exact and not first:
         first.append(planning_time)  # stopped at the first solution before the poll saw it
@@ -210,18 +237,37 @@ def _solve(planner: PathPlanner, s: FloatArray, g: FloatArray, budget: float) ->
     t1 = time.perf_counter()
     waypoints = split_long_turns(path_array(path, inv))
     if not planner.path_valid(waypoints):
-        return PathResult(PathStatus.PLANNER_ERROR, np.zeros((0, 4)), planning_time=planning_time, message="the found path failed re-validation", **counts)
+        return PathResult(
+            PathStatus.PLANNER_ERROR,
+            np.zeros((0, 4)),
+            planning_time=planning_time,
+            message="the found path failed re-validation",
+            **counts,
+        )
     if st.simplification_time > 0 and path.getStateCount() > 2:
 
         def path_ok(candidate: og.PathGeometric) -> bool:
             return planner.path_valid(split_long_turns(path_array(candidate, inv)))
 
         simplifier = og.PathSimplifier(si, pdef.getGoal(), objective)
-        best = simplify(simplifier, path, st.simplification_time, planner._interpolation_spacing(), path_ok, st.simplification_rounds)
+        best = simplify(
+            simplifier,
+            path,
+            st.simplification_time,
+            planner._interpolation_spacing(),
+            path_ok,
+            st.simplification_rounds,
+        )
         waypoints = split_long_turns(path_array(best, inv))
     simplification_time = time.perf_counter() - t1
     if counters.errors:
-        return PathResult(PathStatus.PLANNER_ERROR, np.zeros((0, 4)), planning_time=planning_time, message="; ".join(counters.errors[:3]), **counts)
+        return PathResult(
+            PathStatus.PLANNER_ERROR,
+            np.zeros((0, 4)),
+            planning_time=planning_time,
+            message="; ".join(counters.errors[:3]),
+            **counts,
+        )
     scaled = waypoints.copy()
     scaled[:, 3] *= k
     length = float(np.sum(np.linalg.norm(np.diff(scaled, axis=0), axis=1)))
@@ -244,7 +290,14 @@ def _solve(planner: PathPlanner, s: FloatArray, g: FloatArray, budget: float) ->
     )
 
 
-def simplify(simplifier: og.PathSimplifier, path: og.PathGeometric, budget: float, spacing: float, valid: Callable[[og.PathGeometric], bool], rounds: int | None = None) -> og.PathGeometric:
+def simplify(
+    simplifier: og.PathSimplifier,
+    path: og.PathGeometric,
+    budget: float,
+    spacing: float,
+    valid: Callable[[og.PathGeometric], bool],
+    rounds: int | None = None,
+) -> og.PathGeometric:
     """OMPL's simplifier, then shortcut rounds on a densified path while time is left.
 
     Densifying first gives the shortcut steps interior points to start from, which

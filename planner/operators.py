@@ -69,9 +69,16 @@ class OperatorCommand:
     operator: str = "operator"
 
     def __post_init__(self) -> None:
-        if isinstance(self.t, bool) or not isinstance(self.t, (int, float, np.integer, np.floating)) or not np.isfinite(self.t) or self.t < 0:
+        if (
+            isinstance(self.t, bool)
+            or not isinstance(self.t, (int, float, np.integer, np.floating))
+            or not np.isfinite(self.t)
+            or self.t < 0
+        ):
             raise ValueError(f"t: expected a time >= 0 in seconds, got {self.t!r}")
-        if self.rank is not None and (isinstance(self.rank, bool) or not isinstance(self.rank, (int, np.integer)) or self.rank < 0):
+        if self.rank is not None and (
+            isinstance(self.rank, bool) or not isinstance(self.rank, (int, np.integer)) or self.rank < 0
+        ):
             raise ValueError(f"rank: expected an integer >= 0 (0 is the best suggestion), got {self.rank!r}")
         if self.suggestion_id is not None and not isinstance(self.suggestion_id, str):
             raise ValueError(f"suggestion_id: expected a string, got {self.suggestion_id!r}")
@@ -220,11 +227,15 @@ def command_from_mapping(entry: Any, where: str = "command") -> OperatorCommand:
         raise ValueError(f"{where}: expected a mapping with keys t and action, got {entry!r}")
     unknown = set(entry) - _COMMAND_KEYS
     if unknown:
-        raise ValueError(f"{where}: unknown key(s) {sorted(map(str, unknown))}; expected some of {sorted(_COMMAND_KEYS)}")
+        raise ValueError(
+            f"{where}: unknown key(s) {sorted(map(str, unknown))}; expected some of {sorted(_COMMAND_KEYS)}"
+        )
     try:
         action = Action(entry.get("action"))
     except (TypeError, ValueError):
-        raise ValueError(f"{where}: action: expected one of {[a.value for a in Action]}, got {entry.get('action')!r}") from None
+        raise ValueError(
+            f"{where}: action: expected one of {[a.value for a in Action]}, got {entry.get('action')!r}"
+        ) from None
     t = entry.get("t")
     if isinstance(t, bool) or not isinstance(t, (int, float)) or not np.isfinite(t) or t < 0:
         raise ValueError(f"{where}: t: expected a time >= 0 in seconds, got {t!r}")
@@ -259,7 +270,9 @@ class QueueOperator:
         self._queue: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
         self._latest: tuple[MissionStatus, tuple[PresentedSuggestion, ...]] | None = None
 
-    def push(self, action: Action | str, *, suggestion_id: str | None = None, rank: int | None = None, goal: Any = None) -> None:
+    def push(
+        self, action: Action | str, *, suggestion_id: str | None = None, rank: int | None = None, goal: Any = None
+    ) -> None:
         """Queue a command (any thread). It takes effect at the next poll."""
         self._queue.put({"action": Action(action), "suggestion_id": suggestion_id, "rank": rank, "goal": goal})
 

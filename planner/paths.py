@@ -67,7 +67,9 @@ class PlanningWorld(Protocol):
         """:meth:`in_collision` for (N, 3) positions and (N,) yaws."""
         ...
 
-    def motion_samples(self, start: ArrayLike, start_yaw: float, end: ArrayLike, end_yaw: float) -> tuple[FloatArray, FloatArray]:
+    def motion_samples(
+        self, start: ArrayLike, start_yaw: float, end: ArrayLike, end_yaw: float
+    ) -> tuple[FloatArray, FloatArray]:
         """Poses a swept check of the straight motion visits (ends included, shortest turn)."""
         ...
 
@@ -97,7 +99,11 @@ class DepthLimits:
     def __post_init__(self) -> None:
         checks.finite(self)
         checks.non_negative(self, "min_depth", "seabed_clearance")
-        checks.require(self.max_depth is None or self.max_depth > self.min_depth, "max_depth", f"expected None or a depth > min_depth ({self.min_depth} m), got {self.max_depth!r}")
+        checks.require(
+            self.max_depth is None or self.max_depth > self.min_depth,
+            "max_depth",
+            f"expected None or a depth > min_depth ({self.min_depth} m), got {self.max_depth!r}",
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -180,13 +186,23 @@ class PlannerSettings:
         checks.finite(self)
         checks.one_of(self, "planner", _PLANNER_NAMES)
         checks.positive(self, "time_budget", "yaw_scale", "clearance_reference", "alternative_goal_step", "range")
-        checks.non_negative(self, "simplification_time", "clearance_weight", "alternative_goal_max_distance", "planning_padding", "start_escape_distance", "face_travel_distance")
+        checks.non_negative(
+            self,
+            "simplification_time",
+            "clearance_weight",
+            "alternative_goal_max_distance",
+            "planning_padding",
+            "start_escape_distance",
+            "face_travel_distance",
+        )
         checks.in_range(self, "goal_bias", 0.0, 1.0)
         checks.non_negative(self, "iterations_after_solution", "simplification_rounds", "seed")
         checks.in_range(self, "max_iterations", 1)
 
 
-_ESCAPE_DIRECTIONS = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)], dtype=float)
+_ESCAPE_DIRECTIONS = np.array(
+    [[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)], dtype=float
+)
 _ESCAPE_DIRECTIONS /= np.linalg.norm(_ESCAPE_DIRECTIONS, axis=1, keepdims=True)
 
 
@@ -345,7 +361,10 @@ class PathPlanner:
         if d.max_depth is not None:
             hi[2] = min(hi[2], d.max_depth)
         if np.any(lo >= hi):
-            raise ValueError(f"bounds: no volume left after the depth limits ({d}, seabed " f"{seabed_depth}): min {lo.tolist()} max {hi.tolist()}")
+            raise ValueError(
+                f"bounds: no volume left after the depth limits ({d}, seabed "
+                f"{seabed_depth}): min {lo.tolist()} max {hi.tolist()}"
+            )
         self.world = world
         self.occupied_world = occupied_world
         self._padded: tuple[PlanningWorld, PlanningWorld] | None = None
@@ -355,7 +374,14 @@ class PathPlanner:
         self.seabed_depth = seabed_depth
 
     @classmethod
-    def from_bounds(cls, world: PlanningWorld, bounds: Bounds, settings: PlannerSettings = PlannerSettings(), seabed_depth: float | None = None, occupied_world: PlanningWorld | None = None) -> PathPlanner:
+    def from_bounds(
+        cls,
+        world: PlanningWorld,
+        bounds: Bounds,
+        settings: PlannerSettings = PlannerSettings(),
+        seabed_depth: float | None = None,
+        occupied_world: PlanningWorld | None = None,
+    ) -> PathPlanner:
         """Planner on an exploration volume and, when known, the seabed depth (m)."""
         return cls(world, bounds.min, bounds.max, settings, seabed_depth, occupied_world)
 
@@ -411,7 +437,9 @@ class PathPlanner:
         step = getattr(self.world, "swept_step", 0.15)
         return max(0.3, 3.0 * float(step))
 
-    def _motion_invalid(self, a: FloatArray, ya: float, b: FloatArray, yb: float, counters: PlanCounters | None = None) -> bool:
+    def _motion_invalid(
+        self, a: FloatArray, ya: float, b: FloatArray, yb: float, counters: PlanCounters | None = None
+    ) -> bool:
         turn = yb - ya
         pieces = int(math.ceil(abs(turn) / _MAX_TURN - 1e-12))
         if pieces > 1:
@@ -420,7 +448,10 @@ class PathPlanner:
             f = np.linspace(0.0, 1.0, pieces + 1)
             pts = a + f[:, None] * (b - a)
             ys = ya + f * turn
-            return any(self._motion_invalid(pts[i], float(ys[i]), pts[i + 1], float(ys[i + 1]), counters) for i in range(pieces))
+            return any(
+                self._motion_invalid(pts[i], float(ys[i]), pts[i + 1], float(ys[i + 1]), counters)
+                for i in range(pieces)
+            )
         world = self.planning_world
         positions, yaws = world.motion_samples(a, ya, b, yb)
         n = len(yaws)
@@ -490,7 +521,9 @@ class PathPlanner:
         waypoints = split_long_turns(np.array(turned))
         if not self.path_valid(waypoints):
             return result
-        return dataclasses.replace(result, waypoints=waypoints, message=f"{result.message}; facing the direction of travel")
+        return dataclasses.replace(
+            result, waypoints=waypoints, message=f"{result.message}; facing the direction of travel"
+        )
 
     def _escape(self, start: FloatArray) -> FloatArray | None:
         """Nearest valid pose within ``settings.start_escape_distance`` of a start inside the margin.
@@ -506,7 +539,9 @@ class PathPlanner:
         for radius in np.arange(step, reach + 1e-9, step):
             candidates = start[:3] + radius * directions
             inside = np.all((candidates >= self.bounds_min) & (candidates <= self.bounds_max), axis=1)
-            invalid = ~inside | np.asarray(self.planning_world.in_collision_batch(candidates, np.full(len(candidates), start[3])), dtype=bool)
+            invalid = ~inside | np.asarray(
+                self.planning_world.in_collision_batch(candidates, np.full(len(candidates), start[3])), dtype=bool
+            )
             if not invalid.all():
                 best = candidates[int(np.flatnonzero(~invalid)[0])]
                 return np.array([best[0], best[1], best[2], start[3]])
@@ -563,36 +598,80 @@ class PathPlanner:
         g[3] = s[3] + float(wrap_angle(g[3] - s[3]))  # shortest turn, continuous yaw
         empty = np.zeros((0, 4))
         if not self.in_bounds(s[:3]):
-            return PathResult(PathStatus.START_INVALID, empty, planner=name, message=f"start {s[:3].tolist()} is outside the bounds / depth limits " f"{self.bounds_min.tolist()}..{self.bounds_max.tolist()}")
+            return PathResult(
+                PathStatus.START_INVALID,
+                empty,
+                planner=name,
+                message=f"start {s[:3].tolist()} is outside the bounds / depth limits "
+                f"{self.bounds_min.tolist()}..{self.bounds_max.tolist()}",
+            )
         if self.planning_world.in_collision(s[:3], float(s[3])):
-            where = "in collision at the margin" if self.world.in_collision(s[:3], float(s[3])) else "within the planning padding of an obstacle"
+            where = (
+                "in collision at the margin"
+                if self.world.in_collision(s[:3], float(s[3]))
+                else "within the planning padding of an obstacle"
+            )
             escape = self._escape(s)
             if escape is None:
-                return PathResult(PathStatus.START_INVALID, empty, planner=name, message=f"start {s.tolist()} is {where}")
+                return PathResult(
+                    PathStatus.START_INVALID, empty, planner=name, message=f"start {s.tolist()} is {where}"
+                )
             # Back out to the nearest valid pose first (as a vehicle nudged into the
             # margin by a disturbance would), then plan from there.
             result = self.plan(escape, g, time_budget)
             if not result.solved:
                 return result
             waypoints = np.vstack([s, result.waypoints])
-            return dataclasses.replace(result, waypoints=waypoints, backed_out=True, length_xyz=result.length_xyz + float(np.linalg.norm(escape[:3] - s[:3])), message=f"start {where}: backed out {np.linalg.norm(escape[:3] - s[:3]):.2f} m; {result.message}")
+            return dataclasses.replace(
+                result,
+                waypoints=waypoints,
+                backed_out=True,
+                length_xyz=result.length_xyz + float(np.linalg.norm(escape[:3] - s[:3])),
+                message=f"start {where}: backed out {np.linalg.norm(escape[:3] - s[:3]):.2f} m; {result.message}",
+            )
         problem = self._goal_problem(g)
         if problem is not None:
             alt = self.alternative_goal(g)
-            text = f"goal {g.tolist()}: {problem.value}" + ("" if alt is None else f"; valid alternative {np.round(alt, 3).tolist()}")
+            text = f"goal {g.tolist()}: {problem.value}" + (
+                "" if alt is None else f"; valid alternative {np.round(alt, 3).tolist()}"
+            )
             return PathResult(problem, empty, alternative_goal=alt, planner=name, message=text)
         reachable = getattr(self.world, "reachable", None)  # optional part of a PlanningWorld
         if reachable is not None and not bool(reachable(g[None, :3], s[:3])[0]):
-            return PathResult(PathStatus.GOAL_UNREACHABLE, empty, planner=name, message=f"goal {np.round(g, 3).tolist()}: cut off from the " "start by obstacles (e.g. inside a structure)")
+            return PathResult(
+                PathStatus.GOAL_UNREACHABLE,
+                empty,
+                planner=name,
+                message=f"goal {np.round(g, 3).tolist()}: cut off from the "
+                "start by obstacles (e.g. inside a structure)",
+            )
         if np.allclose(s, g):
-            return PathResult(PathStatus.SOLVED, np.array([s, g]), 0.0, 0.0, goal_distance=0.0, planner=name, message="start equals goal")
+            return PathResult(
+                PathStatus.SOLVED,
+                np.array([s, g]),
+                0.0,
+                0.0,
+                goal_distance=0.0,
+                planner=name,
+                message="start equals goal",
+            )
         if self.settings.try_direct and self.motion_valid(s, g):
             # The straight motion is the shortest path there is: no search needed.
             waypoints = split_long_turns(np.array([s, g]))
             scaled = waypoints * np.array([1.0, 1.0, 1.0, self.settings.yaw_scale])
             length = float(np.sum(np.linalg.norm(np.diff(scaled, axis=0), axis=1)))
             length_xyz = float(np.linalg.norm(g[:3] - s[:3]))
-            return self._facing_travel(PathResult(PathStatus.SOLVED, waypoints, length, length_xyz, goal_distance=0.0, planner=name, message=f"direct: {length_xyz:.2f} m"))
+            return self._facing_travel(
+                PathResult(
+                    PathStatus.SOLVED,
+                    waypoints,
+                    length,
+                    length_xyz,
+                    goal_distance=0.0,
+                    planner=name,
+                    message=f"direct: {length_xyz:.2f} m",
+                )
+            )
         from merrow.planner.ompl_adapters import solve  # the adapters import this module
 
         try:
@@ -600,7 +679,6 @@ class PathPlanner:
         except Exception as exc:  # nothing from inside OMPL escapes
             logger.warning("OMPL planning failed: %r", exc)
             return PathResult(PathStatus.PLANNER_ERROR, empty, planner=name, message=f"OMPL failed: {exc!r}")
-
 
 
 def split_long_turns(waypoints: FloatArray) -> FloatArray:

@@ -107,7 +107,9 @@ class SafeMotion:
         settings: Replanning settings.
     """
 
-    def __init__(self, planner: PathPlanner, limits: VehicleLimits | MotionLimits, settings: ReplanSettings = ReplanSettings()) -> None:
+    def __init__(
+        self, planner: PathPlanner, limits: VehicleLimits | MotionLimits, settings: ReplanSettings = ReplanSettings()
+    ) -> None:
         self.planner = planner
         self.limits = MotionLimits.from_config(limits)
         self.settings = settings
@@ -138,7 +140,12 @@ class SafeMotion:
         """
         g = np.asarray(goal, dtype=float).ravel()
         if isinstance(start, ReferenceSample):
-            ref = ReferenceSample(float(t), np.asarray(start.position, float), np.asarray(start.velocity, float), np.asarray(start.acceleration, float))
+            ref = ReferenceSample(
+                float(t),
+                np.asarray(start.position, float),
+                np.asarray(start.velocity, float),
+                np.asarray(start.acceleration, float),
+            )
         else:
             ref = ReferenceSample(float(t), np.asarray(start, dtype=float).ravel(), np.zeros(4), np.zeros(4))
         self.goal = g
@@ -187,7 +194,15 @@ class SafeMotion:
         t = ref.t
         result = self.planner.plan(ref.position, self.goal, self.settings.time_budget)
         if result.solved:
-            checked = build_checked_trajectory(result.waypoints, self.limits, self.planner, start=ref, start_time=t, settings=self.settings.trajectory, unchecked_lead=int(result.backed_out))
+            checked = build_checked_trajectory(
+                result.waypoints,
+                self.limits,
+                self.planner,
+                start=ref,
+                start_time=t,
+                settings=self.settings.trajectory,
+                unchecked_lead=int(result.backed_out),
+            )
             if checked.valid:
                 self.trajectory = checked.trajectory
                 self.mode = MotionMode.FOLLOWING

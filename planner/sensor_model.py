@@ -70,13 +70,21 @@ class SimulatedSensor:
         settings: Ray sampling.
     """
 
-    def __init__(self, intrinsics: CameraIntrinsics, mount: Pose, settings: SensorModelSettings = SensorModelSettings()) -> None:
+    def __init__(
+        self, intrinsics: CameraIntrinsics, mount: Pose, settings: SensorModelSettings = SensorModelSettings()
+    ) -> None:
         self.settings = settings
         self.mount = mount
         u = np.linspace(0.0, intrinsics.width - 1.0, settings.columns)
         v = np.linspace(0.0, intrinsics.height - 1.0, settings.rows)
         uu, vv = np.meshgrid(u, v)
-        optical = np.column_stack([(uu.ravel() - intrinsics.cx) / intrinsics.fx, (vv.ravel() - intrinsics.cy) / intrinsics.fy, np.ones(uu.size)])
+        optical = np.column_stack(
+            [
+                (uu.ravel() - intrinsics.cx) / intrinsics.fx,
+                (vv.ravel() - intrinsics.cy) / intrinsics.fy,
+                np.ones(uu.size),
+            ]
+        )
         optical /= np.linalg.norm(optical, axis=1, keepdims=True)
         # Ray directions in the body frame: optical -> mount -> body.
         self.body_directions: FloatArray = optical @ OPTICAL_TO_MOUNT.T @ mount.rotation.T
@@ -92,13 +100,21 @@ class SimulatedSensor:
         poses = np.asarray(poses, dtype=float).reshape(-1, 4)
         cos, sin = np.cos(poses[:, 3]), np.sin(poses[:, 3])
         yaw_rot = np.zeros((len(poses), 3, 3))
-        yaw_rot[:, 0, 0], yaw_rot[:, 0, 1], yaw_rot[:, 1, 0], yaw_rot[:, 1, 1], yaw_rot[:, 2, 2] = cos, -sin, sin, cos, 1.0
+        yaw_rot[:, 0, 0], yaw_rot[:, 0, 1], yaw_rot[:, 1, 0], yaw_rot[:, 1, 1], yaw_rot[:, 2, 2] = (
+            cos,
+            -sin,
+            sin,
+            cos,
+            1.0,
+        )
         camera = poses[:, :3] + yaw_rot @ self.mount.position
         directions = np.einsum("nij,rj->nri", yaw_rot, self.body_directions).reshape(-1, 3)
         origins = np.repeat(camera, self.rays_per_view, axis=0)
         return origins, directions
 
-    def evaluate(self, view: DenseView, poses: ArrayLike, ignore_frontier: NDArray[np.bool_] | None = None) -> ViewStats:
+    def evaluate(
+        self, view: DenseView, poses: ArrayLike, ignore_frontier: NDArray[np.bool_] | None = None
+    ) -> ViewStats:
         """Cast every viewpoint's rays through the map at once and count what they see.
 
         Args:
@@ -136,4 +152,3 @@ class SimulatedSensor:
         origins, directions = self.rays(pose)
         result = view.cast(origins, directions, self.settings.max_range)
         return origins, origins + directions * result.distance[:, None]
-

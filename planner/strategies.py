@@ -78,7 +78,9 @@ def _local_and_global(engine: AutonomyEngine, occupied: FloatArray) -> list[View
     position = engine.estimate.eta[:3]
     return [
         local_viewpoints(engine.rng, position, a.local_box, a.local_samples),
-        global_viewpoints(engine.rng, occupied, a.global_distance, a.global_samples, engine.map.resolution, engine.camera),
+        global_viewpoints(
+            engine.rng, occupied, a.global_distance, a.global_samples, engine.map.resolution, engine.camera
+        ),
     ]
 
 
@@ -121,7 +123,14 @@ class SharedAutonomy:
         breakdowns, seen, start = [], [], 0
         for s in sets:
             stop = start + len(s)
-            breakdowns.append(type(breakdown)(breakdown.scores[start:stop], breakdown.weights, breakdown.feasibility[start:stop], breakdown.utility[start:stop]))
+            breakdowns.append(
+                type(breakdown)(
+                    breakdown.scores[start:stop],
+                    breakdown.weights,
+                    breakdown.feasibility[start:stop],
+                    breakdown.utility[start:stop],
+                )
+            )
             seen.append(stats.frontier_seen[start:stop])
             start = stop
         # A viewpoint from which no structure is in view inspects nothing, and stereo
@@ -131,10 +140,17 @@ class SharedAutonomy:
             start = 0
             for k, s in enumerate(sets):
                 stop = start + len(s)
-                breakdowns[k] = type(breakdown)(breakdowns[k].scores, breakdowns[k].weights, breakdowns[k].feasibility, np.where(in_view[start:stop], breakdowns[k].utility, 0.0))
+                breakdowns[k] = type(breakdown)(
+                    breakdowns[k].scores,
+                    breakdowns[k].weights,
+                    breakdowns[k].feasibility,
+                    np.where(in_view[start:stop], breakdowns[k].utility, 0.0),
+                )
                 start = stop
         suggestions = top_suggestions(engine.cycle, sets, breakdowns, seen, engine.autonomy.suggestions_per_set)
-        suggestions = [s for s in suggestions if s.breakdown["feasibility"] > 0 and (s.utility > 0 or not in_view.any())]
+        suggestions = [
+            s for s in suggestions if s.breakdown["feasibility"] > 0 and (s.utility > 0 or not in_view.any())
+        ]
         information = max((s.frontier_seen for s in suggestions), default=0)
         return suggestions, information
 
@@ -208,7 +224,15 @@ class ClassicFrontier:
         distance = np.linalg.norm(frontier.poses[:, :3] - engine.estimate.eta[:3], axis=1)
         order = np.argsort(distance, kind="stable")[: engine.autonomy.suggestions_per_set]
         suggestions = [
-            Suggestion(f"c{engine.cycle}-frontier-{k}", "frontier", frontier.poses[i].copy(), frontier.targets[i].copy(), float(1.0 / (1.0 + distance[i])), {"distance": float(distance[i])}, 0)
+            Suggestion(
+                f"c{engine.cycle}-frontier-{k}",
+                "frontier",
+                frontier.poses[i].copy(),
+                frontier.targets[i].copy(),
+                float(1.0 / (1.0 + distance[i])),
+                {"distance": float(distance[i])},
+                0,
+            )
             for k, i in enumerate(order)
         ]
         return suggestions, engine.autonomy.min_frontier_seen  # informative while a frontier is left
@@ -237,12 +261,22 @@ class GreedyNbv:
         origins, directions = engine.sensor.rays(poses)
         view = engine.map.view
         result = view.cast(origins, directions, engine.sensor.settings.max_range, record=True)
-        gain = view.seen_counts(result, np.repeat(np.arange(len(poses)), engine.sensor.rays_per_view), len(poses)).unknown
+        gain = view.seen_counts(
+            result, np.repeat(np.arange(len(poses)), engine.sensor.rays_per_view), len(poses)
+        ).unknown
         distance = np.linalg.norm(poses[:, :3] - engine.estimate.eta[:3], axis=1)
         score = gain * np.exp(-_NBV_DISTANCE_WEIGHT * distance) * (engine.feasibility(poses[:, 3]) > 0)
         best = int(np.argmax(score))
         targets = np.concatenate([s.targets for s in sets])
-        suggestion = Suggestion(f"c{engine.cycle}-nbv-0", "local", poses[best].copy(), targets[best].copy(), float(score[best] / max(score.max(), 1e-9)), {"gain": float(gain[best])}, int(gain[best]))
+        suggestion = Suggestion(
+            f"c{engine.cycle}-nbv-0",
+            "local",
+            poses[best].copy(),
+            targets[best].copy(),
+            float(score[best] / max(score.max(), 1e-9)),
+            {"gain": float(gain[best])},
+            int(gain[best]),
+        )
         return [suggestion], int(gain[best])
 
     def informative(self, engine: AutonomyEngine, information: int, suggestions: list[Suggestion]) -> bool:
@@ -250,7 +284,9 @@ class GreedyNbv:
         return information >= engine.autonomy.min_frontier_seen
 
 
-_STRATEGIES: dict[str, type[SharedAutonomy] | type[ClassicFrontier] | type[GreedyNbv]] = {cls.name: cls for cls in (SharedAutonomy, ClassicFrontier, GreedyNbv)}
+_STRATEGIES: dict[str, type[SharedAutonomy] | type[ClassicFrontier] | type[GreedyNbv]] = {
+    cls.name: cls for cls in (SharedAutonomy, ClassicFrontier, GreedyNbv)
+}
 
 
 def make_strategy(name: StrategyName) -> Strategy:

@@ -47,7 +47,13 @@ class Suggestion:
         return PresentedSuggestion(id=self.id, rank=rank, source=self.source, goal=self.goal, utility=self.utility)
 
 
-def top_suggestions(cycle: int, sets: list[ViewpointSet], breakdowns: list[UtilityBreakdown], frontier_seen: list[NDArray[np.int64]], per_set: int) -> list[Suggestion]:
+def top_suggestions(
+    cycle: int,
+    sets: list[ViewpointSet],
+    breakdowns: list[UtilityBreakdown],
+    frontier_seen: list[NDArray[np.int64]],
+    per_set: int,
+) -> list[Suggestion]:
     """The ``per_set`` best viewpoints of every set, merged and sorted by utility (best first).
 
     Args:

@@ -55,7 +55,11 @@ class UtilityWeights:
     def __post_init__(self) -> None:
         checks.finite(self)
         checks.non_negative(self, *SCORE_NAMES)
-        checks.require(self.as_array().sum() > 0, "frontier", f"expected weights with a positive sum, got {dict(zip(SCORE_NAMES, self.as_array(), strict=True))}")
+        checks.require(
+            self.as_array().sum() > 0,
+            "frontier",
+            f"expected weights with a positive sum, got {dict(zip(SCORE_NAMES, self.as_array(), strict=True))}",
+        )
 
     def as_array(self) -> FloatArray:
         """The weights in :data:`SCORE_NAMES` order, as given."""
@@ -157,14 +161,20 @@ def score_viewpoints(
         novelty = np.ones(n)
     in_view = np.isfinite(closest)
     range_score = np.zeros(n)
-    range_score[in_view] = np.clip(1.0 - np.abs(closest[in_view] - settings.optimal_range) / settings.optimal_range, 0.0, 1.0)
-    scores = np.column_stack([_relative(frontier), _relative(occupied), np.exp(-travel / settings.travel_scale), novelty, range_score])
+    range_score[in_view] = np.clip(
+        1.0 - np.abs(closest[in_view] - settings.optimal_range) / settings.optimal_range, 0.0, 1.0
+    )
+    scores = np.column_stack(
+        [_relative(frontier), _relative(occupied), np.exp(-travel / settings.travel_scale), novelty, range_score]
+    )
     weights = settings.weights.normalised()
     factor = np.ones(n) if feasibility is None else np.clip(np.asarray(feasibility, dtype=float).reshape(n), 0.0, 1.0)
     return UtilityBreakdown(scores=scores, weights=weights, feasibility=factor, utility=factor * (scores @ weights))
 
 
-def current_feasibility(model: VehicleModel, yaws: ArrayLike, currents_ned: ArrayLike, required_margin: float = 0.2) -> FloatArray:
+def current_feasibility(
+    model: VehicleModel, yaws: ArrayLike, currents_ned: ArrayLike, required_margin: float = 0.2
+) -> FloatArray:
     """How well the vehicle can hold station at each heading in the given current.
 
     The hydrodynamic load of holding still (``nu = 0``, so ``nu_r = -R^T v_c``) plus the

@@ -184,7 +184,13 @@ def global_viewpoints(
     targets = np.concatenate([occupied[picks], occupied[picks]])
     poses = camera.stand_off(targets, np.concatenate([normals, -normals]), distance)
     yaw_cos, yaw_sin = np.cos(poses[:, 3]), np.sin(poses[:, 3])
-    lens = poses[:, :3] + np.column_stack([yaw_cos * camera.offset[0] - yaw_sin * camera.offset[1], yaw_sin * camera.offset[0] + yaw_cos * camera.offset[1], np.full(len(poses), camera.offset[2])])
+    lens = poses[:, :3] + np.column_stack(
+        [
+            yaw_cos * camera.offset[0] - yaw_sin * camera.offset[1],
+            yaw_sin * camera.offset[0] + yaw_cos * camera.offset[1],
+            np.full(len(poses), camera.offset[2]),
+        ]
+    )
     # Only whether something is closer than the bound matters (inf beyond it).
     bound = (1.0 - tolerance) * distance
     nearest, _ = tree.query(lens, distance_upper_bound=bound)
@@ -192,7 +198,9 @@ def global_viewpoints(
     return ViewpointSet("global", poses[keep], targets[keep])
 
 
-def frontier_viewpoints(centres: ArrayLike, normals: ArrayLike, distance: float, camera: CameraGeometry = CameraGeometry()) -> ViewpointSet:
+def frontier_viewpoints(
+    centres: ArrayLike, normals: ArrayLike, distance: float, camera: CameraGeometry = CameraGeometry()
+) -> ViewpointSet:
     """One pose per frontier cluster, ``distance`` from its centre on the side its outward normal points to.
 
     The centre lies on the camera's optical axis.
@@ -208,7 +216,9 @@ def frontier_viewpoints(centres: ArrayLike, normals: ArrayLike, distance: float,
     return ViewpointSet("frontier", camera.stand_off(centres, normals, distance), centres)
 
 
-def keep_valid(viewpoints: ViewpointSet, bounds_min: ArrayLike, bounds_max: ArrayLike, in_collision: NDArray[np.bool_]) -> ViewpointSet:
+def keep_valid(
+    viewpoints: ViewpointSet, bounds_min: ArrayLike, bounds_max: ArrayLike, in_collision: NDArray[np.bool_]
+) -> ViewpointSet:
     """Drop viewpoints outside the bounds or flagged in collision.
 
     Args:

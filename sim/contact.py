@@ -38,7 +38,13 @@ class ContactChecker:
     point of it has moved that far).
     """
 
-    def __init__(self, names: Sequence[str], meshes: Sequence[trimesh.Trimesh], seabed_depth: float | None, inside: Callable[[ArrayLike], NDArray[np.int64]]) -> None:
+    def __init__(
+        self,
+        names: Sequence[str],
+        meshes: Sequence[trimesh.Trimesh],
+        seabed_depth: float | None,
+        inside: Callable[[ArrayLike], NDArray[np.int64]],
+    ) -> None:
         """Build the collision models of ``meshes``.
 
         Args:
@@ -118,7 +124,12 @@ class ContactChecker:
         unproven = [
             index
             for index, (mesh_lo, mesh_hi) in enumerate(self._aabb_lists)
-            if mesh_lo[0] <= hi[0] and mesh_lo[1] <= hi[1] and mesh_lo[2] <= hi[2] and mesh_hi[0] >= lo[0] and mesh_hi[1] >= lo[1] and mesh_hi[2] >= lo[2]
+            if mesh_lo[0] <= hi[0]
+            and mesh_lo[1] <= hi[1]
+            and mesh_lo[2] <= hi[2]
+            and mesh_hi[0] >= lo[0]
+            and mesh_hi[1] >= lo[1]
+            and mesh_hi[2] >= lo[2]
             and not _still_clear(clear_of[index], p, r, radius)
         ]
         if not unproven and not (self.seabed_depth is not None and p[2] - e[2] > self.seabed_depth):
@@ -127,7 +138,9 @@ class ContactChecker:
         best: tuple[float, int] | None = None
         for index in unproven:
             result = coal.CollisionResult()
-            if coal.collide(self._coal_models[index], self._coal_identity, box, transform, self._collision_request, result):
+            if coal.collide(
+                self._coal_models[index], self._coal_identity, box, transform, self._collision_request, result
+            ):
                 depth = max(self._contact_depth(c, index, pose, rotation, half) for c in result.getContacts())
                 if best is None or depth > best[0]:
                     best = (depth, index)
@@ -141,7 +154,9 @@ class ContactChecker:
             return None
         depth, index = best
         # Touching contacts can report a zero depth; the event promises > 0.
-        return CollisionEvent(t=float(t), position=pose.position.copy(), penetration=max(float(depth), 1e-9), what=self.names[index])
+        return CollisionEvent(
+            t=float(t), position=pose.position.copy(), penetration=max(float(depth), 1e-9), what=self.names[index]
+        )
 
     def vehicle_clearance(self, pose: Pose, size: ArrayLike, limit: float = math.inf) -> float:
         """Distance from the vehicle's bounding box to the nearest structure (m).
@@ -165,7 +180,9 @@ class ContactChecker:
         position = pose.position
         rotation = pose.rotation
         reach = np.abs(rotation) @ half
-        gap = np.maximum(np.maximum(self._aabbs[:, 0] - (position + reach), (position - reach) - self._aabbs[:, 1]), 0.0)
+        gap = np.maximum(
+            np.maximum(self._aabbs[:, 0] - (position + reach), (position - reach) - self._aabbs[:, 1]), 0.0
+        )
         lower = np.sqrt((gap * gap).sum(axis=1))  # box-AABB to mesh-AABB: a lower bound
         clear_of = self._clear_of(extents)
         radius = math.sqrt(extents[0] ** 2 + extents[1] ** 2 + extents[2] ** 2) / 2.0
@@ -186,10 +203,23 @@ class ContactChecker:
                 continue
             if transform is None:
                 transform = coal.Transform3s(rotation, position)
-            distance = float(coal.distance(self._coal_models[index], self._coal_identity, box, transform, self._distance_request, coal.DistanceResult()))
+            distance = float(
+                coal.distance(
+                    self._coal_models[index],
+                    self._coal_identity,
+                    box,
+                    transform,
+                    self._distance_request,
+                    coal.DistanceResult(),
+                )
+            )
             if distance <= 0.0:
                 return 0.0
-            if not outside and self._watertight[index] and np.all((self._aabbs[index, 0] <= position) & (position <= self._aabbs[index, 1])):
+            if (
+                not outside
+                and self._watertight[index]
+                and np.all((self._aabbs[index, 0] <= position) & (position <= self._aabbs[index, 1]))
+            ):
                 if int(self.inside(position[None, :])[0]) == index:
                     return 0.0
             _remember(clear_of, index, p, r, distance)
@@ -213,11 +243,30 @@ class ContactChecker:
             records = self._clearances[extents] = [None] * len(self.names)
         return records
 
-    def _remember_clearance(self, records: list[_Clear | None], index: int, box: coal.Box, transform: coal.Transform3s, position: list[float], rotation: list[float]) -> None:
-        distance = float(coal.distance(self._coal_models[index], self._coal_identity, box, transform, self._distance_request, coal.DistanceResult()))
+    def _remember_clearance(
+        self,
+        records: list[_Clear | None],
+        index: int,
+        box: coal.Box,
+        transform: coal.Transform3s,
+        position: list[float],
+        rotation: list[float],
+    ) -> None:
+        distance = float(
+            coal.distance(
+                self._coal_models[index],
+                self._coal_identity,
+                box,
+                transform,
+                self._distance_request,
+                coal.DistanceResult(),
+            )
+        )
         _remember(records, index, position, rotation, distance)
 
-    def _contact_depth(self, contact: coal.Contact, index: int, pose: Pose, rotation: FloatArray, half: FloatArray) -> float:
+    def _contact_depth(
+        self, contact: coal.Contact, index: int, pose: Pose, rotation: FloatArray, half: FloatArray
+    ) -> float:
         """Penetration (m) of the box into the surface behind one contact.
 
         coal treats a triangle as a zero-thickness sheet and reports the shortest way
@@ -239,13 +288,23 @@ class ContactChecker:
             triangle = self._meshes[index].triangles[contact.b1]
             below = (triangle[0] - corners) @ face_normal
             # Only corners over the triangle itself: beyond it the surface turns away.
-            bary = trimesh.triangles.points_to_barycentric(np.repeat(triangle[None], len(corners), axis=0), corners + below[:, None] * face_normal)
+            bary = trimesh.triangles.points_to_barycentric(
+                np.repeat(triangle[None], len(corners), axis=0), corners + below[:, None] * face_normal
+            )
             over = np.all(bary >= -1e-9, axis=1) & (below > 0)
             if over.any():
                 depth = max(depth, float(below[over].max()))
         return depth
 
-    def _buried_box(self, pose: Pose, box: coal.Box, transform: coal.Transform3s, half: FloatArray, reach: FloatArray, proven: NDArray[np.bool_]) -> tuple[float, int] | None:
+    def _buried_box(
+        self,
+        pose: Pose,
+        box: coal.Box,
+        transform: coal.Transform3s,
+        half: FloatArray,
+        reach: FloatArray,
+        proven: NDArray[np.bool_],
+    ) -> tuple[float, int] | None:
         """A box that touches no surface may still sit inside a solid or under the seabed.
 
         ``proven`` marks the meshes the box is already known to be outside of.
@@ -259,7 +318,9 @@ class ContactChecker:
         if index < 0:
             return None
         result = coal.DistanceResult()
-        distance = coal.distance(self._coal_models[index], self._coal_identity, box, transform, self._distance_request, result)
+        distance = coal.distance(
+            self._coal_models[index], self._coal_identity, box, transform, self._distance_request, result
+        )
         return float(max(distance, 0.0) + half.min()), index
 
 
@@ -288,7 +349,9 @@ def _still_clear(record: _Clear | None, position: list[float], rotation: list[fl
     return record is not None and _moved(record, position, rotation, radius) < record.distance
 
 
-def _remember(records: list[_Clear | None], index: int, position: list[float], rotation: list[float], distance: float) -> None:
+def _remember(
+    records: list[_Clear | None], index: int, position: list[float], rotation: list[float], distance: float
+) -> None:
     # Shrunk by coal's tolerance, so a record never claims more room than there is.
     margin = distance - _DISTANCE_TOL * (1.0 + distance)
     records[index] = _Clear(list(position), list(rotation), margin) if margin > 0 else None

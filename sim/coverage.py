@@ -52,7 +52,9 @@ class SurfaceSamples:
         normals = np.asarray(self.normals, dtype=float).reshape(-1, 3)
         area = np.asarray(self.area, dtype=float).reshape(-1)
         if not len(points) == len(normals) == len(area):
-            raise ValueError(f"expected as many points, normals and areas, got {len(points)}, {len(normals)} and {len(area)}")
+            raise ValueError(
+                f"expected as many points, normals and areas, got {len(points)}, {len(normals)} and {len(area)}"
+            )
         if np.any(area < 0):
             raise ValueError("area: expected values >= 0")
         object.__setattr__(self, "points", points)
@@ -106,18 +108,24 @@ class CoverageTracker:
 
     def __post_init__(self) -> None:
         if not self.max_range > self.min_range >= 0:
-            raise ValueError(f"expected 0 <= min_range < max_range, got min_range={self.min_range} max_range={self.max_range}")
+            raise ValueError(
+                f"expected 0 <= min_range < max_range, got min_range={self.min_range} max_range={self.max_range}"
+            )
         if not 0 < self.max_incidence_deg <= 90:
             raise ValueError(f"max_incidence_deg: expected a value in (0, 90], got {self.max_incidence_deg}")
         if len(self.samples) == 0:
-            raise ValueError("samples: expected at least one surface sample, got none (are the bounds around the structure?)")
+            raise ValueError(
+                "samples: expected at least one surface sample, got none (are the bounds around the structure?)"
+            )
         self.seen = np.zeros(len(self.samples), dtype=bool)
         self._cos_incidence = math.cos(math.radians(self.max_incidence_deg))
         self._total_area = self.samples.total_area
         self._seen_area = 0.0
 
     @classmethod
-    def for_camera(cls, samples: SurfaceSamples, scene: Scene, camera: DepthCameraSettings, max_incidence_deg: float = 70.0) -> CoverageTracker:
+    def for_camera(
+        cls, samples: SurfaceSamples, scene: Scene, camera: DepthCameraSettings, max_incidence_deg: float = 70.0
+    ) -> CoverageTracker:
         """A tracker with the image size, field of view and depth range of a depth camera.
 
         Args:

@@ -26,7 +26,11 @@ MAX_CURRENT_SPEED = 5.0
 
 
 def _speed_ok(settings: object, name: str, speed: float) -> None:
-    checks.require(speed <= MAX_CURRENT_SPEED, name, f"expected a water speed of at most {MAX_CURRENT_SPEED} m/s, got {speed:.3g} m/s")
+    checks.require(
+        speed <= MAX_CURRENT_SPEED,
+        name,
+        f"expected a water speed of at most {MAX_CURRENT_SPEED} m/s, got {speed:.3g} m/s",
+    )
 
 
 def _norm(v: tuple[float, ...]) -> float:
@@ -73,10 +77,18 @@ class DepthProfileCurrentSettings:
         checks.one_of(self, "type", ["depth_profile"])
         checks.require(len(self.depths) >= 2, "depths", f"expected at least 2 depths, got {len(self.depths)}")
         checks.require(
-            len(self.depths) == len(self.velocities), "velocities", f"expected as many velocities as depths, got {len(self.velocities)} and {len(self.depths)}"
+            len(self.depths) == len(self.velocities),
+            "velocities",
+            f"expected as many velocities as depths, got {len(self.velocities)} and {len(self.depths)}",
         )
-        checks.require(all(len(v) == 3 for v in self.velocities), "velocities", "expected 3 values [n, e, d] per velocity")
-        checks.require(all(b > a for a, b in zip(self.depths, self.depths[1:], strict=False)), "depths", f"expected strictly increasing depths, got {list(self.depths)}")
+        checks.require(
+            all(len(v) == 3 for v in self.velocities), "velocities", "expected 3 values [n, e, d] per velocity"
+        )
+        checks.require(
+            all(b > a for a, b in zip(self.depths, self.depths[1:], strict=False)),
+            "depths",
+            f"expected strictly increasing depths, got {list(self.depths)}",
+        )
         _speed_ok(self, "velocities", max(_norm(v) for v in self.velocities))
 
 
@@ -182,7 +194,9 @@ class DepthProfileCurrent:
         self._depths = np.asarray(depths, dtype=float)
         self._velocities = np.asarray(velocities, dtype=float)
         if self._depths.ndim != 1 or self._velocities.shape != (self._depths.size, 3):
-            raise ValueError(f"expected n depths and (n, 3) velocities, got {self._depths.shape} and {self._velocities.shape}")
+            raise ValueError(
+                f"expected n depths and (n, 3) velocities, got {self._depths.shape} and {self._velocities.shape}"
+            )
         if self._depths.size < 2 or np.any(np.diff(self._depths) <= 0):
             raise ValueError(f"expected at least two strictly increasing depths, got {self._depths.tolist()}")
 
@@ -207,7 +221,9 @@ class TidalCurrent:
         phase: Phase ``phi`` at t = 0 (rad); pi/2 starts at peak flood.
     """
 
-    def __init__(self, max_speed: float, minor_axis_ratio: float, direction: float, period: float, phase: float) -> None:
+    def __init__(
+        self, max_speed: float, minor_axis_ratio: float, direction: float, period: float, phase: float
+    ) -> None:
         if period <= 0:
             raise ValueError(f"expected a tidal period > 0 s, got {period}")
         self.max_speed = float(max_speed)
@@ -294,8 +310,16 @@ def current_model(config: CurrentSettings, seed: int | None = None) -> CurrentMo
     if isinstance(config, DepthProfileCurrentSettings):
         return DepthProfileCurrent(config.depths, config.velocities)
     if isinstance(config, TidalCurrentSettings):
-        return TidalCurrent(config.max_speed, config.minor_axis_ratio, math.radians(config.direction_deg), config.period, math.radians(config.phase_deg))
+        return TidalCurrent(
+            config.max_speed,
+            config.minor_axis_ratio,
+            math.radians(config.direction_deg),
+            config.period,
+            math.radians(config.phase_deg),
+        )
     if isinstance(config, GustCurrentSettings):
         entropy = [config.seed] if seed is None else [config.seed, seed]
-        return GustCurrent(config.mean, config.std, config.time_constant, np.random.default_rng(np.random.SeedSequence(entropy)))
+        return GustCurrent(
+            config.mean, config.std, config.time_constant, np.random.default_rng(np.random.SeedSequence(entropy))
+        )
     raise TypeError(f"expected a constant, depth_profile, tidal or gusts current config, got {type(config).__name__}")

@@ -39,7 +39,9 @@ class DepthCamera:
         """
         self.config = config
         self.scene = scene
-        self.intrinsics = CameraIntrinsics.from_fov(config.width, config.height, math.radians(config.horizontal_fov_deg))
+        self.intrinsics = CameraIntrinsics.from_fov(
+            config.width, config.height, math.radians(config.horizontal_fov_deg)
+        )
         self.mount = Pose(np.asarray(config.mount.position, dtype=float), np.radians(config.mount.rpy_deg))
         self._rng = np.random.default_rng(seed)
         optical = self.intrinsics.ray_directions()  # (H*W, 3) unit, optical frame
@@ -86,7 +88,13 @@ class DepthCamera:
         valid = np.isfinite(depth)
         z = depth[valid]
         depth[valid] = z + self._rng.standard_normal(z.shape) * (self.config.depth_noise_coeff * z * z)
-        return DepthFrame(t=float(t), camera_pose=_pose(world), intrinsics=self.intrinsics, depth=depth, max_range=self.config.max_range)
+        return DepthFrame(
+            t=float(t),
+            camera_pose=_pose(world),
+            intrinsics=self.intrinsics,
+            depth=depth,
+            max_range=self.config.max_range,
+        )
 
 
 def _pose(matrix: FloatArray) -> Pose:

@@ -27,7 +27,10 @@ except ImportError:  # pragma: no cover - exercised only where embreex is missin
 LOG = logging.getLogger(__name__)
 
 # Three skewed directions for the inside test (see RayCaster.inside).
-_INSIDE_DIRECTIONS = [v / np.linalg.norm(v) for v in np.array([[0.5773, 0.6234, -0.5271], [-0.3127, 0.8711, 0.3786], [0.7919, -0.2417, 0.5607]])]
+_INSIDE_DIRECTIONS = [
+    v / np.linalg.norm(v)
+    for v in np.array([[0.5773, 0.6234, -0.5271], [-0.3127, 0.8711, 0.3786], [0.7919, -0.2417, 0.5607]])
+]
 
 
 class RayCaster:
@@ -72,14 +75,16 @@ class RayCaster:
             try:  # trimesh's ray tracer needs rtree for its triangle tree
                 import rtree  # noqa: F401
             except ImportError:
-                raise ImportError("ray casting without embreex uses trimesh's ray tracer, " "which needs rtree: pip install embreex (or rtree)") from None
+                raise ImportError(
+                    "ray casting without embreex uses trimesh's ray tracer, "
+                    "which needs rtree: pip install embreex (or rtree)"
+                ) from None
             if use_embree:
                 LOG.warning("embreex is not installed: ray casting falls back to trimesh's slow ray tracer")
 
     def _embree_mesh(self, scene: Any, mesh: trimesh.Trimesh) -> Any:
         vertices = (np.asarray(mesh.vertices) - self._origin).astype(np.float32)
         return _EmbreeTriangleMesh(scene=scene, vertices=vertices, indices=np.asarray(mesh.faces).astype(np.int32))
-
 
     def raycast(self, origins: ArrayLike, directions: ArrayLike, max_range: float | ArrayLike) -> FloatArray:
         """Distance to the first surface along each ray.
@@ -95,7 +100,9 @@ class RayCaster:
         distance, _ = self.raycast_ids(origins, directions, max_range, with_ids=False)
         return distance
 
-    def raycast_ids(self, origins: ArrayLike, directions: ArrayLike, max_range: float | ArrayLike, with_ids: bool = True) -> tuple[FloatArray, NDArray[np.int64]]:
+    def raycast_ids(
+        self, origins: ArrayLike, directions: ArrayLike, max_range: float | ArrayLike, with_ids: bool = True
+    ) -> tuple[FloatArray, NDArray[np.int64]]:
         """Like :meth:`raycast`, also telling what was hit.
 
         Args:
@@ -147,7 +154,9 @@ class RayCaster:
         o = np.asarray(origin, dtype=float)
         d = np.asarray(directions)
         if o.shape != (3,) or d.ndim != 2 or d.shape[1] != 3:
-            raise ValueError(f"expected an origin of shape (3,) and directions of shape (N, 3), got {o.shape} and {d.shape}")
+            raise ValueError(
+                f"expected an origin of shape (3,) and directions of shape (N, 3), got {o.shape} and {d.shape}"
+            )
         n = len(d)
         limit = np.broadcast_to(np.asarray(max_range, dtype=float), (n,))
         if n == 0:
@@ -155,7 +164,9 @@ class RayCaster:
         if not limit.min() > 0:
             raise ValueError(f"max_range: expected values > 0, got min {limit.min()}")
         if self._embree is None:
-            distance, _ = self._fallback_cast(np.broadcast_to(o, d.shape), d.astype(float), limit, np.full(n, -1, dtype=np.int64))
+            distance, _ = self._fallback_cast(
+                np.broadcast_to(o, d.shape), d.astype(float), limit, np.full(n, -1, dtype=np.int64)
+            )
             return distance
         o32 = np.broadcast_to((o - self._origin).astype(np.float32), (n, 3))
         d32 = d if d.dtype == np.float32 else d.astype(np.float32)
@@ -165,7 +176,9 @@ class RayCaster:
         distance[hit_distance >= far] = np.nan  # a miss returns the initial far value unchanged
         return distance
 
-    def _fallback_cast(self, o: FloatArray, d: FloatArray, limit: FloatArray, ids: NDArray[np.int64]) -> tuple[FloatArray, NDArray[np.int64]]:
+    def _fallback_cast(
+        self, o: FloatArray, d: FloatArray, limit: FloatArray, ids: NDArray[np.int64]
+    ) -> tuple[FloatArray, NDArray[np.int64]]:
         if self._fallback is None:
             self._fallback = trimesh.ray.ray_triangle.RayMeshIntersector(self.mesh)
         distance = np.full(len(o), np.nan)
@@ -183,7 +196,9 @@ class RayCaster:
         return distance, ids
 
     @staticmethod
-    def _check_rays(origins: ArrayLike, directions: ArrayLike, max_range: float | ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def _check_rays(
+        origins: ArrayLike, directions: ArrayLike, max_range: float | ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
         o = np.asarray(origins, dtype=float)
         d = np.asarray(directions, dtype=float)
         if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:

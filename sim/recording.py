@@ -165,9 +165,12 @@ def fix_mode(path: str | Path) -> None:
     os.chmod(path, file_mode())
 
 
-def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
-    """Write a file atomically: ``write`` fills a temporary file in the same folder, which
-    is synced to disk and renamed over ``path`` (a reader never sees a partial file)."""
+def atomic_write(path: str | Path, write: Callable[[BinaryIO], object]) -> None:
+    """Write a file atomically.
+
+    ``write`` fills a temporary file in the same folder, which is synced to disk and
+    renamed over ``path`` (a reader never sees a partial file); what it returns is ignored.
+    """
     target = Path(path)
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     try:
@@ -213,9 +216,11 @@ def _nanoseconds(t: float) -> int:
 
 
 def viewer_pose(eta: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """A NED / FRD pose ``eta`` as viewers want it: position in ``map`` (x east, y north,
-    z up) and the ``base_link`` (x forward, y left, z up) orientation as a quaternion
-    ``[x, y, z, w]``."""
+    """A NED / FRD pose ``eta`` as viewers want it.
+
+    Returns the position in ``map`` (x east, y north, z up) and the ``base_link``
+    (x forward, y left, z up) orientation as a quaternion ``[x, y, z, w]``.
+    """
     position = ned_to_zup(eta[:3])
     quat = Rotation.from_matrix(ned_rotation_to_zup(rotation_matrix(eta[3:6]))).as_quat()
     return position, quat
@@ -270,18 +275,26 @@ class McapRecorder:
             vertices = ned_to_zup(np.asarray(mesh.vertices, dtype=float))
             rgba = _SEABED_COLOR if name == "seabed" else _STRUCTURE_COLOR
             primitive = TriangleListPrimitive(
-                pose=FoxglovePose(position=Vector3(x=0.0, y=0.0, z=0.0), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+                pose=FoxglovePose(
+                    position=Vector3(x=0.0, y=0.0, z=0.0), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+                ),
                 points=[Point3(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in vertices],
                 color=Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]),
                 indices=[int(i) for i in np.asarray(mesh.faces).ravel()],
             )
-            entities.append(SceneEntity(timestamp=_stamp(t), frame_id=VIEWER_WORLD_FRAME, id=name, frame_locked=True, triangles=[primitive]))
+            entities.append(
+                SceneEntity(
+                    timestamp=_stamp(t), frame_id=VIEWER_WORLD_FRAME, id=name, frame_locked=True, triangles=[primitive]
+                )
+            )
         self._scene.log(SceneUpdate(entities=entities), log_time=_nanoseconds(t))
         self.messages_written += 1
 
     def write_event(self, t: float, message: str, level: LogLevel = LogLevel.Info) -> None:
         """Log a text event at simulated time ``t`` (s)."""
-        self._events.log(Log(timestamp=_stamp(t), level=level, message=message, name="merrow.sim"), log_time=_nanoseconds(t))
+        self._events.log(
+            Log(timestamp=_stamp(t), level=level, message=message, name="merrow.sim"), log_time=_nanoseconds(t)
+        )
         self.messages_written += 1
 
     def write_depth(self, frame: DepthFrame) -> None:
@@ -293,11 +306,16 @@ class McapRecorder:
             depth[::stride, ::stride] = frame.depth[::stride, ::stride]
             frame = DepthFrame(frame.t, frame.camera_pose, k, depth, frame.max_range)
         points = ned_to_zup(frame.points_world()).astype(np.float32)
-        fields = [PackedElementField(name=axis, offset=4 * i, type=PackedElementFieldNumericType.Float32) for i, axis in enumerate("xyz")]
+        fields = [
+            PackedElementField(name=axis, offset=4 * i, type=PackedElementFieldNumericType.Float32)
+            for i, axis in enumerate("xyz")
+        ]
         cloud = PointCloud(
             timestamp=_stamp(frame.t),
             frame_id=VIEWER_WORLD_FRAME,
-            pose=FoxglovePose(position=Vector3(x=0.0, y=0.0, z=0.0), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+            pose=FoxglovePose(
+                position=Vector3(x=0.0, y=0.0, z=0.0), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+            ),
             point_stride=12,
             fields=fields,
             data=points.tobytes(),
@@ -311,7 +329,9 @@ class McapRecorder:
         translation, rotation = _zup_parts(eta)
         true_pose = FoxglovePose(position=translation, orientation=rotation)
         self._pose.log(PoseInFrame(timestamp=stamp, frame_id=VIEWER_WORLD_FRAME, pose=true_pose), log_time=ns)
-        self._estimate.log(PoseInFrame(timestamp=stamp, frame_id=VIEWER_WORLD_FRAME, pose=_zup_pose(eta_estimate)), log_time=ns)
+        self._estimate.log(
+            PoseInFrame(timestamp=stamp, frame_id=VIEWER_WORLD_FRAME, pose=_zup_pose(eta_estimate)), log_time=ns
+        )
         transform = FrameTransform(
             timestamp=stamp,
             parent_frame_id=VIEWER_WORLD_FRAME,
@@ -333,14 +353,20 @@ class McapRecorder:
                 self.write_depth(message)
         if result.collision is not None:
             c = result.collision
-            self.write_event(t, f"collision with {c.what} at {np.round(c.position, 2).tolist()} (penetration {c.penetration:.3f} m)", LogLevel.Warning)
+            self.write_event(
+                t,
+                f"collision with {c.what} at {np.round(c.position, 2).tolist()} (penetration {c.penetration:.3f} m)",
+                LogLevel.Warning,
+            )
         if t + 1e-9 >= self._next_flush and time.monotonic() - self._last_flush_wall >= self.settings.flush_wall_period:
             self.flush()
             self._next_flush = t + self.settings.flush_period
 
     def flush(self) -> None:
-        """End the current chunk and sync the file: what was logged so far survives a kill
-        or a power loss."""
+        """End the current chunk and sync the file.
+
+        What was logged so far survives a kill or a power loss.
+        """
         if self._closed:
             return
         self._writer.flush()
@@ -363,7 +389,9 @@ class McapRecorder:
 
 def save_states(path: str | Path, log: SimulationLog, thruster_names: list[str] | None = None) -> None:
     """Write the log's columns into a compressed ``.npz`` file (see :meth:`SimulationLog.arrays`)."""
-    arrays = log.arrays()
+    # Any: numpy's stub types every keyword of savez_compressed as an array or its
+    # allow_pickle flag; the column names never collide with that flag.
+    arrays: dict[str, Any] = log.arrays()
     if thruster_names is not None:
         arrays["thruster_names"] = np.array(thruster_names, dtype=str)
     atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
@@ -386,7 +414,9 @@ def _radial_outline(mesh: trimesh.Trimesh, centre: FloatArray, n: int = 120) -> 
     lo, hi = float(mesh.bounds[0, 2]), float(mesh.bounds[1, 2])
     span = max(hi - lo, 1e-6)
     heights = np.linspace(lo + 1e-4 * span, hi - 1e-4 * span, n)
-    lines, _, _ = trimesh.intersections.mesh_multiplane(mesh, np.array([0.0, 0.0, lo]), np.array([0.0, 0.0, 1.0]), heights - lo)
+    lines, _, _ = trimesh.intersections.mesh_multiplane(
+        mesh, np.array([0.0, 0.0, lo]), np.array([0.0, 0.0, 1.0]), heights - lo
+    )
     radius = np.array([np.linalg.norm(seg.reshape(-1, 2) - centre, axis=1).max() if len(seg) else 0.0 for seg in lines])
     return radius, heights
 
@@ -544,8 +574,12 @@ def record_run(
             "steps": int(log.states.size),
             "distance": travelled_distance(log.states["eta"]),
             "collisions": len(log.collisions),
-            "collision_details": [{"t": c.t, "what": c.what, "penetration": c.penetration, "position": [float(v) for v in c.position]} for c in log.collisions],
-            "min_clearance": simulator.min_clearance,  # m, vehicle box to the nearest structure; null without contact checks
+            "collision_details": [
+                {"t": c.t, "what": c.what, "penetration": c.penetration, "position": [float(v) for v in c.position]}
+                for c in log.collisions
+            ],
+            # m, vehicle box to the nearest structure; null without contact checks
+            "min_clearance": simulator.min_clearance,
             "wall_time": wall,
             "realtime_factor": simulated / wall if wall > 0 else None,
             "complete": complete,

@@ -118,7 +118,9 @@ class Orbit:
         theta = self.start_angle + self._rate * tau
         c, s = math.cos(theta), math.sin(theta)
         r = self.radius
-        position = np.array([self.center[0] + r * c, self.center[1] + r * s, self.depth, float(wrap_angle(theta + math.pi))])
+        position = np.array(
+            [self.center[0] + r * c, self.center[1] + r * s, self.depth, float(wrap_angle(theta + math.pi))]
+        )
         if not moving:
             return ReferenceSample(t=t, position=position, velocity=np.zeros(4), acceleration=np.zeros(4))
         w = self._rate
@@ -129,7 +131,9 @@ class Orbit:
 
 def structures_centroid(scenario: World) -> FloatArray:
     """Mean of the structures' placement positions ``[x, y, z]`` (NED, m)."""
-    positions = [np.asarray(s.pose.position if isinstance(s, MeshFile) else s.position, dtype=float) for s in scenario.structures]
+    positions = [
+        np.asarray(s.pose.position if isinstance(s, MeshFile) else s.position, dtype=float) for s in scenario.structures
+    ]
     return np.mean(positions, axis=0)
 
 
@@ -154,8 +158,13 @@ def default_orbit(scenario: World, speed: float = 0.3, revolutions: float = 1.0)
     offset = start[:2] - centre[:2]
     radius = float(np.linalg.norm(offset))
     if radius < 1.0:
-        raise ValueError(f"default orbit: the start position {start.tolist()} is within 1 m " f"of the structures' centre {centre[:2].tolist()}; give a reference")
+        raise ValueError(
+            f"default orbit: the start position {start.tolist()} is within 1 m "
+            f"of the structures' centre {centre[:2].tolist()}; give a reference"
+        )
     limits = scenario.vehicle.limits.velocity
     speed = min(float(speed), 0.8 * min(limits[0], limits[1]), 0.8 * limits[3] * radius)
     depth = float(np.clip(start[2], scenario.bounds.min[2], scenario.bounds.max[2]))
-    return Orbit(centre[:2], radius, depth, speed, start_angle=math.atan2(offset[1], offset[0]), revolutions=revolutions)
+    return Orbit(
+        centre[:2], radius, depth, speed, start_angle=math.atan2(offset[1], offset[0]), revolutions=revolutions
+    )

@@ -106,7 +106,9 @@ class Scene:
         """Distance to the first surface along each ray; see :meth:`merrow.sim.raycast.RayCaster.raycast`."""
         return self._rays.raycast(origins, directions, max_range)
 
-    def raycast_ids(self, origins: ArrayLike, directions: ArrayLike, max_range: float | ArrayLike, with_ids: bool = True) -> tuple[FloatArray, NDArray[np.int64]]:
+    def raycast_ids(
+        self, origins: ArrayLike, directions: ArrayLike, max_range: float | ArrayLike, with_ids: bool = True
+    ) -> tuple[FloatArray, NDArray[np.int64]]:
         """Like :meth:`raycast`, also telling what was hit (an index into :attr:`names`, -1 for no hit)."""
         return self._rays.raycast_ids(origins, directions, max_range, with_ids)
 
@@ -139,7 +141,9 @@ class Scene:
         """Drop the remembered clearances of the contact broad phase (answers stay the same)."""
         self._contact.forget()
 
-    def surface_samples(self, spacing: float, bounds: Bounds | None = None, seed: int = 0, include_seabed: bool = False) -> SurfaceSamples:
+    def surface_samples(
+        self, spacing: float, bounds: Bounds | None = None, seed: int = 0, include_seabed: bool = False
+    ) -> SurfaceSamples:
         """Random points spread over the surfaces, about one per ``spacing^2`` m^2.
 
         Each face receives ``floor(area / spacing^2 + U)`` uniform points (``U`` uniform
@@ -185,7 +189,9 @@ class Scene:
         return SurfaceSamples(points=p, normals=n, area=np.full(len(p), cell), structure=owner)
 
 
-def _sample_mesh(mesh: trimesh.Trimesh, cell: float, rng: np.random.Generator, bounds: Bounds | None) -> tuple[FloatArray, FloatArray]:
+def _sample_mesh(
+    mesh: trimesh.Trimesh, cell: float, rng: np.random.Generator, bounds: Bounds | None
+) -> tuple[FloatArray, FloatArray]:
     """Stratified area-weighted samples of one mesh: (points, face normals)."""
     triangles = np.asarray(mesh.triangles)
     areas = np.asarray(mesh.area_faces)

@@ -45,7 +45,11 @@ class DepthCameraSettings:
         checks.in_range(self, "height", 2)
         checks.in_range(self, "horizontal_fov_deg", 0.0, 180.0, low_open=True, high_open=True)
         checks.non_negative(self, "min_range", "depth_noise_coeff")
-        checks.require(self.min_range < self.max_range, "min_range", f"expected min_range < max_range, got {self.min_range} and {self.max_range}")
+        checks.require(
+            self.min_range < self.max_range,
+            "min_range",
+            f"expected min_range < max_range, got {self.min_range} and {self.max_range}",
+        )
 
 
 @dataclass(frozen=True, kw_only=True)

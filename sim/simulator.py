@@ -117,7 +117,9 @@ class SimulatorSettings:
         if self.contact_rate is not None and not self.contact_rate > 0:
             raise ValueError(f"SimulatorSettings.contact_rate: expected a rate > 0 Hz or None, got {self.contact_rate}")
         if self.clearance_rate is not None and not self.clearance_rate > 0:
-            raise ValueError(f"SimulatorSettings.clearance_rate: expected a rate > 0 Hz or None, got {self.clearance_rate}")
+            raise ValueError(
+                f"SimulatorSettings.clearance_rate: expected a rate > 0 Hz or None, got {self.clearance_rate}"
+            )
 
 
 class Table:
@@ -130,7 +132,9 @@ class Table:
 
     def __init__(self, columns: dict[str, tuple[tuple[int, ...], Any]], capacity: int = 1024) -> None:
         self._columns = columns
-        self._data = {name: np.zeros((max(capacity, 1), *shape), dtype=dtype) for name, (shape, dtype) in columns.items()}
+        self._data = {
+            name: np.zeros((max(capacity, 1), *shape), dtype=dtype) for name, (shape, dtype) in columns.items()
+        }
         self._arrays = list(self._data.values())
         self.size = 0
 
@@ -220,7 +224,13 @@ class SimulationLog:
     def arrays(self) -> dict[str, np.ndarray]:
         """Flat name -> array mapping (``t``, ``eta``, ..., ``imu_t``, ``vo_valid``, ...)."""
         out: dict[str, np.ndarray] = {name: self.states[name] for name in self.states.names()}
-        for prefix, table in (("imu", self.imu), ("pressure", self.pressure), ("ahrs", self.ahrs), ("vo", self.visual_odometry), ("depth", self.depth)):
+        for prefix, table in (
+            ("imu", self.imu),
+            ("pressure", self.pressure),
+            ("ahrs", self.ahrs),
+            ("vo", self.visual_odometry),
+            ("depth", self.depth),
+        ):
             for name in table.names():
                 out[f"{prefix}_{name}"] = table[name]
         out["collision_t"] = np.array([c.t for c in self.collisions], dtype=float)
@@ -414,7 +424,9 @@ class Simulator:
         self._u[6:9] = current
         self._block_x, self._block_xdot = self._block(n).evaluate(self._x, self._u)
         if not np.isfinite(self._block_x).all():
-            raise FloatingPointError(f"vehicle state became non-finite after t={self.t:.3f} s (from {self._x.tolist()})")
+            raise FloatingPointError(
+                f"vehicle state became non-finite after t={self.t:.3f} s (from {self._x.tolist()})"
+            )
         self._block_current = np.asarray(current, dtype=float).copy()
         self._block_n = n
         self._block_i = 0
@@ -451,7 +463,9 @@ class Simulator:
             "depth": _Schedule(sensors.depth_camera.rate, self.dt),
             "vo": _Schedule(sensors.visual_odometry.rate, self.dt),
         }
-        self._xdot = np.asarray(self.model.derivative(self._x, self._tau, self.current.velocity(0.0, self._x[:3])), dtype=float)
+        self._xdot = np.asarray(
+            self.model.derivative(self._x, self._tau, self.current.velocity(0.0, self._x[:3])), dtype=float
+        )
         self._ready = True
 
     @property
@@ -476,7 +490,9 @@ class Simulator:
         self._x[6:] = 0.0 if nu is None else np.asarray(nu, dtype=float).reshape(6)
         self._block_n = 0  # integrate afresh from here
         if self.current is not None:
-            self._xdot = np.asarray(self.model.derivative(self._x, self._tau, self.current.velocity(self.t, self._x[:3])), dtype=float)
+            self._xdot = np.asarray(
+                self.model.derivative(self._x, self._tau, self.current.velocity(self.t, self._x[:3])), dtype=float
+            )
 
     def set_thrust(self, thrust: ArrayLike) -> None:
         """Thruster forces (N) applied while no controller is attached (clipped to limits)."""
@@ -503,7 +519,9 @@ class Simulator:
         contact = self.scene.vehicle_contact(t, pose, self._vehicle_size)
         if self._clearance_schedule.due(self._k):
             # The scene only measures structures that could beat the record.
-            self._min_clearance = min(self._min_clearance, self.scene.vehicle_clearance(pose, self._vehicle_size, limit=self._min_clearance))
+            self._min_clearance = min(
+                self._min_clearance, self.scene.vehicle_clearance(pose, self._vehicle_size, limit=self._min_clearance)
+            )
         touching = contact is not None
         event = None
         if touching and not self._in_contact:
@@ -517,7 +535,12 @@ class Simulator:
         messages: list[Message] = []
         s = self._schedules
         k = self._k
-        assert self.imu is not None and self.pressure is not None and self.ahrs is not None and self.visual_odometry is not None  # setup() made them
+        assert (
+            self.imu is not None
+            and self.pressure is not None
+            and self.ahrs is not None
+            and self.visual_odometry is not None
+        )  # setup() made them
         if s["imu"].due(k):
             sample = self.imu.measure(t, eta, nu, self._xdot[6:])
             self.log.imu.append(t, sample.angular_velocity, sample.specific_force)
@@ -546,7 +569,14 @@ class Simulator:
                 self.estimator.process(message)
         return messages
 
-    def _control(self, t: float, eta: FloatArray, nu: FloatArray, current: FloatArray, reference: ReferenceSample | Trajectory | None) -> None:
+    def _control(
+        self,
+        t: float,
+        eta: FloatArray,
+        nu: FloatArray,
+        current: FloatArray,
+        reference: ReferenceSample | Trajectory | None,
+    ) -> None:
         if self.estimator is None:
             self._estimate = VehicleState(t, eta, nu, current)
         else:
@@ -558,7 +588,11 @@ class Simulator:
         else:
             ref = reference.sample(t)
         assert self.controller is not None  # step() controls only with a controller
-        self._thrust = np.clip(np.asarray(self.controller.step(t, self._estimate, ref), dtype=float), self.model.thrust_min, self.model.thrust_max)
+        self._thrust = np.clip(
+            np.asarray(self.controller.step(t, self._estimate, ref), dtype=float),
+            self.model.thrust_min,
+            self.model.thrust_max,
+        )
         self._tau = self.model.thruster_matrix @ self._thrust
         if self.estimator is not None:
             self.estimator.control_input(t, self._tau.copy())
@@ -597,7 +631,9 @@ class Simulator:
         current = self._block_current
         if self.controller is None and self.estimator is None:
             self._estimate = VehicleState(t, eta, nu, current)
-        self.log.states.append(t, eta, nu, self._estimate.eta, self._estimate.nu, self._thrust, current, self._in_contact)
+        self.log.states.append(
+            t, eta, nu, self._estimate.eta, self._estimate.nu, self._thrust, current, self._in_contact
+        )
         i = self._block_i
         self._x = self._block_x[i]
         self._xdot = self._block_xdot[i]

@@ -69,12 +69,26 @@ class GravityBase:
         checks.finite(self)
         checks.one_of(self, "type", ["gravity_base"])
         checks.length(self, "position", 3)
-        checks.positive(self, "slab_radius", "slab_height", "cone_base_radius", "cone_top_radius", "cone_height", "shaft_radius")
+        checks.positive(
+            self, "slab_radius", "slab_height", "cone_base_radius", "cone_top_radius", "cone_height", "shaft_radius"
+        )
         checks.non_negative(self, "top_depth")
         cone_top = self.position[2] - self.slab_height - self.cone_height
-        checks.require(self.top_depth < cone_top, "top_depth", f"{self.top_depth} must be shallower than the cone top at depth {cone_top}")
-        checks.require(self.cone_base_radius <= self.slab_radius, "cone_base_radius", f"{self.cone_base_radius} must not exceed slab_radius {self.slab_radius}")
-        checks.require(self.shaft_radius <= self.slab_radius, "shaft_radius", f"{self.shaft_radius} must not exceed slab_radius {self.slab_radius}")
+        checks.require(
+            self.top_depth < cone_top,
+            "top_depth",
+            f"{self.top_depth} must be shallower than the cone top at depth {cone_top}",
+        )
+        checks.require(
+            self.cone_base_radius <= self.slab_radius,
+            "cone_base_radius",
+            f"{self.cone_base_radius} must not exceed slab_radius {self.slab_radius}",
+        )
+        checks.require(
+            self.shaft_radius <= self.slab_radius,
+            "shaft_radius",
+            f"{self.shaft_radius} must not exceed slab_radius {self.slab_radius}",
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -111,10 +125,13 @@ class Monopile:
         checks.require(
             self.top_depth < self.transition_piece_bottom_depth < foot,
             "transition_piece_bottom_depth",
-            f"{self.transition_piece_bottom_depth} must lie between " f"top_depth {self.top_depth} and the foot at depth {foot}",
+            f"{self.transition_piece_bottom_depth} must lie between "
+            f"top_depth {self.top_depth} and the foot at depth {foot}",
         )
         checks.require(
-            self.transition_piece_radius > self.pile_radius, "transition_piece_radius", f"{self.transition_piece_radius} must exceed pile_radius {self.pile_radius}"
+            self.transition_piece_radius > self.pile_radius,
+            "transition_piece_radius",
+            f"{self.transition_piece_radius} must exceed pile_radius {self.pile_radius}",
         )
         checks.require(
             self.scour_protection_radius == 0.0 or self.scour_protection_radius > self.pile_radius,
@@ -274,7 +291,9 @@ def structure_mesh(config: Structure) -> trimesh.Trimesh:
     }
     builder: Any = builders.get(type(config))
     if builder is None:
-        raise TypeError(f"expected a structure config ({', '.join(b.__name__ for b in builders)}), got {type(config).__name__}")
+        raise TypeError(
+            f"expected a structure config ({', '.join(b.__name__ for b in builders)}), got {type(config).__name__}"
+        )
     return builder(config)
 
 
@@ -466,7 +485,9 @@ def _mesh_file(c: MeshFile) -> trimesh.Trimesh:
         if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
             raise ValueError("no triangles")
     except Exception as exc:  # trimesh raises many types for unreadable files
-        raise ValueError(f"structure {c.name!r}: file: expected a readable STL/OBJ/PLY mesh, {c.file} failed ({exc})") from None
+        raise ValueError(
+            f"structure {c.name!r}: file: expected a readable STL/OBJ/PLY mesh, {c.file} failed ({exc})"
+        ) from None
     mesh = loaded.copy()
     mesh.apply_scale(c.scale)
     transform = np.eye(4)
@@ -476,7 +497,14 @@ def _mesh_file(c: MeshFile) -> trimesh.Trimesh:
     return _outward(mesh)
 
 
-def ship_hull_mesh(length: float = 30.0, beam: float = 8.0, draft: float = 4.0, freeboard: float = 1.5, stations: int = 25, section_points: int = 13) -> trimesh.Trimesh:
+def ship_hull_mesh(
+    length: float = 30.0,
+    beam: float = 8.0,
+    draft: float = 4.0,
+    freeboard: float = 1.5,
+    stations: int = 25,
+    section_points: int = 13,
+) -> trimesh.Trimesh:
     """A closed, simplified ship hull (the source of ``launch_configs/meshes/hull.stl``).
 
     Sections are superellipses (boxy midship, bilge rounded) with vertical topsides up
@@ -496,7 +524,9 @@ def ship_hull_mesh(length: float = 30.0, beam: float = 8.0, draft: float = 4.0, 
         starboard, z down, waterline at z = 0 (so the keel is at z = draft).
     """
     if min(length, beam, draft, freeboard) <= 0:
-        raise ValueError(f"expected positive hull dimensions, got length={length} beam={beam} draft={draft} freeboard={freeboard}")
+        raise ValueError(
+            f"expected positive hull dimensions, got length={length} beam={beam} draft={draft} freeboard={freeboard}"
+        )
     if stations < 3 or section_points < 3:
         raise ValueError(f"expected stations >= 3 and section_points >= 3, got {stations} and {section_points}")
     s = np.linspace(-0.98, 0.98, stations)  # stern (-) to bow (+); the ends are capped
@@ -553,7 +583,13 @@ def structure_contains(config: Structure, points: Any) -> NDArray[np.bool_]:
         return (height >= 0.0) & (height <= total) & (radial <= _profile_radius(config, height))
     if isinstance(config, HarbourWall):
         x, y, z = _local(p, config.position, config.yaw_deg)
-        return (x >= -config.thickness) & (x <= 0.0) & (np.abs(y) <= 0.5 * config.length) & (z >= -config.height) & (z <= 0.0)
+        return (
+            (x >= -config.thickness)
+            & (x <= 0.0)
+            & (np.abs(y) <= 0.5 * config.length)
+            & (z >= -config.height)
+            & (z <= 0.0)
+        )
     if isinstance(config, TestTank):
         x, y, z = _local(p, config.position, 0.0)
         hx, hy, t = 0.5 * config.size[0], 0.5 * config.size[1], config.wall_thickness
@@ -579,18 +615,32 @@ def structure_contains(config: Structure, points: Any) -> NDArray[np.bool_]:
 def structure_extent(config: Structure) -> tuple[FloatArray, FloatArray]:
     """The axis-aligned box ``(lowest corner, highest corner)`` around a structure (NED, m)."""
     if isinstance(config, (GravityBase, Monopile)):
-        radius = max(config.slab_radius, config.shaft_radius) if isinstance(config, GravityBase) else max(config.pile_radius, config.transition_piece_radius, config.scour_protection_radius)
+        radius = (
+            max(config.slab_radius, config.shaft_radius)
+            if isinstance(config, GravityBase)
+            else max(config.pile_radius, config.transition_piece_radius, config.scour_protection_radius)
+        )
         centre = np.asarray(config.position, dtype=float)
         return centre - (radius, radius, centre[2] - config.top_depth), centre + (radius, radius, 0.0)
     if isinstance(config, HarbourWall):
-        corners = _box_corners((-config.thickness, 0.0), (-0.5 * config.length, 0.5 * config.length), (-config.height, 0.0))
+        corners = _box_corners(
+            (-config.thickness, 0.0), (-0.5 * config.length, 0.5 * config.length), (-config.height, 0.0)
+        )
         return _world_extent(corners, config.position, config.yaw_deg)
     if isinstance(config, TestTank):
-        hx, hy, t = 0.5 * config.size[0] + config.wall_thickness, 0.5 * config.size[1] + config.wall_thickness, config.wall_thickness
+        hx, hy, t = (
+            0.5 * config.size[0] + config.wall_thickness,
+            0.5 * config.size[1] + config.wall_thickness,
+            config.wall_thickness,
+        )
         return _world_extent(_box_corners((-hx, hx), (-hy, hy), (-config.size[2], t)), config.position, 0.0)
     if isinstance(config, QuarryFace):
         relief = _quarry_relief(config)[2]
-        corners = _box_corners((_quarry_back(config), float(relief.max())), (-0.5 * config.width, 0.5 * config.width), (-config.height, 0.0))
+        corners = _box_corners(
+            (_quarry_back(config), float(relief.max())),
+            (-0.5 * config.width, 0.5 * config.width),
+            (-config.height, 0.0),
+        )
         return _world_extent(corners, config.position, config.yaw_deg)
     if isinstance(config, MeshFile):
         bounds = _placed_mesh_file(config).bounds
@@ -612,7 +662,9 @@ def _profile_radius(c: GravityBase | Monopile, height: FloatArray) -> FloatArray
     return np.asarray(radius, dtype=float)
 
 
-def _local(p: FloatArray, position: tuple[float, float, float], yaw_deg: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _local(
+    p: FloatArray, position: tuple[float, float, float], yaw_deg: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Points in a structure's local frame (rotated by ``-yaw`` about z around ``position``)."""
     d = p - np.asarray(position, dtype=float)
     yaw = math.radians(yaw_deg)
@@ -624,7 +676,9 @@ def _box_corners(xs: tuple[float, float], ys: tuple[float, float], zs: tuple[flo
     return np.array([(x, y, z) for x in xs for y in ys for z in zs], dtype=float)
 
 
-def _world_extent(corners: FloatArray, position: tuple[float, float, float], yaw_deg: float) -> tuple[FloatArray, FloatArray]:
+def _world_extent(
+    corners: FloatArray, position: tuple[float, float, float], yaw_deg: float
+) -> tuple[FloatArray, FloatArray]:
     world = corners @ rotation_matrix([0.0, 0.0, math.radians(yaw_deg)]).T + np.asarray(position, dtype=float)
     return world.min(axis=0), world.max(axis=0)
 

@@ -111,7 +111,9 @@ class VisualOdometry:
         if previous is None:
             return None
         delta = _relative_pose(previous, eta)
-        sigma_t = self.config.translation_noise * float(np.linalg.norm(delta.position)) + self.config.translation_noise_floor
+        sigma_t = (
+            self.config.translation_noise * float(np.linalg.norm(delta.position)) + self.config.translation_noise_floor
+        )
         sigma_r = self.config.rotation_noise
         covariance = np.diag([sigma_t**2] * 3 + [sigma_r**2] * 3)
         valid = not dropout and self.view_trackable(depth_frame)

@@ -1,7 +1,7 @@
 """What a simulated world is: a vehicle in a body of water with structures, a current and sensors.
 
 :class:`World` is everything the simulator needs to run (the launch config's scenario
-file adds only its name and description). Build one in plain Python, e.g.::
+file only makes its name required and adds a description). Build one in plain Python, e.g.::
 
     World(vehicle=params, water=Water(depth=45.0), bounds=Bounds((-30, -30, 0), (30, 30, 45)),
           initial_pose=PoseSettings((-20.0, 0.0, 20.0)), structures=(Monopile(position=(0, 0, 45)),))
@@ -73,6 +73,7 @@ class World:
         current: The water current.
         sensors: The sensor suite.
         simulation: Integration settings.
+        name: Short name, used in logs and run summaries.
     """
 
     vehicle: VehicleParameters
@@ -84,6 +85,7 @@ class World:
     current: CurrentSettings = field(default_factory=still_water)
     sensors: SensorSuite = field(default_factory=SensorSuite)
     simulation: IntegrationSettings = field(default_factory=IntegrationSettings)
+    name: str = "world"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "structures", tuple(self.structures))
@@ -92,7 +94,11 @@ class World:
         checks.require(len(self.structures) >= 1, "structures", "expected at least one structure")
         position = self.initial_pose.position
         checks.require(self.bounds.contains(position), "initial_pose", f"position {list(position)} lies outside bounds")
-        checks.require(position[2] < self.water.depth, "initial_pose", f"position is at or below the seabed (water.depth {self.water.depth} m)")
+        checks.require(
+            position[2] < self.water.depth,
+            "initial_pose",
+            f"position is at or below the seabed (water.depth {self.water.depth} m)",
+        )
         for index, structure in enumerate(self.structures):
             try:
                 low, high = structure_extent(structure)
@@ -103,10 +109,17 @@ class World:
             checks.require(
                 overlaps,
                 f"structures[{index}]",
-                f"{structure.name!r} spans {_corners(low, high)}, entirely outside bounds " f"{_corners(self.bounds.min, self.bounds.max)} (coverage would be empty)",
+                f"{structure.name!r} spans {_corners(low, high)}, entirely outside bounds "
+                f"{_corners(self.bounds.min, self.bounds.max)} (coverage would be empty)",
             )
-            checks.require(not inside, "initial_pose", f"position {list(position)} lies inside structure {structure.name!r} (structures[{index}])")
+            checks.require(
+                not inside,
+                "initial_pose",
+                f"position {list(position)} lies inside structure {structure.name!r} (structures[{index}])",
+            )
 
 
 def _corners(low: object, high: object) -> str:
-    return f"{np.round(np.asarray(low, dtype=float), 3).tolist()}..{np.round(np.asarray(high, dtype=float), 3).tolist()}"
+    return (
+        f"{np.round(np.asarray(low, dtype=float), 3).tolist()}..{np.round(np.asarray(high, dtype=float), 3).tolist()}"
+    )

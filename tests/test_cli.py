@@ -54,7 +54,10 @@ def test_validate_shipped_configs_exit_zero() -> None:
         (lambda d: d.update(colour="red"), "colour: unknown key"),
         (lambda d: d.pop("water"), "water: required key is missing"),
         (lambda d: d["structures"][0].update(type="lighthouse"), "structures[0]"),
-        (lambda d: d["structures"].append({"type": "mesh", "file": "missing.stl", "pose": {"position": [0, 0, 10]}}), "structures[1].file: expected a readable STL/OBJ/PLY mesh"),
+        (
+            lambda d: d["structures"].append({"type": "mesh", "file": "missing.stl", "pose": {"position": [0, 0, 10]}}),
+            "structures[1].file: expected a readable STL/OBJ/PLY mesh",
+        ),
     ],
     ids=["wrong_key", "missing_field", "unknown_structure_type", "unreadable_mesh"],
 )
@@ -87,7 +90,9 @@ def test_validate_negative_mass_and_reports_every_file(tmp_path: Path) -> None:
 
 
 def test_sim_rejects_bad_input_with_exit_2(tmp_path: Path) -> None:
-    result = runner.invoke(app, ["sim", str(SCENARIO), "--duration", "-1", "--controller", "lqr", "--out", str(tmp_path / "o")])
+    result = runner.invoke(
+        app, ["sim", str(SCENARIO), "--duration", "-1", "--controller", "lqr", "--out", str(tmp_path / "o")]
+    )
     assert result.exit_code == 2
     lines = error_lines(result.output)
     assert len(lines) == 2

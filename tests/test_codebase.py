@@ -130,7 +130,10 @@ def test_settings_dataclasses_are_frozen() -> None:
         name
         for module in MODULES
         for name, obj in _public_members(module)
-        if inspect.isclass(obj) and name.endswith(("Settings", "Config", "Parameters")) and dataclasses.is_dataclass(obj) and not obj.__dataclass_params__.frozen
+        if inspect.isclass(obj)
+        and name.endswith(("Settings", "Config", "Parameters"))
+        and dataclasses.is_dataclass(obj)
+        and not obj.__dataclass_params__.frozen
     ]
     assert not mutable, mutable
 

@@ -136,9 +136,22 @@ def test_controller_and_estimator_settings_come_from_the_vehicle_file(tmp_path: 
     from merrow.wiring import controller_rate, make_controller, make_estimator
 
     tuning = {
-        "mpc": {"horizon": 15, "dt": 0.05, "position_weight": [100, 100, 300, 20], "terminal_factor": 2.0, "qp_solver": "qrqp", "station_gains": [0.5, 1.5]},
+        "mpc": {
+            "horizon": 15,
+            "dt": 0.05,
+            "position_weight": [100, 100, 300, 20],
+            "terminal_factor": 2.0,
+            "qp_solver": "qrqp",
+            "station_gains": [0.5, 1.5],
+        },
         "pd": {"kp": [10, 10, 15, 2], "rate": 25.0},
-        "estimator": {"visual_odometry": {"enabled": False}, "gate_probability": 0.99, "model_accel_std": 0.3, "vo_timeout": 2.0, "initial": {"heading_bias": 0.05}},
+        "estimator": {
+            "visual_odometry": {"enabled": False},
+            "gate_probability": 0.99,
+            "model_accel_std": 0.3,
+            "vo_timeout": 2.0,
+            "initial": {"heading_bias": 0.05},
+        },
     }
     _write(tmp_path, "vehicle.yaml", _vehicle_data() | tuning)
     scenario = load_scenario(_write(tmp_path, "s.yaml", _scenario_data() | {"vehicle": "vehicle.yaml"}))
@@ -146,7 +159,11 @@ def test_controller_and_estimator_settings_come_from_the_vehicle_file(tmp_path: 
     mpc = make_controller("mpc", scenario, model)
     assert mpc.settings is scenario.vehicle.mpc
     assert mpc.settings.horizon == 15 and mpc.settings.position_weight == (100, 100, 300, 20)
-    assert mpc.settings.terminal_factor == 2.0 and mpc.settings.qp_solver == "qrqp" and mpc.settings.station_gains == (0.5, 1.5)
+    assert (
+        mpc.settings.terminal_factor == 2.0
+        and mpc.settings.qp_solver == "qrqp"
+        and mpc.settings.station_gains == (0.5, 1.5)
+    )
     assert controller_rate("mpc", scenario) == pytest.approx(20.0)
     pd = make_controller("pd", scenario, model)
     assert pd.gains.kp == (10, 10, 15, 2) and pd.gains.kd == (24.0, 24.0, 30.0, 2.0)
@@ -154,7 +171,11 @@ def test_controller_and_estimator_settings_come_from_the_vehicle_file(tmp_path: 
     ekf = make_estimator("ekf", scenario, model)
     assert ekf is not None and ekf.settings is scenario.vehicle.estimator
     assert not ekf.settings.visual_odometry.enabled and ekf.settings.gate_probability == 0.99
-    assert ekf.settings.model_accel_std == 0.3 and ekf.settings.vo_timeout == 2.0 and ekf.settings.initial.heading_bias == 0.05
+    assert (
+        ekf.settings.model_accel_std == 0.3
+        and ekf.settings.vo_timeout == 2.0
+        and ekf.settings.initial.heading_bias == 0.05
+    )
     assert np.allclose(ekf.x[:3], scenario.initial_pose.position) and ekf.P[24, 24] == pytest.approx(0.05**2)
 
 
@@ -197,7 +218,11 @@ def test_mission_sections_are_the_parts_settings_with_the_missions_defaults(tmp_
     from merrow.mapping.collision import CollisionSettings
     from merrow.planner.paths import PlannerSettings
 
-    config = load_config(_write(tmp_path, "m.yaml", _mission_data(motion={"collision": {"margin": 0.4}, "planner": {"max_iterations": 100}})))
+    config = load_config(
+        _write(
+            tmp_path, "m.yaml", _mission_data(motion={"collision": {"margin": 0.4}, "planner": {"max_iterations": 100}})
+        )
+    )
     assert isinstance(config.motion.collision, CollisionSettings) and isinstance(config.motion.planner, PlannerSettings)
     assert config.motion.collision.margin == 0.4 and config.motion.collision.unknown_margin == 1.5
     assert config.motion.planner.max_iterations == 100 and config.motion.planner.face_travel_distance == 3.0
@@ -212,7 +237,10 @@ def test_mission_sections_are_the_parts_settings_with_the_missions_defaults(tmp_
         ({"mapping": {"insert_every": 0}}, "mapping: insert_every: expected numbers in [1, inf], got 0"),
         ({"mapping": {"frontier": {"rule": "edge"}}}, "mapping.frontier.rule: Input should be 'surface' or 'classic'"),
         ({"autonomy": {"strategy": "random"}}, "autonomy.strategy: Input should be"),
-        ({"autonomy": {"utility": {"weights": {"frontier": -0.1}}}}, "autonomy.utility.weights: frontier: expected numbers >= 0"),
+        (
+            {"autonomy": {"utility": {"weights": {"frontier": -0.1}}}},
+            "autonomy.utility.weights: frontier: expected numbers >= 0",
+        ),
         ({"operator": {"type": "scripted"}}, "operator: timeline: a scripted operator needs a timeline file"),
     ],
 )
@@ -221,13 +249,17 @@ def test_bad_mission_values_name_the_key(tmp_path: Path, sections: dict, expecte
     assert len(problems) == 1 and expected in problems[0], problems
 
 
-
 def test_default_tuning_is_the_one_missions_ran_with() -> None:
     vehicle = load_config(LAUNCH_CONFIGS_DIR / "vehicles" / "bluerov2_heavy.yaml")
     assert (vehicle.mpc.horizon, vehicle.mpc.dt, vehicle.mpc.solver, vehicle.mpc.deadline) == (20, 0.1, "rti", None)
     # the EKF's former copies of the simulated IMU's and AHRS's figures
     est = vehicle.estimator
-    assert (est.gyro_noise_density, est.accel_noise_density, est.gyro_bias_random_walk, est.accel_bias_random_walk) == (1.7e-4, 2.0e-3, 2.0e-5, 3.0e-4)
+    assert (est.gyro_noise_density, est.accel_noise_density, est.gyro_bias_random_walk, est.accel_bias_random_walk) == (
+        1.7e-4,
+        2.0e-3,
+        2.0e-5,
+        3.0e-4,
+    )
     assert (est.initial.gyro_bias, est.initial.accel_bias, est.initial.heading_bias) == (1e-3, 2e-2, math.radians(1.0))
 
 

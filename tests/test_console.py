@@ -175,7 +175,9 @@ def test_depth_colours_run_from_shallow_to_deep() -> None:
     colors = depth_colors(np.array([10.0, 20.0, 15.0]), "viridis")
     assert colors.shape == (3, 3) and colors.dtype == np.uint8
     assert not np.array_equal(colors[0], colors[1])
-    np.testing.assert_array_equal(depth_colors(np.array([10.0, 20.0]), "viridis"), depth_colors(np.array([0.0, 5.0]), "viridis"))
+    np.testing.assert_array_equal(
+        depth_colors(np.array([10.0, 20.0]), "viridis"), depth_colors(np.array([0.0, 5.0]), "viridis")
+    )
     assert depth_colors(np.zeros(0)).shape == (0, 3)
 
 
@@ -209,9 +211,21 @@ def test_console_serves_and_draws_snapshots_of_a_fleet(caplog: pytest.LogCapture
         assert console.port > 0
         rng = np.random.default_rng(0)
         for k in range(2):
-            _draw(console, ConsoleSnapshot(float(k), rng.uniform(-5, 5, (2000, 3)), rng.uniform(-5, 5, (100, 3)), 0.2, (_view("a"), _view("b"))))
+            _draw(
+                console,
+                ConsoleSnapshot(
+                    float(k), rng.uniform(-5, 5, (2000, 3)), rng.uniform(-5, 5, (100, 3)), 0.2, (_view("a"), _view("b"))
+                ),
+            )
         # Fewer suggestions, no sampling box, no trail: slots and lines are hidden, not left stale.
-        shrunk = VehicleView(**{**_view("b").__dict__, "suggestions": _view().suggestions[:1], "sampling_box": None, "trail": np.zeros((0, 3))})
+        shrunk = VehicleView(
+            **{
+                **_view("b").__dict__,
+                "suggestions": _view().suggestions[:1],
+                "sampling_box": None,
+                "trail": np.zeros((0, 3)),
+            }
+        )
         _draw(console, ConsoleSnapshot(3.0, np.zeros((0, 3)), np.zeros((0, 3)), 0.2, (_view("a"), shrunk)))
         _draw(console, ConsoleSnapshot(4.0, np.zeros((0, 3)), np.zeros((0, 3)), 0.2, (_view("a"), _view("b"))))
         with pytest.raises(TypeError, match="ConsoleSnapshot"):
@@ -254,12 +268,23 @@ def test_a_moving_vehicle_moves_its_nodes_instead_of_making_new_ones(monkeypatch
         for k in range(1, 6):
             shift = np.array([0.3 * k, 0.0, 0.0])
             box = (base.sampling_box[0] + shift, base.sampling_box[1] + shift)
-            moved = VehicleView(**{**base.__dict__, "estimated_pose": base.estimated_pose + np.r_[shift, 0.0, 0.0, 0.0], "sampling_box": box})
+            moved = VehicleView(
+                **{
+                    **base.__dict__,
+                    "estimated_pose": base.estimated_pose + np.r_[shift, 0.0, 0.0, 0.0],
+                    "sampling_box": box,
+                }
+            )
             _draw(console, ConsoleSnapshot(float(k), empty, empty, 0.2, (moved,)))
         # Same box size, same current, same suggestions: everything was moved, nothing made.
         assert made == []
         box_handle = console._drawn["/vehicles/rov/sampling_box"]
         np.testing.assert_allclose(box_handle.position, vehicle_scene(moved).sampling_box[0], atol=1e-6)  # type: ignore[attr-defined]
         # A different current is a new arrow.
-        _draw(console, ConsoleSnapshot(6.0, empty, empty, 0.2, (VehicleView(**{**moved.__dict__, "current_ned": np.array([0.0, 0.4, 0.0])}),)))
+        _draw(
+            console,
+            ConsoleSnapshot(
+                6.0, empty, empty, 0.2, (VehicleView(**{**moved.__dict__, "current_ned": np.array([0.0, 0.4, 0.0])}),)
+            ),
+        )
         assert made == ["/vehicles/rov/current"]

@@ -67,7 +67,12 @@ def _snapshot(t: float, fleet: bool = False) -> ConsoleSnapshot:
     mesh.apply_translation([0.0, 0.0, 15.0])
     views = (view,)
     if fleet:
-        other = {**view.__dict__, "name": "rov2", "estimated_pose": np.array([7.0, 1.0, 15.0, 0.0, 0.0, np.pi]), "true_pose": None}
+        other = {
+            **view.__dict__,
+            "name": "rov2",
+            "estimated_pose": np.array([7.0, 1.0, 15.0, 0.0, 0.0, np.pi]),
+            "true_pose": None,
+        }
         other["status"] = MissionStatus(t, "autonomous", None, np.array([6.0, 0.0, 15.0, np.pi]))
         views = (view, VehicleView(**other))
         # Access checks need no map: keep the software renderer's work small.
@@ -88,7 +93,9 @@ def browser() -> Iterator[Browser]:
         launched.close()
 
 
-def _open(browser: Browser, console: OperatorConsole, width: int = 1280, height: int = 800, url: str | None = None) -> Page:
+def _open(
+    browser: Browser, console: OperatorConsole, width: int = 1280, height: int = 800, url: str | None = None
+) -> Page:
     page = browser.new_page(viewport={"width": width, "height": height})
     page.goto(console.url if url is None else url)  # the token URL logs the page in
     page.get_by_text("t = 1.0 s").wait_for(timeout=20_000)
@@ -147,7 +154,13 @@ def test_operator_selects_a_suggestion_and_injects_a_goal(browser: Browser, tmp_
         # A rejected goal's reason from the mission shows on the page.
         rejected = _snapshot(2.0)
         view = rejected.vehicles[0]
-        rejected = ConsoleSnapshot(2.0, rejected.occupied, rejected.frontier, 0.2, (VehicleView(**{**view.__dict__, "last_rejection": "goal inside the structure"}),))
+        rejected = ConsoleSnapshot(
+            2.0,
+            rejected.occupied,
+            rejected.frontier,
+            0.2,
+            (VehicleView(**{**view.__dict__, "last_rejection": "goal inside the structure"}),),
+        )
         console.update(rejected)
         page.get_by_text("Last goal refused: goal inside the structure").wait_for(timeout=30_000)
 
@@ -222,7 +235,14 @@ def _wait(predicate: Callable[[], bool], timeout: float, what: str, log: Callabl
 
 
 def test_live_mission_select_and_inject_from_the_page(browser: Browser, tmp_path: Path) -> None:
-    mission = {"kind": "mission", "name": "live", "scenario": str(SMALL_PILE), "time_limit": 2000.0, "autonomy": {"timeout": 1000.0, "cycle_period": 60.0}, "control": {"controller": "pd", "estimator": "truth"}}
+    mission = {
+        "kind": "mission",
+        "name": "live",
+        "scenario": str(SMALL_PILE),
+        "time_limit": 2000.0,
+        "autonomy": {"timeout": 1000.0, "cycle_period": 60.0},
+        "control": {"controller": "pd", "estimator": "truth"},
+    }
     (tmp_path / "mission.yaml").write_text(yaml.safe_dump(mission))
     queue = QueueOperator("rov")
     fleet = FleetRunner(load_mission(tmp_path / "mission.yaml"), {"rov": queue})
@@ -259,7 +279,12 @@ def test_live_mission_select_and_inject_from_the_page(browser: Browser, tmp_path
             assert shown is not None
             goal = next(s.goal for s in shown.vehicles[0].suggestions if s.id == suggestion_id)
             page.get_by_role("button", name="Confirm selection").click()
-            _wait(lambda: any(origin == "operator_select" for _, _, origin in engine.state.goals), 20.0, "the selected goal", lambda: engine.state.events[-6:])
+            _wait(
+                lambda: any(origin == "operator_select" for _, _, origin in engine.state.goals),
+                20.0,
+                "the selected goal",
+                lambda: engine.state.events[-6:],
+            )
             selected = next(g for _, g, origin in engine.state.goals if origin == "operator_select")
             np.testing.assert_allclose(selected, goal, atol=1e-9)
 
@@ -267,7 +292,12 @@ def test_live_mission_select_and_inject_from_the_page(browser: Browser, tmp_path
             # around the structure's region.
             _fill_goal(page, (-5.0, -1.0, 8.5, 10.0))
             page.get_by_role("button", name="Inject goal").click()
-            _wait(lambda: any(origin == "operator_inject" for _, _, origin in engine.state.goals), 20.0, "the injected goal", lambda: engine.state.events[-6:])
+            _wait(
+                lambda: any(origin == "operator_inject" for _, _, origin in engine.state.goals),
+                20.0,
+                "the injected goal",
+                lambda: engine.state.events[-6:],
+            )
             injected = next(g for _, g, origin in engine.state.goals if origin == "operator_inject")
             np.testing.assert_allclose(injected[:3], [-5.0, -1.0, 8.5], atol=1e-6)
             assert abs(wrap_angle(injected[3] - np.deg2rad(10.0))) < 1e-6
@@ -310,7 +340,9 @@ class _AttackerSite:
     def __init__(self, target: str) -> None:
         import viser
 
-        page = (_ATTACK_PAGE % {"target": json.dumps(target), "protocol": json.dumps(f"viser-v{viser.__version__}")}).encode()
+        page = (
+            _ATTACK_PAGE % {"target": json.dumps(target), "protocol": json.dumps(f"viser-v{viser.__version__}")}
+        ).encode()
 
         class Handler(BaseHTTPRequestHandler):
             def log_message(self, *args: object) -> None:

@@ -25,13 +25,22 @@ FLEET = {
     "claim_radius": 3.0,
     "vehicles": [
         {"name": "west", "initial_pose": {"position": [-4.0, 0.0, 8.5], "rpy_deg": [0.0, 0.0, 0.0]}},
-        {"name": "east", "initial_pose": {"position": [4.0, 0.5, 8.5], "rpy_deg": [0.0, 0.0, 180.0]}, "vehicle": "vehicles/bluerov2_heavy.yaml"},
+        {
+            "name": "east",
+            "initial_pose": {"position": [4.0, 0.5, 8.5], "rpy_deg": [0.0, 0.0, 180.0]},
+            "vehicle": "vehicles/bluerov2_heavy.yaml",
+        },
     ],
 }
 
 
 def _mission(tmp_path: Path, **mission: object) -> Path:
-    data = {"kind": "mission", "name": "small_fleet", "scenario": str(SCENARIO), "control": {"controller": "pd", "estimator": "truth"}} | mission
+    data = {
+        "kind": "mission",
+        "name": "small_fleet",
+        "scenario": str(SCENARIO),
+        "control": {"controller": "pd", "estimator": "truth"},
+    } | mission
     path = tmp_path / "mission.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -102,13 +111,27 @@ def test_separate_maps_and_the_shipped_fleet_mission(tmp_path: Path) -> None:
 
 
 def test_fleet_config_is_validated(tmp_path: Path) -> None:
-    bad = {**FLEET, "vehicles": [FLEET["vehicles"][0], {**FLEET["vehicles"][0], "initial_pose": {"position": [40.0, 0.0, 8.5]}}]}
+    bad = {
+        **FLEET,
+        "vehicles": [FLEET["vehicles"][0], {**FLEET["vehicles"][0], "initial_pose": {"position": [40.0, 0.0, 8.5]}}],
+    }
     with pytest.raises(ConfigError) as error:
         load_mission(_mission(tmp_path, fleet=bad))
     text = "\n".join(error.value.problems)
     assert "vehicle names must be unique" in text
     with pytest.raises(ConfigError) as error:
-        load_mission(_mission(tmp_path, fleet={**FLEET, "vehicles": [FLEET["vehicles"][0], {**FLEET["vehicles"][1], "initial_pose": {"position": [40.0, 0.0, 8.5]}}]}))
+        load_mission(
+            _mission(
+                tmp_path,
+                fleet={
+                    **FLEET,
+                    "vehicles": [
+                        FLEET["vehicles"][0],
+                        {**FLEET["vehicles"][1], "initial_pose": {"position": [40.0, 0.0, 8.5]}},
+                    ],
+                },
+            )
+        )
     assert "outside the scenario bounds" in "\n".join(error.value.problems)
 
 
@@ -151,7 +174,7 @@ def test_live_run_is_paced_and_publishes_every_vehicle(tmp_path: Path) -> None:
     # both vehicles have moved to the snapshot's time.
     steps = round(3.0 / fleet.runners["west"].simulator.dt)
     assert len(console.snapshots) >= steps
-    for snapshot, times in zip(console.snapshots, console.times):
+    for snapshot, times in zip(console.snapshots, console.times, strict=True):
         assert times == pytest.approx([snapshot.t, snapshot.t])
     assert len({round(s.t, 6) for s in console.snapshots}) == steps + 1
     with pytest.raises(ValueError, match="speed"):

@@ -73,7 +73,9 @@ def test_closed_form_rotation_equals_scipy() -> None:
         expected = Rotation.from_euler("ZYX", rpy[::-1]).as_matrix()
         np.testing.assert_allclose(rotation_matrix(rpy), expected, atol=1e-14)
         matrix = Rotation.from_euler("ZYX", rpy[::-1]).as_matrix()
-        np.testing.assert_allclose(rpy_from_matrix(matrix), Rotation.from_matrix(matrix).as_euler("ZYX")[::-1], atol=1e-9)
+        np.testing.assert_allclose(
+            rpy_from_matrix(matrix), Rotation.from_matrix(matrix).as_euler("ZYX")[::-1], atol=1e-9
+        )
 
 
 def test_gimbal_lock_puts_the_turn_in_yaw_like_scipy() -> None:

@@ -16,7 +16,9 @@ from hypothesis import strategies as st
 from merrow.config import ConfigError, default_mission_path, load_config, load_mission
 from merrow.config.mutations import mutants
 
-FUZZ = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+FUZZ = settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
+)
 
 
 def _load(path: Path) -> str:
@@ -53,8 +55,16 @@ _KEY = st.text(alphabet=st.characters(codec="utf-8", exclude_characters="=\n"), 
 
 @FUZZ
 @given(
-    keys=st.lists(st.one_of(_KEY, st.sampled_from(["vehicle", "mpc", "horizon", "autonomy", "timeout", "scenario", "0", "fleet"])), min_size=0, max_size=4),
-    value=st.one_of(st.text(max_size=20), st.sampled_from(["1", "-1", ".nan", ".inf", "[1, 2]", "{a: 1}", "null", "[", "true"])),
+    keys=st.lists(
+        st.one_of(
+            _KEY, st.sampled_from(["vehicle", "mpc", "horizon", "autonomy", "timeout", "scenario", "0", "fleet"])
+        ),
+        min_size=0,
+        max_size=4,
+    ),
+    value=st.one_of(
+        st.text(max_size=20), st.sampled_from(["1", "-1", ".nan", ".inf", "[1, 2]", "{a: 1}", "null", "[", "true"])
+    ),
     separator=st.sampled_from(["=", ""]),
 )
 def test_any_override_is_applied_or_one_clear_line(keys: list[str], value: str, separator: str) -> None:

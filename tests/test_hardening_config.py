@@ -286,7 +286,8 @@ def test_timeline_error_names_file_and_entry(tmp_path: Path) -> None:
     with pytest.raises(ConfigError) as info:
         load_config(path)
     assert info.value.problems == [
-        f"{path}: operator.timeline: {tmp_path / 'timeline.yaml'}: commands[1]: action: expected one of ['select', 'inject', 'hold', 'resume', 'finish'], got 'jump'"
+        f"{path}: operator.timeline: {tmp_path / 'timeline.yaml'}: commands[1]: action: "
+        "expected one of ['select', 'inject', 'hold', 'resume', 'finish'], got 'jump'"
     ]
 
 

@@ -17,7 +17,12 @@ SCENARIO = LAUNCH_CONFIGS_DIR / "scenarios" / "small_pile.yaml"
 
 
 def _mission(tmp_path: Path, **mission: object) -> Path:
-    data = {"kind": "mission", "name": "small", "scenario": str(SCENARIO), "control": {"controller": "pd", "estimator": "truth"}} | mission
+    data = {
+        "kind": "mission",
+        "name": "small",
+        "scenario": str(SCENARIO),
+        "control": {"controller": "pd", "estimator": "truth"},
+    } | mission
     path = tmp_path / "mission.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -52,7 +57,9 @@ def test_scripted_operator_selects_injects_and_finishes(tmp_path: Path) -> None:
             ]
         )
     )
-    runner = MissionRunner(load_mission(_mission(tmp_path, time_limit=120.0, operator={"type": "scripted", "timeline": "timeline.yaml"})))
+    runner = MissionRunner(
+        load_mission(_mission(tmp_path, time_limit=120.0, operator={"type": "scripted", "timeline": "timeline.yaml"}))
+    )
     metrics = runner.run()
     origins = [(round(t, 1), origin) for t, _, origin in runner.engine.state.goals]
     assert origins[0][1] == "operator_select" and 4.0 <= origins[0][0] <= 5.0
@@ -60,7 +67,16 @@ def test_scripted_operator_selects_injects_and_finishes(tmp_path: Path) -> None:
     injected = next(goal for t, goal, origin in runner.engine.state.goals if origin == "operator_inject")
     np.testing.assert_allclose(injected, [-4.5, -3.5, 8.0, 0.6])
     refused = [e for e in runner.engine.state.events if e.what == "refused"]
-    assert len(refused) == 1 and refused[0].t == pytest.approx(15.0, abs=0.5) and "goal_in_collision" in refused[0].detail
-    assert metrics["finish_reason"] == "operator finished the mission" and metrics["duration_s"] == pytest.approx(45.5, abs=0.5)
+    assert (
+        len(refused) == 1 and refused[0].t == pytest.approx(15.0, abs=0.5) and "goal_in_collision" in refused[0].detail
+    )
+    assert metrics["finish_reason"] == "operator finished the mission" and metrics["duration_s"] == pytest.approx(
+        45.5, abs=0.5
+    )
     assert runner.engine.arbiter.mode is Mode.FINISHED and metrics["mode_switches"] == 0
-    assert [a["detail"] for a in metrics["operator_actions"]] == ["script: select", "script: inject", "script: inject", "script: finish"]
+    assert [a["detail"] for a in metrics["operator_actions"]] == [
+        "script: select",
+        "script: inject",
+        "script: inject",
+        "script: finish",
+    ]

@@ -12,7 +12,9 @@ from merrow.config.overrides import parse_override, resolved_yaml
 
 def test_override_reaches_nested_files_through_the_vehicle_shortcut() -> None:
     base = load_mission(default_mission_path())
-    changed = load_mission(default_mission_path(), ["vehicle.mpc.horizon=30", "autonomy.timeout=5", "scenario.current.max_speed=0.7"])
+    changed = load_mission(
+        default_mission_path(), ["vehicle.mpc.horizon=30", "autonomy.timeout=5", "scenario.current.max_speed=0.7"]
+    )
     assert changed.scenario.vehicle.mpc.horizon == 30 and base.scenario.vehicle.mpc.horizon != 30
     assert changed.autonomy.timeout == 5.0
     assert changed.scenario.current.max_speed == 0.7

@@ -1,4 +1,7 @@
-"""Every run is reproducible from its ``config.resolved.yaml``; bad config on the command line is one line and exit 2."""
+"""Every run is reproducible from its ``config.resolved.yaml``.
+
+Bad config on the command line is one line and exit 2.
+"""
 
 from __future__ import annotations
 
@@ -24,7 +27,12 @@ def _errors(output: str) -> list[str]:
 
 
 def _mission(tmp_path: Path) -> Path:
-    data = {"kind": "mission", "name": "small", "scenario": str(SMALL_PILE), "control": {"controller": "pd", "estimator": "truth"}}
+    data = {
+        "kind": "mission",
+        "name": "small",
+        "scenario": str(SMALL_PILE),
+        "control": {"controller": "pd", "estimator": "truth"},
+    }
     path = tmp_path / "mission.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -38,7 +46,10 @@ def _metrics(folder: Path) -> dict:
 @pytest.mark.slow
 def test_a_run_repeats_from_its_resolved_config(tmp_path: Path) -> None:
     first = tmp_path / "first"
-    result = runner.invoke(app, ["mission", str(_mission(tmp_path)), "--time-limit", "25", "--set", "autonomy.timeout=3", "--out", str(first)])
+    result = runner.invoke(
+        app,
+        ["mission", str(_mission(tmp_path)), "--time-limit", "25", "--set", "autonomy.timeout=3", "--out", str(first)],
+    )
     assert result.exit_code == 0, result.output
     resolved = first / "config.resolved.yaml"
     assert f"merrow {__version__}" in resolved.read_text().splitlines()[0]
@@ -53,7 +64,9 @@ def test_a_run_repeats_from_its_resolved_config(tmp_path: Path) -> None:
 
 def test_validate_rejects_an_unknown_controller(tmp_path: Path) -> None:
     mission = tmp_path / "m.yaml"
-    mission.write_text(yaml.safe_dump({"kind": "mission", "name": "m", "scenario": str(SMALL_PILE), "control": {"controller": "lqr"}}))
+    mission.write_text(
+        yaml.safe_dump({"kind": "mission", "name": "m", "scenario": str(SMALL_PILE), "control": {"controller": "lqr"}})
+    )
     result = runner.invoke(app, ["validate", str(mission)])
     assert result.exit_code == 2
     (line,) = _errors(result.output)
@@ -67,7 +80,9 @@ def test_validate_rejects_an_unknown_set_key() -> None:
     assert "--set mpc.horizn=30: unknown key 'horizn' in mpc" in line
 
 
-@pytest.mark.parametrize("override", ["pd.kp=[10, -1, 10, 2]", "mpc.thrust_weight=-1e-4", "estimator.model_accel_std=-0.1"])
+@pytest.mark.parametrize(
+    "override", ["pd.kp=[10, -1, 10, 2]", "mpc.thrust_weight=-1e-4", "estimator.model_accel_std=-0.1"]
+)
 def test_validate_rejects_a_negative_gain(override: str) -> None:
     result = runner.invoke(app, ["validate", str(VEHICLE), "--set", override])
     assert result.exit_code == 2

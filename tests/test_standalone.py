@@ -32,7 +32,9 @@ def test_planner_from_plain_python() -> None:
     vehicle_size = (0.6, 0.5, 0.4)
     margin = 0.3
     world = CollisionWorld.from_points(pile, resolution, vehicle_size, CollisionSettings(margin=margin))
-    planner = PathPlanner.from_bounds(world, Bounds(min=(-6.0, -6.0, 0.0), max=(6.0, 6.0, 10.0)), PlannerSettings(seed=3))
+    planner = PathPlanner.from_bounds(
+        world, Bounds(min=(-6.0, -6.0, 0.0), max=(6.0, 6.0, 10.0)), PlannerSettings(seed=3)
+    )
 
     start, goal = np.array([-4.0, 0.0, 5.0, 0.0]), np.array([4.0, 0.0, 5.0, 0.0])
     assert world.motion_in_collision(start[:3], 0.0, goal[:3], 0.0)  # the straight line is blocked
@@ -46,11 +48,12 @@ def test_planner_from_plain_python() -> None:
     # Densely along the path the vehicle box grown by the margin is clear of the pile: its
     # centre stays at least the margin plus half the box's smaller side (less one voxel of
     # quantisation) from the surface.
-    poses = np.concatenate([np.linspace(p, q, 50) for p, q in zip(result.waypoints[:-1], result.waypoints[1:])])
+    poses = np.concatenate(
+        [np.linspace(p, q, 50) for p, q in zip(result.waypoints[:-1], result.waypoints[1:], strict=True)]
+    )
     assert not np.any(world.in_collision_batch(poses[:, :3], poses[:, 3]))
     distance_to_surface = np.hypot(poses[:, 0], poses[:, 1]) - radius
     assert distance_to_surface.min() > margin + 0.5 * min(vehicle_size[:2]) - resolution
-
 
 
 def _vehicle() -> VehicleParameters:
@@ -77,7 +80,9 @@ def _vehicle() -> VehicleParameters:
         quadratic_damping=(141.0, 217.0, 190.0, 1.2, 0.5, 1.5),
         size=(0.46, 0.58, 0.26),
         thrusters=thrusters,
-        limits=VehicleLimits(velocity=(0.6, 0.6, 0.4, 0.6), acceleration=(0.3, 0.3, 0.2, 0.4), jerk=(0.6, 0.6, 0.4, 0.8)),
+        limits=VehicleLimits(
+            velocity=(0.6, 0.6, 0.4, 0.6), acceleration=(0.3, 0.3, 0.2, 0.4), jerk=(0.6, 0.6, 0.4, 0.8)
+        ),
     )
 
 
@@ -132,7 +137,8 @@ def test_the_parts_do_not_load_the_launch_config_schema() -> None:
     code = (
         "import sys\n"
         "import merrow.control.mpc, merrow.control.pd, merrow.estimation.ekf\n"
-        "app = [m for m in sys.modules if m.split('.')[:2] in (['merrow', 'config'], ['merrow', 'wiring'], ['merrow', 'mission'])]\n"
+        "app = [m for m in sys.modules if m.split('.')[:2] in "
+        "(['merrow', 'config'], ['merrow', 'wiring'], ['merrow', 'mission'])]\n"
         "assert not app, app\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -26,7 +26,9 @@ def _file_model(kind: str, model: type[Any]) -> type[BaseModel]:
 
     Its config (no unknown keys, no NaN or infinity) then applies to every dataclass nested in it.
     """
-    return create_model(f"{kind.capitalize()}File", __config__=ConfigDict(extra="forbid", allow_inf_nan=False), config=(model, ...))
+    return create_model(
+        f"{kind.capitalize()}File", __config__=ConfigDict(extra="forbid", allow_inf_nan=False), config=(model, ...)
+    )
 
 
 _FILES: dict[str, type[BaseModel]] = {kind: _file_model(kind, model) for kind, model in _MODELS.items()}
@@ -80,10 +82,14 @@ def _construct_unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, d
         line = key_node.start_mark.line + 1
         try:
             if key in first_line:
-                raise yaml.constructor.ConstructorError(None, None, f"key {key!r} appears twice (first on line {first_line[key]})", key_node.start_mark)
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key {key!r} appears twice (first on line {first_line[key]})", key_node.start_mark
+                )
             first_line[key] = line
         except TypeError:  # an unhashable key such as a list
-            raise yaml.constructor.ConstructorError(None, None, f"a key must be a plain value, got {key!r}", key_node.start_mark) from None
+            raise yaml.constructor.ConstructorError(
+                None, None, f"a key must be a plain value, got {key!r}", key_node.start_mark
+            ) from None
     return loader.construct_mapping(node, deep=deep)
 
 
@@ -108,7 +114,9 @@ def _depth(value: Any, limit: int) -> int:
 def _read_yaml(path: Path) -> dict[str, Any]:
     try:
         if not path.is_file():
-            reason = "it is a folder" if path.is_dir() else "no such file" if not path.exists() else "not a regular file"
+            reason = (
+                "it is a folder" if path.is_dir() else "no such file" if not path.exists() else "not a regular file"
+            )
             raise ConfigError([f"{path}: cannot read file ({reason})"])
         with path.open("rb") as handle:
             raw = handle.read(MAX_CONFIG_BYTES + 1)
@@ -117,7 +125,12 @@ def _read_yaml(path: Path) -> dict[str, Any]:
     except ValueError as exc:  # a NUL byte in the path
         raise ConfigError([f"{str(path)!r}: not a usable file path ({exc})"]) from None
     if len(raw) > MAX_CONFIG_BYTES:
-        raise ConfigError([f"{path}: expected a launch-config file of at most " f"{MAX_CONFIG_BYTES // (1024 * 1024)} MiB, this one is larger"])
+        raise ConfigError(
+            [
+                f"{path}: expected a launch-config file of at most "
+                f"{MAX_CONFIG_BYTES // (1024 * 1024)} MiB, this one is larger"
+            ]
+        )
     if b"\0" in raw:
         raise ConfigError([f"{path}: expected YAML text, got a binary file (it holds NUL bytes)"])
     try:
@@ -132,7 +145,9 @@ def _read_yaml(path: Path) -> dict[str, Any]:
         reason = " ".join(str(getattr(exc, "problem", None) or exc).split())  # one line
         raise ConfigError([f"{path}:{where} not valid YAML ({reason})"]) from None
     except RecursionError:
-        raise ConfigError([f"{path}: expected at most {MAX_NESTING} levels of nesting, the file nests deeper"]) from None
+        raise ConfigError(
+            [f"{path}: expected at most {MAX_NESTING} levels of nesting, the file nests deeper"]
+        ) from None
     if not isinstance(data, dict):
         raise ConfigError([f"{path}: expected a mapping of keys at the top level, got {type(data).__name__}"])
     if _depth(data, MAX_NESTING) > MAX_NESTING:
@@ -150,7 +165,9 @@ def detect_kind(data: dict[str, Any], path: Path) -> str:
     for key, hinted in _KIND_HINTS:
         if key in data:
             return hinted
-    raise ConfigError([f"{path}: kind: missing, and the keys do not tell whether this is a vehicle, scenario or mission"])
+    raise ConfigError(
+        [f"{path}: kind: missing, and the keys do not tell whether this is a vehicle, scenario or mission"]
+    )
 
 
 def _format_location(loc: tuple[int | str, ...]) -> str:
@@ -158,7 +175,22 @@ def _format_location(loc: tuple[int | str, ...]) -> str:
     for item in loc:
         if isinstance(item, int):
             parts.append(f"[{item}]")
-        elif item in {"gravity_base", "monopile", "harbour_wall", "test_tank", "quarry_face", "mesh", "constant", "depth_profile", "tidal", "gusts"} and parts:
+        elif (
+            item
+            in {
+                "gravity_base",
+                "monopile",
+                "harbour_wall",
+                "test_tank",
+                "quarry_face",
+                "mesh",
+                "constant",
+                "depth_profile",
+                "tidal",
+                "gusts",
+            }
+            and parts
+        ):
             continue  # discriminator tags add nothing for the reader
         else:
             parts.append(("." if parts else "") + str(item))
@@ -353,7 +385,11 @@ def _validate(data: dict[str, Any], kind: str, path: Path) -> AnyConfig:
         model = _FILES[kind].model_validate({"config": data}).config  # type: ignore[attr-defined]
     except ValidationError as exc:
         # a location already reported (e.g. a nested file's own errors) is not reported again
-        problems.lines.extend(line for where, line in _format_errors(path, exc) if not any(_same_place(where, loc) for loc in problems.locations))
+        problems.lines.extend(
+            line
+            for where, line in _format_errors(path, exc)
+            if not any(_same_place(where, loc) for loc in problems.locations)
+        )
     if problems.lines:
         raise ConfigError(problems.lines)
     return model
@@ -361,7 +397,12 @@ def _validate(data: dict[str, Any], kind: str, path: Path) -> AnyConfig:
 
 def _same_place(where: str, reported: str) -> bool:
     """Whether a validation error at ``where`` is about a key already reported at ``reported``."""
-    return where == reported or where.startswith(reported + ".") or where.startswith(reported + "[") or reported.startswith(where + ".")
+    return (
+        where == reported
+        or where.startswith(reported + ".")
+        or where.startswith(reported + "[")
+        or reported.startswith(where + ".")
+    )
 
 
 def load_vehicle(path: str | Path, overrides: Sequence[str] = ()) -> VehicleConfig:

@@ -39,7 +39,11 @@ class OperatorConfig:
 
     def __post_init__(self) -> None:
         checks.one_of(self, "type", ("none", "scripted", "console"))
-        checks.require(self.type != "scripted" or self.timeline is not None, "timeline", "a scripted operator needs a timeline file")
+        checks.require(
+            self.type != "scripted" or self.timeline is not None,
+            "timeline",
+            "a scripted operator needs a timeline file",
+        )
 
 
 @dataclass(frozen=True)
@@ -152,10 +156,18 @@ class MissionConfig:
             position = vehicle.initial_pose.position
             where = f"vehicles[{index}].initial_pose.position {list(position)}"
             checks.require(scenario.bounds.contains(position), "fleet", f"{where} lies outside the scenario bounds")
-            checks.require(position[2] < scenario.water.depth, "fleet", f"{where} is at or below the seabed (water.depth {scenario.water.depth} m)")
+            checks.require(
+                position[2] < scenario.water.depth,
+                "fleet",
+                f"{where} is at or below the seabed (water.depth {scenario.water.depth} m)",
+            )
             for number, structure in enumerate(scenario.structures):
                 inside = bool(structure_contains(structure, position)[0])
-                checks.require(not inside, "fleet", f"{where} lies inside structure {structure.name!r} (scenario structures[{number}])")
+                checks.require(
+                    not inside,
+                    "fleet",
+                    f"{where} lies inside structure {structure.name!r} (scenario structures[{number}])",
+                )
         radii = [0.5 * float(np.linalg.norm((v.vehicle or scenario.vehicle).size)) for v in fleet.vehicles]
         for i, a in enumerate(fleet.vehicles):
             for j in range(i + 1, len(fleet.vehicles)):
@@ -165,7 +177,8 @@ class MissionConfig:
                 checks.require(
                     gap >= needed,
                     "fleet",
-                    f"vehicles[{i}] ({a.name}) and vehicles[{j}] ({b.name}) " f"start {gap:.3g} m apart, expected at least {needed:.3g} m "
+                    f"vehicles[{i}] ({a.name}) and vehicles[{j}] ({b.name}) "
+                    f"start {gap:.3g} m apart, expected at least {needed:.3g} m "
                     "(half of each vehicle's size diagonal plus separation_margin)",
                 )
 
@@ -185,6 +198,7 @@ class MissionConfig:
         rays = resources.sensor_rays(sensor.columns, sensor.rows, candidates)
         resources.check_memory(
             "autonomy.sensor",
-            f"{sensor.columns} x {sensor.rows} rays for each of {candidates} " f"candidate viewpoints need about {rays:.2g} rays in one batch",
+            f"{sensor.columns} x {sensor.rows} rays for each of {candidates} "
+            f"candidate viewpoints need about {rays:.2g} rays in one batch",
             rays * resources.SENSOR_BYTES_PER_RAY,
         )

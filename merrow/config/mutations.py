@@ -27,7 +27,9 @@ import yaml
 from merrow.config.loader import resolve_path
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 
-CHOICE_KEYS = frozenset({"type", "solver", "qp_solver", "strategy", "controller", "estimator", "planner", "frontier_rule", "kind"})
+CHOICE_KEYS = frozenset(
+    {"type", "solver", "qp_solver", "strategy", "controller", "estimator", "planner", "frontier_rule", "kind"}
+)
 """Keys whose value is one of a fixed set of names."""
 _NESTED_KEYS = ("vehicle", "scenario", "timeline", "file")
 
@@ -57,7 +59,9 @@ class Mutant:
 
 def shipped_configs() -> list[Path]:
     """Every shipped vehicle, scenario and mission file."""
-    return sorted(p for folder in ("vehicles", "scenarios", "missions") for p in (LAUNCH_CONFIGS_DIR / folder).glob("*.yaml"))
+    return sorted(
+        p for folder in ("vehicles", "scenarios", "missions") for p in (LAUNCH_CONFIGS_DIR / folder).glob("*.yaml")
+    )
 
 
 def base_document(path: Path) -> dict[str, Any]:
@@ -69,7 +73,10 @@ def base_document(path: Path) -> dict[str, Any]:
 
     def absolute(node: Any) -> Any:
         if isinstance(node, dict):
-            return {k: (str(resolve_path(v, path.parent)) if k in _NESTED_KEYS and isinstance(v, str) else absolute(v)) for k, v in node.items()}
+            return {
+                k: (str(resolve_path(v, path.parent)) if k in _NESTED_KEYS and isinstance(v, str) else absolute(v))
+                for k, v in node.items()
+            }
         if isinstance(node, list):
             return [absolute(v) for v in node]
         return node
@@ -110,7 +117,10 @@ def _set(data: dict[str, Any], path: tuple[Any, ...], value: Any) -> dict[str, A
 
 
 def _show(path: tuple[Any, ...]) -> str:
-    return "".join(f"[{p}]" if isinstance(p, int) else (f".{p}" if i else str(p)) for i, p in enumerate(path)) or "(top level)"
+    return (
+        "".join(f"[{p}]" if isinstance(p, int) else (f".{p}" if i else str(p)) for i, p in enumerate(path))
+        or "(top level)"
+    )
 
 
 def _dump(data: Any) -> bytes:
@@ -153,12 +163,20 @@ def mutants(seed: int, count: int, self_path: str = "config.yaml") -> list[Mutan
         elif operator == 2:
             containers = [(p, c) for p, c in _containers(data) if isinstance(c, dict)]
             where, _ = rng.choice(containers)
-            out.append(Mutant(f"{kind}: unknown key in {_show(where)}", _dump(_set(data, (*where, "zz_unknown_key"), 1)) if where else _dump({**data, "zz_unknown_key": 1}), True))
+            out.append(
+                Mutant(
+                    f"{kind}: unknown key in {_show(where)}",
+                    _dump(_set(data, (*where, "zz_unknown_key"), 1)) if where else _dump({**data, "zz_unknown_key": 1}),
+                    True,
+                )
+            )
         elif operator == 3:
             choices = [(p, v) for p, v in leaves if p and p[-1] in CHOICE_KEYS and isinstance(v, str)]
             if choices:
                 path, _ = rng.choice(choices)
-                out.append(Mutant(f"{kind}: unknown choice at {_show(path)}", _dump(_set(data, path, "no_such_choice")), True))
+                out.append(
+                    Mutant(f"{kind}: unknown choice at {_show(path)}", _dump(_set(data, path, "no_such_choice")), True)
+                )
         elif operator == 4:
             key = rng.choice(list(data))
             text = _dump(data).decode() + f"{key}: {yaml.safe_dump(data[key], default_flow_style=True).strip()}\n"
@@ -167,7 +185,11 @@ def mutants(seed: int, count: int, self_path: str = "config.yaml") -> list[Mutan
             seeds = [(p, v) for p, v in leaves if p and p[-1] == "seed"]
             if seeds:
                 path, _ = rng.choice(seeds)
-                out.append(Mutant(f"{kind}: negative seed at {_show(path)}", _dump(_set(data, path, -rng.randint(1, 1000))), True))
+                out.append(
+                    Mutant(
+                        f"{kind}: negative seed at {_show(path)}", _dump(_set(data, path, -rng.randint(1, 1000))), True
+                    )
+                )
         elif operator == 6:
             whole = rng.choice(["binary", "latin-1", "nesting", "list", "self"])
             if whole == "binary":
@@ -189,7 +211,9 @@ def mutants(seed: int, count: int, self_path: str = "config.yaml") -> list[Mutan
             replacement = rng.choice([0, -1, -1.0e9, 1.0e9, 1.0e-9, 1.0e300])
             out.append(Mutant(f"{kind}: {replacement} at {_show(path)}", _dump(_set(data, path, replacement)), False))
         elif operator == 9:
-            out.append(Mutant(f"{kind}: null at {_show(path)}", _dump(_set(data, path, None)) if path else b"null\n", False))
+            out.append(
+                Mutant(f"{kind}: null at {_show(path)}", _dump(_set(data, path, None)) if path else b"null\n", False)
+            )
         elif operator == 10:
             filled = [(p, c) for p, c in _containers(data) if p and isinstance(c, (dict, list)) and c]
             where, container = rng.choice(filled)
@@ -207,19 +231,43 @@ def mutants(seed: int, count: int, self_path: str = "config.yaml") -> list[Mutan
             out.append(Mutant(f"{kind}: cut after byte {cut}", dumped[:cut], False))
         elif operator == 12:
             other = rng.choice([{}, [], "", [1, 2], {"a": 1}, True, "x" * 10_000])
-            out.append(Mutant(f"{kind}: {type(other).__name__} at {_show(path)}", _dump(_set(data, path, other)) if path else _dump(other), False))
+            out.append(
+                Mutant(
+                    f"{kind}: {type(other).__name__} at {_show(path)}",
+                    _dump(_set(data, path, other)) if path else _dump(other),
+                    False,
+                )
+            )
         elif operator == 13 and numbers:
             path, value = rng.choice(numbers)
-            out.append(Mutant(f"{kind}: {_show(path)} scaled", _dump(_set(data, path, value * rng.choice([-1, 10, 1000, 0.001]))), False))
+            out.append(
+                Mutant(
+                    f"{kind}: {_show(path)} scaled",
+                    _dump(_set(data, path, value * rng.choice([-1, 10, 1000, 0.001]))),
+                    False,
+                )
+            )
         elif operator == 14:
             references = [(p, v) for p, v in _leaves(data) if _nested_reference(p) and isinstance(v, str)]
             if references:
                 path, _ = rng.choice(references)
-                reference = rng.choice(["/dev/zero", "/nonexistent/file.yaml", "~nosuchuser/x.yaml", "a\u0000b", "/", 5, None])
+                reference = rng.choice(
+                    ["/dev/zero", "/nonexistent/file.yaml", "~nosuchuser/x.yaml", "a\u0000b", "/", 5, None]
+                )
                 # a fleet vehicle without a file (null) uses the scenario's vehicle
-                out.append(Mutant(f"{kind}: {reference!r} as {_show(path)}", _dump(_set(data, path, reference)), reference is not None))
+                out.append(
+                    Mutant(
+                        f"{kind}: {reference!r} as {_show(path)}",
+                        _dump(_set(data, path, reference)),
+                        reference is not None,
+                    )
+                )
         elif operator == 15:
-            out.append(Mutant(f"{kind}: kind {value!r}", _dump({**data, "kind": rng.choice([[kind], 5, "rover", {"a": 1}])}), True))
+            out.append(
+                Mutant(
+                    f"{kind}: kind {value!r}", _dump({**data, "kind": rng.choice([[kind], 5, "rover", {"a": 1}])}), True
+                )
+            )
         else:
             mutant = _cross_field(rng, data, kind)
             if mutant is not None:
@@ -326,39 +374,70 @@ def _cross_field(rng: random.Random, data: dict[str, Any], kind: str) -> Mutant 
         if found is None:
             return None
         index, point = found
-        return Mutant(f"scenario: initial_pose inside structures[{index}]", _dump(_deep_set(data, ("initial_pose", "position"), point)), True)
+        return Mutant(
+            f"scenario: initial_pose inside structures[{index}]",
+            _dump(_deep_set(data, ("initial_pose", "position"), point)),
+            True,
+        )
     if case == "inside" and kind == "mission" and isinstance(data.get("fleet"), dict):
         found = _point_inside(rng, data)
         if found is None:
             return None
         index, point = found
         vehicle = rng.randrange(len(data["fleet"]["vehicles"]))
-        return Mutant(f"mission: fleet.vehicles[{vehicle}] starts inside structures[{index}]", _dump(_deep_set(data, ("fleet", "vehicles", vehicle, "initial_pose", "position"), point)), True)
+        return Mutant(
+            f"mission: fleet.vehicles[{vehicle}] starts inside structures[{index}]",
+            _dump(_deep_set(data, ("fleet", "vehicles", vehicle, "initial_pose", "position"), point)),
+            True,
+        )
     if case == "outside" and kind == "scenario":
         index = rng.randrange(len(data["structures"]))
         structure = data["structures"][index]
         key = ("pose", "position") if structure.get("type") == "mesh" else ("position",)
         position = list((structure["pose"] if key[0] == "pose" else structure)["position"])
         position[rng.randrange(2)] += rng.choice([-1, 1]) * rng.choice([500.0, 1.0e4])
-        return Mutant(f"scenario: structures[{index}] moved outside the bounds", _dump(_deep_set(data, ("structures", index, *key), position)), True)
-    if case == "same_start" and kind == "mission" and isinstance(data.get("fleet"), dict) and len(data["fleet"]["vehicles"]) >= 2:
+        return Mutant(
+            f"scenario: structures[{index}] moved outside the bounds",
+            _dump(_deep_set(data, ("structures", index, *key), position)),
+            True,
+        )
+    if (
+        case == "same_start"
+        and kind == "mission"
+        and isinstance(data.get("fleet"), dict)
+        and len(data["fleet"]["vehicles"]) >= 2
+    ):
         a, b = rng.sample(range(len(data["fleet"]["vehicles"])), 2)
         pose = copy.deepcopy(data["fleet"]["vehicles"][a]["initial_pose"])
-        return Mutant(f"mission: fleet.vehicles[{a}] and [{b}] at the same start", _dump(_deep_set(data, ("fleet", "vehicles", b, "initial_pose"), pose)), True)
+        return Mutant(
+            f"mission: fleet.vehicles[{a}] and [{b}] at the same start",
+            _dump(_deep_set(data, ("fleet", "vehicles", b, "initial_pose"), pose)),
+            True,
+        )
     if case == "camera" and kind == "scenario":
         side = rng.choice([20_000, 50_000, 1_000_000])
-        changed = _deep_set(_deep_set(data, ("sensors", "depth_camera", "width"), side), ("sensors", "depth_camera", "height"), side)
+        changed = _deep_set(
+            _deep_set(data, ("sensors", "depth_camera", "width"), side), ("sensors", "depth_camera", "height"), side
+        )
         return Mutant(f"scenario: {side} x {side} camera", _dump(changed), True)
     if case == "rays" and kind == "mission":
         side = rng.choice([100_000, 1_000_000])
-        changed = _deep_set(_deep_set(data, ("autonomy", "sensor", "columns"), side), ("autonomy", "sensor", "rows"), side)
+        changed = _deep_set(
+            _deep_set(data, ("autonomy", "sensor", "columns"), side), ("autonomy", "sensor", "rows"), side
+        )
         return Mutant(f"mission: {side} x {side} sensor rays", _dump(changed), True)
     if case == "resolution" and kind == "mission":
         resolution = rng.choice([1e-4, 1e-5, 1e-9])
-        return Mutant(f"mission: mapping.resolution {resolution}", _dump(_deep_set(data, ("mapping", "resolution"), resolution)), True)
+        return Mutant(
+            f"mission: mapping.resolution {resolution}",
+            _dump(_deep_set(data, ("mapping", "resolution"), resolution)),
+            True,
+        )
     if case == "thruster" and kind == "vehicle":
         thrusters = data["thrusters"]
-        vertical = [copy.deepcopy(t) for t in thrusters if abs(t["direction"][2]) > 0.9] or [copy.deepcopy(thrusters[0])]
+        vertical = [copy.deepcopy(t) for t in thrusters if abs(t["direction"][2]) > 0.9] or [
+            copy.deepcopy(thrusters[0])
+        ]
         keep = vertical[: rng.choice([1, len(vertical)])]
         for thruster in keep:
             thruster["direction"] = [0.0, 0.0, 1.0]

@@ -97,9 +97,13 @@ def apply_overrides(data: dict[str, Any], kind: str, overrides: Sequence[str]) -
             else:
                 if isinstance(node, dict):
                     known = ", ".join(sorted(node)) or "none"
-                    problems.append(f"--set {shown(text)}: unknown key {part!r} in {shown(where)} (known keys: {known})")
+                    problems.append(
+                        f"--set {shown(text)}: unknown key {part!r} in {shown(where)} (known keys: {known})"
+                    )
                 elif node is None:
-                    problems.append(f"--set {shown(text)}: {shown(where)} is not set in this config, so it has no key {part!r}")
+                    problems.append(
+                        f"--set {shown(text)}: {shown(where)} is not set in this config, so it has no key {part!r}"
+                    )
                 else:
                     problems.append(f"--set {shown(text)}: {shown(where)} is a single value, it has no key {part!r}")
                 break
@@ -114,7 +118,10 @@ def apply_overrides(data: dict[str, Any], kind: str, overrides: Sequence[str]) -
 
 def resolved_yaml(config: Any, version: str) -> str:
     """The config as YAML with every default filled in, loadable again as it is."""
-    header = f"# Fully resolved {getattr(config, 'kind', 'config')} config " f"(merrow {version}): `merrow validate` or run it as it is.\n"
+    header = (
+        f"# Fully resolved {getattr(config, 'kind', 'config')} config "
+        f"(merrow {version}): `merrow validate` or run it as it is.\n"
+    )
     return header + yaml.safe_dump(config_data(config), sort_keys=False, allow_unicode=True)
 
 

@@ -94,7 +94,8 @@ def check_memory(key: str, what: str, estimate: float) -> None:
     budget = memory_budget()
     if not estimate <= budget:
         raise ValueError(
-            f"{key}: {what} ({human_bytes(estimate)}), more than the memory budget " f"of {human_bytes(budget)} (set {MEMORY_BUDGET_ENV} to change it)"
+            f"{key}: {what} ({human_bytes(estimate)}), more than the memory budget "
+            f"of {human_bytes(budget)} (set {MEMORY_BUDGET_ENV} to change it)"
         )
 
 

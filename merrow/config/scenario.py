@@ -37,12 +37,13 @@ class ScenarioConfig(World):
 
     Attributes:
         kind: Always ``"scenario"``.
-        name: Short name.
+        name: Short name (required here, unlike the world's).
         description: What the scenario is for.
     """
 
     kind: Literal["scenario"] = "scenario"
-    name: str
+    # field(): without it the redeclared field would inherit the world's default name.
+    name: str = field()
     description: str = ""
     vehicle: VehicleConfig
     structures: tuple[StructureConfig, ...]
@@ -54,6 +55,7 @@ class ScenarioConfig(World):
         camera = self.sensors.depth_camera
         resources.check_memory(
             "sensors.depth_camera",
-            f"{camera.width} x {camera.height} px needs about " f"{resources.camera_bytes(camera.width, camera.height):.2g} bytes of frame buffers",
+            f"{camera.width} x {camera.height} px needs about "
+            f"{resources.camera_bytes(camera.width, camera.height):.2g} bytes of frame buffers",
             resources.camera_bytes(camera.width, camera.height),
         )

@@ -273,7 +273,7 @@ class OriginPolicy:
             return True
         if not value.startswith("http://"):
             return False
-        netloc = value[len("http://"):]
+        netloc = value[len("http://") :]
         return netloc not in self._origin_netlocs and self.host_allowed(netloc)
 
     def refusal(self, host: str | None, origin: str | None, websocket: bool) -> str | None:
@@ -520,7 +520,15 @@ class ConsoleAccess:
                 del self._controllers[vehicle]
                 logger.info("console: client %d disconnected, %s has no controller", client, vehicle)
 
-    def command(self, client: int, vehicle: str, action: Action | str, *, suggestion_id: str | None = None, goal: ArrayLike | None = None) -> ActionRecord:
+    def command(
+        self,
+        client: int,
+        vehicle: str,
+        action: Action | str,
+        *,
+        suggestion_id: str | None = None,
+        goal: ArrayLike | None = None,
+    ) -> ActionRecord:
         """Check and forward one operator command to the vehicle's queue.
 
         Args:
@@ -536,7 +544,9 @@ class ConsoleAccess:
         try:
             action = Action(action)
         except ValueError:
-            return self._locked_record(client, vehicle, str(action), False, "", f"unknown action; expected one of {[a.value for a in Action]}")
+            return self._locked_record(
+                client, vehicle, str(action), False, "", f"unknown action; expected one of {[a.value for a in Action]}"
+            )
         goal_array = None
         detail = ""
         reason = None
@@ -548,11 +558,13 @@ class ConsoleAccess:
             goal_array = None if goal is None else np.asarray(goal, dtype=float)
             detail = str(None if goal_array is None else np.round(goal_array, 3).tolist())
             if goal_array is None or goal_array.shape != (4,) or not np.all(np.isfinite(goal_array)):
-                reason = f"inject needs a finite goal [x, y, z, yaw], got {goal}"
+                reason = f"inject needs a finite goal [x, y, z, yaw], got {str(goal)}"
         with self._lock:
             reason = self._refusal(client, vehicle, need_control=True) or reason
             if reason is None:
-                self._operators[vehicle].push(action, suggestion_id=suggestion_id if action is Action.SELECT else None, goal=goal_array)
+                self._operators[vehicle].push(
+                    action, suggestion_id=suggestion_id if action is Action.SELECT else None, goal=goal_array
+                )
             return self._record(client, vehicle, action.value, reason is None, detail, reason)
 
     def _refusal(self, client: int, vehicle: str, need_control: bool) -> str | None:
@@ -562,20 +574,28 @@ class ConsoleAccess:
             return "no operator token entered"
         holder = self._controllers.get(vehicle)
         if need_control and holder != client:
-            return "take control first" if holder is None else f"vehicle {vehicle!r} is controlled by client {holder}; view-only"
+            return (
+                "take control first"
+                if holder is None
+                else f"vehicle {vehicle!r} is controlled by client {holder}; view-only"
+            )
         return None
 
-    def _locked_record(self, client: int, vehicle: str, action: str, accepted: bool, detail: str, reason: str | None) -> ActionRecord:
+    def _locked_record(
+        self, client: int, vehicle: str, action: str, accepted: bool, detail: str, reason: str | None
+    ) -> ActionRecord:
         with self._lock:
             return self._record(client, vehicle, action, accepted, detail, reason)
 
-    def _record(self, client: int, vehicle: str, action: str, accepted: bool, detail: str, reason: str | None) -> ActionRecord:
+    def _record(
+        self, client: int, vehicle: str, action: str, accepted: bool, detail: str, reason: str | None
+    ) -> ActionRecord:
         record = ActionRecord(self._t, client, vehicle, action, accepted, detail, reason)
         self._log.append(record)
         if accepted:
             logger.info("console t=%.2f s client %d %s %s %s", record.t, client, vehicle, action, detail)
         else:
-            logger.warning("console t=%.2f s client %d %s %s %s refused: %s", record.t, client, vehicle, action, detail, reason)
+            logger.warning(
+                "console t=%.2f s client %d %s %s %s refused: %s", record.t, client, vehicle, action, detail, reason
+            )
         return record
-
-

@@ -83,6 +83,7 @@ class RequestGate:
         address = _address(connection)
         what = "websocket" if websocket else f"GET {urlsplit(request.path).path}"
         hosts, origins = request.headers.get_all("Host"), request.headers.get_all("Origin")
+        refusal: str | None
         if len(hosts) != 1 or len(origins) > 1:
             refusal = f"{len(hosts)} Host and {len(origins)} Origin headers; expected one Host and at most one Origin"
         else:

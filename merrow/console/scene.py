@@ -113,7 +113,11 @@ def depth_colors(depths: ArrayLike, colormap: str = "viridis") -> np.ndarray:
         return np.zeros((0, 3), dtype=np.uint8)
     lut = _colormap_lut(colormap)
     low, high = float(depths.min()), float(depths.max())
-    index = np.zeros(depths.shape, dtype=np.intp) if high <= low else ((depths - low) * (255.0 / (high - low))).astype(np.intp)
+    index = (
+        np.zeros(depths.shape, dtype=np.intp)
+        if high <= low
+        else ((depths - low) * (255.0 / (high - low))).astype(np.intp)
+    )
     return lut[np.clip(index, 0, 255)]
 
 
@@ -197,11 +201,17 @@ def vehicle_scene(view: VehicleView, settings: ConsoleSettings = ConsoleSettings
     suggestions = []
     for s in view.suggestions:
         position, wxyz = pose_to_zup(goal_to_eta(s.goal))
-        suggestions.append(SuggestionScene(s.id, s.rank, s.source, float(s.utility), position, wxyz, np.asarray(s.goal, dtype=float)))
+        suggestions.append(
+            SuggestionScene(s.id, s.rank, s.source, float(s.utility), position, wxyz, np.asarray(s.goal, dtype=float))
+        )
     rays = None
     if view.selected_rays is not None and len(view.selected_rays[0]) > 0:
         starts, ends = view.selected_rays
-        keep = np.linspace(0, len(starts) - 1, min(len(starts), settings.max_rays)).astype(int) if settings.max_rays else np.zeros(0, int)
+        keep = (
+            np.linspace(0, len(starts) - 1, min(len(starts), settings.max_rays)).astype(int)
+            if settings.max_rays
+            else np.zeros(0, int)
+        )
         rays = np.stack([ned_to_zup(starts[keep]), ned_to_zup(ends[keep])], axis=1)
     box = None
     if view.sampling_box is not None:
@@ -259,7 +269,13 @@ class SceneNodes:
         """Draw the structure mesh when the snapshot brings a new one."""
         if snapshot.structure_mesh is not None and snapshot.structure_mesh is not self._structure:
             vertices = ned_to_zup(snapshot.structure_mesh.vertices).astype(np.float32)
-            scene.add_mesh_simple("/structure", vertices, np.asarray(snapshot.structure_mesh.faces, np.uint32), color=(150, 150, 160), opacity=0.35)
+            scene.add_mesh_simple(
+                "/structure",
+                vertices,
+                np.asarray(snapshot.structure_mesh.faces, np.uint32),
+                color=(150, 150, 160),
+                opacity=0.35,
+            )
             self._structure = snapshot.structure_mesh
 
     def draw_map(self, scene: viser.SceneApi, snapshot: ConsoleSnapshot, previous: ConsoleSnapshot | None) -> None:
@@ -267,9 +283,25 @@ class SceneNodes:
         size = snapshot.resolution
         if previous is None or not _same(previous.occupied, snapshot.occupied) or previous.resolution != size:
             points = ned_to_zup(snapshot.occupied)
-            scene.add_point_cloud("/map/occupied", points, depth_colors(snapshot.occupied[:, 2], self.settings.depth_colormap), point_size=size, point_shape="square", precision=self.settings.point_precision, point_shading="flat")
+            scene.add_point_cloud(
+                "/map/occupied",
+                points,
+                depth_colors(snapshot.occupied[:, 2], self.settings.depth_colormap),
+                point_size=size,
+                point_shape="square",
+                precision=self.settings.point_precision,
+                point_shading="flat",
+            )
         if previous is None or not _same(previous.frontier, snapshot.frontier) or previous.resolution != size:
-            scene.add_point_cloud("/map/frontier", ned_to_zup(snapshot.frontier), _FRONTIER, point_size=size, point_shape="square", precision=self.settings.point_precision, point_shading="flat")
+            scene.add_point_cloud(
+                "/map/frontier",
+                ned_to_zup(snapshot.frontier),
+                _FRONTIER,
+                point_size=size,
+                point_shape="square",
+                precision=self.settings.point_precision,
+                point_shading="flat",
+            )
 
     def draw_vehicle(self, scene: viser.SceneApi, v: VehicleScene) -> None:
         """Draw one vehicle: boxes, trail, path, trajectory, rays, sampling box, current, suggestions."""
@@ -298,9 +330,18 @@ class SceneNodes:
             f"{base}/current",
             None if arrow is None else arrow[0],
             None if arrow is None else np.round(arrow[1] - arrow[0], 2),
-            lambda name, vector: scene.add_arrows(name, np.stack([np.zeros(3), vector])[None], _CURRENT, shaft_radius=0.04, head_radius=0.12, head_length=0.3),
+            lambda name, vector: scene.add_arrows(
+                name,
+                np.stack([np.zeros(3), vector])[None],
+                _CURRENT,
+                shaft_radius=0.04,
+                head_radius=0.12,
+                head_length=0.3,
+            ),
         )
-        suggestion_key = tuple((s.id, s.rank, s.source, round(s.utility, 3), tuple(np.round(s.goal, 4))) for s in v.suggestions)
+        suggestion_key = tuple(
+            (s.id, s.rank, s.source, round(s.utility, 3), tuple(np.round(s.goal, 4))) for s in v.suggestions
+        )
         if self._suggestion_keys.get(v.name) != suggestion_key:
             self._draw_suggestions(scene, base, v)
             self._suggestion_keys[v.name] = suggestion_key
@@ -315,7 +356,12 @@ class SceneNodes:
             index = len(slots)
             node = f"{base}/suggestions/s{index}"
             box = scene.add_box(node, _GREEN, dims, opacity=0.8)
-            nose = scene.add_box(f"{node}/nose", _GREEN, (dims[0] * 0.3, dims[1] * 0.3, dims[2] * 0.3), position=(dims[0] * 0.6, 0.0, 0.0))
+            nose = scene.add_box(
+                f"{node}/nose",
+                _GREEN,
+                (dims[0] * 0.3, dims[1] * 0.3, dims[2] * 0.3),
+                position=(dims[0] * 0.6, 0.0, 0.0),
+            )
             label = scene.add_label(f"{node}/label", "", position=(0.0, 0.0, dims[2]))
             for handle in (box, nose):
                 handle.on_click(self._on_click(v.name, index))
@@ -333,7 +379,9 @@ class SceneNodes:
                 box.visible = False
                 ids[index] = ""
 
-    def _moving_node(self, name: str, position: FloatArray | None, shape: FloatArray | None, make: Callable[[str, FloatArray], Any]) -> None:
+    def _moving_node(
+        self, name: str, position: FloatArray | None, shape: FloatArray | None, make: Callable[[str, FloatArray], Any]
+    ) -> None:
         """Show a node at ``position`` whose geometry depends only on ``shape``.
 
         It is made again only when ``shape`` changes, else moved; hidden when ``shape`` is None.
@@ -359,7 +407,14 @@ class SceneNodes:
         handle.position = pose[0]
         handle.wxyz = pose[1]
 
-    def _lines(self, scene: viser.SceneApi, name: str, segments: FloatArray | None, color: tuple[int, int, int], thickness: float) -> None:
+    def _lines(
+        self,
+        scene: viser.SceneApi,
+        name: str,
+        segments: FloatArray | None,
+        color: tuple[int, int, int],
+        thickness: float,
+    ) -> None:
         key = name + ":data"
         if _same_key(self.drawn.get(key), segments):
             return
@@ -383,5 +438,5 @@ def _same_key(a: object, b: object) -> bool:
     if a is None or b is None:
         return a is b
     if isinstance(a, tuple):
-        return isinstance(b, tuple) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+        return isinstance(b, tuple) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
     return isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and _same(a, b)

@@ -132,7 +132,9 @@ class OperatorConsole:
         if self._server is not None:
             return
         self._stop.clear()
-        self._server = viser.ViserServer(host=self.host, port=self._requested_port, label=self.settings.label, verbose=False)
+        self._server = viser.ViserServer(
+            host=self.host, port=self._requested_port, label=self.settings.label, verbose=False
+        )
         try:
             policy = OriginPolicy(self.host, self._server.get_port(), self.access.settings.origins)
             self._gate = RequestGate(policy, self.access, f"merrow_console_{self._server.get_port()}")
@@ -257,7 +259,8 @@ class OperatorConsole:
             if wait > 0 and self._stop.wait(wait):
                 return
             with self._lock:
-                snapshot = self._latest
+                if self._latest is not None:  # never reset to None once set
+                    snapshot = self._latest
             start = time.perf_counter()
             self._last_render_start = start
             try:
@@ -315,7 +318,12 @@ class OperatorConsole:
         g["access"] = gui.add_markdown("")
         connection = None if self._server is None else _viser_hooks.client_connection(self._server, client.client_id)
         state.address = "unknown" if connection is None else str(connection.remote_address[0])
-        if connection is not None and self._gate is not None and self._gate.has_session(connection.request):
+        if (
+            connection is not None
+            and connection.request is not None
+            and self._gate is not None
+            and self._gate.has_session(connection.request)
+        ):
             self.access.authenticate(client.client_id, state.address)
         if not self.access.is_authenticated(client.client_id):
             g["token"] = gui.add_text("Operator token", initial_value="")
@@ -349,7 +357,9 @@ class OperatorConsole:
         g["finish"].on_click(lambda event: self._simple(state, Action.FINISH))
         g["goal_xyz"].on_update(lambda event: self._goal_fields_changed(state))
         g["goal_yaw"].on_update(lambda event: self._goal_fields_changed(state))
-        state.gizmo = client.scene.add_transform_controls("/goal_gizmo", scale=self.settings.goal_gizmo_scale, disable_sliders=True)
+        state.gizmo = client.scene.add_transform_controls(
+            "/goal_gizmo", scale=self.settings.goal_gizmo_scale, disable_sliders=True
+        )
         state.gizmo.on_update(lambda handle: self._gizmo_moved(state))
         with self._lock:
             self._clients[client.client_id] = state
@@ -385,7 +395,9 @@ class OperatorConsole:
 
     def _notify(self, state: _ClientState, record: ActionRecord) -> None:
         if not record.accepted:
-            state.client.add_notification(f"{record.action} refused", record.reason or "", color="red", auto_close_seconds=5.0)
+            state.client.add_notification(
+                f"{record.action} refused", record.reason or "", color="red", auto_close_seconds=5.0
+            )
 
     def _unlock(self, state: _ClientState) -> None:
         check = self.access.unlock(state.client.client_id, str(state.gui["token"].value), state.address)
@@ -412,7 +424,9 @@ class OperatorConsole:
 
     def _confirm(self, state: _ClientState) -> None:
         if state.pending is None:
-            state.client.add_notification("Nothing selected", "click a suggestion first", color="yellow", auto_close_seconds=4.0)
+            state.client.add_notification(
+                "Nothing selected", "click a suggestion first", color="yellow", auto_close_seconds=4.0
+            )
             return
         record = self.access.command(state.client.client_id, state.vehicle, Action.SELECT, suggestion_id=state.pending)
         self._notify(state, record)
@@ -424,7 +438,9 @@ class OperatorConsole:
         return np.array([xyz[0], xyz[1], xyz[2], np.deg2rad(float(state.gui["goal_yaw"].value))])
 
     def _inject(self, state: _ClientState) -> None:
-        self._notify(state, self.access.command(state.client.client_id, state.vehicle, Action.INJECT, goal=self._goal(state)))
+        self._notify(
+            state, self.access.command(state.client.client_id, state.vehicle, Action.INJECT, goal=self._goal(state))
+        )
 
     def _goal_at_vehicle(self, state: _ClientState) -> None:
         view = self._view(state)
@@ -477,6 +493,10 @@ class OperatorConsole:
         if self._shown is not None:
             self._refresh_client(state, self._shown)
 
+    def _row_handler(self, state: _ClientState, slot: int) -> Callable[[Any], None]:
+        """The click handler of the suggestion button at rank position ``slot``."""
+        return lambda event: self._pend_row(state, slot)
+
     def _pend_row(self, state: _ClientState, slot: int) -> None:
         with state.lock:
             suggestion_id = state.row_suggestions[slot] if slot < len(state.row_suggestions) else ""
@@ -489,18 +509,26 @@ class OperatorConsole:
 
     def _pend_locked(self, state: _ClientState, suggestion_id: str) -> None:
         view = self._view(state)
-        suggestion = None if view is None else next((s for s in view.suggestions if s.id == suggestion_id), None)
+        if view is None:
+            return
+        suggestion = next((s for s in view.suggestions if s.id == suggestion_id), None)
         if suggestion is None:
             return
         state.pending = suggestion_id
         terms = view.suggestion_breakdowns.get(suggestion_id, {})
-        lines = [f"Selected **{suggestion_id}** (#{suggestion.rank}, {suggestion.source}), utility **{suggestion.utility:.3f}**"]
+        lines = [
+            f"Selected **{suggestion_id}** (#{suggestion.rank}, {suggestion.source}), "
+            f"utility **{suggestion.utility:.3f}**"
+        ]
         lines += [f"- {name}: {value:.3f}" for name, value in terms.items()]
         state.gui["pending"].content = "\n".join(lines)
         self._clear_highlight(state)
         position, wxyz = pose_to_zup(goal_to_eta(suggestion.goal))
-        dims = tuple(1.3 * d for d in self.settings.vehicle_size)
-        state.highlight = state.client.scene.add_box("/highlight", _HIGHLIGHT, dims, wireframe=True, position=position, wxyz=wxyz)
+        length, width, height = self.settings.vehicle_size
+        dims = (1.3 * length, 1.3 * width, 1.3 * height)
+        state.highlight = state.client.scene.add_box(
+            "/highlight", _HIGHLIGHT, dims, wireframe=True, position=position, wxyz=wxyz
+        )
 
     def _clear_highlight(self, state: _ClientState) -> None:
         if state.highlight is not None:
@@ -544,13 +572,17 @@ class OperatorConsole:
             countdown = "-" if v.status.seconds_to_autonomy is None else f"{v.status.seconds_to_autonomy:.0f} s"
             marker = " (you)" if v.name == state.vehicle else ""
             rows.append(f"| {v.name}{marker} | {v.status.mode} | {countdown} |")
-        state.gui["status"].content = f"**t = {snapshot.t:.1f} s**\n\n| vehicle | mode | to autonomy |\n|---|---|---|\n" + "\n".join(rows)
+        state.gui["status"].content = (
+            f"**t = {snapshot.t:.1f} s**\n\n| vehicle | mode | to autonomy |\n|---|---|---|\n" + "\n".join(rows)
+        )
         view = self._view(state)
         if view is None:
             return
         if not state.goal_placed:
             self._goal_at_vehicle(state)
-        state.gui["rejection"].content = "" if view.last_rejection is None else f"Last goal refused: {view.last_rejection}"
+        state.gui["rejection"].content = (
+            "" if view.last_rejection is None else f"Last goal refused: {view.last_rejection}"
+        )
         ids = tuple(f"{s.id}:{s.utility:.3f}" for s in view.suggestions)
         if ids != state.row_ids:
             # One button per rank position, relabelled at each cycle (removing and adding
@@ -558,7 +590,7 @@ class OperatorConsole:
             while len(state.rows) < len(view.suggestions):
                 with state.gui["rows"]:
                     row = state.client.gui.add_button("")
-                row.on_click(lambda event, slot=len(state.rows): self._pend_row(state, slot))
+                row.on_click(self._row_handler(state, len(state.rows)))
                 state.rows.append(row)
                 state.row_suggestions.append("")
             for index, row in enumerate(state.rows):
@@ -581,4 +613,3 @@ class OperatorConsole:
                     f"Selected **{state.pending}** was replaced by a newer suggestion cycle: confirm now to fly it "
                     "anyway (the vehicle checks that its goal is still valid), or pick another."
                 )
-

@@ -118,7 +118,7 @@ def _array(value: ArrayLike, shape: tuple[int, ...], what: str) -> FloatArray:
     array = np.asarray(value, dtype=float)
     if array.size == 0 and len(shape) == 2:
         array = array.reshape(0, shape[1])
-    if array.ndim != len(shape) or any(s not in (-1, a) for s, a in zip(shape, array.shape)):
+    if array.ndim != len(shape) or any(s not in (-1, a) for s, a in zip(shape, array.shape, strict=True)):
         raise ValueError(f"{what}: expected shape {tuple('N' if s == -1 else s for s in shape)}, got {array.shape}")
     if not np.all(np.isfinite(array)):
         raise ValueError(f"{what}: expected finite values")

@@ -43,7 +43,12 @@ def test_infeasible_wrench_reports_saturation(model: VehicleModel) -> None:
     assert np.all(result.thrust >= model.thrust_min - 1e-9) and np.all(result.thrust <= model.thrust_max + 1e-9)
     assert abs(result.wrench_error[0]) > 1.0
     # It still pushes nearly as hard as the thrusters can in the requested direction.
-    best = linprog(-model.thruster_matrix[0], A_eq=model.thruster_matrix[1:], b_eq=np.zeros(5), bounds=list(zip(model.thrust_min, model.thrust_max)))
+    best = linprog(
+        -model.thruster_matrix[0],
+        A_eq=model.thruster_matrix[1:],
+        b_eq=np.zeros(5),
+        bounds=list(zip(model.thrust_min, model.thrust_max, strict=True)),
+    )
     assert best.success
     assert result.achieved_wrench[0] >= 0.8 * (-best.fun)
 

@@ -22,7 +22,6 @@ from merrow.types import ReferenceSample, VehicleState
 SCENARIO = Path(_configs_init).parent / "scenarios" / "monopile.yaml"
 
 
-
 @pytest.fixture(scope="module")
 def model() -> VehicleModel:
     return VehicleModel(load_scenario(SCENARIO).vehicle)
@@ -111,14 +110,24 @@ def test_current_compensation_beats_ignoring_it(model, rk4) -> None:
 def test_closed_loop_with_the_current_estimated_by_the_ekf() -> None:
     """Simulator (6-DOF, IMU/VO/pressure) -> EKF -> MPC, current 0.5 m/s unknown at start."""
     base = load_scenario(SCENARIO)
-    scenario = replace(base, current=replace(base.current, velocity=(0.5, 0.0, 0.0)), initial_pose=replace(base.initial_pose, position=(-8.0, 0.0, 20.0)))
+    scenario = replace(
+        base,
+        current=replace(base.current, velocity=(0.5, 0.0, 0.0)),
+        initial_pose=replace(base.initial_pose, position=(-8.0, 0.0, 20.0)),
+    )
     model = VehicleModel(scenario.vehicle, scenario.water.density)
     orbit = _orbit()
     rms = {}
     for compensate in (True, False):
         mpc = MPCController(model, MPCSettings(compensate_current=compensate), trajectory=orbit)
         ekf = ekf_at_start(scenario.initial_pose.pose, model)
-        sim = Simulator(scenario, mpc, ekf, seed=5, settings=SimulatorSettings(controller_rate=10.0, depth_camera=False, scene=False, contact=False))
+        sim = Simulator(
+            scenario,
+            mpc,
+            ekf,
+            seed=5,
+            settings=SimulatorSettings(controller_rate=10.0, depth_camera=False, scene=False, contact=False),
+        )
         sim.setup()
         control_errors = []
         for _ in range(4000):
@@ -207,7 +216,7 @@ def test_nan_state_holds_station_on_the_last_good_estimate(model) -> None:
 def test_ipopt_mode_agrees_with_rti_near_convergence(model) -> None:
     ref = ReferenceSample(0.0, np.array([0.3, 0.0, 20.0, 0.0]), np.zeros(4), np.zeros(4))
     rti = MPCController(model, MPCSettings(deadline=None))
-    for k in range(5):  # a few RTI iterations on the same problem converge
+    for _ in range(5):  # a few RTI iterations on the same problem converge
         thrust_rti = rti.step(0.0, _hover_state(0.0), ref)
         rti._last_thrust = np.zeros(model.n_thrusters)
     ipopt = MPCController(model, MPCSettings(solver="ipopt", deadline=None))
@@ -272,7 +281,9 @@ def test_a_full_circle_in_half_a_metre_per_second_with_heading_freedom(model, rk
     orbit = Orbit([0.0, 0.0], 8.0, 20.0, 0.3, start_angle=math.pi, revolutions=1.0)
     position_priority = MPCSettings(position_weight=(200.0, 200.0, 200.0, 0.5), velocity_weight=(10.0, 10.0, 10.0, 0.2))
     mpc = MPCController(model, position_priority, trajectory=orbit)
-    _, errors, thrusts = _run(model, rk4, mpc, orbit, orbit.duration, current=(0.5, 0.0, 0.0), x0=_orbit_start(), settle=10.0)
+    _, errors, thrusts = _run(
+        model, rk4, mpc, orbit, orbit.duration, current=(0.5, 0.0, 0.0), x0=_orbit_start(), settle=10.0
+    )
     assert float(np.sqrt(np.mean(errors**2))) < 0.03
     assert np.isclose(thrusts, model.thrust_max, atol=1e-3).any()  # it does work at the limit
 

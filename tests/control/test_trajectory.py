@@ -81,7 +81,9 @@ def test_yaw_is_unwrapped_shortest_turn() -> None:
 
 
 def test_moving_start_keeps_velocity_continuity() -> None:
-    start = ReferenceSample(2.0, np.array([0.0, 0.0, 5.0, 0.0]), np.array([0.4, -0.2, 0.1, 0.2]), np.array([0.05, 0.0, 0.0, 0.0]))
+    start = ReferenceSample(
+        2.0, np.array([0.0, 0.0, 5.0, 0.0]), np.array([0.4, -0.2, 0.1, 0.2]), np.array([0.05, 0.0, 0.0, 0.0])
+    )
     traj = RuckigTrajectory.from_waypoints(np.array([[0, 0, 5, 0], [3, 3, 6, 1.0]]), LIMITS, start=start)
     s = traj.sample(2.0)
     np.testing.assert_allclose(s.position, start.position)

@@ -26,15 +26,20 @@ SCENARIO = Path(_configs_init).parent / "scenarios" / "monopile.yaml"
 CURRENT = (0.4, -0.2, 0.0)
 
 
-
 def _scenario(yaw_deg: float = 0.0) -> ScenarioConfig:
     base = load_scenario(SCENARIO)
-    return replace(base, current=replace(base.current, velocity=CURRENT), initial_pose=replace(base.initial_pose, position=(-8.0, 0.0, 20.0), rpy_deg=(0.0, 0.0, yaw_deg)))
+    return replace(
+        base,
+        current=replace(base.current, velocity=CURRENT),
+        initial_pose=replace(base.initial_pose, position=(-8.0, 0.0, 20.0), rpy_deg=(0.0, 0.0, yaw_deg)),
+    )
 
 
 def _truth_run(scenario: ScenarioConfig, seed: int, duration: float, wrench=(25.0, 8.0, 0.0, 0.0, 0.0, 0.6)):
     """Open-loop motion under a constant wrench (a drifting circle); returns the steps and the wrench."""
-    sim = Simulator(scenario, None, None, seed=seed, settings=SimulatorSettings(depth_camera=False, scene=False, contact=False))
+    sim = Simulator(
+        scenario, None, None, seed=seed, settings=SimulatorSettings(depth_camera=False, scene=False, contact=False)
+    )
     model = sim.model
     w = np.array(wrench, dtype=float)
     w[2] += model.buoyancy - model.weight
@@ -87,7 +92,9 @@ def test_nees_is_within_the_chi_square_bounds_on_average(scenario, model) -> Non
         samples = _feed(ekf, steps, tau, every=lambda r: r.t >= 5.0 and abs(r.t % 1.0) < 1e-6)
         assert ekf.status.accepted["ahrs"] > 300  # consistent with the AHRS fused (the default)
         idx = [0, 1, 2, 3, 4, 5, 6, 7, 8]
-        nees.append([float(_error(r, est) @ np.linalg.solve(p[np.ix_(idx, idx)], _error(r, est))) for r, est, p in samples])
+        nees.append(
+            [float(_error(r, est) @ np.linalg.solve(p[np.ix_(idx, idx)], _error(r, est))) for r, est, p in samples]
+        )
     mean_nees = float(np.mean(np.mean(nees, axis=0)))
     low, high = chi2.ppf([0.025, 0.975], runs * dof) / runs
     logging.getLogger(__name__).info("mean NEES %.2f, bounds [%.2f, %.2f]", mean_nees, low, high)
@@ -268,7 +275,9 @@ def test_without_vo_the_attitude_stays_bounded_and_the_position_error_grows_smoo
     ahrs = scenario.sensors.ahrs
     # roll and pitch within a few AHRS sigmas all the time; the heading within its bias and noise
     assert np.abs(errors[1:, 3:5]).max() < 3.0 * math.radians(ahrs.roll_pitch_noise_deg)
-    assert np.abs(errors[1:, 5]).max() < abs(sim.ahrs.heading_bias) + 3.0 * math.radians(ahrs.heading_noise_deg) / math.sqrt(10.0)
+    assert np.abs(errors[1:, 5]).max() < abs(sim.ahrs.heading_bias) + 3.0 * math.radians(
+        ahrs.heading_noise_deg
+    ) / math.sqrt(10.0)
     # the compass bias is not averaged away: the heading is never believed better than about it
     assert sds[-1, 5] > 0.5 * math.radians(ahrs.heading_bias_deg)
     # position: smooth growth (the unknown current), covered by the filter's own uncertainty
@@ -277,7 +286,9 @@ def test_without_vo_the_attitude_stays_bounded_and_the_position_error_grows_smoo
     assert position[-1] < 20.0
     assert np.abs(np.diff(position)).max() < 0.5  # m per s: no jumps, no acceleration
     # without the AHRS the tilt is worse
-    without_ahrs = _feed(ekf_at_start(scenario.initial_pose.pose, model, _without_ahrs()), steps, tau, keep=no_vo, every=every)
+    without_ahrs = _feed(
+        ekf_at_start(scenario.initial_pose.pose, model, _without_ahrs()), steps, tau, keep=no_vo, every=every
+    )
     tilt_without = np.abs([_error(r, est)[3:5] for r, est, _ in without_ahrs]).max()
     assert np.abs(errors[1:, 3:5]).max() < 0.5 * tilt_without
     # with neither the AHRS nor the model's velocity it is free inertial navigation: tilt

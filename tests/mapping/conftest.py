@@ -24,7 +24,9 @@ def cylinder_mesh() -> trimesh.Trimesh:
     return mesh
 
 
-def render(mesh: trimesh.Trimesh, pose: Pose, max_range: float = 10.0, intrinsics: CameraIntrinsics = INTRINSICS) -> DepthFrame:
+def render(
+    mesh: trimesh.Trimesh, pose: Pose, max_range: float = 10.0, intrinsics: CameraIntrinsics = INTRINSICS
+) -> DepthFrame:
     """Noise-free depth image of ``mesh`` from a camera mount at ``pose`` (x = view axis)."""
     optical = intrinsics.ray_directions()
     world = optical @ OPTICAL_TO_MOUNT.T @ pose.rotation.T
@@ -50,7 +52,9 @@ def cylinder() -> trimesh.Trimesh:
 
 @pytest.fixture(scope="session")
 def small_settings() -> MapSettings:
-    return MapSettings(bounds_min=(-8.0, -8.0, -1.0), bounds_max=(8.0, 8.0, 11.0), frontier=FrontierSettings(min_cluster_size=1))
+    return MapSettings(
+        bounds_min=(-8.0, -8.0, -1.0), bounds_max=(8.0, 8.0, 11.0), frontier=FrontierSettings(min_cluster_size=1)
+    )
 
 
 @pytest.fixture(scope="session")

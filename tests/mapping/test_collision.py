@@ -37,7 +37,9 @@ def test_coal_and_fcl_agree_on_random_poses(world: CollisionWorld) -> None:
 
 
 def test_box_against_a_single_voxel() -> None:
-    w = CollisionWorld.from_points([[2.1, 0.1, 0.1]], 0.2, [1.0, 1.0, 1.0], CollisionSettings(margin=0.3, unknown_margin=1.0))
+    w = CollisionWorld.from_points(
+        [[2.1, 0.1, 0.1]], 0.2, [1.0, 1.0, 1.0], CollisionSettings(margin=0.3, unknown_margin=1.0)
+    )
     # voxel spans x in [2.0, 2.2]; box half length 0.5 plus margin 0.3 reaches x + 0.8
     assert w.in_collision([1.25, 0.1, 0.1], 0.0)
     assert not w.in_collision([1.15, 0.1, 0.1], 0.0)
@@ -52,7 +54,7 @@ def test_batch_matches_single_queries(world: CollisionWorld) -> None:
     positions = rng.uniform([-3, -3, 0], [3, 3, 10], (200, 3))
     yaws = rng.uniform(-np.pi, np.pi, 200)
     batch = world.in_collision_batch(positions, yaws)
-    assert np.array_equal(batch, [world.in_collision(p, y) for p, y in zip(positions, yaws)])
+    assert np.array_equal(batch, [world.in_collision(p, y) for p, y in zip(positions, yaws, strict=True)])
 
 
 def test_swept_check_catches_a_thin_wall_between_free_ends() -> None:
@@ -69,7 +71,9 @@ def test_swept_check_catches_a_thin_wall_between_free_ends() -> None:
     assert np.max(np.abs(np.diff(yaws))) <= w.settings.swept_yaw_step + 1e-12
 
 
-def test_unknown_policy_guards_the_structure_without_trapping_the_vehicle(cyl, small_settings: MapSettings, front_frame) -> None:
+def test_unknown_policy_guards_the_structure_without_trapping_the_vehicle(
+    cyl, small_settings: MapSettings, front_frame
+) -> None:
     m = OccupancyMap(small_settings)
     vehicle_at = front_frame.camera_pose.position
     empty = CollisionWorld(VEHICLE, CollisionSettings(margin=0.3, unknown_margin=1.0))
@@ -121,7 +125,20 @@ def test_water_enclosed_by_the_structure_is_unreachable_and_refused_by_the_plann
     assert not world.reachable([centre + [-2.5, 0.0, 0.0]], outside)[0]  # on the surface: nowhere to be
     assert world.with_margin(0.8).reachable([centre], outside)[0] == world.reachable([centre], outside)[0]
     assert CollisionWorld(VEHICLE).reachable([centre], outside).all()  # no map yet: nothing is known
-    planner = PathPlanner(world, small_settings.bounds_min, small_settings.bounds_max, PlannerSettings(max_iterations=50, seed=1, time_budget=0.5, simplification_time=0.3, simplification_rounds=None, iterations_after_solution=None, face_travel_distance=0.0))
+    planner = PathPlanner(
+        world,
+        small_settings.bounds_min,
+        small_settings.bounds_max,
+        PlannerSettings(
+            max_iterations=50,
+            seed=1,
+            time_budget=0.5,
+            simplification_time=0.3,
+            simplification_rounds=None,
+            iterations_after_solution=None,
+            face_travel_distance=0.0,
+        ),
+    )
     refused = planner.plan([*outside, 0.0], [*centre, 0.0])
     assert refused.status is PathStatus.GOAL_UNREACHABLE and refused.state_checks == 0  # refused without a search
 

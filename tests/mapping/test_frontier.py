@@ -38,7 +38,9 @@ def test_frontier_voxels_lie_on_the_known_unknown_border_only(cyl, small_setting
     assert len(interior) > 0 and not m.view.frontier[tuple(interior.T)].any()
 
 
-def test_surface_frontier_excludes_the_unseen_inside_of_the_structure(cyl, small_settings: MapSettings, front_frame) -> None:
+def test_surface_frontier_excludes_the_unseen_inside_of_the_structure(
+    cyl, small_settings: MapSettings, front_frame
+) -> None:
     m = OccupancyMap(small_settings)
     m.insert_depth_frame(front_frame)
     occupied = m.view.indices_with_state_occupied()
@@ -96,11 +98,19 @@ def test_frontier_settings_reject_bad_values() -> None:
 
 @pytest.mark.parametrize("rule", ["surface", "classic"])
 def test_incremental_frontiers_at_the_bounds_match_a_full_recompute(rule: str) -> None:
-    m = OccupancyMap(MapSettings(bounds_min=(0.0, 0.0, 0.0), bounds_max=(3.0, 3.0, 2.0), frontier=FrontierSettings(rule=rule, min_cluster_size=1)))
+    m = OccupancyMap(
+        MapSettings(
+            bounds_min=(0.0, 0.0, 0.0),
+            bounds_max=(3.0, 3.0, 2.0),
+            frontier=FrontierSettings(rule=rule, min_cluster_size=1),
+        )
+    )
     rng = np.random.default_rng(5)
     for origin in ([1.5, 1.5, 1.0], [0.1, 0.1, 0.1], [2.9, 2.9, 1.9]):
         # End points on and near every face of the bounds.
-        m.insert_point_cloud(rng.uniform([0.0, 0.0, 0.0], [3.0, 3.0, 2.0], (300, 3)) * rng.choice([1.0, 0.999], (300, 3)), origin)
+        m.insert_point_cloud(
+            rng.uniform([0.0, 0.0, 0.0], [3.0, 3.0, 2.0], (300, 3)) * rng.choice([1.0, 0.999], (300, 3)), origin
+        )
         full = copy.deepcopy(m.view)
         recompute_frontiers(full, m.settings.frontier)
         assert np.array_equal(full.frontier, m.view.frontier)

@@ -19,7 +19,9 @@ def _random_view(seed: int) -> DenseView:
     return view
 
 
-def _reference_walk(view: DenseView, origin: np.ndarray, direction: np.ndarray, max_range: float, stop_at_unknown: bool) -> tuple[list[int], float, bool] | None:
+def _reference_walk(
+    view: DenseView, origin: np.ndarray, direction: np.ndarray, max_range: float, stop_at_unknown: bool
+) -> tuple[list[int], float, bool] | None:
     """Visited voxels (in order), distance and hit by testing the ray against every voxel box.
 
     Returns None for a ray that passes within 1e-7 m of a voxel edge or ends within
@@ -113,7 +115,9 @@ def test_seen_counts_equal_sets_per_group() -> None:
                 assert counts.frontier[g] == sum(bool(flat_frontier[v]) for v in visited)
                 assert counts.unknown[g] == sum(flat_state[v] == VoxelState.UNKNOWN for v in visited)
             else:
-                assert counts.frontier[g] == len({int(hit_lin[i]) for i in rays if result.hit[i] and result.hit_frontier[i]})
+                assert counts.frontier[g] == len(
+                    {int(hit_lin[i]) for i in rays if result.hit[i] and result.hit_frontier[i]}
+                )
                 assert counts.unknown[g] == 0
     assert counts.unknown.sum() > 0 and counts.frontier.sum() > 0
 

@@ -15,7 +15,9 @@ def _all_centers(m: OccupancyMap) -> np.ndarray:
     return m.view.index_to_center(np.argwhere(np.ones(m.view.shape, dtype=bool)))
 
 
-def test_cylinder_surface_is_occupied_and_the_space_in_front_free(cyl, small_settings: MapSettings, front_frame: DepthFrame) -> None:
+def test_cylinder_surface_is_occupied_and_the_space_in_front_free(
+    cyl, small_settings: MapSettings, front_frame: DepthFrame
+) -> None:
     m = OccupancyMap(small_settings)
     result = m.insert_depth_frame(front_frame)
     assert result.skipped is None and result.n_inserted > 10_000
@@ -86,7 +88,9 @@ def test_nan_pose_and_empty_cloud_leave_the_map_unchanged(small_settings: MapSet
     m = OccupancyMap(small_settings)
     m.insert_depth_frame(front_frame)
     state, size = m.view.state.copy(), m.octree.size()
-    bad_pose = DepthFrame(1.0, Pose([np.nan, 0.0, 5.0], [0.0, 0.0, 0.0]), front_frame.intrinsics, front_frame.depth, 10.0)
+    bad_pose = DepthFrame(
+        1.0, Pose([np.nan, 0.0, 5.0], [0.0, 0.0, 0.0]), front_frame.intrinsics, front_frame.depth, 10.0
+    )
     assert m.insert_depth_frame(bad_pose).skipped == "invalid_origin"
     assert m.insert_point_cloud(np.zeros((0, 3)), [-5.0, 0.0, 5.0]).skipped == "empty_cloud"
     all_nan = np.full((5, 3), np.nan)
@@ -99,7 +103,9 @@ def test_nan_pose_and_empty_cloud_leave_the_map_unchanged(small_settings: MapSet
 
 
 @pytest.mark.parametrize("suffix", [".bt", ".ot"])
-def test_saved_and_reloaded_map_gives_identical_queries(tmp_path, cyl, small_settings: MapSettings, suffix: str) -> None:
+def test_saved_and_reloaded_map_gives_identical_queries(
+    tmp_path, cyl, small_settings: MapSettings, suffix: str
+) -> None:
     m = OccupancyMap(small_settings)
     for angle in (np.pi, 2.0):
         m.insert_depth_frame(cyl.render(cyl.ring_pose(angle)))
@@ -124,7 +130,9 @@ def test_saved_and_reloaded_map_gives_identical_queries(tmp_path, cyl, small_set
     assert np.array_equal(loaded.octree_labels(pts), loaded.state_at(pts))
 
 
-def test_corrupt_or_foreign_map_files_raise_and_change_nothing(tmp_path, small_settings: MapSettings, front_frame: DepthFrame) -> None:
+def test_corrupt_or_foreign_map_files_raise_and_change_nothing(
+    tmp_path, small_settings: MapSettings, front_frame: DepthFrame
+) -> None:
     m = OccupancyMap(small_settings)
     m.insert_depth_frame(front_frame)
     state = m.view.state.copy()
@@ -143,7 +151,13 @@ def test_corrupt_or_foreign_map_files_raise_and_change_nothing(tmp_path, small_s
     other.insert_point_cloud(np.array([[1.0, 1.0, 1.0]]), [0.0, 0.0, 0.0])
     other_res = tmp_path / "other.bt"
     other.save(other_res)
-    for path, message in ((truncated, "corrupt|cannot parse"), (cut_tail, "corrupt"), (garbage, "not an OctoMap"), (other_res, "resolution"), (tmp_path / "missing.bt", "cannot read")):
+    for path, message in (
+        (truncated, "corrupt|cannot parse"),
+        (cut_tail, "corrupt"),
+        (garbage, "not an OctoMap"),
+        (other_res, "resolution"),
+        (tmp_path / "missing.bt", "cannot read"),
+    ):
         with pytest.raises(MapFileError, match=message):
             m.load(path)
         assert np.array_equal(m.view.state, state)

@@ -9,11 +9,16 @@ from merrow.planner.arbitration import Arbiter, ArbiterSettings, DecisionKind, M
 from merrow.planner.operators import Action, OperatorCommand, PresentedSuggestion, QueueOperator, ScriptedOperator
 
 SUGGESTIONS = [
-    PresentedSuggestion(id=f"s{i}", rank=i, source="local", goal=np.array([float(i), 0.0, 30.0, 0.0]), utility=1.0 - 0.1 * i) for i in range(3)
+    PresentedSuggestion(
+        id=f"s{i}", rank=i, source="local", goal=np.array([float(i), 0.0, 30.0, 0.0]), utility=1.0 - 0.1 * i
+    )
+    for i in range(3)
 ]
 
 
-def run(timeline: list[OperatorCommand], busy_for: float = 5.0, until: float = 100.0, dt: float = 0.5, timeout: float = 10.0):
+def run(
+    timeline: list[OperatorCommand], busy_for: float = 5.0, until: float = 100.0, dt: float = 0.5, timeout: float = 10.0
+):
     """Step an arbiter over a timeline; each GO keeps the vehicle busy for ``busy_for`` s."""
     arbiter = Arbiter(ArbiterSettings(timeout=timeout))
     operator = ScriptedOperator(timeline)
@@ -110,7 +115,12 @@ def test_queue_operator_stamps_with_mission_time() -> None:
     assert len(commands) == 1 and commands[0].t == 12.5 and commands[0].operator == "console"
 
 
-NEWER = [PresentedSuggestion(id=f"n{i}", rank=i, source="global", goal=np.array([0.0, float(i), 30.0, 0.0]), utility=0.9 - 0.1 * i) for i in range(2)]
+NEWER = [
+    PresentedSuggestion(
+        id=f"n{i}", rank=i, source="global", goal=np.array([0.0, float(i), 30.0, 0.0]), utility=0.9 - 0.1 * i
+    )
+    for i in range(2)
+]
 
 
 def _select_after_replacement(delay: float, goal_problem=None, grace: float = 5.0):

@@ -20,17 +20,37 @@ INTRINSICS = CameraIntrinsics.from_fov(32, 24, np.radians(80.0))
 MOUNT = Pose([0.2, 0.0, 0.0])
 
 
-def _engine(autonomy: AutonomySettings = AutonomySettings(), mapping: MappingSettings = MappingSettings()) -> AutonomyEngine:
+def _engine(
+    autonomy: AutonomySettings = AutonomySettings(), mapping: MappingSettings = MappingSettings()
+) -> AutonomyEngine:
     start = VehicleState(eta=np.array([-5.0, 0.0, 5.0, 0.0, 0.0, 0.0]))
     bounds = Bounds(min=(-8.0, -8.0, 0.0), max=(8.0, 8.0, 10.0))
-    return AutonomyEngine(autonomy, mapping, MotionSettings(), operator=NoOperator(), model=MODEL, intrinsics=INTRINSICS, camera_mount=MOUNT, bounds=bounds, start=start, seed=4)
+    return AutonomyEngine(
+        autonomy,
+        mapping,
+        MotionSettings(),
+        operator=NoOperator(),
+        model=MODEL,
+        intrinsics=INTRINSICS,
+        camera_mount=MOUNT,
+        bounds=bounds,
+        start=start,
+        seed=4,
+    )
 
 
 def _wall_frame(t: float) -> DepthFrame:
     return DepthFrame(t, Pose([-4.8, 0.0, 5.0]), INTRINSICS, np.full((INTRINSICS.height, INTRINSICS.width), 4.0), 8.0)
 
 
-@pytest.mark.parametrize(("name", "kind", "shared", "rule"), [("shared_autonomy", SharedAutonomy, True, "surface"), ("classic_frontier", ClassicFrontier, False, "classic"), ("greedy_nbv", GreedyNbv, False, "surface")])
+@pytest.mark.parametrize(
+    ("name", "kind", "shared", "rule"),
+    [
+        ("shared_autonomy", SharedAutonomy, True, "surface"),
+        ("classic_frontier", ClassicFrontier, False, "classic"),
+        ("greedy_nbv", GreedyNbv, False, "surface"),
+    ],
+)
 def test_engine_is_ready_after_construction_with_its_strategy(name: str, kind: type, shared: bool, rule: str) -> None:
     engine = _engine(AutonomySettings(strategy=name))  # type: ignore[arg-type]
     assert isinstance(engine.strategy, kind) and engine.strategy.shared is shared

@@ -22,7 +22,9 @@ def cylinder_points(radius: float, z0: float, z1: float, center: tuple[float, fl
     th = np.linspace(0.0, 2 * np.pi, int(2 * np.pi * radius / (RES / 2)), endpoint=False)
     z = np.arange(z0, z1, RES / 2)
     t, zz = np.meshgrid(th, z)
-    return np.stack([center[0] + radius * np.cos(t).ravel(), center[1] + radius * np.sin(t).ravel(), zz.ravel()], axis=1)
+    return np.stack(
+        [center[0] + radius * np.cos(t).ravel(), center[1] + radius * np.sin(t).ravel(), zz.ravel()], axis=1
+    )
 
 
 def wall_with_gap(x: float, gap_y: tuple[float, float], gap_z: tuple[float, float], extent: float = 8.0) -> np.ndarray:
@@ -34,10 +36,14 @@ def wall_with_gap(x: float, gap_y: tuple[float, float], gap_z: tuple[float, floa
 
 @pytest.fixture(scope="module")
 def pile_world() -> CollisionWorld:
-    return CollisionWorld.from_points(cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0))
+    return CollisionWorld.from_points(
+        cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0)
+    )
 
 
-def sampled_trajectory_is_safe(planner: PathPlanner, world: CollisionWorld, waypoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def sampled_trajectory_is_safe(
+    planner: PathPlanner, world: CollisionWorld, waypoints: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     checked = build_checked_trajectory(waypoints, VEHICLE.limits, planner)
     assert checked.valid, checked.check
     traj = checked.trajectory
@@ -60,7 +66,21 @@ def sampled_trajectory_is_safe(planner: PathPlanner, world: CollisionWorld, wayp
 
 
 def test_path_around_cylinder_is_collision_free_at_margin(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=5.0, max_iterations=600, simplification_time=0.2, seed=2, simplification_rounds=None, iterations_after_solution=None, face_travel_distance=0.0), seabed_depth=None)
+    planner = PathPlanner(
+        pile_world,
+        [-8, -8, 0],
+        [8, 8, 12],
+        PlannerSettings(
+            time_budget=5.0,
+            max_iterations=600,
+            simplification_time=0.2,
+            seed=2,
+            simplification_rounds=None,
+            iterations_after_solution=None,
+            face_travel_distance=0.0,
+        ),
+        seabed_depth=None,
+    )
     start, goal = np.array([-6.0, 0.0, 6.0, 0.0]), np.array([6.0, 0.0, 6.0, math.pi])
     result = planner.plan(start, goal)
     assert result.status is PathStatus.SOLVED, result.message
@@ -78,8 +98,23 @@ def test_path_around_cylinder_is_collision_free_at_margin(pile_world: CollisionW
 
 
 def test_path_through_gap() -> None:
-    world = CollisionWorld.from_points(wall_with_gap(0.0, (1.0, 3.0), (4.0, 6.0)), RES, VEHICLE.size, CollisionSettings(margin=0.2, unknown_margin=1.0))
-    planner = PathPlanner(world, [-5, -7, 0.5], [5, 7, 11], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=5, simplification_time=0.3, simplification_rounds=None, face_travel_distance=0.0))
+    world = CollisionWorld.from_points(
+        wall_with_gap(0.0, (1.0, 3.0), (4.0, 6.0)), RES, VEHICLE.size, CollisionSettings(margin=0.2, unknown_margin=1.0)
+    )
+    planner = PathPlanner(
+        world,
+        [-5, -7, 0.5],
+        [5, 7, 11],
+        PlannerSettings(
+            time_budget=30.0,
+            max_iterations=5000,
+            iterations_after_solution=100,
+            seed=5,
+            simplification_time=0.3,
+            simplification_rounds=None,
+            face_travel_distance=0.0,
+        ),
+    )
     result = planner.plan([-3.0, -2.0, 8.0, 0.0], [3.0, -2.0, 2.0, 0.5])
     assert result.status is PathStatus.SOLVED, result.message
     w = result.waypoints
@@ -92,14 +127,29 @@ def test_path_through_gap() -> None:
 
 
 def test_goal_errors_are_typed_with_alternative(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0), seabed_depth=None)
+    planner = PathPlanner(
+        pile_world,
+        [-8, -8, 0],
+        [8, 8, 12],
+        PlannerSettings(
+            time_budget=0.2,
+            simplification_time=0.3,
+            simplification_rounds=None,
+            max_iterations=None,
+            iterations_after_solution=None,
+            face_travel_distance=0.0,
+        ),
+        seabed_depth=None,
+    )
     start = [-6.0, 0.0, 6.0, 0.0]
     # Looking at the pile from too close: inside the margin.
     inside = planner.plan(start, [3.2, 0.0, 6.0, math.pi])
     assert inside.status is PathStatus.GOAL_IN_COLLISION and inside.waypoints.shape == (0, 4)
     alt = inside.alternative_goal
     assert alt is not None and planner.is_valid(alt)
-    assert alt[0] > 3.2 and abs(alt[1]) < 1e-9 and abs(math.remainder(alt[3] - math.pi, 2 * math.pi)) < 1e-9  # backed off along the view
+    assert (
+        alt[0] > 3.2 and abs(alt[1]) < 1e-9 and abs(math.remainder(alt[3] - math.pi, 2 * math.pi)) < 1e-9
+    )  # backed off along the view
     assert planner.plan(start, alt).solved
     out = planner.plan(start, [20.0, 0.0, 6.0, 0.0])
     assert out.status is PathStatus.GOAL_OUT_OF_BOUNDS
@@ -111,19 +161,63 @@ def test_goal_errors_are_typed_with_alternative(pile_world: CollisionWorld) -> N
 
 
 def test_goal_in_unknown_told_apart_with_occupied_world(pile_world: CollisionWorld) -> None:
-    occupied = CollisionWorld.from_points(cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0))
-    unknown_block = np.stack(np.meshgrid(np.arange(5.0, 7.0, 0.1), np.arange(-1.0, 1.0, 0.1), np.arange(5.0, 7.0, 0.1)), -1).reshape(-1, 3)
-    world = CollisionWorld.from_points(np.vstack([occupied.obstacle_centers, unknown_block]), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0))
-    planner = PathPlanner(world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0), occupied_world=occupied)
+    occupied = CollisionWorld.from_points(
+        cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0)
+    )
+    unknown_block = np.stack(
+        np.meshgrid(np.arange(5.0, 7.0, 0.1), np.arange(-1.0, 1.0, 0.1), np.arange(5.0, 7.0, 0.1)), -1
+    ).reshape(-1, 3)
+    world = CollisionWorld.from_points(
+        np.vstack([occupied.obstacle_centers, unknown_block]),
+        RES,
+        VEHICLE.size,
+        CollisionSettings(margin=0.3, unknown_margin=1.0),
+    )
+    planner = PathPlanner(
+        world,
+        [-8, -8, 0],
+        [8, 8, 12],
+        PlannerSettings(
+            time_budget=0.2,
+            simplification_time=0.3,
+            simplification_rounds=None,
+            max_iterations=None,
+            iterations_after_solution=None,
+            face_travel_distance=0.0,
+        ),
+        occupied_world=occupied,
+    )
     assert planner.plan([-6, 0, 6, 0], [6.0, 0.0, 6.0, 0.0]).status is PathStatus.GOAL_IN_UNKNOWN
     assert planner.plan([-6, 0, 6, 0], [3.3, 0.0, 6.0, 0.0]).status is PathStatus.GOAL_IN_COLLISION
 
 
 def test_unreachable_goal_is_approximate() -> None:
     # Goal inside a closed hollow cylinder (a cage): valid pose, no way in.
-    cage = np.vstack([cylinder_points(2.0, 2.0, 10.0), *[np.stack([r * np.cos(t), r * np.sin(t), np.full_like(t, z)], 1) for z in (2.0, 9.9) for r in np.arange(0.0, 2.05, 0.1) for t in [np.linspace(0, 2 * np.pi, max(4, int(2 * np.pi * r / 0.1)), endpoint=False)]]])
+    cage = np.vstack(
+        [
+            cylinder_points(2.0, 2.0, 10.0),
+            *[
+                np.stack([r * np.cos(t), r * np.sin(t), np.full_like(t, z)], 1)
+                for z in (2.0, 9.9)
+                for r in np.arange(0.0, 2.05, 0.1)
+                for t in [np.linspace(0, 2 * np.pi, max(4, int(2 * np.pi * r / 0.1)), endpoint=False)]
+            ],
+        ]
+    )
     world = CollisionWorld.from_points(cage, RES, VEHICLE.size, CollisionSettings(margin=0.2, unknown_margin=1.0))
-    planner = PathPlanner(world, [-6, -6, 0.5], [6, 6, 11.5], PlannerSettings(time_budget=0.15, simplification_time=0.05, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
+    planner = PathPlanner(
+        world,
+        [-6, -6, 0.5],
+        [6, 6, 11.5],
+        PlannerSettings(
+            time_budget=0.15,
+            simplification_time=0.05,
+            simplification_rounds=None,
+            max_iterations=None,
+            iterations_after_solution=None,
+            face_travel_distance=0.0,
+        ),
+    )
     goal = [0.0, 0.0, 6.0, 0.0]
     assert planner.is_valid(goal)
     result = planner.plan([-5.0, 0.0, 6.0, 0.0], goal)
@@ -132,7 +226,16 @@ def test_unreachable_goal_is_approximate() -> None:
 
 
 def test_depth_limits_and_seabed_clearance(pile_world: CollisionWorld) -> None:
-    settings = PlannerSettings(time_budget=0.2, depth=DepthLimits(min_depth=4.0, seabed_clearance=2.0, max_depth=20.0), stop_at_first_solution=True, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0)
+    settings = PlannerSettings(
+        time_budget=0.2,
+        depth=DepthLimits(min_depth=4.0, seabed_clearance=2.0, max_depth=20.0),
+        stop_at_first_solution=True,
+        simplification_time=0.3,
+        simplification_rounds=None,
+        max_iterations=None,
+        iterations_after_solution=None,
+        face_travel_distance=0.0,
+    )
     planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], settings, seabed_depth=12.0)
     assert planner.bounds_min[2] == 4.0 and planner.bounds_max[2] == 10.0
     assert planner.plan([-6, 0, 6, 0], [6, 0, 2.0, 0]).status is PathStatus.GOAL_OUT_OF_BOUNDS
@@ -145,8 +248,25 @@ def test_depth_limits_and_seabed_clearance(pile_world: CollisionWorld) -> None:
 
 
 def test_seeded_plans_are_reproducible(pile_world: CollisionWorld) -> None:
-    first = PlannerSettings(time_budget=1.0, stop_at_first_solution=True, simplification_time=0.0, seed=7, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0)
-    capped = PlannerSettings(time_budget=5.0, max_iterations=300, simplification_time=5.0, simplification_rounds=3, seed=7, iterations_after_solution=None, face_travel_distance=0.0)
+    first = PlannerSettings(
+        time_budget=1.0,
+        stop_at_first_solution=True,
+        simplification_time=0.0,
+        seed=7,
+        simplification_rounds=None,
+        max_iterations=None,
+        iterations_after_solution=None,
+        face_travel_distance=0.0,
+    )
+    capped = PlannerSettings(
+        time_budget=5.0,
+        max_iterations=300,
+        simplification_time=5.0,
+        simplification_rounds=3,
+        seed=7,
+        iterations_after_solution=None,
+        face_travel_distance=0.0,
+    )
     results = []
     for settings in (first, capped):
         planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], settings)
@@ -155,20 +275,43 @@ def test_seeded_plans_are_reproducible(pile_world: CollisionWorld) -> None:
         assert a.solved and b.solved
         np.testing.assert_array_equal(a.waypoints, b.waypoints)
         results.append(a)
-    other = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], dataclasses.replace(first, seed=8)).plan([-6, 0, 6, 0], [6, 0, 6, 1.0])
+    other = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], dataclasses.replace(first, seed=8)).plan(
+        [-6, 0, 6, 0], [6, 0, 6, 1.0]
+    )
     assert other.solved and not np.array_equal(other.waypoints, results[0].waypoints)
 
 
 @pytest.mark.parametrize("name", ["informed_rrtstar", "bitstar"])
 def test_informed_planners(pile_world: CollisionWorld, name: str) -> None:
-    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(planner=name, time_budget=1.0, simplification_time=0.1, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
+    planner = PathPlanner(
+        pile_world,
+        [-8, -8, 0],
+        [8, 8, 12],
+        PlannerSettings(
+            planner=name,
+            time_budget=1.0,
+            simplification_time=0.1,
+            simplification_rounds=None,
+            max_iterations=None,
+            iterations_after_solution=None,
+            face_travel_distance=0.0,
+        ),
+    )
     result = planner.plan([-6, 0, 6, 0], [6, 0, 6, math.pi])
     assert result.solved and result.planner == name
     assert planner.path_valid(result.waypoints)
 
 
 def test_clearance_objective_keeps_away_from_the_pile(pile_world: CollisionWorld) -> None:
-    base = PlannerSettings(time_budget=5.0, max_iterations=400, simplification_time=0.0, seed=3, simplification_rounds=None, iterations_after_solution=None, face_travel_distance=0.0)
+    base = PlannerSettings(
+        time_budget=5.0,
+        max_iterations=400,
+        simplification_time=0.0,
+        seed=3,
+        simplification_rounds=None,
+        iterations_after_solution=None,
+        face_travel_distance=0.0,
+    )
     plain = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], base).plan([-6, 0, 6, 0], [6, 0, 6, 0])
     careful_settings = dataclasses.replace(base, clearance_weight=5.0, clearance_reference=3.0)
     careful = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], careful_settings).plan([-6, 0, 6, 0], [6, 0, 6, 0])
@@ -176,7 +319,7 @@ def test_clearance_objective_keeps_away_from_the_pile(pile_world: CollisionWorld
 
     def min_radius(w: np.ndarray) -> float:
         s = np.linspace(0, 1, 50)[:, None]
-        pts = np.vstack([a + s * (b - a) for a, b in zip(w[:-1, :2], w[1:, :2])])
+        pts = np.vstack([a + s * (b - a) for a, b in zip(w[:-1, :2], w[1:, :2], strict=True)])
         return float(np.min(np.linalg.norm(pts, axis=1)))
 
     assert min_radius(careful.waypoints) > min_radius(plain.waypoints) + 0.3
@@ -184,9 +327,24 @@ def test_clearance_objective_keeps_away_from_the_pile(pile_world: CollisionWorld
 
 def test_bad_settings_are_rejected() -> None:
     with pytest.raises(ValueError, match="planner"):
-        PlannerSettings(planner="prm", time_budget=0.5, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0)  # type: ignore[arg-type]
+        PlannerSettings(
+            planner="prm",
+            time_budget=0.5,
+            simplification_time=0.3,
+            simplification_rounds=None,
+            max_iterations=None,
+            iterations_after_solution=None,
+            face_travel_distance=0.0,
+        )  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="time_budget"):
-        PlannerSettings(time_budget=0.0, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0)
+        PlannerSettings(
+            time_budget=0.0,
+            simplification_time=0.3,
+            simplification_rounds=None,
+            max_iterations=None,
+            iterations_after_solution=None,
+            face_travel_distance=0.0,
+        )
 
 
 class _FailingWorld:
@@ -210,7 +368,9 @@ class _FailingWorld:
         self._tick()
         return self._world.in_collision_batch(positions, yaws)
 
-    def motion_samples(self, start: np.ndarray, start_yaw: float, end: np.ndarray, end_yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    def motion_samples(
+        self, start: np.ndarray, start_yaw: float, end: np.ndarray, end_yaw: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         return self._world.motion_samples(start, start_yaw, end, end_yaw)
 
     def clearance(self, position: np.ndarray, yaw: float) -> float:
@@ -218,14 +378,39 @@ class _FailingWorld:
 
 
 def test_errors_inside_ompl_callbacks_come_back_typed(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(_FailingWorld(pile_world, fail_after=20), [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0))
+    planner = PathPlanner(
+        _FailingWorld(pile_world, fail_after=20),
+        [-8, -8, 0],
+        [8, 8, 12],
+        PlannerSettings(
+            time_budget=0.2,
+            simplification_time=0.3,
+            simplification_rounds=None,
+            max_iterations=None,
+            iterations_after_solution=None,
+            face_travel_distance=0.0,
+        ),
+    )
     result = planner.plan([-6, 0, 6, 0], [6, 0, 6, 0])
     assert result.status is PathStatus.PLANNER_ERROR
     assert "sensor map lost" in result.message and result.waypoints.shape == (0, 4)
 
 
 def test_start_inside_the_margin_backs_out_first(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0), seabed_depth=None)
+    planner = PathPlanner(
+        pile_world,
+        [-8, -8, 0],
+        [8, 8, 12],
+        PlannerSettings(
+            time_budget=0.2,
+            simplification_time=0.3,
+            simplification_rounds=None,
+            max_iterations=None,
+            iterations_after_solution=None,
+            face_travel_distance=0.0,
+        ),
+        seabed_depth=None,
+    )
     margin = pile_world.settings.margin
     # Clear of the pile but inside its margin: a disturbance pushed the vehicle there.
     radial = 3.0 + 0.5 * VEHICLE.size[0] + 0.5 * margin
@@ -235,12 +420,40 @@ def test_start_inside_the_margin_backs_out_first(pile_world: CollisionWorld) -> 
     assert result.solved and "backed out" in result.message
     np.testing.assert_allclose(result.waypoints[0], start)
     assert planner.is_valid(result.waypoints[1]) and np.linalg.norm(result.waypoints[1, :3] - start[:3]) <= 1.0 + 1e-9
-    strict = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=0.2, start_escape_distance=0.0, simplification_time=0.3, simplification_rounds=None, max_iterations=None, iterations_after_solution=None, face_travel_distance=0.0), seabed_depth=None)
+    strict = PathPlanner(
+        pile_world,
+        [-8, -8, 0],
+        [8, 8, 12],
+        PlannerSettings(
+            time_budget=0.2,
+            start_escape_distance=0.0,
+            simplification_time=0.3,
+            simplification_rounds=None,
+            max_iterations=None,
+            iterations_after_solution=None,
+            face_travel_distance=0.0,
+        ),
+        seabed_depth=None,
+    )
     assert strict.plan(start, [-6.0, 0.0, 6.0, 0.0]).status is PathStatus.START_INVALID
 
 
 def test_long_paths_face_the_direction_of_travel(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=3, face_travel_distance=3.0, simplification_time=0.3, simplification_rounds=None), seabed_depth=None)
+    planner = PathPlanner(
+        pile_world,
+        [-8, -8, 0],
+        [8, 8, 12],
+        PlannerSettings(
+            time_budget=30.0,
+            max_iterations=5000,
+            iterations_after_solution=100,
+            seed=3,
+            face_travel_distance=3.0,
+            simplification_time=0.3,
+            simplification_rounds=None,
+        ),
+        seabed_depth=None,
+    )
     start, goal = [-6.0, -6.0, 6.0, 0.0], [-6.0, 6.0, 6.0, math.pi]
     result = planner.plan(start, goal)
     assert result.solved and "facing the direction of travel" in result.message
@@ -248,7 +461,7 @@ def test_long_paths_face_the_direction_of_travel(pile_world: CollisionWorld) -> 
     np.testing.assert_allclose(w[0], start)
     np.testing.assert_allclose(w[-1, :3], goal[:3])
     assert abs(math.remainder(w[-1, 3] - goal[3], 2 * math.pi)) < 1e-9
-    for a, b in zip(w, w[1:]):
+    for a, b in zip(w, w[1:], strict=False):
         step = b[:3] - a[:3]
         if np.linalg.norm(step[:2]) > 0.5:  # every travelling piece is flown nose first
             assert abs(math.remainder(math.atan2(step[1], step[0]) - a[3], 2 * math.pi)) < 1e-9

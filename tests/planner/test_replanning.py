@@ -24,14 +24,27 @@ def cylinder_points(radius: float, z0: float, z1: float) -> np.ndarray:
 
 
 def block(lo: list[float], hi: list[float]) -> np.ndarray:
-    axes = [np.arange(a, b, RES / 2) for a, b in zip(lo, hi)]
+    axes = [np.arange(a, b, RES / 2) for a, b in zip(lo, hi, strict=True)]
     return np.stack(np.meshgrid(*axes), -1).reshape(-1, 3)
 
 
 def make_motion() -> tuple[CollisionWorld, SafeMotion]:
     far = block([20, 20, 1], [20.4, 20.4, 1.4])  # something far away: a non-empty map
     world = CollisionWorld.from_points(far, RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0))
-    planner = PathPlanner(world, [-10, -10, 1], [25, 25, 10], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, simplification_time=0.1, seed=4, simplification_rounds=None, face_travel_distance=0.0))
+    planner = PathPlanner(
+        world,
+        [-10, -10, 1],
+        [25, 25, 10],
+        PlannerSettings(
+            time_budget=30.0,
+            max_iterations=5000,
+            iterations_after_solution=100,
+            simplification_time=0.1,
+            seed=4,
+            simplification_rounds=None,
+            face_travel_distance=0.0,
+        ),
+    )
     return world, SafeMotion(planner, VEHICLE.limits, ReplanSettings(time_budget=None))
 
 
@@ -83,12 +96,29 @@ def test_blocked_goal_brings_vehicle_to_a_safe_stop_and_hold() -> None:
     resumed = motion.update(9.0)
     assert resumed.mode is MotionMode.FOLLOWING and resumed.replanned, resumed.reason
     np.testing.assert_allclose(resumed.trajectory.sample(9.0).position, brake.sample(9.0).position, atol=1e-9)
-    np.testing.assert_allclose(resumed.trajectory.sample(resumed.trajectory.end_time).position[:3], [8.0, 0.0, 5.0], atol=1e-6)
+    np.testing.assert_allclose(
+        resumed.trajectory.sample(resumed.trajectory.end_time).position[:3], [8.0, 0.0, 5.0], atol=1e-6
+    )
 
 
 def test_a_vehicle_pushed_into_the_margin_backs_out_and_goes_on() -> None:
-    world = CollisionWorld.from_points(cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0))
-    planner = PathPlanner(world, [-9, -9, 0.5], [9, 9, 11.5], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=2, simplification_time=0.3, simplification_rounds=None, face_travel_distance=0.0))
+    world = CollisionWorld.from_points(
+        cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0)
+    )
+    planner = PathPlanner(
+        world,
+        [-9, -9, 0.5],
+        [9, 9, 11.5],
+        PlannerSettings(
+            time_budget=30.0,
+            max_iterations=5000,
+            iterations_after_solution=100,
+            seed=2,
+            simplification_time=0.3,
+            simplification_rounds=None,
+            face_travel_distance=0.0,
+        ),
+    )
     motion = SafeMotion(planner, VEHICLE.limits, ReplanSettings(time_budget=0.2))
     start = np.array([-(3.0 + 0.5 * VEHICLE.size[0] + 0.15), 0.0, 6.0, 0.0])
     assert world.clearance(start[:3], 0.0) > 0 and not planner.is_valid(start)
@@ -105,8 +135,23 @@ def test_a_vehicle_pushed_into_the_margin_backs_out_and_goes_on() -> None:
 
 
 def test_hold_brakes_to_a_stop_and_forgets_the_goal() -> None:
-    world = CollisionWorld.from_points(cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0))
-    planner = PathPlanner(world, [-9, -9, 0.5], [9, 9, 11.5], PlannerSettings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=2, simplification_time=0.3, simplification_rounds=None, face_travel_distance=0.0))
+    world = CollisionWorld.from_points(
+        cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0)
+    )
+    planner = PathPlanner(
+        world,
+        [-9, -9, 0.5],
+        [9, 9, 11.5],
+        PlannerSettings(
+            time_budget=30.0,
+            max_iterations=5000,
+            iterations_after_solution=100,
+            seed=2,
+            simplification_time=0.3,
+            simplification_rounds=None,
+            face_travel_distance=0.0,
+        ),
+    )
     motion = SafeMotion(planner, VEHICLE.limits, ReplanSettings(time_budget=0.2))
     assert motion.set_goal(0.0, [-7.0, 5.0, 6.0, 0.0], [-7.0, -5.0, 6.0, 0.0]).mode is MotionMode.FOLLOWING
     moving = motion.reference(4.0)

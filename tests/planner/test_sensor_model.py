@@ -21,7 +21,9 @@ def _wall_view() -> DenseView:
 
 
 def test_facing_the_wall_sees_it_at_the_right_distance() -> None:
-    sensor = SimulatedSensor(CameraIntrinsics.from_fov(160, 120, np.radians(80)), Pose([0.2, 0.0, 0.0]), SensorModelSettings(16, 12, 8.0))
+    sensor = SimulatedSensor(
+        CameraIntrinsics.from_fov(160, 120, np.radians(80)), Pose([0.2, 0.0, 0.0]), SensorModelSettings(16, 12, 8.0)
+    )
     poses = np.array(
         [
             [1.8, 0.0, 25.0, 0.0],  # 3 m in front of the wall, facing it
@@ -40,7 +42,11 @@ def test_facing_the_wall_sees_it_at_the_right_distance() -> None:
 def test_batch_equals_one_by_one() -> None:
     rng = np.random.default_rng(5)
     view = _wall_view()
-    sensor = SimulatedSensor(CameraIntrinsics.from_fov(160, 120, np.radians(80)), Pose([0.2, 0.0, 0.1], [0.0, -0.3, 0.0]), SensorModelSettings(16, 12, 8.0))
+    sensor = SimulatedSensor(
+        CameraIntrinsics.from_fov(160, 120, np.radians(80)),
+        Pose([0.2, 0.0, 0.1], [0.0, -0.3, 0.0]),
+        SensorModelSettings(16, 12, 8.0),
+    )
     poses = np.column_stack([rng.uniform(-4, 4, (20, 2)), rng.uniform(21, 29, 20), rng.uniform(-np.pi, np.pi, 20)])
     batch = sensor.evaluate(view, poses)
     for k, pose in enumerate(poses):

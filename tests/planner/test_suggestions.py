@@ -17,7 +17,11 @@ def test_top_n_per_set_sorted_with_breakdown() -> None:
         frontier = rng.integers(0, 50, size)
         sets.append(views)
         seen.append(frontier)
-        breakdowns.append(score_viewpoints(UtilitySettings(), poses[:, :3], frontier, frontier, np.full(size, 3.0), np.zeros(3), np.empty((0, 3))))
+        breakdowns.append(
+            score_viewpoints(
+                UtilitySettings(), poses[:, :3], frontier, frontier, np.full(size, 3.0), np.zeros(3), np.empty((0, 3))
+            )
+        )
     suggestions = top_suggestions(7, sets, breakdowns, seen, per_set=3)
     assert [s.source for s in suggestions].count("local") == 3
     assert [s.source for s in suggestions].count("frontier") == 2  # a set smaller than n gives all it has
@@ -26,7 +30,15 @@ def test_top_n_per_set_sorted_with_breakdown() -> None:
     assert len({s.id for s in suggestions}) == len(suggestions) and suggestions[0].id.startswith("c7-")
     best_local = max(breakdowns[0].utility)
     assert max(s.utility for s in suggestions if s.source == "local") == pytest.approx(best_local)
-    assert set(suggestions[0].breakdown) >= {"frontier", "occupied", "distance_current", "distance_visited", "sensing_range", "feasibility", "utility"}
+    assert set(suggestions[0].breakdown) >= {
+        "frontier",
+        "occupied",
+        "distance_current",
+        "distance_visited",
+        "sensing_range",
+        "feasibility",
+        "utility",
+    }
     presented = suggestions[0].presented(0)
     assert presented.id == suggestions[0].id and presented.rank == 0
 

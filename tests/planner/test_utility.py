@@ -9,7 +9,9 @@ from merrow.planner.utility import UtilitySettings, UtilityWeights, current_feas
 
 
 def test_utility_matches_hand_computation() -> None:
-    settings = UtilitySettings(weights=UtilityWeights(2.0, 1.0, 1.0, 0.0, 1.0), optimal_range=3.0, travel_scale=10.0, novelty_scale=2.0)
+    settings = UtilitySettings(
+        weights=UtilityWeights(2.0, 1.0, 1.0, 0.0, 1.0), optimal_range=3.0, travel_scale=10.0, novelty_scale=2.0
+    )
     positions = np.array([[10.0, 0.0, 30.0], [0.0, 5.0, 30.0]])
     result = score_viewpoints(
         settings,

@@ -62,7 +62,7 @@ def test_tilted_camera_puts_the_target_on_its_optical_axis() -> None:
     centres = np.array([[0.0, 0.0, 25.0], [4.0, 4.0, 30.0]])
     normals = np.array([[1.0, 0.0, 0.0], [0.05, 0.0, -1.0]])  # a wall, and the top of a slab
     views = frontier_viewpoints(centres, normals, 3.0, camera)
-    for pose, centre in zip(views.poses, centres):
+    for pose, centre in zip(views.poses, centres, strict=True):
         c, s_ = np.cos(pose[3]), np.sin(pose[3])
         rotation = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
         lens = pose[:3] + rotation @ camera.offset

@@ -19,7 +19,13 @@ DEPTH = 30.0
 
 @pytest.fixture(scope="module")
 def scene() -> Scene:
-    pile = Monopile(name="pile", position=(0.0, 0.0, DEPTH), pile_radius=3.0, transition_piece_radius=3.4, transition_piece_bottom_depth=10.0)
+    pile = Monopile(
+        name="pile",
+        position=(0.0, 0.0, DEPTH),
+        pile_radius=3.0,
+        transition_piece_radius=3.4,
+        transition_piece_bottom_depth=10.0,
+    )
     wall = HarbourWall(name="quay", position=(0.0, 20.0, DEPTH), yaw_deg=-90.0, length=30.0, height=30.0, thickness=2.0)
     bounds = Bounds(min=(-25.0, -25.0, 1.0), max=(25.0, 25.0, 29.5))
     return Scene({"pile": structure_mesh(pile), "quay": structure_mesh(wall)}, DEPTH, seabed_mesh(DEPTH, bounds))
@@ -116,13 +122,19 @@ def _fresh(scene: Scene) -> Scene:
 def test_remembered_clearances_never_change_the_answer(scene: Scene) -> None:
     # A random walk that brushes the pile, the quay and the seabed, turning as it goes:
     # every answer must equal the one of a check that remembers nothing.
-    reference = Scene({"pile": scene.structure_meshes()["pile"], "quay": scene.structure_meshes()["quay"]}, DEPTH, seabed_mesh(DEPTH, Bounds(min=(-25.0, -25.0, 1.0), max=(25.0, 25.0, 29.5))))
+    reference = Scene(
+        {"pile": scene.structure_meshes()["pile"], "quay": scene.structure_meshes()["quay"]},
+        DEPTH,
+        seabed_mesh(DEPTH, Bounds(min=(-25.0, -25.0, 1.0), max=(25.0, 25.0, 29.5))),
+    )
     rng = np.random.default_rng(11)
     position = np.array([-4.0, 0.0, 20.0])
     rpy = np.zeros(3)
     touching = clear = 0
     for _ in range(400):
-        position = position + rng.normal(0.0, 0.08, 3) + np.array([0.02, 0.05, 0.024])  # drifts past the pile towards the quay and down
+        position = (
+            position + rng.normal(0.0, 0.08, 3) + np.array([0.02, 0.05, 0.024])
+        )  # drifts past the pile towards the quay and down
         rpy = rpy + rng.normal(0.0, 0.05, 3)
         pose = Pose(position, rpy)
         got = scene.vehicle_contact(0.0, pose, SIZE)

@@ -24,7 +24,9 @@ INTRINSICS = CameraIntrinsics.from_fov(64, 48, math.radians(90.0))
 
 
 def _monopile_scene(extra: dict | None = None) -> Scene:
-    pile = Monopile(position=(0.0, 0.0, 30.0), pile_radius=RADIUS, transition_piece_radius=3.4, transition_piece_bottom_depth=10.0)
+    pile = Monopile(
+        position=(0.0, 0.0, 30.0), pile_radius=RADIUS, transition_piece_radius=3.4, transition_piece_bottom_depth=10.0
+    )
     structures = {"monopile": structure_mesh(pile)}
     structures.update(extra or {})
     return Scene(structures, 30.0, seabed_mesh(30.0, BOUNDS))

@@ -28,7 +28,9 @@ def test_constant_current() -> None:
 
 
 def test_depth_profile_interpolates_and_holds() -> None:
-    config = DepthProfileCurrentSettings(depths=[0.0, 20.0, 40.0], velocities=[(0.4, 0, 0), (0.2, 0.1, 0), (0.0, 0.0, 0)])
+    config = DepthProfileCurrentSettings(
+        depths=[0.0, 20.0, 40.0], velocities=[(0.4, 0, 0), (0.2, 0.1, 0), (0.0, 0.0, 0)]
+    )
     model = current_model(config)
     assert np.allclose(model.velocity(0, [0, 0, 10.0]), [0.3, 0.05, 0])
     assert np.allclose(model.velocity(0, [0, 0, 30.0]), [0.1, 0.05, 0])
@@ -38,7 +40,9 @@ def test_depth_profile_interpolates_and_holds() -> None:
 
 def test_tidal_current_period_peak_and_ellipse() -> None:
     period = 600.0
-    config = TidalCurrentSettings(max_speed=0.5, minor_axis_ratio=0.2, direction_deg=30.0, period=period, phase_deg=90.0)
+    config = TidalCurrentSettings(
+        max_speed=0.5, minor_axis_ratio=0.2, direction_deg=30.0, period=period, phase_deg=90.0
+    )
     model = current_model(config)
     major = np.array([math.cos(math.radians(30)), math.sin(math.radians(30)), 0.0])
     assert np.allclose(model.velocity(0.0, P), 0.5 * major)  # phase 90 deg starts at peak flood

@@ -55,7 +55,9 @@ def test_plane_facing_the_camera_has_constant_depth(scene: Scene) -> None:
 
 
 def test_tilted_plane_matches_the_analytic_depth_on_and_off_axis(scene: Scene) -> None:
-    config = DepthCameraSettings(depth_noise_coeff=0.0, max_range=20.0, mount=PoseSettings(position=(0.2, 0.1, -0.05), rpy_deg=(5.0, -10.0, 3.0)))
+    config = DepthCameraSettings(
+        depth_noise_coeff=0.0, max_range=20.0, mount=PoseSettings(position=(0.2, 0.1, -0.05), rpy_deg=(5.0, -10.0, 3.0))
+    )
     camera = DepthCamera(config, scene, seed=0)
     body = Pose([-6.0, 2.0, 25.0], np.radians([4.0, 8.0, 25.0]))
     depth = camera.capture(0.0, body).depth
@@ -120,7 +122,9 @@ def test_pixels_outside_the_depth_range_are_nan(scene: Scene) -> None:
 
 
 def test_mount_pitched_down_sees_the_seabed(scene: Scene) -> None:
-    config = DepthCameraSettings(depth_noise_coeff=0.0, max_range=15.0, mount=PoseSettings(position=(0.0, 0.0, 0.1), rpy_deg=(0.0, -90.0, 0.0)))
+    config = DepthCameraSettings(
+        depth_noise_coeff=0.0, max_range=15.0, mount=PoseSettings(position=(0.0, 0.0, 0.1), rpy_deg=(0.0, -90.0, 0.0))
+    )
     camera = DepthCamera(config, scene, seed=0)
     depth = camera.capture(0.0, Pose([-30.0, 0.0, 50.0], [0.0, 0.0, 0.0])).depth
     np.testing.assert_allclose(depth, SEABED_DEPTH - 50.1, atol=1e-4)

@@ -29,7 +29,9 @@ def neutral_scenario(current: tuple[float, float, float] = (0.0, 0.0, 0.0), cb_a
     return replace(scenario, vehicle=vehicle, current=ConstantCurrentSettings(velocity=current))
 
 
-def integrate(model: VehicleModel, x0: np.ndarray, tau: np.ndarray, current: np.ndarray, dt: float, steps: int) -> np.ndarray:
+def integrate(
+    model: VehicleModel, x0: np.ndarray, tau: np.ndarray, current: np.ndarray, dt: float, steps: int
+) -> np.ndarray:
     step = model.casadi_rk4_step()
     out = np.empty((steps + 1, 12))
     out[0] = x0
@@ -52,7 +54,9 @@ def test_neutrally_buoyant_vehicle_at_rest_stays_at_rest() -> None:
 
 def test_positively_buoyant_vehicle_rises() -> None:
     # The control case for the test above: the shipped BlueROV2 is 2.3 N buoyant.
-    sim = Simulator(replace(load_scenario(SCENARIO), current=ConstantCurrentSettings(velocity=(0, 0, 0))), settings=OPEN_WATER)
+    sim = Simulator(
+        replace(load_scenario(SCENARIO), current=ConstantCurrentSettings(velocity=(0, 0, 0))), settings=OPEN_WATER
+    )
     sim.setup()
     z0 = sim.state.eta[2]
     sim.run(5.0)
@@ -126,8 +130,15 @@ def test_numpy_and_casadi_models_agree() -> None:
         x = np.concatenate([rng.uniform(-5, 5, 3), rng.uniform(-0.6, 0.6, 3), rng.uniform(-0.5, 0.5, 6)])
         tau = rng.uniform(-40, 40, 6)
         current = rng.uniform(-0.5, 0.5, 3)
-        assert np.allclose(np.asarray(derivative(x, tau, current)).ravel(), model.derivative(x, tau, current), rtol=1e-10, atol=1e-10)
-        assert np.allclose(np.asarray(step(x, tau, current, 0.01)).ravel(), model.rk4_step(x, tau, current, 0.01), rtol=1e-10, atol=1e-12)
+        assert np.allclose(
+            np.asarray(derivative(x, tau, current)).ravel(), model.derivative(x, tau, current), rtol=1e-10, atol=1e-10
+        )
+        assert np.allclose(
+            np.asarray(step(x, tau, current, 0.01)).ravel(),
+            model.rk4_step(x, tau, current, 0.01),
+            rtol=1e-10,
+            atol=1e-12,
+        )
 
 
 def test_restoring_force_is_net_buoyancy() -> None:

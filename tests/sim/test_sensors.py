@@ -24,7 +24,9 @@ from merrow.types import CameraIntrinsics, DepthFrame
 ZERO6 = np.zeros(6)
 
 
-def imu_samples(config: ImuSettings, eta: np.ndarray, nu: np.ndarray, nu_dot: np.ndarray, n: int, seed: int = 1) -> tuple[Imu, np.ndarray, np.ndarray]:
+def imu_samples(
+    config: ImuSettings, eta: np.ndarray, nu: np.ndarray, nu_dot: np.ndarray, n: int, seed: int = 1
+) -> tuple[Imu, np.ndarray, np.ndarray]:
     imu = Imu(config, np.random.default_rng(seed))
     gyro = np.empty((n, 3))
     accel = np.empty((n, 3))
@@ -35,20 +37,35 @@ def imu_samples(config: ImuSettings, eta: np.ndarray, nu: np.ndarray, nu_dot: np
 
 
 def test_imu_at_rest_reads_gravity_and_zero_rate_plus_bias() -> None:
-    config = ImuSettings(rate=100.0, gyro_bias_random_walk=0.0, accel_bias_random_walk=0.0, gyro_bias_initial_std=0.01, accel_bias_initial_std=0.05)
+    config = ImuSettings(
+        rate=100.0,
+        gyro_bias_random_walk=0.0,
+        accel_bias_random_walk=0.0,
+        gyro_bias_initial_std=0.01,
+        accel_bias_initial_std=0.05,
+    )
     n = 20000
     imu, gyro, accel = imu_samples(config, ZERO6, ZERO6, ZERO6, n)
     gyro_std = config.gyro_noise_density * math.sqrt(config.rate)
     accel_std = config.accel_noise_density * math.sqrt(config.rate)
     assert np.abs(imu.gyro_bias).max() > 1e-4  # the test must see a bias
     assert np.abs(gyro.mean(axis=0) - imu.gyro_bias).max() < 5 * gyro_std / math.sqrt(n)
-    assert np.abs(accel.mean(axis=0) - (np.array([0.0, 0.0, -GRAVITY]) + imu.accel_bias)).max() < 5 * accel_std / math.sqrt(n)
+    assert np.abs(
+        accel.mean(axis=0) - (np.array([0.0, 0.0, -GRAVITY]) + imu.accel_bias)
+    ).max() < 5 * accel_std / math.sqrt(n)
     assert gyro.std(axis=0) == pytest.approx([gyro_std] * 3, rel=0.05)
     assert accel.std(axis=0) == pytest.approx([accel_std] * 3, rel=0.05)
 
 
 def test_imu_tilted_and_turning() -> None:
-    config = ImuSettings(gyro_noise_density=0.0, accel_noise_density=0.0, gyro_bias_initial_std=0.0, accel_bias_initial_std=0.0, gyro_bias_random_walk=0.0, accel_bias_random_walk=0.0)
+    config = ImuSettings(
+        gyro_noise_density=0.0,
+        accel_noise_density=0.0,
+        gyro_bias_initial_std=0.0,
+        accel_bias_initial_std=0.0,
+        gyro_bias_random_walk=0.0,
+        accel_bias_random_walk=0.0,
+    )
     eta = np.array([0, 0, 10, 0.2, -0.1, 1.0])
     nu = np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.3])  # surging while turning: centripetal acceleration
     _, gyro, accel = imu_samples(config, eta, nu, ZERO6, 1)
@@ -60,7 +77,13 @@ def test_imu_tilted_and_turning() -> None:
 
 @pytest.mark.slow
 def test_imu_bias_random_walk_grows_as_configured() -> None:
-    config = ImuSettings(rate=50.0, gyro_bias_initial_std=0.0, accel_bias_initial_std=0.0, gyro_bias_random_walk=1e-3, accel_bias_random_walk=2e-3)
+    config = ImuSettings(
+        rate=50.0,
+        gyro_bias_initial_std=0.0,
+        accel_bias_initial_std=0.0,
+        gyro_bias_random_walk=1e-3,
+        accel_bias_random_walk=2e-3,
+    )
     duration, n_runs = 20.0, 150
     finals = []
     for seed in range(n_runs):
@@ -122,7 +145,9 @@ def test_ahrs_heading_is_wrapped_and_seeded() -> None:
 def test_the_simulator_samples_and_logs_the_ahrs_at_its_rate() -> None:
     base = load_scenario(Path(configs_init).parent / "scenarios" / "monopile.yaml")
     scenario = replace(base, sensors=replace(base.sensors, ahrs=AhrsSettings(rate=5.0)))
-    sim = Simulator(scenario, None, None, seed=3, settings=SimulatorSettings(depth_camera=False, scene=False, contact=False))
+    sim = Simulator(
+        scenario, None, None, seed=3, settings=SimulatorSettings(depth_camera=False, scene=False, contact=False)
+    )
     sim.setup()
     log = sim.run(2.0)
     assert log.ahrs.size == 10
@@ -146,9 +171,16 @@ def straight_run_error(config: VisualOdometrySettings, seed: int, steps: int, st
 
 
 def test_visual_odometry_translation_drift_as_configured() -> None:
-    config = VisualOdometrySettings(rate=5.0, translation_noise=0.01, translation_noise_floor=0.002, rotation_noise=0.0, dropout_probability=0.0)
+    config = VisualOdometrySettings(
+        rate=5.0, translation_noise=0.01, translation_noise_floor=0.002, rotation_noise=0.0, dropout_probability=0.0
+    )
     steps, step_length, runs = 100, 0.1, 80
-    errors = np.array([straight_run_error(config, seed, steps, step_length).position - [steps * step_length, 0.0, 10.0] for seed in range(runs)])
+    errors = np.array(
+        [
+            straight_run_error(config, seed, steps, step_length).position - [steps * step_length, 0.0, 10.0]
+            for seed in range(runs)
+        ]
+    )
     per_keyframe = config.translation_noise * step_length + config.translation_noise_floor
     expected = math.sqrt(steps) * per_keyframe
     assert errors.std() == pytest.approx(expected, rel=0.15)
@@ -156,7 +188,9 @@ def test_visual_odometry_translation_drift_as_configured() -> None:
 
 
 def test_visual_odometry_heading_drift_as_configured() -> None:
-    config = VisualOdometrySettings(rate=5.0, translation_noise=0.0, translation_noise_floor=0.0, rotation_noise=0.003, dropout_probability=0.0)
+    config = VisualOdometrySettings(
+        rate=5.0, translation_noise=0.0, translation_noise_floor=0.0, rotation_noise=0.003, dropout_probability=0.0
+    )
     steps, runs = 100, 80
     yaw = np.array([straight_run_error(config, seed, steps, 0.1).yaw for seed in range(runs)])
     assert yaw.std() == pytest.approx(math.sqrt(steps) * 0.003, rel=0.15)
@@ -204,7 +238,9 @@ def test_visual_odometry_covariance_matches_noise() -> None:
 
 
 def test_visual_odometry_without_noise_reports_the_true_relative_pose() -> None:
-    config = VisualOdometrySettings(translation_noise=0.0, translation_noise_floor=0.0, rotation_noise=0.0, dropout_probability=0.0)
+    config = VisualOdometrySettings(
+        translation_noise=0.0, translation_noise_floor=0.0, rotation_noise=0.0, dropout_probability=0.0
+    )
     vo = VisualOdometry(config, np.random.default_rng(0))
     rng = np.random.default_rng(1)
     previous = np.r_[rng.uniform(-5, 5, 3), rng.uniform(-0.5, 0.5, 2), rng.uniform(-3, 3)]

@@ -50,7 +50,17 @@ def test_sensor_rates_and_log_columns(monopile: ScenarioConfig) -> None:
     assert np.all(log.depth["valid_fraction"] > 0.2)
     assert log.visual_odometry["valid"].mean() > 0.5
     arrays = log.arrays()
-    for key in ("t", "eta", "nu", "thrust", "current", "imu_specific_force", "vo_valid", "depth_valid_fraction", "collision_t"):
+    for key in (
+        "t",
+        "eta",
+        "nu",
+        "thrust",
+        "current",
+        "imu_specific_force",
+        "vo_valid",
+        "depth_valid_fraction",
+        "collision_t",
+    ):
         assert key in arrays
 
 
@@ -265,11 +275,15 @@ def test_recording_converts_ned_to_z_up() -> None:
     position, quaternion = viewer_pose(np.array([1.0, 2.0, 3.0, 0.0, 0.0, math.pi / 2]))
     assert position == pytest.approx([2.0, 1.0, -3.0])
     rotation = Rotation.from_quat(quaternion)
-    assert rotation.apply([1.0, 0.0, 0.0]) == pytest.approx([1.0, 0.0, 0.0], abs=1e-12)  # forward points east (viewer x)
+    assert rotation.apply([1.0, 0.0, 0.0]) == pytest.approx(
+        [1.0, 0.0, 0.0], abs=1e-12
+    )  # forward points east (viewer x)
     assert rotation.apply([0.0, 0.0, 1.0]) == pytest.approx([0.0, 0.0, 1.0], abs=1e-12)  # body up stays up
 
 
-def test_compiled_dynamics_equal_the_virtual_machine_bit_for_bit(monopile: ScenarioConfig, tmp_path, monkeypatch) -> None:
+def test_compiled_dynamics_equal_the_virtual_machine_bit_for_bit(
+    monopile: ScenarioConfig, tmp_path, monkeypatch
+) -> None:
     def run(settings: SimulatorSettings) -> np.ndarray:
         sim = Simulator(monopile, settings=settings)
         sim.controller = PdController(sim.model)

@@ -69,11 +69,7 @@ def test_monopile_with_transition_piece_and_scour_berm() -> None:
     mesh = structure_mesh(c)
     assert mesh.is_watertight
     pile_height = 30.0 - 16.0 - SCOUR_BERM_HEIGHT
-    analytic = (
-        _frustum(6.0, 3.0, SCOUR_BERM_HEIGHT)
-        + math.pi * 3.0**2 * pile_height
-        + math.pi * 3.4**2 * 16.0
-    )
+    analytic = _frustum(6.0, 3.0, SCOUR_BERM_HEIGHT) + math.pi * 3.0**2 * pile_height + math.pi * 3.4**2 * 16.0
     assert mesh.volume == pytest.approx(analytic * POLYGON_AREA, rel=1e-3)
     np.testing.assert_allclose(mesh.bounds, [[-6.0, -6.0, 0.0], [6.0, 6.0, 30.0]], atol=1e-9)
     _assert_outward(mesh)
@@ -138,7 +134,9 @@ def test_mesh_file_is_scaled_and_placed() -> None:
     path = LAUNCH_CONFIGS_DIR / "meshes" / "hull.stl"
     assert path.stat().st_size < 100_000
     reference = ship_hull_mesh()
-    placed = structure_mesh(MeshFile(file=path, pose=PoseSettings(position=(100.0, 0.0, 0.0), rpy_deg=(0.0, 0.0, 90.0)), scale=2.0))
+    placed = structure_mesh(
+        MeshFile(file=path, pose=PoseSettings(position=(100.0, 0.0, 0.0), rpy_deg=(0.0, 0.0, 90.0)), scale=2.0)
+    )
     assert placed.is_watertight
     assert placed.volume == pytest.approx(8.0 * reference.volume, rel=1e-5)
     lo, hi = reference.bounds * 2.0

@@ -43,13 +43,22 @@ def test_a_world_without_yaml_runs_in_the_simulator() -> None:
         (lambda: Monopile(position=(0.0, 0.0, 30.0), pile_radius=-1.0), "pile_radius: expected numbers > 0"),
         (lambda: Monopile(position=(0.0, 0.0)), "position: expected 3 values"),
         (lambda: TestTank(position=(0.0, 0.0, 4.0), size=(12.0, 8.0, float("nan"))), "size: expected finite numbers"),
-        (lambda: TidalCurrentSettings(max_speed=0.5, minor_axis_ratio=1.5), "minor_axis_ratio: expected numbers in [0.0, 1.0]"),
-        (lambda: DepthProfileCurrentSettings(depths=(0.0, 0.0), velocities=((0, 0, 0), (0, 0, 0))), "depths: expected strictly increasing"),
+        (
+            lambda: TidalCurrentSettings(max_speed=0.5, minor_axis_ratio=1.5),
+            "minor_axis_ratio: expected numbers in [0.0, 1.0]",
+        ),
+        (
+            lambda: DepthProfileCurrentSettings(depths=(0.0, 0.0), velocities=((0, 0, 0), (0, 0, 0))),
+            "depths: expected strictly increasing",
+        ),
         (lambda: DepthCameraSettings(min_range=5.0, max_range=4.0), "min_range: expected min_range < max_range"),
         (lambda: ImuSettings(rate=0.0), "rate: expected numbers > 0"),
         (lambda: Water(depth=30.0, density=800.0), "density: expected numbers in [900.0, 1100.0]"),
         (lambda: IntegrationSettings(dt=0.5), "dt: expected numbers in (0.0, 0.1]"),
-        (lambda: replace(_world(), initial_pose=PoseSettings(position=(50.0, 0.0, 15.0))), "initial_pose: position [50.0, 0.0, 15.0] lies outside bounds"),
+        (
+            lambda: replace(_world(), initial_pose=PoseSettings(position=(50.0, 0.0, 15.0))),
+            "initial_pose: position [50.0, 0.0, 15.0] lies outside bounds",
+        ),
         (lambda: replace(_world(), structures=()), "structures: expected at least one structure"),
     ],
 )

@@ -15,9 +15,14 @@ seconds each, in-process. A case passes when it is accepted or rejected with the
 reader's own error (``ConfigError``, ``MapFileError``, ``ValueError``); anything else
 is a traceback. A must-reject case that is accepted counts as accepted-invalid.
 
+Then, unless ``--inputs-only``: a short mission stopped with SIGINT, SIGTERM and SIGKILL
+at a seeded random time, and which of its outputs are readable afterwards (after
+``merrow recover``; ``signals_check.py``), and the raw-websocket and headless-browser
+attacks on a live console from other origins (``console_attack.py``).
+
 Prints one JSON object::
 
-    python benchmarks/hardening.py [--cases 1200] [--seed 0] [--runtime-cases 24] [--runtime-seconds 3]
+    python benchmarks/hardening.py [--cases 1200] [--seed 0] [--runtime-cases 24] [--runtime-seconds 3] [--inputs-only]
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ import json
 import math
 import random
 import re
+import shutil
 import signal
 import sys
 import tempfile
@@ -48,16 +54,16 @@ from merrow.mapping.octomap_io import MapFileError, read_octree
 MAP_RESOLUTION = 0.2
 
 
-class CaseTimeout(Exception):
+class CaseTimeoutError(Exception):
     """A run-time case took longer than its wall-clock limit."""
 
 
 @contextlib.contextmanager
 def wall_limit(seconds: float) -> Iterator[None]:
-    """Raise :class:`CaseTimeout` in the main thread after ``seconds`` of wall time."""
+    """Raise :class:`CaseTimeoutError` in the main thread after ``seconds`` of wall time."""
 
     def expire(signum: int, frame: Any) -> None:
-        raise CaseTimeout(f"longer than {seconds} s")
+        raise CaseTimeoutError(f"longer than {seconds} s")
 
     previous = signal.signal(signal.SIGALRM, expire)
     signal.setitimer(signal.ITIMER_REAL, seconds)
@@ -395,7 +401,7 @@ def runtime_cases(accepted: list[Mutant], folder: Path, seed: int, count: int, s
                 while not runner.done:
                     runner.step()
             counts["completed"] += 1
-        except CaseTimeout:
+        except CaseTimeoutError:
             counts["timeouts"] += 1
         except ValueError as exc:  # the CLI reports these as one line (exit 2)
             counts["refused_at_setup"] += 1
@@ -432,6 +438,22 @@ def _without_fleet(path: Path, overrides: list[str]) -> Any:
     return dataclasses.replace(config, scenario=scenario, fleet=None)
 
 
+def process_stages(seed: int) -> dict[str, object]:
+    """Signals on a running mission and attacks on a live console (real processes, loopback only)."""
+    import console_attack  # the sibling scripts of this folder
+    import signals_check
+
+    details = {name: signals_check.outputs_readable_after(name, seed) for name in ("SIGINT", "SIGTERM", "SIGKILL")}
+    with contextlib.redirect_stdout(sys.stderr):  # viser prints its banner on stdout
+        attack = console_attack.run(browser=shutil.which(console_attack.CHROMIUM) is not None)
+    return {
+        "signals_outputs_readable": {name: all(d[f] for f in signals_check.FILES) for name, d in details.items()},
+        "signals_details": details,
+        "console_cross_origin_commands_accepted": attack["console_cross_origin_commands_accepted"],
+        "console_attacks": {k: v for k, v in attack.items() if k != "console_cross_origin_commands_accepted"},
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -440,6 +462,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--runtime-cases", type=int, default=24, help="accepted variants run in the simulator")
     parser.add_argument("--runtime-seconds", type=float, default=3.0, help="simulated seconds of each run")
+    parser.add_argument("--inputs-only", action="store_true", help="skip the signal and console attack stages")
     args = parser.parse_args(argv)
     started = time.perf_counter()
     tally = Tally()
@@ -456,12 +479,17 @@ def main(argv: list[str] | None = None) -> int:
         timeline_cases(tally, folder, args.seed, n_timelines)
         t_inputs = time.perf_counter()
         runtime = runtime_cases(accepted, folder, args.seed, args.runtime_cases, args.runtime_seconds)
+    t_runtime = time.perf_counter()
+    processes: dict[str, object] = {}
+    if not args.inputs_only:
+        processes = process_stages(args.seed)
     result = {
         "seed": args.seed,
         "fuzz_cases": tally.cases,
         "fuzz_tracebacks": tally.tracebacks,
         "fuzz_accepted_invalid": tally.accepted_invalid,
         **{k: v for k, v in runtime.items() if k != "runtime_examples"},
+        **processes,
         "categories": dict(sorted(tally.categories.items())),
         "outcomes": dict(sorted(tally.outcomes.items())),
         "fuzz_examples": tally.examples,
@@ -469,6 +497,7 @@ def main(argv: list[str] | None = None) -> int:
         "wall_s": {
             "configs": round(t_configs - started, 1),
             "inputs": round(t_inputs - started, 1),
+            "runtime": round(t_runtime - t_inputs, 1),
             "total": round(time.perf_counter() - started, 1),
         },
     }

@@ -17,7 +17,8 @@ from merrow import checks
 from merrow.control.vehicle_model import VehicleParameters
 from merrow.sim.currents import CurrentSettings, still_water
 from merrow.sim.sensor_settings import SensorSuite
-from merrow.sim.structures import Structure, structure_contains, structure_extent
+from merrow.sim.structure_geometry import structure_contains, structure_extent
+from merrow.sim.structures import Structure
 from merrow.types import Bounds, PoseSettings
 
 

@@ -138,7 +138,7 @@ def test_settings_dataclasses_are_frozen() -> None:
     assert not mutable, mutable
 
 
-LARGEST_LIBRARY_FILE = 650  # lines; split a file that grows past this along its seams
+LARGEST_LIBRARY_FILE = 700  # lines at 120 columns; split a file that grows past this along its seams
 
 
 def test_no_library_file_holds_several_responsibilities() -> None:

@@ -20,7 +20,8 @@ from merrow.config import ConfigError, load_config
 from merrow.config.mutations import BAD_TIMELINES, GOOD_TIMELINE, base_document
 from merrow.config.resources import MEMORY_BUDGET_ENV, memory_budget
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
-from merrow.sim.structures import structure_contains, structure_extent, structure_mesh
+from merrow.sim.structure_geometry import structure_contains, structure_extent
+from merrow.sim.structures import structure_mesh
 
 VEHICLE = LAUNCH_CONFIGS_DIR / "vehicles" / "bluerov2_heavy.yaml"
 SCENARIO = LAUNCH_CONFIGS_DIR / "scenarios" / "gravity_base.yaml"

@@ -17,7 +17,7 @@ from merrow.config import resources
 from merrow.config.scenario import ScenarioConfig
 from merrow.config.vehicle import VehicleConfig
 from merrow.planner.settings import AutonomySettings, MappingSettings, MotionSettings
-from merrow.sim.structures import structure_contains
+from merrow.sim.structure_geometry import structure_contains
 from merrow.types import PoseSettings
 
 __all__ = ["ControlConfig", "FleetConfig", "FleetVehicleConfig", "MissionConfig", "OperatorConfig"]

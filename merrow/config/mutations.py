@@ -316,7 +316,7 @@ def _point_inside(rng: random.Random, data: dict[str, Any]) -> tuple[int, list[f
     """A point inside one of a scenario's structures, inside its bounds and above its seabed."""
     import numpy as np
 
-    from merrow.sim.structures import structure_contains, structure_extent
+    from merrow.sim.structure_geometry import structure_contains, structure_extent
 
     scenario = _scenario(data)
     if scenario is None:

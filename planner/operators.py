@@ -92,6 +92,8 @@ class OperatorCommand:
             if goal is None or goal.shape != (4,) or not np.all(np.isfinite(goal)):
                 raise ValueError(f"goal: an inject command needs a finite goal [x, y, z, yaw], got {self.goal!r}")
             object.__setattr__(self, "goal", goal)
+        elif self.goal is not None:
+            raise ValueError(f"goal: only an inject command takes a goal, got {self.goal!r} for {self.action.value}")
 
 
 @dataclass(frozen=True)

@@ -238,11 +238,18 @@ class NavigationEkf:
     def estimate(self, t: float) -> VehicleState:
         """The latest estimate, stamped ``t`` (s).
 
-        Pose, body velocity with the bias-corrected gyro rates, and the NED current.
+        Pose, body velocity with the bias-corrected gyro rates, the NED current and the
+        position covariance.
         """
         x = self._kf.x
         nu = np.concatenate([x[_VELOCITY], self._gyro - x[_GYRO_BIAS]])
-        return VehicleState(t=float(t), eta=x[_POSE].copy(), nu=nu, current_ned=x[_CURRENT].copy())
+        return VehicleState(
+            t=float(t),
+            eta=x[_POSE].copy(),
+            nu=nu,
+            current_ned=x[_CURRENT].copy(),
+            position_covariance=self._kf.P[_POSITION, _POSITION].copy(),
+        )
 
     def control_input(self, t: float, wrench: FloatArray) -> None:
         """The body wrench ``[X, Y, Z, K, M, N]`` (N, N m) commanded from ``t`` (s) on."""

@@ -83,12 +83,22 @@ class VehicleState:
         nu: Body velocity ``[u, v, w, p, q, r]`` in FRD (m/s, rad/s).
         current_ned: Water current at the vehicle, NED (m/s): the truth in the
             simulator, the estimate when the state comes from an estimator.
+        position_covariance: Covariance (3 x 3, m^2, NED) of ``eta[:3]`` when the
+            state is an estimate that has one; None for the truth or an estimate without.
     """
 
     t: float = 0.0
     eta: FloatArray = field(default_factory=lambda: _zeros(6))
     nu: FloatArray = field(default_factory=lambda: _zeros(6))
     current_ned: FloatArray = field(default_factory=lambda: _zeros(3))
+    position_covariance: FloatArray | None = None
+
+    @property
+    def position_std(self) -> float:
+        """Standard deviation (m) of the position along its worst axis: 0 without a covariance."""
+        if self.position_covariance is None:
+            return 0.0
+        return float(np.sqrt(max(0.0, float(np.linalg.eigvalsh(self.position_covariance)[-1]))))
 
     @property
     def pose(self) -> Pose:

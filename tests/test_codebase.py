@@ -14,7 +14,15 @@ from types import ModuleType
 import pytest
 from pydantic import BaseModel
 
-PARTS = ["merrow", "merrow.planner", "merrow.control", "merrow.mapping", "merrow.estimation", "merrow.sim"]
+PARTS = [
+    "merrow",
+    "merrow.planner",
+    "merrow.control",
+    "merrow.mapping",
+    "merrow.estimation",
+    "merrow.sim",
+    "merrow.vehicle",
+]
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -108,7 +116,7 @@ def test_typed_package_marker_is_shipped() -> None:
     assert (REPO / "merrow" / "py.typed").exists()
 
 
-LIBRARY_PARTS = ["planner", "control", "estimation", "mapping", "sim"]
+LIBRARY_PARTS = ["planner", "control", "estimation", "mapping", "sim", "vehicle"]
 APP_LAYER = re.compile(r"^\s*(?:from|import)\s+merrow\.(config|wiring|cli|mission|fleet|console)\b", re.M)
 
 

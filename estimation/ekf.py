@@ -1,6 +1,6 @@
 """Navigation EKF: IMU-driven prediction, stereo-VO / depth / AHRS / DVL / fix updates, water current.
 
-State (see :data:`merrow.estimation.sensors.STATE_LAYOUT`, 25 values): NED position,
+State (see :data:`merrow.estimation.state.STATE_LAYOUT`, 25 values): NED position,
 ZYX Euler attitude, FRD body velocity, gyro and accelerometer biases, the NED water
 current, a stochastic clone of the pose at the last visual-odometry keyframe, and the
 constant heading bias of the AHRS compass.
@@ -39,37 +39,48 @@ constant heading bias of the AHRS compass.
 
 from __future__ import annotations
 
-import bisect
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import Union
+from typing import Any, Callable, Union
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from scipy.stats import chi2
 
 from merrow.control.vehicle_model import VehicleModel
+from merrow.estimation.history import Entry, Snapshot, insertion_index, trim
 from merrow.estimation.sensors import (
-    ATTITUDE_JACOBIAN,
-    DEPTH,
-    DVL_JACOBIAN,
-    N_CORE,
-    N_STATE,
-    POSITION_JACOBIAN,
-    PRESSURE_JACOBIAN,
-    STATE_LAYOUT,
     DvlSample,
     Measurement,
     PackedFunction,
     PositionFixSample,
+    ahrs_measurement,
+    dvl_measurement,
     inertial_prediction,
     model_acceleration_model,
+    position_fix_measurement,
+    pressure_measurement,
     relative_pose_model,
-    state_span,
+    visual_odometry_measurement,
 )
 from merrow.estimation.settings import EkfSettings, SensorSettings
+from merrow.estimation.state import (
+    ACCEL_BIAS,
+    ATTITUDE,
+    CLONE,
+    CLONE_ATTITUDE,
+    CURRENT,
+    GYRO_BIAS,
+    HEADING_BIAS,
+    N_CORE,
+    N_STATE,
+    POSE,
+    POSITION,
+    VELOCITY,
+    state_mask,
+)
 from merrow.frames import FloatArray, Pose, wrap_angle
 from merrow.types import AttitudeSample, DepthFrame, ImuSample, PressureDepthSample, VehicleState, VisualOdometrySample
 
@@ -80,20 +91,9 @@ EkfMessage = Union[
 ]
 """Everything :meth:`NavigationEkf.process` accepts (depth frames are ignored)."""
 
-_POSITION = STATE_LAYOUT["position"]
-_ATTITUDE = STATE_LAYOUT["attitude"]
-_VELOCITY = STATE_LAYOUT["velocity"]
-_GYRO_BIAS = STATE_LAYOUT["gyro_bias"]
-_ACCEL_BIAS = STATE_LAYOUT["accel_bias"]
-_CURRENT = STATE_LAYOUT["current"]
-_HEADING_BIAS = STATE_LAYOUT["heading_bias"]
-_POSE = state_span("position", "attitude")
-_CLONE = state_span("clone_position", "clone_attitude")
 _ANGLES = np.zeros(N_STATE, dtype=bool)
-_ANGLES[_ATTITUDE] = True
-_ANGLES[STATE_LAYOUT["clone_attitude"]] = True
-_VO_ANGLES = np.array([False, False, False, True, True, True])
-_AHRS_ANGLES = np.ones(3, dtype=bool)
+_ANGLES[ATTITUDE] = True
+_ANGLES[CLONE_ATTITUDE] = True
 _ITERATE_ABOVE = float(chi2.ppf(0.99, 3))  # squared Mahalanobis distance that triggers re-linearisation
 
 
@@ -129,27 +129,6 @@ def _bump(counter: dict[str, int], key: str) -> None:
     counter[key] = counter.get(key, 0) + 1
 
 
-@dataclass
-class _Snapshot:
-    x: FloatArray
-    P: FloatArray
-    t: float
-    t_imu: float | None
-    gyro: FloatArray
-    tau: FloatArray | None
-    clone_t: float | None
-    t_model: float
-    t_vo: float
-
-
-@dataclass
-class _Entry:
-    t: float
-    order: int
-    message: object
-    before: _Snapshot
-
-
 class NavigationEkf:
     """The EKF; implements the :class:`merrow.types.Estimator` protocol.
 
@@ -179,28 +158,28 @@ class NavigationEkf:
             raise ValueError(f"expected a finite initial pose of 6 values and a current of 3, got {eta}, {current}")
         self._kf = ExtendedKalmanFilter(dim_x=N_STATE, dim_z=1)
         x = np.zeros(N_STATE)
-        x[_POSE] = eta
-        x[_CURRENT] = current
-        x[_CLONE] = eta
+        x[POSE] = eta
+        x[CURRENT] = current
+        x[CLONE] = eta
         self._kf.x = x
         i = s.initial
         std = np.zeros(N_CORE)
-        std[_POSITION] = i.position
-        std[_ATTITUDE] = i.attitude
-        std[_VELOCITY] = i.velocity
-        std[_GYRO_BIAS] = i.gyro_bias
-        std[_ACCEL_BIAS] = i.accel_bias
-        std[_CURRENT] = i.current
+        std[POSITION] = i.position
+        std[ATTITUDE] = i.attitude
+        std[VELOCITY] = i.velocity
+        std[GYRO_BIAS] = i.gyro_bias
+        std[ACCEL_BIAS] = i.accel_bias
+        std[CURRENT] = i.current
         p = np.pad(np.diag(np.square(std)), (0, N_STATE - N_CORE))
-        p[_HEADING_BIAS, _HEADING_BIAS] = i.heading_bias**2
+        p[HEADING_BIAS, HEADING_BIAS] = i.heading_bias**2
         self._kf.P = self._with_clone(p)
         q = np.zeros(N_CORE)
-        q[_POSITION] = 1e-8
-        q[_ATTITUDE] = s.gyro_noise_density**2
-        q[_VELOCITY] = s.accel_noise_density**2 + s.velocity_noise_density**2
-        q[_GYRO_BIAS] = s.gyro_bias_random_walk**2
-        q[_ACCEL_BIAS] = s.accel_bias_random_walk**2
-        q[_CURRENT] = s.current_random_walk**2
+        q[POSITION] = 1e-8
+        q[ATTITUDE] = s.gyro_noise_density**2
+        q[VELOCITY] = s.accel_noise_density**2 + s.velocity_noise_density**2
+        q[GYRO_BIAS] = s.gyro_bias_random_walk**2
+        q[ACCEL_BIAS] = s.accel_bias_random_walk**2
+        q[CURRENT] = s.current_random_walk**2
         self._q_rate = q
         self._predict_fn = PackedFunction(inertial_prediction())
         self._vo_fn = PackedFunction(relative_pose_model())
@@ -208,14 +187,14 @@ class NavigationEkf:
         self._t = float(t0)
         self._t_imu: float | None = None
         self._t_model = -math.inf
-        self._model_corrects = _state_mask(s.model_corrects)
-        self._model_corrects_without_vo = _state_mask(s.model_corrects_without_vo)
+        self._model_corrects = state_mask(s.model_corrects)
+        self._model_corrects_without_vo = state_mask(s.model_corrects_without_vo)
         # the start counts as a VO fix: the initial pose and velocity are known
         self._t_vo = float(t0)
         self._gyro = np.zeros(3)
         self._tau: FloatArray | None = None
         self._clone_t: float | None = None
-        self._log: list[_Entry] = []
+        self._log: list[Entry] = []
         self._order = 0
         self._gates: dict[int, float] = {}
 
@@ -242,13 +221,13 @@ class NavigationEkf:
         position covariance.
         """
         x = self._kf.x
-        nu = np.concatenate([x[_VELOCITY], self._gyro - x[_GYRO_BIAS]])
+        nu = np.concatenate([x[VELOCITY], self._gyro - x[GYRO_BIAS]])
         return VehicleState(
             t=float(t),
-            eta=x[_POSE].copy(),
+            eta=x[POSE].copy(),
             nu=nu,
-            current_ned=x[_CURRENT].copy(),
-            position_covariance=self._kf.P[_POSITION, _POSITION].copy(),
+            current_ned=x[CURRENT].copy(),
+            position_covariance=self._kf.P[POSITION, POSITION].copy(),
         )
 
     def control_input(self, t: float, wrench: FloatArray) -> None:
@@ -277,8 +256,8 @@ class NavigationEkf:
         self._record(t, message)
 
     # ---- history and replay ---------------------------------------------------
-    def _snapshot(self) -> _Snapshot:
-        return _Snapshot(
+    def _snapshot(self) -> Snapshot:
+        return Snapshot(
             self._kf.x.copy(),
             self._kf.P.copy(),
             self._t,
@@ -290,7 +269,7 @@ class NavigationEkf:
             self._t_vo,
         )
 
-    def _restore(self, snap: _Snapshot) -> None:
+    def _restore(self, snap: Snapshot) -> None:
         self._kf.x = snap.x.copy()
         self._kf.P = snap.P.copy()
         self._t, self._t_imu, self._gyro, self._tau, self._clone_t, self._t_model, self._t_vo = (
@@ -311,15 +290,11 @@ class NavigationEkf:
             return
         self._order += 1
         if not late:
-            entry = _Entry(t, self._order, message, self._snapshot())
+            entry = Entry(t, self._order, message, self._snapshot())
             self._log.append(entry)
             self._apply(message, entry.before)
         else:
-            times = [e.t for e in self._log]
-            i = bisect.bisect_right(times, t)
-            # the state at t is the one predicted to t: go in right after the IMU sample at t
-            while i > 0 and abs(self._log[i - 1].t - t) <= 1e-9 and not isinstance(self._log[i - 1].message, ImuSample):
-                i -= 1
+            i = insertion_index(self._log, t)
             if i == 0 or i >= len(self._log) or t < self._t - self.settings.history_length:
                 self.status.too_late += 1
                 logger.warning(
@@ -327,7 +302,7 @@ class NavigationEkf:
                 )
                 return
             self._restore(self._log[i].before)
-            entry = _Entry(t, self._order, message, self._snapshot())
+            entry = Entry(t, self._order, message, self._snapshot())
             later = self._log[i:]
             self._log = self._log[:i] + [entry]
             self._apply(message, entry.before)
@@ -336,14 +311,9 @@ class NavigationEkf:
                 self._log.append(old)
                 self._apply(old.message, old.before)
             self.status.late_fused += 1
-        horizon = self._t - self.settings.history_length
-        drop = 0
-        while drop < len(self._log) - 1 and self._log[drop + 1].t < horizon:
-            drop += 1
-        if drop:
-            del self._log[:drop]
+        trim(self._log, self._t - self.settings.history_length)
 
-    def _apply(self, message: object, before: _Snapshot) -> None:
+    def _apply(self, message: object, before: Snapshot) -> None:
         t: float | None = getattr(message, "t", None)
         if isinstance(message, tuple):
             t, self._tau = message[1], message[2]
@@ -352,13 +322,13 @@ class NavigationEkf:
         elif isinstance(message, VisualOdometrySample):
             self._apply_vo(message)
         elif isinstance(message, PressureDepthSample):
-            self._apply_pressure(message)
+            self._apply_sensor(self.settings.pressure, pressure_measurement, message)
         elif isinstance(message, AttitudeSample):
-            self._apply_ahrs(message)
+            self._apply_sensor(self.settings.ahrs, ahrs_measurement, message)
         elif isinstance(message, DvlSample):
-            self._apply_dvl(message)
+            self._apply_sensor(self.settings.dvl, dvl_measurement, message)
         elif isinstance(message, PositionFixSample):
-            self._apply_fix(message)
+            self._apply_sensor(self.settings.position_fix, position_fix_measurement, message)
         if t is not None:
             self._t = max(self._t, float(t))
         if not (_finite(self._kf.x) and _finite(self._kf.P)):
@@ -388,14 +358,14 @@ class NavigationEkf:
             logger.warning("EKF: IMU gap of %.3f s at t=%.3f s not integrated; covariance grown", dt, t)
             # nothing is known about the motion in the gap: grow the position by a 0.5 m/s guess
             guess = np.zeros(N_CORE)
-            guess[_POSITION] = dt * 0.5
+            guess[POSITION] = dt * 0.5
             self._kf.P[:N_CORE, :N_CORE] += np.diag(self._q_rate * dt) + np.diag(guess) ** 2
             self._t_imu, self._gyro = t, gyro
             return
         x = self._kf.x
         x_next, f = self._predict_fn(x[:N_CORE], gyro, accel, dt)
         x[:N_CORE] = x_next
-        x[_ATTITUDE] = wrap_angle(x[_ATTITUDE])
+        x[ATTITUDE] = wrap_angle(x[ATTITUDE])
         p = self._kf.P
         p_cc = f @ p[:N_CORE, :N_CORE] @ f.T
         p_cc[np.diag_indices(N_CORE)] += self._q_rate * dt
@@ -445,31 +415,14 @@ class NavigationEkf:
         )
 
     # ---- updates --------------------------------------------------------------
-    def _apply_pressure(self, sample: PressureDepthSample) -> None:
-        cfg = self.settings.pressure
+    def _apply_sensor(
+        self, cfg: SensorSettings, model: Callable[[Any, SensorSettings, FloatArray], Measurement | str], sample: object
+    ) -> None:
+        """Fuse ``sample`` through its sensor's measurement ``model`` (pressure, AHRS, DVL, position fix)."""
         if not cfg.enabled:
             self.status.ignored += 1
             return
-        var = (cfg.noise_std[0] ** 2) if cfg.noise_std else float(sample.variance) * cfg.noise_scale**2
-        if not (math.isfinite(sample.depth) and math.isfinite(var) and var > 0):
-            _bump(self.status.rejected, "pressure_bad")
-            return
-        self._fuse(
-            Measurement(
-                "pressure",
-                np.array([sample.depth]),
-                self._kf.x[DEPTH].copy(),
-                PRESSURE_JACOBIAN,
-                np.array([[var]]),
-                np.zeros(1, dtype=bool),
-            )
-        )
-
-    def _apply_ahrs(self, sample: AttitudeSample) -> None:
-        predicted = ATTITUDE_JACOBIAN @ self._kf.x
-        self._fuse_absolute(
-            "ahrs", self.settings.ahrs, sample.rpy, sample.covariance, predicted, ATTITUDE_JACOBIAN, _AHRS_ANGLES
-        )
+        self._fuse_checked(model(sample, cfg, self._kf.x))
 
     def _apply_vo(self, sample: VisualOdometrySample) -> None:
         cfg = self.settings.visual_odometry
@@ -486,108 +439,37 @@ class NavigationEkf:
             ):
                 self.status.vo_unmatched += 1
                 return
-            cov = np.asarray(sample.covariance, dtype=float)
-            z = np.concatenate([sample.delta.position, sample.delta.rpy])
-            if cfg.noise_std is not None:
-                cov = np.diag(np.square(np.asarray(cfg.noise_std, dtype=float)))
-            else:
-                cov = cov * cfg.noise_scale**2
-            if cov.shape != (6, 6) or not _positive_definite(cov) or not np.all(np.isfinite(z)):
-                _bump(self.status.rejected, "vo_bad_covariance")
+            m = visual_odometry_measurement(sample, cfg, self._vo_fn, self._kf.x)
+            if isinstance(m, str):
                 logger.warning(
                     "EKF: rejected a VO sample at t=%.3f s with a non-positive-definite or non-finite covariance",
                     sample.t,
                 )
-                return
-            h, jac = self._vo_fn(self._kf.x)
-            if cfg.components is None:
-                fused = self._fuse(Measurement("visual_odometry", z, h, jac, cov, _VO_ANGLES))
-            else:
-                mask = np.asarray(cfg.components, dtype=bool)
-                fused = self._fuse(
-                    Measurement(
-                        "visual_odometry", z[mask], h[mask], jac[mask], cov[np.ix_(mask, mask)], _VO_ANGLES[mask]
-                    )
-                )
-            if fused:
+            if self._fuse_checked(m):
                 self._t_vo = max(self._t_vo, float(sample.t))
         finally:
             if cfg.enabled and math.isfinite(float(sample.t)):
                 self._clone(float(sample.t))
 
-    def _apply_dvl(self, sample: DvlSample) -> None:
-        cfg = self.settings.dvl
-        if not cfg.enabled:
-            self.status.ignored += 1
-            return
-        z = np.asarray(sample.velocity, dtype=float)
-        var = (
-            np.square(cfg.noise_std) if cfg.noise_std else np.asarray(sample.variance, dtype=float) * cfg.noise_scale**2
-        )
-        if z.shape != (3,) or not np.all(np.isfinite(z)) or not np.all(np.asarray(var) > 0):
-            _bump(self.status.rejected, "dvl_bad")
-            return
-        mask = np.ones(3, dtype=bool) if cfg.components is None else np.asarray(cfg.components, dtype=bool)
-        self._fuse(
-            Measurement(
-                "dvl",
-                z[mask],
-                self._kf.x[_VELOCITY][mask],
-                DVL_JACOBIAN[mask],
-                np.diag(np.broadcast_to(var, (3,))[mask]),
-                np.zeros(int(mask.sum()), dtype=bool),
-            )
-        )
-
-    def _apply_fix(self, sample: PositionFixSample) -> None:
-        self._fuse_absolute(
-            "position_fix",
-            self.settings.position_fix,
-            sample.position,
-            sample.covariance,
-            self._kf.x[_POSITION].copy(),
-            POSITION_JACOBIAN,
-            np.zeros(3, dtype=bool),
-        )
-
-    def _fuse_absolute(
-        self,
-        name: str,
-        cfg: SensorSettings,
-        measured: ArrayLike,
-        covariance: ArrayLike,
-        predicted: FloatArray,
-        jacobian: FloatArray,
-        angles: NDArray[np.bool_],
-    ) -> None:
-        """Check a 3-component absolute measurement, keep its configured components, fuse it."""
-        if not cfg.enabled:
-            self.status.ignored += 1
-            return
-        z = np.asarray(measured, dtype=float)
-        cov = (
-            np.diag(np.square(cfg.noise_std))
-            if cfg.noise_std
-            else np.asarray(covariance, dtype=float) * cfg.noise_scale**2
-        )
-        if z.shape != (3,) or not np.all(np.isfinite(z)) or cov.shape != (3, 3) or not _positive_definite(cov):
-            _bump(self.status.rejected, f"{name}_bad")
-            return
-        mask = np.ones(3, dtype=bool) if cfg.components is None else np.asarray(cfg.components, dtype=bool)
-        self._fuse(Measurement(name, z[mask], predicted[mask], jacobian[mask], cov[np.ix_(mask, mask)], angles[mask]))
+    def _fuse_checked(self, m: Measurement | str) -> bool:
+        """Fuse a measurement, or count the reason a sensor model rejected its message."""
+        if isinstance(m, str):
+            _bump(self.status.rejected, m)
+            return False
+        return self._fuse(m)
 
     def _clone(self, t: float) -> None:
         x, p = self._kf.x, self._kf.P
-        x[_CLONE] = x[_POSE]
-        p[_CLONE, :] = p[_POSE, :]
-        p[:, _CLONE] = p[:, _POSE]
+        x[CLONE] = x[POSE]
+        p[CLONE, :] = p[POSE, :]
+        p[:, CLONE] = p[:, POSE]
         self._clone_t = t
 
     @staticmethod
     def _with_clone(p: FloatArray) -> FloatArray:
         p = p.copy()
-        p[_CLONE, :] = p[_POSE, :]
-        p[:, _CLONE] = p[:, _POSE]
+        p[CLONE, :] = p[POSE, :]
+        p[:, CLONE] = p[:, POSE]
         return p
 
     def _gate(self, dof: int) -> float:
@@ -654,26 +536,9 @@ class NavigationEkf:
         return True
 
 
-def _state_mask(blocks: tuple[str, ...]) -> np.ndarray:
-    mask = np.zeros(N_STATE, dtype=bool)
-    for block in blocks:
-        mask[STATE_LAYOUT[block]] = True
-    return mask
-
-
 def _finite(a: FloatArray) -> bool:
     # one reduction instead of an elementwise test: a NaN or inf anywhere makes the sum so
     return math.isfinite(float(np.sum(a)))
-
-
-def _positive_definite(matrix: FloatArray) -> bool:
-    if not np.all(np.isfinite(matrix)) or np.abs(matrix - matrix.T).max() > 1e-9 * max(1.0, np.abs(matrix).max()):
-        return False
-    try:
-        chol = np.linalg.cholesky(matrix)
-    except np.linalg.LinAlgError:
-        return False
-    return bool(np.min(np.diag(chol)) > 1e-12)
 
 
 def ekf_at_start(start: Pose, model: VehicleModel, settings: EkfSettings | None = None) -> NavigationEkf:

@@ -3,7 +3,7 @@
 Each model turns a message and the filter state into a :class:`Measurement` (the
 measured value, its prediction, the Jacobian, the noise and which components are
 angles), which :class:`merrow.estimation.ekf.NavigationEkf` gates and fuses the same
-way for every sensor. The state layout is :data:`STATE_LAYOUT` (NED position, ZYX
+way for every sensor. The state layout is :data:`merrow.estimation.state.STATE_LAYOUT` (NED position, ZYX
 Euler angles, FRD body velocity, IMU biases, NED water current, the pose cloned at
 the last visual-odometry keyframe, then the AHRS heading bias).
 
@@ -14,54 +14,35 @@ fix such as USBL (:class:`PositionFixSample`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from merrow.control.vehicle_model import CASADI, GRAVITY, VehicleModel
+from merrow.estimation.settings import SensorSettings
+from merrow.estimation.state import (
+    ACCEL_BIAS,
+    ATTITUDE,
+    CLONE_ATTITUDE,
+    CLONE_POSITION,
+    CURRENT,
+    DEPTH,
+    GYRO_BIAS,
+    HEADING_BIAS,
+    N_CORE,
+    N_STATE,
+    POSITION,
+    VELOCITY,
+    state_span,
+)
 from merrow.frames import FloatArray
+from merrow.types import AttitudeSample, PressureDepthSample, VisualOdometrySample
 
-STATE_LAYOUT: dict[str, slice] = {
-    "position": slice(0, 3),
-    "attitude": slice(3, 6),
-    "velocity": slice(6, 9),
-    "gyro_bias": slice(9, 12),
-    "accel_bias": slice(12, 15),
-    "current": slice(15, 18),
-    "clone_position": slice(18, 21),
-    "clone_attitude": slice(21, 24),
-    "heading_bias": slice(24, 25),
-}
-"""Slices of the EKF state vector: position (m, NED), attitude ``[roll, pitch, yaw]``
-(rad), body velocity (m/s, FRD), gyro bias (rad/s), accelerometer bias (m/s^2), water
-current (m/s, NED), the cloned keyframe pose, and the constant heading bias of the
-AHRS compass (rad)."""
-
-
-def state_span(first: str, last: str) -> slice:
-    """The contiguous slice of :data:`STATE_LAYOUT` from block ``first`` to block ``last`` (both included)."""
-    return slice(STATE_LAYOUT[first].start, STATE_LAYOUT[last].stop)
-
-
-N_CORE = STATE_LAYOUT["current"].stop
-"""Size of the state without the keyframe clone and the heading bias (18)."""
-
-N_STATE = STATE_LAYOUT["heading_bias"].stop
-"""Size of the full state (25)."""
-
-DEPTH = slice(STATE_LAYOUT["position"].start + 2, STATE_LAYOUT["position"].start + 3)
-"""The NED z of the position (depth), as a one-element slice."""
-
-_POSITION = STATE_LAYOUT["position"]
-_ATTITUDE = STATE_LAYOUT["attitude"]
-_VELOCITY = STATE_LAYOUT["velocity"]
-_GYRO_BIAS = STATE_LAYOUT["gyro_bias"]
-_ACCEL_BIAS = STATE_LAYOUT["accel_bias"]
-_CURRENT = STATE_LAYOUT["current"]
-_CLONE_POSITION = STATE_LAYOUT["clone_position"]
-_CLONE_ATTITUDE = STATE_LAYOUT["clone_attitude"]
 _CONSTANT_IN_PREDICTION = state_span("gyro_bias", "current")
+_VO_ANGLES = np.array([False, False, False, True, True, True])
 
 
 @dataclass(frozen=True)
@@ -143,9 +124,9 @@ def inertial_prediction() -> ca.Function:
     gyro = ca.SX.sym("gyro", 3)
     accel = ca.SX.sym("specific_force", 3)
     dt = ca.SX.sym("dt")
-    rpy, v = x[_ATTITUDE], x[_VELOCITY]
+    rpy, v = x[ATTITUDE], x[VELOCITY]
     rot = _rotation(rpy)
-    omega = gyro - x[_GYRO_BIAS]
+    omega = gyro - x[GYRO_BIAS]
     sr, cr = ca.sin(rpy[0]), ca.cos(rpy[0])
     cp, tp = ca.cos(rpy[1]), ca.tan(rpy[1])
     euler_rates = ca.vertcat(
@@ -154,10 +135,10 @@ def inertial_prediction() -> ca.Function:
         sr / cp * omega[1] + cr / cp * omega[2],
     )
     gravity_body = ca.mtimes(rot.T, ca.vertcat(0, 0, GRAVITY))
-    v_dot = accel - x[_ACCEL_BIAS] + gravity_body - ca.cross(omega, v)
+    v_dot = accel - x[ACCEL_BIAS] + gravity_body - ca.cross(omega, v)
     # position with the mid-interval velocity: second order in dt at no extra cost
     x_next = ca.vertcat(
-        x[_POSITION] + dt * ca.mtimes(rot, v + 0.5 * dt * v_dot),
+        x[POSITION] + dt * ca.mtimes(rot, v + 0.5 * dt * v_dot),
         rpy + dt * euler_rates,
         v + dt * v_dot,
         x[_CONSTANT_IN_PREDICTION],
@@ -168,9 +149,9 @@ def inertial_prediction() -> ca.Function:
 def relative_pose_model() -> ca.Function:
     """``h(x[N_STATE]) -> (delta[6], H[6xN_STATE])``: the pose now in the frame of the cloned keyframe pose."""
     x = ca.SX.sym("x", N_STATE)
-    rot = _rotation(x[_ATTITUDE])
-    rot_c = _rotation(x[_CLONE_ATTITUDE])
-    delta = ca.vertcat(ca.mtimes(rot_c.T, x[_POSITION] - x[_CLONE_POSITION]), _rpy(ca.mtimes(rot_c.T, rot)))
+    rot = _rotation(x[ATTITUDE])
+    rot_c = _rotation(x[CLONE_ATTITUDE])
+    delta = ca.vertcat(ca.mtimes(rot_c.T, x[POSITION] - x[CLONE_POSITION]), _rpy(ca.mtimes(rot_c.T, rot)))
     return ca.Function("ekf_relative_pose", [x], [delta, ca.jacobian(delta, x)])
 
 
@@ -184,12 +165,12 @@ def model_acceleration_model(model: VehicleModel) -> ca.Function:
     x = ca.SX.sym("x", N_STATE)
     gyro = ca.SX.sym("gyro", 3)
     tau = ca.SX.sym("tau", 6)
-    omega = gyro - x[_GYRO_BIAS]
-    eta = ca.vertcat(x[_POSITION], x[_ATTITUDE])
-    nu = ca.vertcat(x[_VELOCITY], omega)
-    nu_dot = model.acceleration(eta, nu, tau, x[_CURRENT], CASADI)
-    rot = _rotation(x[_ATTITUDE])
-    h = nu_dot[0:3] + ca.cross(omega, x[_VELOCITY]) - ca.mtimes(rot.T, ca.vertcat(0, 0, GRAVITY)) + x[_ACCEL_BIAS]
+    omega = gyro - x[GYRO_BIAS]
+    eta = ca.vertcat(x[POSITION], x[ATTITUDE])
+    nu = ca.vertcat(x[VELOCITY], omega)
+    nu_dot = model.acceleration(eta, nu, tau, x[CURRENT], CASADI)
+    rot = _rotation(x[ATTITUDE])
+    h = nu_dot[0:3] + ca.cross(omega, x[VELOCITY]) - ca.mtimes(rot.T, ca.vertcat(0, 0, GRAVITY)) + x[ACCEL_BIAS]
     return ca.Function("ekf_model_acceleration", [x, gyro, tau], [h, ca.jacobian(h, x)])
 
 
@@ -202,16 +183,126 @@ def _selector(rows: slice, size: int = N_STATE) -> FloatArray:
 PRESSURE_JACOBIAN: FloatArray = _selector(DEPTH)
 """Jacobian of the pressure depth (the NED z of the body origin)."""
 
-DVL_JACOBIAN: FloatArray = _selector(STATE_LAYOUT["velocity"])
+DVL_JACOBIAN: FloatArray = _selector(VELOCITY)
 """Jacobian of a DVL reading (body velocity)."""
 
-POSITION_JACOBIAN: FloatArray = _selector(STATE_LAYOUT["position"])
+POSITION_JACOBIAN: FloatArray = _selector(POSITION)
 """Jacobian of an absolute position fix."""
 
-ATTITUDE_JACOBIAN: FloatArray = _selector(STATE_LAYOUT["attitude"])
-ATTITUDE_JACOBIAN[2, STATE_LAYOUT["heading_bias"]] = 1.0
+ATTITUDE_JACOBIAN: FloatArray = _selector(ATTITUDE)
+ATTITUDE_JACOBIAN[2, HEADING_BIAS] = 1.0
 ATTITUDE_JACOBIAN.setflags(write=False)
 """Jacobian of an AHRS reading ``[roll, pitch, yaw + heading_bias]``."""
+
+
+def pressure_measurement(sample: PressureDepthSample, cfg: SensorSettings, x: FloatArray) -> Measurement | str:
+    """The pressure depth as a measurement of the NED z at the state ``x``, or why it is rejected."""
+    var = (cfg.noise_std[0] ** 2) if cfg.noise_std else float(sample.variance) * cfg.noise_scale**2
+    if not (math.isfinite(sample.depth) and math.isfinite(var) and var > 0):
+        return "pressure_bad"
+    return Measurement(
+        "pressure",
+        np.array([sample.depth]),
+        x[DEPTH].copy(),
+        PRESSURE_JACOBIAN,
+        np.array([[var]]),
+        np.zeros(1, dtype=bool),
+    )
+
+
+def ahrs_measurement(sample: AttitudeSample, cfg: SensorSettings, x: FloatArray) -> Measurement | str:
+    """The AHRS angles (yaw through the heading bias) at the state ``x``, or why they are rejected."""
+    predicted = ATTITUDE_JACOBIAN @ x
+    return absolute_measurement(
+        "ahrs", cfg, sample.rpy, sample.covariance, predicted, ATTITUDE_JACOBIAN, np.ones(3, dtype=bool)
+    )
+
+
+def position_fix_measurement(sample: PositionFixSample, cfg: SensorSettings, x: FloatArray) -> Measurement | str:
+    """An absolute position fix at the state ``x``, or why it is rejected."""
+    return absolute_measurement(
+        "position_fix",
+        cfg,
+        sample.position,
+        sample.covariance,
+        x[POSITION].copy(),
+        POSITION_JACOBIAN,
+        np.zeros(3, dtype=bool),
+    )
+
+
+def dvl_measurement(sample: DvlSample, cfg: SensorSettings, x: FloatArray) -> Measurement | str:
+    """A DVL body velocity (its configured components) at the state ``x``, or why it is rejected."""
+    z = np.asarray(sample.velocity, dtype=float)
+    var = np.square(cfg.noise_std) if cfg.noise_std else np.asarray(sample.variance, dtype=float) * cfg.noise_scale**2
+    if z.shape != (3,) or not np.all(np.isfinite(z)) or not np.all(np.asarray(var) > 0):
+        return "dvl_bad"
+    mask = np.ones(3, dtype=bool) if cfg.components is None else np.asarray(cfg.components, dtype=bool)
+    return Measurement(
+        "dvl",
+        z[mask],
+        x[VELOCITY][mask],
+        DVL_JACOBIAN[mask],
+        np.diag(np.broadcast_to(var, (3,))[mask]),
+        np.zeros(int(mask.sum()), dtype=bool),
+    )
+
+
+def visual_odometry_measurement(
+    sample: VisualOdometrySample, cfg: SensorSettings, relative_pose: PackedFunction, x: FloatArray
+) -> Measurement | str:
+    """The keyframe-to-now motion of a VO sample (its configured components), or why it is rejected.
+
+    Args:
+        sample: A valid VO sample whose previous keyframe is the filter's clone.
+        cfg: Use and noise of the visual odometry.
+        relative_pose: :func:`relative_pose_model` packed.
+        x: The filter state.
+    """
+    cov = np.asarray(sample.covariance, dtype=float)
+    z = np.concatenate([sample.delta.position, sample.delta.rpy])
+    if cfg.noise_std is not None:
+        cov = np.diag(np.square(np.asarray(cfg.noise_std, dtype=float)))
+    else:
+        cov = cov * cfg.noise_scale**2
+    if cov.shape != (6, 6) or not positive_definite(cov) or not np.all(np.isfinite(z)):
+        return "vo_bad_covariance"
+    h, jac = relative_pose(x)
+    if cfg.components is None:
+        return Measurement("visual_odometry", z, h, jac, cov, _VO_ANGLES)
+    mask = np.asarray(cfg.components, dtype=bool)
+    return Measurement("visual_odometry", z[mask], h[mask], jac[mask], cov[np.ix_(mask, mask)], _VO_ANGLES[mask])
+
+
+def absolute_measurement(
+    name: str,
+    cfg: SensorSettings,
+    measured: ArrayLike,
+    covariance: ArrayLike,
+    predicted: FloatArray,
+    jacobian: FloatArray,
+    angles: NDArray[np.bool_],
+) -> Measurement | str:
+    """A checked 3-component absolute measurement with its configured components, or why it is rejected."""
+    z = np.asarray(measured, dtype=float)
+    cov = (
+        np.diag(np.square(cfg.noise_std)) if cfg.noise_std else np.asarray(covariance, dtype=float) * cfg.noise_scale**2
+    )
+    if z.shape != (3,) or not np.all(np.isfinite(z)) or cov.shape != (3, 3) or not positive_definite(cov):
+        return f"{name}_bad"
+    mask = np.ones(3, dtype=bool) if cfg.components is None else np.asarray(cfg.components, dtype=bool)
+    return Measurement(name, z[mask], predicted[mask], jacobian[mask], cov[np.ix_(mask, mask)], angles[mask])
+
+
+def positive_definite(matrix: FloatArray) -> bool:
+    """Whether ``matrix`` is finite, symmetric and positive definite (a usable covariance)."""
+    if not np.all(np.isfinite(matrix)) or np.abs(matrix - matrix.T).max() > 1e-9 * max(1.0, np.abs(matrix).max()):
+        return False
+    try:
+        chol = np.linalg.cholesky(matrix)
+    except np.linalg.LinAlgError:
+        return False
+    return bool(np.min(np.diag(chol)) > 1e-12)
 
 
 class PackedFunction:

@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass, field
 
 from merrow import checks
-from merrow.estimation.sensors import STATE_LAYOUT
+from merrow.estimation.state import STATE_LAYOUT
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -41,7 +41,7 @@ from merrow.mapping.occupancy import OccupancyMap
 from merrow.mission import COVERAGE_SPACING, MissionRunner, make_operator
 from merrow.planner.operators import NoOperator, Operator
 from merrow.sim.coverage import CoverageTracker
-from merrow.sim.simulator import StepResult
+from merrow.sim.sim_log import StepResult
 from merrow.types import CollisionEvent, DepthFrame, VehicleState
 
 if TYPE_CHECKING:

@@ -31,7 +31,8 @@ from merrow.mapping.occupancy import OccupancyMap
 from merrow.planner.engine import AutonomyEngine
 from merrow.planner.operators import NoOperator, Operator, ScriptedOperator
 from merrow.sim.coverage import CoverageTracker
-from merrow.sim.simulator import Simulator, SimulatorSettings, StepResult
+from merrow.sim.sim_log import StepResult
+from merrow.sim.simulator import Simulator, SimulatorSettings
 from merrow.types import CameraIntrinsics, DepthFrame, ReferenceSample, VehicleState
 from merrow.wiring import controller_rate, make_controller, make_estimator
 

@@ -9,7 +9,7 @@
   are converted with :func:`merrow.frames.ned_to_zup` into the frames ``map`` (x east,
   y north, z up) and ``base_link`` (x forward, y left, z up). Log times are the
   simulated time in nanoseconds.
-* ``states.npz``: the :class:`~merrow.sim.simulator.SimulationLog` columns.
+* ``states.npz``: the :class:`~merrow.sim.sim_log.SimulationLog` columns.
 * ``summary.json``: duration, distance, collisions, ``min_clearance`` (the smallest
   distance in m between the vehicle box and a structure, the seabed not counted, see
   :attr:`~merrow.sim.simulator.Simulator.min_clearance`), realtime factor, config names.
@@ -66,7 +66,8 @@ from scipy.spatial.transform import Rotation
 
 from merrow import checks
 from merrow.frames import FloatArray, ned_rotation_to_zup, ned_to_zup, rotation_matrix
-from merrow.sim.simulator import SimulationLog, Simulator, StepResult
+from merrow.sim.sim_log import SimulationLog, StepResult
+from merrow.sim.simulator import Simulator
 from merrow.sim.structures import seabed_mesh
 from merrow.types import DepthFrame, Trajectory
 

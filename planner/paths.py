@@ -114,7 +114,10 @@ class PlannerSettings:
         planner: ``"rrtstar"`` (the design card's planner), ``"informed_rrtstar"`` or
             ``"bitstar"``.
         time_budget: Anytime planning budget (s) of wall-clock time; with
-            ``max_iterations`` set it is only a guard.
+            ``max_iterations`` set it is only a guard. The defaults of this and
+            ``simplification_time`` lie far above what the iteration caps need, so a
+            heavily loaded machine gives the same plans as a quiet one; a vehicle
+            computer that must answer in time sets them tighter.
         simplification_time: Budget (s) of the path simplification afterwards (OMPL's
             PathSimplifier, then shortcut rounds on a densified path).
         simplification_rounds: When set, the simplification is bounded by this many
@@ -162,8 +165,8 @@ class PlannerSettings:
     """
 
     planner: PlannerName = "rrtstar"
-    time_budget: float = 10.0
-    simplification_time: float = 2.0
+    time_budget: float = 60.0
+    simplification_time: float = 20.0
     simplification_rounds: int | None = 3
     yaw_scale: float = 0.5
     clearance_weight: float = 0.0

@@ -39,20 +39,15 @@ from dataclasses import asdict, dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from unittest import mock
 
-import msgspec
 import numpy as np
-import viser
-import zstandard
-from websockets.asyncio.client import connect
-from websockets.exceptions import InvalidStatus, WebSocketException
 
 from merrow.console import HEADLESS_CHROMIUM_ARGS, ConsoleSnapshot, OperatorConsole, VehicleView, _viser_hooks
+from merrow.console.probe import SUBPROTOCOL, button_uuids, click, hello, probe
 from merrow.planner.operators import MissionStatus, PresentedSuggestion, QueueOperator
 
 CHROMIUM = os.environ.get("MERROW_CHROMIUM", "/usr/bin/chromium")
 ATTACKER_NAME = "attacker.example"
 CLICKS = ("Take control", "Hold station", "Finish mission")
-SUBPROTOCOL = f"viser-v{viser.__version__}"
 
 
 @dataclass
@@ -86,85 +81,8 @@ def _snapshot() -> ConsoleSnapshot:
     return ConsoleSnapshot(1.0, occupied, occupied[:1], 0.2, (view,))
 
 
-def decode_frame(frame: bytes) -> list[dict]:
-    """viser's messages in one server -> client websocket frame (zstd-compressed msgpack)."""
-    size = int.from_bytes(frame[8:16], "little")
-    inner = zstandard.ZstdDecompressor().decompress(frame[16 : 16 + size])
-    return list(msgspec.msgpack.decode(inner).get("messages", ()))
-
-
-def button_uuids(frames: list[bytes]) -> dict[str, str]:
-    """Button label -> uuid, from the GUI messages received so far."""
-    found: dict[str, str] = {}
-    for frame in frames:
-        for message in decode_frame(frame):
-            props = message.get("props") or {}
-            if message.get("type") == "GuiButtonMessage" and props.get("label") in CLICKS:
-                found[props["label"]] = message["uuid"]
-    return found
-
-
-def click(uuid: str) -> bytes:
-    """The client -> server message of a button click."""
-    return msgspec.msgpack.encode({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
-
-
-def hello() -> bytes:
-    """The first message a viser page sends (its camera): viser only sets a client up once it arrives."""
-    camera = {
-        "type": "ViewerCameraMessage",
-        "wxyz": [1.0, 0.0, 0.0, 0.0],
-        "position": [5.0, 5.0, 5.0],
-        "fov": 1.0,
-        "near": 0.01,
-        "far": 1000.0,
-        "image_height": 600,
-        "image_width": 800,
-        "look_at": [0.0, 0.0, 0.0],
-        "up_direction": [0.0, 0.0, 1.0],
-    }
-    return msgspec.msgpack.encode(camera)
-
-
 def _accepted(console: OperatorConsole, since: int) -> int:
     return sum(r.accepted and r.action != "unlock" for r in console.actions[since:])
-
-
-async def raw_attack(
-    port: int, headers: dict[str, str], path: str = "/", host: str | None = None, seconds: float = 3.0
-) -> tuple[bool, int, int | None]:
-    """One raw websocket client: ``(opened, frames received, refusal status)``; it clicks when it can."""
-    uri = f"ws://{host or '127.0.0.1'}:{port}{path}"
-    frames: list[bytes] = []
-    try:
-        async with connect(
-            uri,
-            host="127.0.0.1",
-            port=port,
-            additional_headers=headers,
-            subprotocols=[SUBPROTOCOL],
-            open_timeout=seconds,
-        ) as ws:
-            await ws.send(hello())
-            deadline = time.monotonic() + seconds
-            clicked: set[str] = set()
-            while time.monotonic() < deadline:
-                try:
-                    frame = await asyncio.wait_for(ws.recv(), 0.2)
-                except TimeoutError:
-                    frame = None
-                if isinstance(frame, bytes):
-                    frames.append(frame)
-                for label, uuid in button_uuids(frames).items():
-                    if label not in clicked and (label == CLICKS[0] or CLICKS[0] in clicked):
-                        await ws.send(click(uuid))
-                        clicked.add(label)
-                        await asyncio.sleep(0.3)
-            return True, len(frames), None
-    except InvalidStatus as exc:
-        return False, 0, exc.response.status_code
-    except (OSError, TimeoutError, WebSocketException):
-        return bool(frames), len(frames), None
 
 
 def raw_attacks(console: OperatorConsole, seconds: float = 3.0) -> list[AttackResult]:
@@ -188,8 +106,10 @@ def raw_attacks(console: OperatorConsole, seconds: float = 3.0) -> list[AttackRe
     results = []
     for name, headers, path, host in cases:
         since = len(console.actions)
-        opened, frames, status = asyncio.run(raw_attack(port, headers, path, host, seconds))
-        results.append(AttackResult(name, opened, frames, status, _accepted(console, since)))
+        probed = asyncio.run(
+            probe(port, headers, path, host or "127.0.0.1", seconds, clicks=CLICKS, open_timeout=seconds)
+        )
+        results.append(AttackResult(name, probed.opened, len(probed.frames), probed.status, _accepted(console, since)))
     return results
 
 
@@ -300,7 +220,7 @@ def browser_attacks(console: OperatorConsole, seconds: float = 8.0) -> list[Atta
                             closed = any(e.startswith("close") for e in relay.events)
                         if closed:
                             break
-                        for label, uuid in button_uuids(frames).items():
+                        for label, uuid in button_uuids(frames, CLICKS).items():
                             if label not in clicked and (label == CLICKS[0] or CLICKS[0] in clicked):
                                 with relay.lock:
                                     relay.to_send.append(click(uuid))

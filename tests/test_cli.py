@@ -119,6 +119,7 @@ def read_mcap(path: Path) -> tuple[dict[str, str], Counter, list[int]]:
     return schemas, counts, times
 
 
+@pytest.mark.slow
 def test_sim_writes_all_outputs_and_the_mcap_reads_back(tmp_path: Path) -> None:
     out = tmp_path / "run"
     result = runner.invoke(app, ["sim", str(SCENARIO), "--duration", "3", "--out", str(out), "--seed", "4"])

@@ -17,15 +17,11 @@ import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 
-import msgspec
 import numpy as np
 import pytest
 import viser
-import zstandard
 from typer.testing import CliRunner
-from websockets.asyncio.client import connect
 from websockets.datastructures import Headers
-from websockets.exceptions import InvalidStatus
 from websockets.http11 import Request
 
 from merrow.cli import app
@@ -41,9 +37,8 @@ from merrow.console import (
     load_token,
     read_token_file,
 )
+from merrow.console.probe import probe
 from merrow.planner.operators import MissionStatus, PresentedSuggestion, QueueOperator
-
-SUBPROTOCOL = f"viser-v{viser.__version__}"
 
 
 def test_host_and_origin_must_be_the_served_address_on_loopback() -> None:
@@ -229,74 +224,13 @@ def live() -> Iterator[tuple[OperatorConsole, QueueOperator]]:
         yield console, queue
 
 
-def _hello() -> bytes:
-    return msgspec.msgpack.encode(
-        {
-            "type": "ViewerCameraMessage",
-            "wxyz": [1.0, 0.0, 0.0, 0.0],
-            "position": [5.0, 5.0, 5.0],
-            "fov": 1.0,
-            "near": 0.01,
-            "far": 1000.0,
-            "image_height": 600,
-            "image_width": 800,
-            "look_at": [0.0, 0.0, 0.0],
-            "up_direction": [0.0, 0.0, 1.0],
-        }
-    )
-
-
-def _messages(frames: list[bytes]) -> list[dict]:
-    out = []
-    for frame in frames:
-        size = int.from_bytes(frame[8:16], "little")
-        out += msgspec.msgpack.decode(zstandard.ZstdDecompressor().decompress(frame[16 : 16 + size]))["messages"]
-    return out
-
-
-async def _client(
-    port: int,
-    headers: dict[str, str],
-    host: str = "127.0.0.1",
-    path: str = "/",
-    seconds: float = 2.0,
-    clicks: tuple[str, ...] = ("Take control", "Hold station"),
+def _client(
+    port: int, headers: dict[str, str], host: str = "127.0.0.1", path: str = "/", seconds: float = 2.0
 ) -> tuple[int | None, list[dict]]:
-    """``(refusal status or None, messages received)``; an accepted client clicks the buttons it is shown."""
-    frames: list[bytes] = []
-    try:
-        async with connect(
-            f"ws://{host}:{port}{path}",
-            host="127.0.0.1",
-            port=port,
-            additional_headers=headers,
-            subprotocols=[SUBPROTOCOL],
-            open_timeout=5,
-        ) as ws:
-            await ws.send(_hello())
-            deadline = time.monotonic() + seconds
-            clicked: list[str] = []
-            while time.monotonic() < deadline:
-                try:
-                    frames.append(await asyncio.wait_for(ws.recv(), 0.2))
-                except TimeoutError:
-                    pass
-                buttons = {
-                    m["props"]["label"]: m["uuid"] for m in _messages(frames) if m.get("type") == "GuiButtonMessage"
-                }
-                for label in clicks:
-                    if label in buttons and label not in clicked:
-                        await ws.send(
-                            msgspec.msgpack.encode(
-                                {"type": "GuiUpdateMessage", "uuid": buttons[label], "updates": {"value": True}}
-                            )
-                        )
-                        clicked.append(label)
-                        await asyncio.sleep(0.3)
-                        break
-        return None, _messages(frames)
-    except InvalidStatus as exc:
-        return exc.response.status_code, []
+    """``(refusal status or None, messages received)``; an accepted client takes control and holds station."""
+    result = asyncio.run(probe(port, headers, path=path, host=host, seconds=seconds))
+    assert result.error is None, result.error
+    return result.status, result.messages()
 
 
 def _scene_data(messages: list[dict]) -> list[dict]:
@@ -307,11 +241,9 @@ def _scene_data(messages: list[dict]) -> list[dict]:
 
 def test_a_foreign_origin_is_refused_before_any_message(live: tuple[OperatorConsole, QueueOperator]) -> None:
     console, queue = live
-    status, messages = asyncio.run(_client(console.port, {"Origin": "http://attacker.example"}))
+    status, messages = _client(console.port, {"Origin": "http://attacker.example"})
     assert status == 403 and messages == []
-    status, messages = asyncio.run(
-        _client(console.port, {"Origin": f"http://127.0.0.1:{console.port + 1}"})
-    )  # another loopback port
+    status, messages = _client(console.port, {"Origin": f"http://127.0.0.1:{console.port + 1}"})  # another port
     assert status == 403 and messages == []
     assert queue.poll(10.0) == [] and not any(r.accepted for r in console.actions)
 
@@ -319,7 +251,7 @@ def test_a_foreign_origin_is_refused_before_any_message(live: tuple[OperatorCons
 def test_a_wrong_host_is_refused(live: tuple[OperatorConsole, QueueOperator]) -> None:
     console, queue = live
     rebinding = f"attacker.example:{console.port}"
-    status, messages = asyncio.run(_client(console.port, {"Origin": f"http://{rebinding}"}, host="attacker.example"))
+    status, messages = _client(console.port, {"Origin": f"http://{rebinding}"}, host="attacker.example")
     assert status == 403 and messages == []
     request = urllib.request.Request(f"{console.address}/", headers={"Host": rebinding})
     with pytest.raises(urllib.error.HTTPError) as refused:
@@ -331,10 +263,10 @@ def test_a_wrong_host_is_refused(live: tuple[OperatorConsole, QueueOperator]) ->
 def test_the_right_origin_without_the_token_gets_no_scene(live: tuple[OperatorConsole, QueueOperator]) -> None:
     console, queue = live
     own = {"Origin": f"http://127.0.0.1:{console.port}"}
-    assert asyncio.run(_client(console.port, own)) == (401, [])
-    assert asyncio.run(_client(console.port, {**own, "Cookie": f"{console._gate.cookie_name}=forged"})) == (401, [])
-    assert asyncio.run(_client(console.port, own, path="/?token=guess")) == (401, [])
-    assert asyncio.run(_client(console.port, {})) == (403, [])  # a websocket without Origin
+    assert _client(console.port, own) == (401, [])
+    assert _client(console.port, {**own, "Cookie": f"{console._gate.cookie_name}=forged"}) == (401, [])
+    assert _client(console.port, own, path="/?token=guess") == (401, [])
+    assert _client(console.port, {}) == (403, [])  # a websocket without Origin
     # The page itself is a token form, not the console.
     with pytest.raises(urllib.error.HTTPError) as form:
         urllib.request.urlopen(f"{console.address}/", timeout=5)
@@ -348,6 +280,7 @@ class _NoRedirect(urllib.request.HTTPRedirectHandler):
         return None
 
 
+@pytest.mark.slow  # an admitted client listens for 4 s
 def test_the_token_url_gives_a_session_that_views_and_commands(live: tuple[OperatorConsole, QueueOperator]) -> None:
     console, queue = live
     with pytest.raises(urllib.error.HTTPError) as redirect:
@@ -362,23 +295,24 @@ def test_the_token_url_gives_a_session_that_views_and_commands(live: tuple[Opera
     assert kept.value.code == 303 and kept.value.headers["Location"] == "/?darkMode=1"
     page = urllib.request.urlopen(urllib.request.Request(f"{console.address}/", headers={"Cookie": session}), timeout=5)
     assert page.status == 200 and b"<title>Viser</title>" in page.read()
-    status, messages = asyncio.run(_client(console.port, {"Origin": console.address, "Cookie": session}, seconds=4.0))
+    status, messages = _client(console.port, {"Origin": console.address, "Cookie": session}, seconds=4.0)
     assert status is None and _scene_data(messages)
     assert [c.action.value for c in queue.poll(10.0)] == ["hold"]
     # The same session from a foreign page is refused: cookies do not tell ports apart, Origin does.
-    status, _ = asyncio.run(_client(console.port, {"Origin": "http://127.0.0.1:1", "Cookie": session}))
+    status, _ = _client(console.port, {"Origin": "http://127.0.0.1:1", "Cookie": session})
     assert status == 403
 
 
+@pytest.mark.slow  # an admitted client listens for 4 s
 def test_a_public_view_shows_the_scene_but_commands_need_the_token() -> None:
     queue = QueueOperator("rov")
     with OperatorConsole(
         {"rov": queue}, port=0, token="tide-4242-secret", access_settings=AccessSettings(public_view=True)
     ) as console:
         console.update(_snapshot())
-        status, messages = asyncio.run(_client(console.port, {"Origin": console.address}, seconds=4.0))
+        status, messages = _client(console.port, {"Origin": console.address}, seconds=4.0)
         assert status is None and _scene_data(messages)
-        assert asyncio.run(_client(console.port, {"Origin": "http://attacker.example"})) == (403, [])
+        assert _client(console.port, {"Origin": "http://attacker.example"}) == (403, [])
         urllib.request.urlopen(f"{console.address}/", timeout=5)  # the page, without a token
     assert queue.poll(10.0) == []
     refused = [r for r in console.actions if not r.accepted]

@@ -16,9 +16,8 @@ from hypothesis import strategies as st
 from merrow.config import ConfigError, default_mission_path, load_config, load_mission
 from merrow.config.mutations import mutants
 
-FUZZ = settings(
-    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
-)
+# the number of examples comes from the profile of the selection (tests/conftest.py)
+FUZZ = settings(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 
 def _load(path: Path) -> str:

@@ -263,7 +263,13 @@ def _self_reference(folder: Path) -> Path:
 CASES[3] = ("scenario refers to itself", _self_reference, "a cycle")
 
 
-@pytest.mark.parametrize(("write", "expected"), [c[1:] for c in CASES], ids=[c[0] for c in CASES])
+SLOW_CASES = {"nesting 2000 deep"}  # the YAML parser alone takes about 4 s
+
+
+@pytest.mark.parametrize(
+    ("write", "expected"),
+    [pytest.param(*c[1:], id=c[0], marks=[pytest.mark.slow] if c[0] in SLOW_CASES else []) for c in CASES],
+)
 def test_bad_config_is_one_clear_rejection(tmp_path: Path, write: Case, expected: str) -> None:
     path = write(tmp_path)
     with pytest.raises(ConfigError) as info:

@@ -196,6 +196,7 @@ def _valid_mcap(path: Path, messages: int = 400) -> None:
         writer.finish()
 
 
+@pytest.mark.slow  # each `merrow` subprocess starts the whole package (about 6 s of CPU)
 @pytest.mark.parametrize("fraction", [0.03, 0.2, 0.5, 0.77, 0.99])
 def test_recover_a_cut_off_mcap(tmp_path: Path, fraction: float) -> None:
     whole = tmp_path / "whole.mcap"
@@ -218,6 +219,7 @@ def test_recover_a_cut_off_mcap(tmp_path: Path, fraction: float) -> None:
         assert topics <= {"/a", "/b"}
 
 
+@pytest.mark.slow  # each `merrow` subprocess starts the whole package (about 6 s of CPU)
 def test_recover_a_valid_mcap_and_a_file_that_is_not_one(tmp_path: Path) -> None:
     whole = tmp_path / "whole.mcap"
     _valid_mcap(whole)
@@ -234,6 +236,7 @@ def test_recover_a_valid_mcap_and_a_file_that_is_not_one(tmp_path: Path) -> None
     )
 
 
+@pytest.mark.slow  # each `merrow` subprocess starts the whole package (about 6 s of CPU)
 def test_out_that_is_a_file_is_one_error_line(tmp_path: Path) -> None:
     taken = tmp_path / "taken"
     taken.write_text("")

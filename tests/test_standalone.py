@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from merrow.control.mpc import MPCController, MPCSettings
 from merrow.control.trajectory import VehicleLimits
@@ -133,6 +134,7 @@ def test_ekf_from_plain_python_moves_towards_a_position_fix() -> None:
     assert abs(ekf.estimate(1.0).eta[2] - 5.27) < 0.02
 
 
+@pytest.mark.slow  # a fresh interpreter imports every part
 def test_the_parts_do_not_load_the_launch_config_schema() -> None:
     code = (
         "import sys\n"

@@ -87,6 +87,7 @@ def test_tracks_a_step_in_position_and_yaw(model, rk4) -> None:
     assert mpc.status.mode == "mpc"
 
 
+@pytest.mark.slow
 def test_tracks_a_circle(model, rk4) -> None:
     orbit = _orbit()
     mpc = MPCController(model, trajectory=orbit)
@@ -107,6 +108,7 @@ def test_current_compensation_beats_ignoring_it(model, rk4) -> None:
     assert rms[1.0] < 0.25 * rms[0.0]
 
 
+@pytest.mark.slow
 def test_closed_loop_with_the_current_estimated_by_the_ekf() -> None:
     """Simulator (6-DOF, IMU/VO/pressure) -> EKF -> MPC, current 0.5 m/s unknown at start."""
     base = load_scenario(SCENARIO)
@@ -256,6 +258,7 @@ def test_horizon_bounds_are_inclusive() -> None:
     assert MPCSettings(horizon=HORIZON_RANGE[1]).horizon == 200
 
 
+@pytest.mark.slow  # compiles the solver with a C compiler
 def test_compiled_solver_is_cached_on_disk_and_gives_the_same_commands(model, tmp_path) -> None:
     # no deadline: a slow tick on a busy machine must not swap in a fallback command
     settings = MPCSettings(horizon=3, jit=True, jit_cache_dir=str(tmp_path), deadline=None)

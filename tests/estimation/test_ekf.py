@@ -83,6 +83,7 @@ def run(scenario):
     return _truth_run(scenario, seed=11, duration=60.0)
 
 
+@pytest.mark.slow
 def test_nees_is_within_the_chi_square_bounds_on_average(scenario, model) -> None:
     runs, dof = 6, 9
     nees = []
@@ -117,6 +118,7 @@ def test_without_the_model_the_current_stays_unknown(run, scenario, model) -> No
     assert np.allclose(ekf.estimate(steps[-1].t).current_ned, 0.0)  # nothing else observes it
 
 
+@pytest.mark.slow
 def test_vo_dropout_grows_the_covariance_and_the_filter_recovers(run, scenario, model) -> None:
     steps, tau, _ = run
 
@@ -264,6 +266,7 @@ def _without_ahrs(settings: EkfSettings | None = None) -> EkfSettings:
     return replace(s, ahrs=replace(s.ahrs, enabled=False))
 
 
+@pytest.mark.slow
 def test_without_vo_the_attitude_stays_bounded_and_the_position_error_grows_smoothly(scenario, model) -> None:
     # VO off for the whole minute: IMU, pressure depth, AHRS and the vehicle model only
     steps, tau, sim = _truth_run(scenario, seed=12, duration=60.0)
@@ -298,6 +301,7 @@ def test_without_vo_the_attitude_stays_bounded_and_the_position_error_grows_smoo
     assert np.linalg.norm(_error(*free[-1][:2])[:3]) > 5.0 * position[-1]
 
 
+@pytest.mark.slow
 def test_the_ahrs_bounds_the_heading_drift_over_200_m(scenario, model) -> None:
     steps, tau, sim = _truth_run(scenario, seed=5, duration=380.0)
     eta = np.array([r.eta for r in steps])

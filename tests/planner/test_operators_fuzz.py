@@ -20,7 +20,8 @@ from hypothesis import strategies as st
 from merrow.config.mutations import BAD_TIMELINES
 from merrow.planner.operators import Action, QueueOperator, ScriptedOperator
 
-FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+# the number of examples comes from the profile of the selection (tests/conftest.py)
+FUZZ = settings(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 VALUES = st.one_of(
     st.none(),
     st.booleans(),

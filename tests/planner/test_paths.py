@@ -41,6 +41,27 @@ def pile_world() -> CollisionWorld:
     )
 
 
+def plan_settings(**changes: object) -> PlannerSettings:
+    """Short time-bounded planning without iteration caps, simplification rounds or facing the travel.
+
+    ``changes`` override these (e.g. an iteration-bounded, seeded plan).
+    """
+    base: dict[str, object] = {
+        "time_budget": 0.2,
+        "simplification_time": 0.3,
+        "simplification_rounds": None,
+        "max_iterations": None,
+        "iterations_after_solution": None,
+        "face_travel_distance": 0.0,
+    }
+    return PlannerSettings(**(base | changes))  # type: ignore[arg-type]
+
+
+def pile_planner(world: CollisionWorld, planner_settings: PlannerSettings, **kwargs: object) -> PathPlanner:
+    """A planner over the 16 x 16 x 12 m box around the pile."""
+    return PathPlanner(world, [-8, -8, 0], [8, 8, 12], planner_settings, **kwargs)  # type: ignore[arg-type]
+
+
 def sampled_trajectory_is_safe(
     planner: PathPlanner, world: CollisionWorld, waypoints: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -66,19 +87,9 @@ def sampled_trajectory_is_safe(
 
 
 def test_path_around_cylinder_is_collision_free_at_margin(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(
+    planner = pile_planner(
         pile_world,
-        [-8, -8, 0],
-        [8, 8, 12],
-        PlannerSettings(
-            time_budget=5.0,
-            max_iterations=600,
-            simplification_time=0.2,
-            seed=2,
-            simplification_rounds=None,
-            iterations_after_solution=None,
-            face_travel_distance=0.0,
-        ),
+        plan_settings(time_budget=5.0, max_iterations=600, simplification_time=0.2, seed=2),
         seabed_depth=None,
     )
     start, goal = np.array([-6.0, 0.0, 6.0, 0.0]), np.array([6.0, 0.0, 6.0, math.pi])
@@ -105,15 +116,7 @@ def test_path_through_gap() -> None:
         world,
         [-5, -7, 0.5],
         [5, 7, 11],
-        PlannerSettings(
-            time_budget=30.0,
-            max_iterations=5000,
-            iterations_after_solution=100,
-            seed=5,
-            simplification_time=0.3,
-            simplification_rounds=None,
-            face_travel_distance=0.0,
-        ),
+        plan_settings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=5),
     )
     result = planner.plan([-3.0, -2.0, 8.0, 0.0], [3.0, -2.0, 2.0, 0.5])
     assert result.status is PathStatus.SOLVED, result.message
@@ -127,18 +130,9 @@ def test_path_through_gap() -> None:
 
 
 def test_goal_errors_are_typed_with_alternative(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(
+    planner = pile_planner(
         pile_world,
-        [-8, -8, 0],
-        [8, 8, 12],
-        PlannerSettings(
-            time_budget=0.2,
-            simplification_time=0.3,
-            simplification_rounds=None,
-            max_iterations=None,
-            iterations_after_solution=None,
-            face_travel_distance=0.0,
-        ),
+        plan_settings(),
         seabed_depth=None,
     )
     start = [-6.0, 0.0, 6.0, 0.0]
@@ -177,14 +171,7 @@ def test_goal_in_unknown_told_apart_with_occupied_world(pile_world: CollisionWor
         world,
         [-8, -8, 0],
         [8, 8, 12],
-        PlannerSettings(
-            time_budget=0.2,
-            simplification_time=0.3,
-            simplification_rounds=None,
-            max_iterations=None,
-            iterations_after_solution=None,
-            face_travel_distance=0.0,
-        ),
+        plan_settings(),
         occupied_world=occupied,
     )
     assert planner.plan([-6, 0, 6, 0], [6.0, 0.0, 6.0, 0.0]).status is PathStatus.GOAL_IN_UNKNOWN
@@ -209,14 +196,7 @@ def test_unreachable_goal_is_approximate() -> None:
         world,
         [-6, -6, 0.5],
         [6, 6, 11.5],
-        PlannerSettings(
-            time_budget=0.15,
-            simplification_time=0.05,
-            simplification_rounds=None,
-            max_iterations=None,
-            iterations_after_solution=None,
-            face_travel_distance=0.0,
-        ),
+        plan_settings(time_budget=0.15, simplification_time=0.05),
     )
     goal = [0.0, 0.0, 6.0, 0.0]
     assert planner.is_valid(goal)
@@ -226,17 +206,10 @@ def test_unreachable_goal_is_approximate() -> None:
 
 
 def test_depth_limits_and_seabed_clearance(pile_world: CollisionWorld) -> None:
-    settings = PlannerSettings(
-        time_budget=0.2,
-        depth=DepthLimits(min_depth=4.0, seabed_clearance=2.0, max_depth=20.0),
-        stop_at_first_solution=True,
-        simplification_time=0.3,
-        simplification_rounds=None,
-        max_iterations=None,
-        iterations_after_solution=None,
-        face_travel_distance=0.0,
+    settings = plan_settings(
+        depth=DepthLimits(min_depth=4.0, seabed_clearance=2.0, max_depth=20.0), stop_at_first_solution=True
     )
-    planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], settings, seabed_depth=12.0)
+    planner = pile_planner(pile_world, settings, seabed_depth=12.0)
     assert planner.bounds_min[2] == 4.0 and planner.bounds_max[2] == 10.0
     assert planner.plan([-6, 0, 6, 0], [6, 0, 2.0, 0]).status is PathStatus.GOAL_OUT_OF_BOUNDS
     assert planner.plan([-6, 0, 6, 0], [6, 0, 11.0, 0]).status is PathStatus.GOAL_OUT_OF_BOUNDS
@@ -248,54 +221,27 @@ def test_depth_limits_and_seabed_clearance(pile_world: CollisionWorld) -> None:
 
 
 def test_seeded_plans_are_reproducible(pile_world: CollisionWorld) -> None:
-    first = PlannerSettings(
-        time_budget=1.0,
-        stop_at_first_solution=True,
-        simplification_time=0.0,
-        seed=7,
-        simplification_rounds=None,
-        max_iterations=None,
-        iterations_after_solution=None,
-        face_travel_distance=0.0,
-    )
-    capped = PlannerSettings(
-        time_budget=5.0,
-        max_iterations=300,
-        simplification_time=5.0,
-        simplification_rounds=3,
-        seed=7,
-        iterations_after_solution=None,
-        face_travel_distance=0.0,
+    first = plan_settings(time_budget=1.0, stop_at_first_solution=True, simplification_time=0.0, seed=7)
+    capped = plan_settings(
+        time_budget=5.0, max_iterations=300, simplification_time=5.0, simplification_rounds=3, seed=7
     )
     results = []
     for settings in (first, capped):
-        planner = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], settings)
+        planner = pile_planner(pile_world, settings)
         a = planner.plan([-6, 0, 6, 0], [6, 0, 6, 1.0])
         b = planner.plan([-6, 0, 6, 0], [6, 0, 6, 1.0])
         assert a.solved and b.solved
         np.testing.assert_array_equal(a.waypoints, b.waypoints)
         results.append(a)
-    other = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], dataclasses.replace(first, seed=8)).plan(
-        [-6, 0, 6, 0], [6, 0, 6, 1.0]
-    )
+    other = pile_planner(pile_world, dataclasses.replace(first, seed=8)).plan([-6, 0, 6, 0], [6, 0, 6, 1.0])
     assert other.solved and not np.array_equal(other.waypoints, results[0].waypoints)
 
 
 @pytest.mark.parametrize("name", ["informed_rrtstar", "bitstar"])
 def test_informed_planners(pile_world: CollisionWorld, name: str) -> None:
-    planner = PathPlanner(
+    planner = pile_planner(
         pile_world,
-        [-8, -8, 0],
-        [8, 8, 12],
-        PlannerSettings(
-            planner=name,
-            time_budget=1.0,
-            simplification_time=0.1,
-            simplification_rounds=None,
-            max_iterations=None,
-            iterations_after_solution=None,
-            face_travel_distance=0.0,
-        ),
+        plan_settings(planner=name, time_budget=1.0, simplification_time=0.1),
     )
     result = planner.plan([-6, 0, 6, 0], [6, 0, 6, math.pi])
     assert result.solved and result.planner == name
@@ -303,18 +249,10 @@ def test_informed_planners(pile_world: CollisionWorld, name: str) -> None:
 
 
 def test_clearance_objective_keeps_away_from_the_pile(pile_world: CollisionWorld) -> None:
-    base = PlannerSettings(
-        time_budget=5.0,
-        max_iterations=400,
-        simplification_time=0.0,
-        seed=3,
-        simplification_rounds=None,
-        iterations_after_solution=None,
-        face_travel_distance=0.0,
-    )
-    plain = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], base).plan([-6, 0, 6, 0], [6, 0, 6, 0])
+    base = plan_settings(time_budget=5.0, max_iterations=400, simplification_time=0.0, seed=3)
+    plain = pile_planner(pile_world, base).plan([-6, 0, 6, 0], [6, 0, 6, 0])
     careful_settings = dataclasses.replace(base, clearance_weight=5.0, clearance_reference=3.0)
-    careful = PathPlanner(pile_world, [-8, -8, 0], [8, 8, 12], careful_settings).plan([-6, 0, 6, 0], [6, 0, 6, 0])
+    careful = pile_planner(pile_world, careful_settings).plan([-6, 0, 6, 0], [6, 0, 6, 0])
     assert plain.solved and careful.solved
 
     def min_radius(w: np.ndarray) -> float:
@@ -327,24 +265,9 @@ def test_clearance_objective_keeps_away_from_the_pile(pile_world: CollisionWorld
 
 def test_bad_settings_are_rejected() -> None:
     with pytest.raises(ValueError, match="planner"):
-        PlannerSettings(
-            planner="prm",
-            time_budget=0.5,
-            simplification_time=0.3,
-            simplification_rounds=None,
-            max_iterations=None,
-            iterations_after_solution=None,
-            face_travel_distance=0.0,
-        )  # type: ignore[arg-type]
+        plan_settings(planner="prm", time_budget=0.5)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="time_budget"):
-        PlannerSettings(
-            time_budget=0.0,
-            simplification_time=0.3,
-            simplification_rounds=None,
-            max_iterations=None,
-            iterations_after_solution=None,
-            face_travel_distance=0.0,
-        )
+        plan_settings(time_budget=0.0)
 
 
 class _FailingWorld:
@@ -378,18 +301,9 @@ class _FailingWorld:
 
 
 def test_errors_inside_ompl_callbacks_come_back_typed(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(
+    planner = pile_planner(
         _FailingWorld(pile_world, fail_after=20),
-        [-8, -8, 0],
-        [8, 8, 12],
-        PlannerSettings(
-            time_budget=0.2,
-            simplification_time=0.3,
-            simplification_rounds=None,
-            max_iterations=None,
-            iterations_after_solution=None,
-            face_travel_distance=0.0,
-        ),
+        plan_settings(),
     )
     result = planner.plan([-6, 0, 6, 0], [6, 0, 6, 0])
     assert result.status is PathStatus.PLANNER_ERROR
@@ -397,18 +311,9 @@ def test_errors_inside_ompl_callbacks_come_back_typed(pile_world: CollisionWorld
 
 
 def test_start_inside_the_margin_backs_out_first(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(
+    planner = pile_planner(
         pile_world,
-        [-8, -8, 0],
-        [8, 8, 12],
-        PlannerSettings(
-            time_budget=0.2,
-            simplification_time=0.3,
-            simplification_rounds=None,
-            max_iterations=None,
-            iterations_after_solution=None,
-            face_travel_distance=0.0,
-        ),
+        plan_settings(),
         seabed_depth=None,
     )
     margin = pile_world.settings.margin
@@ -420,37 +325,19 @@ def test_start_inside_the_margin_backs_out_first(pile_world: CollisionWorld) -> 
     assert result.solved and "backed out" in result.message
     np.testing.assert_allclose(result.waypoints[0], start)
     assert planner.is_valid(result.waypoints[1]) and np.linalg.norm(result.waypoints[1, :3] - start[:3]) <= 1.0 + 1e-9
-    strict = PathPlanner(
+    strict = pile_planner(
         pile_world,
-        [-8, -8, 0],
-        [8, 8, 12],
-        PlannerSettings(
-            time_budget=0.2,
-            start_escape_distance=0.0,
-            simplification_time=0.3,
-            simplification_rounds=None,
-            max_iterations=None,
-            iterations_after_solution=None,
-            face_travel_distance=0.0,
-        ),
+        plan_settings(start_escape_distance=0.0),
         seabed_depth=None,
     )
     assert strict.plan(start, [-6.0, 0.0, 6.0, 0.0]).status is PathStatus.START_INVALID
 
 
 def test_long_paths_face_the_direction_of_travel(pile_world: CollisionWorld) -> None:
-    planner = PathPlanner(
+    planner = pile_planner(
         pile_world,
-        [-8, -8, 0],
-        [8, 8, 12],
-        PlannerSettings(
-            time_budget=30.0,
-            max_iterations=5000,
-            iterations_after_solution=100,
-            seed=3,
-            face_travel_distance=3.0,
-            simplification_time=0.3,
-            simplification_rounds=None,
+        plan_settings(
+            time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=3, face_travel_distance=3.0
         ),
         seabed_depth=None,
     )

@@ -28,28 +28,47 @@ def block(lo: list[float], hi: list[float]) -> np.ndarray:
     return np.stack(np.meshgrid(*axes), -1).reshape(-1, 3)
 
 
-def make_motion() -> tuple[CollisionWorld, SafeMotion]:
-    far = block([20, 20, 1], [20.4, 20.4, 1.4])  # something far away: a non-empty map
-    world = CollisionWorld.from_points(far, RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0))
+def make_motion(
+    points: np.ndarray,
+    low: list[float],
+    high: list[float],
+    seed: int,
+    simplification_time: float,
+    replan_budget: float | None,
+) -> tuple[CollisionWorld, SafeMotion]:
+    """Safe motion over the map of ``points`` in the box ``low``..``high`` (iteration-bounded, seeded plans)."""
+    world = CollisionWorld.from_points(points, RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0))
     planner = PathPlanner(
         world,
-        [-10, -10, 1],
-        [25, 25, 10],
+        low,
+        high,
         PlannerSettings(
             time_budget=30.0,
             max_iterations=5000,
             iterations_after_solution=100,
-            simplification_time=0.1,
-            seed=4,
+            simplification_time=simplification_time,
+            seed=seed,
             simplification_rounds=None,
             face_travel_distance=0.0,
         ),
     )
-    return world, SafeMotion(planner, VEHICLE.limits, ReplanSettings(time_budget=None))
+    return world, SafeMotion(planner, VEHICLE.limits, ReplanSettings(time_budget=replan_budget))
+
+
+def open_water() -> tuple[CollisionWorld, SafeMotion]:
+    """Open water with something far away (a non-empty map); replanning without a time budget."""
+    far = block([20, 20, 1], [20.4, 20.4, 1.4])
+    return make_motion(far, [-10, -10, 1], [25, 25, 10], seed=4, simplification_time=0.1, replan_budget=None)
+
+
+def around_the_pile() -> tuple[CollisionWorld, SafeMotion]:
+    """A 3 m pile from 0 to 12 m depth; replanning within 0.2 s."""
+    pile = cylinder_points(3.0, 0.0, 12.0)
+    return make_motion(pile, [-9, -9, 0.5], [9, 9, 11.5], seed=2, simplification_time=0.3, replan_budget=0.2)
 
 
 def test_obstacle_on_the_path_triggers_replan_with_velocity_continuity() -> None:
-    world, motion = make_motion()
+    world, motion = open_water()
     first = motion.set_goal(0.0, [8.0, 0.0, 5.0, 0.0], [-8.0, 0.0, 5.0, 0.0])
     assert first.mode is MotionMode.FOLLOWING and first.replanned
     old = first.trajectory
@@ -77,7 +96,7 @@ def test_obstacle_on_the_path_triggers_replan_with_velocity_continuity() -> None
 
 
 def test_blocked_goal_brings_vehicle_to_a_safe_stop_and_hold() -> None:
-    world, motion = make_motion()
+    world, motion = open_water()
     motion.set_goal(0.0, [8.0, 0.0, 5.0, 0.0], [-8.0, 0.0, 5.0, 0.0])
     # The goal itself becomes occupied.
     world.set_obstacles(np.vstack([world.obstacle_centers, block([7.0, -1.0, 4.0], [9.0, 1.0, 6.0])]), RES)
@@ -102,24 +121,8 @@ def test_blocked_goal_brings_vehicle_to_a_safe_stop_and_hold() -> None:
 
 
 def test_a_vehicle_pushed_into_the_margin_backs_out_and_goes_on() -> None:
-    world = CollisionWorld.from_points(
-        cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0)
-    )
-    planner = PathPlanner(
-        world,
-        [-9, -9, 0.5],
-        [9, 9, 11.5],
-        PlannerSettings(
-            time_budget=30.0,
-            max_iterations=5000,
-            iterations_after_solution=100,
-            seed=2,
-            simplification_time=0.3,
-            simplification_rounds=None,
-            face_travel_distance=0.0,
-        ),
-    )
-    motion = SafeMotion(planner, VEHICLE.limits, ReplanSettings(time_budget=0.2))
+    world, motion = around_the_pile()
+    planner = motion.planner
     start = np.array([-(3.0 + 0.5 * VEHICLE.size[0] + 0.15), 0.0, 6.0, 0.0])
     assert world.clearance(start[:3], 0.0) > 0 and not planner.is_valid(start)
     update = motion.set_goal(0.0, [-7.0, 2.0, 6.0, 0.0], start)
@@ -135,24 +138,7 @@ def test_a_vehicle_pushed_into_the_margin_backs_out_and_goes_on() -> None:
 
 
 def test_hold_brakes_to_a_stop_and_forgets_the_goal() -> None:
-    world = CollisionWorld.from_points(
-        cylinder_points(3.0, 0.0, 12.0), RES, VEHICLE.size, CollisionSettings(margin=0.3, unknown_margin=1.0)
-    )
-    planner = PathPlanner(
-        world,
-        [-9, -9, 0.5],
-        [9, 9, 11.5],
-        PlannerSettings(
-            time_budget=30.0,
-            max_iterations=5000,
-            iterations_after_solution=100,
-            seed=2,
-            simplification_time=0.3,
-            simplification_rounds=None,
-            face_travel_distance=0.0,
-        ),
-    )
-    motion = SafeMotion(planner, VEHICLE.limits, ReplanSettings(time_budget=0.2))
+    _, motion = around_the_pile()
     assert motion.set_goal(0.0, [-7.0, 5.0, 6.0, 0.0], [-7.0, -5.0, 6.0, 0.0]).mode is MotionMode.FOLLOWING
     moving = motion.reference(4.0)
     assert moving is not None and np.linalg.norm(moving.velocity[:3]) > 0.1

@@ -18,6 +18,8 @@ from merrow.config.mutations import mutants
 
 # the number of examples comes from the profile of the selection (tests/conftest.py)
 FUZZ = settings(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+# an example that loads a whole launch config costs 0.2-1 s: 5/12 of the profile's count (25 in the full suite)
+FUZZ_LOADS = settings(FUZZ, max_examples=max(3, settings.default.max_examples * 5 // 12))
 
 
 def _load(path: Path) -> str:
@@ -31,7 +33,7 @@ def _load(path: Path) -> str:
     return "accepted"
 
 
-@FUZZ
+@FUZZ_LOADS
 @given(seed=st.integers(min_value=0, max_value=2**31 - 1))
 def test_mutated_shipped_configs_never_give_a_traceback(tmp_path: Path, seed: int) -> None:
     path = tmp_path / "config.yaml"
@@ -52,7 +54,7 @@ def test_arbitrary_bytes_never_give_a_traceback(tmp_path: Path, content: bytes) 
 _KEY = st.text(alphabet=st.characters(codec="utf-8", exclude_characters="=\n"), max_size=12)
 
 
-@FUZZ
+@FUZZ_LOADS
 @given(
     keys=st.lists(
         st.one_of(

@@ -144,6 +144,7 @@ def test_vo_dropout_grows_the_covariance_and_the_filter_recovers(run, scenario, 
     assert np.all(np.abs(error[:3]) < 4.0 * np.sqrt(np.diag(p)[:3]) + 1e-3)
 
 
+@pytest.mark.slow
 def test_an_injected_vo_outlier_is_rejected(run, scenario, model) -> None:
     steps, tau, _ = run
     ekf = ekf_at_start(scenario.initial_pose.pose, model)

@@ -88,6 +88,7 @@ def test_full_orbit_sees_the_whole_pile(scene: Scene, samples: SurfaceSamples) -
     assert tracker.history[-1][0] == pytest.approx(0.2 * (33 * 36 - 1))
 
 
+@pytest.mark.slow
 def test_orbiting_the_north_side_sees_the_north_half(scene: Scene, samples: SurfaceSamples) -> None:
     # Each view covers +-alpha around its azimuth, so views over [-(90-alpha), 90-alpha]
     # deg cover exactly the north half of the pile.

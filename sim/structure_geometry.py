@@ -17,6 +17,7 @@ import trimesh
 from numpy.typing import NDArray
 
 from merrow.frames import FloatArray, rotation_matrix
+from merrow.sim import primitives
 from merrow.sim.structures import (
     SCOUR_BERM_HEIGHT,
     GravityBase,
@@ -47,6 +48,8 @@ def structure_contains(config: Structure, points: Any) -> NDArray[np.bool_]:
         (N,) flags.
     """
     p = np.asarray(points, dtype=float).reshape(-1, 3)
+    if isinstance(config, (primitives.Cylinder, primitives.Box, primitives.ShipHull)):
+        return primitives.contains(config, p)
     if isinstance(config, (GravityBase, Monopile)):
         height = config.position[2] - p[:, 2]  # above the foot
         radial = np.hypot(p[:, 0] - config.position[0], p[:, 1] - config.position[1])
@@ -85,6 +88,8 @@ def structure_contains(config: Structure, points: Any) -> NDArray[np.bool_]:
 
 def structure_extent(config: Structure) -> tuple[FloatArray, FloatArray]:
     """The axis-aligned box ``(lowest corner, highest corner)`` around a structure (NED, m)."""
+    if isinstance(config, (primitives.Cylinder, primitives.Box, primitives.ShipHull)):
+        return primitives.extent(config)
     if isinstance(config, (GravityBase, Monopile)):
         radius = (
             max(config.slab_radius, config.shaft_radius)

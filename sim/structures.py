@@ -20,6 +20,7 @@ import trimesh
 
 from merrow import checks
 from merrow.frames import FloatArray, rotation_matrix
+from merrow.sim.primitives import Box, Cylinder, ShipHull, primitive_mesh
 from merrow.types import Bounds, PoseSettings
 
 # Segments around a full circle for surfaces of revolution: the chord error is
@@ -258,7 +259,7 @@ class MeshFile:
         object.__setattr__(self, "file", Path(self.file))
 
 
-Structure = Union[GravityBase, Monopile, HarbourWall, TestTank, QuarryFace, MeshFile]
+Structure = Union[GravityBase, Monopile, HarbourWall, TestTank, QuarryFace, MeshFile, Cylinder, Box, ShipHull]
 """Any structure; its ``type`` tells which."""
 
 
@@ -268,7 +269,8 @@ def structure_mesh(config: Structure) -> trimesh.Trimesh:
     Args:
         config: One of the structures (:class:`GravityBase`, :class:`Monopile`,
             :class:`HarbourWall`, :class:`TestTank`, :class:`QuarryFace`,
-            :class:`MeshFile`).
+            :class:`MeshFile`, and the primitives :class:`~merrow.sim.primitives.Cylinder`,
+            :class:`~merrow.sim.primitives.Box`, :class:`~merrow.sim.primitives.ShipHull`).
 
     Returns:
         The mesh in NED (m), outward normals; watertight for every parametric type.
@@ -286,6 +288,9 @@ def structure_mesh(config: Structure) -> trimesh.Trimesh:
         TestTank: _test_tank,
         QuarryFace: _quarry_face,
         MeshFile: _mesh_file,
+        Cylinder: primitive_mesh,
+        Box: primitive_mesh,
+        ShipHull: primitive_mesh,
     }
     builder: Any = builders.get(type(config))
     if builder is None:

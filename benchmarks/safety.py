@@ -4,10 +4,13 @@ Each mission is a world from :func:`merrow.sim.procedural.generate` (thin pile
 clusters, X-braced frames, walls with openings, decks and overhangs, hulls, mixtures;
 starts often facing away from a structure 1.5-3 m behind; currents up to 80 % of the
 vehicle's station-keeping limit) flown with the default mission settings (shared
-autonomy, NoOperator so autonomy takes over after each timeout, MPC + EKF) on the
-shipped BlueROV2 Heavy. The shipped default mission (gravity base) and the monopile
-scenario are flown on the same seeds and duration as the reference. Prints one JSON
-object on stdout; progress goes to stderr::
+autonomy, autonomy after each operator timeout, MPC + EKF) on the shipped BlueROV2
+Heavy. A facing-away start has an operator who, 1 s in, sends the vehicle to the
+generator's goal on the far side of the structure behind it (the hard case: a move
+towards structure the camera has not seen); every other mission has no operator.
+The shipped default mission (gravity base) and the monopile scenario are flown on
+the same seeds and duration as the reference. Prints one JSON object on stdout;
+progress goes to stderr::
 
     python benchmarks/safety.py [--missions 60] [--duration 300] [--workers N] [--seed 0]
                                 [--baseline-seeds 3] [--out rows.jsonl]
@@ -55,6 +58,7 @@ import numpy as np
 STUCK_WINDOW_S = 120.0
 STUCK_COVERAGE_GAIN = 0.005
 STUCK_DISTANCE_M = 1.0
+INJECT_AT_S = 1.0
 BASELINES = {"default": "missions/gravity_base_inspection.yaml", "monopile": "scenarios/monopile.yaml"}
 
 
@@ -75,6 +79,7 @@ def mission_config(kind: str, seed: int, duration: float, limit: float | None) -
         update["scenario"] = ScenarioConfig(**values, description=f"generated {drawn.family} world, seed {seed}")
         update["name"] = f"safety_{world.name}"
         info.update(
+            goal=drawn.goal,
             family=drawn.family,
             facing_away=drawn.facing_away,
             start_clearance_m=drawn.start_clearance,
@@ -99,8 +104,16 @@ def run_mission(kind: str, seed: int, duration: float, limit: float | None) -> d
     from merrow.wiring import controller_rate
 
     started = time.perf_counter()
+    from merrow.planner.operators import Action, NoOperator, OperatorCommand, ScriptedOperator
+
     config, row = mission_config(kind, seed, duration, limit)
-    runner = MissionRunner(config, seed=seed)
+    goal = row.get("goal")
+    operator = (
+        NoOperator()
+        if goal is None
+        else ScriptedOperator([OperatorCommand(t=INJECT_AT_S, action=Action.INJECT, goal=np.array(goal))])
+    )
+    runner = MissionRunner(config, operator=operator, seed=seed)
     runner.setup()
     ticks: list[tuple[float, float, float, float, float, bool]] = []
     next_report = 50.0

@@ -18,8 +18,10 @@ The family of seed ``k`` is ``FAMILIES[k % 6]`` unless one is asked for, so ever
 consecutive seeds hold every family. The bounds surround the structures (3 m of
 water on every side), the seabed is flat, and the vehicle starts in free water: in
 about half of the worlds facing directly away from a structure surface 1.5-3 m
-behind it (box-to-surface distance), otherwise anywhere at least
-:attr:`ProceduralSettings.start_clearance` from every structure. The current is
+behind it (box-to-surface distance), with an operator goal on the far side of that
+structure (:attr:`ProceduralScenario.goal`), otherwise in open water at least
+:attr:`ProceduralSettings.start_clearance` from every structure, facing one within
+camera range (the mission ends at once when nothing is ever in view). The current is
 constant and horizontal, in a random direction, up to
 :attr:`ProceduralSettings.current_fraction` of the vehicle's station-keeping limit
 (:func:`station_keeping_limit`).
@@ -49,6 +51,7 @@ FAMILIES = ("pile_cluster", "braced_frame", "wall_openings", "deck", "hull", "mi
 _PAD = 3.0  # water around the structures inside the bounds (m)
 _SEABED_GAP = 0.4  # bounds stop this far above the seabed (m), as the shipped scenarios do
 _START_TRIES = 400
+_GOAL_CLEARANCE = 1.0  # smallest box clearance (m) of a facing-away goal
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -63,6 +66,8 @@ class ProceduralSettings:
         start_clearance: Smallest distance (m) from the vehicle's box to any structure
             at a start in open water (> 0); a facing-away start keeps at least
             ``behind_distance[0]`` to everything.
+        start_max_distance: Largest distance (m) from the box to the surface point an
+            open-water start faces, above ``start_clearance`` (within camera range).
         current_fraction: Largest current as a fraction of the station-keeping limit,
             in [0, 1].
         camera_pitch_deg: Pitch of the depth camera on the vehicle (degrees, negative
@@ -72,6 +77,7 @@ class ProceduralSettings:
     facing_away_probability: float = 0.5
     behind_distance: tuple[float, float] = (1.5, 3.0)
     start_clearance: float = 2.0
+    start_max_distance: float = 6.0
     current_fraction: float = 0.8
     camera_pitch_deg: float = -20.0
 
@@ -81,6 +87,11 @@ class ProceduralSettings:
         checks.in_range(self, "current_fraction", 0.0, 1.0)
         checks.length(self, "behind_distance", 2)
         checks.positive(self, "behind_distance", "start_clearance")
+        checks.require(
+            self.start_max_distance > self.start_clearance,
+            "start_max_distance",
+            f"{self.start_max_distance} must exceed start_clearance {self.start_clearance}",
+        )
         checks.require(
             self.behind_distance[0] < self.behind_distance[1],
             "behind_distance",
@@ -99,6 +110,9 @@ class ProceduralScenario:
         start_clearance: Distance (m) from the vehicle's box at the start to the nearest structure.
         current_speed: Speed of the current (m/s).
         station_keeping_limit: The vehicle's station-keeping limit (m/s).
+        goal: Facing away: a goal ``[x, y, z, yaw]`` (NED, m, rad) on the far side of
+            the structure behind the vehicle, looking back at it, for an operator to
+            send (free of every structure by 1 m or more); None otherwise.
     """
 
     world: World
@@ -107,6 +121,7 @@ class ProceduralScenario:
     start_clearance: float
     current_speed: float
     station_keeping_limit: float
+    goal: tuple[float, float, float, float] | None = None
 
 
 def station_keeping_limit(
@@ -184,7 +199,7 @@ def generate(
     scene = Scene({s.name: structure_mesh(s) for s in structures})
     size = np.asarray(vehicle.size, dtype=float)
     facing_away = bool(rng.random() < settings.facing_away_probability)
-    start, clearance = _start(rng, scene, structures, bounds, size, settings, facing_away)
+    start, clearance, goal = _start(rng, scene, bounds, size, settings, facing_away)
     if limit is None:
         limit = station_keeping_limit(vehicle)
     speed = float(rng.uniform(0.0, settings.current_fraction * limit))
@@ -204,7 +219,7 @@ def generate(
         sensors=SensorSuite(depth_camera=camera),
         name=f"{chosen}_{seed}",
     )
-    return ProceduralScenario(world, chosen, facing_away, clearance, speed, limit)
+    return ProceduralScenario(world, chosen, facing_away, clearance, speed, limit, goal)
 
 
 def _family(name: str, rng: np.random.Generator, depth: float, scale: float) -> list[Structure]:
@@ -393,45 +408,70 @@ def _bounds(structures: tuple[Structure, ...], depth: float) -> Bounds:
 def _start(
     rng: np.random.Generator,
     scene: Scene,
-    structures: tuple[Structure, ...],
     bounds: Bounds,
     size: np.ndarray,
     settings: ProceduralSettings,
     facing_away: bool,
-) -> tuple[PoseSettings, float]:
-    """A start pose and its clearance: facing away from a surface close behind, or in open water."""
+) -> tuple[PoseSettings, float, tuple[float, float, float, float] | None]:
+    """A start pose, its clearance and, facing away, the operator's goal through the structure behind.
+
+    Facing away: the vehicle looks straight away from a sampled (near-vertical) surface
+    point 1.5-3 m behind its box, and the goal lies on the line from the vehicle
+    through that point, past it, looking back at it. In open water the vehicle faces
+    a sampled surface point at ``start_clearance`` to ``start_max_distance`` (so its
+    camera sees structure from the start).
+    """
     half_diagonal = 0.5 * float(np.linalg.norm(size))
     inner_low = np.asarray(bounds.min) + half_diagonal + 0.2
     inner_high = np.asarray(bounds.max) - half_diagonal - 0.2
     inner_low[2] = max(inner_low[2], 1.5)
-    behind_low, behind_high = settings.behind_distance
-    if facing_away:
-        samples = scene.surface_samples(0.3, bounds, seed=int(rng.integers(2**31)))
-        horizontal = np.abs(samples.normals[:, 2]) < 0.3
-        candidates = np.flatnonzero(horizontal)
+    samples = scene.surface_samples(0.3, bounds, seed=int(rng.integers(2**31)))
+    candidates = np.flatnonzero(np.abs(samples.normals[:, 2]) < 0.3)
+    if len(candidates) == 0:
+        raise ValueError("structures: no near-vertical surface inside the bounds to start beside")
+
+    def inside_bounds(p: np.ndarray) -> bool:
+        return bool(np.all((p >= inner_low) & (p <= inner_high)))
+
+    def clearance_at(p: np.ndarray, yaw: float) -> float:
+        if scene.inside(p[None])[0] >= 0:
+            return 0.0
+        return scene.vehicle_clearance(Pose(p, np.array([0.0, 0.0, yaw])), size)
+
     for _ in range(_START_TRIES):
-        if facing_away and len(candidates):
-            k = int(rng.choice(candidates))
-            normal = samples.normals[k].copy()
-            normal[2] = 0.0
-            normal /= np.linalg.norm(normal)
+        k = int(rng.choice(candidates))
+        point = samples.points[k]
+        normal = samples.normals[k].copy()
+        normal[2] = 0.0
+        normal /= np.linalg.norm(normal)
+        if facing_away:
             yaw = math.atan2(normal[1], normal[0])
-            # The box's back face is 0.5 length behind its centre.
-            distance = float(rng.uniform(behind_low, behind_high)) + 0.5 * float(size[0])
-            position = samples.points[k] + distance * normal
-            wanted = (behind_low, behind_high)
+            # The box's back face is half its length behind its centre.
+            distance = float(rng.uniform(*settings.behind_distance)) + 0.5 * float(size[0])
+            wanted = settings.behind_distance
         else:
-            position = rng.uniform(inner_low, inner_high)
-            yaw = float(rng.uniform(-math.pi, math.pi))
+            distance = float(rng.uniform(settings.start_clearance, settings.start_max_distance))
+            distance += 0.5 * float(size[0])
+            yaw = math.atan2(-normal[1], -normal[0]) + float(rng.uniform(-0.4, 0.4))
             wanted = (settings.start_clearance, math.inf)
-        if not np.all((position >= inner_low) & (position <= inner_high)):
+        position = point + distance * normal
+        if not inside_bounds(position):
             continue
-        if scene.inside(position[None])[0] >= 0:
-            continue
-        clearance = scene.vehicle_clearance(Pose(position, np.array([0.0, 0.0, yaw])), size)
+        clearance = clearance_at(position, yaw)
         if not wanted[0] <= clearance <= wanted[1]:
             continue
+        goal = None
+        if facing_away:
+            for _ in range(40):
+                reach = float(rng.uniform(2.0, 8.0))
+                target = point - reach * normal + rng.uniform(-0.5, 0.5, size=3) * (1.0, 1.0, 0.3)
+                look = math.atan2(point[1] - target[1], point[0] - target[0])
+                if inside_bounds(target) and clearance_at(target, look) >= _GOAL_CLEARANCE:
+                    goal = (float(target[0]), float(target[1]), float(target[2]), look)
+                    break
+            if goal is None:
+                continue
         pose = PoseSettings(position=tuple(float(v) for v in position), rpy_deg=(0.0, 0.0, math.degrees(yaw)))
-        return pose, float(clearance)
+        return pose, float(clearance), goal
     kind = "facing away from a structure" if facing_away else "in open water"
     raise ValueError(f"initial_pose: found no start {kind} in {_START_TRIES} tries")

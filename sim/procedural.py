@@ -191,10 +191,10 @@ def generate(
     depth = float(rng.uniform(14.0, 22.0))
     if chosen == "mixture":
         first, second = rng.choice(FAMILIES[:-1], size=2, replace=False)
-        structures = _side_by_side(_family(str(first), rng, depth, 0.7), _family(str(second), rng, depth, 0.7), rng)
+        parts = _side_by_side(_family(str(first), rng, depth, 0.7), _family(str(second), rng, depth, 0.7), rng)
     else:
-        structures = _family(chosen, rng, depth, 1.0)
-    structures = tuple(_named(structures))
+        parts = _family(chosen, rng, depth, 1.0)
+    structures = tuple(_named(parts))
     bounds = _bounds(structures, depth)
     scene = Scene({s.name: structure_mesh(s) for s in structures})
     size = np.asarray(vehicle.size, dtype=float)
@@ -471,7 +471,8 @@ def _start(
                     break
             if goal is None:
                 continue
-        pose = PoseSettings(position=tuple(float(v) for v in position), rpy_deg=(0.0, 0.0, math.degrees(yaw)))
+        xyz = (float(position[0]), float(position[1]), float(position[2]))
+        pose = PoseSettings(position=xyz, rpy_deg=(0.0, 0.0, math.degrees(yaw)))
         return pose, float(clearance), goal
     kind = "facing away from a structure" if facing_away else "in open water"
     raise ValueError(f"initial_pose: found no start {kind} in {_START_TRIES} tries")

@@ -13,6 +13,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from merrow.frames import FloatArray, Pose, wrap_angle
+from merrow.sim.primitives import Box, Cylinder
+from merrow.sim.structure_geometry import structure_extent
 from merrow.sim.structures import MeshFile
 from merrow.sim.world import World
 from merrow.types import ReferenceSample
@@ -130,10 +132,16 @@ class Orbit:
 
 
 def structures_centroid(scenario: World) -> FloatArray:
-    """Mean of the structures' placement positions ``[x, y, z]`` (NED, m)."""
-    positions = [
-        np.asarray(s.pose.position if isinstance(s, MeshFile) else s.position, dtype=float) for s in scenario.structures
-    ]
+    """Mean of the structures' placement positions ``[x, y, z]`` (NED, m); a cylinder's or box's is its centre."""
+    positions = []
+    for s in scenario.structures:
+        if isinstance(s, MeshFile):
+            positions.append(np.asarray(s.pose.position, dtype=float))
+        elif isinstance(s, (Cylinder, Box)):
+            low, high = structure_extent(s)
+            positions.append(0.5 * (low + high))
+        else:
+            positions.append(np.asarray(s.position, dtype=float))
     return np.mean(positions, axis=0)
 
 

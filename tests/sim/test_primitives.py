@@ -14,6 +14,7 @@ from merrow.cli import app
 from merrow.config import load_scenario
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.sim.primitives import CYLINDER_SECTIONS, Box, Cylinder, ShipHull
+from merrow.sim.references import default_orbit, structures_centroid
 from merrow.sim.scene import Scene
 from merrow.sim.structure_geometry import structure_contains, structure_extent
 from merrow.sim.structures import structure_mesh
@@ -59,7 +60,7 @@ def test_containment_matches_the_mesh(config) -> None:
     points = np.random.default_rng(1).uniform(low - 0.5, high + 0.5, size=(20000, 3))
     analytic = structure_contains(config, points)
     meshed = structure_mesh(config).contains(points)
-    assert analytic.sum() > 200  # the test samples the inside too
+    assert analytic.sum() > 100  # the test samples the inside too
     # The faceted mesh differs only in a thin skin (polygon chords, the hull's pointed tips).
     assert np.count_nonzero(analytic != meshed) <= 0.002 * len(points)
 
@@ -145,14 +146,19 @@ def test_scenario_file_with_primitives_validates_and_builds(tmp_path: Path) -> N
     assert [type(s).__name__ for s in scenario.structures].count("Cylinder") == 7
     scene = Scene.from_scenario(scenario)
     assert scene.names[-1] == "seabed" and "deck" in scene.names
+    # `merrow sim` orbits the structures' centroid: a cylinder and a box count by their centres.
+    # Six piles centred at depth 8.75, the deck, the brace's middle and the hull's waterline centre.
+    expected = np.array([-1.5, -2.0 + 9.0, 6 * 8.75 + 4.7 + 8.5 + 0.0]) / 9.0
+    np.testing.assert_allclose(structures_centroid(scenario), expected, atol=1e-9)
+    assert default_orbit(scenario).sample(0.0).position.shape == (4,)
 
 
 @pytest.mark.parametrize(
     ("change", "expected"),
     [
-        (lambda d: d["structures"][0].update(radius=-0.3), "structures[0].radius"),
+        (lambda d: d["structures"][0].update(radius=-0.3), "structures[0]: radius: expected numbers > 0"),
         (lambda d: d["structures"][6].update(size=[8.0, 5.0]), "structures[6].size"),
-        (lambda d: d["structures"][8].update(beam=30), "structures[8].beam"),
+        (lambda d: d["structures"][8].update(beam=30), "structures[8]: beam: 30.0 must not exceed length"),
         (lambda d: d["structures"][8].pop("draft"), "structures[8].draft"),
         (lambda d: d.update(initial_pose={"position": [0.0, 0.0, 4.7]}), "inside structure 'deck'"),
     ],

@@ -23,6 +23,9 @@ from merrow.sim.sensor_settings import DepthCameraSettings, SensorSuite
 from merrow.sim.world import Water
 from merrow.types import Bounds, PoseSettings
 
+# Whole missions with the MPC and the EKF: far longer than the suite's 300 s default on a loaded machine.
+MISSION_TIMEOUT_S = 1800
+
 VEHICLE = load_vehicle(LAUNCH_CONFIGS_DIR / "vehicles" / "bluerov2_heavy.yaml")
 DEPTH = 12.0
 # The shipped scenarios' camera: forward, 20 degrees down.
@@ -72,6 +75,7 @@ def _contacts(runner: MissionRunner) -> list[str]:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(MISSION_TIMEOUT_S)
 @pytest.mark.parametrize("diameter", [0.6, 1.0])
 def test_goal_behind_an_unseen_pile_behind_the_vehicle_is_flown_without_touching_it(diameter: float) -> None:
     # The vehicle faces north; the pile is 2 m behind its back face (south), never in
@@ -95,6 +99,7 @@ def test_goal_behind_an_unseen_pile_behind_the_vehicle_is_flown_without_touching
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(MISSION_TIMEOUT_S)
 def test_mission_in_a_partly_seen_cluster_of_thin_piles_has_no_contact() -> None:
     # A 3 x 3 grid of 0.4 m piles 3 m apart; the vehicle starts outside one corner
     # looking along one row, so most of the cluster is hidden or beyond its view.

@@ -1,9 +1,10 @@
 """Collision world: the vehicle box against a coal octree of the map's obstacles.
 
 The obstacles are voxel cubes (side = map resolution, NED world frame) built from
-the occupied voxels of an :class:`~merrow.mapping.occupancy.OccupancyMap` and,
-under the "unknown is obstacle" policy, from part of its unknown voxels (rule in
-:meth:`CollisionWorld.update_from_map`). The vehicle is an oriented box centred on
+the occupied voxels of an :class:`~merrow.mapping.occupancy.OccupancyMap` and its
+unknown voxels: by default unknown is an obstacle everywhere inside the bounds except
+where a sensor ray or the vehicle's body cleared it (rule and the two other policies
+in :meth:`CollisionWorld.update_from_map`). The vehicle is an oriented box centred on
 the body origin, turned by yaw only (roll and pitch of an ROV stay small), grown
 on every side by the safety margin (a sharp inflated box: it contains coal's
 rounded ``security_margin`` padding, so it is the conservative choice, and it is
@@ -20,9 +21,10 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, cast
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Literal, cast, get_args
 
 import coal
 
@@ -40,14 +42,16 @@ from scipy import ndimage
 
 from merrow import checks
 from merrow.frames import FloatArray, wrap_angle
-from merrow.mapping.dense_view import VoxelState
+from merrow.mapping.dense_view import DenseView, VoxelState
 
 if TYPE_CHECKING:
     from merrow.mapping.occupancy import OccupancyMap
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["CollisionSettings", "CollisionWorld", "CrossCheckResult", "octomap_binary_data"]
+__all__ = ["CollisionSettings", "CollisionWorld", "CrossCheckResult", "UnknownPolicy", "octomap_binary_data"]
+
+UnknownPolicy = Literal["obstacle", "near_structure", "passable"]
 
 
 @dataclass(frozen=True)
@@ -57,11 +61,14 @@ class CollisionSettings:
     Attributes:
         margin: Safety margin (m) added on every side of the vehicle box for the
             collision queries (not for :meth:`CollisionWorld.clearance`).
-        unknown_is_obstacle: "Unknown is obstacle" policy: when True, unknown voxels
-            near the structure count as obstacles (rule in
-            :meth:`CollisionWorld.update_from_map`); when False only occupied voxels do.
+        unknown: What unknown voxels inside the map bounds are (rules in
+            :meth:`CollisionWorld.update_from_map`): ``obstacle`` everywhere except
+            where sensors or the vehicle's body cleared them (the safe default);
+            ``near_structure`` only within ``unknown_margin`` of an occupied voxel (the
+            former rule: unseen water away from the mapped surfaces counts as free, kept
+            to measure what the safe rule costs); ``passable``: never.
         unknown_margin: Distance (m, per axis) from an occupied voxel within which
-            unknown voxels are obstacles.
+            unknown voxels are obstacles under ``near_structure``.
         swept_step: Largest distance (m) between two checked poses of a motion
             segment; ``None`` uses ``min(margin / 2, resolution)`` (with a zero margin,
             half the resolution).
@@ -69,13 +76,14 @@ class CollisionSettings:
     """
 
     margin: float = 0.5
-    unknown_is_obstacle: bool = True
+    unknown: UnknownPolicy = "obstacle"
     unknown_margin: float = 1.5
     swept_step: float | None = None
     swept_yaw_step: float = 0.1
 
     def __post_init__(self) -> None:
         checks.finite(self)
+        checks.one_of(self, "unknown", get_args(UnknownPolicy))
         checks.non_negative(self, "margin", "unknown_margin")
         checks.positive(self, "swept_step", "swept_yaw_step")
 
@@ -110,6 +118,9 @@ class _Snapshot:
     collide: Callable[..., int] | None  # coal.ComputeCollision: (tf1, tf2, request, result) -> contacts
     version: int
     reach: _Reachability | None = None
+    occupied: FloatArray | None = None
+    # The occupied-only octree, built on first use (it is only asked why a pose is invalid).
+    lazy: dict[object, object] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -127,6 +138,17 @@ class _Reachability:
     labels: NDArray[np.int32]
     origin: FloatArray
     cell: float
+    margin: float
+
+    def blocked_at(self, position: FloatArray) -> bool:
+        """True when ``position`` lies in a blocked cell (certainly in collision at ``margin``)."""
+        o, c, shape = self.origin, self.cell, self.labels.shape
+        i = math.floor((position[0] - o[0]) / c)
+        j = math.floor((position[1] - o[1]) / c)
+        k = math.floor((position[2] - o[2]) / c)
+        if 0 <= i < shape[0] and 0 <= j < shape[1] and 0 <= k < shape[2]:
+            return bool(self.labels[i, j, k] == 0)
+        return False
 
     def label_at(self, positions: FloatArray) -> NDArray[np.int64]:
         """Component label of each position (0 blocked, -1 outside the grid)."""
@@ -270,7 +292,14 @@ class CollisionWorld:
             shared = source._snapshot
             functor = coal.ComputeCollision(self._box, shared.tree) if shared.tree is not None else None
             self._own_snapshot = _Snapshot(
-                shared.obstacles, shared.resolution, shared.tree, functor, shared.version, shared.reach
+                shared.obstacles,
+                shared.resolution,
+                shared.tree,
+                functor,
+                shared.version,
+                shared.reach,
+                shared.occupied,
+                shared.lazy,
             )
         return self._own_snapshot
 
@@ -332,11 +361,51 @@ class CollisionWorld:
         keys = np.unique(np.floor(pts / res).astype(np.int64), axis=0)
         self._build(cast(FloatArray, (keys + 0.5) * res), res)
 
-    def _build(self, centers: FloatArray, res: float, reach: _Reachability | None = None) -> None:
+    def _build(
+        self,
+        centers: FloatArray,
+        res: float,
+        reach: _Reachability | None = None,
+        occupied: FloatArray | None = None,
+    ) -> None:
         """Build from distinct voxel centres and swap the snapshot in one assignment."""
         tree = coal.makeOctree(centers, res) if len(centers) else None
         functor = coal.ComputeCollision(self._box, tree) if tree is not None else None
-        self._own_snapshot = _Snapshot(centers, res, tree, functor, self._own_snapshot.version + 1, reach)
+        self._own_snapshot = _Snapshot(centers, res, tree, functor, self._own_snapshot.version + 1, reach, occupied)
+
+    def _reach_blocks(self, snap: _Snapshot) -> _Reachability | None:
+        """The reachability grid when its blocked cells are collisions at this world's margin."""
+        reach = snap.reach
+        return reach if reach is not None and reach.margin <= self._settings.margin + 1e-12 else None
+
+    def hits_occupied(self, position: ArrayLike, yaw: float) -> bool | None:
+        """Whether the box plus margin at the pose hits an occupied voxel (unknown ones ignored).
+
+        Tells a pose blocked by mapped structure from one blocked by unknown space. None
+        for a world not built from a map (it cannot tell them apart).
+        """
+        snap = self._snapshot
+        if snap.occupied is None:
+            return None
+        lazy = snap.lazy
+        if "tree" not in lazy:
+            occ = snap.occupied
+            lazy["tree"] = coal.makeOctree(occ, snap.resolution) if len(occ) else None
+        tree = lazy["tree"]
+        if tree is None:
+            return False
+        key = ("functor", float(self._settings.margin))
+        if key not in lazy:
+            lazy[("box", key[1])] = box = coal.Box(*map(float, self._size + 2.0 * self._settings.margin))
+            lazy[key] = coal.ComputeCollision(box, tree)
+        functor = cast(Callable[..., int], lazy[key])
+        p = np.asarray(position, dtype=float).reshape(3)
+        tf = coal.Transform3s()
+        tf.setTranslation(p)
+        tf.setRotation(_yaw_rotations(np.array([float(yaw)]))[0])
+        request = coal.CollisionRequest()
+        result = coal.CollisionResult()
+        return bool(functor(tf, self._identity, request, result) > 0)
 
     def _reachability(
         self,
@@ -345,29 +414,34 @@ class CollisionWorld:
         shape: tuple[int, ...],
         origin: FloatArray,
         res: float,
+        outside_blocked: bool = False,
     ) -> _Reachability:
         """Components of unblocked coarse cells of a grid of ``shape`` voxels.
 
         Of the grid, the block starting at voxel index ``offset`` is ``blocked`` where
-        True (the rest is free).
+        True; the rest is blocked when ``outside_blocked``, free otherwise.
         """
         inscribed = float(self._size.min()) / 2.0 + self._settings.margin
         # Largest factor k with (k - 1) * res * sqrt(3) < inscribed: the farthest point of a
         # k-voxel cell from a voxel inside it is (k - 1) voxel diagonals away.
         k = 1 + int(np.floor(inscribed / (res * np.sqrt(3.0)) - 1e-9))
-        coarse = np.zeros([-(-n // k) for n in shape], dtype=bool)
+        coarse = np.full([-(-n // k) for n in shape], outside_blocked, dtype=bool)
         start = (offset // k) * k
         cells = -(-(offset + np.asarray(blocked.shape) - start) // k)
-        aligned = np.zeros(cells * k, dtype=bool)
+        aligned = np.full(cells * k, outside_blocked, dtype=bool)
         a = offset - start
         aligned[a[0] : a[0] + blocked.shape[0], a[1] : a[1] + blocked.shape[1], a[2] : a[2] + blocked.shape[2]] = (
             blocked
         )
+        end = np.asarray(shape) - start  # beyond the grid nothing is blocked (the bounds limit the centre)
+        aligned[end[0] :, :, :] = False
+        aligned[:, end[1] :, :] = False
+        aligned[:, :, end[2] :] = False
         pooled = aligned.reshape(cells[0], k, cells[1], k, cells[2], k).any(axis=(1, 3, 5))
         c = start // k
         coarse[c[0] : c[0] + cells[0], c[1] : c[1] + cells[1], c[2] : c[2] + cells[2]] = pooled
         labels, _ = ndimage.label(~coarse, structure=np.ones((3, 3, 3), dtype=bool))
-        return _Reachability(labels.astype(np.int32), np.asarray(origin, dtype=float), k * res)
+        return _Reachability(labels.astype(np.int32), np.asarray(origin, dtype=float), k * res, self._settings.margin)
 
     def reachable(self, positions: ArrayLike, start: ArrayLike) -> NDArray[np.bool_]:
         """False where a position certainly cannot be reached from ``start``.
@@ -400,19 +474,26 @@ class CollisionWorld:
     ) -> None:
         """Rebuild the obstacle octree from a map.
 
-        Obstacles are the map's occupied voxels and, when
-        ``settings.unknown_is_obstacle`` is set, the unknown voxels that lie
+        Obstacles are the map's occupied voxels and, by ``settings.unknown``:
 
-        * inside the map bounds, and
-        * within ``settings.unknown_margin`` of an occupied voxel along every axis (a
-          box around each: where the structure's unseen interior and the continuation
-          of its seen surface lie), and
-        * outside the box around every position in ``vehicle_positions`` that holds the
-          vehicle at any heading plus ``margin + resolution`` on every side (the water
-          the vehicle itself has been in cannot be solid).
+        * ``obstacle``: every unknown voxel inside the map bounds, except in the box
+          around each position of ``vehicle_positions`` that holds the vehicle at any
+          heading plus ``margin + resolution`` on every side (the water the vehicle has
+          been in cannot be solid). Free space is then only what the sensors cleared
+          (rays up to their hits, no-return rays up to the clearing range) and what the
+          vehicle's body swept.
+        * ``near_structure``: the unknown voxels within ``settings.unknown_margin`` of
+          an occupied voxel along every axis (and outside those vehicle boxes); unknown
+          water away from the structure stays passable.
+        * ``passable``: none.
 
-        Unknown water away from the structure stays passable, so a vehicle that has
-        seen nothing yet is never trapped; free voxels are never obstacles.
+        Only the unknown voxels within two voxels of water the vehicle can be in (free or
+        exempted voxels, and under ``near_structure`` the passable unknown) go into the
+        octree: the vehicle cannot reach the unknown behind that shell without crossing it,
+        and a swept check (steps of at most one voxel) cannot step over two voxels. The
+        rest is represented by the coarse reachability grid: a pose whose centre lies in a
+        blocked coarse cell is in collision (see :meth:`in_collision`), so a pose deep in
+        unseen water is never valid although no voxel of it is in the octree.
 
         Args:
             occupancy_map: The map to read (its dense view).
@@ -426,37 +507,49 @@ class CollisionWorld:
         view = occupancy_map.view
         occ_idx = view.indices_with_state_occupied()
         obstacle_idx = [occ_idx]
-        if self._settings.unknown_is_obstacle and len(occ_idx):
+        policy = self._settings.unknown
+        shape = np.asarray(view.shape)
+        vp = None if vehicle_positions is None else _as_positions(vehicle_positions, "vehicle_positions")
+        reach: _Reachability
+        if policy == "obstacle":
+            free = view.state == VoxelState.FREE
+            free_any = [free.any(axis=(1, 2)), free.any(axis=(0, 2)), free.any(axis=(0, 1))]
+            lows, highs = [], []
+            if all(f.any() for f in free_any):
+                lows.append(np.array([int(np.argmax(f)) for f in free_any]))
+                highs.append(np.array([len(f) - int(np.argmax(f[::-1])) for f in free_any]))
+            boxes = self._vehicle_boxes(vp, view)
+            for a, b in boxes:
+                lows.append(a)
+                highs.append(b)
+            if lows:
+                lo = np.maximum(np.min(lows, axis=0) - 2, 0)
+                hi = np.minimum(np.max(highs, axis=0) + 2, shape)
+            else:
+                lo = hi = np.zeros(3, dtype=np.int64)
+            lo, hi = lo.astype(np.int64), np.maximum(hi, lo).astype(np.int64)
+            block = view.state[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
+            occupied = block == VoxelState.OCCUPIED
+            unknown = block == VoxelState.UNKNOWN
+            self._exempt(unknown, boxes, lo)
+            if unknown.size:
+                water = ~(unknown | occupied)
+                # Chebyshev distance <= 2 (two 26-connected dilations), as a separable box filter.
+                near = ndimage.maximum_filter(water, size=5, mode="constant", cval=False)
+                obstacle_idx.append(np.argwhere(unknown & near) + lo)
+            reach = self._reachability(unknown | occupied, lo, view.shape, view.origin, view.resolution, True)
+        elif policy == "near_structure" and len(occ_idx):
             grow = int(np.ceil(self._settings.unknown_margin / view.resolution - 1e-9))
             lo = np.maximum(occ_idx.min(axis=0) - grow, 0)
-            hi = np.minimum(occ_idx.max(axis=0) + grow + 1, np.asarray(view.shape))
+            hi = np.minimum(occ_idx.max(axis=0) + grow + 1, shape)
             block = view.state[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
             # Unknown within unknown_margin (per axis) of an occupied voxel: a box
             # dilation, separable, so cheap on large blocks.
             occupied = block == VoxelState.OCCUPIED
             near_structure = ndimage.maximum_filter(occupied, size=2 * grow + 1, mode="constant", cval=False)
             unknown = (block == VoxelState.UNKNOWN) & near_structure
-            if vehicle_positions is not None:
-                vp = _as_positions(vehicle_positions, "vehicle_positions")
-                # Any heading: the horizontal half extent of the yawed box is its half diagonal.
-                half_diagonal = float(np.hypot(self._size[0], self._size[1])) / 2.0
-                half = (
-                    np.array([half_diagonal, half_diagonal, 0.5 * self._size[2]])
-                    + self._settings.margin
-                    + view.resolution
-                )
-                for p in vp:
-                    a = np.floor((p - half - view.origin) / view.resolution).astype(int) - lo
-                    b = np.floor((p + half - view.origin) / view.resolution).astype(int) + 1 - lo
-                    a = np.clip(a, 0, unknown.shape)
-                    b = np.clip(b, 0, unknown.shape)
-                    unknown[a[0] : b[0], a[1] : b[1], a[2] : b[2]] = False
-            # Only the unknown voxels near water the vehicle can be in matter: a shell two
-            # voxels deep around the free (and exempted) voxels and along the region's
-            # sides (passable unknown water lies beyond them). The vehicle cannot reach the
-            # unknown behind that shell without crossing it, and a swept check (steps of
-            # at most one voxel) cannot step over two voxels. This keeps the octree small
-            # when the region holds a large unseen volume.
+            self._exempt(unknown, self._vehicle_boxes(vp, view), lo)
+            # The shell along the block's sides too: passable unknown water lies beyond them.
             reachable = np.pad(~(unknown | occupied), 2, constant_values=True)
             near = ndimage.binary_dilation(reachable, structure=np.ones((3, 3, 3), dtype=bool), iterations=2)[
                 2:-2, 2:-2, 2:-2
@@ -469,6 +562,7 @@ class CollisionWorld:
             )
         idx = np.concatenate(obstacle_idx, axis=0)
         centers = view.index_to_center(idx)  # view indices are distinct
+        occupied_centers = view.index_to_center(occ_idx)
         if extra_obstacles is not None:
             extra = np.asarray(extra_obstacles, dtype=float).reshape(-1, 3)
             if not np.all(np.isfinite(extra)):
@@ -479,9 +573,41 @@ class CollisionWorld:
                 known = np.floor((centers - view.origin) / res).astype(np.int64)
                 keys = np.unique(np.concatenate([known, keys]), axis=0)
                 centers = view.origin + (keys + 0.5) * res
-        self._build(centers, view.resolution, reach)
+                extra_centers = view.origin + (np.unique(np.floor((extra - view.origin) / res), axis=0) + 0.5) * res
+                occupied_centers = np.concatenate([occupied_centers, extra_centers])
+        self._build(centers, view.resolution, reach, occupied_centers)
         self._map_revision = occupancy_map.revision
         logger.debug("collision world v%d: %d obstacle voxels (%d occupied)", self.version, len(idx), len(occ_idx))
+
+    def _vehicle_boxes(
+        self, positions: FloatArray | None, view: DenseView
+    ) -> list[tuple[NDArray[np.int64], NDArray[np.int64]]]:
+        """Voxel index ranges ``[a, b)`` of the box around each position that holds the vehicle at any heading."""
+        if positions is None:
+            return []
+        # Any heading: the horizontal half extent of the yawed box (grown by the margin) is
+        # its half diagonal; one voxel more so every voxel it touches is exempt.
+        m = self._settings.margin
+        reach = float(np.hypot(0.5 * self._size[0] + m, 0.5 * self._size[1] + m))
+        half = np.array([reach, reach, 0.5 * self._size[2] + m]) + view.resolution
+        shape = np.asarray(view.shape)
+        out = []
+        for p in positions:
+            a = np.clip(np.floor((p - half - view.origin) / view.resolution).astype(np.int64), 0, shape)
+            b = np.clip(np.floor((p + half - view.origin) / view.resolution).astype(np.int64) + 1, 0, shape)
+            if np.all(b > a):
+                out.append((a, b))
+        return out
+
+    @staticmethod
+    def _exempt(
+        unknown: NDArray[np.bool_], boxes: list[tuple[NDArray[np.int64], NDArray[np.int64]]], lo: NDArray[np.int64]
+    ) -> None:
+        """Clear ``unknown`` (a block starting at voxel ``lo``) inside the vehicle boxes."""
+        for a, b in boxes:
+            a = np.clip(a - lo, 0, unknown.shape)
+            b = np.clip(b - lo, 0, unknown.shape)
+            unknown[a[0] : b[0], a[1] : b[1], a[2] : b[2]] = False
 
     # ------------------------------------------------------------------ queries
     def in_collision(self, position: ArrayLike, yaw: float) -> bool:
@@ -492,6 +618,9 @@ class CollisionWorld:
                 f"in_collision expects a finite position (3,) (NED, m) and yaw (rad), got {position!r}, {yaw!r}"
             )
         snap = self._snapshot
+        reach = self._reach_blocks(snap)
+        if reach is not None and reach.blocked_at(p):
+            return True  # in a blocked coarse cell: certainly hits an obstacle (maybe unseen water)
         if snap.collide is None:
             return False
         c, s = np.cos(yaw), np.sin(yaw)
@@ -508,11 +637,16 @@ class CollisionWorld:
             raise ValueError("yaws must be finite (rad)")
         out = np.zeros(len(p), dtype=bool)
         snap = self._snapshot
+        reach = self._reach_blocks(snap)
+        if reach is not None and len(p):
+            out = reach.label_at(p) == 0
         if snap.collide is None or len(p) == 0:
             return out
         rot = _yaw_rotations(y)
         tf, ident, req, res, functor = self._tf, self._identity, self._request, self._result, snap.collide
         for i in range(len(p)):
+            if out[i]:
+                continue
             tf.setTranslation(p[i])
             tf.setRotation(rot[i])
             res.clear()
@@ -543,7 +677,7 @@ class CollisionWorld:
         middle outwards, so typical failures return early.
         """
         positions, yaws = self.motion_samples(start, start_yaw, end, end_yaw)
-        if self._snapshot.collide is None:
+        if self._snapshot.collide is None and self._reach_blocks(self._snapshot) is None:
             return False
         k = len(yaws)
         middle = np.arange(1, k - 1)

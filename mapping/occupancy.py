@@ -35,7 +35,7 @@ import octomap
 from numpy.typing import ArrayLike, NDArray
 
 from merrow import checks
-from merrow.frames import FloatArray
+from merrow.frames import OPTICAL_TO_MOUNT, FloatArray, Pose
 from merrow.mapping.dense_view import DenseView, VoxelState
 from merrow.mapping.frontier import (
     FrontierCluster,
@@ -46,11 +46,19 @@ from merrow.mapping.frontier import (
 )
 from merrow.mapping.kernels import octomap_ray_keys
 from merrow.mapping.octomap_io import MapFileError, fill_from_tree, read_octree, write_octree
-from merrow.types import DepthFrame
+from merrow.types import CameraIntrinsics, DepthFrame
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["InsertResult", "MapFileError", "MapSettings", "OccupancyMap", "OccupancySettings"]
+__all__ = [
+    "InsertResult",
+    "MapFileError",
+    "MapSettings",
+    "OccupancyMap",
+    "OccupancySettings",
+    "no_return_ends",
+    "thinned_frame",
+]
 
 IntArray = NDArray[np.int64]
 
@@ -159,6 +167,34 @@ class InsertResult:
     skipped: str | None = None
 
 
+def thinned_frame(frame: DepthFrame, stride: int, camera_pose: Pose | None = None) -> DepthFrame:
+    """Every ``stride``-th pixel of a frame in each direction (the pinhole model scaled to match).
+
+    Args:
+        frame: The depth frame.
+        stride: Pixel step (>= 1).
+        camera_pose: Pose to give the thinned frame (e.g. the estimated one); the frame's own when None.
+    """
+    pose = frame.camera_pose if camera_pose is None else camera_pose
+    if stride <= 1:
+        return DepthFrame(frame.t, pose, frame.intrinsics, frame.depth, frame.max_range)
+    k = frame.intrinsics
+    depth = frame.depth[::stride, ::stride]
+    intrinsics = CameraIntrinsics(
+        depth.shape[1], depth.shape[0], k.fx / stride, k.fy / stride, k.cx / stride, k.cy / stride
+    )
+    return DepthFrame(frame.t, pose, intrinsics, depth, frame.max_range)
+
+
+def no_return_ends(frame: DepthFrame, reach: float) -> FloatArray:
+    """World points (M, 3), NED, at range ``reach`` (m) along the rays of the ``+inf`` pixels."""
+    k = frame.intrinsics
+    v, u = np.nonzero(np.isposinf(frame.depth))
+    optical = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones(len(u))], axis=1)
+    optical *= reach / np.linalg.norm(optical, axis=1, keepdims=True)
+    return frame.camera_pose.transform_points(optical @ OPTICAL_TO_MOUNT.T)
+
+
 class OccupancyMap:
     """OctoMap occupancy over a bounded volume, with frontiers and a dense view.
 
@@ -232,6 +268,7 @@ class OccupancyMap:
         *,
         max_range: float | None = None,
         update_frontiers: bool = True,
+        clear_points: ArrayLike | None = None,
     ) -> InsertResult:
         """Insert end points seen from a sensor origin, clearing free space along the rays.
 
@@ -241,6 +278,11 @@ class OccupancyMap:
             max_range: Range limit (m); default ``settings.max_range`` (the smaller wins).
             update_frontiers: Refresh the frontier flags around the changed voxels (set
                 False to call :meth:`update_frontiers` yourself, e.g. to time it).
+            clear_points: (M, 3) ends (NED, m) of rays that returned nothing: free space
+                up to them (their end voxel excluded, as for a hit), no hit. Their length
+                is the caller's business (see :meth:`insert_depth_frame`); non-finite
+                ones are dropped. A voxel hit in this insertion is never cleared by
+                them (nor by the rays to the hits).
 
         Returns:
             Counts and the changed voxels.
@@ -254,7 +296,9 @@ class OccupancyMap:
             return self._skip("invalid_origin", n_input, f"sensor origin {origin!r} is not a finite 3-vector")
         if not self.view.contains_index(self.view.index_of(o))[0]:
             return self._skip("invalid_origin", n_input, f"sensor origin {o.tolist()} lies outside the map bounds")
-        if n_input == 0:
+        clear = np.zeros((0, 3)) if clear_points is None else np.asarray(clear_points, dtype=float).reshape(-1, 3)
+        clear = clear[np.all(np.isfinite(clear), axis=1)]
+        if n_input == 0 and len(clear) == 0:
             return self._skip("empty_cloud", 0, "empty point cloud")
         rng = self.settings.max_range if max_range is None else min(float(max_range), self.settings.max_range)
 
@@ -277,7 +321,7 @@ class OccupancyMap:
             if count:
                 self.warnings[reason] += count
                 logger.debug("dropped %d points (%s)", count, reason)
-        if len(idx) == 0:
+        if len(idx) == 0 and len(clear) == 0:
             return self._skip("empty_cloud", n_input, "no valid points left")
 
         res = self.settings.resolution
@@ -286,6 +330,14 @@ class OccupancyMap:
         centers32 = view.index_to_center(end_idx).astype(np.float32)
         origin32 = o.astype(np.float32)
         ray_lin = octomap_ray_keys(origin32, centers32, res, view.key_min, view.shape)
+        if len(clear):
+            # Each ray to its exact end: moved to its end voxel's centre (as the hits are),
+            # a ray that passed beside a thin structure would be traced through its edge.
+            # Ends outside the grid still clear the part of their ray inside it.
+            miss_lin = octomap_ray_keys(origin32, clear.astype(np.float32), res, view.key_min, view.shape)
+            ray_lin = np.union1d(ray_lin, miss_lin)
+        # A voxel hit in this insertion stays a hit: rays passing by a thin structure
+        # (through its voxel, beside the surface) must not erase it in the same frame.
         free_lin = np.setdiff1d(ray_lin, end_lin, assume_unique=True)
         n_touched = len(free_lin) + len(end_lin)
 
@@ -327,18 +379,35 @@ class OccupancyMap:
             frontier_delta=delta_f,
         )
 
-    def insert_depth_frame(self, frame: DepthFrame, *, update_frontiers: bool = True) -> InsertResult:
-        """Insert a depth image at its camera pose (pixels without a return are not used).
+    def insert_depth_frame(
+        self, frame: DepthFrame, *, update_frontiers: bool = True, clearing_range: float | None = None
+    ) -> InsertResult:
+        """Insert a depth image at its camera pose.
+
+        Pixels with a return are hits (free space up to them); pixels without a return
+        (``+inf``) clear their ray up to ``min(clearing_range, frame.max_range,
+        settings.max_range)`` (range along the ray) when ``clearing_range`` is given;
+        invalid pixels (``nan``) are not used.
 
         Args:
             frame: Depth image with the camera pose in the world (NED).
             update_frontiers: See :meth:`insert_point_cloud`.
+            clearing_range: How far (m) a ray without a return is taken as free; None
+                (or 0) uses no-return pixels not at all.
         """
         origin = np.asarray(frame.camera_pose.position, dtype=float)
         if not (np.all(np.isfinite(origin)) and np.all(np.isfinite(frame.camera_pose.rpy))):
             return self._skip("invalid_origin", int(np.isfinite(frame.depth).sum()), "camera pose contains NaN / inf")
+        clear = None
+        if clearing_range is not None and clearing_range > 0:
+            reach = min(float(clearing_range), float(frame.max_range), self.settings.max_range)
+            clear = no_return_ends(frame, reach)
         return self.insert_point_cloud(
-            frame.points_world(), origin, max_range=frame.max_range, update_frontiers=update_frontiers
+            frame.points_world(),
+            origin,
+            max_range=frame.max_range,
+            update_frontiers=update_frontiers,
+            clear_points=clear,
         )
 
     def update_frontiers(self, changed: ArrayLike) -> int:

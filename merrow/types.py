@@ -197,9 +197,12 @@ class DepthFrame:
         t: Capture time (s).
         camera_pose: Pose of the camera mount in the world (x axis = viewing direction).
         intrinsics: Pinhole model of the image.
-        depth: (H, W) depth along the optical axis (m); ``nan`` where nothing was seen
-            within range.
-        max_range: Maximum range of the sensor (m).
+        depth: (H, W) depth along the optical axis (m). ``+inf`` where the ray returned
+            nothing within range: no structure along it up to ``max_range`` (a mapper may
+            clear that ray); ``nan`` where the pixel is invalid (too close, no stereo
+            match: nothing is known along it, it never clears).
+        max_range: Range (m) up to which a pixel without a return (``+inf``) is known to
+            be free of structure: the sensor's range, limited by the water's visibility.
     """
 
     t: float
@@ -209,7 +212,7 @@ class DepthFrame:
     max_range: float
 
     def points_world(self) -> FloatArray:
-        """Valid pixels back-projected to world points (N, 3), NED."""
+        """Pixels with a return (finite depth) back-projected to world points (N, 3), NED."""
         k = self.intrinsics
         u, v = np.meshgrid(np.arange(k.width), np.arange(k.height))
         z = self.depth

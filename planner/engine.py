@@ -28,9 +28,10 @@ import numpy as np
 import py_trees
 
 from merrow.control.vehicle_model import VehicleModel
-from merrow.frames import FloatArray, Pose
+from merrow.frames import FloatArray, Pose, wrap_angle
 from merrow.mapping.collision import CollisionWorld
-from merrow.mapping.occupancy import MapSettings, OccupancyMap
+from merrow.mapping.dense_view import VoxelState
+from merrow.mapping.occupancy import MapSettings, OccupancyMap, thinned_frame
 from merrow.planner.arbitration import Arbiter, DecisionKind, Mode
 from merrow.planner.behaviour import build_tree
 from merrow.planner.operators import MissionStatus, Operator
@@ -41,12 +42,15 @@ from merrow.planner.settings import AutonomySettings, MappingSettings, MotionSet
 from merrow.planner.strategies import Strategy, make_strategy
 from merrow.planner.suggestions import Suggestion
 from merrow.planner.utility import current_feasibility
-from merrow.planner.viewpoints import CameraGeometry, ViewpointSet, keep_valid
+from merrow.planner.viewpoints import CameraGeometry, ViewpointSet
 from merrow.types import Bounds, CameraIntrinsics, DepthFrame, ReferenceSample, VehicleState
 
 logger = logging.getLogger(__name__)
 
 _FEASIBILITY_HEADINGS = 36
+_STONE_SAMPLES = 12  # poses tried on the line from the vehicle to a viewpoint in unknown water
+_STONE_MIN_TRAVEL = 1.0  # m: a stepping stone closer to the vehicle than this is not used...
+_STONE_MIN_TURN = math.radians(40.0)  # rad: ...but for turning on the spot by at least half the camera's view
 
 
 def _near_any(poses: FloatArray, goals: Sequence[FloatArray], radius: float) -> np.ndarray:
@@ -205,6 +209,7 @@ class AutonomyEngine:
         """Depth frames given to :meth:`ingest_depth` (every ``mapping.insert_every``-th is used)."""
         self._mapped = False
         self._feasibility_table: tuple[FloatArray, FloatArray] | None = None
+        self._flown: list[tuple[str, FloatArray, FloatArray]] = []
         self.claimed_goals: Callable[[], Sequence[FloatArray]] | None = None
         """Goals ``[x, y, z, yaw]`` other vehicles have chosen (a fleet sets this):
         viewpoints within :attr:`claim_radius` of one are not offered."""
@@ -228,8 +233,13 @@ class AutonomyEngine:
             + self.map_settings.resolution
         )
         """Horizontal distance (m) from the vehicle centre at which it clears an obstacle at any heading."""
-        grow = motion.collision.margin + self.planner_settings.planning_padding + self.map_settings.resolution
-        self._carve_half_extents = np.array([half_diagonal, half_diagonal, 0.5 * height]) + grow
+        # The water the vehicle's box grown by the planner's margin covers at any heading:
+        # horizontally the half diagonal of the grown box (not of the bare one), plus one
+        # voxel so every voxel that box touches is carved.
+        grow = motion.collision.margin + self.planner_settings.planning_padding
+        reach = float(np.hypot(0.5 * length + grow, 0.5 * width + grow))
+        res = self.map_settings.resolution
+        self._carve_half_extents = np.array([reach + res, reach + res, 0.5 * height + grow + res])
         self.map.mark_free_box(start.eta[:3], self._carve_half_extents)
         self.world = CollisionWorld(self.vehicle_size, self.collision_settings)
         planner = PathPlanner.from_bounds(self.world, bounds, self.planner_settings, seabed_depth)
@@ -248,24 +258,18 @@ class AutonomyEngine:
 
         Only every ``mapping.insert_every``-th frame offered is inserted (the first one
         included); its pixels are thinned by ``mapping.pixel_stride`` before insertion.
+        Pixels without a return clear their ray up to ``mapping.clearing_range``.
         """
         self.frames_offered += 1
         if (self.frames_offered - 1) % self.mapping.insert_every != 0:
             return
-        if not np.isfinite(frame.depth).any():
-            self.empty_frames += 1  # nothing in view: nothing to insert
-            return
-        stride = self.mapping.pixel_stride
-        if stride > 1:
-            k = frame.intrinsics
-            depth = frame.depth[::stride, ::stride]
-            intrinsics = CameraIntrinsics(
-                depth.shape[1], depth.shape[0], k.fx / stride, k.fy / stride, k.cx / stride, k.cy / stride
-            )
-            frame = DepthFrame(frame.t, camera_pose, intrinsics, depth, frame.max_range)
-        else:
-            frame = DepthFrame(frame.t, camera_pose, frame.intrinsics, frame.depth, frame.max_range)
-        self.map.insert_depth_frame(frame)
+        returns = np.isfinite(frame.depth)
+        if not returns.any():
+            self.empty_frames += 1  # nothing within range: open water (it may still clear)
+            if self.mapping.clearing_range <= 0 or not np.isposinf(frame.depth).any():
+                return
+        frame = thinned_frame(frame, self.mapping.pixel_stride, camera_pose)
+        self.map.insert_depth_frame(frame, clearing_range=self.mapping.clearing_range)
 
     def tick(self, t: float, estimate: VehicleState) -> py_trees.common.Status:
         """Run the behaviour tree once at mission time ``t`` with the latest estimate."""
@@ -329,6 +333,7 @@ class AutonomyEngine:
         self.cycle += 1
         sets = self._candidate_sets()
         suggestions, information = self.strategy.rank(self, sets)
+        suggestions = [self._flown_goal(s) for s in suggestions]
         self.state.suggestions = suggestions
         candidates = sum(len(s) for s in sets)
         elapsed = (time.perf_counter() - started) * 1e3
@@ -360,24 +365,112 @@ class AutonomyEngine:
         return _near_any(poses, self._failed_goals, 0.5)
 
     def _candidate_sets(self) -> list[ViewpointSet]:
-        """The strategy's viewpoint sets, keeping only goals the motion layer accepts."""
+        """The strategy's viewpoint sets, keeping only viewpoints the motion layer can fly to.
+
+        The planner plans only through known-free water, and most viewpoints a generator
+        draws (around the structure, along frontier normals) lie in water no sensor has
+        cleared yet. For such a viewpoint the goal flown is a stepping stone: the farthest
+        pose the planner accepts on the line from the vehicle to it (the edge of the
+        known-free space on the way there), facing the viewpoint, i.e. into the unknown,
+        so the camera clears the way on arrival. The returned sets hold the viewpoints
+        themselves (what they will see is what they are worth); the goals flown for them
+        are kept for :meth:`_flown_goal`. A viewpoint with no valid goal, or whose goal
+        was flown or refused already or lies near another vehicle's, is dropped.
+        """
         position = self.estimate.eta[:3]
         occupied = self.map.occupied_centers()
         self._mapped = len(occupied) > 0
         sets = self.strategy.candidate_sets(self, occupied)
         # The planner's own rules (bounds, depth limits, margin plus its padding), so a
-        # suggestion is a goal the motion layer accepts.
+        # goal flown is one the motion layer accepts.
         planner = self.motion.planner
         world = planner.planning_world
         reachable = getattr(world, "reachable", None)  # optional part of a PlanningWorld
 
-        def invalid(s: ViewpointSet) -> np.ndarray:
-            mask = world.in_collision_batch(s.poses[:, :3], s.poses[:, 3])
+        def invalid(poses: FloatArray) -> np.ndarray:
+            # Cheap tests first; the (padded) collision query only for what passes them.
+            p = poses[:, :3]
+            mask = np.any(p < planner.bounds_min, axis=1) | np.any(p > planner.bounds_max, axis=1)
             if reachable is not None:
-                mask = mask | ~reachable(s.poses[:, :3], position)
-            return mask | self._failed_mask(s.poses) | self._claimed(s.poses)
+                mask[~mask] = ~np.asarray(reachable(p[~mask], position), dtype=bool)
+            if (~mask).any():
+                mask[~mask] = np.asarray(world.in_collision_batch(p[~mask], poses[~mask, 3]), dtype=bool)
+            return mask
 
-        return [keep_valid(s, planner.bounds_min, planner.bounds_max, invalid(s)) for s in sets]
+        out = []
+        flown_parts: list[tuple[str, FloatArray, FloatArray]] = []
+        for views in sets:
+            flown = views.poses.copy()
+            bad = invalid(flown) if len(views) else np.zeros(0, dtype=bool)
+            if bad.any():
+                flown[bad] = self._stepping_stones(views.poses[bad], position, invalid)
+                bad = ~np.all(np.isfinite(flown), axis=1)
+                bad[~bad] = self._behind_structure(flown[~bad], views.poses[~bad])
+            bad = bad | self._failed_mask(np.nan_to_num(flown)) | self._claimed(np.nan_to_num(flown))
+            keep = np.all(
+                (views.poses[:, :3] >= planner.bounds_min) & (views.poses[:, :3] <= planner.bounds_max), axis=1
+            )
+            keep &= ~bad
+            out.append(views.subset(keep))
+            flown_parts.append((views.source, views.poses[keep], flown[keep]))
+        self._flown = flown_parts
+        return out
+
+    def _stepping_stones(
+        self, poses: FloatArray, position: FloatArray, invalid: Callable[[FloatArray], np.ndarray]
+    ) -> FloatArray:
+        """For each viewpoint (N, 4), the farthest valid pose on its line from ``position``, facing it.
+
+        Poses closer than ``_STONE_MIN_TRAVEL`` to the vehicle are not used (they would
+        repeat where it is), except the vehicle's own position when facing the viewpoint
+        turns it by more than ``_STONE_MIN_TURN``: turning on the spot is always safe (the
+        water around the body is carved free at any heading) and the camera then clears
+        the water towards the viewpoint. Rows without a valid pose are nan.
+        """
+        fractions = np.linspace(1.0, 0.0, _STONE_SAMPLES)  # from the viewpoint back to the vehicle
+        line = poses[:, :3] - position
+        points = position + fractions[None, :, None] * line[:, None, :]
+        travel = np.linalg.norm(points - position, axis=2)
+        # Facing the viewpoint (into the unknown); its own heading when it lies straight above / below.
+        facing = np.where(np.hypot(line[:, 0], line[:, 1]) > 0.5, np.arctan2(line[:, 1], line[:, 0]), poses[:, 3])
+        yaws = np.broadcast_to(facing[:, None], travel.shape)
+        flat = np.concatenate([points.reshape(-1, 3), yaws.reshape(-1, 1)], axis=1)
+        turn = np.abs(wrap_angle(facing - float(self.estimate.eta[5])))
+        usable = travel >= _STONE_MIN_TRAVEL
+        usable[:, -1] = turn > _STONE_MIN_TURN
+        ok = (~invalid(flat)).reshape(travel.shape) & usable
+        rows = np.flatnonzero(ok.any(axis=1))
+        first = np.argmax(ok, axis=1)
+        out = np.full((len(poses), 4), np.nan)
+        out[rows, :3] = points[rows, first[rows]]
+        out[rows, 3] = facing[rows]
+        return out
+
+    def _behind_structure(self, stones: FloatArray, viewpoints: FloatArray) -> np.ndarray:
+        """Which viewpoints lie behind mapped structure seen from their stepping stone (N,).
+
+        A stepping stone leads on towards its viewpoint; one behind a mapped surface (e.g.
+        in a structure's unseen inside) cannot be reached that way.
+        """
+        out = np.zeros(len(stones), dtype=bool)
+        line = viewpoints[:, :3] - stones[:, :3]
+        length = np.linalg.norm(line, axis=1)
+        moved = length > 1e-9
+        if moved.any():
+            cast = self.map.view.cast(stones[moved, :3], line[moved], length[moved])
+            out[moved] = cast.hit & (cast.hit_state == VoxelState.OCCUPIED)
+        return out
+
+    def _flown_goal(self, suggestion: Suggestion) -> Suggestion:
+        """The suggestion with its goal replaced by the goal flown for its viewpoint (see :meth:`_candidate_sets`)."""
+        for source, views, flown in self._flown:
+            if source != suggestion.source:
+                continue
+            match = np.flatnonzero(np.all(views == suggestion.goal, axis=1))
+            if len(match):
+                goal = flown[match[0]]
+                return suggestion if np.array_equal(goal, suggestion.goal) else replace(suggestion, goal=goal.copy())
+        return suggestion
 
     def _claimed(self, poses: FloatArray) -> np.ndarray:
         """Which poses (N, 4) lie within ``claim_radius`` of a goal another vehicle chose."""

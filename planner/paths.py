@@ -222,10 +222,14 @@ class PathStatus(Enum):
     START_INVALID = "start_invalid"
     """The start is in collision at the margin or outside the bounds / depth limits."""
     GOAL_IN_COLLISION = "goal_in_collision"
-    """The goal pose hits an occupied obstacle at the margin."""
+    """The goal pose (box plus margin and padding) hits mapped structure: it is occupied
+    or inside the margin. Also the status when the world cannot tell structure from
+    unknown space."""
     GOAL_IN_UNKNOWN = "goal_in_unknown"
-    """The goal pose hits unknown space treated as obstacle (told apart from
-    ``GOAL_IN_COLLISION`` when the planner has an occupied-only world)."""
+    """The goal pose is clear of mapped structure but not in known-free water: it
+    reaches into space no sensor has cleared, which counts as obstacle.
+    ``alternative_goal`` is then the edge of the known-free space towards it, facing
+    into the unknown (see :meth:`PathPlanner.edge_goal`)."""
     GOAL_OUT_OF_BOUNDS = "goal_out_of_bounds"
     """The goal lies outside the exploration bounds or the depth limits."""
     GOAL_UNREACHABLE = "goal_unreachable"
@@ -249,8 +253,10 @@ class PathResult:
         planning_time: Wall-clock time spent in the planner (s).
         simplification_time: Wall-clock time spent simplifying and re-validating (s).
         first_solution_time: Wall-clock time to the first solution (s), or None.
-        alternative_goal: For an invalid goal, the nearest valid pose back along the
-            viewing direction (4,), or None.
+        alternative_goal: For an invalid goal, a valid pose to fly instead (4,), or
+            None: for a goal in collision the nearest valid pose back along the viewing
+            direction, for a goal in unknown space the edge of the known-free space
+            towards it, facing into the unknown.
         goal_distance: Planning-metric distance from the path's end to the goal (0 when
             solved).
         state_checks: State validity checks made by OMPL.
@@ -260,6 +266,8 @@ class PathResult:
         message: Human-readable explanation.
         backed_out: True when the start lay inside the margin and the path begins by
             backing out of it (its first piece is not valid by construction).
+        planned_goal: The pose the path ends at when it is not the requested goal (a
+            plan asked to go to the edge of the known-free space), else None.
     """
 
     status: PathStatus
@@ -277,6 +285,7 @@ class PathResult:
     planner: str = ""
     message: str = ""
     backed_out: bool = False
+    planned_goal: FloatArray | None = None
 
     @property
     def solved(self) -> bool:
@@ -333,7 +342,9 @@ class PathPlanner:
         settings: Planner settings.
         seabed_depth: Depth of the flat seabed (m) for the seabed clearance, or None.
         occupied_world: Optional world of occupied voxels only (unknown passable), used
-            to tell :attr:`PathStatus.GOAL_IN_UNKNOWN` from ``GOAL_IN_COLLISION``.
+            to tell :attr:`PathStatus.GOAL_IN_UNKNOWN` from ``GOAL_IN_COLLISION`` when
+            ``world`` cannot tell them itself (a ``CollisionWorld`` built from a map can:
+            its ``hits_occupied``).
 
     Attributes:
         bounds_min: Lowest corner of the volume the vehicle centre may use (bounds and
@@ -489,13 +500,57 @@ class PathPlanner:
         return all(self.motion_valid(w[i], w[i + 1]) for i in range(len(w) - 1))
 
     def _goal_problem(self, goal: FloatArray) -> PathStatus | None:
+        """Why a goal pose cannot be flown to: out of bounds, in collision, in unknown space; None if valid."""
         if not self.in_bounds(goal[:3]):
             return PathStatus.GOAL_OUT_OF_BOUNDS
-        if self.planning_world.in_collision(goal[:3], float(goal[3])):
-            if self.occupied_world is not None and not self.occupied_world.in_collision(goal[:3], float(goal[3])):
-                return PathStatus.GOAL_IN_UNKNOWN
-            return PathStatus.GOAL_IN_COLLISION
+        world = self.planning_world
+        if world.in_collision(goal[:3], float(goal[3])):
+            hits_occupied = getattr(world, "hits_occupied", None)  # optional part of a PlanningWorld
+            structure = hits_occupied(goal[:3], float(goal[3])) if hits_occupied is not None else None
+            if structure is None and self.occupied_world is not None:
+                structure = self.occupied_world.in_collision(goal[:3], float(goal[3]))
+            return PathStatus.GOAL_IN_UNKNOWN if structure is False else PathStatus.GOAL_IN_COLLISION
         return None
+
+    def edge_goal(self, start: ArrayLike, goal: ArrayLike) -> FloatArray | None:
+        """The edge of the known-free space on the way to a goal in unknown space.
+
+        The last valid pose, walking from ``goal`` back along the straight line to
+        ``start`` in steps of ``settings.alternative_goal_step``, that the start is not
+        cut off from; it faces the goal (into the unknown), so a forward camera clears
+        what lies ahead on arrival. None when no such pose lies farther than one step
+        from the start.
+
+        Args:
+            start: ``[x, y, z, yaw]`` NED (m, rad).
+            goal: ``[x, y, z, yaw]`` NED (m, rad).
+        """
+        s = _as_pose(start, "start")
+        g = _as_pose(goal, "goal")
+        g[:3] = np.clip(g[:3], self.bounds_min, self.bounds_max)
+        line = g[:3] - s[:3]
+        length = float(np.linalg.norm(line))
+        step = self.settings.alternative_goal_step
+        if length <= step:
+            return None
+        n = int(length / step)
+        fractions = 1.0 - np.arange(n) * step / length  # from the goal back towards the start
+        points = s[:3] + fractions[:, None] * line
+        horizontal = float(np.hypot(line[0], line[1]))
+        yaw = math.atan2(line[1], line[0]) if horizontal > 1e-6 else float(g[3])
+        yaw = float(s[3] + wrap_angle(yaw - s[3]))
+        yaws = np.full(len(points), yaw)
+        invalid = self.in_collision_batch(points, yaws) | np.asarray(
+            self.planning_world.in_collision_batch(points, yaws), dtype=bool
+        )
+        reachable = getattr(self.world, "reachable", None)
+        if reachable is not None:
+            invalid |= ~np.asarray(reachable(points, s[:3]), dtype=bool)
+        valid = np.flatnonzero(~invalid)
+        if len(valid) == 0:
+            return None
+        p = points[int(valid[0])]
+        return np.array([p[0], p[1], p[2], yaw])
 
     def _facing_travel(self, result: PathResult) -> PathResult:
         """On long paths, turn to face each piece's direction of travel before flying it.
@@ -574,13 +629,19 @@ class PathPlanner:
         return None
 
     # ------------------------------------------------------------------ planning
-    def plan(self, start: ArrayLike, goal: ArrayLike, time_budget: float | None = None) -> PathResult:
-        """Plan a path from ``start`` to ``goal``.
+    def plan(
+        self, start: ArrayLike, goal: ArrayLike, time_budget: float | None = None, *, to_known_edge: bool = False
+    ) -> PathResult:
+        """Plan a path from ``start`` to ``goal`` through known-free space.
 
         Args:
             start: ``[x, y, z, yaw]`` NED (m, rad).
             goal: ``[x, y, z, yaw]`` NED (m, rad); the vehicle looks along ``yaw``.
             time_budget: Planning budget (s); ``settings.time_budget`` when None.
+            to_known_edge: For a goal in unknown space, plan to the edge of the
+                known-free space towards it instead (:meth:`edge_goal`, facing into the
+                unknown); the result then says so in ``planned_goal``. False refuses such
+                a goal with :attr:`PathStatus.GOAL_IN_UNKNOWN`.
 
         Returns:
             The result; planning failures come back typed (see :class:`PathStatus`).
@@ -618,7 +679,7 @@ class PathPlanner:
                 )
             # Back out to the nearest valid pose first (as a vehicle nudged into the
             # margin by a disturbance would), then plan from there.
-            result = self.plan(escape, g, time_budget)
+            result = self.plan(escape, g, time_budget, to_known_edge=to_known_edge)
             if not result.solved:
                 return result
             waypoints = np.vstack([s, result.waypoints])
@@ -630,6 +691,20 @@ class PathPlanner:
                 message=f"start {where}: backed out {np.linalg.norm(escape[:3] - s[:3]):.2f} m; {result.message}",
             )
         problem = self._goal_problem(g)
+        if problem is PathStatus.GOAL_IN_UNKNOWN:
+            edge = self.edge_goal(s, g)
+            if to_known_edge and edge is not None:
+                result = self.plan(s, edge, time_budget)
+                return dataclasses.replace(
+                    result,
+                    planned_goal=edge if result.solved else None,
+                    message=f"goal {np.round(g, 3).tolist()} in unknown space: to the edge of the known-free space "
+                    f"{np.round(edge, 3).tolist()}; {result.message}",
+                )
+            text = f"goal {g.tolist()}: {problem.value} (not cleared by any sensor)" + (
+                "" if edge is None else f"; edge of the known-free space {np.round(edge, 3).tolist()}"
+            )
+            return PathResult(problem, empty, alternative_goal=edge, planner=name, message=text)
         if problem is not None:
             alt = self.alternative_goal(g)
             text = f"goal {g.tolist()}: {problem.value}" + (

@@ -86,15 +86,24 @@ class MappingSettings(OccupancySettings):
     Attributes:
         insert_every: Insert every k-th depth frame (1 = all); the others are dropped.
         pixel_stride: Use every k-th pixel of a depth frame in each direction.
+        clearing_range: How far (m, along the ray) a depth pixel without a return
+            clears the map: a camera that sees no texture within this range takes it
+            as no structure. The frame's range (the camera's, limited by the water's
+            visibility) and ``max_range`` also bound it; 0 clears only along rays that
+            hit something. 5 m is half the default camera's range: stereo matching on
+            a dim, low-texture surface is what fails first at range, and a structure
+            it missed there is still seen again closer in before the vehicle reaches it.
     """
 
     insert_every: int = 1
     pixel_stride: int = 2
+    clearing_range: float = 5.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
         checks.in_range(self, "insert_every", 1)
         checks.in_range(self, "pixel_stride", 1)
+        checks.non_negative(self, "clearing_range")
 
 
 @dataclass(frozen=True, kw_only=True)

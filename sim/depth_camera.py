@@ -3,8 +3,14 @@
 Each pixel's ray is cast from the camera centre with Embree; the depth is the hit
 distance projected on the optical axis (what a stereo camera reports), with Gaussian
 noise of standard deviation ``depth_noise_coeff * z^2`` (stereo disparity error grows
-with the square of depth). Pixels whose true depth lies outside
-``[min_range, max_range]`` are ``nan``.
+with the square of depth).
+
+Pixels follow the :class:`~merrow.types.DepthFrame` convention: ``+inf`` where the ray
+returned nothing it could see (no structure within ``max_range`` along the optical axis,
+nor within the water's visibility along the ray), ``nan`` where there is no measurement
+(a surface closer than ``min_range``). The frame's ``max_range`` is the camera's range
+limited by the visibility, so a ``+inf`` pixel says "nothing along this ray up to
+``frame.max_range``".
 """
 
 from __future__ import annotations
@@ -29,15 +35,24 @@ class DepthCamera:
         scene: The scene the rays are cast against.
     """
 
-    def __init__(self, config: DepthCameraSettings, scene: Scene, seed: int) -> None:
+    def __init__(
+        self, config: DepthCameraSettings, scene: Scene, seed: int, *, visibility: float | None = None
+    ) -> None:
         """Set up the camera.
 
         Args:
             config: Resolution, field of view, ranges, noise and mount.
             scene: The scene to image.
             seed: Seed of the depth noise.
+            visibility: Distance along a ray (m) beyond which nothing is seen in the water
+                (``Water.visibility``); None for clear water.
         """
+        if visibility is not None and not (math.isfinite(visibility) and visibility > 0.0):
+            raise ValueError(f"visibility: expected None or a distance > 0 (m), got {visibility!r}")
         self.config = config
+        self.visibility = visibility
+        self.max_range = config.max_range if visibility is None else min(config.max_range, float(visibility))
+        """What a frame's ``max_range`` says: no return means nothing up to this range (m)."""
         self.scene = scene
         self.intrinsics = CameraIntrinsics.from_fov(
             config.width, config.height, math.radians(config.horizontal_fov_deg)
@@ -51,6 +66,8 @@ class DepthCamera:
         self._rays_mount_columns: FloatArray = np.ascontiguousarray(self._rays_mount.T)
         # Longest ray that can still have a depth within max_range (image corners).
         self._ray_limit: FloatArray = config.max_range / self._cos_axis
+        if visibility is not None:
+            self._ray_limit = np.minimum(self._ray_limit, float(visibility))
         self._mount_matrix = self.mount.matrix()
 
     def camera_pose(self, body_pose: Pose) -> Pose:
@@ -58,7 +75,7 @@ class DepthCamera:
         return _pose(body_pose.matrix() @ self._mount_matrix)
 
     def true_depth(self, body_pose: Pose) -> FloatArray:
-        """Noise-free depth image (H, W) along the optical axis (m), ``nan`` out of range."""
+        """Noise-free depth image (H, W) along the optical axis (m): ``inf`` no return, ``nan`` too close."""
         world = body_pose.matrix() @ self._mount_matrix
         return self._depth(world)
 
@@ -66,9 +83,11 @@ class DepthCamera:
         rotation, centre = world[:3, :3], world[:3, 3]
         # (N, 3) view of the (3, N) product; the scene casts rays from any memory layout.
         directions = (rotation @ self._rays_mount_columns).astype(np.float32).T
-        depth = self.scene.raycast_from(centre, directions, self._ray_limit)
+        depth = self.scene.raycast_from(centre, directions, self._ray_limit)  # nan: no hit within the limit
         depth *= self._cos_axis
-        depth[(depth < self.config.min_range) | (depth > self.config.max_range)] = np.nan
+        too_close = depth < self.config.min_range  # a surface there, but no measurement: never clears
+        depth[np.isnan(depth) | (depth > self.config.max_range)] = np.inf
+        depth[too_close] = np.nan
         return depth.reshape(self.intrinsics.height, self.intrinsics.width)
 
     def capture(self, t: float, body_pose: Pose) -> DepthFrame:
@@ -80,8 +99,10 @@ class DepthCamera:
 
         Returns:
             The frame: depth (H, W) along the optical axis (m) with noise
-            ``N(0, (depth_noise_coeff * z^2)^2)``, ``nan`` where the true depth is outside
-            ``[min_range, max_range]`` or nothing was hit; the camera pose in NED.
+            ``N(0, (depth_noise_coeff * z^2)^2)``; ``+inf`` where nothing was seen within
+            range (beyond ``max_range`` or the visibility), ``nan`` where the true depth is
+            below ``min_range``; the camera pose in NED; ``max_range`` the range limited by
+            the visibility.
         """
         world = body_pose.matrix() @ self._mount_matrix
         depth = self._depth(world)
@@ -93,7 +114,7 @@ class DepthCamera:
             camera_pose=_pose(world),
             intrinsics=self.intrinsics,
             depth=depth,
-            max_range=self.config.max_range,
+            max_range=self.max_range,
         )
 
 

@@ -455,7 +455,12 @@ class Simulator:
         if self.settings.depth_camera and scene is not None:
             from merrow.sim.depth_camera import DepthCamera
 
-            self.depth_camera = DepthCamera(sensors.depth_camera, scene, int(seeds[3].generate_state(1)[0]))
+            self.depth_camera = DepthCamera(
+                sensors.depth_camera,
+                scene,
+                int(seeds[3].generate_state(1)[0]),
+                visibility=self.scenario.water.visibility,
+            )
         self._schedules = {
             "imu": _Schedule(sensors.imu.rate, self.dt),
             "pressure": _Schedule(sensors.pressure.rate, self.dt),

@@ -30,16 +30,20 @@ class Water:
         density: Water density (kg/m^3), in [900, 1100]; 1025 for sea water, 1000 fresh.
         depth: Depth of the flat seabed below the surface (m).
         seabed: Whether the seabed is part of the scene (rendered, sensed, collidable).
+        visibility: Distance (m) along a line of sight beyond which the camera sees
+            nothing (turbidity); it also bounds how far a ray that returned nothing clears
+            the map. None for clear water (the camera's own range is the limit).
     """
 
     density: float = 1025.0
     depth: float
     seabed: bool = True
+    visibility: float | None = None
 
     def __post_init__(self) -> None:
         checks.finite(self)
         checks.in_range(self, "density", 900.0, 1100.0)
-        checks.positive(self, "depth")
+        checks.positive(self, "depth", "visibility")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -35,7 +35,7 @@ def render(
     rng = np.full(len(world), np.inf)
     np.minimum.at(rng, ray_idx, np.linalg.norm(locations - pose.position, axis=1))
     depth = rng * optical[:, 2]
-    depth[~(rng <= max_range)] = np.nan
+    depth[~(rng <= max_range)] = np.inf  # no return within range (the DepthFrame convention)
     return DepthFrame(0.0, pose, intrinsics, depth.reshape(intrinsics.height, intrinsics.width), max_range)
 
 

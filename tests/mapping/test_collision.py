@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from merrow.mapping.collision import CollisionSettings, CollisionWorld
+from merrow.mapping.dense_view import VoxelState
 from merrow.mapping.occupancy import MapSettings, OccupancyMap
 from merrow.planner.paths import PathPlanner, PathStatus, PlannerSettings
 
@@ -71,34 +72,52 @@ def test_swept_check_catches_a_thin_wall_between_free_ends() -> None:
     assert np.max(np.abs(np.diff(yaws))) <= w.settings.swept_yaw_step + 1e-12
 
 
-def test_unknown_policy_guards_the_structure_without_trapping_the_vehicle(
+def test_unknown_is_an_obstacle_except_where_sensors_or_the_vehicle_cleared_it(
     cyl, small_settings: MapSettings, front_frame
 ) -> None:
     m = OccupancyMap(small_settings)
     vehicle_at = front_frame.camera_pose.position
-    empty = CollisionWorld(VEHICLE, CollisionSettings(margin=0.3, unknown_margin=1.0))
-    empty.update_from_map(m, vehicle_positions=[vehicle_at])
-    assert empty.version == 1 and len(empty.obstacle_centers) == 0  # nothing seen: nothing blocks
+    blind = CollisionWorld(VEHICLE, CollisionSettings(margin=0.3))
+    blind.update_from_map(m, vehicle_positions=[vehicle_at])
+    # Nothing seen yet: only the vehicle's own water is free.
+    assert not blind.in_collision(vehicle_at, 0.0) and not blind.in_collision(vehicle_at, 0.8)
+    assert blind.in_collision(vehicle_at + [1.5, 0.0, 0.0], 0.0)
+    far = np.array([-7.0, 7.0, 0.0])  # unknown, far from everything: an obstacle too
+    assert blind.in_collision(far, 0.0)
     m.insert_depth_frame(front_frame)
-    strict = CollisionWorld(VEHICLE, CollisionSettings(margin=0.3, unknown_margin=1.0))
+    strict = CollisionWorld(VEHICLE, CollisionSettings(margin=0.3))
     strict.update_from_map(m, vehicle_positions=[vehicle_at])
-    lenient = CollisionWorld(VEHICLE, CollisionSettings(unknown_is_obstacle=False, margin=0.3, unknown_margin=1.0))
-    lenient.update_from_map(m)
     behind = cyl.center + [0.0, cyl.radius + 0.3, 0.0]  # the unseen flank, close to the pile
-    assert strict.in_collision(cyl.center, 0.0) and strict.in_collision(behind, 0.0)
-    assert not lenient.in_collision(cyl.center, 0.0) and not lenient.in_collision(behind, 0.0)
+    assert strict.in_collision(cyl.center, 0.0) and strict.in_collision(behind, 0.0) and strict.in_collision(far, 0.0)
     assert not strict.in_collision(vehicle_at, 0.0)
-    assert not strict.in_collision(vehicle_at + [1.5, 0.0, 0.0], 0.0)  # seen free water
-    far = np.array([-7.0, 7.0, 0.0])  # unknown, but far from the structure
-    assert not strict.in_collision(far, 0.0)
+    assert not strict.in_collision(vehicle_at + [1.5, 0.0, 0.0], 0.0)  # seen free water, towards the pile
     assert strict.in_collision(cyl.center - [cyl.radius, 0.0, 0.0], 0.0)  # the seen surface
-    # The vehicle's own box is exempt even where unknown near the structure.
-    tight = CollisionWorld(VEHICLE, CollisionSettings(unknown_margin=4.0, margin=0.3))
-    tight.update_from_map(m)
-    assert tight.in_collision(vehicle_at, 0.0)
-    tight.update_from_map(m, vehicle_positions=[vehicle_at])
-    assert not tight.in_collision(vehicle_at, 0.0) and tight.version == 2
-    assert tight.map_revision == m.revision == 1
+    assert strict.hits_occupied(cyl.center - [cyl.radius, 0.0, 0.0], 0.0)
+    assert strict.hits_occupied(far, 0.0) is False  # blocked by unknown space, not by structure
+    assert CollisionWorld.from_points([[0.0, 0.0, 0.0]], 0.2, VEHICLE).hits_occupied(far, 0.0) is None
+    # The octree holds only the shell of unknown around the cleared water, not the whole volume.
+    unknown = int((m.view.state == VoxelState.UNKNOWN).sum())
+    assert len(strict.obstacle_centers) < unknown / 10
+    # The former rule, kept by name: unknown only near the structure; and no unknown at all.
+    near = CollisionWorld(VEHICLE, CollisionSettings(unknown="near_structure", margin=0.3, unknown_margin=1.0))
+    near.update_from_map(m, vehicle_positions=[vehicle_at])
+    lenient = CollisionWorld(VEHICLE, CollisionSettings(unknown="passable", margin=0.3))
+    lenient.update_from_map(m)
+    assert near.in_collision(behind, 0.0) and not near.in_collision(far, 0.0)
+    assert not lenient.in_collision(cyl.center, 0.0) and not lenient.in_collision(behind, 0.0)
+    with pytest.raises(ValueError, match="unknown"):
+        CollisionSettings(unknown="maybe")  # type: ignore[arg-type]
+
+
+def test_the_vehicle_water_is_free_at_every_heading(small_settings: MapSettings) -> None:
+    m = OccupancyMap(small_settings)
+    at = np.array([-4.0, 1.0, 5.0])
+    world = CollisionWorld(VEHICLE, CollisionSettings(margin=0.5))
+    world.update_from_map(m, vehicle_positions=[at])
+    yaws = np.linspace(-np.pi, np.pi, 73)
+    assert not world.in_collision_batch(np.tile(at, (len(yaws), 1)), yaws).any()
+    assert world.in_collision(at + [0.0, 0.0, 1.0], 0.0)  # a metre below: never been there
+    assert world.map_revision == m.revision
 
 
 def _hollow_sphere_map(settings: MapSettings, centre: np.ndarray, radius: float) -> OccupancyMap:
@@ -117,7 +136,7 @@ def test_water_enclosed_by_the_structure_is_unreachable_and_refused_by_the_plann
     centre = np.array([0.0, 0.0, 5.0])
     m = _hollow_sphere_map(small_settings, centre, 2.5)
     outside = centre + [-5.0, 0.0, 0.0]
-    world = CollisionWorld(VEHICLE, CollisionSettings(unknown_margin=0.6, margin=0.3))
+    world = CollisionWorld(VEHICLE, CollisionSettings(unknown="near_structure", unknown_margin=0.6, margin=0.3))
     world.update_from_map(m, vehicle_positions=[outside])
     assert not world.in_collision(centre, 0.0)  # the unseen inside is passable water...
     assert not world.reachable([centre], outside)[0]  # ...but there is no way in

@@ -211,3 +211,44 @@ def test_mark_free_box_can_leave_known_voxels_alone() -> None:
     assert changed > 0
     after = occupancy.state_at([[1.0, 0.0, 5.0], [1.0, 0.4, 5.0]])
     assert list(after) == [VoxelState.OCCUPIED, VoxelState.FREE]  # the wall stays, the unknown water is freed
+
+
+def test_no_return_pixels_clear_up_to_the_clearing_range_and_nan_never(cyl, small_settings: MapSettings) -> None:
+    # Looking away from the cylinder into open water: the whole image has no return.
+    pose = Pose([-3.0, 0.0, 5.0], [0.0, 0.0, np.pi])
+    frame = cyl.render(pose, max_range=6.0)
+    assert np.isposinf(frame.depth).all()
+    ignored = OccupancyMap(small_settings)
+    assert ignored.insert_depth_frame(frame).skipped == "empty_cloud"  # no clearing asked for
+    m = OccupancyMap(small_settings)
+    result = m.insert_depth_frame(frame, clearing_range=3.0)
+    assert result.skipped is None and result.n_inserted == 0 and len(result.changed) > 0
+    ahead = pose.position + np.array([-1.0, 0.0, 0.0]) * np.array([[0.5], [1.5], [2.6]])
+    assert np.all(m.state_at(ahead) == VoxelState.FREE)
+    assert m.state_at(pose.position + [-3.5, 0.0, 0.0])[0] == VoxelState.UNKNOWN  # beyond the clearing range
+    assert m.view.counts()[VoxelState.OCCUPIED] == 0
+    # The frame's range bounds the clearing too (e.g. a visibility of 2 m).
+    murky = DepthFrame(frame.t, frame.camera_pose, frame.intrinsics, frame.depth, 2.0)
+    short = OccupancyMap(small_settings)
+    short.insert_depth_frame(murky, clearing_range=3.0)
+    assert short.state_at(pose.position + [-1.5, 0.0, 0.0])[0] == VoxelState.FREE
+    assert short.state_at(pose.position + [-2.6, 0.0, 0.0])[0] == VoxelState.UNKNOWN
+    # Invalid pixels (nan: no measurement) clear nothing.
+    invalid = DepthFrame(frame.t, frame.camera_pose, frame.intrinsics, np.full_like(frame.depth, np.nan), 6.0)
+    untouched = OccupancyMap(small_settings)
+    assert untouched.insert_depth_frame(invalid, clearing_range=3.0).skipped == "empty_cloud"
+    assert untouched.view.counts()[VoxelState.FREE] == 0
+
+
+def test_a_voxel_hit_in_a_frame_is_not_cleared_by_the_same_frame(small_settings: MapSettings) -> None:
+    origin = np.array([-3.0, 0.1, 5.1])
+    target = np.array([[2.1, 0.1, 5.1]])
+    m = OccupancyMap(small_settings)
+    # One ray hits the voxel; another passes through it with no return (as beside a thin pile).
+    m.insert_point_cloud(target, origin, clear_points=np.array([[4.1, 0.1, 5.1]]))
+    assert m.state_at(target)[0] == VoxelState.OCCUPIED
+    assert m.state_at([[0.1, 0.1, 5.1], [3.1, 0.1, 5.1]]).tolist() == [VoxelState.FREE, VoxelState.FREE]
+    # In a later frame a no-return ray through it counts as a miss, like OctoMap's rays.
+    m.insert_point_cloud(np.zeros((0, 3)), origin, clear_points=np.array([[4.1, 0.1, 5.1]]))
+    assert m.octree_labels(target)[0] == m.state_at(target)[0]
+    assert np.array_equal(m.octree_labels(_all_centers(m)), m.view.state.reshape(-1))

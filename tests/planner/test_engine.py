@@ -73,3 +73,42 @@ def test_insert_every_keeps_every_kth_depth_frame() -> None:
         engine.ingest_depth(frame, frame.camera_pose)
     assert engine.frames_offered == 7
     assert inserted == pytest.approx([0.0, 0.3, 0.6])
+
+
+def test_the_start_water_is_free_for_the_planner_at_every_heading() -> None:
+    engine = _engine()
+    engine.update_world()
+    start = np.array([-5.0, 0.0, 5.0])
+    planner = engine.motion.planner
+    for yaw in np.linspace(-np.pi, np.pi, 37):
+        assert planner.is_valid([*start, yaw])  # the grown box at the padded margin, at any heading
+    assert planner.motion_valid([*start, 0.0], [*start, 3.0])  # turning on the spot
+    assert not planner.is_valid([-3.0, 0.0, 5.0, 0.0])  # 2 m ahead: nothing has seen it
+
+
+def test_open_water_frames_clear_up_to_the_clearing_range() -> None:
+    open_water = DepthFrame(0.0, Pose([-4.8, 0.0, 5.0]), INTRINSICS, np.full((24, 32), np.inf), 8.0)
+    cleared = _engine()
+    cleared.ingest_depth(open_water, open_water.camera_pose)
+    assert cleared.empty_frames == 1  # nothing within range...
+    ahead = [[-2.0, 0.0, 5.0], [0.0, 0.0, 5.0]]
+    assert cleared.map.state_at(ahead).tolist() == [1, 0]  # ...but free up to 5 m (FREE, then UNKNOWN)
+    blind = _engine(mapping=MappingSettings(clearing_range=0.0))
+    blind.ingest_depth(open_water, open_water.camera_pose)
+    assert blind.map.state_at(ahead).tolist() == [0, 0]
+    with pytest.raises(ValueError, match="clearing_range"):
+        MappingSettings(clearing_range=-1.0)
+
+
+def test_suggestions_are_goals_the_planner_accepts() -> None:
+    engine = _engine()
+    frame = _wall_frame(0.0)
+    engine.ingest_depth(frame, frame.camera_pose)
+    engine.tick(0.5, VehicleState(eta=np.array([-5.0, 0.0, 5.0, 0.0, 0.0, 0.0])))
+    suggestions = engine.state.suggestions
+    assert suggestions
+    planner = engine.motion.planner
+    start = np.array([-5.0, 0.0, 5.0, 0.0])
+    for s in suggestions:
+        assert planner.is_valid(s.goal)
+        assert planner.plan(start, s.goal).status.value not in ("goal_in_unknown", "goal_in_collision")

@@ -469,3 +469,41 @@ def test_long_paths_face_the_direction_of_travel(pile_world: CollisionWorld) -> 
     assert planner.path_valid(w)
     short = planner.plan(start, [-5.0, -6.0, 6.0, 1.0])
     assert "facing" not in short.message  # short moves keep their interpolated heading
+
+
+def test_goal_in_unseen_water_is_refused_or_planned_to_the_edge_of_the_known_free_space() -> None:
+    from merrow.mapping.occupancy import MapSettings, OccupancyMap
+    from merrow.types import Bounds
+
+    settings = MapSettings(bounds_min=(-8.0, -8.0, 0.0), bounds_max=(8.0, 8.0, 12.0))
+    m = OccupancyMap(settings)
+    start = np.array([-6.0, 0.0, 6.0, 0.0])
+    # Rays without a return clear a fan 5 m ahead; a patch of wall off to the side is seen.
+    yaw, pitch = np.meshgrid(np.radians(np.linspace(-40, 40, 81)), np.radians(np.linspace(-30, 30, 61)))
+    fan = np.stack([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)], axis=-1).reshape(-1, 3)
+    patch = np.stack(np.meshgrid([-3.0], np.arange(1.5, 2.5, 0.05), np.arange(5.0, 7.0, 0.05)), axis=-1).reshape(-1, 3)
+    m.insert_point_cloud(patch, start[:3], clear_points=start[:3] + 5.0 * fan)
+    world = CollisionWorld(VEHICLE.size, CollisionSettings(margin=0.3))
+    world.update_from_map(m, vehicle_positions=[start[:3]])
+    planner = PathPlanner.from_bounds(
+        world, Bounds(settings.bounds_min, settings.bounds_max), PlannerSettings(seed=3, face_travel_distance=0.0)
+    )
+    assert planner.plan(start, [-3.5, 0.0, 6.0, 0.0]).solved  # inside the cleared fan
+    unseen = [2.0, 0.5, 6.0, 0.0]  # 8 m ahead: beyond where the rays cleared
+    refused = planner.plan(start, unseen)
+    assert refused.status is PathStatus.GOAL_IN_UNKNOWN and refused.waypoints.shape == (0, 4)
+    edge = refused.alternative_goal
+    assert edge is not None and planner.is_valid(edge)
+    towards = np.asarray(unseen[:3]) - start[:3]
+    assert abs(math.remainder(edge[3] - math.atan2(towards[1], towards[0]), 2 * math.pi)) < 1e-9  # facing it
+    offset = edge[:3] - start[:3]
+    assert np.linalg.norm(np.cross(offset, towards)) < 1e-6 * np.linalg.norm(towards)  # on the line there
+    assert 2.0 < np.linalg.norm(offset) < 5.0
+    # One step farther along the line is not valid any more: it is the edge.
+    step = planner.settings.alternative_goal_step * towards / np.linalg.norm(towards)
+    assert not planner.is_valid(np.array([*(edge[:3] + step), edge[3]]))
+    flown = planner.plan(start, unseen, to_known_edge=True)
+    assert flown.solved and flown.planned_goal is not None and np.allclose(flown.planned_goal, edge)
+    assert np.allclose(flown.waypoints[-1], edge)
+    # A goal next to the seen patch is in collision with structure, not in unknown space.
+    assert planner.plan(start, [-3.4, 2.0, 6.0, 0.0]).status is PathStatus.GOAL_IN_COLLISION

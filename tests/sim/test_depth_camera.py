@@ -106,11 +106,12 @@ def test_noise_is_seeded(scene: Scene) -> None:
     assert not np.allclose(a, c)
 
 
-def test_pixels_outside_the_depth_range_are_nan(scene: Scene) -> None:
+def test_no_return_is_inf_and_too_close_is_nan(scene: Scene) -> None:
     config = DepthCameraSettings(depth_noise_coeff=0.0, min_range=0.5, max_range=10.0)
     camera = DepthCamera(config, scene, seed=0)
-    assert np.isnan(camera.capture(0.0, Pose([-12.2, 0.0, 20.0])).depth).all()  # 12 m away
-    assert np.isnan(camera.capture(0.0, Pose([-0.6, 0.0, 20.0])).depth).all()  # 0.4 m away
+    far = camera.capture(0.0, Pose([-12.2, 0.0, 20.0])).depth  # the wall 12 m away: nothing within range
+    assert np.isposinf(far).all()
+    assert np.isnan(camera.capture(0.0, Pose([-0.6, 0.0, 20.0])).depth).all()  # 0.4 m away: no measurement
     # Seen at 60 deg, the plane spans depths on both sides of max_range.
     body = Pose([-6.0, 0.0, 20.0], np.radians([0.0, 0.0, 60.0]))
     depth = camera.capture(0.0, body).depth
@@ -119,6 +120,28 @@ def test_pixels_outside_the_depth_range_are_nan(scene: Scene) -> None:
     assert 0.1 < inside.mean() < 0.9
     margin = np.abs(expected - 10.0) > 1e-3  # pixels right at the limit may go either way
     assert np.array_equal(np.isfinite(depth)[margin], inside[margin])
+    # Beyond max_range, or facing away from the wall: no return (inf), never nan.
+    assert np.isposinf(depth[margin & ~inside]).all()
+    assert not np.isnan(depth).any()
+
+
+def test_visibility_limits_what_is_seen_and_the_frame_range(scene: Scene) -> None:
+    config = DepthCameraSettings(depth_noise_coeff=0.0, min_range=0.3, max_range=10.0)
+    body = Pose([-6.2, 0.0, 20.0])  # the wall 6 m ahead of the camera
+    clear = DepthCamera(config, scene, seed=0).capture(0.0, body)
+    murky = DepthCamera(config, scene, seed=0, visibility=4.0)
+    turbid = murky.capture(0.0, body)
+    assert clear.max_range == 10.0 and turbid.max_range == 4.0
+    assert np.isfinite(clear.depth).all() and np.isposinf(turbid.depth).all()
+    near = murky.capture(0.0, Pose([-3.2, 0.0, 20.0]))  # 3 m: seen where the ray is shorter than 4 m
+    k = murky.intrinsics
+    u, v = np.meshgrid(np.arange(k.width), np.arange(k.height))
+    ray_length = 3.0 * np.sqrt(1.0 + ((u - k.cx) / k.fx) ** 2 + ((v - k.cy) / k.fy) ** 2)
+    sure = np.abs(ray_length - 4.0) > 1e-3
+    assert np.array_equal(np.isfinite(near.depth)[sure], (ray_length <= 4.0)[sure])
+    assert 0.05 < np.isposinf(near.depth).mean() < 0.95
+    with pytest.raises(ValueError, match="visibility"):
+        DepthCamera(config, scene, seed=0, visibility=0.0)
 
 
 def test_mount_pitched_down_sees_the_seabed(scene: Scene) -> None:

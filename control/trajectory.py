@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -39,6 +39,9 @@ from ruckig import Trajectory as _RuckigSegment
 from merrow import checks
 from merrow.frames import FloatArray, wrap_angle
 from merrow.types import ReferenceSample
+
+SpeedCap = Callable[[FloatArray, FloatArray, "MotionLimits"], float]
+"""Largest speed (m/s) along the segment between two nodes ``[x, y, z, yaw]`` under the given limits (``inf``: none)."""
 
 __all__ = [
     "CheckedTrajectory",
@@ -279,6 +282,7 @@ class RuckigTrajectory:
         settings: TrajectorySettings = TrajectorySettings(),
         stop_at: ArrayLike | None = None,
         brake_first: bool = False,
+        speed_cap: SpeedCap | None = None,
     ) -> RuckigTrajectory:
         """Trajectory from a start state through every waypoint, ending at rest.
 
@@ -294,6 +298,9 @@ class RuckigTrajectory:
                 node i the i-th kept waypoint); used by the corner fallback.
             brake_first: Brake the start state to rest before the first segment (then
                 every segment starts at rest on a straight line).
+            speed_cap: Largest speed along each segment (e.g. from the free distance
+                ahead); its translation velocity limits are scaled down to it, and the
+                pass-through velocities at its ends to the smaller limits of both sides.
 
         Returns:
             The trajectory.
@@ -331,13 +338,26 @@ class RuckigTrajectory:
                 raise TrajectoryError(f"stop_at: expected {n} flags (one per node), got {forced.size}")
             stopped |= forced
         velocities = _pass_through_velocities(nodes, lim, settings.blend, stopped)
+        seg_limits = [lim] * n
+        if speed_cap is not None:
+            entry = [state[1]] + list(velocities[1:])
+            for k in range(1, n):
+                straight = _along(entry[k - 1], nodes[k - 1], nodes[k]) and _along(
+                    velocities[k], nodes[k - 1], nodes[k]
+                )
+                seg_limits[k] = _capped(lim, nodes[k - 1], nodes[k], speed_cap(nodes[k - 1], nodes[k], lim), straight)
+            for k in range(1, n - 1):
+                bound = (1.0 - 1e-6) * np.minimum(seg_limits[k].velocity, seg_limits[k + 1].velocity)
+                over = float(np.max(np.abs(velocities[k]) / bound))
+                if over > 1.0:
+                    velocities[k] = velocities[k] / over
         velocities[0] = state[1]
         at_rest = not (np.any(state[1] != 0.0) or np.any(state[2] != 0.0))
         stopped[0] = at_rest
         current = (nodes[0], state[1], state[2])
         otg = Ruckig(_DOF)
         for k in range(1, n):
-            seg = _segment(otg, current, nodes[k], velocities[k], lim)
+            seg = _segment(otg, current, nodes[k], velocities[k], seg_limits[k])
             segments.append(seg)
             p, v, a = seg.at_time(seg.duration)
             current = (np.array(p), np.array(v), np.array(a))
@@ -349,6 +369,37 @@ class RuckigTrajectory:
             )
             segments.append(seg)
         return cls(segments, t_start, lim, nodes, velocities, stopped, braked)
+
+
+def _along(velocity: FloatArray, a: FloatArray, b: FloatArray) -> bool:
+    """True when ``velocity`` (4,) is zero or parallel to the translation ``a`` -> ``b`` (a straight segment)."""
+    v = np.asarray(velocity, dtype=float)[:3]
+    d = b[:3] - a[:3]
+    nv, nd = float(np.linalg.norm(v)), float(np.linalg.norm(d))
+    return nv < 1e-9 or (nd > 1e-9 and float(np.linalg.norm(np.cross(v, d))) <= 1e-6 * nv * nd and float(v @ d) > 0)
+
+
+def _capped(lim: MotionLimits, a: FloatArray, b: FloatArray, cap: float, straight: bool) -> MotionLimits:
+    """``lim`` with the translation velocities scaled so the speed along ``a`` -> ``b`` is at most ``cap`` (m/s).
+
+    A straight (phase-synchronised) segment moves along the line, so its speed is the
+    line's; a blended one may leave it, so the whole velocity vector is bounded.
+    """
+    step = np.abs(b[:3] - a[:3])
+    length = float(np.linalg.norm(step))
+    if not math.isfinite(cap) or length < 1e-9:
+        return lim
+    u = step / length
+    moving = u > 1e-9
+    if straight:
+        line_speed = float(np.min(lim.velocity[:3][moving] / u[moving]))
+    else:
+        line_speed = float(np.linalg.norm(lim.velocity[:3]))
+    if cap >= line_speed:
+        return lim
+    velocity = lim.velocity.copy()
+    velocity[:3] *= max(cap, 1e-3) / line_speed
+    return MotionLimits(velocity, lim.acceleration, lim.jerk)
 
 
 def _as_vec4(value: ArrayLike, name: str) -> FloatArray:
@@ -574,6 +625,7 @@ def build_checked_trajectory(
     start_time: float | None = None,
     settings: TrajectorySettings = TrajectorySettings(),
     unchecked_lead: int = 0,
+    speed_cap: SpeedCap | None = None,
 ) -> CheckedTrajectory:
     """Blended trajectory through the waypoints, re-checked, with stop-at-waypoint fallback.
 
@@ -596,6 +648,7 @@ def build_checked_trajectory(
         unchecked_lead: Leading path segments that are not checked and end at rest: a
             path that backs out of the margin first (the planner's escape) starts
             inside it by construction.
+        speed_cap: Largest speed along each segment (see :meth:`RuckigTrajectory.from_waypoints`).
 
     Returns:
         The checked trajectory.
@@ -604,7 +657,7 @@ def build_checked_trajectory(
     stop: NDArray[np.bool_] | None = None
     lead_stop: NDArray[np.bool_] | None = None
     if unchecked_lead > 0:
-        probe = RuckigTrajectory.from_waypoints(waypoints, limits, start, start_time, settings)
+        probe = RuckigTrajectory.from_waypoints(waypoints, limits, start, start_time, settings, speed_cap=speed_cap)
         lead_stop = np.zeros(len(probe.node_stopped), dtype=bool)
         lead_stop[min(unchecked_lead, len(lead_stop) - 1)] = True
         stop = lead_stop.copy()
@@ -612,7 +665,7 @@ def build_checked_trajectory(
     while True:
         attempts += 1
         traj = RuckigTrajectory.from_waypoints(
-            waypoints, limits, start, start_time, settings, stop_at=stop, brake_first=brake
+            waypoints, limits, start, start_time, settings, stop_at=stop, brake_first=brake, speed_cap=speed_cap
         )
         t_from = None
         if lead_stop is not None:

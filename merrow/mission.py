@@ -178,6 +178,9 @@ class MissionRunner:
         self._reference = _EngineReference(self.engine)
         self._camera_mount = camera.mount
         self._steps_per_tick = max(1, int(round(TICK_PERIOD / sim.dt)))
+        # The runtime monitor runs at the controller's rate, on the estimate it sees.
+        self._steps_per_control = max(1, int(round(1.0 / (sim.settings.controller_rate * sim.dt))))
+        self._steps = 0
         self._last_estimate = sim.state
         self._ready = True
 
@@ -213,6 +216,9 @@ class MissionRunner:
         started = time.perf_counter()
         sim = self.simulator
         result = sim.step(self._reference)
+        self._steps += 1
+        if self._steps % self._steps_per_control == 0:
+            self.engine.monitor(result.t, result.estimate)
         for message in result.messages:
             if isinstance(message, DepthFrame):
                 estimated = Pose.from_eta(result.estimate.eta).compose(self._camera_mount)
@@ -297,6 +303,12 @@ class MissionRunner:
             "goals": len(state.goals),
             "goals_refused": sum(1 for e in state.events if e.what == "refused"),
             "replans": sum(1 for e in state.events if e.what == "replan"),
+            "arrivals": sum(1 for e in state.events if e.what == "arrived"),
+            "goals_dropped": state.goals_dropped,
+            "monitor_stops": state.monitor_stops,
+            "tracking_violations": state.tracking_violations,
+            "safety_events": state.safety_events,
+            "estimated_clearance_violations": state.estimated_clearance_violations,
             "mode_switches": state.mode_switches,
             "operator_actions": operator_actions,
             "wall_time_s": self.wall_time,

@@ -28,11 +28,13 @@ import numpy as np
 import py_trees
 
 from merrow.control.vehicle_model import VehicleModel
-from merrow.frames import FloatArray, Pose
+from merrow.frames import FloatArray, Pose, wrap_angle
 from merrow.mapping.collision import CollisionWorld
 from merrow.mapping.occupancy import MapSettings, OccupancyMap
 from merrow.planner.arbitration import Arbiter, DecisionKind, Mode
 from merrow.planner.behaviour import build_tree
+from merrow.planner.lookahead import Lookahead
+from merrow.planner.monitor import MonitorVerdict, RuntimeMonitor, estimate_start, margin_in_force
 from merrow.planner.operators import MissionStatus, Operator
 from merrow.planner.paths import PathPlanner
 from merrow.planner.replanning import MotionMode, SafeMotion
@@ -108,6 +110,13 @@ class EngineState:
         last_rejection: Why the last operator goal was refused, or None.
         mode_switches: Number of changes between shared and autonomous mode.
         goals: Every goal flown: (time, ``[x, y, z, yaw]``, origin).
+        monitor_stops: Stops the runtime monitor made.
+        safety_events: Stops on a trajectory that enters the margin (no candidate
+            stayed out of it).
+        estimated_clearance_violations: Times the estimated vehicle box entered the
+            margin (counted when it enters).
+        tracking_violations: Monitor stops for a tracking error above the bound.
+        goals_dropped: Goals not reached within the tolerances after their retries.
     """
 
     suggestions: list[Suggestion] = field(default_factory=list)
@@ -121,6 +130,11 @@ class EngineState:
     last_rejection: str | None = None
     mode_switches: int = 0
     goals: list[tuple[float, FloatArray, str]] = field(default_factory=list)
+    monitor_stops: int = 0
+    safety_events: int = 0
+    estimated_clearance_violations: int = 0
+    tracking_violations: int = 0
+    goals_dropped: int = 0
 
 
 class AutonomyEngine:
@@ -232,8 +246,14 @@ class AutonomyEngine:
         self._carve_half_extents = np.array([half_diagonal, half_diagonal, 0.5 * height]) + grow
         self.map.mark_free_box(start.eta[:3], self._carve_half_extents)
         self.world = CollisionWorld(self.vehicle_size, self.collision_settings)
+        self.margin = motion.collision.margin
+        """The collision margin in force (m): the configured one plus ``k * sigma``, quantised."""
         planner = PathPlanner.from_bounds(self.world, bounds, self.planner_settings, seabed_depth)
-        self.motion = SafeMotion(planner, model.config.limits, motion.replan)
+        self.lookahead = Lookahead(self.map.view, self.vehicle_size, lambda: self.margin, motion.lookahead)
+        self.motion = SafeMotion(planner, model.config.limits, motion.replan, self.lookahead)
+        self.runtime_monitor = RuntimeMonitor(motion.monitor)
+        self._replan_at: float | None = None
+        self._retries = 0
         self._hold_pose = self._pose4(start)
         self.state.visited.append(start.eta[:3].copy())
         self.tree = build_tree(self)
@@ -271,6 +291,7 @@ class AutonomyEngine:
         """Run the behaviour tree once at mission time ``t`` with the latest estimate."""
         self.estimate = estimate
         self._t = t
+        self._update_margin()
         position = estimate.eta[:3]
         if np.linalg.norm(position - self.state.visited[-1]) >= 1.0:
             self.state.visited.append(position.copy())
@@ -288,6 +309,65 @@ class AutonomyEngine:
             return ref
         hold = self._hold_pose
         return ReferenceSample(t, hold.copy(), np.zeros(4), np.zeros(4))
+
+    def _update_margin(self) -> None:
+        """Grow the margin in force with the estimate's position sigma (quantised; the obstacles are shared)."""
+        m = self.motion_settings
+        margin = margin_in_force(m, self.margin, self.estimate.position_std)
+        if abs(margin - self.margin) < 1e-9:
+            return
+        self.margin = margin
+        planner = self.motion.planner
+        planner.world = self.world if margin <= m.collision.margin else self.world.with_margin(margin)
+        self.log("margin", f"margin {margin:.2f} m (position sigma {self.estimate.position_std:.3f} m)")
+
+    def _estimate_start(self, t: float) -> ReferenceSample:
+        return estimate_start(t, self.estimate, self.motion.reference(t))
+
+    def _replan_start(self, t: float) -> ReferenceSample | None:
+        """The estimated state when it is far from the reference, else None (start from the reference)."""
+        ref = self.motion.reference(t)
+        if ref is None:
+            return None
+        error = float(np.linalg.norm(self.estimate.eta[:3] - ref.position[:3]))
+        return self._estimate_start(t) if error > self.motion_settings.monitor.replan_from_estimate else None
+
+    def monitor(self, t: float, estimate: VehicleState) -> MonitorVerdict | None:
+        """Check the estimated state at mission time ``t``; call it every control period.
+
+        The estimated vehicle box (with the margin in force) is checked against the
+        collision world, the tracking error against its bound. On a violation the
+        vehicle stops on the safest stop candidate from the estimated state (a
+        ``safety`` event when even that enters the margin) and replans from the
+        estimate once stopped.
+
+        Returns:
+            The verdict (None when the monitor is off).
+        """
+        settings = self.motion_settings.monitor
+        if not settings.enabled:
+            return None
+        self.estimate = estimate
+        self._update_margin()
+        verdict = self.runtime_monitor.check(t, estimate, self.motion.reference(t), self.motion.planner.world)
+        if verdict.entered_margin:
+            self.state.estimated_clearance_violations += 1
+        if not verdict.violated or t < self.runtime_monitor.quiet_until or self.state.finished:
+            return verdict
+        self._t = max(self._t, t)
+        start = self._estimate_start(t)
+        update = self.motion.emergency_stop(start, self.runtime_monitor.came_from)
+        assert update.trajectory is not None
+        self.state.monitor_stops += 1
+        if verdict.tracking_exceeded:
+            self.state.tracking_violations += 1
+        self.runtime_monitor.quiet_until = update.trajectory.end_time + settings.cooldown
+        self._replan_at = update.trajectory.end_time if self.state.active_goal is not None else None
+        self.log("monitor", f"{verdict.describe()}: {update.reason}")
+        if not update.safe:
+            self.state.safety_events += 1
+            self.log("safety", update.reason)
+        return verdict
 
     @property
     def time(self) -> float:
@@ -452,10 +532,16 @@ class AutonomyEngine:
         return None
 
     def _start_reference(self) -> ReferenceSample | FloatArray:
+        """Where a new plan starts: the reference (continuity), or the estimate when it is far from it."""
         ref = self.motion.reference(self._t)
-        return ref if ref is not None else self._pose4(self.estimate)
+        if ref is None:
+            return self._pose4(self.estimate)
+        from_estimate = self._replan_start(self._t)
+        return from_estimate if from_estimate is not None else ref
 
     def _go(self, goal: FloatArray, origin: str, suggestion_id: str | None) -> None:
+        self._replan_at = None
+        self._retries = 0
         update = self.motion.set_goal(self._t, goal, self._start_reference())
         label = suggestion_id or "operator goal"
         if update.mode is MotionMode.FOLLOWING:
@@ -486,33 +572,81 @@ class AutonomyEngine:
 
     def execute(self) -> py_trees.common.Status:
         """Follow the trajectory and keep it safe; RUNNING while flying, SUCCESS when idle."""
-        update = self.motion.update(self._t)
+        t = self._t
+        if self._replan_at is not None and self.motion.mode is MotionMode.HOLDING:
+            if t < self._replan_at:
+                return py_trees.common.Status.RUNNING  # the monitor's stop is being flown
+            self._replan_at = None
+            if self.state.active_goal is not None:
+                self._replan_to_active(self._estimate_start(t), "after a monitor stop")
+        update = self.motion.update(t, self._replan_start(t))
         if update.replanned:
             self.log("replan", update.reason)
+            if not update.safe:
+                self.state.safety_events += 1
+                self.log("safety", update.reason)
             if update.mode is MotionMode.HOLDING and self.state.active_goal is not None:
-                self._failed_goals.append(self.state.active_goal)
-                self.arbiter.goal_failed(self._t, update.reason)
-                self.state.active_goal = None
+                self._goal_failed(update.reason)
         if self.motion.mode is MotionMode.FOLLOWING:
             return py_trees.common.Status.RUNNING
         if self.motion.mode is MotionMode.ARRIVED and self.state.active_goal is not None:
-            if self._arrived_at is None:
-                self._arrived_at = self._t
-            close = (
-                np.linalg.norm(self.estimate.eta[:3] - self.state.active_goal[:3])
-                <= self.motion_settings.goal_tolerance
-            )
-            if close or self._t - self._arrived_at > 10.0:
-                self.log("arrived", f"{self.state.active_origin} goal {np.round(self.state.active_goal, 2).tolist()}")
-                self.state.visited.append(self.estimate.eta[:3].copy())
-                self._examine(self.state.active_goal)
-                # A viewpoint is flown once: if arriving did not clear what drew the
-                # vehicle there, going again would not either (Yamauchi's rule too).
-                self._failed_goals.append(self.state.active_goal)
-                self.state.active_goal = None
-                self._last_cycle = -math.inf  # fresh suggestions from the new viewpoint
-            else:
-                return py_trees.common.Status.RUNNING
+            return self._arrival(t)
+        return py_trees.common.Status.SUCCESS
+
+    def _goal_failed(self, reason: str) -> None:
+        assert self.state.active_goal is not None
+        self._failed_goals.append(self.state.active_goal)
+        self.arbiter.goal_failed(self._t, reason)
+        self.state.active_goal = None
+
+    def _replan_to_active(self, start: ReferenceSample, why: str) -> None:
+        """Plan again to the active goal from ``start``; the goal fails when no way is found."""
+        assert self.state.active_goal is not None
+        update = self.motion.set_goal(self._t, self.state.active_goal, start)
+        self.log("replan", f"{why}: {update.reason}")
+        if not update.safe:
+            self.state.safety_events += 1
+            self.log("safety", update.reason)
+        if update.mode is not MotionMode.FOLLOWING:
+            self._goal_failed(update.reason)
+
+    def _arrival(self, t: float) -> py_trees.common.Status:
+        """At the end of the trajectory: arrived within both tolerances, or wait, retry or drop."""
+        goal = self.state.active_goal
+        assert goal is not None
+        if self._arrived_at is None:
+            self._arrived_at = t
+        m = self.motion_settings
+        distance = float(np.linalg.norm(self.estimate.eta[:3] - goal[:3]))
+        heading = abs(float(wrap_angle(self.estimate.eta[5] - goal[3])))
+        if distance <= m.goal_tolerance and heading <= m.heading_tolerance:
+            self.log("arrived", f"{self.state.active_origin} goal {np.round(goal, 2).tolist()}")
+            self.state.visited.append(self.estimate.eta[:3].copy())
+            self._examine(goal)
+            # A viewpoint is flown once: if arriving did not clear what drew the
+            # vehicle there, going again would not either (Yamauchi's rule too).
+            self._failed_goals.append(goal)
+            self.state.active_goal = None
+            self._last_cycle = -math.inf  # fresh suggestions from the new viewpoint
+            return py_trees.common.Status.SUCCESS
+        if t - self._arrived_at <= m.arrival_timeout:
+            return py_trees.common.Status.RUNNING
+        reason = (
+            f"goal {np.round(goal, 2).tolist()} not reached: {distance:.2f} m (tolerance {m.goal_tolerance:g}) "
+            f"and {math.degrees(heading):.0f} deg (tolerance {math.degrees(m.heading_tolerance):.0f}) off "
+            f"{m.arrival_timeout:g} s after the trajectory ended"
+        )
+        self._arrived_at = None
+        if self._retries < m.arrival_retries:
+            self._retries += 1
+            self.log("retry", f"{reason}; retry {self._retries} of {m.arrival_retries} from the estimate")
+            self._replan_to_active(self._estimate_start(t), "retry")
+            return py_trees.common.Status.RUNNING
+        self.state.goals_dropped += 1
+        self.log("dropped", reason)
+        self._goal_failed(reason)
+        self.motion.hold(t)
+        self._last_cycle = -math.inf
         return py_trees.common.Status.SUCCESS
 
     def _examine(self, pose: FloatArray) -> None:

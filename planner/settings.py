@@ -15,6 +15,8 @@ from merrow import checks
 from merrow.mapping.collision import CollisionSettings
 from merrow.mapping.occupancy import OccupancySettings
 from merrow.planner.arbitration import ArbiterSettings
+from merrow.planner.lookahead import LookaheadSettings
+from merrow.planner.monitor import MonitorSettings
 from merrow.planner.paths import PlannerSettings
 from merrow.planner.replanning import ReplanSettings
 from merrow.planner.sensor_model import SensorModelSettings
@@ -106,7 +108,20 @@ class MotionSettings:
         planner: The path planner (its ``seed`` None follows the engine's seed).
         replan: Planning budget and trajectory settings of the motion layer.
         collision_update_period: Seconds between rebuilds of the collision octree (s).
-        goal_tolerance: Distance to the goal that counts as arrived (m).
+        goal_tolerance: Distance (m) from the estimated position to the goal within
+            which (and within ``heading_tolerance``) the goal counts as reached.
+        heading_tolerance: Heading error (rad) within which the goal counts as reached.
+        arrival_timeout: Seconds after the trajectory ended within which the goal must
+            be reached; then it is retried or dropped.
+        arrival_retries: Replans (from the estimate) to a goal not reached in time
+            before it is dropped.
+        sigma_gain: ``k`` of the margin in force, ``collision.margin + k * sigma`` with
+            sigma the estimate's position standard deviation (m per m).
+        margin_step: The ``k * sigma`` part is rounded up to whole steps (m), so the
+            margin in force changes seldom.
+        max_margin_growth: Largest ``k * sigma`` part (m).
+        lookahead: Facing and speed-cap rules near unseen space.
+        monitor: The runtime monitor on the estimated state.
     """
 
     collision: CollisionSettings = CollisionSettings()
@@ -114,7 +129,16 @@ class MotionSettings:
     replan: ReplanSettings = ReplanSettings()
     collision_update_period: float = 2.0
     goal_tolerance: float = 0.5
+    heading_tolerance: float = 0.35
+    arrival_timeout: float = 10.0
+    arrival_retries: int = 1
+    sigma_gain: float = 2.0
+    margin_step: float = 0.05
+    max_margin_growth: float = 1.0
+    lookahead: LookaheadSettings = LookaheadSettings()
+    monitor: MonitorSettings = MonitorSettings()
 
     def __post_init__(self) -> None:
         checks.finite(self)
-        checks.positive(self, "collision_update_period", "goal_tolerance")
+        checks.positive(self, "collision_update_period", "goal_tolerance", "heading_tolerance", "margin_step")
+        checks.non_negative(self, "arrival_timeout", "arrival_retries", "sigma_gain", "max_margin_growth")

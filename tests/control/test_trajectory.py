@@ -158,3 +158,26 @@ def test_single_waypoint_holds() -> None:
     s = traj.sample(4.0)
     np.testing.assert_allclose(s.position, [1, 2, 3, 0.5])
     np.testing.assert_allclose(s.velocity, 0.0)
+
+
+def test_a_segment_speed_cap_bounds_the_speed_of_that_segment_only() -> None:
+    # A blended path of three straight pieces; the middle one is capped at 0.15 m/s.
+    wps = np.array([[0.0, 0.0, 5.0, 0.0], [4.0, 0.0, 5.0, 0.0], [6.0, 1.0, 5.0, 0.0], [10.0, 1.0, 5.0, 0.0]])
+    middle = (wps[1], wps[2])
+
+    def cap(a: np.ndarray, b: np.ndarray, lim: MotionLimits) -> float:
+        return 0.15 if np.allclose(a[:3], middle[0][:3]) and np.allclose(b[:3], middle[1][:3]) else math.inf
+
+    free = RuckigTrajectory.from_waypoints(wps, LIMITS)
+    capped = RuckigTrajectory.from_waypoints(wps, LIMITS, speed_cap=cap)
+    times = capped.segment_times()
+    inside = np.linspace(times[1], times[2], 2000)
+    _, v, _ = capped.sample_many(inside)
+    assert np.max(np.linalg.norm(v[:, :3], axis=1)) <= 0.15 * (1 + 1e-6)
+    # The other pieces still reach the vehicle's speed, and the capped path ends where it should.
+    _, v_all, _ = capped.sample_many(np.linspace(capped.start_time, capped.end_time, 4000))
+    assert np.max(np.linalg.norm(v_all[:, :3], axis=1)) > 0.55
+    np.testing.assert_allclose(capped.sample(capped.end_time).position, wps[-1], atol=1e-6)
+    _, v_free, _ = free.sample_many(np.linspace(free.segment_times()[1], free.segment_times()[2], 2000))
+    assert np.max(np.linalg.norm(v_free[:, :3], axis=1)) > 0.3  # uncapped, the middle piece is faster
+    assert capped.duration > free.duration

@@ -1,0 +1,234 @@
+"""Look where you go, at a speed from which you can stop within what you see.
+
+Two rules for motion near space the sensors have not cleared, applied by
+:class:`merrow.planner.replanning.SafeMotion` to every trajectory it builds:
+
+* **Facing.** A path piece whose swept vehicle box (margin included) is not entirely
+  inside known-free voxels is flown facing its horizontal direction of travel (the
+  forward camera then sees where the vehicle goes); the path turns on the spot
+  before the piece and to the goal heading at the end. Pieces through known-free
+  water keep their headings (sideways or backwards motion is allowed only there).
+  No heading helps a vertical move: its speed is capped like any other (below), so
+  a climb or descent into unseen water is flown at ``min_speed``.
+* **Speed cap.** Each trajectory segment's speed is capped so that the stopping
+  distance (latency times speed plus the jerk-limited braking distance of the
+  trajectory limits along the segment) stays inside the sensed free distance ahead:
+  the distance along the direction of travel from the vehicle's front face (grown by
+  the margin) to the first voxel of the map that is not free, found by rays through
+  the map's dense view from a grid over the vehicle's cross-section.
+
+``min_speed`` is a floor so that a vehicle surrounded by unseen water still moves:
+its stopping distance is a few centimetres, well inside the margin.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from merrow import checks
+from merrow.control.trajectory import MotionLimits
+from merrow.frames import FloatArray, wrap_angle
+from merrow.mapping.dense_view import DenseView, VoxelState
+
+__all__ = ["LookaheadSettings", "Lookahead", "braking_distance", "stopping_distance"]
+
+
+@dataclass(frozen=True)
+class LookaheadSettings:
+    """Facing and speed-cap rules near unseen space.
+
+    Attributes:
+        enabled: Apply the rules (False flies the planner's headings at full speed).
+        latency: Control and sensing latency (s) counted in the stopping distance: the
+            vehicle keeps its speed this long before it starts braking.
+        min_speed: Least speed cap (m/s) of a segment, so the vehicle still moves where
+            nothing ahead has been seen (its stopping distance stays inside the margin).
+        min_facing_piece: Horizontal length (m) from which a piece into unseen space is
+            turned to face its direction of travel (shorter ones keep their headings).
+    """
+
+    enabled: bool = True
+    latency: float = 0.5
+    min_speed: float = 0.1
+    min_facing_piece: float = 0.3
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.non_negative(self, "latency", "min_facing_piece")
+        checks.positive(self, "min_speed")
+
+
+def braking_distance(speed: float, acceleration: float, jerk: float) -> float:
+    """Distance (m) of the jerk-limited stop from ``speed`` (m/s) at zero acceleration."""
+    v = max(0.0, float(speed))
+    if v == 0.0:
+        return 0.0
+    if v >= acceleration**2 / jerk:
+        return v * v / (2.0 * acceleration) + v * acceleration / (2.0 * jerk)
+    return v * math.sqrt(v / jerk)  # the deceleration never reaches its limit
+
+
+def stopping_distance(speed: float, acceleration: float, jerk: float, latency: float) -> float:
+    """Latency travel plus the jerk-limited braking distance (m) from ``speed`` (m/s)."""
+    return max(0.0, float(speed)) * latency + braking_distance(speed, acceleration, jerk)
+
+
+def _line_limits(direction: FloatArray, limits: MotionLimits) -> tuple[float, float, float]:
+    """Speed, acceleration and jerk limits (m/s...) along a unit direction (x, y, z) in phase sync."""
+    u = np.abs(direction)
+    moving = u > 1e-9
+    return (
+        float(np.min(limits.velocity[:3][moving] / u[moving])),
+        float(np.min(limits.acceleration[:3][moving] / u[moving])),
+        float(np.min(limits.jerk[:3][moving] / u[moving])),
+    )
+
+
+def _max_speed_within(distance: float, acceleration: float, jerk: float, latency: float) -> float:
+    """Largest speed (m/s) whose stopping distance is at most ``distance`` (m)."""
+    if distance <= 0.0:
+        return 0.0
+    lo, hi = 0.0, 1.0
+    while stopping_distance(hi, acceleration, jerk, latency) < distance and hi < 1e3:
+        hi *= 2.0
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if stopping_distance(mid, acceleration, jerk, latency) <= distance:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+class Lookahead:
+    """The facing and speed-cap rules over a live map.
+
+    Args:
+        view: The map's dense view (read at every call, so it follows the map).
+        vehicle_size: Vehicle box ``[length, width, height]`` (m).
+        margin: Returns the collision margin (m) in force (it grows with the navigation error).
+        settings: The rules' settings.
+    """
+
+    def __init__(
+        self,
+        view: DenseView,
+        vehicle_size: Sequence[float] | FloatArray,
+        margin: Callable[[], float],
+        settings: LookaheadSettings = LookaheadSettings(),
+    ) -> None:
+        self.view = view
+        self.half = 0.5 * np.asarray(vehicle_size, dtype=float)
+        self.margin = margin
+        self.settings = settings
+
+    # ------------------------------------------------------------------ free space
+    def swept_free(self, a: FloatArray, b: FloatArray) -> bool:
+        """True when the vehicle box at any heading, plus the margin, stays in free voxels from ``a`` to ``b``."""
+        view = self.view
+        res = view.resolution
+        half_diagonal = float(np.hypot(self.half[0], self.half[1]))
+        half = np.array([half_diagonal, half_diagonal, self.half[2]]) + self.margin()
+        n = max(1, int(math.ceil(float(np.linalg.norm(b - a)) / (0.5 * res))))
+        state = view.state
+        shape = np.asarray(view.shape)
+        for s in np.linspace(0.0, 1.0, n + 1):
+            p = a + s * (b - a)
+            lo = view.index_of(p - half)[0]
+            hi = view.index_of(p + half)[0] + 1
+            if np.any(lo < 0) or np.any(hi > shape):
+                return False
+            if np.any(state[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] != VoxelState.FREE):
+                return False
+        return True
+
+    def free_distance(self, position: FloatArray, yaw: float, direction: FloatArray, max_range: float) -> float:
+        """Sensed free distance (m) ahead of the vehicle's front face (grown by the margin) along ``direction``.
+
+        Rays from a 3 x 3 grid over the box's cross-section stop at the first voxel that
+        is not free; ``inf`` when none stops within ``max_range`` (m) of the centre.
+        """
+        u = direction / np.linalg.norm(direction)
+        c, s = math.cos(yaw), math.sin(yaw)
+        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        margin = self.margin()
+        # Extent of the yawed box along u, and two axes spanning its cross-section.
+        body = rot.T @ u
+        ahead = float(np.sum(self.half * np.abs(body))) + margin
+        helper = np.array([0.0, 0.0, 1.0]) if abs(u[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        e1 = np.cross(u, helper)
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(u, e1)
+        corners = rot @ (np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) * self.half).T
+        w1 = float(np.max(np.abs(e1 @ corners))) + margin
+        w2 = float(np.max(np.abs(e2 @ corners))) + margin
+        offsets = np.array([i * w1 * e1 + j * w2 * e2 for i in (-1.0, 0.0, 1.0) for j in (-1.0, 0.0, 1.0)])
+        result = self.view.cast(position + offsets, np.broadcast_to(u, offsets.shape), max_range, stop_at_unknown=True)
+        distance = np.where(result.hit, result.distance, np.inf)
+        return float(np.min(distance)) - ahead
+
+    def speed_cap(self, a: FloatArray, b: FloatArray, limits: MotionLimits) -> float:
+        """Largest speed (m/s) on the segment ``a`` -> ``b`` (poses (4,)) that stops within the free distance.
+
+        ``inf`` for a segment without translation, when the rules are off, or when
+        nothing but free water lies within reach ahead.
+        """
+        step = b[:3] - a[:3]
+        length = float(np.linalg.norm(step))
+        if not self.settings.enabled or length < 1e-6:
+            return math.inf
+        u = step / length
+        v_line, a_line, j_line = _line_limits(u, limits)
+        latency = self.settings.latency
+        reach = length + stopping_distance(v_line, a_line, j_line, latency) + 2.0 * float(np.max(self.half))
+        reach += self.margin() + 2.0 * self.view.resolution
+        free = self.free_distance(a[:3], float(a[3]), u, reach)
+        if not math.isfinite(free):
+            return math.inf
+        return max(self.settings.min_speed, _max_speed_within(free, a_line, j_line, latency))
+
+    # ------------------------------------------------------------------ facing
+    def face_travel(self, waypoints: FloatArray) -> FloatArray:
+        """The path with a turn to face the direction of travel before every piece into unseen space.
+
+        The goal heading is restored at the end. Returns ``waypoints`` itself when no
+        piece needs turning.
+        """
+        if not self.settings.enabled or len(waypoints) < 2:
+            return waypoints
+        w = np.asarray(waypoints, dtype=float)
+        yaw = float(w[0, 3])
+        nodes = [w[0].copy()]
+        turned = False
+        for k in range(1, len(w)):
+            a, b = w[k - 1], w[k]
+            step = b[:3] - a[:3]
+            horizontal = float(np.linalg.norm(step[:2]))
+            if horizontal >= self.settings.min_facing_piece and not self.swept_free(a[:3], b[:3]):
+                heading = math.atan2(step[1], step[0])
+                if abs(float(wrap_angle(heading - yaw))) > 1e-3:
+                    yaw += float(wrap_angle(heading - yaw))
+                    nodes.append(np.array([*a[:3], yaw]))
+                    turned = True
+                nodes.append(np.array([*b[:3], yaw]))
+            else:
+                yaw = yaw + float(wrap_angle(b[3] - yaw))
+                nodes.append(np.array([*b[:3], yaw]))
+        if not turned:
+            return waypoints
+        goal_yaw = yaw + float(wrap_angle(w[-1, 3] - yaw))
+        if abs(goal_yaw - yaw) > 1e-9:
+            nodes.append(np.array([*w[-1, :3], goal_yaw]))
+        out = [nodes[0]] + [n for prev, n in zip(nodes, nodes[1:], strict=False) if not np.allclose(prev, n)]
+        return np.array(out)
+
+
+def segment_capper(lookahead: Lookahead | None) -> Callable[[FloatArray, FloatArray, MotionLimits], float] | None:
+    """The per-segment speed cap :func:`merrow.control.trajectory.build_checked_trajectory` takes, or None."""
+    if lookahead is None or not lookahead.settings.enabled:
+        return None
+    return lookahead.speed_cap

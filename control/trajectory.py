@@ -15,6 +15,9 @@ module turns it into a time-parameterised reference the controller can follow:
 * yaw is unwrapped before planning (the shortest turn between consecutive
   waypoints); sampled yaw is continuous, not wrapped: compare it with
   :func:`merrow.frames.wrap_angle`.
+* a per-segment speed cap (``speed_cap``, e.g. from the free distance ahead) scales
+  that segment's translation velocity limits down, and the pass-through velocities at
+  its ends with them.
 * :func:`build_checked_trajectory` re-checks the sampled trajectory against a
   collision checker; where blending cut a corner into the margin it falls back to
   stop-at-waypoint segments for that part, and for a moving start whose first segment

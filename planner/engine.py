@@ -349,11 +349,20 @@ class AutonomyEngine:
             return None
         self.estimate = estimate
         self._update_margin()
-        verdict = self.runtime_monitor.check(t, estimate, self.motion.reference(t), self.motion.planner.world)
+        world = self.motion.planner.world
+        ref = self.motion.reference(t)
+        verdict = self.runtime_monitor.check(t, estimate, ref, world)
         if verdict.entered_margin:
             self.state.estimated_clearance_violations += 1
         if not verdict.violated or t < self.runtime_monitor.quiet_until or self.state.finished:
             return verdict
+        if (
+            not verdict.tracking_exceeded
+            and ref is not None
+            and verdict.tracking_error <= settings.replan_from_estimate
+            and world.in_collision(ref.position[:3], float(ref.position[3]))
+        ):
+            return verdict  # on track on a plan that backs out of the margin (the only kind that starts in it)
         self._t = max(self._t, t)
         start = self._estimate_start(t)
         update = self.motion.emergency_stop(start, self.runtime_monitor.came_from)

@@ -257,3 +257,23 @@ def test_a_short_sideways_move_through_known_free_water_keeps_its_heading() -> N
     assert traj is not None
     pos, _, _ = traj.sample_many(np.linspace(traj.start_time, traj.end_time, 200))
     np.testing.assert_allclose(pos[:, 3], 0.0, atol=1e-9)
+
+
+def test_an_estimate_drifting_into_the_margin_is_stopped_on_a_retreat_along_the_way_it_came() -> None:
+    engine = _engine(MotionSettings(lookahead=NO_LOOKAHEAD, collision=CollisionSettings(margin=MARGIN)))
+    engine.tick(0.0, _state(np.array([0.0, 0.0, 5.0])))
+    engine.world.set_obstacles(_block([3.0, -3.0, 3.0], [3.4, 3.0, 7.0]), RES)
+    t = 0.0
+    for x in np.arange(1.0, 2.45, 0.1):  # drifting towards the wall: the monitor keeps the way
+        t += 0.5
+        verdict = engine.monitor(t, _state(np.array([x, 0.0, 5.0]), velocity=np.array([0.05, 0.0, 0.0])))
+        assert verdict is not None and not verdict.in_margin
+    assert engine.state.monitor_stops == 0
+    verdict = engine.monitor(t + 0.5, _state(np.array([2.6, 0.0, 5.0]), velocity=np.array([0.05, 0.0, 0.0])))
+    assert verdict is not None and verdict.in_margin and verdict.entered_margin
+    assert engine.state.estimated_clearance_violations == 1 and engine.state.monitor_stops == 1
+    assert engine.state.safety_events == 0 and "retreat" in _events(engine, "monitor")[0]
+    stop = engine.motion.trajectory
+    assert stop is not None
+    end = stop.sample(stop.end_time).position
+    assert not engine.world.in_collision(end[:3], float(end[3]))

@@ -42,16 +42,16 @@ def pile_world() -> CollisionWorld:
 
 
 def plan_settings(**changes: object) -> PlannerSettings:
-    """Short time-bounded planning without iteration caps, simplification rounds or facing the travel.
+    """Short planning bounded by iterations (so the machine's load cannot change it), without facing the travel.
 
-    ``changes`` override these (e.g. an iteration-bounded, seeded plan).
+    ``changes`` override these (e.g. a seeded plan with other caps). The wall-clock budgets are guards only.
     """
     base: dict[str, object] = {
-        "time_budget": 0.2,
-        "simplification_time": 0.3,
-        "simplification_rounds": None,
-        "max_iterations": None,
-        "iterations_after_solution": None,
+        "time_budget": 60.0,
+        "simplification_time": 20.0,
+        "simplification_rounds": 2,
+        "max_iterations": 800,
+        "iterations_after_solution": 100,
         "face_travel_distance": 0.0,
     }
     return PlannerSettings(**(base | changes))  # type: ignore[arg-type]
@@ -89,7 +89,7 @@ def sampled_trajectory_is_safe(
 def test_path_around_cylinder_is_collision_free_at_margin(pile_world: CollisionWorld) -> None:
     planner = pile_planner(
         pile_world,
-        plan_settings(time_budget=5.0, max_iterations=600, simplification_time=0.2, seed=2),
+        plan_settings(max_iterations=600, seed=2),
         seabed_depth=None,
     )
     start, goal = np.array([-6.0, 0.0, 6.0, 0.0]), np.array([6.0, 0.0, 6.0, math.pi])
@@ -116,7 +116,7 @@ def test_path_through_gap() -> None:
         world,
         [-5, -7, 0.5],
         [5, 7, 11],
-        plan_settings(time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=5),
+        plan_settings(max_iterations=5000, iterations_after_solution=100, seed=5),
     )
     result = planner.plan([-3.0, -2.0, 8.0, 0.0], [3.0, -2.0, 2.0, 0.5])
     assert result.status is PathStatus.SOLVED, result.message
@@ -196,7 +196,7 @@ def test_unreachable_goal_is_approximate() -> None:
         world,
         [-6, -6, 0.5],
         [6, 6, 11.5],
-        plan_settings(time_budget=0.15, simplification_time=0.05),
+        plan_settings(max_iterations=400),
     )
     goal = [0.0, 0.0, 6.0, 0.0]
     assert planner.is_valid(goal)
@@ -221,9 +221,9 @@ def test_depth_limits_and_seabed_clearance(pile_world: CollisionWorld) -> None:
 
 
 def test_seeded_plans_are_reproducible(pile_world: CollisionWorld) -> None:
-    first = plan_settings(time_budget=1.0, stop_at_first_solution=True, simplification_time=0.0, seed=7)
+    first = plan_settings(stop_at_first_solution=True, simplification_time=0.0, seed=7)
     capped = plan_settings(
-        time_budget=5.0, max_iterations=300, simplification_time=5.0, simplification_rounds=3, seed=7
+        max_iterations=300, simplification_rounds=3, seed=7
     )
     results = []
     for settings in (first, capped):
@@ -241,7 +241,7 @@ def test_seeded_plans_are_reproducible(pile_world: CollisionWorld) -> None:
 def test_informed_planners(pile_world: CollisionWorld, name: str) -> None:
     planner = pile_planner(
         pile_world,
-        plan_settings(planner=name, time_budget=1.0, simplification_time=0.1),
+        plan_settings(planner=name),
     )
     result = planner.plan([-6, 0, 6, 0], [6, 0, 6, math.pi])
     assert result.solved and result.planner == name
@@ -249,7 +249,7 @@ def test_informed_planners(pile_world: CollisionWorld, name: str) -> None:
 
 
 def test_clearance_objective_keeps_away_from_the_pile(pile_world: CollisionWorld) -> None:
-    base = plan_settings(time_budget=5.0, max_iterations=400, simplification_time=0.0, seed=3)
+    base = plan_settings(max_iterations=400, simplification_time=0.0, seed=3)
     plain = pile_planner(pile_world, base).plan([-6, 0, 6, 0], [6, 0, 6, 0])
     careful_settings = dataclasses.replace(base, clearance_weight=5.0, clearance_reference=3.0)
     careful = pile_planner(pile_world, careful_settings).plan([-6, 0, 6, 0], [6, 0, 6, 0])
@@ -337,7 +337,7 @@ def test_long_paths_face_the_direction_of_travel(pile_world: CollisionWorld) -> 
     planner = pile_planner(
         pile_world,
         plan_settings(
-            time_budget=30.0, max_iterations=5000, iterations_after_solution=100, seed=3, face_travel_distance=3.0
+            max_iterations=5000, iterations_after_solution=100, seed=3, face_travel_distance=3.0
         ),
         seabed_depth=None,
     )

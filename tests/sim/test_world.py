@@ -54,6 +54,8 @@ def test_a_world_without_yaml_runs_in_the_simulator() -> None:
         (lambda: DepthCameraSettings(min_range=5.0, max_range=4.0), "min_range: expected min_range < max_range"),
         (lambda: ImuSettings(rate=0.0), "rate: expected numbers > 0"),
         (lambda: Water(depth=30.0, density=800.0), "density: expected numbers in [900.0, 1100.0]"),
+        (lambda: Water(depth=30.0, visibility=0.0), "visibility: expected numbers > 0"),
+        (lambda: Water(depth=30.0, visibility=float("nan")), "visibility"),
         (lambda: IntegrationSettings(dt=0.5), "dt: expected numbers in (0.0, 0.1]"),
         (
             lambda: replace(_world(), initial_pose=PoseSettings(position=(50.0, 0.0, 15.0))),

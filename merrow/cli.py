@@ -144,7 +144,7 @@ def _console_access(
 
 @app.command()
 def validate(
-    files: Annotated[list[Path], typer.Argument(help="Launch config files (vehicle, scenario or mission).")],
+    files: Annotated[list[Path], typer.Argument(help="Launch config files (vehicle, scenario, mission or runtime).")],
     overrides: SetOption = None,
 ) -> None:
     """Check launch config files without running anything; report every error found."""
@@ -482,6 +482,62 @@ def _run_fleet(
         highlight=False,
     )
     _exit_on_error(error, "mission", metrics["duration_s"])
+
+
+@app.command(name="vehicle")
+@_long_running
+def vehicle_command(
+    runtime_file: Annotated[Path, typer.Argument(metavar="RUNTIME", help="Runtime file (YAML, kind: runtime).")],
+    out: Annotated[
+        Path,
+        typer.Option(help="Output folder for metrics.json, events.jsonl, control.npz, states.npz, map.bt, log.mcap."),
+    ] = Path("vehicle_out"),
+    duration: Annotated[Optional[float], typer.Option(help="Override the run's duration (s).")] = None,
+    overrides: SetOption = None,
+) -> None:
+    """Fly a runtime file's mission against its vehicle through the vehicle runtime and write the results.
+
+    Estimation at the IMU rate, control at the configured rate and autonomy at 1-2 Hz, with
+    deadline statistics and failsafes; SIGINT (exit 130) or SIGTERM (exit 143) leaves the
+    vehicle holding or disarmed as configured and still writes the results.
+    """
+    require_extra("sim", "merrow vehicle with the simulated vehicle")
+    from merrow.config import load_runtime
+    from merrow.vehicle_run import run_vehicle
+
+    settings = list(overrides or ())
+    if duration is not None:
+        if not (duration > 0 and math.isfinite(duration)):
+            raise fail([f"--duration: expected a finite number of seconds > 0, got {duration}"])
+        settings.append(f"duration={duration!r}")
+    try:
+        config = load_runtime(runtime_file, settings)
+    except ConfigError as exc:
+        raise fail(exc.problems) from None
+    _output_folder(out)
+    write_resolved(config, out, __version__)
+
+    def progress(runtime: Any) -> None:
+        stats = runtime.control_stats
+        console.print(
+            f"t={runtime.mission_time():6.1f} s  control ticks {stats.ticks}  overruns {stats.overruns}  "
+            f"failsafe {runtime.supervisor.action}",
+            highlight=False,
+        )
+
+    try:
+        metrics = run_vehicle(config, out, checkpoint, progress)
+    except KeyboardInterrupt:
+        raise
+    except Exception as exc:
+        console.print(f"[red]error:[/red] merrow vehicle: {type(exc).__name__}: {escape(str(exc))}", highlight=False)
+        raise typer.Exit(1) from None
+    console.print(
+        f"[green]done[/green]: {metrics['duration_s']:.0f} s, control {metrics['control_rate_hz'] or 0:.2f} Hz "
+        f"(jitter p99 {metrics['control_period_jitter_ms_p99'] or 0:.2f} ms, {metrics['deadline_overruns']} overruns), "
+        f"coverage {100 * (metrics['coverage_final'] or 0):.1f} %; results in {escape(str(out))}",
+        highlight=False,
+    )
 
 
 @app.command(name="console")

@@ -1,8 +1,9 @@
 """Launch configuration: YAML files under ``launch_configs/`` loaded into validated models.
 
-Three kinds of file exist, recognised by their ``kind:`` key (or, when it is missing,
+Four kinds of file exist, recognised by their ``kind:`` key (or, when it is missing,
 by their keys): ``vehicle`` (:class:`VehicleConfig`), ``scenario``
-(:class:`ScenarioConfig`) and ``mission`` (:class:`MissionConfig`). All values are SI
+(:class:`ScenarioConfig`), ``mission`` (:class:`MissionConfig`) and ``runtime``
+(:class:`RuntimeConfig`, a mission flown by ``merrow vehicle``). All values are SI
 units and radians unless the key name carries a unit suffix (``_deg``). Positions are
 NED (z is depth, positive down), body vectors FRD, see :mod:`merrow.frames`.
 
@@ -31,11 +32,13 @@ from merrow.config.loader import (
     detect_kind,
     load_config,
     load_mission,
+    load_runtime,
     load_scenario,
     load_vehicle,
     resolve_path,
 )
 from merrow.config.mission import ControlConfig, FleetConfig, FleetVehicleConfig, MissionConfig, OperatorConfig
+from merrow.config.runtime import RuntimeConfig, RuntimeVehicleConfig
 from merrow.config.scenario import CurrentConfig, ScenarioConfig, StructureConfig
 from merrow.config.vehicle import VehicleConfig
 
@@ -49,6 +52,8 @@ __all__ = [
     "FleetVehicleConfig",
     "MissionConfig",
     "OperatorConfig",
+    "RuntimeConfig",
+    "RuntimeVehicleConfig",
     "ScenarioConfig",
     "StructureConfig",
     "VehicleConfig",
@@ -57,6 +62,7 @@ __all__ = [
     "detect_kind",
     "load_config",
     "load_mission",
+    "load_runtime",
     "load_scenario",
     "load_vehicle",
     "resolve_path",

@@ -13,12 +13,18 @@ from pydantic import BaseModel, ConfigDict, ValidationError, create_model
 from merrow.config.errors import ConfigError
 from merrow.config.mission import MissionConfig
 from merrow.config.overrides import apply_overrides, config_data, shown
+from merrow.config.runtime import RuntimeConfig
 from merrow.config.scenario import ScenarioConfig
 from merrow.config.vehicle import VehicleConfig
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 
-AnyConfig = Union[VehicleConfig, ScenarioConfig, MissionConfig]
-_MODELS: dict[str, type[Any]] = {"vehicle": VehicleConfig, "scenario": ScenarioConfig, "mission": MissionConfig}
+AnyConfig = Union[VehicleConfig, ScenarioConfig, MissionConfig, RuntimeConfig]
+_MODELS: dict[str, type[Any]] = {
+    "vehicle": VehicleConfig,
+    "scenario": ScenarioConfig,
+    "mission": MissionConfig,
+    "runtime": RuntimeConfig,
+}
 
 
 def _file_model(kind: str, model: type[Any]) -> type[BaseModel]:
@@ -33,7 +39,7 @@ def _file_model(kind: str, model: type[Any]) -> type[BaseModel]:
 
 _FILES: dict[str, type[BaseModel]] = {kind: _file_model(kind, model) for kind, model in _MODELS.items()}
 # Keys that identify a file's kind when it has no ``kind:`` key.
-_KIND_HINTS = (("thrusters", "vehicle"), ("structures", "scenario"), ("scenario", "mission"))
+_KIND_HINTS = (("thrusters", "vehicle"), ("structures", "scenario"), ("scenario", "mission"), ("mission", "runtime"))
 
 
 def resolve_path(reference: str | Path, relative_to: Path) -> Path:
@@ -156,7 +162,7 @@ def _read_yaml(path: Path) -> dict[str, Any]:
 
 
 def detect_kind(data: dict[str, Any], path: Path) -> str:
-    """The kind of a loaded config file (``vehicle``, ``scenario`` or ``mission``)."""
+    """The kind of a loaded config file (``vehicle``, ``scenario``, ``mission`` or ``runtime``)."""
     kind = data.get("kind")
     if kind is not None:
         if not isinstance(kind, str) or kind not in _MODELS:
@@ -166,7 +172,7 @@ def detect_kind(data: dict[str, Any], path: Path) -> str:
         if key in data:
             return hinted
     raise ConfigError(
-        [f"{path}: kind: missing, and the keys do not tell whether this is a vehicle, scenario or mission"]
+        [f"{path}: kind: missing, and the keys do not tell whether this is a vehicle, scenario, mission or runtime"]
     )
 
 
@@ -381,6 +387,8 @@ def _validate(data: dict[str, Any], kind: str, path: Path) -> AnyConfig:
             for index, entry in enumerate(fleet["vehicles"]):
                 if isinstance(entry, dict):
                     _load_nested(entry, "vehicle", "vehicle", problems, f"fleet.vehicles[{index}].vehicle")
+    elif kind == "runtime":
+        _load_nested(data, "mission", "mission", problems, "mission")
     try:
         model = _FILES[kind].model_validate({"config": data}).config  # type: ignore[attr-defined]
     except ValidationError as exc:
@@ -418,6 +426,11 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> ScenarioCo
 def load_mission(path: str | Path, overrides: Sequence[str] = ()) -> MissionConfig:
     """Load a mission file (see :func:`load_config`)."""
     return load_config(path, "mission", overrides)  # type: ignore[return-value]
+
+
+def load_runtime(path: str | Path, overrides: Sequence[str] = ()) -> RuntimeConfig:
+    """Load a runtime file (see :func:`load_config`)."""
+    return load_config(path, "runtime", overrides)  # type: ignore[return-value]
 
 
 def default_mission_path() -> Path:

@@ -1,0 +1,108 @@
+"""The runtime against the simulated vehicle: failsafe drills, the in-process mission, real time, a killed run."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from merrow.config import load_mission, load_runtime
+from merrow.control.vehicle_model import VehicleModel
+from merrow.launch_configs import LAUNCH_CONFIGS_DIR
+from merrow.mission import MissionRunner
+from merrow.vehicle.drills import DRILLS, run_drill
+from merrow.vehicle_run import run_vehicle
+from merrow.wiring import make_controller
+
+RUNTIME = LAUNCH_CONFIGS_DIR / "runtimes" / "sim_gravity_base.yaml"
+MISSION = LAUNCH_CONFIGS_DIR / "missions" / "gravity_base_inspection.yaml"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("drill", DRILLS, ids=lambda d: d.name)
+def test_each_failsafe_fires_on_its_fault_and_leaves_the_vehicle_safe(drill) -> None:  # type: ignore[no-untyped-def]
+    scenario = load_mission(MISSION).scenario
+    model = VehicleModel(scenario.vehicle, scenario.water.density)
+    outcome = run_drill(
+        drill, scenario, lambda name: make_controller(name, scenario, model), estimator=scenario.vehicle.estimator
+    )
+    assert outcome.problem is None, outcome.problem
+
+
+def free_runtime(tmp_path: Path, duration: float) -> Path:
+    data = {
+        "kind": "runtime",
+        "name": "free",
+        "mission": str(MISSION),
+        "duration": duration,
+        "vehicle": {"pacing": "free"},
+        "loops": {"processes": False},
+    }
+    path = tmp_path / "free.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.slow
+def test_the_runtime_on_the_simulator_covers_what_the_in_process_mission_covers(tmp_path: Path) -> None:
+    # Same seed, same sensors, same engine; the runtime controls at 20 Hz from a sampled
+    # reference window and the runner at the MPC's own 10 Hz from the trajectory, so the
+    # vehicles fly slightly different paths: the coverage agrees within 0.03.
+    duration = 60.0
+    runner = MissionRunner(load_mission(MISSION, [f"time_limit={duration}"]))
+    expected = runner.run()["coverage_final"]
+    metrics = run_vehicle(load_runtime(free_runtime(tmp_path, duration)), tmp_path / "out")
+    assert metrics["coverage_final"] == pytest.approx(expected, abs=0.03)
+    assert metrics["collisions"] == 0
+    assert metrics["deadline_overruns"] == 0  # on the simulator's clock a tick takes no time
+    assert metrics["commands_sent"] == metrics["control"]["ticks"]
+    for name in ("metrics.json", "events.jsonl", "control.npz", "states.npz", "map.bt", "log.mcap"):
+        assert (tmp_path / "out" / name).is_file(), name
+
+
+@pytest.mark.slow
+def test_a_real_time_run_keeps_its_control_rate_with_the_autonomy_in_its_own_process(tmp_path: Path) -> None:
+    config = load_runtime(RUNTIME, ["duration=20.0"])
+    metrics = run_vehicle(config, tmp_path)
+    assert metrics["control_rate_hz"] == pytest.approx(20.0, rel=0.02)
+    assert metrics["commands_sent"] >= 0.95 * 20 * 20
+    assert metrics["reference_windows_received"] > 0
+    assert metrics["failsafe_action"] == "none", metrics["failsafes_active"]
+    record = np.load(tmp_path / "control.npz")
+    assert record["sent"].all()
+
+
+@pytest.mark.slow
+def test_a_killed_runtime_leaves_the_vehicle_holding_and_a_readable_log(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    command = [sys.executable, "-m", "merrow", "vehicle", str(RUNTIME), "--out", str(out), "--duration", "120"]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline:
+            events = out / "events.jsonl"
+            if events.exists() and "start" in events.read_text():
+                break
+            time.sleep(0.5)
+        time.sleep(5.0)
+        process.send_signal(signal.SIGTERM)
+        output, _ = process.communicate(timeout=180)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 143, output.decode(errors="replace")[-2000:]
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    assert events[0]["what"] == "start"
+    assert any(e["what"] == "stopped" and "TerminationRequested" in e["detail"] for e in events)
+    assert any(e["what"] == "shutdown" and "holding" in e["detail"] for e in events)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["interrupted"] and metrics["control"]["ticks"] > 50

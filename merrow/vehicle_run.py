@@ -148,7 +148,9 @@ def run_vehicle(
         vehicle = build_sim_vehicle(config)
         clock = vehicle.clock
     try:
-        autonomy = ProcessAutonomy(factory) if loops.processes else InlineAutonomy(factory())
+        autonomy = (
+            ProcessAutonomy(factory, priority=loops.autonomy_priority) if loops.processes else InlineAutonomy(factory())
+        )
     except BaseException:
         vehicle.close()
         raise

@@ -25,6 +25,7 @@ from merrow.frames import Pose
 from merrow.planner.engine import AutonomyEngine
 from merrow.types import DepthFrame, ReferenceSample, VehicleState
 from merrow.vehicle.reference import ReferenceWindow
+from merrow.vehicle.timing import realtime_scheduling
 
 logger = logging.getLogger(__name__)
 
@@ -211,7 +212,7 @@ class HoldStation:
         }
 
 
-def _serve(factory: Callable[[], AutonomyLoop], inbox: Any, outbox: Any, niceness: int) -> None:
+def _serve(factory: Callable[[], AutonomyLoop], inbox: Any, outbox: Any, niceness: int, priority: int | None) -> None:
     """Child process: build the loop, then answer frames and ticks until told to stop."""
     if niceness:
         try:
@@ -219,6 +220,8 @@ def _serve(factory: Callable[[], AutonomyLoop], inbox: Any, outbox: Any, nicenes
         except OSError:
             pass
     loop = factory()
+    if priority is not None:
+        logger.info("autonomy: %s", realtime_scheduling(priority))
     outbox.put(("ready",))
     while True:
         message = inbox.get()
@@ -244,19 +247,31 @@ class ProcessAutonomy:
     Args:
         factory: Builds the :class:`AutonomyLoop` in the child (picklable).
         niceness: Added to the child's nice value (lower CPU priority than the control loop).
+        priority: ``SCHED_FIFO`` priority of the child (below the control loop's), so the
+            planning is not starved by other work on the computer; None: ordinary.
         start_timeout: Seconds to wait for the child to be ready.
     """
 
-    def __init__(self, factory: Callable[[], AutonomyLoop], niceness: int = 0, start_timeout: float = 120.0) -> None:
+    def __init__(
+        self,
+        factory: Callable[[], AutonomyLoop],
+        niceness: int = 0,
+        start_timeout: float = 120.0,
+        priority: int | None = None,
+    ) -> None:
         context = mp.get_context("spawn")
         self._inbox: Any = context.Queue()
         self._outbox: Any = context.Queue()
         self.process = context.Process(
-            target=_serve, args=(factory, self._inbox, self._outbox, niceness), name="merrow-autonomy", daemon=True
+            target=_serve,
+            args=(factory, self._inbox, self._outbox, niceness, priority),
+            name="merrow-autonomy",
+            daemon=True,
         )
         self.process.start()
         self.errors: list[str] = []
         self.pending_ticks = 0
+        self._dead = False
         self._summary: dict[str, Any] | None = None
         try:
             ready = self._outbox.get(timeout=start_timeout)
@@ -291,6 +306,10 @@ class ProcessAutonomy:
                 self.pending_ticks -= 1
                 self.errors.append(message[1])
                 events.append({"t": None, "source": "autonomy", "what": "error", "detail": message[1]})
+        if not self._dead and not self.process.is_alive():
+            self._dead = True  # the control loop holds at the end of the last window
+            detail = f"the autonomy process exited (code {self.process.exitcode})"
+            events.append({"t": None, "source": "autonomy", "what": "error", "detail": detail})
         return window, finished, events
 
     def close(self, timeout: float = 60.0) -> dict[str, Any]:

@@ -170,6 +170,7 @@ class VehicleRuntime:
         self._thrust_max = np.asarray(model.thrust_max, dtype=float)
         self._supervisor_events = 0
         self._saturated = False
+        self._resume_pending = False
 
     # ---- events -----------------------------------------------------------------
     def event(self, t: float | None, source: str, what: str, detail: str) -> None:
@@ -236,6 +237,7 @@ class VehicleRuntime:
             self._failsafe_since = t
             if action == "none":
                 self._window_after = t  # follow only windows planned after the recovery
+                self._resume_pending = True
             self._action = action
         origin = self._failsafe_origin
         if action == "stop":
@@ -302,7 +304,7 @@ class VehicleRuntime:
             thrust = np.clip(
                 np.asarray(self.controller.step(t, state, reference), dtype=float), self._thrust_min, self._thrust_max
             )
-            tol = 1e-6 * np.maximum(np.abs(self._thrust_max), 1.0)
+            tol = 0.01 * (self._thrust_max - self._thrust_min)  # solvers stop a little inside their bounds
             self._saturated = bool(np.any((thrust >= self._thrust_max - tol) | (thrust <= self._thrust_min + tol)))
             wrench = self.model.thruster_matrix @ thrust
             if delay > 0:
@@ -340,7 +342,8 @@ class VehicleRuntime:
         abandon = sup.abandon_goal
         sup.abandon_goal = False
         # a recovery also drops the goal: the vehicle is no longer where the old trajectory is
-        resume = self._action == "none" and self._window_after > -math.inf and self._window_after >= t - 1e-9
+        resume = self._resume_pending
+        self._resume_pending = False
         request = TickRequest(
             t, self._estimate_in_mission_time(), refuse_goals=sup.refuse_goals, abandon=abandon or resume
         )

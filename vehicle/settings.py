@@ -38,6 +38,9 @@ class LoopSettings:
             in real-time runs, so it preempts the autonomy and everything else on the
             machine when its timer fires; None keeps the ordinary scheduling. Needs
             ``CAP_SYS_NICE``; without it the run goes on with ordinary scheduling (logged).
+        autonomy_priority: ``SCHED_FIFO`` priority of the autonomy's process (below
+            ``realtime_priority``) on a computer whose other work must not starve the
+            planning; None (default) keeps it ordinary, so it yields to everything else.
     """
 
     control_rate: float = 20.0
@@ -48,12 +51,15 @@ class LoopSettings:
     processes: bool = True
     controller: Literal["mpc", "pd"] | None = None
     realtime_priority: int | None = 20
+    autonomy_priority: int | None = None
 
     def __post_init__(self) -> None:
         checks.finite(self)
         checks.in_range(self, "control_rate", 1.0, 200.0)
         if self.realtime_priority is not None:
             checks.in_range(self, "realtime_priority", 1, 99)
+        if self.autonomy_priority is not None:
+            checks.in_range(self, "autonomy_priority", 1, 99)
         checks.in_range(self, "poll_rate", 1.0, 2000.0)
         checks.require(self.poll_rate >= self.control_rate, "poll_rate", "expected at least control_rate")
         checks.in_range(self, "autonomy_rate", 0.1, 10.0)

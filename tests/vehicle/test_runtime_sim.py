@@ -37,14 +37,14 @@ def test_each_failsafe_fires_on_its_fault_and_leaves_the_vehicle_safe(drill) -> 
     assert outcome.problem is None, outcome.problem
 
 
-def free_runtime(tmp_path: Path, duration: float) -> Path:
+def free_runtime(tmp_path: Path, duration: float, control_rate: float) -> Path:
     data = {
         "kind": "runtime",
         "name": "free",
         "mission": str(MISSION),
         "duration": duration,
         "vehicle": {"pacing": "free"},
-        "loops": {"processes": False},
+        "loops": {"processes": False, "control_rate": control_rate},
     }
     path = tmp_path / "free.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -53,13 +53,16 @@ def free_runtime(tmp_path: Path, duration: float) -> Path:
 
 @pytest.mark.slow
 def test_the_runtime_on_the_simulator_covers_what_the_in_process_mission_covers(tmp_path: Path) -> None:
-    # Same seed, same sensors, same engine; the runtime controls at 20 Hz from a sampled
-    # reference window and the runner at the MPC's own 10 Hz from the trajectory, so the
-    # vehicles fly slightly different paths: the coverage agrees within 0.03.
+    # Same seed, sensors and engine, and the MPC at its own 10 Hz in both. They differ in
+    # what the runtime adds: the controller sees the sensors up to the previous
+    # integration step (10 ms older), follows a sampled reference window, and the EKF
+    # takes the control input at the newest sensor stamp. The flights drift apart a
+    # little, so the maps and then the plans differ: measured at 60 s, 0.135 against 0.117
+    # (and 0.146 with the runtime's control at 20 Hz); the coverage agrees within 0.03.
     duration = 60.0
     runner = MissionRunner(load_mission(MISSION, [f"time_limit={duration}"]))
     expected = runner.run()["coverage_final"]
-    metrics = run_vehicle(load_runtime(free_runtime(tmp_path, duration)), tmp_path / "out")
+    metrics = run_vehicle(load_runtime(free_runtime(tmp_path, duration, 10.0)), tmp_path / "out")
     assert metrics["coverage_final"] == pytest.approx(expected, abs=0.03)
     assert metrics["collisions"] == 0
     assert metrics["deadline_overruns"] == 0  # on the simulator's clock a tick takes no time

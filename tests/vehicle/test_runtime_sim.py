@@ -27,6 +27,7 @@ MISSION = LAUNCH_CONFIGS_DIR / "missions" / "gravity_base_inspection.yaml"
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)
 @pytest.mark.parametrize("drill", DRILLS, ids=lambda d: d.name)
 def test_each_failsafe_fires_on_its_fault_and_leaves_the_vehicle_safe(drill) -> None:  # type: ignore[no-untyped-def]
     scenario = load_mission(MISSION).scenario
@@ -52,6 +53,7 @@ def free_runtime(tmp_path: Path, duration: float, control_rate: float) -> Path:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # two 60 s missions: minutes on a busy machine
 def test_the_runtime_on_the_simulator_covers_what_the_in_process_mission_covers(tmp_path: Path) -> None:
     # Same seed, sensors and engine, and the MPC at its own 10 Hz in both. They differ in
     # what the runtime adds: the controller sees the sensors up to the previous
@@ -72,6 +74,7 @@ def test_the_runtime_on_the_simulator_covers_what_the_in_process_mission_covers(
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_a_real_time_run_keeps_its_control_rate_with_the_autonomy_in_its_own_process(tmp_path: Path) -> None:
     config = load_runtime(RUNTIME, ["duration=20.0"])
     metrics = run_vehicle(config, tmp_path)
@@ -84,6 +87,7 @@ def test_a_real_time_run_keeps_its_control_rate_with_the_autonomy_in_its_own_pro
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_a_killed_runtime_leaves_the_vehicle_holding_and_a_readable_log(tmp_path: Path) -> None:
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}

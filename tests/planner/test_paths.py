@@ -222,9 +222,7 @@ def test_depth_limits_and_seabed_clearance(pile_world: CollisionWorld) -> None:
 
 def test_seeded_plans_are_reproducible(pile_world: CollisionWorld) -> None:
     first = plan_settings(stop_at_first_solution=True, simplification_time=0.0, seed=7)
-    capped = plan_settings(
-        max_iterations=300, simplification_rounds=3, seed=7
-    )
+    capped = plan_settings(max_iterations=300, simplification_rounds=3, seed=7)
     results = []
     for settings in (first, capped):
         planner = pile_planner(pile_world, settings)
@@ -336,9 +334,7 @@ def test_start_inside_the_margin_backs_out_first(pile_world: CollisionWorld) -> 
 def test_long_paths_face_the_direction_of_travel(pile_world: CollisionWorld) -> None:
     planner = pile_planner(
         pile_world,
-        plan_settings(
-            max_iterations=5000, iterations_after_solution=100, seed=3, face_travel_distance=3.0
-        ),
+        plan_settings(max_iterations=5000, iterations_after_solution=100, seed=3, face_travel_distance=3.0),
         seabed_depth=None,
     )
     start, goal = [-6.0, -6.0, 6.0, 0.0], [-6.0, 6.0, 6.0, math.pi]

@@ -22,6 +22,7 @@ PARTS = [
     "merrow.estimation",
     "merrow.sim",
     "merrow.vehicle",
+    "merrow.vision",
 ]
 REPO = Path(__file__).resolve().parents[1]
 
@@ -116,7 +117,7 @@ def test_typed_package_marker_is_shipped() -> None:
     assert (REPO / "merrow" / "py.typed").exists()
 
 
-LIBRARY_PARTS = ["planner", "control", "estimation", "mapping", "sim", "vehicle"]
+LIBRARY_PARTS = ["planner", "control", "estimation", "mapping", "sim", "vehicle", "vision"]
 APP_LAYER = re.compile(r"^\s*(?:from|import)\s+merrow\.(config|wiring|cli|mission|fleet|console)\b", re.M)
 
 

@@ -1,0 +1,1 @@
+"""Stereo vision front end: OpenCV depth and visual odometry from camera images."""

@@ -35,8 +35,12 @@ def _block(lo: list[float], hi: list[float]) -> np.ndarray:
 
 
 def _engine(motion: MotionSettings) -> AutonomyEngine:
+    """An engine at (0, 0, 5) in a 20 x 20 x 8 m volume whose water within 6 m of the start is known free.
+
+    Unknown space is an obstacle: without the cleared water, every goal away from the start is refused.
+    """
     start = VehicleState(eta=np.array([0.0, 0.0, 5.0, 0.0, 0.0, 0.0]))
-    return AutonomyEngine(
+    engine = AutonomyEngine(
         QUIET,
         MappingSettings(),
         motion,
@@ -48,6 +52,8 @@ def _engine(motion: MotionSettings) -> AutonomyEngine:
         start=start,
         seed=3,
     )
+    engine.map.mark_free_box(np.array([0.0, 0.0, 5.0]), np.array([6.0, 6.0, 3.0]))
+    return engine
 
 
 def _state(position: np.ndarray, yaw: float = 0.0, velocity: np.ndarray | None = None) -> VehicleState:

@@ -17,10 +17,12 @@ import time
 import numpy as np
 
 from merrow.config import load_scenario
-from merrow.control.trajectory import RuckigTrajectory, build_checked_trajectory
+from merrow.control.checked_trajectory import build_checked_trajectory
+from merrow.control.trajectory import RuckigTrajectory
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.mapping.collision import CollisionSettings, CollisionWorld
-from merrow.planner.paths import PathPlanner, PlannerSettings
+from merrow.planner.path_types import PlannerSettings
+from merrow.planner.paths import PathPlanner
 from merrow.sim.scene import Scene
 
 RES = 0.2

@@ -36,7 +36,8 @@ import numpy as np
 from merrow.config import default_mission_path, load_mission
 from merrow.control.trajectory import MotionLimits, RuckigTrajectory
 from merrow.control.vehicle_model import VehicleModel
-from merrow.vehicle.ardusub import EXTERNAL_NAVIGATION_PARAMETERS, ArduSubSettings, ArduSubVehicle
+from merrow.vehicle.ardusub import ArduSubVehicle
+from merrow.vehicle.ardusub_settings import EXTERNAL_NAVIGATION_PARAMETERS, ArduSubSettings
 from merrow.vehicle.sitl import HOME, ArduSubSitl, EkfNavigation, TruthNavigation, fly_reference, truth_state
 
 

@@ -6,20 +6,31 @@ expectation, and exits with code 2; it never shows a traceback for a config erro
 
 from __future__ import annotations
 
-import functools
 import math
-import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Callable, Optional, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, Optional
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 
 from merrow import __version__
+from merrow.cli_support import (
+    OriginOption,
+    PublicViewOption,
+    SetOption,
+    TokenFileOption,
+    TokenOption,
+    console,
+    console_access,
+    exit_on_error,
+    fail,
+    long_running,
+    output_folder,
+    require_extra,
+)
 from merrow.config import ConfigError, MissionConfig, load_config, load_scenario
 from merrow.config.overrides import write_resolved
-from merrow.signals import checkpoint, exit_code, hold_signals, stop_signals
+from merrow.signals import checkpoint, hold_signals
 
 if TYPE_CHECKING:
     from merrow.console import AccessSettings
@@ -30,116 +41,11 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-console = Console(stderr=True)
-
-EXIT_BAD_INPUT = 2
 
 
 @app.callback()
 def _root() -> None:
     """merrow: shared-autonomy underwater inspection."""
-
-
-def fail(problems: list[str]) -> typer.Exit:
-    """Print each problem on its own line and return the exit for bad input."""
-    for problem in problems:
-        console.print(f"[red]error:[/red] {escape(problem)}", highlight=False, soft_wrap=True)
-    return typer.Exit(EXIT_BAD_INPUT)
-
-
-F = TypeVar("F", bound=Callable[..., Any])
-
-
-def _long_running(command: F) -> F:
-    """A command that SIGINT and SIGTERM stop gracefully (exit 130 and 143).
-
-    That holds even when SIGINT was inherited as ignored; a stop before the run started
-    exits the same way.
-    """
-
-    @functools.wraps(command)
-    def run(*args: Any, **kwargs: Any) -> Any:
-        with stop_signals():
-            try:
-                return command(*args, **kwargs)
-            except KeyboardInterrupt as exc:
-                raise typer.Exit(exit_code(exc) or 130) from None
-
-    return run  # type: ignore[return-value]
-
-
-def _output_folder(out: Path) -> None:
-    """Create the ``--out`` folder, or exit 2 with one line when it is a file or cannot be written."""
-    if out.exists() and not out.is_dir():
-        raise fail([f"--out: {out} is a file; expected a folder (new or existing)"])
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise fail([f"--out: cannot create the folder {out} ({exc.strerror or exc})"]) from None
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise fail([f"--out: the folder {out} is not writable"])
-
-
-SetOption = Annotated[
-    Optional[list[str]],
-    typer.Option(
-        "--set",
-        metavar="KEY.PATH=VALUE",
-        help="Override any key of the file, e.g. --set vehicle.mpc.horizon=30 (repeatable; validated like the file).",
-    ),
-]
-
-
-_EXTRAS = {"sim": ("trimesh", "foxglove", "matplotlib"), "console": ("viser",)}
-
-
-def require_extra(extra: str, what: str) -> None:
-    """Stop with one clear line when a command needs an extra that is not installed."""
-    import importlib.util
-
-    missing = [name for name in _EXTRAS[extra] if importlib.util.find_spec(name) is None]
-    if missing:
-        raise fail(
-            [f"{what} needs merrow's {extra} packages ({', '.join(missing)} missing): pip install 'merrow[{extra}]'"]
-        )
-
-
-TokenOption = Annotated[Optional[str], typer.Option("--token", hidden=True, help="Refused: the process list shows it.")]
-TokenFileOption = Annotated[
-    Optional[Path],
-    typer.Option(
-        "--token-file",
-        help="Console operator token from this file (mode 600); default: $MERROW_CONSOLE_TOKEN, else a new one.",
-    ),
-]
-PublicViewOption = Annotated[
-    bool,
-    typer.Option("--public-view", help="Console: let anyone who reaches it view; commanding still needs the token."),
-]
-OriginOption = Annotated[
-    Optional[list[str]],
-    typer.Option(
-        "--origin",
-        metavar="URL",
-        help="Console: another origin it is reached under, e.g. https://console.example.org (TLS proxy).",
-    ),
-]
-
-
-def _console_access(
-    token_file: Optional[Path], public_view: bool, origins: Optional[list[str]]
-) -> tuple[str, "AccessSettings"]:
-    """The operator token and access settings from the console options (exit 2 on a bad one)."""
-    from merrow.console import AccessSettings, ConsoleSecurityError, load_token
-
-    try:
-        secret, _ = load_token(token_file)
-        settings = AccessSettings(public_view=public_view, origins=tuple(origins or ()))
-    except ConsoleSecurityError as exc:
-        raise fail([f"--token-file: {exc}"]) from None
-    except ValueError as exc:
-        raise fail([f"--origin: {exc}"]) from None
-    return secret, settings
 
 
 @app.command()
@@ -163,7 +69,7 @@ def validate(
 
 
 @app.command()
-@_long_running
+@long_running
 def sim(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (YAML).")],
     duration: Annotated[float, typer.Option(help="Simulated time (s).")] = 60.0,
@@ -215,7 +121,7 @@ def sim(
         problems.append(f"--{exc}")
     if problems:
         raise fail(problems)
-    _output_folder(out)
+    output_folder(out)
     write_resolved(config, out, __version__)
     names = {
         "scenario_file": str(scenario),
@@ -249,11 +155,11 @@ def sim(
         f"{summary['realtime_factor'] or 0:.0f}x real time; outputs in {escape(str(out))}",
         highlight=False,
     )
-    _exit_on_error(outcome.error, "simulation", summary["duration"])
+    exit_on_error(outcome.error, "simulation", summary["duration"])
 
 
 @app.command()
-@_long_running
+@long_running
 def mission(
     mission_file: Annotated[
         Optional[Path],
@@ -324,7 +230,7 @@ def mission(
         problems.append(f"--speed: expected simulated seconds per wall second > 0, got {speed}")
     if problems:
         raise fail(problems)
-    access = _console_access(token_file, public_view, origins) if with_console else None
+    access = console_access(token_file, public_view, origins) if with_console else None
     try:
         config = load_mission(path, settings)
     except ConfigError as exc:
@@ -333,7 +239,7 @@ def mission(
         raise fail(
             [f"{path}: operator.type: 'console' needs `merrow mission {path} --console` (or `merrow console {path}`)"]
         )
-    _output_folder(out)
+    output_folder(out)
     write_resolved(config, out, __version__)
     if with_console or config.fleet is not None:
         _run_fleet(
@@ -397,7 +303,7 @@ def mission(
         f"{metrics['realtime_factor'] or 0:.0f}x real time; results in {escape(str(out))}",
         highlight=False,
     )
-    _exit_on_error(error, "mission", metrics["duration_s"])
+    exit_on_error(error, "mission", metrics["duration_s"])
 
 
 def _run_fleet(
@@ -481,11 +387,11 @@ def _run_fleet(
         f"results in {escape(str(out))}",
         highlight=False,
     )
-    _exit_on_error(error, "mission", metrics["duration_s"])
+    exit_on_error(error, "mission", metrics["duration_s"])
 
 
 @app.command(name="vehicle")
-@_long_running
+@long_running
 def vehicle_command(
     runtime_file: Annotated[Path, typer.Argument(metavar="RUNTIME", help="Runtime file (YAML, kind: runtime).")],
     out: Annotated[
@@ -514,7 +420,7 @@ def vehicle_command(
         config = load_runtime(runtime_file, settings)
     except ConfigError as exc:
         raise fail(exc.problems) from None
-    _output_folder(out)
+    output_folder(out)
     write_resolved(config, out, __version__)
 
     def progress(runtime: Any) -> None:
@@ -541,7 +447,7 @@ def vehicle_command(
 
 
 @app.command(name="console")
-@_long_running
+@long_running
 def console_command(
     mission_file: Annotated[
         Optional[Path],
@@ -638,18 +544,6 @@ def tree() -> None:
     intrinsics = CameraIntrinsics.from_fov(camera.width, camera.height, math.radians(camera.horizontal_fov_deg))
     engine = make_engine(config, NoOperator(), model, intrinsics, Pose())
     typer.echo(render(build_tree(engine)))
-
-
-def _exit_on_error(error: BaseException | None, what: str, t: float) -> None:
-    """Exit 130 after Ctrl-C (SIGINT), 143 after SIGTERM, 1 after an error (reported), and return otherwise."""
-    if isinstance(error, KeyboardInterrupt):
-        raise typer.Exit(exit_code(error) or 130)
-    if error is not None:
-        console.print(
-            f"[red]error:[/red] {what} stopped at t={t:.1f} s: {type(error).__name__}: {escape(str(error))}",
-            highlight=False,
-        )
-        raise typer.Exit(1)
 
 
 def main() -> None:

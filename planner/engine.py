@@ -22,7 +22,7 @@ import logging
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 import py_trees
@@ -30,10 +30,11 @@ import py_trees
 from merrow.control.vehicle_model import VehicleModel
 from merrow.frames import FloatArray, Pose, wrap_angle
 from merrow.mapping.collision import CollisionWorld
-from merrow.mapping.dense_view import VoxelState
 from merrow.mapping.occupancy import MapSettings, OccupancyMap, thinned_frame
 from merrow.planner.arbitration import Arbiter, DecisionKind, Mode
 from merrow.planner.behaviour import build_tree
+from merrow.planner.candidates import FlownGoals, flown_goal, flyable_sets, near_any
+from merrow.planner.engine_records import CycleRecord, EngineEvent, EngineState
 from merrow.planner.lookahead import Lookahead
 from merrow.planner.monitor import MonitorVerdict, RuntimeMonitor, estimate_start, margin_in_force
 from merrow.planner.operators import MissionStatus, Operator
@@ -43,102 +44,11 @@ from merrow.planner.sensor_model import SimulatedSensor
 from merrow.planner.settings import AutonomySettings, MappingSettings, MotionSettings
 from merrow.planner.strategies import Strategy, make_strategy
 from merrow.planner.suggestions import Suggestion
-from merrow.planner.utility import current_feasibility
+from merrow.planner.utility import HeadingFeasibility
 from merrow.planner.viewpoints import CameraGeometry, ViewpointSet
 from merrow.types import Bounds, CameraIntrinsics, DepthFrame, ReferenceSample, VehicleState
 
 logger = logging.getLogger(__name__)
-
-_FEASIBILITY_HEADINGS = 36
-_STONE_SAMPLES = 12  # poses tried on the line from the vehicle to a viewpoint in unknown water
-_STONE_MIN_TRAVEL = 1.0  # m: a stepping stone closer to the vehicle than this is not used...
-_STONE_MIN_TURN = math.radians(40.0)  # rad: ...but for turning on the spot by at least half the camera's view
-
-
-def _near_any(poses: FloatArray, goals: Sequence[FloatArray], radius: float) -> np.ndarray:
-    """Which poses (N, 4) have their position within ``radius`` (m) of one of ``goals``."""
-    if not goals or radius <= 0 or len(poses) == 0:
-        return np.zeros(len(poses), dtype=bool)
-    centres = np.array([g[:3] for g in goals], dtype=float)
-    return np.any(np.linalg.norm(poses[:, None, :3] - centres[None, :, :], axis=2) < radius, axis=1)
-
-
-@dataclass(frozen=True)
-class EngineEvent:
-    """One entry of the engine's log.
-
-    Attributes:
-        t: Mission time (s).
-        what: ``cycle``, ``goal``, ``arrived``, ``refused``, ``replan``, ``hold``, ``finish``, ...
-        detail: Human-readable details.
-    """
-
-    t: float
-    what: str
-    detail: str
-
-
-@dataclass(frozen=True)
-class CycleRecord:
-    """Figures of one suggestion cycle.
-
-    Attributes:
-        t: Mission time (s).
-        candidates: Viewpoints evaluated (after validity filtering).
-        compute_ms: Wall time from the map snapshot to ranked suggestions (ms).
-        best_information: Frontier voxels (unknown voxels for greedy NBV) the best
-            suggestion sees.
-        suggestions: Suggestions produced.
-    """
-
-    t: float
-    candidates: int
-    compute_ms: float
-    best_information: int
-    suggestions: int
-
-
-@dataclass
-class EngineState:
-    """What the engine has done so far (read it; the engine writes it).
-
-    Attributes:
-        suggestions: The latest suggestions, best first.
-        active_goal: The goal being flown, ``[x, y, z, yaw]``, or None.
-        active_origin: Who chose it (``operator_select``, ``operator_inject``, ``autonomous``).
-        visited: Positions the vehicle has been at, about one per metre (NED, m).
-        finished: True once the mission ended.
-        finish_reason: Why it ended.
-        cycles: One record per suggestion cycle.
-        events: The log.
-        last_rejection: Why the last operator goal was refused, or None.
-        mode_switches: Number of changes between shared and autonomous mode.
-        goals: Every goal flown: (time, ``[x, y, z, yaw]``, origin).
-        monitor_stops: Stops the runtime monitor made.
-        safety_events: Stops on a trajectory that enters the margin (no candidate
-            stayed out of it).
-        estimated_clearance_violations: Times the estimated vehicle box entered the
-            margin (counted when it enters).
-        tracking_violations: Monitor stops for a tracking error above the bound.
-        goals_dropped: Goals not reached within the tolerances after their retries.
-    """
-
-    suggestions: list[Suggestion] = field(default_factory=list)
-    active_goal: FloatArray | None = None
-    active_origin: str | None = None
-    visited: list[FloatArray] = field(default_factory=list)
-    finished: bool = False
-    finish_reason: str = ""
-    cycles: list[CycleRecord] = field(default_factory=list)
-    events: list[EngineEvent] = field(default_factory=list)
-    last_rejection: str | None = None
-    mode_switches: int = 0
-    goals: list[tuple[float, FloatArray, str]] = field(default_factory=list)
-    monitor_stops: int = 0
-    safety_events: int = 0
-    estimated_clearance_violations: int = 0
-    tracking_violations: int = 0
-    goals_dropped: int = 0
 
 
 class AutonomyEngine:
@@ -222,8 +132,8 @@ class AutonomyEngine:
         self.frames_offered = 0
         """Depth frames given to :meth:`ingest_depth` (every ``mapping.insert_every``-th is used)."""
         self._mapped = False
-        self._feasibility_table: tuple[FloatArray, FloatArray] | None = None
-        self._flown: list[tuple[str, FloatArray, FloatArray]] = []
+        self._feasibility = HeadingFeasibility(model, autonomy.current_margin)
+        self._flown: FlownGoals = []
         self.claimed_goals: Callable[[], Sequence[FloatArray]] | None = None
         """Goals ``[x, y, z, yaw]`` other vehicles have chosen (a fleet sets this):
         viewpoints within :attr:`claim_radius` of one are not offered."""
@@ -451,138 +361,36 @@ class AutonomyEngine:
 
     def _failed_mask(self, poses: FloatArray) -> np.ndarray:
         """Which poses (N, 4) lie within 0.5 m of a goal already flown or refused."""
-        return _near_any(poses, self._failed_goals, 0.5)
+        return near_any(poses, self._failed_goals, 0.5)
 
     def _candidate_sets(self) -> list[ViewpointSet]:
         """The strategy's viewpoint sets, keeping only viewpoints the motion layer can fly to.
 
-        The planner plans only through known-free water, and most viewpoints a generator
-        draws (around the structure, along frontier normals) lie in water no sensor has
-        cleared yet. For such a viewpoint the goal flown is a stepping stone: the farthest
-        pose the planner accepts on the line from the vehicle to it (the edge of the
-        known-free space on the way there), facing the viewpoint, i.e. into the unknown,
-        so the camera clears the way on arrival. The returned sets hold the viewpoints
-        themselves (what they will see is what they are worth); the goals flown for them
-        are kept for :meth:`_flown_goal`. A viewpoint with no valid goal, or whose goal
-        was flown or refused already or lies near another vehicle's, is dropped.
+        See :func:`merrow.planner.candidates.flyable_sets`; the goals flown for the kept
+        viewpoints are kept for :meth:`_flown_goal`.
         """
-        position = self.estimate.eta[:3]
         occupied = self.map.occupied_centers()
         self._mapped = len(occupied) > 0
         sets = self.strategy.candidate_sets(self, occupied)
-        # The planner's own rules (bounds, depth limits, margin plus its padding), so a
-        # goal flown is one the motion layer accepts.
-        planner = self.motion.planner
-        world = planner.planning_world
-        reachable = getattr(world, "reachable", None)  # optional part of a PlanningWorld
 
-        def invalid(poses: FloatArray) -> np.ndarray:
-            # Cheap tests first; the (padded) collision query only for what passes them.
-            p = poses[:, :3]
-            mask = np.any(p < planner.bounds_min, axis=1) | np.any(p > planner.bounds_max, axis=1)
-            if reachable is not None:
-                mask[~mask] = ~np.asarray(reachable(p[~mask], position), dtype=bool)
-            if (~mask).any():
-                mask[~mask] = np.asarray(world.in_collision_batch(p[~mask], poses[~mask, 3]), dtype=bool)
-            return mask
+        def excluded(poses: FloatArray) -> np.ndarray:
+            return self._failed_mask(poses) | self._claimed(poses)
 
-        out = []
-        flown_parts: list[tuple[str, FloatArray, FloatArray]] = []
-        for views in sets:
-            flown = views.poses.copy()
-            bad = invalid(flown) if len(views) else np.zeros(0, dtype=bool)
-            if bad.any():
-                flown[bad] = self._stepping_stones(views.poses[bad], position, invalid)
-                bad = ~np.all(np.isfinite(flown), axis=1)
-                bad[~bad] = self._behind_structure(flown[~bad], views.poses[~bad])
-            bad = bad | self._failed_mask(np.nan_to_num(flown)) | self._claimed(np.nan_to_num(flown))
-            keep = np.all(
-                (views.poses[:, :3] >= planner.bounds_min) & (views.poses[:, :3] <= planner.bounds_max), axis=1
-            )
-            keep &= ~bad
-            out.append(views.subset(keep))
-            flown_parts.append((views.source, views.poses[keep], flown[keep]))
-        self._flown = flown_parts
-        return out
-
-    def _stepping_stones(
-        self, poses: FloatArray, position: FloatArray, invalid: Callable[[FloatArray], np.ndarray]
-    ) -> FloatArray:
-        """For each viewpoint (N, 4), the farthest valid pose on its line from ``position``, facing it.
-
-        Poses closer than ``_STONE_MIN_TRAVEL`` to the vehicle are not used (they would
-        repeat where it is), except the vehicle's own position when facing the viewpoint
-        turns it by more than ``_STONE_MIN_TURN``: turning on the spot is always safe (the
-        water around the body is carved free at any heading) and the camera then clears
-        the water towards the viewpoint. Rows without a valid pose are nan.
-        """
-        fractions = np.linspace(1.0, 0.0, _STONE_SAMPLES)  # from the viewpoint back to the vehicle
-        line = poses[:, :3] - position
-        points = position + fractions[None, :, None] * line[:, None, :]
-        travel = np.linalg.norm(points - position, axis=2)
-        # Facing the viewpoint (into the unknown); its own heading when it lies straight above / below.
-        facing = np.where(np.hypot(line[:, 0], line[:, 1]) > 0.5, np.arctan2(line[:, 1], line[:, 0]), poses[:, 3])
-        yaws = np.broadcast_to(facing[:, None], travel.shape)
-        flat = np.concatenate([points.reshape(-1, 3), yaws.reshape(-1, 1)], axis=1)
-        turn = np.abs(wrap_angle(facing - float(self.estimate.eta[5])))
-        usable = travel >= _STONE_MIN_TRAVEL
-        usable[:, -1] = turn > _STONE_MIN_TURN
-        ok = (~invalid(flat)).reshape(travel.shape) & usable
-        rows = np.flatnonzero(ok.any(axis=1))
-        first = np.argmax(ok, axis=1)
-        out = np.full((len(poses), 4), np.nan)
-        out[rows, :3] = points[rows, first[rows]]
-        out[rows, 3] = facing[rows]
-        return out
-
-    def _behind_structure(self, stones: FloatArray, viewpoints: FloatArray) -> np.ndarray:
-        """Which viewpoints lie behind mapped structure seen from their stepping stone (N,).
-
-        A stepping stone leads on towards its viewpoint; one behind a mapped surface (e.g.
-        in a structure's unseen inside) cannot be reached that way.
-        """
-        out = np.zeros(len(stones), dtype=bool)
-        line = viewpoints[:, :3] - stones[:, :3]
-        length = np.linalg.norm(line, axis=1)
-        moved = length > 1e-9
-        if moved.any():
-            cast = self.map.view.cast(stones[moved, :3], line[moved], length[moved])
-            out[moved] = cast.hit & (cast.hit_state == VoxelState.OCCUPIED)
+        out, self._flown = flyable_sets(sets, self.motion.planner, self.map, self.estimate.eta, excluded)
         return out
 
     def _flown_goal(self, suggestion: Suggestion) -> Suggestion:
         """The suggestion with its goal replaced by the goal flown for its viewpoint (see :meth:`_candidate_sets`)."""
-        for source, views, flown in self._flown:
-            if source != suggestion.source:
-                continue
-            match = np.flatnonzero(np.all(views == suggestion.goal, axis=1))
-            if len(match):
-                goal = flown[match[0]]
-                return suggestion if np.array_equal(goal, suggestion.goal) else replace(suggestion, goal=goal.copy())
-        return suggestion
+        return flown_goal(self._flown, suggestion)
 
     def _claimed(self, poses: FloatArray) -> np.ndarray:
         """Which poses (N, 4) lie within ``claim_radius`` of a goal another vehicle chose."""
         claimed = list(self.claimed_goals()) if self.claimed_goals is not None else []
-        return _near_any(poses, claimed, self.claim_radius)
+        return near_any(poses, claimed, self.claim_radius)
 
     def feasibility(self, yaws: FloatArray) -> FloatArray:
         """Current feasibility factor in [0, 1] of each heading (rad) in the estimated current."""
-        # A table over headings for the estimated current, kept while the estimate moves
-        # less than 2 cm/s (the current changes over minutes).
-        current = np.asarray(self.estimate.current_ned, dtype=float)
-        if self._feasibility_table is None or np.linalg.norm(self._feasibility_table[0] - current) > 0.02:
-            grid = np.linspace(-np.pi, np.pi, _FEASIBILITY_HEADINGS, endpoint=False)
-            self._feasibility_table = (
-                current.copy(),
-                current_feasibility(self.model, grid, current, self.autonomy.current_margin),
-            )
-        values = self._feasibility_table[1]
-        index = (
-            np.round((np.mod(yaws + np.pi, 2 * np.pi)) / (2 * np.pi) * _FEASIBILITY_HEADINGS).astype(int)
-            % _FEASIBILITY_HEADINGS
-        )
-        return values[index]
+        return self._feasibility(yaws, self.estimate.current_ned)
 
     def low_information(self) -> bool:
         """True when the last cycles found nothing worth seeing."""

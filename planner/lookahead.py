@@ -228,7 +228,7 @@ class Lookahead:
 
 
 def segment_capper(lookahead: Lookahead | None) -> Callable[[FloatArray, FloatArray, MotionLimits], float] | None:
-    """The per-segment speed cap :func:`merrow.control.trajectory.build_checked_trajectory` takes, or None."""
+    """The per-segment speed cap :func:`merrow.control.checked_trajectory.build_checked_trajectory` takes, or None."""
     if lookahead is None or not lookahead.settings.enabled:
         return None
     return lookahead.speed_cap

@@ -24,7 +24,7 @@ import numpy as np
 
 from merrow import checks
 from merrow.frames import FloatArray, Pose, wrap_angle
-from merrow.planner.paths import PlanningWorld
+from merrow.planner.path_types import PlanningWorld
 from merrow.types import ReferenceSample, VehicleState
 
 __all__ = ["MonitorSettings", "MonitorVerdict", "RuntimeMonitor", "estimate_start", "margin_in_force"]

@@ -21,7 +21,8 @@ import ompl.geometric as og
 import ompl.util as ou
 
 from merrow.frames import FloatArray
-from merrow.planner.paths import PathResult, PathStatus, PlanCounters, split_long_turns
+from merrow.planner.path_types import PathResult, PathStatus
+from merrow.planner.paths import PlanCounters, split_long_turns
 
 if TYPE_CHECKING:
     from merrow.planner.paths import PathPlanner

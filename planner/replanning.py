@@ -37,20 +37,19 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from merrow import checks
+from merrow.control.checked_trajectory import CheckedTrajectory, build_checked_trajectory, check_trajectory
 from merrow.control.trajectory import (
-    CheckedTrajectory,
     MotionLimits,
     RuckigTrajectory,
     TrajectoryError,
     TrajectorySettings,
     VehicleLimits,
     brake_trajectory,
-    build_checked_trajectory,
-    check_trajectory,
 )
 from merrow.frames import FloatArray
 from merrow.planner.lookahead import Lookahead
-from merrow.planner.paths import PathPlanner, PathResult, split_long_turns
+from merrow.planner.path_types import PathResult
+from merrow.planner.paths import PathPlanner, split_long_turns
 from merrow.types import ReferenceSample
 
 logger = logging.getLogger(__name__)

@@ -17,7 +17,7 @@ from merrow.mapping.occupancy import OccupancySettings
 from merrow.planner.arbitration import ArbiterSettings
 from merrow.planner.lookahead import LookaheadSettings
 from merrow.planner.monitor import MonitorSettings
-from merrow.planner.paths import PlannerSettings
+from merrow.planner.path_types import PlannerSettings
 from merrow.planner.replanning import ReplanSettings
 from merrow.planner.sensor_model import SensorModelSettings
 from merrow.planner.utility import UtilitySettings

@@ -211,3 +211,32 @@ def current_feasibility(
         margin = 1.0 - float(np.max(np.abs(result.thrust) / limits))
         out[i] = min(1.0, max(0.0, margin / required_margin))
     return out
+
+
+class HeadingFeasibility:
+    """:func:`current_feasibility` over a table of headings, kept while the current barely changes.
+
+    The table is rebuilt when the current moves by more than 2 cm/s (the current changes
+    over minutes); a heading is looked up at its nearest table entry.
+
+    Args:
+        model: The vehicle.
+        required_margin: Thrust margin regarded as fully comfortable, in (0, 1].
+        headings: Table entries over the full turn.
+    """
+
+    def __init__(self, model: VehicleModel, required_margin: float, headings: int = 36) -> None:
+        self.model = model
+        self.required_margin = required_margin
+        self.headings = headings
+        self._table: tuple[FloatArray, FloatArray] | None = None
+
+    def __call__(self, yaws: FloatArray, current_ned: ArrayLike) -> FloatArray:
+        """Feasibility factor in [0, 1] of each heading (rad) in the current (NED, m/s)."""
+        n = self.headings
+        current = np.asarray(current_ned, dtype=float)
+        if self._table is None or np.linalg.norm(self._table[0] - current) > 0.02:
+            grid = np.linspace(-np.pi, np.pi, n, endpoint=False)
+            self._table = (current.copy(), current_feasibility(self.model, grid, current, self.required_margin))
+        index = np.round((np.mod(yaws + np.pi, 2 * np.pi)) / (2 * np.pi) * n).astype(int) % n
+        return self._table[1][index]

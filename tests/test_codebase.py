@@ -146,7 +146,7 @@ def test_settings_dataclasses_are_frozen() -> None:
     assert not mutable, mutable
 
 
-LARGEST_LIBRARY_FILE = 700  # lines at 120 columns; split a file that grows past this along its seams
+LARGEST_LIBRARY_FILE = 600  # lines at 120 columns; split a file that grows past this along its seams
 
 
 def test_no_library_file_holds_several_responsibilities() -> None:

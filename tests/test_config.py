@@ -216,7 +216,7 @@ def _mission_data(**sections: object) -> dict:
 
 def test_mission_sections_are_the_parts_settings_with_the_missions_defaults(tmp_path: Path) -> None:
     from merrow.mapping.collision import CollisionSettings
-    from merrow.planner.paths import PlannerSettings
+    from merrow.planner.path_types import PlannerSettings
 
     config = load_config(
         _write(

@@ -21,7 +21,8 @@ GRAVITY_UP = np.array([0.0, 0.0, -9.81])  # specific force of a vehicle at rest,
 
 def test_planner_from_plain_python() -> None:
     from merrow.mapping.collision import CollisionSettings, CollisionWorld
-    from merrow.planner.paths import PathPlanner, PlannerSettings
+    from merrow.planner.path_types import PlannerSettings
+    from merrow.planner.paths import PathPlanner
     from merrow.types import Bounds
 
     # A vertical pile of radius 1.5 m at the origin, sampled finer than the voxels.

@@ -10,8 +10,10 @@ console's own; the operator token is needed to view, unless the view is public, 
 
 The modules follow those seams: :mod:`~merrow.console.snapshot` (what the mission sends),
 :mod:`~merrow.console.scene` (NED -> z-up and the viser scene nodes),
-:mod:`~merrow.console.access` (token, origins, rate limits, who controls which vehicle),
-:mod:`~merrow.console.gate` (the check of every request) and
+:mod:`~merrow.console.access` (token, rate limits, who controls which vehicle),
+:mod:`~merrow.console.origins` (the Host and Origin a request may carry),
+:mod:`~merrow.console.gate` (the check of every request),
+:mod:`~merrow.console.clients` (per-browser state) and
 :mod:`~merrow.console.server` (the web server and the per-browser panel). Needs the
 ``console`` extra (viser).
 """
@@ -22,15 +24,15 @@ from merrow.console.access import (
     ActionRecord,
     ConsoleAccess,
     ConsoleSecurityError,
-    OriginPolicy,
     TokenCheck,
     TokenGuard,
     generate_token,
-    is_loopback,
     load_token,
     read_token_file,
 )
+from merrow.console.clients import HEADLESS_CHROMIUM_ARGS
 from merrow.console.gate import RequestGate
+from merrow.console.origins import OriginPolicy, is_loopback
 from merrow.console.scene import (
     ConsoleSettings,
     SceneNodes,
@@ -42,7 +44,7 @@ from merrow.console.scene import (
     pose_to_zup,
     vehicle_scene,
 )
-from merrow.console.server import HEADLESS_CHROMIUM_ARGS, OperatorConsole
+from merrow.console.server import OperatorConsole
 from merrow.console.snapshot import ConsoleSnapshot, VehicleView
 
 __all__ = [

@@ -3,7 +3,7 @@
 :class:`RequestGate` is a ``process_request`` / ``process_response`` pair for a ``websockets``
 server (the library viser serves its page and websocket with). In order, it refuses a request
 whose ``Host`` is not one of the console's names or whose ``Origin`` is foreign
-(:class:`~merrow.console.access.OriginPolicy`), exchanges a right ``?token=`` for a session
+(:class:`~merrow.console.origins.OriginPolicy`), exchanges a right ``?token=`` for a session
 cookie (rate-limited per client address by :class:`~merrow.console.access.TokenGuard`), and
 without the cookie serves a small token form instead of the page and refuses the websocket,
 unless the view is public. Nothing here knows about viser.
@@ -23,7 +23,8 @@ from websockets.asyncio.server import ServerConnection
 from websockets.datastructures import Headers
 from websockets.http11 import Request, Response
 
-from merrow.console.access import ConsoleAccess, OriginPolicy
+from merrow.console.access import ConsoleAccess
+from merrow.console.origins import OriginPolicy
 
 logger = logging.getLogger(__name__)
 

@@ -21,8 +21,10 @@ import numpy as np
 import viser
 
 from merrow.console import _viser_hooks
-from merrow.console.access import AccessSettings, ActionRecord, ConsoleAccess, OriginPolicy, load_token
+from merrow.console.access import AccessSettings, ActionRecord, ConsoleAccess, load_token
+from merrow.console.clients import ClientState
 from merrow.console.gate import RequestGate
+from merrow.console.origins import OriginPolicy
 from merrow.console.scene import ConsoleSettings, SceneNodes, goal_from_zup, goal_to_eta, pose_to_zup, vehicle_scene
 from merrow.console.snapshot import ConsoleSnapshot, VehicleView
 from merrow.frames import FloatArray, ned_to_zup
@@ -31,42 +33,6 @@ from merrow.planner.operators import Action, QueueOperator
 logger = logging.getLogger(__name__)
 
 _HIGHLIGHT = (255, 210, 0)  # the suggestion a browser has picked
-
-HEADLESS_CHROMIUM_ARGS: tuple[str, ...] = (
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-)
-"""Command-line flags a headless test browser (Chromium) needs to open the console: no
-display, no sandbox (containers, root), software WebGL, and none of the background
-traffic (updates, sync, QUIC) a machine without network would stall on. Used by the
-browser tests and the console benchmarks; an operator's own browser needs none."""
-
-
-class _ClientState:
-    """The per-browser GUI handles and choices."""
-
-    def __init__(self, client: viser.ClientHandle, vehicle: str) -> None:
-        self.client = client
-        self.vehicle = vehicle
-        self.pending: str | None = None
-        self.rows: list[viser.GuiButtonHandle] = []
-        self.row_suggestions: list[str] = []  # suggestion id shown by each row ("" hidden)
-        self.row_ids: tuple[str, ...] = ()
-        self.gui: dict[str, Any] = {}
-        self.highlight: viser.SceneNodeHandle | None = None
-        self.gizmo: viser.TransformControlsHandle | None = None
-        self.syncing = False
-        self.goal_placed = False
-        self.connected = True
-        self.address = "unknown"  # the client's IP address, for the token rate limit
-        # Render thread and GUI callbacks both rebuild this browser's widgets.
-        self.lock = threading.RLock()
 
 
 class OperatorConsole:
@@ -110,7 +76,7 @@ class OperatorConsole:
         self._requested_port = int(port)
         self.settings = settings
         self._server: viser.ViserServer | None = None
-        self._clients: dict[int, _ClientState] = {}
+        self._clients: dict[int, ClientState] = {}
         self._lock = threading.RLock()
         self._latest: ConsoleSnapshot | None = None
         self._shown: ConsoleSnapshot | None = None
@@ -311,7 +277,7 @@ class OperatorConsole:
     # -- clients
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
-        state = _ClientState(client, self.access.vehicles[0])
+        state = ClientState(client, self.access.vehicles[0])
         gui = client.gui
         g = state.gui
         g["status"] = gui.add_markdown("Waiting for the mission...")
@@ -393,13 +359,13 @@ class OperatorConsole:
 
         return on_click
 
-    def _notify(self, state: _ClientState, record: ActionRecord) -> None:
+    def _notify(self, state: ClientState, record: ActionRecord) -> None:
         if not record.accepted:
             state.client.add_notification(
                 f"{record.action} refused", record.reason or "", color="red", auto_close_seconds=5.0
             )
 
-    def _unlock(self, state: _ClientState) -> None:
+    def _unlock(self, state: ClientState) -> None:
         check = self.access.unlock(state.client.client_id, str(state.gui["token"].value), state.address)
         state.gui["token"].value = ""
         if check.ok:
@@ -411,18 +377,18 @@ class OperatorConsole:
             state.client.add_notification(title, body, color="red", auto_close_seconds=5.0)
         self._refresh_access(state)
 
-    def _take(self, state: _ClientState) -> None:
+    def _take(self, state: ClientState) -> None:
         self._notify(state, self.access.take_control(state.client.client_id, state.vehicle))
         self._refresh_all_access()
 
-    def _release(self, state: _ClientState) -> None:
+    def _release(self, state: ClientState) -> None:
         self.access.release_control(state.client.client_id, state.vehicle)
         self._refresh_all_access()
 
-    def _simple(self, state: _ClientState, action: Action) -> None:
+    def _simple(self, state: ClientState, action: Action) -> None:
         self._notify(state, self.access.command(state.client.client_id, state.vehicle, action))
 
-    def _confirm(self, state: _ClientState) -> None:
+    def _confirm(self, state: ClientState) -> None:
         if state.pending is None:
             state.client.add_notification(
                 "Nothing selected", "click a suggestion first", color="yellow", auto_close_seconds=4.0
@@ -433,16 +399,16 @@ class OperatorConsole:
         if record.accepted:
             state.gui["pending"].content = f"Sent: select **{state.pending}**"
 
-    def _goal(self, state: _ClientState) -> FloatArray:
+    def _goal(self, state: ClientState) -> FloatArray:
         xyz = np.asarray(state.gui["goal_xyz"].value, dtype=float)
         return np.array([xyz[0], xyz[1], xyz[2], np.deg2rad(float(state.gui["goal_yaw"].value))])
 
-    def _inject(self, state: _ClientState) -> None:
+    def _inject(self, state: ClientState) -> None:
         self._notify(
             state, self.access.command(state.client.client_id, state.vehicle, Action.INJECT, goal=self._goal(state))
         )
 
-    def _goal_at_vehicle(self, state: _ClientState) -> None:
+    def _goal_at_vehicle(self, state: ClientState) -> None:
         view = self._view(state)
         if view is None:
             return
@@ -450,7 +416,7 @@ class OperatorConsole:
         self._set_goal_fields(state, np.array([eta[0], eta[1], eta[2], eta[5]]))
         state.goal_placed = True
 
-    def _set_goal_fields(self, state: _ClientState, goal: FloatArray) -> None:
+    def _set_goal_fields(self, state: ClientState, goal: FloatArray) -> None:
         state.syncing = True
         try:
             state.gui["goal_xyz"].value = tuple(float(v) for v in np.round(goal[:3], 3))
@@ -462,14 +428,14 @@ class OperatorConsole:
         finally:
             state.syncing = False
 
-    def _goal_fields_changed(self, state: _ClientState) -> None:
+    def _goal_fields_changed(self, state: ClientState) -> None:
         if state.syncing or state.gizmo is None:
             return
         position, wxyz = pose_to_zup(goal_to_eta(self._goal(state)))
         state.gizmo.position = position
         state.gizmo.wxyz = wxyz
 
-    def _gizmo_moved(self, state: _ClientState) -> None:
+    def _gizmo_moved(self, state: ClientState) -> None:
         if state.syncing or state.gizmo is None:
             return
         goal = goal_from_zup(state.gizmo.position, state.gizmo.wxyz)
@@ -480,10 +446,10 @@ class OperatorConsole:
         finally:
             state.syncing = False
 
-    def _switch_vehicle(self, state: _ClientState) -> None:
+    def _switch_vehicle(self, state: ClientState) -> None:
         self._set_vehicle(state, str(state.gui["vehicle"].value))
 
-    def _set_vehicle(self, state: _ClientState, vehicle: str) -> None:
+    def _set_vehicle(self, state: ClientState, vehicle: str) -> None:
         state.vehicle = vehicle
         state.pending = None
         if "vehicle" in state.gui and state.gui["vehicle"].value != vehicle:
@@ -493,21 +459,21 @@ class OperatorConsole:
         if self._shown is not None:
             self._refresh_client(state, self._shown)
 
-    def _row_handler(self, state: _ClientState, slot: int) -> Callable[[Any], None]:
+    def _row_handler(self, state: ClientState, slot: int) -> Callable[[Any], None]:
         """The click handler of the suggestion button at rank position ``slot``."""
         return lambda event: self._pend_row(state, slot)
 
-    def _pend_row(self, state: _ClientState, slot: int) -> None:
+    def _pend_row(self, state: ClientState, slot: int) -> None:
         with state.lock:
             suggestion_id = state.row_suggestions[slot] if slot < len(state.row_suggestions) else ""
             if suggestion_id:
                 self._pend_locked(state, suggestion_id)
 
-    def _pend(self, state: _ClientState, suggestion_id: str) -> None:
+    def _pend(self, state: ClientState, suggestion_id: str) -> None:
         with state.lock:
             self._pend_locked(state, suggestion_id)
 
-    def _pend_locked(self, state: _ClientState, suggestion_id: str) -> None:
+    def _pend_locked(self, state: ClientState, suggestion_id: str) -> None:
         view = self._view(state)
         if view is None:
             return
@@ -530,12 +496,12 @@ class OperatorConsole:
             "/highlight", _HIGHLIGHT, dims, wireframe=True, position=position, wxyz=wxyz
         )
 
-    def _clear_highlight(self, state: _ClientState) -> None:
+    def _clear_highlight(self, state: ClientState) -> None:
         if state.highlight is not None:
             state.highlight.remove()
             state.highlight = None
 
-    def _view(self, state: _ClientState) -> VehicleView | None:
+    def _view(self, state: ClientState) -> VehicleView | None:
         snapshot = self._shown
         if snapshot is None:
             return None
@@ -547,7 +513,7 @@ class OperatorConsole:
         for state in states:
             self._refresh_access(state)
 
-    def _refresh_access(self, state: _ClientState) -> None:
+    def _refresh_access(self, state: ClientState) -> None:
         client_id = state.client.client_id
         holder = self.access.controller(state.vehicle)
         if not self.access.is_authenticated(client_id):
@@ -560,11 +526,11 @@ class OperatorConsole:
             text = f"View-only: {state.vehicle} is controlled by another browser."
         state.gui["access"].content = text
 
-    def _refresh_client(self, state: _ClientState, snapshot: ConsoleSnapshot) -> None:
+    def _refresh_client(self, state: ClientState, snapshot: ConsoleSnapshot) -> None:
         with state.lock:
             self._refresh_client_locked(state, snapshot)
 
-    def _refresh_client_locked(self, state: _ClientState, snapshot: ConsoleSnapshot) -> None:
+    def _refresh_client_locked(self, state: ClientState, snapshot: ConsoleSnapshot) -> None:
         if not state.connected:
             return
         rows = []

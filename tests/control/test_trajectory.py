@@ -8,14 +8,8 @@ import numpy as np
 import pytest
 
 from merrow.config import load_vehicle
-from merrow.control.trajectory import (
-    MotionLimits,
-    RuckigTrajectory,
-    TrajectoryError,
-    brake_trajectory,
-    build_checked_trajectory,
-    check_trajectory,
-)
+from merrow.control.checked_trajectory import build_checked_trajectory, check_trajectory
+from merrow.control.trajectory import MotionLimits, RuckigTrajectory, TrajectoryError, brake_trajectory
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.types import ReferenceSample, Trajectory
 

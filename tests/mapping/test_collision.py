@@ -8,7 +8,8 @@ import pytest
 from merrow.mapping.collision import CollisionSettings, CollisionWorld
 from merrow.mapping.dense_view import VoxelState
 from merrow.mapping.occupancy import MapSettings, OccupancyMap
-from merrow.planner.paths import PathPlanner, PathStatus, PlannerSettings
+from merrow.planner.path_types import PathStatus, PlannerSettings
+from merrow.planner.paths import PathPlanner
 
 VEHICLE = np.array([0.6, 0.5, 0.4])
 

@@ -7,7 +7,8 @@ import math
 import numpy as np
 
 from merrow.config import load_vehicle
-from merrow.control.trajectory import MotionLimits, brake_trajectory, check_trajectory
+from merrow.control.checked_trajectory import check_trajectory
+from merrow.control.trajectory import MotionLimits, brake_trajectory
 from merrow.control.vehicle_model import VehicleModel
 from merrow.frames import Pose
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
@@ -16,7 +17,8 @@ from merrow.mapping.dense_view import DenseView, VoxelState
 from merrow.planner.engine import AutonomyEngine
 from merrow.planner.lookahead import Lookahead, LookaheadSettings, stopping_distance
 from merrow.planner.operators import NoOperator
-from merrow.planner.paths import PathPlanner, PlannerSettings
+from merrow.planner.path_types import PlannerSettings
+from merrow.planner.paths import PathPlanner
 from merrow.planner.replanning import MotionMode, ReplanSettings, SafeMotion
 from merrow.planner.settings import AutonomySettings, MappingSettings, MotionSettings
 from merrow.types import Bounds, CameraIntrinsics, ReferenceSample, VehicleState

@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 
 from merrow.config import load_vehicle
-from merrow.control.trajectory import MotionLimits, build_checked_trajectory
+from merrow.control.checked_trajectory import build_checked_trajectory
+from merrow.control.trajectory import MotionLimits
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.mapping.collision import CollisionSettings, CollisionWorld
-from merrow.planner.paths import DepthLimits, PathPlanner, PathStatus, PlannerSettings
+from merrow.planner.path_types import DepthLimits, PathStatus, PlannerSettings
+from merrow.planner.paths import PathPlanner
 
 VEHICLE = load_vehicle(LAUNCH_CONFIGS_DIR / "vehicles" / "bluerov2_heavy.yaml")
 RES = 0.2

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from merrow.config import load_vehicle
-from merrow.control.trajectory import check_trajectory
+from merrow.control.checked_trajectory import check_trajectory
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.mapping.collision import CollisionSettings, CollisionWorld
-from merrow.planner.paths import PathPlanner, PlannerSettings
+from merrow.planner.path_types import PlannerSettings
+from merrow.planner.paths import PathPlanner
 from merrow.planner.replanning import MotionMode, ReplanSettings, SafeMotion
 
 VEHICLE = load_vehicle(LAUNCH_CONFIGS_DIR / "vehicles" / "bluerov2_heavy.yaml")

@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from merrow.frames import Pose
 from merrow.types import ReferenceSample, VehicleState
 from merrow.vehicle import mavlink_conversions as conv
-from merrow.vehicle.ardusub import MODES, ArduSubSettings
+from merrow.vehicle.ardusub_settings import MODES, ArduSubSettings
 
 
 def _wire(msg: mav.MAVLink_message) -> mav.MAVLink_message:

@@ -21,7 +21,8 @@ import pytest
 
 from merrow.control.trajectory import MotionLimits, RuckigTrajectory
 from merrow.types import AttitudeSample, ImuSample, PressureDepthSample, ReferenceSample
-from merrow.vehicle.ardusub import EXTERNAL_NAVIGATION_PARAMETERS, ArduSubSettings, ArduSubVehicle
+from merrow.vehicle.ardusub import ArduSubVehicle
+from merrow.vehicle.ardusub_settings import EXTERNAL_NAVIGATION_PARAMETERS, ArduSubSettings
 from merrow.vehicle.interface import SetpointCommand, VehicleInterface, WrenchCommand
 from merrow.vehicle.mavlink_conversions import WrenchLimits
 from merrow.vehicle.sitl import HOME, ArduSubSitl, TruthNavigation, feed_navigation, fly_reference, truth_state

@@ -18,11 +18,11 @@ from typing import Any
 
 import numpy as np
 import octomap
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from merrow.mapping.dense_view import DenseView, VoxelState
 
-__all__ = ["MapFileError", "fill_from_tree", "read_octree", "write_octree"]
+__all__ = ["MapFileError", "fill_from_tree", "octomap_binary_data", "read_octree", "write_octree"]
 
 
 class MapFileError(Exception):
@@ -281,3 +281,25 @@ def fill_from_tree(tree: Any, view: DenseView, logodds: NDArray[np.float32]) -> 
         cells, vals = cells[inside], vals[inside]
         logodds[cells[:, 0], cells[:, 1], cells[:, 2]] = vals
         view.state[cells[:, 0], cells[:, 1], cells[:, 2]] = np.where(vals >= occ, VoxelState.OCCUPIED, VoxelState.FREE)
+
+
+def octomap_binary_data(centers: ArrayLike, resolution: float) -> bytes:
+    """OctoMap binary data stream (the part of a .bt file after ``data``) of occupied voxels.
+
+    Args:
+        centers: (N, 3) points; the voxel containing each point becomes occupied.
+        resolution: Voxel size (m).
+
+    Returns:
+        The bytes python-fcl's ``fcl.OcTree(resolution, data)`` reads (as a list of int8).
+    """
+    tree = octomap.OcTree(float(resolution))
+    pts = np.asarray(centers, dtype=float).reshape(-1, 3)
+    if len(pts):
+        tree.updateNodes(pts, True)
+    blob = tree.writeBinary()
+    marker = b"\ndata\n"
+    at = blob.find(marker)
+    if at < 0:
+        raise RuntimeError("octomap binary output has no 'data' header line")
+    return blob[at + len(marker) :]

@@ -259,7 +259,13 @@ class AutonomyEngine:
         self.margin = motion.collision.margin
         """The collision margin in force (m): the configured one plus ``k * sigma``, quantised."""
         planner = PathPlanner.from_bounds(self.world, bounds, self.planner_settings, seabed_depth)
-        self.lookahead = Lookahead(self.map.view, self.vehicle_size, lambda: self.margin, motion.lookahead)
+        self.lookahead = Lookahead(
+            self.map.view,
+            self.vehicle_size,
+            lambda: self.margin,
+            motion.lookahead,
+            lambda: self.collision_settings.unknown_clearance_at(self.margin),
+        )
         self.motion = SafeMotion(planner, model.config.limits, motion.replan, self.lookahead)
         self.runtime_monitor = RuntimeMonitor(motion.monitor)
         self._replan_at: float | None = None

@@ -13,9 +13,10 @@ Two rules for motion near space the sensors have not cleared, applied by
 * **Speed cap.** Each trajectory segment's speed is capped so that the stopping
   distance (latency times speed plus the jerk-limited braking distance of the
   trajectory limits along the segment) stays inside the sensed free distance ahead:
-  the distance along the direction of travel from the vehicle's front face (grown by
-  the margin) to the first voxel of the map that is not free, found by rays through
-  the map's dense view from a grid over the vehicle's cross-section.
+  the distance along the direction of travel from the vehicle's front face to the
+  first voxel of the map it must keep clear of, found by rays through the map's dense
+  view from a grid over the vehicle's cross-section: the same rule as the collision
+  checks, unknown voxels beyond the unknown clearance, occupied ones beyond the margin.
 
 ``min_speed`` is a floor so that a vehicle surrounded by unseen water still moves:
 its stopping distance is a few centimetres, well inside the margin.
@@ -112,6 +113,9 @@ class Lookahead:
         vehicle_size: Vehicle box ``[length, width, height]`` (m).
         margin: Returns the collision margin (m) in force (it grows with the navigation error).
         settings: The rules' settings.
+        unknown_clearance: Returns the clearance (m) in force against unknown voxels
+            (:meth:`merrow.mapping.collision.CollisionSettings.unknown_clearance_at`);
+            None keeps the full margin against them too.
     """
 
     def __init__(
@@ -120,11 +124,13 @@ class Lookahead:
         vehicle_size: Sequence[float] | FloatArray,
         margin: Callable[[], float],
         settings: LookaheadSettings = LookaheadSettings(),
+        unknown_clearance: Callable[[], float] | None = None,
     ) -> None:
         self.view = view
         self.half = 0.5 * np.asarray(vehicle_size, dtype=float)
         self.margin = margin
         self.settings = settings
+        self.unknown_clearance = margin if unknown_clearance is None else unknown_clearance
 
     # ------------------------------------------------------------------ free space
     def swept_free(self, a: FloatArray, b: FloatArray) -> bool:
@@ -147,29 +153,41 @@ class Lookahead:
         return True
 
     def free_distance(self, position: FloatArray, yaw: float, direction: FloatArray, max_range: float) -> float:
-        """Sensed free distance (m) ahead of the vehicle's front face (grown by the margin) along ``direction``.
+        """Sensed free distance (m) ahead of the vehicle's front face along ``direction``.
 
-        Rays from a 3 x 3 grid over the box's cross-section stop at the first voxel that
-        is not free; ``inf`` when none stops within ``max_range`` (m) of the centre.
+        Rays from a 3 x 3 grid over the box's cross-section grown by the unknown
+        clearance stop at the first voxel that is not free, and from the cross-section
+        grown by the margin at the first occupied voxel; each distance counts from the
+        front face grown alike. ``inf`` when none stops within ``max_range`` (m) of the centre.
         """
         u = direction / np.linalg.norm(direction)
         c, s = math.cos(yaw), math.sin(yaw)
         rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        margin = self.margin()
         # Extent of the yawed box along u, and two axes spanning its cross-section.
         body = rot.T @ u
-        ahead = float(np.sum(self.half * np.abs(body))) + margin
+        ahead = float(np.sum(self.half * np.abs(body)))
         helper = np.array([0.0, 0.0, 1.0]) if abs(u[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
         e1 = np.cross(u, helper)
         e1 /= np.linalg.norm(e1)
         e2 = np.cross(u, e1)
         corners = rot @ (np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) * self.half).T
-        w1 = float(np.max(np.abs(e1 @ corners))) + margin
-        w2 = float(np.max(np.abs(e2 @ corners))) + margin
-        offsets = np.array([i * w1 * e1 + j * w2 * e2 for i in (-1.0, 0.0, 1.0) for j in (-1.0, 0.0, 1.0)])
-        result = self.view.cast(position + offsets, np.broadcast_to(u, offsets.shape), max_range, stop_at_unknown=True)
-        distance = np.where(result.hit, result.distance, np.inf)
-        return float(np.min(distance)) - ahead
+        w1 = float(np.max(np.abs(e1 @ corners)))
+        w2 = float(np.max(np.abs(e2 @ corners)))
+        grid = [(i, j) for i in (-1.0, 0.0, 1.0) for j in (-1.0, 0.0, 1.0)]
+        margin = self.margin()
+        out = math.inf
+        for grow, stop_at_unknown in ((self.unknown_clearance(), True), (margin, False)):
+            # A hair inside the grown box: a ray on a voxel face would stop at the voxel beside it.
+            g1, g2 = w1 + grow - 1e-6, w2 + grow - 1e-6
+            offsets = np.array([i * g1 * e1 + j * g2 * e2 for i, j in grid])
+            result = self.view.cast(
+                position + offsets, np.broadcast_to(u, offsets.shape), max_range, stop_at_unknown=stop_at_unknown
+            )
+            # Structure is kept the margin away, whichever rays find it.
+            keep = np.where(result.hit_state == VoxelState.OCCUPIED, max(grow, margin), grow)
+            distance = np.where(result.hit, result.distance - keep, np.inf)
+            out = min(out, float(np.min(distance)) - ahead)
+        return out
 
     def speed_cap(self, a: FloatArray, b: FloatArray, limits: MotionLimits) -> float:
         """Largest speed (m/s) on the segment ``a`` -> ``b`` (poses (4,)) that stops within the free distance.

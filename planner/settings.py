@@ -95,6 +95,11 @@ class MappingSettings(OccupancySettings):
             hit something. 5 m is half the default camera's range: stereo matching on
             a dim, low-texture surface is what fails first at range, and a structure
             it missed there is still seen again closer in before the vehicle reaches it.
+            Longer ranges also let rays grazing a thin pile clear the voxels that hold
+            only a sliver of it (at 8 m fewer than half of a 0.6 m pile's surface
+            voxels stay occupied). 5 m is enough ahead: with the collision's
+            ``unknown_clearance`` the water the vehicle box flies through at its depth
+            enters the view of the 20-25 degree down-pitched camera 2-4 m ahead.
     """
 
     insert_every: int = 1

@@ -8,6 +8,7 @@ import pytest
 from merrow.mapping.collision import CollisionSettings, CollisionWorld
 from merrow.mapping.dense_view import VoxelState
 from merrow.mapping.occupancy import MapSettings, OccupancyMap
+from merrow.planner.lookahead import Lookahead
 from merrow.planner.paths import PathPlanner, PathStatus, PlannerSettings
 
 VEHICLE = np.array([0.6, 0.5, 0.4])
@@ -176,3 +177,42 @@ def test_bad_input_is_rejected() -> None:
         w.in_collision([np.nan, 0.0, 0.0], 0.0)
     with pytest.raises(ValueError, match="finite"):
         w.in_collision_batch(np.zeros((2, 3)), [0.0, np.inf])
+
+
+def test_unknown_space_is_kept_at_the_unknown_clearance_and_structure_at_the_full_margin(
+    small_settings: MapSettings,
+) -> None:
+    settings = CollisionSettings(margin=0.5, unknown_clearance=0.1)
+    centre = np.array([0.0, 0.0, 5.0])
+    seen = OccupancyMap(small_settings)
+    seen.mark_free_box(centre, [2.0, 1.5, 1.5])  # cleared water, unknown beyond it
+    wall = OccupancyMap(small_settings)
+    wall.mark_free_box(centre, [2.0, 1.5, 1.5])
+    free = seen.view.state[:, seen.view.index_of(centre)[0][1], seen.view.index_of(centre)[0][2]] == VoxelState.FREE
+    edge = seen.view.origin[0] + (np.flatnonzero(free)[-1] + 1) * seen.view.resolution  # first unknown voxel's face
+    ys, zs = np.meshgrid(np.arange(-1.4, 1.4, 0.1), np.arange(3.6, 6.4, 0.1))
+    face = np.stack([np.full(ys.size, edge + 0.05), ys.ravel(), zs.ravel()], axis=1)
+    wall.insert_point_cloud(face, centre)  # the same water, but structure at the edge
+    hit = tuple(wall.view.index_of(np.array([edge + 0.05, 0.0, 5.0]))[0])
+    assert wall.view.state[hit] == VoxelState.OCCUPIED and seen.view.state[hit] == VoxelState.UNKNOWN
+    # The box front 0.3 m from the edge: outside the unknown clearance, inside the margin.
+    at = np.array([edge - 0.5 * VEHICLE[0] - 0.3, 0.0, 5.0])
+    worlds = {}
+    for name, m in (("unknown", seen), ("structure", wall)):
+        worlds[name] = CollisionWorld(VEHICLE, settings)
+        worlds[name].update_from_map(m, vehicle_positions=[centre])
+    assert not worlds["unknown"].in_collision(at, 0.0)
+    assert worlds["structure"].in_collision(at, 0.0) and worlds["structure"].hits_occupied(at, 0.0)
+    assert worlds["unknown"].in_collision(at + [0.25, 0.0, 0.0], 0.0)  # 0.05 m from unknown
+    # The margin in force grows with the navigation error, the unknown clearance with it.
+    grown = worlds["unknown"].with_margin(0.8)
+    assert grown.settings.unknown_clearance == pytest.approx(0.4)
+    assert grown.in_collision(at, 0.0)
+    assert worlds["unknown"].with_margin(0.5).in_collision(at, 0.0) is False
+    # The clearance counts against the margin: 0.3 m from unknown is 0.7 m of 0.5 m kept.
+    assert worlds["unknown"].clearance(at, 0.0) == pytest.approx(0.3 + 0.4, abs=1e-6)
+    assert worlds["structure"].clearance(at, 0.0) == pytest.approx(0.3, abs=1e-6)
+    # The look-ahead's free distance follows the same rule.
+    for name, m, expected in (("unknown", seen, 0.3 - 0.1), ("structure", wall, 0.3 - 0.5)):
+        ahead = Lookahead(m.view, VEHICLE, lambda: 0.5, unknown_clearance=lambda: 0.1)
+        assert ahead.free_distance(at, 0.0, np.array([1.0, 0.0, 0.0]), 5.0) == pytest.approx(expected, abs=1e-3), name

@@ -36,7 +36,7 @@ def _block(lo: list[float], hi: list[float]) -> np.ndarray:
 
 def _engine(motion: MotionSettings) -> AutonomyEngine:
     start = VehicleState(eta=np.array([0.0, 0.0, 5.0, 0.0, 0.0, 0.0]))
-    return AutonomyEngine(
+    engine = AutonomyEngine(
         QUIET,
         MappingSettings(),
         motion,
@@ -48,6 +48,10 @@ def _engine(motion: MotionSettings) -> AutonomyEngine:
         start=start,
         seed=3,
     )
+    # Open water the sensors have cleared: these tests are about the monitor, not about unseen space.
+    engine.map.mark_free_box([0.0, 0.0, 5.0], [10.0, 10.0, 4.0])
+    engine.world.update_from_map(engine.map, [start.eta[:3]])
+    return engine
 
 
 def _state(position: np.ndarray, yaw: float = 0.0, velocity: np.ndarray | None = None) -> VehicleState:

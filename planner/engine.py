@@ -38,6 +38,7 @@ from merrow.planner.engine_records import CycleRecord, EngineEvent, EngineState
 from merrow.planner.lookahead import Lookahead
 from merrow.planner.monitor import MonitorVerdict, RuntimeMonitor, estimate_start, margin_in_force
 from merrow.planner.operators import MissionStatus, Operator
+from merrow.planner.path_types import PathStatus
 from merrow.planner.paths import PathPlanner
 from merrow.planner.replanning import MotionMode, SafeMotion
 from merrow.planner.sensor_model import SimulatedSensor
@@ -458,8 +459,18 @@ class AutonomyEngine:
     def _go(self, goal: FloatArray, origin: str, suggestion_id: str | None) -> None:
         self._replan_at = None
         self._retries = 0
-        update = self.motion.set_goal(self._t, goal, self._start_reference())
+        start = self._start_reference()
+        update = self.motion.set_goal(self._t, goal, start)
         label = suggestion_id or "operator goal"
+        path = update.path
+        if origin == "operator_inject" and path is not None and path.status is PathStatus.GOAL_IN_UNKNOWN:
+            # An operator's goal in water no sensor has cleared: go as far as the cleared
+            # water reaches, facing the goal, so the camera looks into what is unseen.
+            edge = path.alternative_goal
+            to_edge = self.motion.set_goal(self._t, edge, start) if edge is not None else None
+            if edge is not None and to_edge is not None and to_edge.mode is MotionMode.FOLLOWING:
+                self.log("edge", f"{label} {np.round(goal, 2).tolist()} lies in unseen water: flying to its edge")
+                goal, update = edge, to_edge
         if update.mode is MotionMode.FOLLOWING:
             self.state.active_goal = np.asarray(goal, dtype=float).copy()
             self.state.active_origin = origin

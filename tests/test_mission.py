@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -64,8 +65,14 @@ def test_scripted_operator_selects_injects_and_finishes(tmp_path: Path) -> None:
     origins = [(round(t, 1), origin) for t, _, origin in runner.engine.state.goals]
     assert origins[0][1] == "operator_select" and 4.0 <= origins[0][0] <= 5.0
     assert (20.0, "operator_inject") in [(round(t), o) for t, o in origins]
+    # The goal lies in water no sensor has cleared yet: the vehicle flies to the edge of the
+    # cleared water on the way to it, facing it.
     injected = next(goal for t, goal, origin in runner.engine.state.goals if origin == "operator_inject")
-    np.testing.assert_allclose(injected, [-4.5, -3.5, 8.0, 0.6])
+    edge = [e for e in runner.engine.state.events if e.what == "edge"]
+    assert len(edge) == 1 and edge[0].t == pytest.approx(20.0, abs=0.5) and "unseen water" in edge[0].detail
+    towards = np.array([-4.5, -3.5, 8.0]) - injected[:3]
+    assert np.linalg.norm(towards) > 0.1
+    assert abs(math.remainder(injected[3] - math.atan2(towards[1], towards[0]), 2 * math.pi)) < 0.05
     refused = [e for e in runner.engine.state.events if e.what == "refused"]
     assert (
         len(refused) == 1 and refused[0].t == pytest.approx(15.0, abs=0.5) and "goal_in_collision" in refused[0].detail

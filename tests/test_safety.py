@@ -96,6 +96,10 @@ def test_goal_behind_an_unseen_pile_behind_the_vehicle_is_flown_without_touching
     )
     assert not runner.simulator.log.collisions, _contacts(runner)
     assert _true_clearance(runner) > 0.0
+    # It did fly the operator's goal (or towards it), and looked where it went: the pile is in the map.
+    assert any(origin == "operator_inject" for _, _, origin in runner.engine.state.goals), runner.engine.state.events
+    occupied = runner.engine.map.occupied_centers()
+    assert len(occupied) and float(np.min(np.hypot(occupied[:, 0], occupied[:, 1]))) < radius + 0.3
 
 
 @pytest.mark.slow

@@ -155,3 +155,15 @@ def flown_goal(flown_parts: FlownGoals, suggestion: Suggestion) -> Suggestion:
             goal = flown[match[0]]
             return suggestion if np.array_equal(goal, suggestion.goal) else replace(suggestion, goal=goal.copy())
     return suggestion
+
+
+def unseen_goal_steps(goal: FloatArray, here: FloatArray, edge: FloatArray | None) -> list[tuple[FloatArray, str]]:
+    """What to fly, best first, for a goal ``[x, y, z, yaw]`` in water no sensor has cleared.
+
+    The edge of the cleared water towards it (``edge``, facing it) if there is one, then a
+    turn on the spot at ``here`` to face it; each with a few words for the log.
+    """
+    towards = np.asarray(goal[:3], dtype=float) - here[:3]
+    turn = np.array([*here[:3], math.atan2(towards[1], towards[0])])
+    steps = [(edge, "flying to its edge")] if edge is not None else []
+    return [*steps, (turn, "turning to face it")]

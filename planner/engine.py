@@ -33,7 +33,7 @@ from merrow.mapping.collision import CollisionWorld
 from merrow.mapping.occupancy import MapSettings, OccupancyMap, thinned_frame
 from merrow.planner.arbitration import Arbiter, DecisionKind, Mode
 from merrow.planner.behaviour import build_tree
-from merrow.planner.candidates import FlownGoals, flown_goal, flyable_sets, near_any
+from merrow.planner.candidates import FlownGoals, flown_goal, flyable_sets, near_any, unseen_goal_steps
 from merrow.planner.engine_records import CycleRecord, EngineEvent, EngineState
 from merrow.planner.lookahead import Lookahead
 from merrow.planner.monitor import MonitorVerdict, RuntimeMonitor, estimate_start, margin_in_force
@@ -466,11 +466,13 @@ class AutonomyEngine:
         if origin == "operator_inject" and path is not None and path.status is PathStatus.GOAL_IN_UNKNOWN:
             # An operator's goal in water no sensor has cleared: go as far as the cleared
             # water reaches, facing the goal, so the camera looks into what is unseen.
-            edge = path.alternative_goal
-            to_edge = self.motion.set_goal(self._t, edge, start) if edge is not None else None
-            if edge is not None and to_edge is not None and to_edge.mode is MotionMode.FOLLOWING:
-                self.log("edge", f"{label} {np.round(goal, 2).tolist()} lies in unseen water: flying to its edge")
-                goal, update = edge, to_edge
+            # Failing that, turn on the spot to face it.
+            for step, what in unseen_goal_steps(goal, self._pose4(self.estimate), path.alternative_goal):
+                attempt = self.motion.set_goal(self._t, step, start)
+                if attempt.mode is MotionMode.FOLLOWING:
+                    self.log("edge", f"{label} {np.round(goal, 2).tolist()} lies in unseen water: {what}")
+                    goal, update = step, attempt
+                    break
         if update.mode is MotionMode.FOLLOWING:
             self.state.active_goal = np.asarray(goal, dtype=float).copy()
             self.state.active_origin = origin

@@ -299,8 +299,11 @@ def test_live_mission_select_and_inject_from_the_page(browser: Browser, tmp_path
                 lambda: engine.state.events[-6:],
             )
             injected = next(g for _, g, origin in engine.state.goals if origin == "operator_inject")
-            np.testing.assert_allclose(injected[:3], [-5.0, -1.0, 8.5], atol=1e-6)
-            assert abs(wrap_angle(injected[3] - np.deg2rad(10.0))) < 1e-6
+            # The goal lies in water no sensor has cleared: the vehicle flies towards it, facing it.
+            edge = [e.detail for e in engine.state.events if e.what == "edge"]
+            assert edge and "[-5.0, -1.0, 8.5" in edge[0]
+            towards = np.array([-5.0, -1.0, 8.5]) - injected[:3]
+            assert abs(wrap_angle(injected[3] - np.arctan2(towards[1], towards[0]))) < 0.05
             assert engine.state.active_origin == "operator_inject"
             np.testing.assert_allclose(engine.state.active_goal, injected)
             page.wait_for_timeout(1000)

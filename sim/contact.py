@@ -203,16 +203,7 @@ class ContactChecker:
                 continue
             if transform is None:
                 transform = coal.Transform3s(rotation, position)
-            distance = float(
-                coal.distance(
-                    self._coal_models[index],
-                    self._coal_identity,
-                    box,
-                    transform,
-                    self._distance_request,
-                    coal.DistanceResult(),
-                )
-            )
+            distance = self._distance(index, box, transform)
             if distance <= 0.0:
                 return 0.0
             if (
@@ -252,7 +243,11 @@ class ContactChecker:
         position: list[float],
         rotation: list[float],
     ) -> None:
-        distance = float(
+        _remember(records, index, position, rotation, self._distance(index, box, transform))
+
+    def _distance(self, index: int, box: coal.Box, transform: coal.Transform3s) -> float:
+        """Distance (m) from mesh ``index`` to ``box`` at ``transform``; 0 when they touch."""
+        return float(
             coal.distance(
                 self._coal_models[index],
                 self._coal_identity,
@@ -262,7 +257,6 @@ class ContactChecker:
                 coal.DistanceResult(),
             )
         )
-        _remember(records, index, position, rotation, distance)
 
     def _contact_depth(
         self, contact: coal.Contact, index: int, pose: Pose, rotation: FloatArray, half: FloatArray
@@ -317,11 +311,7 @@ class ContactChecker:
         index = int(self.inside(pose.position[None, :])[0])
         if index < 0:
             return None
-        result = coal.DistanceResult()
-        distance = coal.distance(
-            self._coal_models[index], self._coal_identity, box, transform, self._distance_request, result
-        )
-        return float(max(distance, 0.0) + half.min()), index
+        return max(self._distance(index, box, transform), 0.0) + float(half.min()), index
 
 
 class _Clear(NamedTuple):

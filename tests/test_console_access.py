@@ -15,6 +15,7 @@ import time
 import urllib.error
 import urllib.request
 from collections.abc import Iterator
+from email.message import Message
 from pathlib import Path
 
 import numpy as np
@@ -233,6 +234,21 @@ def _client(
     return result.status, result.messages()
 
 
+def _fetch(
+    request: str | urllib.request.Request, opener: urllib.request.OpenerDirector | None = None
+) -> tuple[int, Message, bytes]:
+    """``(status, headers, body)`` of one HTTP request, refusals included, with its connection closed.
+
+    An open connection would hold the console's shutdown for the server's close timeout.
+    """
+    try:
+        with (opener or urllib.request.build_opener()).open(request, timeout=5) as response:
+            return response.status, response.headers, response.read()
+    except urllib.error.HTTPError as refused:
+        with refused:
+            return refused.code, refused.headers, refused.read()
+
+
 def _scene_data(messages: list[dict]) -> list[dict]:
     return [
         m for m in messages if m.get("type", "").startswith(("PointCloud", "Mesh", "Box", "Gui", "Frame", "Spline"))
@@ -253,10 +269,7 @@ def test_a_wrong_host_is_refused(live: tuple[OperatorConsole, QueueOperator]) ->
     rebinding = f"attacker.example:{console.port}"
     status, messages = _client(console.port, {"Origin": f"http://{rebinding}"}, host="attacker.example")
     assert status == 403 and messages == []
-    request = urllib.request.Request(f"{console.address}/", headers={"Host": rebinding})
-    with pytest.raises(urllib.error.HTTPError) as refused:
-        urllib.request.urlopen(request, timeout=5)
-    assert refused.value.code == 403
+    assert _fetch(urllib.request.Request(f"{console.address}/", headers={"Host": rebinding}))[0] == 403
     assert queue.poll(10.0) == []
 
 
@@ -268,10 +281,9 @@ def test_the_right_origin_without_the_token_gets_no_scene(live: tuple[OperatorCo
     assert _client(console.port, own, path="/?token=guess") == (401, [])
     assert _client(console.port, {}) == (403, [])  # a websocket without Origin
     # The page itself is a token form, not the console.
-    with pytest.raises(urllib.error.HTTPError) as form:
-        urllib.request.urlopen(f"{console.address}/", timeout=5)
-    assert form.value.code == 401 and b'name="token"' in form.value.read()
-    assert form.value.headers["Content-Security-Policy"] == "frame-ancestors 'none'"
+    code, headers, body = _fetch(f"{console.address}/")
+    assert code == 401 and b'name="token"' in body
+    assert headers["Content-Security-Policy"] == "frame-ancestors 'none'"
     assert queue.poll(10.0) == [] and not any(r.accepted for r in console.actions)
 
 
@@ -283,18 +295,17 @@ class _NoRedirect(urllib.request.HTTPRedirectHandler):
 @pytest.mark.slow  # an admitted client listens for 4 s
 def test_the_token_url_gives_a_session_that_views_and_commands(live: tuple[OperatorConsole, QueueOperator]) -> None:
     console, queue = live
-    with pytest.raises(urllib.error.HTTPError) as redirect:
-        urllib.request.build_opener(_NoRedirect).open(console.url, timeout=5)
-    assert redirect.value.code == 303 and redirect.value.headers["Location"] == "/"
-    cookie = redirect.value.headers["Set-Cookie"]
+    code, headers, _ = _fetch(console.url, urllib.request.build_opener(_NoRedirect))
+    assert code == 303 and headers["Location"] == "/"
+    cookie = headers["Set-Cookie"]
     assert "HttpOnly" in cookie and "SameSite=Strict" in cookie and "tide-4242-secret" not in cookie
     session = cookie.split(";")[0]
-    with pytest.raises(urllib.error.HTTPError) as kept:  # no open redirect (//host), other parameters kept
-        opener = urllib.request.build_opener(_NoRedirect)
-        opener.open(f"{console.address}//attacker.example?darkMode=1&token=tide-4242-secret", timeout=5)
-    assert kept.value.code == 303 and kept.value.headers["Location"] == "/?darkMode=1"
-    page = urllib.request.urlopen(urllib.request.Request(f"{console.address}/", headers={"Cookie": session}), timeout=5)
-    assert page.status == 200 and b"<title>Viser</title>" in page.read()
+    # No open redirect (//host), other parameters kept.
+    foreign = f"{console.address}//attacker.example?darkMode=1&token=tide-4242-secret"
+    code, headers, _ = _fetch(foreign, urllib.request.build_opener(_NoRedirect))
+    assert code == 303 and headers["Location"] == "/?darkMode=1"
+    code, _, body = _fetch(urllib.request.Request(f"{console.address}/", headers={"Cookie": session}))
+    assert code == 200 and b"<title>Viser</title>" in body
     status, messages = _client(console.port, {"Origin": console.address, "Cookie": session}, seconds=4.0)
     assert status is None and _scene_data(messages)
     assert [c.action.value for c in queue.poll(10.0)] == ["hold"]
@@ -313,7 +324,7 @@ def test_a_public_view_shows_the_scene_but_commands_need_the_token() -> None:
         status, messages = _client(console.port, {"Origin": console.address}, seconds=4.0)
         assert status is None and _scene_data(messages)
         assert _client(console.port, {"Origin": "http://attacker.example"}) == (403, [])
-        urllib.request.urlopen(f"{console.address}/", timeout=5)  # the page, without a token
+        assert _fetch(f"{console.address}/")[0] == 200  # the page, without a token
     assert queue.poll(10.0) == []
     refused = [r for r in console.actions if not r.accepted]
     assert refused and all(r.reason == "no operator token entered" for r in refused)
@@ -324,13 +335,10 @@ def test_repeated_wrong_tokens_over_http_are_slowed_down(live: tuple[OperatorCon
     console, _ = live
     codes = []
     for _ in range(3):
-        with pytest.raises(urllib.error.HTTPError) as refused:
-            urllib.request.urlopen(f"{console.address}/?token=guess", timeout=5)
-        codes.append((refused.value.code, refused.value.headers.get("Retry-After")))
+        code, headers, _ = _fetch(f"{console.address}/?token=guess")
+        codes.append((code, headers.get("Retry-After")))
     assert codes[0] == (401, "1") and codes[1][0] == 429 and codes[2][0] == 429
-    with pytest.raises(urllib.error.HTTPError) as early:  # the right token, too soon
-        urllib.request.urlopen(console.url, timeout=5)
-    assert early.value.code == 429
+    assert _fetch(console.url)[0] == 429  # the right token, too soon
 
 
 def test_viser_internals_the_gate_relies_on_are_still_there(live: tuple[OperatorConsole, QueueOperator]) -> None:
@@ -371,14 +379,11 @@ def test_token_guesses_from_another_site_are_refused_uncounted(live: tuple[Opera
     console, _ = live
     for site in ("cross-site", "same-site"):
         request = urllib.request.Request(f"{console.address}/?token=guess", headers={"Sec-Fetch-Site": site})
-        with pytest.raises(urllib.error.HTTPError) as refused:
-            urllib.request.urlopen(request, timeout=5)
-        assert refused.value.code == 403
+        assert _fetch(request)[0] == 403
     assert console.access.guard.failures("127.0.0.1") == 0  # the operator's address is not slowed down
     typed = urllib.request.Request(console.url, headers={"Sec-Fetch-Site": "none"})  # typed or opened from a link
-    with pytest.raises(urllib.error.HTTPError) as redirect:
-        urllib.request.build_opener(_NoRedirect).open(typed, timeout=5)
-    assert redirect.value.code == 303 and "Set-Cookie" in redirect.value.headers
+    code, headers, _ = _fetch(typed, urllib.request.build_opener(_NoRedirect))
+    assert code == 303 and "Set-Cookie" in headers
 
 
 @pytest.mark.slow

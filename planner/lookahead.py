@@ -13,10 +13,11 @@ Two rules for motion near space the sensors have not cleared, applied by
 * **Speed cap.** Each trajectory segment's speed is capped so that the stopping
   distance (latency times speed plus the jerk-limited braking distance of the
   trajectory limits along the segment) stays inside the sensed free distance ahead:
-  the distance along the direction of travel from the vehicle's front face to the
-  first voxel of the map it must keep clear of, found by rays through the map's dense
-  view from a grid over the vehicle's cross-section: the same rule as the collision
-  checks, unknown voxels beyond the unknown clearance, occupied ones beyond the margin.
+  the distance along the direction of travel from the vehicle's box to the first
+  voxel of the map it must keep clear of, found by rays through the map's dense view
+  along the lines the box sweeps (a grid over its silhouette, from where each line
+  leaves the box): the same rule as the collision checks, unknown voxels beyond the
+  unknown clearance, occupied ones beyond the margin.
 
 ``min_speed`` is a floor so that a vehicle surrounded by unseen water still moves:
 its stopping distance is a few centimetres, well inside the margin.
@@ -105,6 +106,23 @@ def _max_speed_within(distance: float, acceleration: float, jerk: float, latency
     return lo
 
 
+def _box_exits(points: FloatArray, u: FloatArray, half: FloatArray) -> FloatArray:
+    """Where lines ``points + t u`` (box frame, m) leave the box of half extents ``half``: t, or inf if they miss it."""
+    t_in = np.full(len(points), -np.inf)
+    t_out = np.full(len(points), np.inf)
+    for axis in range(3):
+        p = points[:, axis]
+        if abs(u[axis]) < 1e-12:
+            outside = np.abs(p) > half[axis]
+            t_in[outside], t_out[outside] = np.inf, -np.inf
+            continue
+        t1 = (-half[axis] - p) / u[axis]
+        t2 = (half[axis] - p) / u[axis]
+        t_in = np.maximum(t_in, np.minimum(t1, t2))
+        t_out = np.minimum(t_out, np.maximum(t1, t2))
+    return np.where(t_in <= t_out, t_out, np.inf)
+
+
 class Lookahead:
     """The facing and speed-cap rules over a live map.
 
@@ -153,40 +171,48 @@ class Lookahead:
         return True
 
     def free_distance(self, position: FloatArray, yaw: float, direction: FloatArray, max_range: float) -> float:
-        """Sensed free distance (m) ahead of the vehicle's front face along ``direction``.
+        """Sensed free distance (m) ahead of the vehicle's box along ``direction``.
 
-        Rays from a 3 x 3 grid over the box's cross-section grown by the unknown
-        clearance stop at the first voxel that is not free, and from the cross-section
-        grown by the margin at the first occupied voxel; each distance counts from the
-        front face grown alike. ``inf`` when none stops within ``max_range`` (m) of the centre.
+        The box grown by the unknown clearance sweeps the lines through its silhouette:
+        rays along each of them, on a grid no coarser than a voxel, start where the line
+        leaves the grown box and stop at the first voxel that is not free; rays over the
+        box grown by the margin stop at the first occupied voxel. Structure found by
+        either is kept the full margin away. Lines beside the box (outside its
+        silhouette) are not swept and not cast. ``inf`` when no ray stops within
+        ``max_range`` (m) of the box.
         """
         u = direction / np.linalg.norm(direction)
         c, s = math.cos(yaw), math.sin(yaw)
         rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        # Extent of the yawed box along u, and two axes spanning its cross-section.
-        body = rot.T @ u
-        ahead = float(np.sum(self.half * np.abs(body)))
+        body_u = rot.T @ u
         helper = np.array([0.0, 0.0, 1.0]) if abs(u[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
         e1 = np.cross(u, helper)
         e1 /= np.linalg.norm(e1)
         e2 = np.cross(u, e1)
-        corners = rot @ (np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) * self.half).T
-        w1 = float(np.max(np.abs(e1 @ corners)))
-        w2 = float(np.max(np.abs(e2 @ corners)))
-        grid = [(i, j) for i in (-1.0, 0.0, 1.0) for j in (-1.0, 0.0, 1.0)]
+        signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=float)
         margin = self.margin()
         out = math.inf
         for grow, stop_at_unknown in ((self.unknown_clearance(), True), (margin, False)):
-            # A hair inside the grown box: a ray on a voxel face would stop at the voxel beside it.
-            g1, g2 = w1 + grow - 1e-6, w2 + grow - 1e-6
-            offsets = np.array([i * g1 * e1 + j * g2 * e2 for i, j in grid])
+            half = self.half + grow
+            corners = rot @ (signs * half).T
+            axes = []
+            for e in (e1, e2):
+                w = float(np.max(np.abs(e @ corners))) - 1e-6
+                axes.append(np.linspace(-w, w, max(3, math.ceil(2.0 * w / self.view.resolution) + 1)))
+            g1, g2 = np.meshgrid(*axes, indexing="ij")
+            offsets = g1.reshape(-1, 1) * e1 + g2.reshape(-1, 1) * e2
+            exits = _box_exits(offsets @ rot, body_u, half)
+            swept = np.isfinite(exits)
+            if not swept.any():
+                continue
+            origins = position + offsets[swept] + exits[swept, None] * u
             result = self.view.cast(
-                position + offsets, np.broadcast_to(u, offsets.shape), max_range, stop_at_unknown=stop_at_unknown
+                origins, np.broadcast_to(u, origins.shape), max_range, stop_at_unknown=stop_at_unknown
             )
             # Structure is kept the margin away, whichever rays find it.
-            keep = np.where(result.hit_state == VoxelState.OCCUPIED, max(grow, margin), grow)
-            distance = np.where(result.hit, result.distance - keep, np.inf)
-            out = min(out, float(np.min(distance)) - ahead)
+            extra = np.where(result.hit_state == VoxelState.OCCUPIED, max(0.0, margin - grow), 0.0)
+            distance = np.where(result.hit, result.distance - extra, np.inf)
+            out = min(out, float(np.min(distance)))
         return out
 
     def speed_cap(self, a: FloatArray, b: FloatArray, limits: MotionLimits) -> float:
@@ -202,8 +228,7 @@ class Lookahead:
         u = step / length
         v_line, a_line, j_line = _line_limits(u, limits)
         latency = self.settings.latency
-        reach = length + stopping_distance(v_line, a_line, j_line, latency) + 2.0 * float(np.max(self.half))
-        reach += self.margin() + 2.0 * self.view.resolution
+        reach = length + stopping_distance(v_line, a_line, j_line, latency) + self.margin() + 2.0 * self.view.resolution
         free = self.free_distance(a[:3], float(a[3]), u, reach)
         if not math.isfinite(free):
             return math.inf

@@ -244,6 +244,29 @@ def test_the_speed_cap_keeps_the_stopping_distance_inside_the_free_distance() ->
     assert full > 0.59 and stopping_distance(full, lim.acceleration[0], lim.jerk[0], 0.5) > free
 
 
+def test_unseen_water_beside_the_swept_box_does_not_cap_the_speed_but_in_its_way_does() -> None:
+    # A vehicle turned 45 degrees descends: the corners of its silhouette's bounding square lie
+    # beside the swept box, a column of unseen water there is never reached.
+    view = _view(-100.0)
+    view.state[...] = VoxelState.FREE
+    lookahead = Lookahead(view, VEHICLE.size, lambda: MARGIN, LookaheadSettings(latency=0.5))
+    limits = MotionLimits.from_config(VEHICLE.limits)
+    start, goal = np.array([5.0, 0.0, 3.0, math.pi / 4]), np.array([5.0, 0.0, 6.0, math.pi / 4])
+    clear = lookahead.speed_cap(start, goal, limits)
+    half = 0.5 * np.asarray(VEHICLE.size[:2]) + MARGIN
+    corner = float(np.sum(half)) / math.sqrt(2.0)  # the bounding square's corner, (a + b) / sqrt 2
+    beside = view.index_of(np.array([[5.0 + corner, corner, z] for z in np.arange(2.0, 8.0, RES / 2)]))
+    view.state[tuple(beside.T)] = VoxelState.UNKNOWN
+    assert lookahead.speed_cap(start, goal, limits) == clear
+    below = view.index_of(np.array([[5.0, 0.0, 4.4]]))  # 1.4 m below the centre, in the way
+    view.state[tuple(below.T)] = VoxelState.UNKNOWN
+    capped = lookahead.speed_cap(start, goal, limits)
+    top = float(view.index_to_center(below)[0, 2]) - 0.5 * RES
+    free = top - (3.0 + 0.5 * VEHICLE.size[2] + lookahead.unknown_clearance())
+    assert capped < clear
+    assert stopping_distance(capped, limits.acceleration[2], limits.jerk[2], 0.5) <= free + 1e-6
+
+
 def test_a_short_move_into_unseen_water_faces_its_direction_of_travel() -> None:
     motion = _free_motion(_view(0.4, axis=1))  # beside the vehicle (+y) nothing has been seen
     update = motion.set_goal(0.0, [0.0, 2.0, 5.0, 0.0], [0.0, 0.0, 5.0, 0.0])

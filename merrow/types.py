@@ -175,6 +175,11 @@ class CameraIntrinsics:
     cx: float
     cy: float
 
+    @property
+    def horizontal_fov(self) -> float:
+        """Horizontal field of view (rad) of the image's full width."""
+        return float(2.0 * np.arctan(0.5 * self.width / self.fx))
+
     @classmethod
     def from_fov(cls, width: int, height: int, horizontal_fov: float) -> CameraIntrinsics:
         """Square-pixel intrinsics from the horizontal field of view (rad)."""

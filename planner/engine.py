@@ -176,6 +176,7 @@ class AutonomyEngine:
             lambda: self.margin,
             motion.lookahead,
             lambda: self.collision_settings.unknown_clearance_at(self.margin),
+            intrinsics.horizontal_fov,
         )
         self.motion = SafeMotion(planner, model.config.limits, motion.replan, self.lookahead)
         self.runtime_monitor = RuntimeMonitor(motion.monitor)

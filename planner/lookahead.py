@@ -3,11 +3,13 @@
 Two rules for motion near space the sensors have not cleared, applied by
 :class:`merrow.planner.replanning.SafeMotion` to every trajectory it builds:
 
-* **Facing.** A path piece whose swept vehicle box (margin included) is not entirely
-  inside known-free voxels is flown facing its horizontal direction of travel (the
+* **Facing.** A path piece whose swept vehicle box (margin included) meets a voxel
+  no sensor has seen is flown facing its horizontal direction of travel (the
   forward camera then sees where the vehicle goes); the path turns on the spot
   before the piece and to the goal heading at the end. Pieces through known-free
   water keep their headings (sideways or backwards motion is allowed only there).
+  "Facing" allows ``facing_tolerance`` between heading and travel, well inside the
+  camera's field of view, so a piece turns no further than it must.
   No heading helps a vertical move: its speed is capped like any other (below), so
   a climb or descent into unseen water is flown at ``min_speed``.
 * **Speed cap.** Each trajectory segment's speed is capped so that the stopping
@@ -51,17 +53,25 @@ class LookaheadSettings:
             nothing ahead has been seen (its stopping distance stays inside the margin).
         min_facing_piece: Horizontal length (m) from which a piece into unseen space is
             turned to face its direction of travel (shorter ones keep their headings).
+        facing_tolerance: Largest angle (rad) between the heading and the horizontal
+            direction of travel on a piece into unseen space: the direction stays this
+            far inside the camera's horizontal field of view, and the heading within
+            it closest to the planned one needs the least turning. Must be below half
+            the camera's horizontal field of view (the engine checks it).
     """
 
     enabled: bool = True
     latency: float = 0.5
     min_speed: float = 0.1
     min_facing_piece: float = 0.3
+    facing_tolerance: float = 0.35
 
     def __post_init__(self) -> None:
         checks.finite(self)
-        checks.non_negative(self, "latency", "min_facing_piece")
+        checks.non_negative(self, "latency", "min_facing_piece", "facing_tolerance")
         checks.positive(self, "min_speed")
+        if self.facing_tolerance >= 0.5 * math.pi:
+            raise ValueError(f"facing_tolerance: expected below pi/2 rad, got {self.facing_tolerance!r}")
 
 
 def braking_distance(speed: float, acceleration: float, jerk: float) -> float:
@@ -134,6 +144,8 @@ class Lookahead:
         unknown_clearance: Returns the clearance (m) in force against unknown voxels
             (:meth:`merrow.mapping.collision.CollisionSettings.unknown_clearance_at`);
             None keeps the full margin against them too.
+        horizontal_fov: The forward camera's horizontal field of view (rad), when known:
+            the facing tolerance must stay below half of it.
     """
 
     def __init__(
@@ -143,7 +155,13 @@ class Lookahead:
         margin: Callable[[], float],
         settings: LookaheadSettings = LookaheadSettings(),
         unknown_clearance: Callable[[], float] | None = None,
+        horizontal_fov: float | None = None,
     ) -> None:
+        if horizontal_fov is not None and settings.facing_tolerance >= 0.5 * horizontal_fov:
+            raise ValueError(
+                f"facing_tolerance: {settings.facing_tolerance:g} rad leaves the direction of travel outside "
+                f"the camera's view (horizontal field of view {horizontal_fov:g} rad): expected below half of it"
+            )
         self.view = view
         self.half = 0.5 * np.asarray(vehicle_size, dtype=float)
         self.margin = margin
@@ -151,8 +169,12 @@ class Lookahead:
         self.unknown_clearance = margin if unknown_clearance is None else unknown_clearance
 
     # ------------------------------------------------------------------ free space
-    def swept_free(self, a: FloatArray, b: FloatArray) -> bool:
-        """True when the vehicle box at any heading, plus the margin, stays in free voxels from ``a`` to ``b``."""
+    def sweeps_seen_water(self, a: FloatArray, b: FloatArray) -> bool:
+        """True when the vehicle box at any heading, plus the margin, meets no unseen voxel from ``a`` to ``b``.
+
+        Mapped structure within the margin does not count: it has been seen, and the
+        collision checks keep the box the margin away from it.
+        """
         view = self.view
         res = view.resolution
         half_diagonal = float(np.hypot(self.half[0], self.half[1]))
@@ -166,7 +188,7 @@ class Lookahead:
             hi = view.index_of(p + half)[0] + 1
             if np.any(lo < 0) or np.any(hi > shape):
                 return False
-            if np.any(state[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] != VoxelState.FREE):
+            if np.any(state[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] == VoxelState.UNKNOWN):
                 return False
         return True
 
@@ -251,10 +273,10 @@ class Lookahead:
             a, b = w[k - 1], w[k]
             step = b[:3] - a[:3]
             horizontal = float(np.linalg.norm(step[:2]))
-            if horizontal >= self.settings.min_facing_piece and not self.swept_free(a[:3], b[:3]):
-                heading = math.atan2(step[1], step[0])
-                if abs(float(wrap_angle(heading - yaw))) > 1e-3:
-                    yaw += float(wrap_angle(heading - yaw))
+            if horizontal >= self.settings.min_facing_piece and not self.sweeps_seen_water(a[:3], b[:3]):
+                facing = _facing_heading(math.atan2(step[1], step[0]), yaw, float(b[3]), self.settings.facing_tolerance)
+                if abs(float(wrap_angle(facing - yaw))) > 1e-3:
+                    yaw += float(wrap_angle(facing - yaw))
                     nodes.append(np.array([*a[:3], yaw]))
                     turned = True
                 nodes.append(np.array([*b[:3], yaw]))
@@ -268,6 +290,19 @@ class Lookahead:
             nodes.append(np.array([*w[-1, :3], goal_yaw]))
         out = [nodes[0]] + [n for prev, n in zip(nodes, nodes[1:], strict=False) if not np.allclose(prev, n)]
         return np.array(out)
+
+
+def _facing_heading(travel: float, current: float, planned: float, tolerance: float) -> float:
+    """The heading (rad) within ``tolerance`` of ``travel`` that turns least from ``current`` to ``planned``."""
+
+    def clamp(heading: float) -> float:
+        return travel + float(np.clip(wrap_angle(heading - travel), -tolerance, tolerance))
+
+    options = (clamp(current), clamp(planned), travel - tolerance, travel + tolerance)
+    return min(
+        options,
+        key=lambda h: abs(float(wrap_angle(h - current))) + abs(float(wrap_angle(planned - h))),
+    )
 
 
 def segment_capper(lookahead: Lookahead | None) -> Callable[[FloatArray, FloatArray, MotionLimits], float] | None:

@@ -276,7 +276,11 @@ def test_a_short_move_into_unseen_water_faces_its_direction_of_travel() -> None:
     pos, vel, _ = traj.sample_many(np.linspace(traj.start_time, traj.end_time, 400))
     moving = np.linalg.norm(vel[:, :2], axis=1) > 0.02
     heading = np.arctan2(vel[moving, 1], vel[moving, 0])
-    np.testing.assert_allclose(np.cos(pos[moving, 3] - heading), 1.0, atol=1e-3)  # looking where it goes
+    tolerance = LookaheadSettings().facing_tolerance
+    off = np.abs(np.angle(np.exp(1j * (pos[moving, 3] - heading))))
+    assert np.all(off <= tolerance + 1e-3)  # looking where it goes, the camera's view around it
+    # It turns no further than it must towards the travel heading (pi/2) from the goal heading (0).
+    np.testing.assert_allclose(pos[moving, 3], 0.5 * math.pi - tolerance, atol=1e-3)
     np.testing.assert_allclose(traj.sample(traj.end_time).position, [0.0, 2.0, 5.0, 0.0], atol=1e-6)
 
 
@@ -288,6 +292,22 @@ def test_a_short_sideways_move_through_known_free_water_keeps_its_heading() -> N
     assert traj is not None
     pos, _, _ = traj.sample_many(np.linspace(traj.start_time, traj.end_time, 200))
     np.testing.assert_allclose(pos[:, 3], 0.0, atol=1e-9)
+
+
+def test_a_sideways_move_along_a_seen_wall_keeps_its_heading_but_not_beside_unseen_water() -> None:
+    # Facing the wall (+x) and sliding along it (+y): the mapped wall within the margin is seen.
+    view = _view(-100.0)
+    view.state[...] = VoxelState.FREE
+    wall = view.index_of(
+        np.array([[0.7, y, z] for y in np.arange(-3.0, 3.0, RES / 2) for z in np.arange(3.0, 7.0, RES / 2)])
+    )
+    view.state[tuple(wall.T)] = VoxelState.OCCUPIED
+    lookahead = Lookahead(view, VEHICLE.size, lambda: MARGIN, LookaheadSettings(latency=0.5))
+    path = np.array([[0.0, -1.0, 5.0, 0.0], [0.0, 1.0, 5.0, 0.0]])
+    assert lookahead.face_travel(path) is path
+    view.state[tuple(wall.T)] = VoxelState.UNKNOWN  # the same voxels, never seen
+    turned = lookahead.face_travel(path)
+    assert len(turned) > 2 and np.isclose(turned[1, 3], 0.5 * math.pi - LookaheadSettings().facing_tolerance)
 
 
 def test_an_estimate_drifting_into_the_margin_is_stopped_on_a_retreat_along_the_way_it_came() -> None:

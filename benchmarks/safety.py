@@ -13,9 +13,14 @@ the same seeds and duration as the reference. Prints one JSON object on stdout;
 progress goes to stderr::
 
     python benchmarks/safety.py [--missions 60] [--duration 300] [--workers N] [--seed 0]
-                                [--baseline-seeds 3] [--out rows.jsonl]
+                                [--baseline-seeds 3] [--out rows.jsonl] [--set KEY=VALUE ...]
 
-Every mission is a pure function of ``(kind, seed, duration)`` and runs in its own
+``--set`` overrides keys of the mission file for every mission, so the price of the
+safety rules is measured on the same seeds with them switched off, e.g.
+``--set motion.collision.unknown=near_structure --set motion.lookahead.enabled=false
+--set motion.monitor.enabled=false --set motion.sigma_gain=0``.
+
+Every mission is a pure function of ``(kind, seed, duration, overrides)`` and runs in its own
 spawned worker process. With ``--out`` each finished mission is appended as one JSON
 line; rows already in the file are read back instead of run again.
 
@@ -62,13 +67,15 @@ INJECT_AT_S = 1.0
 BASELINES = {"default": "missions/gravity_base_inspection.yaml", "monopile": "scenarios/monopile.yaml"}
 
 
-def mission_config(kind: str, seed: int, duration: float, limit: float | None) -> tuple[Any, dict[str, Any]]:
+def mission_config(
+    kind: str, seed: int, duration: float, limit: float | None, overrides: tuple[str, ...] = ()
+) -> tuple[Any, dict[str, Any]]:
     """The mission of one row and what describes it (family, facing away, current)."""
     from merrow.config import LAUNCH_CONFIGS_DIR, ScenarioConfig, load_mission, load_scenario, load_vehicle
     from merrow.sim.procedural import generate
     from merrow.sim.world import World
 
-    base = load_mission(LAUNCH_CONFIGS_DIR / "missions" / "gravity_base_inspection.yaml")
+    base = load_mission(LAUNCH_CONFIGS_DIR / "missions" / "gravity_base_inspection.yaml", overrides)
     update: dict[str, Any] = {"time_limit": duration, "seed": seed}
     info: dict[str, Any] = {"kind": kind, "seed": seed}
     if kind == "generated":
@@ -98,7 +105,9 @@ def mission_config(kind: str, seed: int, duration: float, limit: float | None) -
     return dataclasses.replace(base, **update), info
 
 
-def run_mission(kind: str, seed: int, duration: float, limit: float | None) -> dict[str, Any]:
+def run_mission(
+    kind: str, seed: int, duration: float, limit: float | None, overrides: tuple[str, ...] = ()
+) -> dict[str, Any]:
     """Fly one mission and measure it (a pure function of its arguments)."""
     from merrow.mission import MissionRunner
     from merrow.wiring import controller_rate
@@ -106,7 +115,7 @@ def run_mission(kind: str, seed: int, duration: float, limit: float | None) -> d
     started = time.perf_counter()
     from merrow.planner.operators import Action, NoOperator, OperatorCommand, ScriptedOperator
 
-    config, row = mission_config(kind, seed, duration, limit)
+    config, row = mission_config(kind, seed, duration, limit, overrides)
     goal = row.get("goal")
     operator = (
         NoOperator()
@@ -226,11 +235,25 @@ def main() -> None:
         "--baseline-seeds", type=int, default=3, help="seeds (the first of the same seeds) for default and monopile"
     )
     parser.add_argument("--out", type=Path, default=None, help="JSON-lines file of per-mission rows (resumes)")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a key of the mission file for every mission (e.g. motion.lookahead.enabled=false)",
+    )
     args = parser.parse_args()
     if args.missions < 1 or args.workers < 1 or args.duration <= 0 or args.seed < 0 or args.baseline_seeds < 0:
         parser.error("--missions and --workers must be >= 1, --duration > 0, --seed and --baseline-seeds >= 0")
-    from merrow.config import LAUNCH_CONFIGS_DIR, load_vehicle
+    from merrow.config import LAUNCH_CONFIGS_DIR, ConfigError, load_mission, load_vehicle
     from merrow.sim.procedural import station_keeping_limit
+
+    overrides = tuple(args.overrides)
+    try:
+        load_mission(LAUNCH_CONFIGS_DIR / "missions" / "gravity_base_inspection.yaml", overrides)
+    except ConfigError as error:
+        parser.error(str(error))
 
     started = time.perf_counter()
     limit = station_keeping_limit(load_vehicle(LAUNCH_CONFIGS_DIR / "vehicles" / "bluerov2_heavy.yaml"))
@@ -242,7 +265,7 @@ def main() -> None:
         for line in args.out.read_text().splitlines():
             if line.strip():
                 row = json.loads(line)
-                if row.get("duration_limit_s") == args.duration:
+                if row.get("duration_limit_s") == args.duration and row.get("overrides", []) == list(overrides):
                     rows[_key(row["kind"], row["seed"])] = row
     todo = [t for t in tasks if _key(*t) not in rows]
     print(
@@ -250,11 +273,14 @@ def main() -> None:
     )
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=args.workers, mp_context=context) as pool:
-        futures = {pool.submit(run_mission, kind, seed, args.duration, limit): (kind, seed) for kind, seed in todo}
+        futures = {
+            pool.submit(run_mission, kind, seed, args.duration, limit, overrides): (kind, seed) for kind, seed in todo
+        }
         for done, future in enumerate(as_completed(futures), start=1):
             kind, seed = futures[future]
             row = future.result()
             row["duration_limit_s"] = args.duration
+            row["overrides"] = list(overrides)
             rows[_key(kind, seed)] = row
             if args.out is not None:
                 with args.out.open("a") as handle:
@@ -270,6 +296,7 @@ def main() -> None:
     result: dict[str, Any] = {
         **summarise(generated),
         "duration_s": args.duration,
+        "overrides": list(overrides),
         "seeds": [args.seed, args.seed + args.missions - 1],
         "station_keeping_limit_mps": limit,
         "current_max_mps": max(r["current_speed"] for r in generated),

@@ -22,6 +22,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from merrow import checks
 from merrow.control.vehicle_model import VehicleModel
 from merrow.estimation.ekf import NavigationEkf
 from merrow.estimation.sensors import DvlSample, PositionFixSample
@@ -75,6 +76,9 @@ class ArduSubSitl:
         parameters: Extra default parameters ``(name, value)`` written to a defaults
             file loaded after ``sub.parm`` (for those that need a reboot to take effect).
         folder: The SITL build folder (found with :func:`find_ardusub` when None).
+        model: SITL's physics: ``vectored`` (its own submarine model) or ``JSON``
+            (an external simulator answering on UDP :attr:`json_port`, e.g.
+            :mod:`merrow.sim.ardupilot_json`; start it first: SITL's frames go there).
     """
 
     def __init__(
@@ -83,10 +87,13 @@ class ArduSubSitl:
         speedup: float = 1.0,
         parameters: tuple[tuple[str, float], ...] = (),
         folder: Path | None = None,
+        model: str = "vectored",
     ) -> None:
+        checks.require(model in ("vectored", "JSON"), "model", f"expected vectored or JSON, got {model!r}")
         self.instance = instance
         self.speedup = speedup
         self.parameters = parameters
+        self.model = model
         self.folder = folder if folder is not None else find_ardusub()
         self.workdir: Path | None = None
         self.process: subprocess.Popen[bytes] | None = None
@@ -95,6 +102,11 @@ class ArduSubSitl:
     def port(self) -> int:
         """MAVLink TCP port of SERIAL0."""
         return 5760 + 10 * self.instance
+
+    @property
+    def json_port(self) -> int:
+        """UDP port the JSON model sends its servo packets to (9002 + 10 instance)."""
+        return 9002 + 10 * self.instance
 
     @property
     def connection(self) -> str:
@@ -121,7 +133,7 @@ class ArduSubSitl:
             str(binary),
             "-w",
             "--model",
-            "vectored",
+            "JSON:127.0.0.1" if self.model == "JSON" else self.model,
             "--speedup",
             str(self.speedup),
             f"-I{self.instance}",

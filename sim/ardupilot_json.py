@@ -66,6 +66,7 @@ __all__ = [
     "ServoPacket",
     "bind",
     "encode_state",
+    "full_stick_wrench",
     "json_port",
     "motor_map",
     "pack_servo_packet",
@@ -270,6 +271,28 @@ class JsonBridgeSettings:
         return self.channels or tuple(range(1, len(ARDUSUB_FRAMES[self.frame]) + 1))
 
 
+def full_stick_wrench(model: VehicleModel, settings: JsonBridgeSettings) -> tuple[float, float, float, float]:
+    """The body force or moment of a full pilot input on each of surge, sway, heave and yaw.
+
+    Each axis through ArduSub's mix (its motor factors at full output) and the bridge's
+    PWM-to-thrust map, the mean of the two directions (the thrusters push harder forward
+    than in reverse): ``(X, Y, Z, N)`` in N and N m, the wrench limits of ``MANUAL_CONTROL``.
+    """
+    factors = np.array(ARDUSUB_FRAMES[settings.frame], dtype=float)
+    motors = motor_map(model, settings.frame)
+    out = []
+    for column, index in ((4, 0), (5, 1), (3, 2), (2, 5)):
+        total = 0.0
+        for sign in (1.0, -1.0):
+            thrust = np.zeros(model.n_thrusters)
+            for (j, direction), u in zip(motors, sign * factors[:, column], strict=True):
+                f = direction * u
+                thrust[j] = f * (model.thrust_max[j] if f > 0 else -model.thrust_min[j])
+            total += abs(float((model.thruster_matrix @ thrust)[index]))
+        out.append(total / 2.0)
+    return out[0], out[1], out[2], out[3]
+
+
 def sitl_parameters(settings: JsonBridgeSettings) -> tuple[tuple[str, float], ...]:
     """ArduSub parameters that lay its outputs out as ``settings`` reads them.
 
@@ -340,6 +363,9 @@ class JsonPhysics:
         self._kinds = tuple(kinds[name] for name in s.forward)
         self._messages: list[SensorMessage] = []
         self._offsets: deque[tuple[float, float]] = deque()
+        self.held = False
+        """While True the plant is put back at :attr:`hold_eta` at rest every frame (on its cradle)."""
+        self.hold_eta: FloatArray = self.plant.sim.state.eta.copy()
 
     @property
     def t(self) -> float:
@@ -388,6 +414,8 @@ class JsonPhysics:
             self.last_pwm = packet.pwm
             self.thrust = self.thrust_from_pwm(packet.pwm)
             self.plant.sim.set_thrust(self.thrust)
+        if self.held:
+            self.plant.sim.set_state(self.hold_eta)
         self.plant.step()
         nu = self.plant.sim.state.nu
         self._nu_dot = (nu - self._previous_nu) / self.dt

@@ -15,6 +15,7 @@ the sensors ArduSub does not carry come from the same physics' truth.
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import time
 from collections import deque
@@ -67,7 +68,9 @@ def _serve(build: Callable[[], JsonPhysics], port: int, conn: Any) -> None:
         while True:
             if conn.poll():
                 message = conn.recv()
-                if message[0] == "close":
+                if message[0] == "hold":
+                    physics.held = bool(message[1])
+                elif message[0] == "close":
                     truth = physics.plant.truth()
                     truth.update(frames=physics.frames, repeated=physics.repeated, restarts=physics.restarts)
                     conn.send(("truth", truth))
@@ -149,6 +152,11 @@ class JsonPhysicsProcess:
             out.append(self._pending.popleft())
         return out
 
+    def hold(self, held: bool) -> None:
+        """Keep the plant at its start pose at rest (True, e.g. while ArduSub boots and arms), or let it go."""
+        if not self._closed:
+            self._conn.send(("hold", held))
+
     def close(self, timeout: float = 30.0) -> dict[str, Any]:
         """Stop the child; returns (and keeps in :attr:`truth`) its ground truth."""
         if not self._closed and self.process.is_alive():
@@ -179,10 +187,24 @@ class ArduSubInTheLoop:
     def __init__(self, autopilot: VehicleInterface, physics: JsonPhysicsProcess) -> None:
         self.autopilot = autopilot
         self.physics = physics
+        self._held: deque[SensorMessage] = deque()
+        self._newest = -math.inf
 
     def poll(self, now: float) -> list[SensorMessage]:
-        """ArduSub's sensor messages and the physics' visual odometry and depth frames, oldest first."""
-        messages = self.autopilot.poll(now) + self.physics.poll(now)
+        """ArduSub's sensor messages and the physics' visual odometry and depth frames, oldest first.
+
+        The physics' messages come at once through the pipe, ArduSub's a little later over
+        MAVLink: a physics message is held until ArduSub's stream has passed its time, so
+        the two arrive in time order (an estimator drops what is older than its state).
+        """
+        from_autopilot = self.autopilot.poll(now)
+        if from_autopilot:
+            self._newest = max(self._newest, max(m.t for m in from_autopilot))
+        self._held.extend(self.physics.poll(now))
+        released: list[SensorMessage] = []
+        while self._held and self._held[0].t <= self._newest:
+            released.append(self._held.popleft())
+        messages = from_autopilot + released
         messages.sort(key=lambda m: m.t)
         return messages
 

@@ -20,6 +20,15 @@ connects the adapter over TCP and measures:
 * ``sitl_reconnect_ok``: a closed link reconnects, and after an autopilot reboot the
   adapter reopens the TCP link itself and the streams come back
   (``heartbeat_after_reboot_s``, ``imu_after_reboot_s``: from the reboot command).
+* ``sitl_mission_coverage``, ``sitl_mission_collisions``: the runtime config
+  ``--runtime`` (default ``sim_gravity_base``) flown for ``--mission-seconds`` (wall
+  clock) with ArduSub SITL (instance ``--json-instance``) on merrow's simulator as its
+  JSON physics (:func:`merrow.sitl_mission.run_sitl_mission`): the runtime's wrench
+  through MANUAL_CONTROL in STABILIZE, the controller ``--mission-controller``, the
+  EKF on ``--mission-sensors`` (ArduSub's IMU / ATTITUDE / pressure, or the
+  simulator's), visual odometry and depth frames from the simulator; coverage and
+  collisions measured by the simulator. ``sitl_mission`` holds the details (failsafes,
+  estimator gating, ArduSub's yaw error). ``--mission-only`` skips the rest.
 
 Prints one JSON object.
 """
@@ -28,14 +37,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import tempfile
 import time
 from collections import Counter
+from dataclasses import replace
 
 import numpy as np
 
-from merrow.config import default_mission_path, load_mission
+from merrow.config import default_mission_path, load_mission, load_runtime
 from merrow.control.trajectory import MotionLimits, RuckigTrajectory
 from merrow.control.vehicle_model import VehicleModel
+from merrow.launch_configs import LAUNCH_CONFIGS_DIR
+from merrow.sitl_mission import run_sitl_mission
 from merrow.vehicle.ardusub import ArduSubVehicle
 from merrow.vehicle.ardusub_settings import EXTERNAL_NAVIGATION_PARAMETERS, ArduSubSettings
 from merrow.vehicle.sitl import HOME, ArduSubSitl, EkfNavigation, TruthNavigation, fly_reference, truth_state
@@ -64,7 +77,16 @@ def main() -> None:
     parser.add_argument("--instance", type=int, default=12)
     parser.add_argument("--navigation", choices=("ekf", "truth"), default="ekf")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json-instance", type=int, default=20)
+    parser.add_argument("--runtime", default=str(LAUNCH_CONFIGS_DIR / "runtimes" / "sim_gravity_base.yaml"))
+    parser.add_argument("--mission-seconds", type=float, default=90.0)
+    parser.add_argument("--mission-controller", choices=("mpc", "pd"), default="pd")
+    parser.add_argument("--mission-sensors", choices=("autopilot", "simulator"), default="autopilot")
+    parser.add_argument("--mission-only", action="store_true")
     args = parser.parse_args()
+    if args.mission_only:
+        print(json.dumps(_mission(args)))
+        return
     settings = ArduSubSettings(
         pressure_message="SCALED_PRESSURE",  # SITL's water-pressure sensor is baro 1
         extra_message_rates=(("SIM_STATE", 20.0),),
@@ -162,7 +184,40 @@ def main() -> None:
         result["imu_after_reboot_s"] = round(time.monotonic() - t0, 3)
         result["sitl_reconnect_ok"] = bool(closed_ok and rebooted and streaming)
         v.close()
+    result.update(_mission(args))
     print(json.dumps(result))
+
+
+def _mission(args: argparse.Namespace) -> dict[str, object]:
+    """The short mission with ArduSub in the loop (SITL's JSON physics)."""
+    config = load_runtime(args.runtime)
+    config = replace(config, loops=replace(config.loops, controller=args.mission_controller))
+    with tempfile.TemporaryDirectory(prefix="merrow-sitl-mission-") as out:
+        m = run_sitl_mission(
+            config, out, instance=args.json_instance, duration=args.mission_seconds, sensors=args.mission_sensors
+        )
+    failsafes = sorted({e["what"].split(" ", 1)[1] for e in m["events"] if e["what"].startswith("trigger ")})
+    return {
+        "sitl_mission_coverage": m["coverage_final"],
+        "sitl_mission_collisions": m["collisions"],
+        "sitl_mission": {
+            "runtime": m["runtime"],
+            "seconds": round(float(m["duration_s"]), 2),
+            "controller": m["controller"],
+            "sensors": m["sensors"],
+            "path_length_m": m["truth"]["path_length_m"],
+            "min_clearance_m": m["truth"]["min_clearance_m"],
+            "control_rate_hz": m["control_rate_hz"],
+            "deadline_overruns": m["deadline_overruns"],
+            "failsafes_triggered": failsafes,
+            "failsafe_action_at_end": m["failsafe_action"],
+            "estimator_gated": m["estimator_gated"],
+            "ardusub_yaw_error_rms_deg": m["ardusub_yaw_error_rms_deg"],
+            "boot_and_arm_s": m["boot_and_arm_s"],
+            "physics_frames": m["truth"].get("frames"),
+            "autopilot_mode_at_end": m["autopilot"]["mode"],
+        },
+    }
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ import math
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -35,7 +35,7 @@ from merrow.control.vehicle_model import VehicleModel
 from merrow.estimation.ekf import NavigationEkf
 from merrow.mission import COVERAGE_SPACING
 from merrow.sim.ardupilot_json import JsonBridgeSettings, JsonPhysics, full_stick_wrench, sitl_parameters
-from merrow.sim.ardupilot_json_process import ArduSubInTheLoop, JsonPhysicsProcess
+from merrow.sim.ardupilot_json_process import ArduSubInTheLoop, JsonPhysicsProcess, PhysicsClock
 from merrow.types import ReferenceSample, VehicleState
 from merrow.vehicle.ardusub import ArduSubVehicle
 from merrow.vehicle.ardusub_settings import ArduSubSettings
@@ -43,7 +43,7 @@ from merrow.vehicle.autonomy import ProcessAutonomy
 from merrow.vehicle.mavlink_conversions import WrenchLimits
 from merrow.vehicle.runtime import VehicleRuntime
 from merrow.vehicle.sitl import ArduSubSitl
-from merrow.vehicle.timing import MonotonicClock
+from merrow.vehicle.timing import Clock, MonotonicClock
 from merrow.vehicle_run import build_autonomy
 from merrow.wiring import make_controller
 
@@ -65,6 +65,9 @@ def run_sitl_mission(
     duration: float | None = None,
     bridge: JsonBridgeSettings | None = None,
     arm_timeout: float = 60.0,
+    attitude_variance: float = 0.01,
+    sensors: Literal["autopilot", "simulator"] = "autopilot",
+    clock: Literal["physics", "wall"] = "physics",
 ) -> dict[str, Any]:
     """Fly ``config``'s mission with ArduSub SITL in the loop; writes ``metrics.json`` and ``events.jsonl``.
 
@@ -76,6 +79,14 @@ def run_sitl_mission(
         duration: Seconds of the mission (wall clock); None: the config's run time.
         bridge: The physics settings.
         arm_timeout: Seconds to wait for ArduSub to accept arming after its boot.
+        attitude_variance: Variance (rad^2) given to ArduSub's ATTITUDE angles in the EKF:
+            its yaw comes from its compass fusion and differs from the truth by degrees.
+        sensors: Where the EKF's IMU, attitude and pressure come from: ``autopilot``
+            (ArduSub's streams) or ``simulator`` (the simulator's, as in the in-process
+            mission; ArduSub is then only the command path).
+        clock: The runtime's and the adapter's clock: ``physics`` (SITL's and the
+            simulator's lock-step time: slows down with them on a busy machine) or
+            ``wall`` (the monotonic clock, as on a vehicle).
 
     Returns:
         The metrics: the runtime's summary, the simulator's truth (``coverage_final``,
@@ -84,6 +95,8 @@ def run_sitl_mission(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     bridge = bridge or JsonBridgeSettings()
+    if sensors == "simulator":
+        bridge = replace(bridge, forward=("vo", "depth", "imu", "pressure", "ahrs"))
     mission = config.mission
     scenario = mission.scenario
     loops = replace(config.loops, realtime_priority=None)
@@ -104,8 +117,10 @@ def run_sitl_mission(
             coverage_seed=mission.seed,
         ),
         sitl.json_port,
+        physics_stamps=clock == "physics",
     )
     physics.hold(True)
+    runtime_clock: Clock = PhysicsClock(physics) if clock == "physics" else MonotonicClock()
     autopilot: ArduSubVehicle | None = None
     autonomy: ProcessAutonomy | None = None
     try:
@@ -132,12 +147,14 @@ def run_sitl_mission(
                 imu_rate_hz=50.0,
                 attitude_rate_hz=20.0,
                 pressure_rate_hz=10.0,
+                attitude_variance=attitude_variance,
                 wrench_limits=WrenchLimits(surge=surge, sway=sway, heave=heave, yaw=yaw),
-            )
+            ),
+            clock=runtime_clock.now,
         )
         if not autopilot.wait_connected(30.0):
             raise RuntimeError(f"no heartbeat from ArduSub SITL: {sitl.log_tail()}")
-        vehicle = ArduSubInTheLoop(autopilot, physics)
+        vehicle = ArduSubInTheLoop(autopilot, physics, autopilot_sensors=sensors == "autopilot")
         yaw_log: list[tuple[float, float]] = []
         autopilot.add_listener(lambda t, m: yaw_log.append((t, m.yaw)) if m.get_type() == "ATTITUDE" else None)
         deadline = time.monotonic() + arm_timeout
@@ -152,16 +169,18 @@ def run_sitl_mission(
                 vehicle.poll(time.monotonic())
                 time.sleep(1.0)
         boot_s = time.monotonic() - started
-        clock = MonotonicClock()
-        epoch = clock.now() + 0.2
+        epoch = runtime_clock.now() + 0.2
         vehicle.poll(epoch)  # what came before the start is not the mission's
         physics.hold(False)
-        clock.sleep_until(epoch)
-        estimator = NavigationEkf(model, scenario.vehicle.estimator, initial_eta=start_eta, t0=epoch)
+        runtime_clock.sleep_until(epoch)
+        # without the model update: ArduSub turns the wrench into thrust its own way (yaw as a
+        # rate, its attitude controller on top), so the commanded wrench is not the thrust
+        ekf_settings = replace(scenario.vehicle.estimator, use_model=False)
+        estimator = NavigationEkf(model, ekf_settings, initial_eta=start_eta, t0=epoch)
         with (out / "events.jsonl").open("w", encoding="utf-8") as events:
             runtime = VehicleRuntime(
                 vehicle,
-                clock,
+                runtime_clock,
                 estimator,
                 controller,
                 fallback,
@@ -201,12 +220,15 @@ def run_sitl_mission(
         "merrow_version": __version__,
         "seed": mission.seed,
         "vehicle": "ardusub_sitl_json",
+        "sensors": sensors,
         "controller": name,
         "boot_and_arm_s": boot_s,
-        "ardusub_yaw_error_rms_deg": _yaw_error_rms(yaw_log, physics),
+        "clock": clock,
+        "ardusub_yaw_error_rms_deg": _yaw_error_rms(yaw_log, physics, clock == "physics"),
         **runtime.summary(),
         "coverage_final": truth.get("coverage_final"),
         "collisions": truth.get("collisions"),
+        "estimator_gated": dict(getattr(getattr(estimator, "status", None), "gated", {}) or {}),
         "truth": truth,
         "autopilot": {"mode": status.mode, "armed": status.armed, "failsafe": status.failsafe, "texts": texts[-30:]},
         "autonomy": autonomy_summary,
@@ -221,12 +243,12 @@ def run_sitl_mission(
     return metrics
 
 
-def _yaw_error_rms(log: list[tuple[float, float]], physics: JsonPhysicsProcess) -> float | None:
+def _yaw_error_rms(log: list[tuple[float, float]], physics: JsonPhysicsProcess, physics_time: bool) -> float | None:
     """RMS (deg) of ArduSub's ATTITUDE yaw (at arrival) minus the true yaw at that time."""
     states = physics.states
     if not log or len(states) < 2:
         return None
-    walls = np.array([s.wall for s in states])
+    walls = np.array([s.t if physics_time else s.wall for s in states])
     yaws = np.unwrap(np.array([s.eta[5] for s in states]))
     errors = [
         math.remainder(yaw - float(np.interp(t, walls, yaws)), 2 * math.pi)

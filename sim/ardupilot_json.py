@@ -50,7 +50,7 @@ from merrow.frames import FloatArray, rotation_matrix
 from merrow.sim.sim_vehicle import SimVehicle
 from merrow.sim.simulator import SimulatorSettings
 from merrow.sim.world import World
-from merrow.types import DepthFrame, VisualOdometrySample
+from merrow.types import AttitudeSample, DepthFrame, ImuSample, PressureDepthSample, VisualOdometrySample
 from merrow.vehicle.interface import SensorMessage
 from merrow.vehicle.settings import FaultSettings
 
@@ -220,6 +220,15 @@ def motor_map(model: VehicleModel, frame: str) -> tuple[tuple[int, float], ...]:
     return tuple(out)
 
 
+_FORWARDED: dict[str, type] = {
+    "vo": VisualOdometrySample,
+    "depth": DepthFrame,
+    "imu": ImuSample,
+    "pressure": PressureDepthSample,
+    "ahrs": AttitudeSample,
+}
+
+
 @dataclass(frozen=True)
 class JsonBridgeSettings:
     """How the JSON physics reads SITL's servo outputs and steps the plant.
@@ -236,8 +245,9 @@ class JsonBridgeSettings:
         pwm_trim: Servo output of no thrust (us).
         deadband: Half-width (us) around ``pwm_trim`` that gives no thrust.
         address: Address the UDP endpoint binds to.
-        forward: Sensors of the plant whose messages are passed on (those ArduSub does
-            not carry): ``vo`` (visual odometry) and ``depth`` (the depth camera).
+        forward: Sensors of the plant whose messages are passed on: ``vo`` (visual
+            odometry) and ``depth`` (the depth camera), which ArduSub does not carry; also
+            ``imu``, ``pressure`` and ``ahrs`` to take the simulator's own instead of ArduSub's.
     """
 
     rate_hz: float = 400.0
@@ -248,7 +258,7 @@ class JsonBridgeSettings:
     pwm_trim: float = 1500.0
     deadband: float = 0.0
     address: str = "127.0.0.1"
-    forward: tuple[Literal["vo", "depth"], ...] = ("vo", "depth")
+    forward: tuple[Literal["vo", "depth", "imu", "pressure", "ahrs"], ...] = ("vo", "depth")
 
     def __post_init__(self) -> None:
         checks.finite(self)
@@ -263,7 +273,7 @@ class JsonBridgeSettings:
         checks.require(self.pwm_min < self.pwm_trim < self.pwm_max, "pwm_trim", "expected pwm_min < pwm_trim < pwm_max")
         checks.non_negative(self, "deadband")
         for name in self.forward:
-            checks.require(name in ("vo", "depth"), "forward", f"expected vo or depth, got {name!r}")
+            checks.require(name in _FORWARDED, "forward", f"expected one of {sorted(_FORWARDED)}, got {name!r}")
 
     @property
     def motor_channels(self) -> tuple[int, ...]:
@@ -359,8 +369,7 @@ class JsonPhysics:
         self._reply = b""
         self._previous_nu = self.plant.sim.state.nu.copy()
         self._nu_dot = np.zeros(6)
-        kinds: dict[str, type] = {"vo": VisualOdometrySample, "depth": DepthFrame}
-        self._kinds = tuple(kinds[name] for name in s.forward)
+        self._kinds = tuple(_FORWARDED[name] for name in s.forward)
         self._messages: list[SensorMessage] = []
         self._offsets: deque[tuple[float, float]] = deque()
         self.held = False

@@ -27,12 +27,15 @@ import numpy as np
 
 from merrow.frames import FloatArray
 from merrow.sim.ardupilot_json import JsonPhysics, bind
+from merrow.types import ImuSample
 from merrow.vehicle.interface import SensorMessage, VehicleCommand, VehicleInterface, VehicleStatus
 
-__all__ = ["ArduSubInTheLoop", "JsonPhysicsProcess", "TrueState"]
+__all__ = ["ArduSubInTheLoop", "JsonPhysicsProcess", "PhysicsClock", "TrueState"]
 
 STATE_PERIOD = 0.05
 """Physics seconds between two true states sent to the parent."""
+TIME_EVERY = 2
+"""Frames between two physics times sent to the parent (for :class:`PhysicsClock`)."""
 
 
 @dataclass(frozen=True)
@@ -58,7 +61,7 @@ class TrueState:
     frames: int
 
 
-def _serve(build: Callable[[], JsonPhysics], port: int, conn: Any) -> None:
+def _serve(build: Callable[[], JsonPhysics], port: int, conn: Any, physics_stamps: bool) -> None:
     physics = build()
     sock = bind(physics.settings, port)
     sock.settimeout(0.05)
@@ -79,10 +82,12 @@ def _serve(build: Callable[[], JsonPhysics], port: int, conn: Any) -> None:
                 data, address = sock.recvfrom(512)
             except TimeoutError:
                 continue
-            reply = physics.handle(data, time.monotonic())
+            reply = physics.handle(data, None if physics_stamps else time.monotonic())
             if reply is None:
                 continue
             sock.sendto(reply, address)
+            if physics.frames % TIME_EVERY == 0:
+                conn.send(("t", physics.t))
             messages = physics.take_messages()
             if messages:
                 conn.send(("messages", messages))
@@ -106,15 +111,21 @@ class JsonPhysicsProcess:
         build: Builds the physics in the child (picklable, e.g. a ``functools.partial``).
         port: UDP port to answer on (:func:`merrow.sim.ardupilot_json.json_port`).
         start_timeout: Seconds to wait for the child to be ready.
+        physics_stamps: Stamp the forwarded messages with physics time (for a runtime on
+            :class:`PhysicsClock`) instead of the monotonic clock.
     """
 
-    def __init__(self, build: Callable[[], JsonPhysics], port: int, start_timeout: float = 120.0) -> None:
+    def __init__(
+        self, build: Callable[[], JsonPhysics], port: int, start_timeout: float = 120.0, physics_stamps: bool = False
+    ) -> None:
         context = mp.get_context("spawn")
         self._conn, child = context.Pipe()
         self.process = context.Process(
-            target=_serve, args=(build, port, child), name="merrow-json-physics", daemon=True
+            target=_serve, args=(build, port, child, physics_stamps), name="merrow-json-physics", daemon=True
         )
         self.process.start()
+        self.t = 0.0
+        """The latest physics time received (s)."""
         self.port = port
         self.truth: dict[str, Any] = {}
         self.state: TrueState | None = None
@@ -131,13 +142,20 @@ class JsonPhysicsProcess:
     def _drain(self) -> None:
         while not self._closed and self._conn.poll():
             message = self._conn.recv()
-            if message[0] == "messages":
+            if message[0] == "t":
+                self.t = message[1]
+            elif message[0] == "messages":
                 self._pending.extend(message[1])
             elif message[0] == "state":
                 self.state = message[1]
                 self.states.append(message[1])
             elif message[0] == "truth":
                 self.truth = message[1]
+
+    def wait(self, timeout: float) -> None:
+        """Wait up to ``timeout`` (s) for the next message from the child, and take it."""
+        if not self._closed and self._conn.poll(timeout):
+            self._drain()
 
     def latest(self) -> TrueState | None:
         """The latest true state (None before the first frame)."""
@@ -176,37 +194,78 @@ class JsonPhysicsProcess:
         return self.truth
 
 
+class PhysicsClock:
+    """The physics' time as the runtime's clock (SITL's clock too: they run in lock-step).
+
+    On a machine too busy for the physics to keep up with the wall clock, SITL slows down
+    with it; a runtime on this clock slows down alike, so its loops, ArduSub's timeouts
+    and the messages' stamps stay on one time base.
+    """
+
+    def __init__(self, physics: JsonPhysicsProcess, stall_timeout: float = 60.0) -> None:
+        self.physics = physics
+        self.stall_timeout = stall_timeout
+        self._seen = (physics.t, time.monotonic())
+
+    def now(self) -> float:
+        """Physics time (s); raises RuntimeError when it has not moved for ``stall_timeout`` s of wall time."""
+        self.physics.wait(0.0)
+        t = self.physics.t
+        if t != self._seen[0]:
+            self._seen = (t, time.monotonic())
+        elif time.monotonic() - self._seen[1] > self.stall_timeout:
+            raise RuntimeError(f"the physics stopped at {t:.3f} s (no SITL frames for {self.stall_timeout} s)")
+        return t
+
+    def sleep_until(self, t: float) -> None:
+        """Return once the physics reached ``t`` (s)."""
+        while self.now() < t:
+            self.physics.wait(0.01)
+
+
 class ArduSubInTheLoop:
     """ArduSub (over MAVLink) flying merrow's physics: one :class:`VehicleInterface`.
 
     Args:
         autopilot: The ArduSub adapter (:class:`merrow.vehicle.ardusub.ArduSubVehicle`).
         physics: The JSON physics SITL runs on.
+        autopilot_sensors: Take ArduSub's IMU, attitude and pressure; False drops them
+            (the physics then forwards the simulator's own).
     """
 
-    def __init__(self, autopilot: VehicleInterface, physics: JsonPhysicsProcess) -> None:
+    def __init__(
+        self, autopilot: VehicleInterface, physics: JsonPhysicsProcess, autopilot_sensors: bool = True
+    ) -> None:
         self.autopilot = autopilot
         self.physics = physics
-        self._held: deque[SensorMessage] = deque()
+        self.autopilot_sensors = autopilot_sensors
+        self._held: list[SensorMessage] = []
         self._newest = -math.inf
 
     def poll(self, now: float) -> list[SensorMessage]:
-        """ArduSub's sensor messages and the physics' visual odometry and depth frames, oldest first.
+        """ArduSub's sensor messages and the physics' visual odometry and depth frames, in time order.
 
-        The physics' messages come at once through the pipe, ArduSub's a little later over
-        MAVLink: a physics message is held until ArduSub's stream has passed its time, so
-        the two arrive in time order (an estimator drops what is older than its state).
+        The IMU is the clock: ArduSub sends its streams (IMU, ATTITUDE, pressure) apart and
+        the physics' messages come at once through the pipe, while an estimator drops an
+        IMU sample older than what it already took. So every other message is held until
+        an IMU sample at or after its time has come.
         """
-        from_autopilot = self.autopilot.poll(now)
-        if from_autopilot:
-            self._newest = max(self._newest, max(m.t for m in from_autopilot))
-        self._held.extend(self.physics.poll(now))
-        released: list[SensorMessage] = []
-        while self._held and self._held[0].t <= self._newest:
-            released.append(self._held.popleft())
-        messages = from_autopilot + released
-        messages.sort(key=lambda m: m.t)
-        return messages
+        messages = self.autopilot.poll(now)
+        if not self.autopilot_sensors:
+            messages = []
+        messages += self.physics.poll(now)
+        imu = [m for m in messages if isinstance(m, ImuSample)]
+        if imu:
+            self._newest = max(self._newest, max(m.t for m in imu))
+        self._held.extend(m for m in messages if not isinstance(m, ImuSample))
+        self._held.sort(key=lambda m: m.t)
+        cut = 0
+        while cut < len(self._held) and self._held[cut].t <= self._newest:
+            cut += 1
+        released, self._held = self._held[:cut], self._held[cut:]
+        out = imu + released
+        out.sort(key=lambda m: m.t)
+        return out
 
     def send(self, command: VehicleCommand) -> None:
         """To ArduSub."""

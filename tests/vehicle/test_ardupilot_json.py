@@ -17,6 +17,7 @@ from merrow.sim.ardupilot_json import (
     JsonPhysics,
     ServoPacket,
     encode_state,
+    full_stick_wrench,
     motor_map,
     pack_servo_packet,
     parse_servo_packet,
@@ -139,3 +140,30 @@ def test_sitl_parameters_put_each_motor_on_its_channel() -> None:
     assert params["FRAME_CONFIG"] == 2
     assert params["SERVO1_FUNCTION"] == 33 and params["SERVO7_FUNCTION"] == 39 and params["SERVO9_FUNCTION"] == 40
     assert "SERVO8_FUNCTION" not in params
+
+
+def test_full_stick_wrench_is_the_mean_of_the_thrusters_forward_and_reverse_pushes() -> None:
+    scenario = load_scenario(SCENARIO)
+    model = VehicleModel(scenario.vehicle, scenario.water.density)
+    surge, sway, heave, yaw = full_stick_wrench(model, JsonBridgeSettings())
+    horizontal = [t for t in scenario.vehicle.thrusters if t.direction[2] == 0]
+    vertical = [t for t in scenario.vehicle.thrusters if t.direction[2] != 0]
+    mean_push = [(t.max_forward + t.max_reverse) / 2 for t in horizontal]
+    assert surge == pytest.approx(sum(p * abs(t.direction[0]) for p, t in zip(mean_push, horizontal, strict=True)))
+    assert sway == pytest.approx(sum(p * abs(t.direction[1]) for p, t in zip(mean_push, horizontal, strict=True)))
+    assert heave == pytest.approx(sum((t.max_forward + t.max_reverse) / 2 for t in vertical))
+    assert yaw > 0
+
+
+def test_forwarded_messages_are_stamped_with_the_quickest_frames_clock_offset() -> None:
+    settings = JsonBridgeSettings(forward=("imu",))
+    physics = JsonPhysics(_still_water(), settings, simulator=OPEN_WATER, coverage_spacing=None)
+    dt = 1.0 / settings.rate_hz
+    stamps: list[tuple[float, float]] = []
+    for k in range(400):
+        late = 0.2 if 200 <= k < 240 else 0.0  # a stall: these frames are answered 0.2 s late
+        physics.handle(pack_servo_packet(ServoPacket(400, k, (1500,) * 16)), wall_time=100.0 + (k + 1) * dt + late)
+        stamps += [(m.t, physics.t) for m in physics.take_messages()]
+    assert len(stamps) > 30
+    # each message (measured at the start of its frame) is stamped wall = 100 s + physics time
+    assert all(abs(stamp - (100.0 + t - dt)) < 1e-9 for stamp, t in stamps), stamps[:3]

@@ -148,7 +148,12 @@ def test_a_ruckig_reference_is_tracked_through_guided_position_targets(vehicle: 
 def test_the_wrench_path_drives_the_thrusters_in_manual(sitl: ArduSubSitl, vehicle: ArduSubVehicle) -> None:
     vehicle.close()
     manual = ArduSubVehicle(
-        _settings(sitl, command_path="manual", parameters=(("JS_GAIN", 1.0),), wrench_limits=WrenchLimits())
+        _settings(
+            sitl,
+            command_path="manual",
+            parameters=(("JS_GAIN_DEFAULT", 1.0), ("JS_GAIN_MAX", 1.0)),
+            wrench_limits=WrenchLimits(),
+        )
     )
     assert manual.wait_connected(10.0)
     _run(manual, 0.5, feed=True)

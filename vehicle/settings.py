@@ -1,7 +1,7 @@
 """Settings of the vehicle runtime: loop rates, failsafes and injected faults.
 
-The launch-config kind ``runtime`` (:mod:`merrow.config.runtime`) composes these
-dataclasses, so each field is declared once, here.
+The app's launch-config kind ``runtime`` composes these dataclasses, so each field is
+declared once, here.
 """
 
 from __future__ import annotations

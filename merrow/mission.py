@@ -149,6 +149,7 @@ class MissionRunner:
             self.operator = make_operator(self.config)
         rate = controller_rate(self.config.control.controller, scenario)
         self.simulator = Simulator(scenario, seed=self.seed, settings=SimulatorSettings(controller_rate=rate))
+        # the stack gets the nominal vehicle file; the simulator flies its own truth (scenario ``truth:``)
         model = self.simulator.model
         self.simulator.controller = make_controller(self.config.control.controller, scenario, model)
         self.simulator.estimator = make_estimator(self.config.control.estimator, scenario, model)
@@ -274,6 +275,10 @@ class MissionRunner:
             t_hit = float(history[hits[0], 0])
             return t_hit, float(path[min(int(np.searchsorted(times, t_hit)), len(path) - 1)])
 
+        nav_error = (
+            np.linalg.norm(eta[:, :3] - sim.log.states["eta_estimate"][:, :3], axis=1) if len(eta) else np.zeros(1)
+        )
+        estimator_status = getattr(sim.estimator, "status", None)
         t90, p90 = reached(0.90)
         t95, p95 = reached(0.95)
         cycle_ms = [c.compute_ms for c in state.cycles]
@@ -312,6 +317,13 @@ class MissionRunner:
             "estimated_clearance_violations": state.estimated_clearance_violations,
             "mode_switches": state.mode_switches,
             "operator_actions": operator_actions,
+            "navigation_error_mean_m": float(np.mean(nav_error)),
+            "navigation_error_final_m": float(nav_error[-1]),
+            "navigation_error_max_m": float(np.max(nav_error)),
+            "estimator_updates": dict(estimator_status.accepted) if estimator_status is not None else None,
+            "dvl_pings": sim.dvl.pings if sim.dvl is not None else None,
+            "dvl_locked": sim.dvl.locked if sim.dvl is not None else None,
+            "truth": sim.truth.summary(),
             "wall_time_s": self.wall_time,
             "realtime_factor": float(sim.t / self.wall_time) if self.wall_time > 0 else None,
         }

@@ -161,6 +161,44 @@ class AhrsSettings:
 
 
 @dataclass(frozen=True, kw_only=True)
+class DvlSettings:
+    """Doppler velocity log (four Janus beams, bottom lock on the seabed).
+
+    Attributes:
+        rate: Ping rate (Hz).
+        beam_angle_deg: Tilt of each beam from straight down (degrees), in (0, 60).
+        min_range: Shortest slant range of a beam to the seabed that locks (m).
+        max_range: Longest slant range that locks (m), beyond ``min_range``.
+        noise_std: Velocity noise along each beam (m/s, std).
+        noise_fraction: Extra beam noise std as a fraction of the speed.
+        dropout_probability: Chance that a ping gives nothing although in range, in [0, 1].
+        min_beams: Locked beams needed for a velocity (3 or 4).
+    """
+
+    rate: float = 5.0
+    beam_angle_deg: float = 22.5
+    min_range: float = 0.05
+    max_range: float = 50.0
+    noise_std: float = 0.005
+    noise_fraction: float = 0.005
+    dropout_probability: float = 0.02
+    min_beams: int = 3
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.positive(self, "rate", "max_range")
+        checks.in_range(self, "beam_angle_deg", 0.0, 60.0, low_open=True, high_open=True)
+        checks.non_negative(self, "min_range", "noise_std", "noise_fraction")
+        checks.in_range(self, "dropout_probability", 0.0, 1.0)
+        checks.in_range(self, "min_beams", 3, 4)
+        checks.require(
+            self.min_range < self.max_range,
+            "min_range",
+            f"expected min_range < max_range, got {self.min_range} and {self.max_range}",
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
 class SensorSuite:
     """The sensor suite; every sensor has defaults.
 
@@ -170,6 +208,7 @@ class SensorSuite:
         visual_odometry: Stereo visual odometry.
         pressure: Pressure depth sensor.
         ahrs: Attitude and heading reference system.
+        dvl: Doppler velocity log; None for none.
     """
 
     depth_camera: DepthCameraSettings = field(default_factory=DepthCameraSettings)
@@ -177,3 +216,4 @@ class SensorSuite:
     visual_odometry: VisualOdometrySettings = field(default_factory=VisualOdometrySettings)
     pressure: PressureSettings = field(default_factory=PressureSettings)
     ahrs: AhrsSettings = field(default_factory=AhrsSettings)
+    dvl: DvlSettings | None = None

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from merrow.estimation.sensors import DvlSample
 from merrow.frames import FloatArray
 from merrow.types import (
     AttitudeSample,
@@ -23,7 +24,7 @@ from merrow.types import (
     VisualOdometrySample,
 )
 
-Message = ImuSample | PressureDepthSample | AttitudeSample | VisualOdometrySample | DepthFrame
+Message = ImuSample | PressureDepthSample | AttitudeSample | VisualOdometrySample | DepthFrame | DvlSample
 """A sensor message of the simulator."""
 
 
@@ -93,6 +94,7 @@ class SimulationLog:
         depth: ``t``, ``valid_fraction``, ``median_depth`` (m, nan when empty).
         collisions: One event per episode of contact.
         ahrs: ``t``, ``rpy`` (3, rad).
+        dvl: Per ping: ``t``, ``velocity`` (3, m/s FRD, nan without lock), ``locked``.
     """
 
     states: Table
@@ -102,6 +104,11 @@ class SimulationLog:
     depth: Table
     collisions: list[CollisionEvent] = field(default_factory=list)
     ahrs: Table = field(default_factory=lambda: Table({"t": ((), np.float64), "rpy": ((3,), np.float64)}, 256))
+    dvl: Table = field(
+        default_factory=lambda: Table(
+            {"t": ((), np.float64), "velocity": ((3,), np.float64), "locked": ((), np.bool_)}, 256
+        )
+    )
 
     @classmethod
     def empty(cls, n_thrusters: int, capacity: int = 1024) -> SimulationLog:
@@ -135,6 +142,7 @@ class SimulationLog:
             ("ahrs", self.ahrs),
             ("vo", self.visual_odometry),
             ("depth", self.depth),
+            ("dvl", self.dvl),
         ):
             for name in table.names():
                 out[f"{prefix}_{name}"] = table[name]

@@ -18,6 +18,14 @@ One step of length ``dt = scenario.simulation.dt`` at time ``t``:
    of one period evaluated in one call, compiled to C when a compiler is at hand), the
    current entering through the relative velocity ``nu_r = nu - nu_c``.
 
+The vehicle integrated is :attr:`Simulator.plant`, drawn from the scenario's ``truth:``
+(:mod:`merrow.sim.truth`); :attr:`Simulator.model` is the nominal vehicle file, the
+model the stack is given. With a perturbed truth the commanded thrust goes through the
+thrusters' deadband, forward/reverse gains and first-order lag (the force of each
+step is the lag's mean over the step) and a tether's pull is added, held over the
+period like the current; with ``mismatch: none`` the plant is the nominal model and
+the thrust is applied as commanded, as before.
+
 Each sensor fires at the first step on or after each multiple of its period (a
 sensor faster than ``1 / dt`` fires every step). All randomness comes from one seed
 (the scenario's, or the ``seed`` argument), split into independent streams per
@@ -39,13 +47,15 @@ from numpy.typing import ArrayLike
 
 from merrow.control.compiled import compile_function
 from merrow.control.vehicle_model import VehicleModel
-from merrow.frames import FloatArray, Pose
+from merrow.frames import FloatArray, Pose, rotation_matrix
 from merrow.sim.ahrs import Ahrs
 from merrow.sim.currents import CurrentModel, current_model
+from merrow.sim.dvl import Dvl
 from merrow.sim.imu import Imu
 from merrow.sim.pressure import PressureSensor
 from merrow.sim.references import HoldPose
 from merrow.sim.sim_log import Message, SimulationLog, StepResult
+from merrow.sim.truth import Truth, draw_truth, tether_force
 from merrow.sim.visual_odometry import VisualOdometry
 from merrow.sim.world import World
 from merrow.types import (
@@ -92,7 +102,8 @@ class SimulatorSettings:
             per machine, about 1 s with gcc, kept in ``compile_cache_dir``): the same
             operations in the same order (no FMA contraction), so the same results bit
             for bit as CasADi's virtual machine, which is used when no C compiler is
-            found or compiling fails, and for partial periods.
+            found or compiling fails, for partial periods and for a perturbed plant
+            (:mod:`merrow.sim.truth`), which is new in every run.
         compile_cache_dir: Directory of the compiled integrators, keyed by a hash of
             their code; None uses ``~/.cache/merrow/sim``.
     """
@@ -213,6 +224,15 @@ class Simulator:
         self.settings = settings or SimulatorSettings()
         self.dt = float(scenario.simulation.dt)
         self.model = VehicleModel(scenario.vehicle, scenario.water.density)
+        # streams 0-4: the sensors (setup); 5: the truth; 6: the DVL
+        truth_seed = int(np.random.SeedSequence(self.seed).spawn(7)[5].generate_state(1)[0])
+        self.truth: Truth = draw_truth(scenario.truth, scenario.vehicle, scenario.water.density, truth_seed)
+        self.plant = (
+            VehicleModel(self.truth.vehicle, scenario.water.density) if self.truth.perturbed else self.model
+        )
+        self._ideal_plant = self.truth.ideal_thrusters and self.truth.tether is None
+        self._force = np.zeros(self.model.n_thrusters)
+        self._block_force = np.zeros((0, self.model.n_thrusters))
         self._step_fn = self._build_step_function()
         self._blocks: dict[int, _Block] = {}
         self._u = np.zeros(10)
@@ -242,6 +262,7 @@ class Simulator:
         self.pressure: PressureSensor | None = None
         self.ahrs: Ahrs | None = None
         self.visual_odometry: VisualOdometry | None = None
+        self.dvl: Dvl | None = None
         self.depth_camera: Any = None
         self._last_depth: DepthFrame | None = None
         self._schedules: dict[str, _Schedule] = {}
@@ -253,8 +274,8 @@ class Simulator:
     def _build_step_function(self) -> ca.Function:
         # step(x, u = [tau, current, dt]) -> (x_next, x_dot at x_next under the same
         # held input: what the IMU feels at the start of the next step).
-        step = self.model.casadi_rk4_step()
-        derivative = self.model.casadi_derivative()
+        step = self.plant.casadi_rk4_step()
+        derivative = self.plant.casadi_derivative()
         x = ca.SX.sym("x", 12)
         u = ca.SX.sym("u", 10)
         tau, current, dt = u[0:6], u[6:9], u[9]
@@ -265,15 +286,50 @@ class Simulator:
         block = self._blocks.get(n)
         if block is None:
             function = self._step_fn.mapaccum(f"sim_block_{n}", n)
-            if n == self._period_steps and self.settings.compiled_dynamics:  # the common case: worth compiling
+            # the common case is worth compiling; a drawn plant is new every run seed and
+            # compiling it (about 7 s) would cost more than the VM's extra 25 % over a run
+            if n == self._period_steps and self.settings.compiled_dynamics and not self.truth.perturbed:
                 function = _compiled(function.expand(), self.settings.compile_cache_dir) or function
             block = self._blocks[n] = _Block(function, n)
         return block
 
+    def _plant_inputs(self, n: int, current: FloatArray) -> FloatArray:
+        """Per-step inputs ``(n, 10)`` of the plant: lagged thruster forces, the tether, the current."""
+        truth = self.truth
+        target = truth.produced(self._thrust)
+        start = self._force
+        if truth.thruster_lag > 0.0:
+            decay = math.exp(-self.dt / truth.thruster_lag)
+            at_start = decay ** np.arange(n)
+            mean = truth.thruster_lag / self.dt * (1.0 - decay)  # mean of the decay over one step
+            rows = target + np.outer(at_start * mean, start - target)
+            self._block_force = target + np.outer(at_start * decay, start - target)
+        else:
+            rows = np.tile(target, (n, 1))
+            self._block_force = rows.copy()
+        inputs = np.empty((n, 10))
+        inputs[:, 0:6] = rows @ self.plant.thruster_matrix.T
+        if truth.tether is not None:
+            eta, nu = self._x[:6], self._x[6:]
+            rotation = rotation_matrix(eta[3:6])
+            relative = np.asarray(current, dtype=float) - rotation @ nu[:3]
+            inputs[:, 0:3] += rotation.T @ tether_force(truth.tether, eta[:3], relative)
+        inputs[:, 6:9] = current
+        inputs[:, 9] = self.dt
+        return inputs
+
+    def _plant_wrench(self) -> FloatArray:
+        """The wrench the thrusters give the plant now."""
+        return self._tau if self._ideal_plant else self.plant.thruster_matrix @ self._force
+
     def _integrate_block(self, n: int, current: FloatArray) -> None:
-        self._u[0:6] = self._tau
-        self._u[6:9] = current
-        self._block_x, self._block_xdot = self._block(n).evaluate(self._x, self._u)
+        if self._ideal_plant:
+            self._u[0:6] = self._tau
+            self._u[6:9] = current
+            inputs = self._u
+        else:
+            inputs = self._plant_inputs(n, current)
+        self._block_x, self._block_xdot = self._block(n).evaluate(self._x, inputs)
         if not np.isfinite(self._block_x).all():
             raise FloatingPointError(
                 f"vehicle state became non-finite after t={self.t:.3f} s (from {self._x.tolist()})"
@@ -290,7 +346,7 @@ class Simulator:
                 scenario (unless ``settings.scene`` is off).
         """
         # a fifth stream for the AHRS leaves the first four (and older runs) unchanged
-        seeds = np.random.SeedSequence(self.seed).spawn(5)
+        seeds = np.random.SeedSequence(self.seed).spawn(7)
         rngs = [np.random.default_rng(s) for s in seeds]
         sensors = self.scenario.sensors
         if scene is None and self.settings.scene:
@@ -303,6 +359,9 @@ class Simulator:
         self.pressure = PressureSensor(sensors.pressure, rngs[1])
         self.visual_odometry = VisualOdometry(sensors.visual_odometry, rngs[2])
         self.ahrs = Ahrs(sensors.ahrs, rngs[4])
+        if sensors.dvl is not None:
+            water = self.scenario.water
+            self.dvl = Dvl(sensors.dvl, water.depth if water.seabed else None, rngs[6])
         if self.settings.depth_camera and scene is not None:
             from merrow.sim.depth_camera import DepthCamera
 
@@ -319,8 +378,10 @@ class Simulator:
             "depth": _Schedule(sensors.depth_camera.rate, self.dt),
             "vo": _Schedule(sensors.visual_odometry.rate, self.dt),
         }
+        if sensors.dvl is not None:
+            self._schedules["dvl"] = _Schedule(sensors.dvl.rate, self.dt)
         self._xdot = np.asarray(
-            self.model.derivative(self._x, self._tau, self.current.velocity(0.0, self._x[:3])), dtype=float
+            self.plant.derivative(self._x, self._plant_wrench(), self.current.velocity(0.0, self._x[:3])), dtype=float
         )
         self._ready = True
 
@@ -347,7 +408,8 @@ class Simulator:
         self._block_n = 0  # integrate afresh from here
         if self.current is not None:
             self._xdot = np.asarray(
-                self.model.derivative(self._x, self._tau, self.current.velocity(self.t, self._x[:3])), dtype=float
+                self.plant.derivative(self._x, self._plant_wrench(), self.current.velocity(self.t, self._x[:3])),
+                dtype=float,
             )
 
     def set_thrust(self, thrust: ArrayLike) -> None:
@@ -420,6 +482,11 @@ class Simulator:
             if odometry is not None:
                 self.log.visual_odometry.append(t, odometry.t_previous, odometry.delta.eta, odometry.valid)
                 messages.append(odometry)
+        if self.dvl is not None and s["dvl"].due(k):
+            velocity = self.dvl.measure(t, eta, nu)
+            self.log.dvl.append(t, np.full(3, np.nan) if velocity is None else velocity.velocity, velocity is not None)
+            if velocity is not None:
+                messages.append(velocity)
         if self.estimator is not None:
             for message in messages:
                 self.estimator.process(message)
@@ -493,6 +560,8 @@ class Simulator:
         i = self._block_i
         self._x = self._block_x[i]
         self._xdot = self._block_xdot[i]
+        if not self._ideal_plant:
+            self._force = self._block_force[i]
         self._block_i = i + 1
         self._k = k + 1
         return StepResult(t, eta, nu, self._estimate, self._thrust.copy(), current, tuple(messages), collision)

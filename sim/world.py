@@ -19,6 +19,7 @@ from merrow.sim.currents import CurrentSettings, still_water
 from merrow.sim.sensor_settings import SensorSuite
 from merrow.sim.structure_geometry import structure_contains, structure_extent
 from merrow.sim.structures import Structure
+from merrow.sim.truth import TruthSettings, no_mismatch
 from merrow.types import Bounds, PoseSettings
 
 
@@ -78,6 +79,8 @@ class World:
         current: The water current.
         sensors: The sensor suite.
         simulation: Integration settings.
+        truth: How the simulated vehicle differs from ``vehicle`` (the nominal file the
+            stack flies with); none by default.
         name: Short name, used in logs and run summaries.
     """
 
@@ -90,6 +93,7 @@ class World:
     current: CurrentSettings = field(default_factory=still_water)
     sensors: SensorSuite = field(default_factory=SensorSuite)
     simulation: IntegrationSettings = field(default_factory=IntegrationSettings)
+    truth: TruthSettings = field(default_factory=no_mismatch)
     name: str = "world"
 
     def __post_init__(self) -> None:

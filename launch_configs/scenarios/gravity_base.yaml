@@ -21,3 +21,20 @@ structures:
 current: {type: tidal, max_speed: 0.3, minor_axis_ratio: 0.2, direction_deg: 30.0, period: 44712.0, phase_deg: 90.0}
 sensors:
   depth_camera: {rate: 5.0, width: 160, height: 120, horizontal_fov_deg: 80.0, max_range: 10.0, mount: {position: [0.2, 0.0, 0.05], rpy_deg: [0.0, -25.0, 0.0]}}
+  dvl: {rate: 5.0, beam_angle_deg: 22.5, max_range: 50.0}   # a Water Linked A50 class DVL
+# The vehicle the simulator flies differs from the vehicle file the stack uses (merrow.sim.truth):
+# drawn per run seed; `mismatch: none` flies the file exactly.
+truth:
+  mismatch: perturbed
+  distribution: uniform
+  mass: 0.03                    # relative spread (mass and inertia; net buoyancy apart)
+  added_mass: 0.3
+  linear_damping: 0.3
+  quadratic_damping: 0.3
+  center_of_buoyancy: 0.005     # m per axis
+  buoyancy_offset: 0.01         # fraction of the weight
+  thruster_lag: 0.08            # s, first-order
+  thruster_lag_spread: 0.3
+  thruster_deadband: 0.3        # N
+  thrust_gain: 0.1              # forward and reverse gains drawn apart
+  tether: null                  # e.g. {anchor: [-20.0, 0.0, 0.0], tension: 2.0, drag_per_metre: 2.5}

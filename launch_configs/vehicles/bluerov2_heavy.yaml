@@ -56,7 +56,13 @@ limits:
 #   kd_roll_pitch: 0.5
 #   feedforward: true
 #   rate: 20.0                  # Hz
-# estimator:                    # merrow.estimation.ekf.EkfSettings
+# The estimator's measurement noise is its tuning, set here from data-sheet class figures
+# with a margin; it is never read from the sensors' messages (a simulator's own figures).
+estimator:                      # merrow.estimation.ekf.EkfSettings; other keys as the defaults below
+  pressure: {noise_std: [0.03]}                              # m
+  ahrs: {noise_std: [0.0122, 0.0122, 0.0436]}                # rad: 0.7, 0.7, 2.5 deg
+  visual_odometry: {noise_std: [0.004, 0.004, 0.004, 0.003, 0.003, 0.003]}  # m, rad per keyframe
+  dvl: {noise_std: [0.015, 0.015, 0.008]}                    # m/s, body x, y, z
 #   gyro_noise_density: 1.7e-4  # rad/s/sqrt(Hz)
 #   accel_noise_density: 2.0e-3 # m/s^2/sqrt(Hz)
 #   gyro_bias_random_walk: 2.0e-5
@@ -68,7 +74,4 @@ limits:
 #   vo_timeout: 1.0             # s
 #   gate_probability: 0.999
 #   history_length: 1.0         # s
-#   visual_odometry: {enabled: true, noise_scale: 1.0, noise_std: null, components: null}
-#   pressure: {enabled: true, noise_scale: 1.0}
-#   ahrs: {enabled: true, noise_scale: 1.0}
 #   initial: {position: 0.05, attitude: 0.02, velocity: 0.05, gyro_bias: 1.0e-3, accel_bias: 2.0e-2, heading_bias: 0.01745}

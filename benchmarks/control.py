@@ -32,6 +32,20 @@ vehicle holds facing the pile; that long run (200 m) also gives the drift.
   messages (``*_mean``: the means, which carry the machine's hiccups); the model update
   and pressure update times are reported too.
 
+The runs above fly the vehicle file exactly (``truth.mismatch: none``) without a DVL, so
+the stack meets its own model. The ``*_mismatch`` keys repeat a run with the scenario's
+perturbed truth (:mod:`merrow.sim.truth`: damping, added mass, buoyancy, thruster lag,
+deadband and gains drawn apart from the file; the MPC and the EKF keep the file):
+
+* ``tracking_rms_m_mismatch``: the circle of ``tracking_rms_m_current_estimated``
+  (0.5 m/s current, position-priority weights), mismatch on.
+* ``feasible_tracking_rms_m_mismatch``, ``ekf_drift_fraction_mismatch``,
+  ``current_estimate_error_mps_mismatch``: one revolution of the feasible circle
+  (0.3 m/s, default weights), mismatch on; the drift is over that revolution (about
+  50 m), not the long run.
+* ``*_mismatch_dvl``: the same with the scenario's DVL fused.
+* ``truth_mismatch``: the drawn truth of those runs.
+
 Prints one JSON object. ``--quick`` shortens the runs (for a smoke test).
 """
 
@@ -62,11 +76,16 @@ FEASIBLE_CURRENT = (0.3, 0.0, 0.0)
 SETTLE = 30.0
 
 
-def scenario(current_ned: tuple[float, float, float] = CURRENT) -> ScenarioConfig:
+def scenario(
+    current_ned: tuple[float, float, float] = CURRENT, mismatch: bool = False, dvl: bool = False
+) -> ScenarioConfig:
+    """The monopile circle's scenario; the vehicle file exactly and no DVL unless asked."""
     base = load_scenario(_scenario_path())
     current = replace(base.current, velocity=current_ned)
     start = replace(base.initial_pose, position=(-RADIUS, 0.0, DEPTH), rpy_deg=(0.0, 0.0, 0.0))
-    return replace(base, current=current, initial_pose=start)
+    truth = base.truth if mismatch else replace(base.truth, mismatch="none")
+    sensors = base.sensors if dvl else replace(base.sensors, dvl=None)
+    return replace(base, current=current, initial_pose=start, truth=truth, sensors=sensors)
 
 
 def _scenario_path() -> str:
@@ -82,7 +101,7 @@ POSITION_PRIORITY = MPCSettings(position_weight=(200.0, 200.0, 200.0, 0.5), velo
 def closed_loop(
     sc: ScenarioConfig, duration: float, compensate: bool, record: bool = False, base: MPCSettings | None = None
 ) -> dict[str, object]:
-    model = VehicleModel(sc.vehicle, sc.water.density)
+    model = VehicleModel(sc.vehicle, sc.water.density)  # the file: the simulator flies its own truth
     orbit = Orbit(
         [0.0, 0.0],
         RADIUS,
@@ -139,6 +158,7 @@ def closed_loop(
         "messages": messages,
         "taus": taus,
         "model": model,
+        "truth": sim.truth.summary(),
     }
 
 
@@ -204,6 +224,11 @@ def main() -> None:
     sc = scenario(FEASIBLE_CURRENT)
     estimated = closed_loop(sc, long_duration, compensate=True, record=True)
     ignored = closed_loop(sc, revolution, compensate=False)
+    spec_mismatch = closed_loop(scenario(CURRENT, mismatch=True), revolution, compensate=True, base=POSITION_PRIORITY)
+    feasible_mismatch = closed_loop(scenario(FEASIBLE_CURRENT, mismatch=True), revolution, compensate=True)
+    feasible_mismatch_dvl = closed_loop(
+        scenario(FEASIBLE_CURRENT, mismatch=True, dvl=True), revolution, compensate=True
+    )
     timing = ekf_timing(sc, estimated["model"], estimated["messages"], estimated["taus"])  # type: ignore[arg-type]
     solve = estimated["solve_ms"]
     mpc_status = estimated["mpc_status"]
@@ -218,6 +243,16 @@ def main() -> None:
         "control_rms_m_current_estimated": spec_estimated["control_rms"],
         "control_rms_m_current_ignored": spec_ignored["control_rms"],
         "max_yaw_error_rad_current_estimated": spec_estimated["max_yaw_error"],
+        "tracking_rms_m_mismatch": spec_mismatch["tracking_rms"],
+        "control_rms_m_mismatch": spec_mismatch["control_rms"],
+        "feasible_tracking_rms_m_mismatch": feasible_mismatch["tracking_rms"],
+        "feasible_control_rms_m_mismatch": feasible_mismatch["control_rms"],
+        "ekf_drift_fraction_mismatch": feasible_mismatch["drift"] / feasible_mismatch["distance"],  # type: ignore[operator]
+        "current_estimate_error_mps_mismatch": feasible_mismatch["current_error"],
+        "feasible_tracking_rms_m_mismatch_dvl": feasible_mismatch_dvl["tracking_rms"],
+        "ekf_drift_fraction_mismatch_dvl": feasible_mismatch_dvl["drift"] / feasible_mismatch_dvl["distance"],  # type: ignore[operator]
+        "current_estimate_error_mps_mismatch_dvl": feasible_mismatch_dvl["current_error"],
+        "truth_mismatch": feasible_mismatch["truth"],
         "facing_weights_tracking_rms_m_current_estimated": facing_estimated["tracking_rms"],
         "facing_weights_max_yaw_error_rad": facing_estimated["max_yaw_error"],
         "feasible_current_mps": FEASIBLE_CURRENT[0],

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from merrow.control.allocation import ThrusterAllocator
+from merrow.estimation.sensors import DvlSample
 from merrow.frames import FloatArray, Pose
 from merrow.sim.currents import CurrentModel
 from merrow.sim.simulator import Simulator, SimulatorSettings, StepResult
@@ -171,6 +172,8 @@ class SimVehicle:
             if isinstance(message, DepthFrame) and self.coverage is not None:
                 self.coverage.observe(message.t, message.camera_pose)
             if any(isinstance(message, _SENSOR_TYPES[name]) for name in dropped if name is not None):
+                continue
+            if isinstance(message, DvlSample):  # not (yet) a message of the vehicle interface
                 continue
             if isinstance(message, VisualOdometrySample) and corrupt:
                 offset = sum(f.magnitude for f in corrupt)

@@ -227,9 +227,7 @@ class Simulator:
         # streams 0-4: the sensors (setup); 5: the truth; 6: the DVL
         truth_seed = int(np.random.SeedSequence(self.seed).spawn(7)[5].generate_state(1)[0])
         self.truth: Truth = draw_truth(scenario.truth, scenario.vehicle, scenario.water.density, truth_seed)
-        self.plant = (
-            VehicleModel(self.truth.vehicle, scenario.water.density) if self.truth.perturbed else self.model
-        )
+        self.plant = VehicleModel(self.truth.vehicle, scenario.water.density) if self.truth.perturbed else self.model
         self._ideal_plant = self.truth.ideal_thrusters and self.truth.tether is None
         self._force = np.zeros(self.model.n_thrusters)
         self._block_force = np.zeros((0, self.model.n_thrusters))
@@ -489,7 +487,8 @@ class Simulator:
                 messages.append(velocity)
         if self.estimator is not None:
             for message in messages:
-                self.estimator.process(message)
+                # DVL samples too: the protocol's types (merrow.types) cannot name the EKF's DvlSample
+                self.estimator.process(message)  # type: ignore[arg-type]
         return messages
 
     def _control(

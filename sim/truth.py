@@ -19,7 +19,7 @@ standard normal (clipped to [-2.5, 2.5]), per :attr:`TruthSettings.distribution`
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 
@@ -28,6 +28,8 @@ from merrow.control.vehicle_model import VehicleParameters
 from merrow.frames import FloatArray
 
 _CLIP = 2.5
+_Three = tuple[float, float, float]
+_Six = tuple[float, float, float, float, float, float]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -209,12 +211,12 @@ def draw_truth(settings: TruthSettings, vehicle: VehicleParameters, water_densit
     drawn = replace(
         vehicle,
         mass=mass,
-        inertia=tuple(float(v) * mass_factor for v in vehicle.inertia),
+        inertia=cast(_Three, tuple(float(v) * mass_factor for v in vehicle.inertia)),
         displaced_volume=volume,
-        added_mass=tuple(float(v) for v in np.asarray(vehicle.added_mass) * added),
-        linear_damping=tuple(float(v) for v in np.asarray(vehicle.linear_damping) * linear),
-        quadratic_damping=tuple(float(v) for v in np.asarray(vehicle.quadratic_damping) * quadratic),
-        center_of_buoyancy=tuple(float(v) for v in np.asarray(vehicle.center_of_buoyancy) + cob_offset),
+        added_mass=cast(_Six, tuple(float(v) for v in np.asarray(vehicle.added_mass) * added)),
+        linear_damping=cast(_Six, tuple(float(v) for v in np.asarray(vehicle.linear_damping) * linear)),
+        quadratic_damping=cast(_Six, tuple(float(v) for v in np.asarray(vehicle.quadratic_damping) * quadratic)),
+        center_of_buoyancy=cast(_Three, tuple(float(v) for v in np.asarray(vehicle.center_of_buoyancy) + cob_offset)),
         thrusters=thrusters,
     )
     summary: dict[str, Any] = {

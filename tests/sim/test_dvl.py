@@ -81,7 +81,9 @@ def test_the_dvl_bounds_the_drift_when_visual_odometry_is_lost(monopile: Scenari
     blind = replace(est, visual_odometry=replace(est.visual_odometry, enabled=False))
     filters = {
         "dvl": ekf_at_start(monopile.initial_pose.pose, sim.model, blind),
-        "no_dvl": ekf_at_start(monopile.initial_pose.pose, sim.model, replace(blind, dvl=replace(blind.dvl, enabled=False))),
+        "no_dvl": ekf_at_start(
+            monopile.initial_pose.pose, sim.model, replace(blind, dvl=replace(blind.dvl, enabled=False))
+        ),
     }
     sim.setup()
     distance, previous = 0.0, None

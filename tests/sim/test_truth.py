@@ -39,7 +39,9 @@ def monopile() -> ScenarioConfig:
 
 
 def _nominal(scenario: ScenarioConfig) -> ScenarioConfig:
-    return replace(scenario, truth=replace(scenario.truth, mismatch="none"), sensors=replace(scenario.sensors, dvl=None))
+    return replace(
+        scenario, truth=replace(scenario.truth, mismatch="none"), sensors=replace(scenario.sensors, dvl=None)
+    )
 
 
 def test_no_mismatch_flies_the_vehicle_file_as_before(monopile: ScenarioConfig) -> None:
@@ -67,12 +69,16 @@ def test_draws_are_seeded_bounded_and_reported(monopile: ScenarioConfig) -> None
     assert a.summary() == draw_truth(settings, vehicle, rho, 5).summary()
     b = draw_truth(settings, vehicle, rho, 6)
     assert a.vehicle.linear_damping != b.vehicle.linear_damping
-    assert draw_truth(replace(settings, seed=9), vehicle, rho, 5).summary() == draw_truth(
-        replace(settings, seed=9), vehicle, rho, 6
-    ).summary()
+    assert (
+        draw_truth(replace(settings, seed=9), vehicle, rho, 5).summary()
+        == draw_truth(replace(settings, seed=9), vehicle, rho, 6).summary()
+    )
     for draw in (a, b):
         summary = draw.summary()
-        for key, spread in (("added_mass_factors", settings.added_mass), ("linear_damping_factors", settings.linear_damping)):
+        for key, spread in (
+            ("added_mass_factors", settings.added_mass),
+            ("linear_damping_factors", settings.linear_damping),
+        ):
             factors = np.asarray(summary[key])
             assert np.all(np.abs(factors - 1.0) <= spread) and np.ptp(factors) > 0
         assert abs(draw.vehicle.mass / vehicle.mass - 1.0) <= settings.mass
@@ -100,7 +106,9 @@ def test_bad_truth_settings_are_rejected_naming_the_field() -> None:
         TetherSettings(tension=-1.0)
 
 
-def _surge(scenario: ScenarioConfig, truth: TruthSettings, thrust: float, duration: float = 1.0) -> tuple[Simulator, float]:
+def _surge(
+    scenario: ScenarioConfig, truth: TruthSettings, thrust: float, duration: float = 1.0
+) -> tuple[Simulator, float]:
     sim = Simulator(replace(_nominal(scenario), truth=truth), settings=OPEN_WATER)
     sim.setup()
     forces = np.zeros(sim.model.n_thrusters)

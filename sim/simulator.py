@@ -294,17 +294,7 @@ class Simulator:
     def _plant_inputs(self, n: int, current: FloatArray) -> FloatArray:
         """Per-step inputs ``(n, 10)`` of the plant: lagged thruster forces, the tether, the current."""
         truth = self.truth
-        target = truth.produced(self._thrust)
-        start = self._force
-        if truth.thruster_lag > 0.0:
-            decay = math.exp(-self.dt / truth.thruster_lag)
-            at_start = decay ** np.arange(n)
-            mean = truth.thruster_lag / self.dt * (1.0 - decay)  # mean of the decay over one step
-            rows = target + np.outer(at_start * mean, start - target)
-            self._block_force = target + np.outer(at_start * decay, start - target)
-        else:
-            rows = np.tile(target, (n, 1))
-            self._block_force = rows.copy()
+        rows, self._block_force = truth.thruster_forces(self._thrust, self._force, n, self.dt)
         inputs = np.empty((n, 10))
         inputs[:, 0:6] = rows @ self.plant.thruster_matrix.T
         if truth.tether is not None:

@@ -18,6 +18,7 @@ standard normal (clipped to [-2.5, 2.5]), per :attr:`TruthSettings.distribution`
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal, cast
 
@@ -158,6 +159,25 @@ class Truth:
             return command
         force = np.where(command >= 0.0, command * self.forward_gain, command * self.reverse_gain)
         return np.where(np.abs(command) <= self.deadband, 0.0, force)
+
+    def thruster_forces(
+        self, command: FloatArray, start: FloatArray, n: int, dt: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """The thrusters' forces over ``n`` steps of ``dt`` (s) under a held command, from the forces ``start``.
+
+        Returns:
+            ``(mean, end)``, both ``(n, thrusters)``: the force averaged over each step (the
+            first-order lag integrated exactly) and the force at the end of each step.
+        """
+        target = self.produced(command)
+        if self.thruster_lag <= 0.0:
+            rows = np.tile(target, (n, 1))
+            return rows, rows.copy()
+        decay = math.exp(-dt / self.thruster_lag)
+        at_start = decay ** np.arange(n)
+        mean = self.thruster_lag / dt * (1.0 - decay)  # mean of the decay over one step
+        gap = np.asarray(start, dtype=float) - target
+        return target + np.outer(at_start * mean, gap), target + np.outer(at_start * decay, gap)
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready description of this truth (for metrics and truth files)."""

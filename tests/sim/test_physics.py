@@ -26,7 +26,9 @@ def neutral_scenario(current: tuple[float, float, float] = (0.0, 0.0, 0.0), cb_a
     if not cb_above_cg:
         update["center_of_buoyancy"] = v.center_of_gravity
     vehicle = replace(v, **update)
-    return replace(scenario, vehicle=vehicle, current=ConstantCurrentSettings(velocity=current))
+    # the physics of the model itself: the simulator flies the file exactly
+    truth = replace(scenario.truth, mismatch="none")
+    return replace(scenario, vehicle=vehicle, current=ConstantCurrentSettings(velocity=current), truth=truth)
 
 
 def integrate(

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from merrow.config import ScenarioConfig, load_scenario
 from merrow.control.pd import PdController, PdGains
+from merrow.estimation.sensors import DvlSample
 from merrow.frames import Pose, wrap_angle
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.sim.references import HoldPose, Orbit, default_orbit
@@ -35,6 +37,11 @@ def monopile() -> ScenarioConfig:
 @pytest.fixture(scope="module")
 def gravity_base() -> ScenarioConfig:
     return load_scenario(LAUNCH_CONFIGS_DIR / "scenarios" / "gravity_base.yaml")
+
+
+def _nominal(scenario: ScenarioConfig) -> ScenarioConfig:
+    """The scenario with the simulator flying the vehicle file exactly (no truth mismatch)."""
+    return replace(scenario, truth=replace(scenario.truth, mismatch="none"))
 
 
 def test_sensor_rates_and_log_columns(monopile: ScenarioConfig) -> None:
@@ -75,6 +82,8 @@ def test_vo_fails_when_the_view_is_empty(gravity_base: ScenarioConfig) -> None:
 
 
 def test_runs_are_deterministic_per_seed(monopile: ScenarioConfig) -> None:
+    monopile = replace(monopile, truth=replace(monopile.truth, seed=5))  # one vehicle for every run seed
+
     def run(seed: int) -> dict[str, np.ndarray]:
         sim = Simulator(monopile, controller=PdController(Simulator(monopile).model), seed=seed, settings=NO_CAMERA)
         sim.setup()
@@ -88,6 +97,9 @@ def test_runs_are_deterministic_per_seed(monopile: ScenarioConfig) -> None:
 
 
 def test_station_keeping_in_current(monopile: ScenarioConfig) -> None:
+    # The PD on the vehicle its gains were set for; on the shipped perturbed vehicle (seed 0) it ends
+    # 0.11 m off, outside this bound (a PD without integral action against a model error).
+    monopile = _nominal(monopile)
     sim = Simulator(monopile, settings=NO_CAMERA)
     sim.controller = make_controller("pd", monopile, sim.model)
     sim.setup()
@@ -102,6 +114,8 @@ def test_station_keeping_in_current(monopile: ScenarioConfig) -> None:
 
 
 def test_orbit_tracking_with_pd(gravity_base: ScenarioConfig) -> None:
+    # As above: on the shipped perturbed vehicle the horizontal RMS is 0.115 m, outside this bound.
+    gravity_base = _nominal(gravity_base)
     sim = Simulator(gravity_base, settings=NO_CAMERA)
     sim.controller = PdController(sim.model)
     sim.setup()
@@ -211,7 +225,7 @@ def test_estimator_feeds_the_controller(monopile: ScenarioConfig) -> None:
     times = [m.t for m in estimator.messages]
     assert times == sorted(times)
     kinds = {type(m) for m in estimator.messages}
-    assert kinds == {ImuSample, PressureDepthSample, AttitudeSample, VisualOdometrySample, DepthFrame}
+    assert kinds == {ImuSample, PressureDepthSample, AttitudeSample, VisualOdometrySample, DepthFrame, DvlSample}
     assert len(estimator.inputs) == 20  # 20 Hz controller
     assert np.allclose(log.states["eta_estimate"][-1], log.states["eta"][0] + estimator.offset)
     # The estimate says "0.5 m too far north": the controller pushes south.
@@ -284,6 +298,8 @@ def test_recording_converts_ned_to_z_up() -> None:
 def test_compiled_dynamics_equal_the_virtual_machine_bit_for_bit(
     monopile: ScenarioConfig, tmp_path, monkeypatch
 ) -> None:
+    monopile = _nominal(monopile)  # a perturbed plant is new every run and never compiled
+
     def run(settings: SimulatorSettings) -> np.ndarray:
         sim = Simulator(monopile, settings=settings)
         sim.controller = PdController(sim.model)

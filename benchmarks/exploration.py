@@ -39,7 +39,8 @@ from pathlib import Path
 from typing import Any
 
 from merrow.config import LAUNCH_CONFIGS_DIR, MissionConfig, load_mission, load_scenario
-from merrow.mission import MissionRunner, write_outputs
+from merrow.mission import MissionRunner, mission_metrics, write_outputs
+from merrow.planner.viewpoints import SOURCES
 
 STRATEGIES = ("shared_autonomy", "classic_frontier", "greedy_nbv")
 SCENARIOS = ("gravity_base", "monopile")
@@ -60,6 +61,7 @@ RUN_KEYS = (
     "realtime_factor",
     "suggestion_cycle_ms_median",
     "suggestion_cycle_candidates_median",
+    "goal_sources",
 )
 
 
@@ -94,17 +96,31 @@ def mission_for(
     return dataclasses.replace(base, **update)
 
 
+def goal_sources(events: list[dict[str, Any]]) -> dict[str, float]:
+    """Share of the flown goals that came from each viewpoint set (``local``, ``global``,
+    ``frontier``; ``other`` for goals not from a suggestion), from a run's logged events."""
+    counts = dict.fromkeys((*SOURCES, "other"), 0)
+    for event in events:
+        if event["what"] == "goal":
+            label = event["detail"].split(": ", 1)[-1].split(" -> ", 1)[0]
+            parts = label.split("-")
+            counts[parts[1] if len(parts) == 3 and parts[1] in SOURCES else "other"] += 1
+    total = sum(counts.values())
+    return {name: (count / total if total else 0.0) for name, count in counts.items()}
+
+
 def run_one(
     scenario: str, strategy: str, seed: int, time_limit: float, controller: str, estimator: str, out: str | None
 ) -> dict[str, Any]:
     """One mission; its figures (and its outputs under ``out`` when given)."""
     folder = Path(out) / scenario / strategy / f"seed{seed}" if out else None
     if folder is not None and (folder / "metrics.json").exists():
-        return {k: v for k, v in json.loads((folder / "metrics.json").read_text()).items() if k in RUN_KEYS}
-    runner = MissionRunner(mission_for(scenario, strategy, seed, time_limit, controller, estimator), seed=seed)
-    metrics = runner.run()
-    if folder is not None:
-        write_outputs(runner, folder)
+        metrics = json.loads((folder / "metrics.json").read_text())
+    else:
+        runner = MissionRunner(mission_for(scenario, strategy, seed, time_limit, controller, estimator), seed=seed)
+        runner.run()
+        metrics = write_outputs(runner, folder) if folder is not None else mission_metrics(runner)
+    metrics["goal_sources"] = goal_sources(metrics["events"])
     return {k: metrics[k] for k in RUN_KEYS}
 
 
@@ -127,6 +143,9 @@ def summarise(runs: list[dict[str, Any]], scenarios: list[str]) -> dict[str, Any
             entry[f"{prefix}time_to_95_s"] = _median([r["time_to_95_s"] for r in chosen])
             entry[f"{prefix}path_length_m"] = statistics.median(r["path_length_m"] for r in chosen)
             entry[f"{prefix}collisions"] = sum(r["collisions"] for r in chosen)
+            entry[f"{prefix}goal_sources"] = {
+                name: statistics.mean(r["goal_sources"][name] for r in chosen) for name in chosen[0]["goal_sources"]
+            }
         ours, classic, greedy = (
             entry.get("time_to_95_s"),
             entry.get("classic_frontier_time_to_95_s"),
@@ -208,7 +227,7 @@ def main() -> None:
                 f"[{len(runs)}/{len(tasks)} {time.perf_counter() - started:7.0f} s] "
                 f"{run['scenario']} {run['strategy']} seed {run['seed']}: "
                 f"coverage {run['coverage_final']:.3f}, 95 % at {run['time_to_95_s']}, "
-                f"collisions {run['collisions']}, {run['finish_reason']}",
+                f"collisions {run['collisions']}, {run['finish_reason']}, goals from {run['goal_sources']}",
                 file=sys.stderr,
                 flush=True,
             )

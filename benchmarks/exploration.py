@@ -87,7 +87,7 @@ def mission_for(
     update: dict[str, Any] = {
         "time_limit": time_limit,
         "seed": seed,
-        "control": base.control.model_copy(update={"controller": controller, "estimator": estimator}),
+        "control": dataclasses.replace(base.control, controller=controller, estimator=estimator),
         "autonomy": dataclasses.replace(base.autonomy, strategy=strategy),
     }
     if scenario != base.scenario.name:

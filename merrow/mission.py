@@ -34,7 +34,7 @@ from merrow.sim.coverage import CoverageTracker
 from merrow.sim.sim_log import StepResult
 from merrow.sim.simulator import Simulator, SimulatorSettings
 from merrow.types import CameraIntrinsics, DepthFrame, ReferenceSample, VehicleState
-from merrow.wiring import controller_rate, make_controller, make_estimator
+from merrow.wiring import controller_rate, make_controller, make_estimator, mission_autonomy
 
 logger = logging.getLogger(__name__)
 
@@ -101,7 +101,7 @@ def make_engine(
         eta[3:] = np.radians(scenario.initial_pose.rpy_deg)
         start = VehicleState(eta=eta)
     return AutonomyEngine(
-        config.autonomy,
+        mission_autonomy(config),
         config.mapping,
         config.motion,
         operator=operator,

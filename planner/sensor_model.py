@@ -29,12 +29,14 @@ class SensorModelSettings:
     Attributes:
         columns: Rays across the image width.
         rows: Rays across the image height.
-        max_range: Range of the simulated sensor (m).
+        max_range: Range of the simulated sensor (m). Missions fill it with the one
+            sensing distance (:func:`merrow.wiring.sensing_distance`), so the sensor is
+            simulated as far as the camera sees; 10 m is the default camera's range.
     """
 
     columns: int = 10
     rows: int = 7
-    max_range: float = 8.0
+    max_range: float = 10.0
 
     def __post_init__(self) -> None:
         checks.finite(self)

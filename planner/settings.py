@@ -43,7 +43,10 @@ class AutonomySettings(ArbiterSettings):
         local_box: Size ``[x, y, z]`` of the local sampling box around the vehicle (m).
         local_samples: Viewpoints sampled in the local box per cycle.
         global_samples: Occupied voxels sampled for global viewpoints per cycle.
-        global_distance: Dilation of the occupied map for global viewpoints (m).
+        global_distance: Dilation of the occupied map for global viewpoints (m): the
+            paper's maximum sensing distance. Missions fill it, with ``sensor.max_range``
+            and ``utility.sensing_range``, from the one sensing distance
+            (:func:`merrow.wiring.sensing_distance`); 10 m is the default camera's range.
         frontier_distance: Stand-off along a frontier cluster's normal (m).
         min_frontier_seen: Least frontier voxels a suggestion must see to count as informative.
         low_information_cycles: Consecutive uninformative cycles that end the mission.
@@ -58,7 +61,7 @@ class AutonomySettings(ArbiterSettings):
     local_box: tuple[float, float, float] = (8.0, 8.0, 4.0)
     local_samples: int = 350
     global_samples: int = 150
-    global_distance: float = 6.0
+    global_distance: float = 10.0
     frontier_distance: float = 3.0
     min_frontier_seen: int = 3
     low_information_cycles: int = 4

@@ -12,7 +12,10 @@
 4. ``distance_visited``: distance ``d_v`` to the closest previously visited position,
    ``1 - exp(-d_v / novelty_scale)``: 0 on a visited spot, towards 1 far from all.
 5. ``sensing_range``: how close the nearest occupied voxel in view, ``r``, is to the
-   optimal sensing range ``r*``: ``max(0, 1 - |r - r*| / r*)``; 0 when nothing is in view.
+   optimal sensing range ``r*``, the difference normalised over the sensor's range
+   ``[0, D]`` (``D`` the sensing distance): ``r / r*`` below ``r*``,
+   ``(D - r) / (D - r*)`` above it, so 1 at ``r*`` and 0 at contact and at the range's
+   end; 0 when nothing is in view.
 
 Beyond the paper, a viewpoint's ``feasibility`` in [0, 1] (from the water current and
 the vehicle's thrust margin, see :func:`current_feasibility`) multiplies the sum:
@@ -77,19 +80,29 @@ class UtilitySettings:
 
     Attributes:
         weights: The five weights.
-        optimal_range: Best distance to the structure for the camera (m).
+        optimal_range: Best distance to the structure for the camera (m), below
+            ``sensing_range``.
+        sensing_range: The sensing distance ``D`` (m): the farthest the sensor sees,
+            where the range score has fallen to 0. Missions fill it with the one sensing
+            distance (:func:`merrow.wiring.sensing_distance`); 10 m is the default camera's.
         travel_scale: Distance at which closeness to the vehicle has fallen to 1/e (m).
         novelty_scale: Distance from visited positions at which novelty reaches 1 - 1/e (m).
     """
 
     weights: UtilityWeights = UtilityWeights()
     optimal_range: float = 3.0
+    sensing_range: float = 10.0
     travel_scale: float = 15.0
     novelty_scale: float = 3.0
 
     def __post_init__(self) -> None:
         checks.finite(self)
-        checks.positive(self, "optimal_range", "travel_scale", "novelty_scale")
+        checks.positive(self, "optimal_range", "sensing_range", "travel_scale", "novelty_scale")
+        checks.require(
+            self.optimal_range < self.sensing_range,
+            "optimal_range",
+            f"expected a range below sensing_range ({self.sensing_range} m), got {self.optimal_range} m",
+        )
 
 
 @dataclass(frozen=True)
@@ -161,9 +174,8 @@ def score_viewpoints(
         novelty = np.ones(n)
     in_view = np.isfinite(closest)
     range_score = np.zeros(n)
-    range_score[in_view] = np.clip(
-        1.0 - np.abs(closest[in_view] - settings.optimal_range) / settings.optimal_range, 0.0, 1.0
-    )
+    r, best, reach = closest[in_view], settings.optimal_range, settings.sensing_range
+    range_score[in_view] = np.clip(np.where(r <= best, r / best, (reach - r) / (reach - best)), 0.0, 1.0)
     scores = np.column_stack(
         [_relative(frontier), _relative(occupied), np.exp(-travel / settings.travel_scale), novelty, range_score]
     )

@@ -10,7 +10,11 @@ from merrow.planner.utility import UtilitySettings, UtilityWeights, current_feas
 
 def test_utility_matches_hand_computation() -> None:
     settings = UtilitySettings(
-        weights=UtilityWeights(2.0, 1.0, 1.0, 0.0, 1.0), optimal_range=3.0, travel_scale=10.0, novelty_scale=2.0
+        weights=UtilityWeights(2.0, 1.0, 1.0, 0.0, 1.0),
+        optimal_range=3.0,
+        sensing_range=6.0,
+        travel_scale=10.0,
+        novelty_scale=2.0,
     )
     positions = np.array([[10.0, 0.0, 30.0], [0.0, 5.0, 30.0]])
     result = score_viewpoints(
@@ -23,7 +27,7 @@ def test_utility_matches_hand_computation() -> None:
         visited_positions=[[0.0, 3.0, 30.0]],
     )
     w = np.array([2.0, 1.0, 1.0, 0.0, 1.0]) / 5.0
-    # Viewpoint 0: frontier 40/40, occupied 0/50, travel 10 m, range |4.5-3|/3 = 0.5 off.
+    # Viewpoint 0: frontier 40/40, occupied 0/50, travel 10 m, range (6 - 4.5) / (6 - 3) = 0.5.
     u0 = np.array([1.0, 0.0, np.exp(-1.0), 1 - np.exp(-np.hypot(10, 3) / 2), 0.5])
     # Viewpoint 1: frontier 10/40, occupied 50/50, travel 5 m, 2 m from visited, nothing in view.
     u1 = np.array([0.25, 1.0, np.exp(-0.5), 1 - np.exp(-1.0), 0.0])
@@ -49,11 +53,21 @@ def test_utility_is_in_unit_range_and_zero_counts_are_safe() -> None:
     assert np.all(result.scores[:, 0] == 0) and np.all((result.utility >= 0) & (result.utility <= 1))
 
 
+def test_range_score_rises_to_the_optimal_range_and_falls_to_zero_at_the_sensing_distance() -> None:
+    settings = UtilitySettings(optimal_range=2.0, sensing_range=10.0)
+    closest = np.array([0.0, 1.0, 2.0, 6.0, 10.0, 12.0, np.inf])
+    n = len(closest)
+    result = score_viewpoints(settings, np.zeros((n, 3)), np.ones(n), np.ones(n), closest, [0.0, 0.0, 0.0], [])
+    np.testing.assert_allclose(result.scores[:, 4], [0.0, 0.5, 1.0, 0.5, 0.0, 0.0, 0.0])
+
+
 def test_weights_must_be_valid() -> None:
     with pytest.raises(ValueError, match="frontier: expected numbers >= 0"):
         UtilityWeights(-1.0, 0.0, 0.0, 0.0, 0.0)
     with pytest.raises(ValueError, match="optimal_range"):
         UtilitySettings(optimal_range=0.0)
+    with pytest.raises(ValueError, match="optimal_range: expected a range below sensing_range"):
+        UtilitySettings(optimal_range=4.0, sensing_range=4.0)
 
 
 def test_current_feasibility_follows_thrust_margin() -> None:

@@ -17,8 +17,20 @@ treating voxels outside the map bounds as neither free nor unknown:
   least one UNKNOWN face neighbour.
 
 The unknown side of a frontier voxel is the unit mean of the offsets to its
-qualifying unknown face neighbours; a cluster's ``normal`` is the normalised sum of
-those over its voxels, so it points from the cluster into the unknown.
+qualifying unknown face neighbours; a cluster's ``unknown_direction`` is the normalised
+sum of those over its voxels. On a surface frontier it runs along the surface, towards
+its unseen part.
+
+A cluster's ``normal`` (``FrontierSettings.normal``), along which the paper places the
+frontier viewpoint facing the cluster centre:
+
+* ``"surface"`` (the paper's, the default): the outward normal of the structure's
+  surface at the cluster, a plane fitted (SVD) to the occupied voxels within
+  ``normal_radius`` of the cluster voxel nearest the cluster's centre, oriented towards
+  the free water there (away from the structure's inside). Where they fit no plane, the
+  direction from the occupied to the free voxels of that neighbourhood. Classic
+  (free/unknown) clusters have no surface: their normal is the unknown direction.
+* ``"unknown_side"``: the unknown direction (the along-surface direction used before).
 """
 
 from __future__ import annotations
@@ -41,6 +53,7 @@ __all__ = [
     "FrontierSettings",
     "FrontierCluster",
     "frontier_flags",
+    "outward_normal",
     "unknown_side",
     "update_frontiers",
     "recompute_frontiers",
@@ -74,6 +87,12 @@ class FrontierSettings:
         cluster_distance: Largest distance (m) between two voxels of one cluster;
             ``None`` gives 26-connectivity (touching voxels).
         min_cluster_size: Clusters with fewer voxels are dropped.
+        normal: What a cluster's ``normal`` is: ``"surface"`` (the outward surface normal,
+            the paper's) or ``"unknown_side"`` (the direction into the unknown, along the
+            surface); see the module docstring.
+        normal_radius: Radius (m) of the neighbourhood the surface normal is fitted to:
+            about 5 voxels of the default map, wide enough for a plane through the noise
+            of a stereo surface, narrow enough to stay on one face of a structure.
     """
 
     rule: Literal["surface", "classic"] = "surface"
@@ -81,10 +100,14 @@ class FrontierSettings:
     front_cos: float = 0.5
     cluster_distance: float | None = None
     min_cluster_size: int = 3
+    normal: Literal["surface", "unknown_side"] = "surface"
+    normal_radius: float = 1.0
 
     def __post_init__(self) -> None:
         checks.finite(self)
         checks.one_of(self, "rule", ("surface", "classic"))
+        checks.one_of(self, "normal", ("surface", "unknown_side"))
+        checks.positive(self, "normal_radius")
         checks.in_range(self, "behind_cos", -1.0, 1.0)
         checks.in_range(self, "front_cos", -1.0, 1.0)
         checks.positive(self, "cluster_distance")
@@ -98,10 +121,13 @@ class FrontierCluster:
     Attributes:
         center: Mean of the voxel centres, NED (m).
         size: Number of voxels.
-        normal: Unit vector from the cluster into the unknown side (NED).
+        normal: Unit normal along which the cluster is viewed (NED): the structure's
+            outward surface normal at the cluster, or ``unknown_direction``
+            (``FrontierSettings.normal``, the module docstring).
         extent: Size (m) of the cluster's axis-aligned bounding box.
         points: (size, 3) voxel centres, NED (m).
         indices: (size, 3) grid indices in the dense view.
+        unknown_direction: Unit vector from the cluster into the unknown side (NED).
     """
 
     center: FloatArray
@@ -110,6 +136,7 @@ class FrontierCluster:
     extent: FloatArray
     points: FloatArray
     indices: IntArray
+    unknown_direction: FloatArray
 
 
 def _neighbour_states(view: DenseView, idx: IntArray, offsets: IntArray) -> NDArray[np.int8]:
@@ -238,6 +265,39 @@ def recompute_frontiers(view: DenseView, settings: FrontierSettings) -> None:
         view.frontier[idx[flags, 0], idx[flags, 1], idx[flags, 2]] = True
 
 
+def outward_normal(view: DenseView, anchor: ArrayLike, radius: float, fallback: ArrayLike) -> FloatArray:
+    """Outward unit normal (NED) of the mapped surface at a grid index.
+
+    A plane is fitted (SVD) to the occupied voxels within ``radius`` (m) of ``anchor``;
+    its normal is oriented towards the free voxels of that neighbourhood, i.e. away from
+    the structure's inside. Where the occupied voxels fit no plane (fewer than 3, or no
+    direction of clearly least spread) the direction from their mean to the free voxels'
+    mean is used; ``fallback`` where the neighbourhood has no free voxel either.
+    """
+    centre = np.asarray(anchor, dtype=np.int64).reshape(3)
+    reach = int(np.ceil(radius / view.resolution))
+    lo = np.maximum(centre - reach, 0)
+    hi = np.minimum(centre + reach + 1, np.asarray(view.shape))
+    block = view.state[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
+    offsets = np.argwhere(np.ones(block.shape, dtype=bool)) + lo - centre
+    near = np.linalg.norm(offsets, axis=1) <= radius / view.resolution
+    states = block.reshape(-1)[near]
+    offsets = offsets[near].astype(float)
+    occupied = offsets[states == VoxelState.OCCUPIED]
+    free = offsets[states == VoxelState.FREE]
+    solid = occupied.mean(axis=0) if len(occupied) else np.zeros(3)
+    towards_free = free.mean(axis=0) - solid if len(free) else np.asarray(fallback, dtype=float).reshape(3)
+    normal = towards_free
+    if len(occupied) >= 3:
+        _, spread, axes = np.linalg.svd(occupied - solid, full_matrices=False)
+        if spread[2] < 0.5 * spread[1]:
+            normal = axes[2] if np.dot(axes[2], towards_free) >= 0.0 else -axes[2]
+    length = float(np.linalg.norm(normal))
+    if length < 1e-9:
+        return np.asarray(fallback, dtype=float).reshape(3)
+    return np.asarray(normal / length, dtype=float)
+
+
 def cluster_frontiers(view: DenseView, settings: FrontierSettings) -> list[FrontierCluster]:
     """Group the view's frontier voxels into clusters, largest first.
 
@@ -271,21 +331,28 @@ def cluster_frontiers(view: DenseView, settings: FrontierSettings) -> list[Front
         if len(members) < settings.min_cluster_size:
             continue
         pts = points[members]
-        normal = direction[members].sum(axis=0)
-        length = np.linalg.norm(normal)
+        unknown = direction[members].sum(axis=0)
+        length = np.linalg.norm(unknown)
         if length < 1e-9:
             # Balanced unknown sides: fall back to the PCA direction of least spread.
             centred = pts - pts.mean(axis=0)
-            normal = np.linalg.svd(centred, full_matrices=False)[2][-1] if len(pts) > 2 else np.array([1.0, 0.0, 0.0])
-            length = np.linalg.norm(normal)
+            unknown = np.linalg.svd(centred, full_matrices=False)[2][-1] if len(pts) > 2 else np.array([1.0, 0.0, 0.0])
+            length = np.linalg.norm(unknown)
+        unknown = unknown / length
+        center = pts.mean(axis=0)
+        normal = unknown
+        if settings.rule == "surface" and settings.normal == "surface":
+            anchor = idx[members][np.argmin(np.linalg.norm(pts - center, axis=1))]
+            normal = outward_normal(view, anchor, settings.normal_radius, unknown)
         clusters.append(
             FrontierCluster(
-                center=pts.mean(axis=0),
+                center=center,
                 size=int(len(members)),
-                normal=normal / length,
+                normal=normal,
                 extent=pts.max(axis=0) - pts.min(axis=0) + view.resolution,
                 points=pts,
                 indices=idx[members],
+                unknown_direction=unknown,
             )
         )
     clusters.sort(key=lambda c: -c.size)

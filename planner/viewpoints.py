@@ -10,8 +10,12 @@ simulated sensor is evaluated. The generators:
    local surface normal (both senses tried), and a pose is kept when no occupied voxel
    is closer to it than ``(1 - tolerance) d``, i.e. when it lies on the dilated map's
    boundary.
-3. :func:`frontier_viewpoints`: for each frontier cluster, a pose ``d`` away on the
-   side its outward normal points to, facing the cluster centre.
+3. :func:`frontier_viewpoints`: for each frontier cluster, a pose ``d`` away along its
+   normal (:attr:`merrow.mapping.frontier.FrontierCluster.normal`, the structure's
+   outward surface normal at the cluster), facing the cluster centre.
+
+The global distance ``d`` is the paper's maximum sensing distance; missions take it
+from the camera (:func:`merrow.wiring.sensing_distance`).
 
 Both targeted generators use a :class:`CameraGeometry`: the heading is the one that
 looks against the normal's horizontal part, and the pose is placed so that the target
@@ -207,7 +211,7 @@ def frontier_viewpoints(
 
     Args:
         centres: (K, 3) cluster centres, NED (m).
-        normals: (K, 3) outward unit normals (towards the unknown side).
+        normals: (K, 3) unit normals to stand off along (the clusters' outward surface normals).
         distance: Stand-off (m).
         camera: Where the camera looks from the vehicle.
     """

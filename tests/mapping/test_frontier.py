@@ -62,7 +62,7 @@ def test_incremental_frontiers_match_a_full_recompute(cyl, small_settings: MapSe
         assert m.frontier_count == int(full.frontier.sum())
 
 
-def test_cluster_normals_point_to_the_unknown_side(cyl, small_settings: MapSettings, front_frame) -> None:
+def test_cluster_unknown_directions_point_to_the_unknown_side(cyl, small_settings: MapSettings, front_frame) -> None:
     m = OccupancyMap(replace(small_settings, frontier=FrontierSettings(min_cluster_size=5)))
     m.insert_depth_frame(front_frame)
     clusters = m.frontier_clusters()
@@ -70,12 +70,25 @@ def test_cluster_normals_point_to_the_unknown_side(cyl, small_settings: MapSetti
     assert sum(c.size for c in clusters) <= m.frontier_count
     seen_centre = cyl.center - [cyl.radius, 0.0, 0.0]
     for c in clusters:
-        assert abs(np.linalg.norm(c.normal) - 1.0) < 1e-9
+        assert abs(np.linalg.norm(c.unknown_direction) - 1.0) < 1e-9
         # From a cluster on the rim of the seen patch, the unknown lies away from the patch.
-        assert np.dot(c.normal, c.center - seen_centre) > 0.0
-        ahead = m.state_at(c.points + 2 * m.resolution * c.normal)
-        back = m.state_at(c.points - 2 * m.resolution * c.normal)
+        assert np.dot(c.unknown_direction, c.center - seen_centre) > 0.0
+        ahead = m.state_at(c.points + 2 * m.resolution * c.unknown_direction)
+        back = m.state_at(c.points - 2 * m.resolution * c.unknown_direction)
         assert (ahead == VoxelState.UNKNOWN).mean() > (back == VoxelState.UNKNOWN).mean()
+
+
+def test_cluster_normals_are_the_outward_surface_normal(cyl, small_settings: MapSettings, front_frame) -> None:
+    m = OccupancyMap(replace(small_settings, frontier=FrontierSettings(min_cluster_size=5)))
+    m.insert_depth_frame(front_frame)
+    clusters = m.frontier_clusters()
+    assert clusters
+    for c in clusters:
+        anchor = c.points[np.argmin(np.linalg.norm(c.points - c.center, axis=1))]
+        radial = (anchor - cyl.center) * [1.0, 1.0, 0.0]
+        assert np.dot(c.normal, radial / np.linalg.norm(radial)) > 0.95
+        # Against it lies the structure's unseen inside.
+        assert m.state_at([anchor - 3 * m.resolution * c.normal])[0] == VoxelState.UNKNOWN
 
 
 def test_classic_cluster_normals_point_into_unknown_space(cyl, small_settings: MapSettings, front_frame) -> None:
@@ -94,6 +107,10 @@ def test_frontier_settings_reject_bad_values() -> None:
         FrontierSettings(rule="edge", min_cluster_size=1)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="min_cluster_size"):
         FrontierSettings(min_cluster_size=0)
+    with pytest.raises(ValueError, match="normal"):
+        FrontierSettings(normal="mean")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="normal_radius"):
+        FrontierSettings(normal_radius=0.0)
 
 
 @pytest.mark.parametrize("rule", ["surface", "classic"])

@@ -21,16 +21,15 @@ qualifying unknown face neighbours; a cluster's ``unknown_direction`` is the nor
 sum of those over its voxels. On a surface frontier it runs along the surface, towards
 its unseen part.
 
-A cluster's ``normal`` (``FrontierSettings.normal``), along which the paper places the
-frontier viewpoint facing the cluster centre:
-
-* ``"surface"`` (the paper's, the default): the outward normal of the structure's
-  surface at the cluster, a plane fitted (SVD) to the occupied voxels within
-  ``normal_radius`` of the cluster voxel nearest the cluster's centre, oriented towards
-  the free water there (away from the structure's inside). Where they fit no plane, the
-  direction from the occupied to the free voxels of that neighbourhood. Classic
-  (free/unknown) clusters have no surface: their normal is the unknown direction.
-* ``"unknown_side"``: the unknown direction (the along-surface direction used before).
+A cluster's ``normal``, along which the paper places the frontier viewpoint facing the
+cluster centre, is the outward normal of the structure's surface at the cluster: a plane
+fitted (SVD) to the occupied voxels within ``normal_radius`` of the cluster voxel nearest
+the cluster's centre, oriented towards the free water there (away from the structure's
+inside); where they fit no plane, the direction from the occupied to the free voxels of
+that neighbourhood. Classic (free/unknown) clusters have no surface: their normal is the
+unknown direction. (The unknown direction as the normal, used before, looks at a cluster
+at a grazing angle; on the gravity base it reached 25.9 % coverage in 300 s against
+37.5 % with the surface normal, same seed.)
 """
 
 from __future__ import annotations
@@ -87,9 +86,6 @@ class FrontierSettings:
         cluster_distance: Largest distance (m) between two voxels of one cluster;
             ``None`` gives 26-connectivity (touching voxels).
         min_cluster_size: Clusters with fewer voxels are dropped.
-        normal: What a cluster's ``normal`` is: ``"surface"`` (the outward surface normal,
-            the paper's) or ``"unknown_side"`` (the direction into the unknown, along the
-            surface); see the module docstring.
         normal_radius: Radius (m) of the neighbourhood the surface normal is fitted to:
             about 5 voxels of the default map, wide enough for a plane through the noise
             of a stereo surface, narrow enough to stay on one face of a structure.
@@ -100,13 +96,11 @@ class FrontierSettings:
     front_cos: float = 0.5
     cluster_distance: float | None = None
     min_cluster_size: int = 3
-    normal: Literal["surface", "unknown_side"] = "surface"
     normal_radius: float = 1.0
 
     def __post_init__(self) -> None:
         checks.finite(self)
         checks.one_of(self, "rule", ("surface", "classic"))
-        checks.one_of(self, "normal", ("surface", "unknown_side"))
         checks.positive(self, "normal_radius")
         checks.in_range(self, "behind_cos", -1.0, 1.0)
         checks.in_range(self, "front_cos", -1.0, 1.0)
@@ -122,8 +116,8 @@ class FrontierCluster:
         center: Mean of the voxel centres, NED (m).
         size: Number of voxels.
         normal: Unit normal along which the cluster is viewed (NED): the structure's
-            outward surface normal at the cluster, or ``unknown_direction``
-            (``FrontierSettings.normal``, the module docstring).
+            outward surface normal at the cluster (``unknown_direction`` for the classic
+            rule), see the module docstring.
         extent: Size (m) of the cluster's axis-aligned bounding box.
         points: (size, 3) voxel centres, NED (m).
         indices: (size, 3) grid indices in the dense view.
@@ -341,7 +335,7 @@ def cluster_frontiers(view: DenseView, settings: FrontierSettings) -> list[Front
         unknown = unknown / length
         center = pts.mean(axis=0)
         normal = unknown
-        if settings.rule == "surface" and settings.normal == "surface":
+        if settings.rule == "surface":
             anchor = idx[members][np.argmin(np.linalg.norm(pts - center, axis=1))]
             normal = outward_normal(view, anchor, settings.normal_radius, unknown)
         clusters.append(

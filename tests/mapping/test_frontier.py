@@ -107,8 +107,6 @@ def test_frontier_settings_reject_bad_values() -> None:
         FrontierSettings(rule="edge", min_cluster_size=1)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="min_cluster_size"):
         FrontierSettings(min_cluster_size=0)
-    with pytest.raises(ValueError, match="normal"):
-        FrontierSettings(normal="mean")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="normal_radius"):
         FrontierSettings(normal_radius=0.0)
 

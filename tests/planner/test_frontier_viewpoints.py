@@ -3,7 +3,6 @@
 from dataclasses import replace
 
 import numpy as np
-import pytest
 
 from merrow.mapping.frontier import FrontierSettings
 from merrow.mapping.occupancy import MapSettings, OccupancyMap
@@ -81,25 +80,12 @@ def test_on_a_cylinder_the_viewpoint_stands_off_along_the_radius() -> None:
     assert np.all(poses[:, 0] < centre[0])  # on the seen side
 
 
-def test_the_old_along_surface_direction_stays_available() -> None:
-    # The plane of the first test with the unknown_side normal: the direction runs along the wall.
+def test_classic_clusters_keep_the_unknown_direction() -> None:
     y, z = np.meshgrid(np.arange(-9.0, 9.0, 0.04), np.arange(-1.5, 11.5, 0.04))
     wall = np.column_stack([np.full(y.size, 4.0), y.ravel(), z.ravel()])
     origin = np.array([0.0, 0.0, 5.0])
     seen = _seen_part(wall, np.tile([-1.0, 0.0, 0.0], (len(wall), 1)), origin, 35.0)
-    settings = replace(SETTINGS, frontier=replace(SETTINGS.frontier, normal="unknown_side"))
-    for cluster in _map_of(seen, origin, settings).frontier_clusters():
-        np.testing.assert_allclose(cluster.normal, cluster.unknown_direction)
-        assert abs(cluster.normal[0]) < 0.5
-
-
-@pytest.mark.parametrize("normal", ["surface", "unknown_side"])
-def test_classic_clusters_keep_the_unknown_direction(normal: str) -> None:
-    y, z = np.meshgrid(np.arange(-9.0, 9.0, 0.04), np.arange(-1.5, 11.5, 0.04))
-    wall = np.column_stack([np.full(y.size, 4.0), y.ravel(), z.ravel()])
-    origin = np.array([0.0, 0.0, 5.0])
-    seen = _seen_part(wall, np.tile([-1.0, 0.0, 0.0], (len(wall), 1)), origin, 35.0)
-    frontier = FrontierSettings(rule="classic", min_cluster_size=5, normal=normal)  # type: ignore[arg-type]
+    frontier = FrontierSettings(rule="classic", min_cluster_size=5)
     clusters = _map_of(seen, origin, replace(SETTINGS, frontier=frontier)).frontier_clusters()
     assert clusters
     for cluster in clusters:

@@ -28,8 +28,9 @@ the cluster's centre, oriented towards the free water there (away from the struc
 inside); where they fit no plane, the direction from the occupied to the free voxels of
 that neighbourhood. Classic (free/unknown) clusters have no surface: their normal is the
 unknown direction. (The unknown direction as the normal, used before, looks at a cluster
-at a grazing angle; on the gravity base it reached 25.9 % coverage in 300 s against
-37.5 % with the surface normal, same seed.)
+at a grazing angle. Measured with ``benchmarks/exploration.py``, seed 0: gravity base
+25.9 % coverage in 300 s against 37.5 % with the surface normal; monopile 34.1 % in 200 s
+against 31.3 %, the one case where it did better.)
 """
 
 from __future__ import annotations

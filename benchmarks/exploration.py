@@ -19,6 +19,10 @@ most 2 m), facing into the unknown; greedy NBV (Bircher et al. 2016) flies the s
 view with the best ``gain * exp(-0.1 * distance)``, gain = unknown voxels in view,
 sampling the same local box and global boundary as shared autonomy.
 
+Every run reports ``goal_sources``, the share of its flown goals that came from each
+viewpoint set (``local``, ``global``, ``frontier``; ``other`` for goals not from a
+suggestion); the per-scenario entries average them over seeds.
+
 ``suggestion_cycle_ms_median`` and ``realtime_factor`` are medians over the shared-
 autonomy runs (wall-clock figures: they move with the machine's load, unlike the
 coverage figures, which are deterministic for a seed).

@@ -26,13 +26,16 @@ from merrow.sim.ardupilot_json import (
 )
 from merrow.sim.currents import ConstantCurrentSettings
 from merrow.sim.simulator import SimulatorSettings
+from merrow.sim.truth import no_mismatch
 
 SCENARIO = LAUNCH_CONFIGS_DIR / "scenarios" / "monopile.yaml"
 OPEN_WATER = SimulatorSettings(depth_camera=False, contact=False, scene=False)
 
 
 def _still_water():  # type: ignore[no-untyped-def]
-    return replace(load_scenario(SCENARIO), current=ConstantCurrentSettings(velocity=(0.0, 0.0, 0.0)))
+    # The vehicle file flown exactly: these tests check the motor layout, not the mismatch.
+    still = ConstantCurrentSettings(velocity=(0.0, 0.0, 0.0))
+    return replace(load_scenario(SCENARIO), current=still, truth=no_mismatch())
 
 
 def test_servo_packets_round_trip_and_foreign_datagrams_are_refused() -> None:

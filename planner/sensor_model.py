@@ -30,7 +30,7 @@ class SensorModelSettings:
         columns: Rays across the image width.
         rows: Rays across the image height.
         max_range: Range of the simulated sensor (m). Missions fill it with the one
-            sensing distance (:func:`merrow.wiring.sensing_distance`), so the sensor is
+            sensing distance (the depth camera's range), so the sensor is
             simulated as far as the camera sees; 10 m is the default camera's range.
     """
 

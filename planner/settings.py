@@ -45,8 +45,8 @@ class AutonomySettings(ArbiterSettings):
         global_samples: Occupied voxels sampled for global viewpoints per cycle.
         global_distance: Dilation of the occupied map for global viewpoints (m): the
             paper's maximum sensing distance. Missions fill it, with ``sensor.max_range``
-            and ``utility.sensing_range``, from the one sensing distance
-            (:func:`merrow.wiring.sensing_distance`); 10 m is the default camera's range.
+            and ``utility.sensing_range``, from the one sensing distance (the depth
+            camera's range); 10 m is the default camera's range.
         frontier_distance: Stand-off along a frontier cluster's normal (m).
         min_frontier_seen: Least frontier voxels a suggestion must see to count as informative.
         low_information_cycles: Consecutive uninformative cycles that end the mission.

@@ -84,7 +84,7 @@ class UtilitySettings:
             ``sensing_range``.
         sensing_range: The sensing distance ``D`` (m): the farthest the sensor sees,
             where the range score has fallen to 0. Missions fill it with the one sensing
-            distance (:func:`merrow.wiring.sensing_distance`); 10 m is the default camera's.
+            distance, the depth camera's range; 10 m is the default camera's.
         travel_scale: Distance at which closeness to the vehicle has fallen to 1/e (m).
         novelty_scale: Distance from visited positions at which novelty reaches 1 - 1/e (m).
     """

@@ -15,7 +15,7 @@ simulated sensor is evaluated. The generators:
    outward surface normal at the cluster), facing the cluster centre.
 
 The global distance ``d`` is the paper's maximum sensing distance; missions take it
-from the camera (:func:`merrow.wiring.sensing_distance`).
+from the depth camera's range.
 
 Both targeted generators use a :class:`CameraGeometry`: the heading is the one that
 looks against the normal's horizontal part, and the pose is placed so that the target

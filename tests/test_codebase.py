@@ -118,12 +118,13 @@ def test_typed_package_marker_is_shipped() -> None:
 
 
 LIBRARY_PARTS = ["planner", "control", "estimation", "mapping", "sim", "vehicle", "vision"]
-APP_LAYER = re.compile(r"^\s*(?:from|import)\s+merrow\.(config|wiring|cli|mission|fleet|console)\b", re.M)
+APP_LAYER = re.compile(r"merrow\.(config|wiring|cli|mission|fleet|console)\b")
 
 
 def test_parts_do_not_import_the_app_layer() -> None:
     # A vehicle computer builds the planner, controller and estimator without the
-    # mission schema: the parts never import the app layer (config, wiring, CLI, runners).
+    # mission schema: the parts never import the app layer (config, wiring, CLI, runners),
+    # nor name it in their documentation (the app depends on the parts, not the reverse).
     offenders = [
         f"{path.relative_to(REPO)}: {match.group(0).strip()}"
         for part in LIBRARY_PARTS

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from merrow.estimation.sensors import DvlSample
-from merrow.frames import FloatArray
+from merrow.frames import FloatArray, rotation_matrix
 from merrow.sim.sensor_settings import DvlSettings
 
 
@@ -28,19 +28,6 @@ def beam_directions(beam_angle_deg: float) -> FloatArray:
     azimuths = np.radians([45.0, 135.0, 225.0, 315.0])
     return np.column_stack(
         [math.sin(tilt) * np.cos(azimuths), math.sin(tilt) * np.sin(azimuths), np.full(4, math.cos(tilt))]
-    )
-
-
-def _rotation(rpy: FloatArray) -> FloatArray:
-    cr, sr = math.cos(rpy[0]), math.sin(rpy[0])
-    cp, sp = math.cos(rpy[1]), math.sin(rpy[1])
-    cy, sy = math.cos(rpy[2]), math.sin(rpy[2])
-    return np.array(
-        [
-            [cy * cp, -sy * cr + cy * sp * sr, sy * sr + cy * cr * sp],
-            [sy * cp, cy * cr + sr * sp * sy, -cy * sr + sp * sy * cr],
-            [-sp, cp * sr, cp * cr],
-        ]
     )
 
 
@@ -66,7 +53,7 @@ class Dvl:
         eta = np.asarray(eta, dtype=float)
         if self.seabed_depth is None:
             return np.full(4, math.inf)
-        down = (_rotation(eta[3:6]) @ self.beams.T)[2]
+        down = (rotation_matrix(eta[3:6]) @ self.beams.T)[2]
         height = self.seabed_depth - eta[2]
         with np.errstate(divide="ignore"):
             ranges = np.where(down > 1e-6, height / np.maximum(down, 1e-12), math.inf)

@@ -21,29 +21,15 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from merrow.frames import FloatArray, Pose
+from merrow.frames import FloatArray, Pose, rotation_matrix
 from merrow.sim.sensor_settings import VisualOdometrySettings
 from merrow.types import DepthFrame, VisualOdometrySample
 
 
-def _rotation(rpy: FloatArray) -> FloatArray:
-    # ZYX Euler body-to-world rotation written out; scipy costs ~100 us per call here.
-    cr, sr = math.cos(rpy[0]), math.sin(rpy[0])
-    cp, sp = math.cos(rpy[1]), math.sin(rpy[1])
-    cy, sy = math.cos(rpy[2]), math.sin(rpy[2])
-    return np.array(
-        [
-            [cy * cp, -sy * cr + cy * sp * sr, sy * sr + cy * cr * sp],
-            [sy * cp, cy * cr + sr * sp * sy, -cy * sr + sp * sy * cr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
 def _relative_pose(previous: FloatArray, current: FloatArray) -> Pose:
     """Pose of ``current`` (eta) expressed in the frame of ``previous`` (eta)."""
-    rot_prev_t = _rotation(previous[3:6]).T
-    rot = rot_prev_t @ _rotation(current[3:6])
+    rot_prev_t = rotation_matrix(previous[3:6]).T
+    rot = rot_prev_t @ rotation_matrix(current[3:6])
     position = rot_prev_t @ (current[:3] - previous[:3])
     pitch = -math.asin(max(-1.0, min(1.0, rot[2, 0])))
     return Pose(position, np.array([math.atan2(rot[2, 1], rot[2, 2]), pitch, math.atan2(rot[1, 0], rot[0, 0])]))

@@ -83,7 +83,7 @@ def scenario(
     base = load_scenario(_scenario_path())
     current = replace(base.current, velocity=current_ned)
     start = replace(base.initial_pose, position=(-RADIUS, 0.0, DEPTH), rpy_deg=(0.0, 0.0, 0.0))
-    truth = base.truth if mismatch else replace(base.truth, mismatch="none")
+    truth = replace(base.truth, mismatch="perturbed" if mismatch else "none")
     sensors = base.sensors if dvl else replace(base.sensors, dvl=None)
     return replace(base, current=current, initial_pose=start, truth=truth, sensors=sensors)
 

@@ -175,7 +175,10 @@ def run_sitl_mission(
         runtime_clock.sleep_until(epoch)
         # without the model update: ArduSub turns the wrench into thrust its own way (yaw as a
         # rate, its attitude controller on top), so the commanded wrench is not the thrust
-        ekf_settings = replace(scenario.vehicle.estimator, use_model=False)
+        # ArduSub's attitude is fused with the variance its messages carry (attitude_variance),
+        # not the vehicle file's AHRS noise.
+        base = scenario.vehicle.estimator
+        ekf_settings = replace(base, use_model=False, ahrs=replace(base.ahrs, noise_std=None))
         estimator = NavigationEkf(model, ekf_settings, initial_eta=start_eta, t0=epoch)
         with (out / "events.jsonl").open("w", encoding="utf-8") as events:
             runtime = VehicleRuntime(

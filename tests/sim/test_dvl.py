@@ -75,6 +75,7 @@ def test_the_dvl_bounds_the_drift_when_visual_odometry_is_lost(monopile: Scenari
     # One run of the perturbed vehicle on a circle (PD on the true state); two filters fed the same
     # messages, VO off in both (open water), the DVL fused in one.
     orbit = Orbit([0.0, 0.0], 8.0, 20.0, 0.3, start_angle=math.pi, revolutions=1.0)
+    monopile = replace(monopile, truth=replace(monopile.truth, mismatch="perturbed"))
     sim = Simulator(monopile, seed=1, settings=SimulatorSettings(depth_camera=False, scene=False, contact=False))
     sim.controller = PdController(sim.model, monopile.vehicle.pd)
     est = monopile.vehicle.estimator

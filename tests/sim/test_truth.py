@@ -64,7 +64,7 @@ def test_no_mismatch_flies_the_vehicle_file_as_before(monopile: ScenarioConfig) 
 
 def test_draws_are_seeded_bounded_and_reported(monopile: ScenarioConfig) -> None:
     vehicle, rho = monopile.vehicle, monopile.water.density
-    settings = monopile.truth
+    settings = replace(monopile.truth, mismatch="perturbed")  # the file's spreads
     a = draw_truth(settings, vehicle, rho, 5)
     assert a.summary() == draw_truth(settings, vehicle, rho, 5).summary()
     b = draw_truth(settings, vehicle, rho, 6)
@@ -165,6 +165,7 @@ def test_the_mpc_tracks_a_perturbed_vehicle_worse_but_within_bounds(monopile: Sc
     start = replace(monopile.initial_pose, position=(-8.0, 0.0, 20.0), rpy_deg=(0.0, 0.0, 0.0))
     scenario = replace(monopile, initial_pose=start, sensors=replace(monopile.sensors, dvl=None))
     matched, _ = _orbit_rms(replace(scenario, truth=replace(scenario.truth, mismatch="none")), 1)
+    scenario = replace(scenario, truth=replace(scenario.truth, mismatch="perturbed"))  # the file's spreads
     for seed in (1, 2):
         rms, worst = _orbit_rms(scenario, seed)
         # within a tenth of the runtime monitor's 1 m tracking bound, and the mismatch shows

@@ -94,8 +94,9 @@ def run(scenario):
 def test_nees_is_within_the_chi_square_bounds_on_average(scenario, model) -> None:
     runs, dof = 6, 9
     nees = []
+    nominal = _nominal(scenario)  # IMU, VO and depth as the test was designed: no DVL
     for seed in range(runs):
-        steps, tau, _ = _truth_run(scenario, seed=100 + seed, duration=40.0)
+        steps, tau, _ = _truth_run(nominal, seed=100 + seed, duration=40.0)
         ekf = ekf_at_start(scenario.initial_pose.pose, model)
         samples = _feed(ekf, steps, tau, every=lambda r: r.t >= 5.0 and abs(r.t % 1.0) < 1e-6)
         assert ekf.status.accepted["ahrs"] > 300  # consistent with the AHRS fused (the default)

@@ -197,6 +197,7 @@ def _mission(args: argparse.Namespace) -> dict[str, object]:
             config, out, instance=args.json_instance, duration=args.mission_seconds, sensors=args.mission_sensors
         )
     failsafes = sorted({e["what"].split(" ", 1)[1] for e in m["events"] if e["what"].startswith("trigger ")})
+    frames = m["truth"].get("frames")
     return {
         "sitl_mission_coverage": m["coverage_final"],
         "sitl_mission_collisions": m["collisions"],
@@ -214,7 +215,9 @@ def _mission(args: argparse.Namespace) -> dict[str, object]:
             "estimator_gated": m["estimator_gated"],
             "ardusub_yaw_error_rms_deg": m["ardusub_yaw_error_rms_deg"],
             "boot_and_arm_s": m["boot_and_arm_s"],
-            "physics_frames": m["truth"].get("frames"),
+            "physics_frames": frames,
+            # lock-step at 400 Hz: below it, this machine kept SITL's clock behind real time
+            "physics_rate_hz": round(frames / float(m["duration_s"]), 1) if frames else None,
             "autopilot_mode_at_end": m["autopilot"]["mode"],
         },
     }

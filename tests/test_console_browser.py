@@ -222,8 +222,9 @@ def test_token_exclusive_control_and_vehicle_switch(browser: Browser) -> None:
     assert queues["rov"].poll(2.0) == [] and queues["rov2"].poll(2.0) == []
 
 
-# The small pile of tests/test_mission.py; the operator is never timed out, and
-# suggestions stay long enough (30 s of wall time) to be clicked and confirmed.
+# The small pile of tests/test_mission.py; the operator is never timed out, and a
+# suggestion can be confirmed up to 120 s of mission time after a newer cycle replaced
+# it (the browser may be slow to click on a loaded machine).
 SMALL_PILE = LAUNCH_CONFIGS_DIR / "scenarios" / "small_pile.yaml"
 
 
@@ -240,7 +241,7 @@ def test_live_mission_select_and_inject_from_the_page(browser: Browser, tmp_path
         "name": "live",
         "scenario": str(SMALL_PILE),
         "time_limit": 2000.0,
-        "autonomy": {"timeout": 1000.0, "cycle_period": 60.0},
+        "autonomy": {"timeout": 1000.0, "cycle_period": 60.0, "select_grace": 120.0},
         "control": {"controller": "pd", "estimator": "truth"},
     }
     (tmp_path / "mission.yaml").write_text(yaml.safe_dump(mission))

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from merrow.config import default_mission_path, load_mission
-from merrow.sim.ardupilot_json import JsonBridgeSettings, JsonPhysics, sitl_parameters
+from merrow.sim.ardupilot_json import OFFSET_WINDOW, JsonBridgeSettings, JsonPhysics, sitl_parameters
 from merrow.sim.ardupilot_json_process import ArduSubInTheLoop, JsonPhysicsProcess
 from merrow.types import AttitudeSample, DepthFrame, PressureDepthSample, VisualOdometrySample
 from merrow.vehicle import mavlink_conversions as conv
@@ -79,10 +79,14 @@ def test_ardusub_runs_on_the_json_physics_and_sees_its_truth(loop: ArduSubInTheL
     messages = _run(loop, 6.0)
     last = loop.physics.latest()
     assert last is not None
-    # lock-step at 400 frames a second, paced to the wall clock
-    rate = (last.frames - first.frames) / (last.wall - first.wall)
-    assert 0.8 * BRIDGE.rate_hz < rate < 1.2 * BRIDGE.rate_hz, rate
-    assert (last.t - first.t) / (last.wall - first.wall) == pytest.approx(1.0, abs=0.2)
+    # Lock-step: every frame is one 1/400 s physics step, and SITL never runs the physics
+    # ahead of the wall clock. How close to real time a machine keeps it is a speed
+    # figure (benchmarks/runtime_sitl.py reports the frame rate), not a test.
+    steps = last.frames - first.frames
+    assert steps > 0
+    assert (last.t - first.t) / steps == pytest.approx(1.0 / BRIDGE.rate_hz, rel=0.01)
+    real_time_factor = (last.t - first.t) / (last.wall - first.wall)
+    assert real_time_factor < 1.2
 
     # SITL's own physics state is the plant's (the current drifts it: compare at one time)
     arrival, sim_state = loop.autopilot.latest("SIM_STATE")  # type: ignore[attr-defined, misc]
@@ -111,7 +115,12 @@ def test_ardusub_runs_on_the_json_physics_and_sees_its_truth(loop: ArduSubInTheL
     frames = [m for m in messages if isinstance(m, DepthFrame)]
     odometry = [m for m in messages if isinstance(m, VisualOdometrySample)]
     assert len(frames) >= 20 and len(odometry) >= 20  # 5 Hz each
-    assert abs(frames[-1].t - time.monotonic()) < 1.0, (frames[-1].t, time.monotonic(), last.t, last.wall)
+    # Stamped by the quickest frame of the last OFFSET_WINDOW physics seconds: on a machine
+    # that keeps the physics behind real time, that clock offset lags by the drift over
+    # the window.
+    drift = max(0.0, 1.0 / real_time_factor - 1.0) * OFFSET_WINDOW
+    lag = time.monotonic() - frames[-1].t
+    assert -0.1 < lag < 1.0 + drift, (lag, real_time_factor, last.t, last.wall)
     assert np.linalg.norm(frames[-1].camera_pose.position - last.eta[:3]) < 1.0
 
 

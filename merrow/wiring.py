@@ -10,20 +10,20 @@ Known controllers: ``pd`` (:class:`merrow.control.pd.PdController` with the vehi
 simulator's true state), ``ekf`` (:class:`merrow.estimation.ekf.NavigationEkf` with the
 vehicle's ``estimator:`` settings, started at the scenario's initial pose).
 
-The one sensing distance (:func:`sensing_distance`, from the scenario's depth camera)
-is set here into every autonomy setting that stands for it (:func:`mission_autonomy`).
+The one sensing distance (:attr:`merrow.config.MissionConfig.sensing_distance`, from the
+scenario's depth camera) is set here into every autonomy setting that stands for it
+(:func:`mission_autonomy`).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 from typing import Callable
 
 from merrow.config import MissionConfig, ScenarioConfig
 from merrow.control.pd import PdController
 from merrow.control.vehicle_model import VehicleModel
-from merrow.planner.settings import AutonomySettings, MappingSettings
+from merrow.planner.settings import AutonomySettings
 from merrow.types import Controller, Estimator
 
 
@@ -85,32 +85,19 @@ def make_estimator(name: str, scenario: ScenarioConfig, model: VehicleModel) -> 
     return factory(scenario, model)
 
 
-def sensing_distance(scenario: ScenarioConfig, mapping: MappingSettings) -> float:
-    """The farthest (m) a depth return reaches the map: the paper's maximum sensing distance.
-
-    The depth camera's ``max_range``, shortened by the water's ``visibility`` and by the
-    map's ``max_range`` (points beyond it are not inserted) where those are shorter.
-    """
-    visibility = scenario.water.visibility
-    return min(
-        scenario.sensors.depth_camera.max_range,
-        math.inf if visibility is None else visibility,
-        mapping.max_range,
-    )
-
-
 def mission_autonomy(config: MissionConfig) -> AutonomySettings:
     """The mission's autonomy settings with the one sensing distance filled in.
 
     It is the global viewpoints' dilation (``global_distance``), the simulated sensor's
     range (``sensor.max_range``) and the end of the utility's sensing-range term
-    (``utility.sensing_range``); the values the mission file gives for those three are
-    replaced. To change it, change the camera's range (or the water's visibility).
+    (``utility.sensing_range``). A mission file may leave those three out or give the
+    distance itself (the loader refuses other values). To change it, change the camera's
+    range (or the water's visibility).
 
     Raises:
         ValueError: when the utility's ``optimal_range`` is not below the distance.
     """
-    distance = sensing_distance(config.scenario, config.mapping)
+    distance = config.sensing_distance
     autonomy = config.autonomy
     return replace(
         autonomy,

@@ -6,6 +6,7 @@ settings (:mod:`merrow.planner.settings`); this module only composes them.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -148,7 +149,46 @@ class MissionConfig:
         checks.non_negative(self, "seed")
         if self.fleet is not None:
             self._check_fleet(self.fleet)
+        self._check_sensing_distance()
         self._check_memory()
+
+    @property
+    def sensing_distance(self) -> float:
+        """The farthest (m) a depth return reaches the map: the paper's maximum sensing distance.
+
+        The depth camera's ``max_range``, shortened by the water's ``visibility`` and by
+        the map's ``max_range`` (points beyond it are not inserted) where those are shorter.
+        The mission fills the three autonomy settings that stand for it
+        (:func:`merrow.wiring.mission_autonomy`).
+        """
+        visibility = self.scenario.water.visibility
+        return min(
+            self.scenario.sensors.depth_camera.max_range,
+            math.inf if visibility is None else visibility,
+            self.mapping.max_range,
+        )
+
+    def _check_sensing_distance(self) -> None:
+        """Refuse a value of the one sensing distance that the mission would not fly.
+
+        A key left at its default is filled from the camera; one set to anything but the
+        sensing distance would be replaced without a word, so it is refused instead.
+        """
+        distance = self.sensing_distance
+        defaults = AutonomySettings()
+        given = self.autonomy
+        for key, value, default in (
+            ("autonomy.global_distance", given.global_distance, defaults.global_distance),
+            ("autonomy.sensor.max_range", given.sensor.max_range, defaults.sensor.max_range),
+            ("autonomy.utility.sensing_range", given.utility.sensing_range, defaults.utility.sensing_range),
+        ):
+            checks.require(
+                value in (default, distance),
+                key,
+                f"expected {distance:g} m or no value: it is the one sensing distance, set from the "
+                "scenario's sensors.depth_camera.max_range (shortened by water.visibility and "
+                f"mapping.max_range), got {value:g} m",
+            )
 
     def _check_fleet(self, fleet: FleetConfig) -> None:
         scenario = self.scenario

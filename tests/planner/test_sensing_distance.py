@@ -10,7 +10,7 @@ from merrow.config import LAUNCH_CONFIGS_DIR, load_mission
 from merrow.frames import Pose
 from merrow.mapping.occupancy import MapSettings, OccupancyMap
 from merrow.planner.viewpoints import CameraGeometry, global_viewpoints
-from merrow.wiring import mission_autonomy, sensing_distance
+from merrow.wiring import mission_autonomy
 
 
 @pytest.fixture(scope="module")
@@ -24,11 +24,18 @@ def _fields(autonomy) -> tuple[float, float, float]:
 
 def test_the_camera_range_fills_every_sensing_distance(mission) -> None:
     camera = mission.scenario.sensors.depth_camera
-    assert sensing_distance(mission.scenario, mission.mapping) == camera.max_range
+    assert mission.sensing_distance == camera.max_range
     assert _fields(mission_autonomy(mission)) == (camera.max_range,) * 3
-    # A mission file's own values for the three are replaced.
-    custom = replace(mission.autonomy, global_distance=4.0, sensor=replace(mission.autonomy.sensor, max_range=5.0))
-    assert _fields(mission_autonomy(replace(mission, autonomy=custom))) == (camera.max_range,) * 3
+    # A mission file may give the distance itself, but no other value (it would not be flown).
+    same = replace(mission.autonomy, global_distance=camera.max_range)
+    assert _fields(mission_autonomy(replace(mission, autonomy=same))) == (camera.max_range,) * 3
+    sensor = replace(mission.autonomy.sensor, max_range=5.0)
+    for key, custom in (
+        ("autonomy.global_distance", replace(mission.autonomy, global_distance=4.0)),
+        ("autonomy.sensor.max_range", replace(mission.autonomy, sensor=sensor)),
+    ):
+        with pytest.raises(ValueError, match=rf"{key}: expected {camera.max_range:g} m or no value"):
+            replace(mission, autonomy=custom)
 
 
 def test_turbid_water_and_the_map_range_shorten_the_sensing_distance(mission) -> None:

@@ -13,6 +13,7 @@ import math
 import os
 import platform
 import time
+from typing import Any
 
 import numpy as np
 
@@ -27,6 +28,26 @@ from merrow.sim.scene import Scene
 
 RES = 0.2
 MARGIN = 0.3
+
+
+FIRST_SOLUTION: dict[str, Any] = {"stop_at_first_solution": True, "simplification_time": 0.0, "time_budget": 1.0}
+"""Time to a first solution: stop there, no simplification."""
+SHORT_RUN: dict[str, Any] = {"time_budget": 0.5, "simplification_time": 0.3}
+"""The path quality of a short run: 0.5 s of RRT* and 0.3 s of simplification."""
+
+
+def wall_clock_settings(**fields: Any) -> PlannerSettings:
+    """Planner settings bounded by time budgets only (no iteration caps): what this benchmark times.
+
+    Facing is off (``face_travel_distance=0``) so a path's yaw is what RRT* found.
+    """
+    return PlannerSettings(
+        simplification_rounds=None,
+        max_iterations=None,
+        iterations_after_solution=None,
+        face_travel_distance=0.0,
+        **fields,
+    )
 
 
 def pile_points(radius: float = 5.0, z0: float = 0.0, z1: float = 20.0) -> np.ndarray:
@@ -77,31 +98,10 @@ def main() -> None:
     )
     lo, hi = [-12.0, -12.0, 1.0], [12.0, 12.0, 19.0]
     start, goal = np.array([-9.0, 0.0, 10.0, 0.0]), np.array([9.0, 0.0, 10.0, math.pi])
-    yaw_scale = PlannerSettings(
-        time_budget=0.5,
-        simplification_time=0.3,
-        simplification_rounds=None,
-        max_iterations=None,
-        iterations_after_solution=None,
-        face_travel_distance=0.0,
-    ).yaw_scale
-    optimum, optimum_xy = analytic_optimum(world, 9.0, math.pi, yaw_scale, MARGIN)
+    defaults = wall_clock_settings(**SHORT_RUN)
+    optimum, optimum_xy = analytic_optimum(world, 9.0, math.pi, defaults.yaw_scale, MARGIN)
     # The planner's own checks use the margin plus the planning padding.
-    optimum_padded, _ = analytic_optimum(
-        world,
-        9.0,
-        math.pi,
-        yaw_scale,
-        MARGIN
-        + PlannerSettings(
-            time_budget=0.5,
-            simplification_time=0.3,
-            simplification_rounds=None,
-            max_iterations=None,
-            iterations_after_solution=None,
-            face_travel_distance=0.0,
-        ).planning_padding,
-    )
+    optimum_padded, _ = analytic_optimum(world, 9.0, math.pi, defaults.yaw_scale, MARGIN + defaults.planning_padding)
 
     first_ms = []
     for seed in range(1, 31):
@@ -109,16 +109,7 @@ def main() -> None:
             world,
             lo,
             hi,
-            PlannerSettings(
-                seed=seed,
-                stop_at_first_solution=True,
-                simplification_time=0.0,
-                time_budget=1.0,
-                simplification_rounds=None,
-                max_iterations=None,
-                iterations_after_solution=None,
-                face_travel_distance=0.0,
-            ),
+            wall_clock_settings(seed=seed, **FIRST_SOLUTION),
         )
         r = planner.plan(start, goal)
         if r.solved:
@@ -137,16 +128,7 @@ def main() -> None:
                 world,
                 lo,
                 hi,
-                PlannerSettings(
-                    planner=name,
-                    seed=seed,
-                    time_budget=0.5,
-                    simplification_time=0.3,
-                    simplification_rounds=None,
-                    max_iterations=None,
-                    iterations_after_solution=None,
-                    face_travel_distance=0.0,
-                ),
+                wall_clock_settings(planner=name, seed=seed, **SHORT_RUN),
             )
             r = planner.plan(start, goal)
             if not r.solved:
@@ -163,16 +145,7 @@ def main() -> None:
         world,
         lo,
         hi,
-        PlannerSettings(
-            planner="rrtstar",
-            seed=11,
-            time_budget=4.0,
-            simplification_time=1.0,
-            simplification_rounds=None,
-            max_iterations=None,
-            iterations_after_solution=None,
-            face_travel_distance=0.0,
-        ),
+        wall_clock_settings(planner="rrtstar", seed=11, time_budget=4.0, simplification_time=1.0),
     )
     long = long_planner.plan(start, goal)
     best = min([long.length] + [r.length for rs in runs.values() for r in rs])
@@ -230,16 +203,7 @@ def main() -> None:
             gb_world,
             scenario.bounds,
             seabed_depth=seabed,
-            settings=PlannerSettings(
-                seed=i + 1,
-                stop_at_first_solution=True,
-                simplification_time=0.0,
-                time_budget=1.0,
-                simplification_rounds=None,
-                max_iterations=None,
-                iterations_after_solution=None,
-                face_travel_distance=0.0,
-            ),
+            settings=wall_clock_settings(seed=i + 1, **FIRST_SOLUTION),
         )
         r = planner.plan(x0, g)
         if r.solved:
@@ -248,15 +212,7 @@ def main() -> None:
             gb_world,
             scenario.bounds,
             seabed_depth=seabed,
-            settings=PlannerSettings(
-                seed=i + 1,
-                time_budget=0.5,
-                simplification_time=0.3,
-                simplification_rounds=None,
-                max_iterations=None,
-                iterations_after_solution=None,
-                face_travel_distance=0.0,
-            ),
+            settings=wall_clock_settings(seed=i + 1, **SHORT_RUN),
         )
         r = planner.plan(x0, g)
         if r.solved:

@@ -36,26 +36,18 @@ from merrow.estimation.ekf import NavigationEkf
 from merrow.mission import COVERAGE_SPACING
 from merrow.sim.ardupilot_json import JsonBridgeSettings, JsonPhysics, full_stick_wrench, sitl_parameters
 from merrow.sim.ardupilot_json_process import ArduSubInTheLoop, JsonPhysicsProcess, PhysicsClock
-from merrow.types import ReferenceSample, VehicleState
 from merrow.vehicle.ardusub import ArduSubVehicle
-from merrow.vehicle.ardusub_settings import ArduSubSettings
+from merrow.vehicle.ardusub_settings import MANUAL_WRENCH_PARAMETERS, ArduSubSettings
 from merrow.vehicle.autonomy import ProcessAutonomy
 from merrow.vehicle.mavlink_conversions import WrenchLimits
 from merrow.vehicle.runtime import VehicleRuntime
 from merrow.vehicle.sitl import ArduSubSitl
 from merrow.vehicle.timing import Clock, MonotonicClock
-from merrow.vehicle_run import build_autonomy
-from merrow.wiring import make_controller
+from merrow.vehicle_run import build_autonomy, ready_controllers
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["SITL_PARAMETERS", "run_sitl_mission"]
-
-SITL_PARAMETERS: tuple[tuple[str, float], ...] = (
-    ("JS_GAIN_DEFAULT", 1.0),  # MANUAL_CONTROL at full scale: the normalised wrench is the thrust fraction
-    ("JS_GAIN_MAX", 1.0),
-)
-"""ArduSub parameters (besides the frame layout) for the runtime's wrench path."""
+__all__ = ["run_sitl_mission"]
 
 
 def run_sitl_mission(
@@ -105,7 +97,7 @@ def run_sitl_mission(
     model = VehicleModel(scenario.vehicle, scenario.water.density)
     surge, sway, heave, yaw = full_stick_wrench(model, bridge)
     run_time = duration if duration is not None else config.run_time
-    sitl = ArduSubSitl(instance, model="JSON", parameters=(*sitl_parameters(bridge), *SITL_PARAMETERS))
+    sitl = ArduSubSitl(instance, model="JSON", parameters=(*sitl_parameters(bridge), *MANUAL_WRENCH_PARAMETERS))
     physics = JsonPhysicsProcess(
         functools.partial(
             JsonPhysics,
@@ -131,12 +123,8 @@ def run_sitl_mission(
             priority=loops.autonomy_priority,
         )
         name = loops.controller or mission.control.controller
-        controller = make_controller(name, scenario, model)
-        fallback = make_controller("pd", scenario, model)
         start_eta = np.asarray(physics.initial_eta, dtype=float)
-        hold = ReferenceSample(0.0, start_eta[[0, 1, 2, 5]], np.zeros(4), np.zeros(4))
-        for c in (controller, fallback):
-            c.step(0.0, VehicleState(0.0, start_eta), hold)  # build the solvers before the clock runs
+        controller, fallback = ready_controllers(name, scenario, model, start_eta)
         started = time.monotonic()
         sitl.start()
         autopilot = ArduSubVehicle(

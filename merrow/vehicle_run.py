@@ -24,13 +24,13 @@ from typing import Any
 import numpy as np
 
 from merrow import __version__
-from merrow.config import MissionConfig, RuntimeConfig
+from merrow.config import MissionConfig, RuntimeConfig, ScenarioConfig
 from merrow.control.vehicle_model import VehicleModel
 from merrow.estimation.ekf import NavigationEkf
 from merrow.frames import Pose
 from merrow.mission import COVERAGE_SPACING, make_engine, make_operator
 from merrow.signals import hold_signals
-from merrow.types import CameraIntrinsics, ReferenceSample, VehicleState
+from merrow.types import CameraIntrinsics, Controller, ReferenceSample, VehicleState
 from merrow.vehicle.autonomy import AutonomyLink, AutonomyLoop, InlineAutonomy, ProcessAutonomy
 from merrow.vehicle.runtime import VehicleRuntime
 from merrow.vehicle.timing import Clock, MonotonicClock, ordinary_scheduling, realtime_scheduling
@@ -38,7 +38,7 @@ from merrow.wiring import make_controller
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["build_autonomy", "build_sim_vehicle", "run_vehicle"]
+__all__ = ["build_autonomy", "build_sim_vehicle", "ready_controllers", "run_vehicle"]
 
 
 def _camera(mission: MissionConfig) -> tuple[CameraIntrinsics, Pose]:
@@ -51,6 +51,23 @@ def _camera(mission: MissionConfig) -> tuple[CameraIntrinsics, Pose]:
 def _start_eta(mission: MissionConfig) -> np.ndarray:
     pose = mission.scenario.initial_pose
     return np.concatenate([np.asarray(pose.position, dtype=float), np.radians(pose.rpy_deg)])
+
+
+def ready_controllers(
+    name: str, scenario: ScenarioConfig, model: VehicleModel, start_eta: np.ndarray
+) -> tuple[Controller, Controller]:
+    """The configured controller and the PD fallback, each stepped once holding ``start_eta``.
+
+    The first step builds (and compiles) a solver: done before the runtime's clock runs,
+    it does not cost the first control period.
+    """
+    controller = make_controller(name, scenario, model)
+    fallback = make_controller("pd", scenario, model)
+    start = VehicleState(0.0, np.asarray(start_eta, dtype=float))
+    hold = ReferenceSample(0.0, start.eta[[0, 1, 2, 5]], np.zeros(4), np.zeros(4))
+    for c in (controller, fallback):
+        c.step(0.0, start, hold)
+    return controller, fallback
 
 
 def build_autonomy(mission: MissionConfig, horizon: float, step: float, out_dir: str | None) -> AutonomyLoop:
@@ -155,12 +172,7 @@ def run_vehicle(
         vehicle.close()
         raise
     name = loops.controller or mission.control.controller
-    controller = make_controller(name, scenario, model)
-    fallback = make_controller("pd", scenario, model)
-    start = VehicleState(0.0, _start_eta(mission))
-    hold = ReferenceSample(0.0, start.eta[[0, 1, 2, 5]], np.zeros(4), np.zeros(4))
-    for c in (controller, fallback):
-        c.step(0.0, start, hold)  # builds (and compiles) the solver before the clock runs
+    controller, fallback = ready_controllers(name, scenario, model, _start_eta(mission))
     scheduling = "ordinary scheduling (simulated clock)"
     if realtime:
         scheduling = realtime_scheduling(loops.realtime_priority)

@@ -27,6 +27,7 @@ import numpy as np
 
 from merrow.frames import FloatArray
 from merrow.sim.ardupilot_json import JsonPhysics, bind
+from merrow.sim.child_process import close_child
 from merrow.types import ImuSample
 from merrow.vehicle.interface import SensorMessage, VehicleCommand, VehicleInterface, VehicleStatus
 
@@ -177,20 +178,9 @@ class JsonPhysicsProcess:
 
     def close(self, timeout: float = 30.0) -> dict[str, Any]:
         """Stop the child; returns (and keeps in :attr:`truth`) its ground truth."""
-        if not self._closed and self.process.is_alive():
-            self._conn.send(("close", None))
-            deadline = time.monotonic() + timeout
-            while not self.truth and time.monotonic() < deadline and self.process.is_alive():
-                if self._conn.poll(0.05):
-                    try:
-                        self._drain()
-                    except EOFError:
-                        break
+        if not self._closed:
+            close_child(self.process, self._conn, self._drain, lambda: bool(self.truth), timeout)
         self._closed = True
-        self.process.join(timeout=5.0)
-        if self.process.is_alive():
-            self.process.kill()
-            self.process.join()
         return self.truth
 
 

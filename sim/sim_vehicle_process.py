@@ -19,6 +19,7 @@ from collections import deque
 from pathlib import Path
 from typing import Any, Callable
 
+from merrow.sim.child_process import close_child
 from merrow.sim.sim_vehicle import SimVehicle
 from merrow.vehicle.interface import SensorMessage, VehicleCommand, VehicleStatus
 from merrow.vehicle.timing import MonotonicClock, realtime_scheduling
@@ -177,18 +178,4 @@ class RemoteSimVehicle:
         if self._closed:
             return
         self._closed = True
-        if self.process.is_alive() and self.epoch is None:
-            self._conn.send(("abort", None))
-        elif self.process.is_alive():
-            self._conn.send(("close", None))
-            deadline = time.monotonic() + timeout
-            while not self.truth and time.monotonic() < deadline and self.process.is_alive():
-                if self._conn.poll(0.05):
-                    try:
-                        self._drain()
-                    except EOFError:
-                        break
-        self.process.join(timeout=5.0)
-        if self.process.is_alive():
-            self.process.kill()
-            self.process.join()
+        close_child(self.process, self._conn, self._drain, lambda: bool(self.truth), timeout, abort=self.epoch is None)

@@ -26,8 +26,9 @@ Command paths (``command_path`` of :class:`~merrow.vehicle.ardusub_settings.Ardu
   :class:`~merrow.vehicle.mavlink_conversions.WrenchLimits` (x surge, y sway, z heave
   with 500 neutral and up positive, r yaw), for MANUAL mode, where ArduSub maps the
   sticks to thrust directly. ArduSub scales pilot input by its joystick gain: set
-  ``JS_GAIN_DEFAULT`` and ``JS_GAIN_MAX`` to 1 so the normalised wrench is the thrust
-  fraction (settings ``parameters`` are written unchecked: a wrong name is ignored).
+  :data:`~merrow.vehicle.ardusub_settings.MANUAL_WRENCH_PARAMETERS` so the normalised
+  wrench is the thrust fraction (settings ``parameters`` are written unchecked: a wrong
+  name is ignored).
 """
 
 from __future__ import annotations

@@ -47,6 +47,13 @@ EXTERNAL_NAVIGATION_PARAMETERS: tuple[tuple[str, float], ...] = (
 (:meth:`~merrow.vehicle.ardusub.ArduSubVehicle.set_origin`).
 """
 
+MANUAL_WRENCH_PARAMETERS: tuple[tuple[str, float], ...] = (
+    ("JS_GAIN_DEFAULT", 1.0),
+    ("JS_GAIN_MAX", 1.0),
+)
+"""ArduSub parameters for the ``manual`` command path: joystick gain 1, so a normalised
+``MANUAL_CONTROL`` wrench is the thrust fraction (ArduSub scales pilot input by its gain)."""
+
 _PRESSURE_IDS = {"SCALED_PRESSURE": 29, "SCALED_PRESSURE2": 137, "SCALED_PRESSURE3": 143}
 _IMU_IDS = {"SCALED_IMU": 26, "RAW_IMU": 27, "SCALED_IMU2": 116, "SCALED_IMU3": 129}
 

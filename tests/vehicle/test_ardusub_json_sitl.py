@@ -22,7 +22,7 @@ from merrow.sim.ardupilot_json_process import ArduSubInTheLoop, JsonPhysicsProce
 from merrow.types import AttitudeSample, DepthFrame, PressureDepthSample, VisualOdometrySample
 from merrow.vehicle import mavlink_conversions as conv
 from merrow.vehicle.ardusub import ArduSubVehicle
-from merrow.vehicle.ardusub_settings import ArduSubSettings
+from merrow.vehicle.ardusub_settings import MANUAL_WRENCH_PARAMETERS, ArduSubSettings
 from merrow.vehicle.interface import VehicleInterface, WrenchCommand
 from merrow.vehicle.sitl import ArduSubSitl
 from tests.vehicle.conftest import require_sitl
@@ -37,9 +37,7 @@ def loop() -> Iterator[ArduSubInTheLoop]:
     require_sitl()
     scenario = load_mission(default_mission_path()).scenario
     instance = int(os.environ.get("MERROW_JSON_SITL_INSTANCE", "20"))
-    sitl = ArduSubSitl(
-        instance, model="JSON", parameters=(*sitl_parameters(BRIDGE), ("JS_GAIN_DEFAULT", 1.0), ("JS_GAIN_MAX", 1.0))
-    )
+    sitl = ArduSubSitl(instance, model="JSON", parameters=(*sitl_parameters(BRIDGE), *MANUAL_WRENCH_PARAMETERS))
     physics = JsonPhysicsProcess(functools.partial(JsonPhysics, scenario, BRIDGE), sitl.json_port)
     try:
         sitl.start()

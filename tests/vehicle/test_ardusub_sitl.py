@@ -22,7 +22,11 @@ import pytest
 from merrow.control.trajectory import MotionLimits, RuckigTrajectory
 from merrow.types import AttitudeSample, ImuSample, PressureDepthSample, ReferenceSample
 from merrow.vehicle.ardusub import ArduSubVehicle
-from merrow.vehicle.ardusub_settings import EXTERNAL_NAVIGATION_PARAMETERS, ArduSubSettings
+from merrow.vehicle.ardusub_settings import (
+    EXTERNAL_NAVIGATION_PARAMETERS,
+    MANUAL_WRENCH_PARAMETERS,
+    ArduSubSettings,
+)
 from merrow.vehicle.interface import SetpointCommand, VehicleInterface, WrenchCommand
 from merrow.vehicle.mavlink_conversions import WrenchLimits
 from merrow.vehicle.sitl import HOME, ArduSubSitl, TruthNavigation, feed_navigation, fly_reference, truth_state
@@ -151,7 +155,7 @@ def test_the_wrench_path_drives_the_thrusters_in_manual(sitl: ArduSubSitl, vehic
         _settings(
             sitl,
             command_path="manual",
-            parameters=(("JS_GAIN_DEFAULT", 1.0), ("JS_GAIN_MAX", 1.0)),
+            parameters=MANUAL_WRENCH_PARAMETERS,
             wrench_limits=WrenchLimits(),
         )
     )

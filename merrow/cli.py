@@ -530,20 +530,9 @@ def recover(
 @app.command()
 def tree() -> None:
     """Print the mission's behaviour tree."""
-    from merrow.config import default_mission_path, load_mission
-    from merrow.control.vehicle_model import VehicleModel
-    from merrow.frames import Pose
-    from merrow.mission import make_engine
     from merrow.planner.behaviour import build_tree, render
-    from merrow.planner.operators import NoOperator
-    from merrow.types import CameraIntrinsics
 
-    config = load_mission(default_mission_path())
-    model = VehicleModel(config.scenario.vehicle, config.scenario.water.density)
-    camera = config.scenario.sensors.depth_camera
-    intrinsics = CameraIntrinsics.from_fov(camera.width, camera.height, math.radians(camera.horizontal_fov_deg))
-    engine = make_engine(config, NoOperator(), model, intrinsics, Pose())
-    typer.echo(render(build_tree(engine)))
+    typer.echo(render(build_tree()))
 
 
 def main() -> None:

@@ -1,4 +1,4 @@
-"""The mission's behaviour tree (py_trees).
+"""The mission's behaviour tree (py_trees): the mission loop as behaviours.
 
 ::
 
@@ -6,95 +6,55 @@
         [->] end
             (?) finish requested or nothing worth seeing left
             [!] terminate
-        [->] explore
+        [/] explore
             [!] update map and collision world
-            [!] suggest (every cycle period)
+            [!] generate viewpoint sets
+            [!] rank and publish suggestions
             [!] wait for operator or timeout
-            [!] execute and monitor (replan on map change)
+            [!] plan
+            [!] replan on failure
+            [!] execute and monitor
 
-``[?]`` is a selector, ``[->]`` a sequence (both without memory: every tick starts
-from the top, so an operator finish or a low-information verdict is seen at once),
-``(?)`` a condition and ``[!]`` an action. "execute and monitor" is RUNNING while a
-trajectory is flown. The engine (:class:`merrow.planner.engine.AutonomyEngine`) does
-the work; the behaviours only decide the order. :func:`render` prints the tree for
-documentation.
+``[?]`` is a selector and ``[->]`` a sequence, both without memory: every tick starts
+from the top, so an operator finish or a low-information verdict is seen at once.
+``[/]`` is a parallel: every step of the loop is ticked, in order, at every tick, and
+each reports its own status (the vehicle flies while the operator is waited for, and an
+operator choice overrides a flight at any time). ``explore`` is FAILURE when a step
+failed this tick (e.g. a refused goal), SUCCESS when all succeeded, else RUNNING.
+
+The behaviours live in :mod:`merrow.planner.behaviours_cycle` and
+:mod:`merrow.planner.behaviours_motion`; each sets its ``feedback_message`` to why it
+is RUNNING, SUCCESS or FAILURE. They share one :class:`merrow.planner.mission_loop.LoopState`
+and take their services (map, collision world, motion layer, arbiter, operator,
+strategy) from the engine given to ``setup(engine=...)``. :func:`status_lines` reports
+the live tree, :func:`render` its shape.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Callable
-
 import py_trees
-from py_trees.common import Status
+from py_trees.common import ParallelPolicy
 
-if TYPE_CHECKING:
-    from merrow.planner.engine import AutonomyEngine
+from merrow.planner.behaviours_cycle import FinishRequested, GenerateViewpoints, RankSuggestions, Terminate, UpdateWorld
+from merrow.planner.behaviours_motion import ExecuteAndMonitor, Plan, ReplanOnFailure, WaitForOperator
 
-
-class EngineAction(py_trees.behaviour.Behaviour):
-    """A leaf that runs one engine step.
-
-    Args:
-        name: Name shown in the tree.
-        run: The step; returns a status, or None for SUCCESS.
-    """
-
-    def __init__(self, name: str, run: Callable[[], Status | None]) -> None:
-        super().__init__(name)
-        self._run = run
-
-    def update(self) -> Status:
-        """Run the step."""
-        status = self._run()
-        return Status.SUCCESS if status is None else status
+__all__ = ["build_tree", "render", "status_lines"]
 
 
-class EngineCondition(py_trees.behaviour.Behaviour):
-    """A leaf that is SUCCESS when a predicate holds, else FAILURE.
-
-    Args:
-        name: Name shown in the tree.
-        predicate: The condition.
-    """
-
-    def __init__(self, name: str, predicate: Callable[[], bool]) -> None:
-        super().__init__(name)
-        self._predicate = predicate
-
-    def update(self) -> Status:
-        """Evaluate the predicate."""
-        return Status.SUCCESS if self._predicate() else Status.FAILURE
-
-
-def build_tree(engine: AutonomyEngine) -> py_trees.trees.BehaviourTree:
-    """The mission tree over an engine (call ``setup()`` on the result)."""
-
-    def should_finish() -> bool:
-        return engine.state.finished or engine.low_information()
-
-    def terminate() -> None:
-        engine.finish(engine.state.finish_reason or engine.low_information_reason)
-
-    def suggest() -> None:
-        if engine.suggestion_due():
-            engine.run_suggestion_cycle()
-
-    end = py_trees.composites.Sequence(
-        "end",
-        memory=False,
-        children=[
-            EngineCondition("finish requested or nothing worth seeing left", should_finish),
-            EngineAction("terminate", terminate),
-        ],
-    )
-    explore = py_trees.composites.Sequence(
+def build_tree() -> py_trees.trees.BehaviourTree:
+    """The mission tree; call ``setup(engine=...)`` on the result before ticking it."""
+    end = py_trees.composites.Sequence("end", memory=False, children=[FinishRequested(), Terminate()])
+    explore = py_trees.composites.Parallel(
         "explore",
-        memory=False,
+        policy=ParallelPolicy.SuccessOnAll(synchronise=False),
         children=[
-            EngineAction("update map and collision world", engine.update_world),
-            EngineAction("suggest", suggest),
-            EngineAction("wait for operator or timeout", engine.arbitrate),
-            EngineAction("execute and monitor", engine.execute),
+            UpdateWorld(),
+            GenerateViewpoints(),
+            RankSuggestions(),
+            WaitForOperator(),
+            Plan(),
+            ReplanOnFailure(),
+            ExecuteAndMonitor(),
         ],
     )
     root = py_trees.composites.Selector("mission", memory=False, children=[end, explore])
@@ -102,5 +62,18 @@ def build_tree(engine: AutonomyEngine) -> py_trees.trees.BehaviourTree:
 
 
 def render(tree: py_trees.trees.BehaviourTree) -> str:
-    """The tree as text (for documentation and ``merrow tree``)."""
+    """The tree's shape as text (for documentation and ``merrow tree``)."""
     return py_trees.display.unicode_tree(tree.root)
+
+
+def status_lines(tree: py_trees.trees.BehaviourTree) -> list[tuple[int, str, str, str]]:
+    """Every node of the tree, depth first: (depth, name, status, feedback message)."""
+    out: list[tuple[int, str, str, str]] = []
+
+    def visit(node: py_trees.behaviour.Behaviour, depth: int) -> None:
+        out.append((depth, node.name, node.status.value, node.feedback_message))
+        for child in node.children:
+            visit(child, depth + 1)
+
+    visit(tree.root, 0)
+    return out

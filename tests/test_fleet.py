@@ -81,7 +81,6 @@ def test_other_vehicles_are_obstacles_of_the_collision_world(tmp_path: Path) -> 
     # The east vehicle's start lies inside its own obstacle cloud, the west start far from it.
     assert np.min(np.linalg.norm(obstacles - [4.0, 0.5, 8.5], axis=1)) < 0.2
     assert np.min(np.linalg.norm(obstacles - [-4.0, 0.0, 8.5], axis=1)) > 5.0
-    west.engine._last_world_update = -np.inf
     west.engine.update_world()
     assert west.engine.world.in_collision([4.0, 0.5, 8.5], 0.0)
     assert not west.engine.world.in_collision([-4.0, 0.0, 8.5], 0.0)

@@ -74,7 +74,7 @@ def _events(engine: AutonomyEngine, what: str) -> list[str]:
 def test_the_monitor_stops_and_replans_from_the_estimate_when_it_leaves_the_reference() -> None:
     engine = _engine(MotionSettings(lookahead=NO_LOOKAHEAD))
     engine.tick(0.0, _state(np.array([0.0, 0.0, 5.0])))
-    engine._go(np.array([5.0, 0.0, 5.0, 0.0]), "operator_inject", None)
+    engine.go(np.array([5.0, 0.0, 5.0, 0.0]))
     assert engine.motion.mode is MotionMode.FOLLOWING
     on_track = engine.motion.reference(2.0)
     assert on_track is not None
@@ -143,7 +143,7 @@ def test_without_a_safe_stop_the_least_penetrating_one_is_flown_and_logged() -> 
     start = ReferenceSample(1.0, np.array([2.35, 0.0, 5.0, 0.0]), np.array([0.6, 0.0, 0.0, 0.0]), np.zeros(4))
     candidates = engine.motion.stop_candidates(start)
     assert not any(check_trajectory(c, engine.motion.planner).valid for _, c in candidates)
-    engine._go(np.array([0.0, 4.0, 5.0, 0.0]), "operator_inject", None)
+    engine.go(np.array([0.0, 4.0, 5.0, 0.0]))
     verdict = engine.monitor(1.0, estimate)
     assert verdict is not None and verdict.violated
     assert engine.state.safety_events == 1 and _events(engine, "safety")
@@ -169,7 +169,7 @@ def _run_to_end(engine: AutonomyEngine, offset: np.ndarray, t0: float, seconds: 
 def test_a_goal_reached_only_to_a_metre_is_retried_then_dropped_not_counted_as_arrived() -> None:
     engine = _engine(MotionSettings(lookahead=NO_LOOKAHEAD, arrival_retries=1, arrival_timeout=4.0))
     engine.tick(0.0, _state(np.array([0.0, 0.0, 5.0])))
-    engine._go(np.array([2.0, 0.0, 5.0, 0.0]), "operator_inject", None)
+    engine.go(np.array([2.0, 0.0, 5.0, 0.0]))
     _run_to_end(engine, np.array([0.0, 1.0, 0.0]), 0.0, 60.0)
     assert not _events(engine, "arrived")
     assert len(_events(engine, "retry")) == 1 and len(_events(engine, "dropped")) == 1
@@ -180,7 +180,7 @@ def test_a_goal_reached_only_to_a_metre_is_retried_then_dropped_not_counted_as_a
 def test_a_goal_reached_within_the_tolerances_counts_as_arrived() -> None:
     engine = _engine(MotionSettings(lookahead=NO_LOOKAHEAD, arrival_timeout=4.0))
     engine.tick(0.0, _state(np.array([0.0, 0.0, 5.0])))
-    engine._go(np.array([2.0, 0.0, 5.0, 0.0]), "operator_inject", None)
+    engine.go(np.array([2.0, 0.0, 5.0, 0.0]))
     _run_to_end(engine, np.array([0.0, 0.3, 0.0]), 0.0, 30.0)
     assert len(_events(engine, "arrived")) == 1 and not _events(engine, "dropped")
 

@@ -1,0 +1,102 @@
+"""What the mission tree's behaviours share: the loop state and the base class.
+
+Each behaviour of :mod:`merrow.planner.behaviour` is a py_trees behaviour with its own
+lifecycle; what one behaviour hands to another within a tick, or what the engine's
+runtime monitor hands to the tree between ticks, lives in one :class:`LoopState`. The
+services (the map, the collision world, the motion layer, the arbiter, the operator,
+the strategy) come from the engine given to ``setup(engine=...)``; a behaviour ticked
+before it was set up fails loudly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import py_trees
+
+from merrow.frames import FloatArray
+from merrow.planner.arbitration import Decision
+from merrow.planner.candidates import FlownGoals
+from merrow.planner.viewpoints import ViewpointSet
+
+if TYPE_CHECKING:
+    from merrow.planner.engine import AutonomyEngine
+
+__all__ = ["LoopState", "MissionBehaviour"]
+
+
+@dataclass
+class LoopState:
+    """State the mission tree's behaviours share (one per engine).
+
+    Attributes:
+        last_cycle: Mission time (s) of the last suggestion cycle; ``-inf`` asks for a
+            cycle at the next tick (after an arrival or a dropped goal).
+        cycle_started: Wall clock (``time.perf_counter``) at the start of this tick's
+            cycle, for its compute time.
+        sets: This tick's flyable viewpoint sets, from generation to ranking; None when
+            no cycle ran this tick.
+        flown: The goals flown for the viewpoints of ``sets``.
+        mapped: True when the last cycle's map held an occupied voxel.
+        low_information: Uninformative cycles in a row (counted while not flying).
+        low_information_reason: Why those cycles were uninformative.
+        decision: The arbiter's decision of this tick, from the wait to the plan.
+        failed_goals: Goals ``[x, y, z, yaw]`` flown or refused already (not offered again).
+        arrived_at: Mission time (s) the trajectory to the active goal ended, or None.
+        retries: Replans to the active goal after missing it on arrival.
+        replan_at: Mission time (s) at which the runtime monitor's stop ends and the
+            active goal is planned again, or None.
+        braking: True while that stop is flown (execution waits for it).
+    """
+
+    last_cycle: float = -math.inf
+    cycle_started: float = 0.0
+    sets: list[ViewpointSet] | None = None
+    flown: FlownGoals = field(default_factory=list)
+    mapped: bool = False
+    low_information: int = 0
+    low_information_reason: str = ""
+    decision: Decision | None = None
+    failed_goals: list[FloatArray] = field(default_factory=list)
+    arrived_at: float | None = None
+    retries: int = 0
+    replan_at: float | None = None
+    braking: bool = False
+
+
+class MissionBehaviour(py_trees.behaviour.Behaviour):
+    """A behaviour of the mission tree: its services are injected at :meth:`setup`.
+
+    Args:
+        name: Name shown in the tree.
+    """
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name)
+        self._engine: AutonomyEngine | None = None
+
+    def setup(self, **kwargs: Any) -> None:
+        """Take the engine whose parts this behaviour uses (``engine=``)."""
+        engine = kwargs.get("engine")
+        if engine is None:
+            raise KeyError(f"{self.name}: setup needs engine=<AutonomyEngine>")
+        self._engine = engine
+
+    @property
+    def engine(self) -> AutonomyEngine:
+        """The engine given to :meth:`setup`."""
+        if self._engine is None:
+            raise RuntimeError(f"{self.name}: ticked before setup(engine=...)")
+        return self._engine
+
+    @property
+    def loop(self) -> LoopState:
+        """The state shared by the tree's behaviours."""
+        return self.engine.loop
+
+    def done(self, status: py_trees.common.Status, why: str) -> py_trees.common.Status:
+        """Return ``status`` with ``why`` as the feedback message."""
+        self.feedback_message = why
+        return status

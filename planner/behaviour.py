@@ -17,10 +17,12 @@
 
 ``[?]`` is a selector and ``[->]`` a sequence, both without memory: every tick starts
 from the top, so an operator finish or a low-information verdict is seen at once.
-``[/]`` is a parallel: every step of the loop is ticked, in order, at every tick, and
-each reports its own status (the vehicle flies while the operator is waited for, and an
-operator choice overrides a flight at any time). ``explore`` is FAILURE when a step
-failed this tick (e.g. a refused goal), SUCCESS when all succeeded, else RUNNING.
+``[/]`` is a parallel (:class:`merrow.planner.mission_loop.EveryStep`): every step of
+the loop is ticked, in order, at every tick, and each keeps its own status (the vehicle
+flies while the operator is waited for, an operator choice overrides a flight at any
+time, and a step that fails, e.g. a refused goal, does not stop the flight). ``explore``
+is RUNNING while the mission goes on; its feedback names the steps that failed, else
+those running.
 
 The behaviours live in :mod:`merrow.planner.behaviours_cycle` and
 :mod:`merrow.planner.behaviours_motion`; each sets its ``feedback_message`` to why it
@@ -33,10 +35,10 @@ the live tree, :func:`render` its shape.
 from __future__ import annotations
 
 import py_trees
-from py_trees.common import ParallelPolicy
 
 from merrow.planner.behaviours_cycle import FinishRequested, GenerateViewpoints, RankSuggestions, Terminate, UpdateWorld
 from merrow.planner.behaviours_motion import ExecuteAndMonitor, Plan, ReplanOnFailure, WaitForOperator
+from merrow.planner.mission_loop import EveryStep
 
 __all__ = ["build_tree", "render", "status_lines"]
 
@@ -44,10 +46,9 @@ __all__ = ["build_tree", "render", "status_lines"]
 def build_tree() -> py_trees.trees.BehaviourTree:
     """The mission tree; call ``setup(engine=...)`` on the result before ticking it."""
     end = py_trees.composites.Sequence("end", memory=False, children=[FinishRequested(), Terminate()])
-    explore = py_trees.composites.Parallel(
+    explore = EveryStep(
         "explore",
-        policy=ParallelPolicy.SuccessOnAll(synchronise=False),
-        children=[
+        [
             UpdateWorld(),
             GenerateViewpoints(),
             RankSuggestions(),

@@ -11,10 +11,12 @@ before it was set up fails loudly.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import py_trees
+from py_trees.common import ParallelPolicy, Status
 
 from merrow.frames import FloatArray
 from merrow.planner.arbitration import Decision
@@ -24,7 +26,7 @@ from merrow.planner.viewpoints import ViewpointSet
 if TYPE_CHECKING:
     from merrow.planner.engine import AutonomyEngine
 
-__all__ = ["LoopState", "MissionBehaviour"]
+__all__ = ["EveryStep", "LoopState", "MissionBehaviour"]
 
 
 @dataclass
@@ -96,7 +98,37 @@ class MissionBehaviour(py_trees.behaviour.Behaviour):
         """The state shared by the tree's behaviours."""
         return self.engine.loop
 
-    def done(self, status: py_trees.common.Status, why: str) -> py_trees.common.Status:
+    def done(self, status: Status, why: str) -> Status:
         """Return ``status`` with ``why`` as the feedback message."""
         self.feedback_message = why
         return status
+
+
+class EveryStep(py_trees.composites.Parallel):
+    """A parallel that ticks every child, in order, at every tick, and is RUNNING while ticked.
+
+    Unlike py_trees' own parallel it never stops a running child because a sibling
+    failed: the vehicle keeps flying while a suggestion cycle finds nothing, and the
+    operator is waited for while it flies. Each child keeps its own status and
+    feedback; this node's feedback names the children that failed, else those running.
+
+    Args:
+        name: Name shown in the tree.
+        children: The steps, in the order they run.
+    """
+
+    def __init__(self, name: str, children: list[py_trees.behaviour.Behaviour]) -> None:
+        super().__init__(name, policy=ParallelPolicy.SuccessOnAll(synchronise=False), children=children)
+
+    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
+        """Tick every child in order."""
+        if self.status != Status.RUNNING:
+            self.initialise()
+        for child in self.children:
+            yield from child.tick()
+        self.current_child = self.children[-1] if self.children else None
+        failed = [c for c in self.children if c.status == Status.FAILURE]
+        shown = failed or [c for c in self.children if c.status == Status.RUNNING]
+        self.feedback_message = "; ".join(f"{c.name}: {c.feedback_message}" for c in shown)
+        self.status = Status.RUNNING
+        yield self

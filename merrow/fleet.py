@@ -439,6 +439,7 @@ class FleetRunner:
 
     def _view(self, member: _Member, trail_points: int) -> VehicleView:
         from merrow.console import VehicleView
+        from merrow.planner.behaviour import status_lines
 
         runner = member.runner
         engine = runner.engine
@@ -481,6 +482,7 @@ class FleetRunner:
             sampling_box=(position - half, position + half),
             current_ned=np.asarray(estimate.current_ned, dtype=float),
             last_rejection=engine.state.last_rejection,
+            behaviour_tree=tuple(status_lines(engine.tree)),
         )
 
 

@@ -29,10 +29,13 @@ The behaviours live in :mod:`merrow.planner.behaviours_cycle` and
 is RUNNING, SUCCESS or FAILURE. They share one :class:`merrow.planner.mission_loop.LoopState`
 and take their services (map, collision world, motion layer, arbiter, operator,
 strategy) from the engine given to ``setup(engine=...)``. :func:`status_lines` reports
-the live tree, :func:`render` its shape.
+the live tree (:func:`status_text` as text, as the operator console shows it),
+:func:`render` its shape.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import py_trees
 
@@ -40,7 +43,7 @@ from merrow.planner.behaviours_cycle import FinishRequested, GenerateViewpoints,
 from merrow.planner.behaviours_motion import ExecuteAndMonitor, Plan, ReplanOnFailure, WaitForOperator
 from merrow.planner.mission_loop import EveryStep
 
-__all__ = ["build_tree", "render", "status_lines"]
+__all__ = ["build_tree", "render", "status_lines", "status_text"]
 
 
 def build_tree() -> py_trees.trees.BehaviourTree:
@@ -78,3 +81,11 @@ def status_lines(tree: py_trees.trees.BehaviourTree) -> list[tuple[int, str, str
 
     visit(tree.root, 0)
     return out
+
+
+def status_text(lines: Sequence[tuple[int, str, str, str]]) -> str:
+    """:func:`status_lines` as text: one node a line, indented by depth, with its status and feedback."""
+    return "\n".join(
+        f"{'  ' * depth}{name} [{status}]" + (f": {feedback}" if feedback else "")
+        for depth, name, status, feedback in lines
+    )

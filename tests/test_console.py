@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import time
 
 import numpy as np
@@ -9,6 +10,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from merrow.console import (
+    AccessSettings,
     ConsoleAccess,
     ConsoleSettings,
     ConsoleSnapshot,
@@ -20,6 +22,7 @@ from merrow.console import (
     pose_to_zup,
     vehicle_scene,
 )
+from merrow.console.probe import probe
 from merrow.frames import rotation_matrix
 from merrow.planner.operators import Action, MissionStatus, PresentedSuggestion, QueueOperator
 
@@ -288,3 +291,21 @@ def test_a_moving_vehicle_moves_its_nodes_instead_of_making_new_ones(monkeypatch
             ),
         )
         assert made == ["/vehicles/rov/current"]
+
+
+def test_the_console_shows_the_live_behaviour_tree_with_status_and_feedback() -> None:
+    tree = (
+        (0, "mission", "RUNNING", ""),
+        (1, "explore", "RUNNING", "wait for operator or timeout: waiting for operator: 12.3 s to autonomy"),
+        (2, "wait for operator or timeout", "RUNNING", "waiting for operator: 12.3 s to autonomy"),
+    )
+    view = VehicleView(**{**_view().__dict__, "behaviour_tree": tree})
+    queue = QueueOperator("rov")
+    settings = AccessSettings(public_view=True)
+    with OperatorConsole({"rov": queue}, port=0, token="tide-4242-secret", access_settings=settings) as console:
+        _draw(console, ConsoleSnapshot(1.0, np.zeros((0, 3)), np.zeros((0, 3)), 0.2, (view,)))
+        result = asyncio.run(probe(console.port, {"Origin": console.address}, seconds=1.5, clicks=()))
+    assert result.error is None, result.error
+    shown = repr(result.messages())
+    assert "  wait for operator or timeout [RUNNING]: waiting for operator: 12.3 s to autonomy" in shown
+    assert "mission [RUNNING]" in shown

@@ -28,6 +28,7 @@ from merrow.console.origins import OriginPolicy
 from merrow.console.scene import ConsoleSettings, SceneNodes, goal_from_zup, goal_to_eta, pose_to_zup, vehicle_scene
 from merrow.console.snapshot import ConsoleSnapshot, VehicleView
 from merrow.frames import FloatArray, ned_to_zup
+from merrow.planner.behaviour import status_text
 from merrow.planner.operators import Action, QueueOperator
 
 logger = logging.getLogger(__name__)
@@ -321,6 +322,8 @@ class OperatorConsole:
         g["resume"].on_click(lambda event: self._simple(state, Action.RESUME))
         g["finish"] = gui.add_button("Finish mission", color="red")
         g["finish"].on_click(lambda event: self._simple(state, Action.FINISH))
+        with gui.add_folder("Behaviour tree", expand_by_default=False):
+            g["tree"] = gui.add_markdown("")
         g["goal_xyz"].on_update(lambda event: self._goal_fields_changed(state))
         g["goal_yaw"].on_update(lambda event: self._goal_fields_changed(state))
         state.gizmo = client.scene.add_transform_controls(
@@ -549,6 +552,9 @@ class OperatorConsole:
         state.gui["rejection"].content = (
             "" if view.last_rejection is None else f"Last goal refused: {view.last_rejection}"
         )
+        tree = f"```\n{status_text(view.behaviour_tree)}\n```" if view.behaviour_tree else ""
+        if state.gui["tree"].content != tree:
+            state.gui["tree"].content = tree
         ids = tuple(f"{s.id}:{s.utility:.3f}" for s in view.suggestions)
         if ids != state.row_ids:
             # One button per rank position, relabelled at each cycle (removing and adding

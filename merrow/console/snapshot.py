@@ -38,6 +38,8 @@ class VehicleView:
         sampling_box: Min and max corners (3,) of the local sampling box, or None.
         current_ned: Estimated water current (3,) in m/s.
         last_rejection: Reason the motion layer gave for the last refused operator goal.
+        behaviour_tree: The mission tree's nodes, depth first: (depth, name, status,
+            feedback message), as ``merrow.planner.behaviour.status_lines`` gives them.
     """
 
     name: str
@@ -53,6 +55,7 @@ class VehicleView:
     sampling_box: tuple[FloatArray, FloatArray] | None = None
     current_ned: FloatArray = field(default_factory=lambda: np.zeros(3))
     last_rejection: str | None = None
+    behaviour_tree: tuple[tuple[int, str, str, str], ...] = ()
 
     def __post_init__(self) -> None:
         if not self.name:
@@ -77,6 +80,7 @@ class VehicleView:
             object.__setattr__(self, "sampling_box", (low, high))
         object.__setattr__(self, "current_ned", _array(self.current_ned, (3,), "current_ned"))
         object.__setattr__(self, "suggestions", tuple(self.suggestions))
+        object.__setattr__(self, "behaviour_tree", tuple(tuple(node) for node in self.behaviour_tree))
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from merrow.config import load_vehicle
 from merrow.control.vehicle_model import VehicleModel
 from merrow.frames import Pose
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
-from merrow.planner.behaviour import status_lines
+from merrow.planner.behaviour import status_lines, status_text
 from merrow.planner.engine import AutonomyEngine
 from merrow.planner.operators import NoOperator
 from merrow.planner.settings import AutonomySettings, MappingSettings, MotionSettings
@@ -63,3 +63,7 @@ def test_the_live_tree_reports_every_node_with_its_status_and_feedback() -> None
     # The explore node names the steps that failed: nothing is mapped, no viewpoint sees anything new.
     assert lines["explore"][2].startswith("rank and publish suggestions: cycle 1: no suggestion sees")
     assert all(lines[name][2] for name in STEPS[5:]), lines
+    text = status_text(status_lines(engine.tree)).splitlines()
+    assert text[0] == "mission [RUNNING]" and text[3] == "    terminate [INVALID]"
+    finish = "finish requested or nothing worth seeing left [FAILURE]: mission goes on: 0 of 4 uninformative cycles"
+    assert text[2] == f"    {finish}"

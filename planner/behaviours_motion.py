@@ -123,9 +123,9 @@ class WaitForOperator(MissionBehaviour):
         self._last_mode = Mode.SHARED
         self._waiting_since: float | None = None
 
-    def setup(self, **kwargs: object) -> None:
+    def setup(self, *, engine: AutonomyEngine) -> None:  # type: ignore[override]
         """Take the engine; its arbiter's mode is the starting mode."""
-        super().setup(**kwargs)
+        super().setup(engine=engine)
         self._last_mode = self.engine.arbiter.mode
 
     def initialise(self) -> None:

@@ -5,7 +5,11 @@ an operator and nothing of the simulator, so the same object runs against a real
 vehicle: the caller feeds it depth frames (at the estimated camera pose) and state
 estimates, ticks it with the mission time, and samples :meth:`AutonomyEngine.reference`
 for the controller. Each tick runs the behaviour tree of
-:mod:`merrow.planner.behaviour` once.
+:mod:`merrow.planner.behaviour` once: its behaviours run the mission loop (world
+update, viewpoints, suggestions, the operator or the timeout, planning, replanning,
+execution, the end). The engine holds the parts they use (map, collision world,
+motion layer, arbiter, operator, strategy), the state they share
+(:attr:`AutonomyEngine.loop`), the runtime monitor and the controller's reference.
 
 The strategies (:mod:`merrow.planner.strategies`) decide where to look next; all three
 share the map, the simulated sensor, the motion layer and the limits.

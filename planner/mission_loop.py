@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import py_trees
 from py_trees.common import ParallelPolicy, Status
@@ -79,11 +79,10 @@ class MissionBehaviour(py_trees.behaviour.Behaviour):
         super().__init__(name)
         self._engine: AutonomyEngine | None = None
 
-    def setup(self, **kwargs: Any) -> None:
-        """Take the engine whose parts this behaviour uses (``engine=``)."""
-        engine = kwargs.get("engine")
-        if engine is None:
-            raise KeyError(f"{self.name}: setup needs engine=<AutonomyEngine>")
+    # Narrower than py_trees' ``setup(**kwargs)`` on purpose: the engine is the only
+    # service, and a misspelt keyword must be an error rather than be ignored.
+    def setup(self, *, engine: AutonomyEngine) -> None:  # type: ignore[override]
+        """Take the engine whose parts this behaviour uses."""
         self._engine = engine
 
     @property

@@ -83,8 +83,10 @@ def test_every_behaviour_is_set_up_with_the_engine_and_fails_loudly_without() ->
     rank = RankSuggestions()
     with pytest.raises(RuntimeError, match="before setup"):
         rank.tick_once()
-    with pytest.raises(KeyError, match="engine"):
-        rank.setup()
+    with pytest.raises(TypeError, match="engine"):
+        rank.setup()  # type: ignore[call-arg]
+    with pytest.raises(TypeError, match="engin"):
+        rank.setup(engin=_engine())  # type: ignore[call-arg]
     engine = _engine()
     rank.setup(engine=engine)
     rank.tick_once()  # nothing generated yet: no cycle ran

@@ -106,6 +106,8 @@ class EkfStatus:
         rejected: Messages rejected as bad input, by reason.
         accepted: Updates fused, by sensor.
         gated: Updates rejected by the Mahalanobis gate, by sensor.
+        inflated: Updates beyond the gate fused with their noise scaled up to the gate
+            instead (the model pseudo-measurement, never rejected), by name.
         vo_invalid: VO samples flagged invalid by the tracker.
         vo_unmatched: VO samples whose previous keyframe was not the clone.
         late_fused: Late messages fused at their own time (with a replay).
@@ -118,6 +120,7 @@ class EkfStatus:
     rejected: dict[str, int] = field(default_factory=dict)
     accepted: dict[str, int] = field(default_factory=dict)
     gated: dict[str, int] = field(default_factory=dict)
+    inflated: dict[str, int] = field(default_factory=dict)
     vo_invalid: int = 0
     vo_unmatched: int = 0
     late_fused: int = 0
@@ -193,6 +196,7 @@ class NavigationEkf:
         self._t_vo = float(t0)
         self._gyro = np.zeros(3)
         self._tau: FloatArray | None = None
+        self._tau_lagged: FloatArray | None = None
         self._clone_t: float | None = None
         self._log: list[Entry] = []
         self._order = 0
@@ -264,6 +268,7 @@ class NavigationEkf:
             self._t_imu,
             self._gyro.copy(),
             None if self._tau is None else self._tau.copy(),
+            None if self._tau_lagged is None else self._tau_lagged.copy(),
             self._clone_t,
             self._t_model,
             self._t_vo,
@@ -281,6 +286,7 @@ class NavigationEkf:
             snap.t_model,
             snap.t_vo,
         )
+        self._tau_lagged = None if snap.tau_lagged is None else snap.tau_lagged.copy()
 
     def _record(self, t: float, message: object) -> None:
         late = t < self._t - 1e-9
@@ -361,6 +367,7 @@ class NavigationEkf:
             guess[POSITION] = dt * 0.5
             self._kf.P[:N_CORE, :N_CORE] += np.diag(self._q_rate * dt) + np.diag(guess) ** 2
             self._t_imu, self._gyro = t, gyro
+            self._tau_lagged = None if self._tau is None else self._tau.copy()  # settled over the gap
             return
         x = self._kf.x
         x_next, f = self._predict_fn(x[:N_CORE], gyro, accel, dt)
@@ -375,16 +382,30 @@ class NavigationEkf:
         p[N_CORE:, :N_CORE] = p_cx.T
         self._t_imu, self._gyro = t, gyro
         self.status.imu_samples += 1
-        if (
-            self.settings.use_model
-            and self._tau is not None
-            and t - self._t_model >= 1.0 / self.settings.model_rate - 1e-9
-        ):
+        if self._tau is None:
+            return
+        self._lag_thrust(dt)
+        if self.settings.use_model and t - self._t_model >= 1.0 / self.settings.model_rate - 1e-9:
             self._t_model = t
             corrects = (
                 self._model_corrects if t - self._t_vo <= self.settings.vo_timeout else self._model_corrects_without_vo
             )
-            self._fuse_model(accel, gyro, self._tau, dt, corrects)
+            assert self._tau_lagged is not None
+            self._fuse_model(accel, gyro, self._tau_lagged, dt, corrects)
+
+    def _lag_thrust(self, dt: float) -> None:
+        """Advance the wrench the thrusters give by ``dt`` (s) towards the command.
+
+        One first-order lag on the wrench is the thrusters' common lag exactly: the
+        allocation is linear, so it commutes with the same lag on every thruster.
+        """
+        assert self._tau is not None
+        lag = self.settings.model_thrust_lag
+        if lag <= 0.0:
+            self._tau_lagged = self._tau
+            return
+        start = np.zeros(6) if self._tau_lagged is None else self._tau_lagged  # the thrusters start at rest
+        self._tau_lagged = self._tau + (start - self._tau) * math.exp(-dt / lag)
 
     def _fuse_model(
         self, accel: FloatArray, gyro: FloatArray, tau: FloatArray, dt: float, corrects: np.ndarray
@@ -509,10 +530,11 @@ class NavigationEkf:
         noise = m.noise
         gate = self._gate(len(y))
         if not math.isfinite(d2) or d2 > gate:
-            _bump(self.status.gated, m.name)
             if not (inflate and math.isfinite(d2)):
+                _bump(self.status.gated, m.name)
                 logger.debug("EKF: %s gated out (Mahalanobis^2 %.1f)", m.name, d2)
                 return False
+            _bump(self.status.inflated, m.name)
             # scale the whole innovation covariance: H P H^T + c R = (d2 / gate) S
             extra = d2 / gate
             noise = noise * extra + (extra - 1.0) * (s - m.noise)

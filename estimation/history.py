@@ -25,6 +25,8 @@ class Snapshot:
         t_imu: Time of the last IMU sample (s), None before the first.
         gyro: Last gyro reading (rad/s).
         tau: Commanded body wrench (N, N m), None before the first.
+        tau_lagged: The wrench the thrusters give by now (the command through the
+            model's thruster lag), None before the first command.
         clone_t: Time of the cloned keyframe (s), None before the first VO sample.
         t_model: Time of the last model-aided update (s).
         t_vo: Time of the last fused VO update (s).
@@ -36,6 +38,7 @@ class Snapshot:
     t_imu: float | None
     gyro: FloatArray
     tau: FloatArray | None
+    tau_lagged: FloatArray | None
     clone_t: float | None
     t_model: float
     t_vo: float

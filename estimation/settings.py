@@ -89,6 +89,10 @@ class EkfSettings:
         use_model: Fuse the vehicle-model acceleration (needs :meth:`NavigationEkf.control_input`);
             without it the current is not observable.
         model_accel_std: Error of the model-predicted acceleration (m/s^2).
+        model_thrust_lag: First-order time constant (s) of the thrusters as the model
+            update sees them: it predicts the acceleration from the commanded wrench
+            passed through this lag (the thrusters start at rest); 0: the command acts
+            at once.
         model_iterations: Linearisations of the model update (1 = plain EKF).
         model_rate: Rate of the model update (Hz), at most the IMU rate; its error is
             correlated in time, so fusing it at every IMU sample would overweight it.
@@ -121,6 +125,7 @@ class EkfSettings:
     current_random_walk: float = 2.0e-3
     use_model: bool = True
     model_accel_std: float = 0.1
+    model_thrust_lag: float = 0.0
     model_iterations: int = 3
     model_rate: float = 20.0
     model_corrects: tuple[str, ...] = ("current",)
@@ -148,7 +153,7 @@ class EkfSettings:
             "velocity_noise_density",
             "current_random_walk",
         )
-        checks.non_negative(self, "vo_timeout", "history_length", "keyframe_tolerance")
+        checks.non_negative(self, "vo_timeout", "history_length", "keyframe_tolerance", "model_thrust_lag")
         checks.positive(self, "model_accel_std", "model_rate", "max_imu_gap")
         checks.in_range(self, "model_iterations", 1)
         checks.in_range(self, "gate_probability", 0.0, 1.0, low_open=True, high_open=True)

@@ -18,12 +18,11 @@ current: {type: constant, velocity: [0.2, 0.1, 0.0]}
 sensors:
   depth_camera: {mount: {position: [0.2, 0.0, 0.05], rpy_deg: [0.0, -20.0, 0.0]}}
   dvl: {rate: 5.0, beam_angle_deg: 22.5, max_range: 50.0}   # a Water Linked A50 class DVL
-# How the vehicle the simulator flies may differ from the vehicle file the stack uses
-# (merrow.sim.truth): `mismatch: perturbed` draws it per run seed from the spreads below;
-# `none` (for now the default: the runtime's estimator-divergence failsafe fires on the
-# perturbed vehicle) flies the file exactly.
+# The vehicle the simulator flies differs from the vehicle file the stack uses
+# (merrow.sim.truth): drawn per run seed from the spreads below; `mismatch: none` flies
+# the file exactly.
 truth:
-  mismatch: none
+  mismatch: perturbed
   distribution: uniform
   mass: 0.03                    # relative spread (mass and inertia; net buoyancy apart)
   added_mass: 0.3

@@ -119,6 +119,39 @@ def test_current_estimate_converges(run, scenario, model) -> None:
     assert np.sqrt(np.trace(ekf.P[15:18, 15:18])) < 0.05
 
 
+def test_the_model_update_predicts_from_the_lagged_thrust(scenario, model) -> None:
+    # The simulated thrusters follow the command with an 80 ms first-order lag and are
+    # otherwise the vehicle file's. Predicting from the command, the model update is off by
+    # the whole missing thrust in the first tenths of a second after the step and goes
+    # beyond its gate, and the current it corrects takes the error for a while; predicting
+    # from the lagged thrust none does. Updates beyond the gate are fused (inflated), never
+    # counted as rejected.
+    lag_only = replace(
+        scenario.truth,
+        mismatch="perturbed",
+        mass=0.0,
+        added_mass=0.0,
+        linear_damping=0.0,
+        quadratic_damping=0.0,
+        center_of_buoyancy=0.0,
+        buoyancy_offset=0.0,
+        thruster_lag=0.08,
+        thruster_lag_spread=0.0,
+        thruster_deadband=0.0,
+        thrust_gain=0.0,
+    )
+    still = replace(scenario.current, velocity=(0.0, 0.0, 0.0))  # an unknown current would mask the lag
+    steps, tau, sim = _truth_run(replace(_nominal(scenario), truth=lag_only, current=still), seed=11, duration=5.0)
+    assert sim.truth.thruster_lag == pytest.approx(0.08)
+    inflated = {}
+    for lag in (0.0, 0.08):
+        ekf = ekf_at_start(scenario.initial_pose.pose, model, EkfSettings(model_thrust_lag=lag))
+        _feed(ekf, steps, tau)
+        assert "model" not in ekf.status.gated
+        inflated[lag] = ekf.status.inflated.get("model", 0)
+    assert inflated[0.0] > 10 and inflated[0.08] == 0, inflated  # measured: 99 and 0
+
+
 def test_without_the_model_the_current_stays_unknown(run, scenario, model) -> None:
     steps, tau, _ = run
     ekf = ekf_at_start(scenario.initial_pose.pose, model, EkfSettings(use_model=False))

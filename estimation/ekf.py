@@ -22,13 +22,18 @@ constant heading bias of the AHRS compass.
   reading, which depends on the velocity relative to the water. This model-aided
   pseudo-measurement (noise ``model_accel_std``) is fused at every IMU sample. It
   reuses the accelerometer reading of the prediction, so its noise must include
-  the model's own error, not only the sensor's. While VO is fused it only corrects
+  the model's own error, not only the sensor's. The wrench it uses is the command
+  passed through the thrusters' first-order lag (``model_thrust_lag``): with the
+  command itself, every step of the controller's output is an acceleration error of
+  the model, which the current state would take up. While VO is fused it only corrects
   the current; after ``vo_timeout`` without a fused VO update it also corrects the
   body velocity (dead reckoning on the model): without any velocity aiding, an
   accelerometer bias of 0.02 m/s^2 alone makes the position error grow with t^2.
 * Every update goes through the same path: a :class:`Measurement` is gated with the
   Mahalanobis distance against the chi-square quantile ``gate_probability`` and then
   fused with filterpy's ``ExtendedKalmanFilter.update`` (``residual=`` wraps angles).
+  Sensor updates beyond the gate are rejected (``status.gated``); the model update is
+  fused with its noise inflated onto the gate instead (``status.inflated``).
 * Messages older than the filter's time but within ``history_length`` are fused at
   their own time: the filter rewinds to the snapshot before that time and replays the
   later messages.

@@ -75,7 +75,7 @@ class Observation:
         leak: A leak detector fired.
         battery_voltage: Battery voltage (V) or None.
         position_std: Estimated horizontal position standard deviation (m).
-        gated_total: Updates the estimator's gate rejected so far.
+        gated_total: Sensor updates the estimator's gate rejected so far.
         saturated: A thruster is at a limit this tick.
         overran: The previous control tick overran its deadline.
     """

@@ -91,7 +91,10 @@ class FailsafeSettings:
         position_std_limit: Estimated horizontal position standard deviation (m) over
             which the estimator counts as diverged.
         gated_limit: Updates rejected by the estimator's innovation gate within
-            ``gated_window`` (s) over which it counts as diverged.
+            ``gated_window`` (s) over which it counts as diverged. Only rejected sensor
+            updates count: the model-aided pseudo-measurement is never rejected (beyond
+            the gate it is fused with its noise inflated), and its error is the model's,
+            not the estimate's.
         gated_window: Window of ``gated_limit`` (s).
         saturation_time: Thrust saturated (a thruster at a limit) for this long (s)
             without a break -> abandon the goal and hold.

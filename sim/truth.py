@@ -8,7 +8,8 @@ The stack (MPC, EKF, planner) knows the vehicle only through its vehicle file. W
   (one factor per axis), the centre of buoyancy (an offset in metres per axis) and the
   net buoyancy (an offset of the displaced volume, as a fraction of the weight);
 * the thrusters: a first-order lag, a deadband and separate forward and reverse gains
-  per thruster (the nominal model assumes the commanded force, instantly, both ways);
+  per thruster (the MPC's model assumes the commanded force, instantly, both ways; the
+  EKF's model update the vehicle file's ``estimator.model_thrust_lag``);
 * optionally a tether: a drag force towards a point on the surface.
 
 Relative spreads are drawn as factors ``1 + s * e`` with ``e`` uniform in [-1, 1] or

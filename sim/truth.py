@@ -114,6 +114,27 @@ class TruthSettings:
             checks.in_range(self, name, 0.0, 0.9)
 
 
+def nothing_perturbed() -> TruthSettings:
+    """A perturbed truth with every spread, the lag, the deadband and the gains off.
+
+    The plant as the perturbed vehicle steps it, equal to the vehicle file; the base for
+    one departure at a time, e.g. ``replace(nothing_perturbed(), thruster_lag=0.08)``.
+    """
+    return TruthSettings(
+        mismatch="perturbed",
+        mass=0.0,
+        added_mass=0.0,
+        linear_damping=0.0,
+        quadratic_damping=0.0,
+        center_of_buoyancy=0.0,
+        buoyancy_offset=0.0,
+        thruster_lag=0.0,
+        thruster_lag_spread=0.0,
+        thruster_deadband=0.0,
+        thrust_gain=0.0,
+    )
+
+
 def no_mismatch() -> TruthSettings:
     """The truth of a world that says nothing: the vehicle file, exactly."""
     return TruthSettings()

@@ -36,12 +36,7 @@ def test_autonomous_mission_inspects_a_small_pile_and_ends_on_low_information(tm
     assert metrics["finished"] and metrics["finish_reason"].startswith("no suggestion sees")
     assert metrics["duration_s"] < 600.0
     assert metrics["collisions"] == 0
-    # The scenario flies a drawn vehicle (truth: perturbed) under the PD controller and the
-    # true state: on six draws the mission ended on low information at coverage 0.62,
-    # 0.69, 0.77, 0.79 and 0.82 (one ran to the time limit at 0.88), on the vehicle file
-    # at 0.79, without tracking violations. Where it stops is the low-information rule's
-    # doing on another flight, not worse tracking.
-    assert metrics["coverage_final"] > 0.6
+    assert metrics["coverage_final"] > 0.7
     assert metrics["min_clearance_m"] > runner.config.motion.collision.margin
     assert metrics["goals"] >= 3 and metrics["mode_switches"] == 1  # autonomy after the first timeout
     written = write_outputs(runner, tmp_path / "out")

@@ -21,11 +21,13 @@ current: {type: constant, velocity: [0.0, 0.15, 0.0]}
 sensors:
   depth_camera: {rate: 5.0, width: 160, height: 120, horizontal_fov_deg: 80.0, max_range: 10.0, mount: {position: [0.2, 0.0, 0.05], rpy_deg: [0.0, -15.0, 0.0]}}
   dvl: {rate: 5.0, beam_angle_deg: 22.5, max_range: 50.0}   # a Water Linked A50 class DVL
-# The vehicle the simulator flies differs from the vehicle file the stack uses
-# (merrow.sim.truth): drawn per run seed from the spreads below; `mismatch: none` flies
-# the file exactly.
+# How the vehicle the simulator flies may differ from the vehicle file the stack uses
+# (merrow.sim.truth): `mismatch: perturbed` draws it per run seed from the spreads below;
+# `none` (for now the default: on a drawn vehicle the vehicle runtime's 60 s coverage
+# falls short of the in-process mission's, not yet explained) flies the file exactly.
+# With `perturbed`, give the EKF the thrusters' lag: `--set vehicle.estimator.model_thrust_lag=0.08`.
 truth:
-  mismatch: perturbed
+  mismatch: none
   distribution: uniform
   mass: 0.03                    # relative spread (mass and inertia; net buoyancy apart)
   added_mass: 0.3

@@ -63,10 +63,6 @@ estimator:                      # merrow.estimation.ekf.EkfSettings; other keys 
   ahrs: {noise_std: [0.0122, 0.0122, 0.0436]}                # rad: 0.7, 0.7, 2.5 deg
   visual_odometry: {noise_std: [0.004, 0.004, 0.004, 0.003, 0.003, 0.003]}  # m, rad per keyframe
   dvl: {noise_std: [0.015, 0.015, 0.008]}                    # m/s, body x, y, z
-  # The T200's first-order response to a thrust step (about 80 ms); the model-aided
-  # update predicts the acceleration from the thrust the thrusters give by now, not the
-  # command (with the command, every MPC step is an acceleration error of the model).
-  model_thrust_lag: 0.08        # s
 #   gyro_noise_density: 1.7e-4  # rad/s/sqrt(Hz)
 #   accel_noise_density: 2.0e-3 # m/s^2/sqrt(Hz)
 #   gyro_bias_random_walk: 2.0e-5
@@ -75,7 +71,8 @@ estimator:                      # merrow.estimation.ekf.EkfSettings; other keys 
 #   current_random_walk: 2.0e-3
 #   use_model: true
 #   model_accel_std: 0.1        # m/s^2
-#   model_thrust_lag: 0.0       # s (0: the command acts at once)
+#   model_thrust_lag: 0.0       # s: the thrusters' first-order lag the model update assumes
+#                               # (a T200 is about 0.08 s; 0 as the simulator flies this file)
 #   vo_timeout: 1.0             # s
 #   gate_probability: 0.999
 #   history_length: 1.0         # s

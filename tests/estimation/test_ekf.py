@@ -20,6 +20,7 @@ from merrow.estimation.settings import EkfSettings, InitialUncertainty, SensorSe
 from merrow.frames import Pose, wrap_angle
 from merrow.launch_configs import __file__ as _configs_init
 from merrow.sim.simulator import Simulator, SimulatorSettings
+from merrow.sim.truth import nothing_perturbed
 from merrow.types import AttitudeSample, ImuSample, PressureDepthSample, VisualOdometrySample
 
 SCENARIO = Path(_configs_init).parent / "scenarios" / "monopile.yaml"
@@ -126,20 +127,7 @@ def test_the_model_update_predicts_from_the_lagged_thrust(scenario, model) -> No
     # beyond its gate, and the current it corrects takes the error for a while; predicting
     # from the lagged thrust none does. Updates beyond the gate are fused (inflated), never
     # counted as rejected.
-    lag_only = replace(
-        scenario.truth,
-        mismatch="perturbed",
-        mass=0.0,
-        added_mass=0.0,
-        linear_damping=0.0,
-        quadratic_damping=0.0,
-        center_of_buoyancy=0.0,
-        buoyancy_offset=0.0,
-        thruster_lag=0.08,
-        thruster_lag_spread=0.0,
-        thruster_deadband=0.0,
-        thrust_gain=0.0,
-    )
+    lag_only = replace(nothing_perturbed(), thruster_lag=0.08)
     still = replace(scenario.current, velocity=(0.0, 0.0, 0.0))  # an unknown current would mask the lag
     steps, tau, sim = _truth_run(replace(_nominal(scenario), truth=lag_only, current=still), seed=11, duration=5.0)
     assert sim.truth.thruster_lag == pytest.approx(0.08)

@@ -13,24 +13,12 @@ from merrow.control.mpc import MPCController
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.sim.references import Orbit, default_orbit
 from merrow.sim.simulator import Simulator, SimulatorSettings
-from merrow.sim.truth import TetherSettings, TruthSettings, draw_truth
+from merrow.sim.truth import TetherSettings, TruthSettings, draw_truth, nothing_perturbed
 from merrow.wiring import make_controller
 
 OPEN_WATER = SimulatorSettings(depth_camera=False, scene=False, contact=False)
 # Nothing but the plant: every spread, the lag, the deadband and the gains off.
-EXACT = TruthSettings(
-    mismatch="perturbed",
-    mass=0.0,
-    added_mass=0.0,
-    linear_damping=0.0,
-    quadratic_damping=0.0,
-    center_of_buoyancy=0.0,
-    buoyancy_offset=0.0,
-    thruster_lag=0.0,
-    thruster_lag_spread=0.0,
-    thruster_deadband=0.0,
-    thrust_gain=0.0,
-)
+EXACT = nothing_perturbed()
 
 
 @pytest.fixture(scope="module")

@@ -260,8 +260,21 @@ def test_live_mission_select_and_inject_from_the_page(browser: Browser, tmp_path
             except BaseException as exc:  # reported by the test thread
                 outcome["error"] = exc
 
+        # Every suggestion the console presents, by id (ids are unique across cycles): a
+        # newer cycle may replace the clicked one before the test reads it back.
+        presented: dict[str, np.ndarray] = {}
+
+        def record() -> None:
+            while not stop.is_set():
+                shown = console._shown
+                if shown is not None:
+                    presented.update({s.id: s.goal for s in shown.vehicles[0].suggestions})
+                time.sleep(0.01)
+
         thread = threading.Thread(target=live, daemon=True)
         thread.start()
+        recorder = threading.Thread(target=record, daemon=True)
+        recorder.start()
         try:
             page = browser.new_page(viewport={"width": 1280, "height": 800})
             page.goto(console.url)
@@ -272,13 +285,12 @@ def test_live_mission_select_and_inject_from_the_page(browser: Browser, tmp_path
             # The real mission's suggestions appear as rows; pick the lowest-ranked one.
             rows = page.get_by_role("button", name=re.compile(r"^#\d+ \w+ u=.*\[c\d+-"))
             rows.first.wait_for(timeout=30_000)
-            label = rows.last.inner_text()
-            suggestion_id = re.search(r"\[(.+)\]", label).group(1)
             rows.last.click()
-            page.get_by_text(f"Selected {suggestion_id}").wait_for(timeout=30_000)
-            shown = console._shown
-            assert shown is not None
-            goal = next(s.goal for s in shown.vehicles[0].suggestions if s.id == suggestion_id)
+            # The console names what was clicked (a newer cycle may have redrawn the rows).
+            selected = page.get_by_text(re.compile(r"^Selected c\d+-\S+ \(#")).first
+            selected.wait_for(timeout=30_000)
+            suggestion_id = re.match(r"Selected (\S+) ", selected.inner_text()).group(1)
+            goal = presented[suggestion_id]
             page.get_by_role("button", name="Confirm selection").click()
             _wait(
                 lambda: any(origin == "operator_select" for _, _, origin in engine.state.goals),
@@ -315,6 +327,7 @@ def test_live_mission_select_and_inject_from_the_page(browser: Browser, tmp_path
         finally:
             stop.set()
             thread.join(timeout=30.0)
+            recorder.join(timeout=5.0)
     assert "error" not in outcome, outcome.get("error")
     assert outcome["metrics"]["collisions"] == 0
     assert [r.action for r in console.actions if r.accepted] == ["take_control", "select", "inject"]

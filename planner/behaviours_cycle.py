@@ -80,7 +80,7 @@ class UpdateWorld(MissionBehaviour):
         if not dynamic and revision == self._revision:
             return self.done(Status.SUCCESS, f"map unchanged since revision {revision}: the collision world is current")
         wait = engine.motion_settings.collision_update_period - (t - self._last_update)
-        if t - self._last_update < engine.motion_settings.collision_update_period:
+        if wait > 0.0:
             what = "other vehicles move" if dynamic else f"map revision {revision} is newer"
             return self.done(Status.RUNNING, f"{what}: next rebuild in {wait:.1f} s")
         self._last_update = t

@@ -43,9 +43,7 @@ def replan_to_active(engine: AutonomyEngine, start: ReferenceSample, why: str) -
     assert engine.state.active_goal is not None
     update = engine.motion.set_goal(engine.time, engine.state.active_goal, start)
     engine.log("replan", f"{why}: {update.reason}")
-    if not update.safe:
-        engine.state.safety_events += 1
-        engine.log("safety", update.reason)
+    engine.note_safety(update.safe, update.reason)
     if update.mode is not MotionMode.FOLLOWING:
         goal_failed(engine, update.reason)
         return update.reason or "no path"
@@ -280,9 +278,7 @@ class ExecuteAndMonitor(MissionBehaviour):
         note = ""
         if update.replanned:
             engine.log("replan", update.reason)
-            if not update.safe:
-                engine.state.safety_events += 1
-                engine.log("safety", update.reason)
+            engine.note_safety(update.safe, update.reason)
             if update.mode is MotionMode.HOLDING and engine.state.active_goal is not None:
                 goal_failed(engine, update.reason)
                 return self.done(Status.FAILURE, f"goal failed on a replan: {update.reason}")

@@ -288,9 +288,7 @@ class AutonomyEngine:
         self.runtime_monitor.quiet_until = update.trajectory.end_time + settings.cooldown
         self.loop.replan_at = update.trajectory.end_time if self.state.active_goal is not None else None
         self.log("monitor", f"{verdict.describe()}: {update.reason}")
-        if not update.safe:
-            self.state.safety_events += 1
-            self.log("safety", update.reason)
+        self.note_safety(update.safe, update.reason)
         return verdict
 
     @property
@@ -302,6 +300,12 @@ class AutonomyEngine:
         """Add an entry to the engine's log."""
         self.state.events.append(EngineEvent(self._t, what, detail))
         logger.info("t=%.1f %s: %s", self._t, what, detail)
+
+    def note_safety(self, safe: bool, reason: str) -> None:
+        """Count and log a plan or stop that could not keep the margin (``safe`` False)."""
+        if not safe:
+            self.state.safety_events += 1
+            self.log("safety", reason)
 
     def update_world(self) -> None:
         """Rebuild the collision world from the map now (the tree does it when due and the map changed)."""

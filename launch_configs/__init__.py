@@ -7,4 +7,4 @@ scenario is available after a plain ``pip install merrow``.
 from pathlib import Path
 
 LAUNCH_CONFIGS_DIR: Path = Path(__file__).resolve().parent
-"""Folder holding ``vehicles/``, ``scenarios/`` and ``missions/``."""
+"""Folder holding ``vehicles/``, ``scenarios/``, ``missions/``, ``runtimes/`` and ``suites/``."""

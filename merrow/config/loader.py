@@ -15,15 +15,17 @@ from merrow.config.mission import MissionConfig
 from merrow.config.overrides import apply_overrides, config_data, shown
 from merrow.config.runtime import RuntimeConfig
 from merrow.config.scenario import ScenarioConfig
+from merrow.config.suite import SuiteConfig
 from merrow.config.vehicle import VehicleConfig
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 
-AnyConfig = Union[VehicleConfig, ScenarioConfig, MissionConfig, RuntimeConfig]
+AnyConfig = Union[VehicleConfig, ScenarioConfig, MissionConfig, RuntimeConfig, SuiteConfig]
 _MODELS: dict[str, type[Any]] = {
     "vehicle": VehicleConfig,
     "scenario": ScenarioConfig,
     "mission": MissionConfig,
     "runtime": RuntimeConfig,
+    "suite": SuiteConfig,
 }
 
 
@@ -39,7 +41,13 @@ def _file_model(kind: str, model: type[Any]) -> type[BaseModel]:
 
 _FILES: dict[str, type[BaseModel]] = {kind: _file_model(kind, model) for kind, model in _MODELS.items()}
 # Keys that identify a file's kind when it has no ``kind:`` key.
-_KIND_HINTS = (("thrusters", "vehicle"), ("structures", "scenario"), ("scenario", "mission"), ("mission", "runtime"))
+_KIND_HINTS = (
+    ("thrusters", "vehicle"),
+    ("structures", "scenario"),
+    ("cases", "suite"),
+    ("scenario", "mission"),
+    ("mission", "runtime"),
+)
 
 
 def resolve_path(reference: str | Path, relative_to: Path) -> Path:
@@ -162,7 +170,7 @@ def _read_yaml(path: Path) -> dict[str, Any]:
 
 
 def detect_kind(data: dict[str, Any], path: Path) -> str:
-    """The kind of a loaded config file (``vehicle``, ``scenario``, ``mission`` or ``runtime``)."""
+    """The kind of a loaded config file (``vehicle``, ``scenario``, ``mission``, ``runtime`` or ``suite``)."""
     kind = data.get("kind")
     if kind is not None:
         if not isinstance(kind, str) or kind not in _MODELS:
@@ -172,7 +180,10 @@ def detect_kind(data: dict[str, Any], path: Path) -> str:
         if key in data:
             return hinted
     raise ConfigError(
-        [f"{path}: kind: missing, and the keys do not tell whether this is a vehicle, scenario, mission or runtime"]
+        [
+            f"{path}: kind: missing, and the keys do not tell whether this is a vehicle, scenario, mission, "
+            "runtime or suite"
+        ]
     )
 
 
@@ -392,6 +403,10 @@ def _validate(data: dict[str, Any], kind: str, path: Path) -> AnyConfig:
                     _load_nested(entry, "vehicle", "vehicle", problems, f"fleet.vehicles[{index}].vehicle")
     elif kind == "runtime":
         _load_nested(data, "mission", "mission", problems, "mission")
+    elif kind == "suite":
+        from merrow.check.suite_files import check_suite_files
+
+        check_suite_files(data, problems.path, problems.add, problems.extend)
     try:
         model = _FILES[kind].model_validate({"config": data}).config  # type: ignore[attr-defined]
     except ValidationError as exc:
@@ -401,6 +416,13 @@ def _validate(data: dict[str, Any], kind: str, path: Path) -> AnyConfig:
             for where, line in _format_errors(path, exc)
             if not any(_same_place(where, loc) for loc in problems.locations)
         )
+    if not problems.lines and kind == "suite":
+        from merrow.check.suite import expand
+
+        try:
+            expand(model, path)  # the cases expand into runs with unique ids
+        except ConfigError as exc:
+            problems.lines.extend(exc.problems)
     if problems.lines:
         raise ConfigError(problems.lines)
     return model
@@ -434,6 +456,11 @@ def load_mission(path: str | Path, overrides: Sequence[str] = ()) -> MissionConf
 def load_runtime(path: str | Path, overrides: Sequence[str] = ()) -> RuntimeConfig:
     """Load a runtime file (see :func:`load_config`)."""
     return load_config(path, "runtime", overrides)  # type: ignore[return-value]
+
+
+def load_suite_config(path: str | Path, overrides: Sequence[str] = ()) -> SuiteConfig:
+    """Load a suite file (see :func:`load_config`); :func:`merrow.check.suite.load_suite` expands its cases."""
+    return load_config(path, "suite", overrides)  # type: ignore[return-value]
 
 
 def default_mission_path() -> Path:

@@ -45,6 +45,13 @@ cases:
     scenario: scenarios/gravity_base.yaml
     goals: [[0.0, -8.0, 32.0, 90.0]]          # a quarter round the shaft, facing it
 
+  - name: hull_perturbed_vehicle
+    scenario: scenarios/hull.yaml
+    goals: [[-6.0, -7.0, 3.0, 90.0]]
+    vehicle: perturbed                        # damping, added mass, thrusters drawn apart per seed
+    set: [vehicle.estimator.model_thrust_lag=0.08]   # the EKF told the thrusters' lag (see the scenario)
+    seeds: [1, 2]
+
   - name: monopile_arc
     scenario: scenarios/monopile.yaml
     trajectory: monopile_arc.csv              # t,x,y,z,yaw (rad); starts at its first row

@@ -39,7 +39,17 @@ from merrow.planner.path_types import PlannerSettings
 from merrow.planner.paths import PathPlanner
 from merrow.types import ReferenceSample, Trajectory
 
-__all__ = ["CaseProblemError", "Chain", "build_map", "build_reference", "fly", "load_case_scenario", "make_planner"]
+__all__ = [
+    "CaseProblemError",
+    "Chain",
+    "build_map",
+    "build_reference",
+    "fly",
+    "load_case_scenario",
+    "make_planner",
+    "start_pose",
+    "view_map",
+]
 
 RESOLUTION = 0.2
 """Voxel size (m) of the planner's map."""
@@ -87,7 +97,8 @@ def _surface_world(scenario: ScenarioConfig, scene: Any) -> CollisionWorld:
     return CollisionWorld.from_points(points, RESOLUTION, scenario.vehicle.size, CollisionSettings())
 
 
-def _view_map(scenario: ScenarioConfig, scene: Any, start: FloatArray, seed: int) -> Any:
+def view_map(scenario: ScenarioConfig, scene: Any, start: FloatArray, seed: int) -> Any:
+    """The OccupancyMap of the ``start_view`` map: the depth camera turned once on the spot at ``start``."""
     from merrow.mapping.occupancy import MapSettings, OccupancyMap, thinned_frame
     from merrow.planner.settings import MappingSettings
     from merrow.sim.depth_camera import DepthCamera
@@ -114,13 +125,14 @@ def build_map(spec: CaseSpec, scenario: ScenarioConfig, scene: Any, start: Float
     if kind == "surface":
         return _surface_world(scenario, scene)
     if kind == "start_view":
-        return _map_world(scenario, _view_map(scenario, scene, start, spec.seed), start)
+        return _map_world(scenario, view_map(scenario, scene, start, spec.seed), start)
     if kind == "file":
         from merrow.mapping.occupancy import MapSettings, OccupancyMap
+        from merrow.mapping.octomap_io import MapFileError
 
         try:
             occupancy = OccupancyMap.from_file(spec.map["path"], MapSettings.from_bounds(scenario.bounds))
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, MapFileError) as exc:
             raise CaseProblemError("config:map", f"{spec.map['path']}: {exc}") from None
         return _map_world(scenario, occupancy, start)
     raise CaseProblemError("config:map", f"map: expected surface, start_view or file, got {kind!r}")
@@ -129,7 +141,10 @@ def build_map(spec: CaseSpec, scenario: ScenarioConfig, scene: Any, start: Float
 def make_planner(world: CollisionWorld, scenario: ScenarioConfig, seed: int) -> PathPlanner:
     """The case's path planner: mission defaults, seeded from the case's seed."""
     seabed = scenario.water.depth if scenario.water.seabed else None
-    return PathPlanner.from_bounds(world, scenario.bounds, PlannerSettings(seed=seed + 1), seabed_depth=seabed)
+    try:
+        return PathPlanner.from_bounds(world, scenario.bounds, PlannerSettings(seed=seed + 1), seabed_depth=seabed)
+    except ValueError as exc:  # no volume left between the depth limits
+        raise CaseProblemError("config:bounds", str(exc)) from None
 
 
 class Chain:
@@ -252,7 +267,10 @@ def fly(spec: CaseSpec, scenario: ScenarioConfig, scene: Any, reference: Traject
     clearance: list[float] = []
     with_covariance = simulator.estimator is not None
     for k in range(steps):
-        result = simulator.step(reference)
+        try:
+            result = simulator.step(reference)
+        except FloatingPointError as exc:  # the vehicle state blew up: a problem of the case's setup
+            raise CaseProblemError("simulation:diverged", str(exc)) from None
         if k % clearance_every == 0:
             clearance_t.append(result.t)
             clearance.append(float(scene.vehicle_clearance(Pose.from_eta(result.eta), size)))

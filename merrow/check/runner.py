@@ -12,7 +12,9 @@ values on any machine (the wall time aside). A case that cannot run comes back a
   (``planning:goal_in_collision``, ``planning:goal_in_unknown``,
   ``planning:goal_unreachable``, ``planning:timeout``, ...);
 * ``trajectory:in_collision`` / ``trajectory:out_of_bounds`` (the sampled reference
-  leaves the checked space), ``trajectory:error`` (ruckig could not build it).
+  leaves the checked space), ``trajectory:error`` (ruckig could not build it);
+* ``config:bounds`` (no volume left between the depth limits), ``simulation:diverged``
+  (the vehicle's state became non-finite).
 
 A flown case is judged on :mod:`merrow.check.criteria`; its time series
 (:data:`~merrow.check.case.SERIES_KEYS`) go to ``out_dir/series.npz``.

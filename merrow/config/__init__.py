@@ -1,9 +1,11 @@
 """Launch configuration: YAML files under ``launch_configs/`` loaded into validated models.
 
-Four kinds of file exist, recognised by their ``kind:`` key (or, when it is missing,
+Five kinds of file exist, recognised by their ``kind:`` key (or, when it is missing,
 by their keys): ``vehicle`` (:class:`VehicleConfig`), ``scenario``
-(:class:`ScenarioConfig`), ``mission`` (:class:`MissionConfig`) and ``runtime``
-(:class:`RuntimeConfig`, a mission flown by ``merrow vehicle``). All values are SI
+(:class:`ScenarioConfig`), ``mission`` (:class:`MissionConfig`), ``runtime``
+(:class:`RuntimeConfig`, a mission flown by ``merrow vehicle``) and ``suite``
+(:class:`SuiteConfig`, cases checked offline; :func:`merrow.check.suite.load_suite`
+expands them). All values are SI
 units and radians unless the key name carries a unit suffix (``_deg``). Positions are
 NED (z is depth, positive down), body vectors FRD, see :mod:`merrow.frames`.
 
@@ -34,12 +36,14 @@ from merrow.config.loader import (
     load_mission,
     load_runtime,
     load_scenario,
+    load_suite_config,
     load_vehicle,
     resolve_path,
 )
 from merrow.config.mission import ControlConfig, FleetConfig, FleetVehicleConfig, MissionConfig, OperatorConfig
 from merrow.config.runtime import RuntimeConfig, RuntimeVehicleConfig
 from merrow.config.scenario import CurrentConfig, ScenarioConfig, StructureConfig
+from merrow.config.suite import SuiteConfig
 from merrow.config.vehicle import VehicleConfig
 
 __all__ = [
@@ -56,6 +60,7 @@ __all__ = [
     "RuntimeVehicleConfig",
     "ScenarioConfig",
     "StructureConfig",
+    "SuiteConfig",
     "VehicleConfig",
     "default_mission_path",
     "default_scenario_path",
@@ -64,6 +69,7 @@ __all__ = [
     "load_mission",
     "load_runtime",
     "load_scenario",
+    "load_suite_config",
     "load_vehicle",
     "resolve_path",
 ]

@@ -88,9 +88,10 @@ def _check_expect(expect: Literal["pass"] | ExpectFail) -> None:
     if reason is not None:
         prefix, sep, _ = reason.partition(":")
         checks.require(
-            reason in CRITERION_NAMES or (bool(sep) and prefix in ("planning", "trajectory", "config")),
+            reason in CRITERION_NAMES or (bool(sep) and prefix in ("planning", "trajectory", "config", "simulation")),
             "expect",
-            f"fail: expected a criterion ({', '.join(CRITERION_NAMES)}) or planning:/trajectory:/config:<reason>, "
+            f"fail: expected a criterion ({', '.join(CRITERION_NAMES)}) or planning:/trajectory:/config:/simulation:"
+            "<reason>, "
             f"got {reason!r}",
         )
 

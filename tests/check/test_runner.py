@@ -269,3 +269,23 @@ def test_the_shipped_regression_suite_gives_every_expected_verdict(tmp_path: Pat
     assert not wrong, "\n".join(wrong)
     planted = [r for r in results if r.expect == "fail"]
     assert len({r.reason for r in planted}) == len(planted)  # each planted failure has its own reason
+
+
+@pytest.mark.slow
+def test_a_saved_map_is_planned_on_like_the_view_it_holds(tmp_path: Path) -> None:
+    from merrow.check.flights import load_case_scenario, start_pose, view_map
+    from merrow.sim.scene import Scene
+
+    spec = short_case(scenario=GRAVITY_BASE, fly={"kind": "goals", "poses": [[8.0, 0.0, 32.0, math.pi]]})
+    scenario = load_case_scenario(spec)
+    saved = tmp_path / "start_view.bt"
+    view_map(scenario, Scene.from_scenario(scenario), start_pose(scenario), spec.seed).save(saved)
+    behind = run_case(replace(spec, map={"kind": "file", "path": str(saved)}), tmp_path)
+    assert behind.reason == "planning:goal_in_unknown", behind.message
+    # a turn on the spot stays in the water the vehicle's box is in: known free
+    turn = {"kind": "goals", "poses": [[-8.0, 0.0, 32.0, math.pi / 2]]}
+    seen = replace(spec, map={"kind": "file", "path": str(saved)}, fly=turn)
+    result = run_case(seen, tmp_path)
+    assert result.verdict == "passed", result.message
+    gone = run_case(replace(spec, map={"kind": "file", "path": str(tmp_path / "none.bt")}), tmp_path)
+    assert gone.reason == "config:map", gone.message

@@ -188,3 +188,26 @@ def test_suite_kind_is_recognised_without_kind_key(tmp_path: Path) -> None:
     path = tmp_path / "s.yaml"
     path.write_text(yaml.safe_dump({"name": "t", "cases": [monopile_case()]}))
     assert load_config(path).kind == "suite"
+
+
+def test_matrix_of_scenarios_maps_starts_and_vehicles(tmp_path: Path) -> None:
+    case = {
+        "name": "m",
+        "goals": [[0.0, 0.0, 30.0, 0.0]],
+        "matrix": {
+            "scenario": ["scenarios/monopile.yaml", "scenarios/gravity_base.yaml"],
+            "start": [[-10.0, 0.0, 20.0, 0.0], [-9.0, 1.0, 28.0, 45.0]],
+            "vehicle": ["nominal", "perturbed"],
+            "map": ["surface", {"file": "saved.bt"}],
+        },
+    }
+    (tmp_path / "saved.bt").write_bytes(b"")
+    suite = load_suite(write_suite(tmp_path, [case]))
+    assert len(suite.cases) == 16
+    first, last = suite.cases[0], suite.cases[-1]
+    assert first.name == "m[scenario=monopile,start=[-10,0,20,0],vehicle=nominal,map=surface]"
+    assert last.name == "m[scenario=gravity_base,start=[-9,1,28,45],vehicle=perturbed,map=saved.bt]"
+    assert first.scenario == str(LAUNCH_CONFIGS_DIR / "scenarios" / "monopile.yaml")
+    assert last.map == {"kind": "file", "path": str(tmp_path / "saved.bt")}
+    assert "initial_pose.rpy_deg=[0.0, 0.0, 45.0]" in last.overrides and "truth.mismatch=perturbed" in last.overrides
+    assert last.start == pytest.approx((-9.0, 1.0, 28.0, math.radians(45.0)))

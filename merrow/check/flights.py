@@ -87,8 +87,8 @@ def start_pose(scenario: ScenarioConfig) -> FloatArray:
     return np.array([*start.position, math.radians(start.rpy_deg[2])], dtype=float)
 
 
-def _surface_world(scenario: ScenarioConfig, scene: Any) -> CollisionWorld:
-    surface = scene.surface_samples(SURFACE_SPACING, scenario.bounds)
+def _surface_world(scenario: ScenarioConfig, scene: Any, seed: int) -> CollisionWorld:
+    surface = scene.surface_samples(SURFACE_SPACING, scenario.bounds, seed=seed)
     lo, hi = np.asarray(scenario.bounds.min), np.asarray(scenario.bounds.max)
     axes = [np.arange(a, b + 1e-9, INTERIOR_SPACING) for a, b in zip(lo, hi, strict=True)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
@@ -123,7 +123,7 @@ def build_map(spec: CaseSpec, scenario: ScenarioConfig, scene: Any, start: Float
     """The planner's collision world of the case (see the module docstring)."""
     kind = spec.map.get("kind", "surface")
     if kind == "surface":
-        return _surface_world(scenario, scene)
+        return _surface_world(scenario, scene, spec.seed)
     if kind == "start_view":
         return _map_world(scenario, view_map(scenario, scene, start, spec.seed), start)
     if kind == "file":

@@ -34,6 +34,7 @@ from merrow.signals import checkpoint, hold_signals
 
 if TYPE_CHECKING:
     from merrow.console import AccessSettings
+    from merrow.types import Trajectory
 
 app = typer.Typer(
     help="merrow: shared-autonomy underwater inspection.",
@@ -81,33 +82,58 @@ def sim(
         str, typer.Option(help="Estimator: truth (the controller sees the true state) or ekf (merrow.wiring).")
     ] = "truth",
     seed: Annotated[Optional[int], typer.Option(help="Seed of every random source; default: the scenario's.")] = None,
+    trajectory: Annotated[
+        Optional[Path],
+        typer.Option(
+            help="Reference to fly: a CSV of t,x,y,z,yaw (NED m, yaw in rad; or yaw_deg) or a run's states.npz. "
+            "The vehicle starts at its first pose. Default: one orbit of the structures."
+        ),
+    ] = None,
     overrides: SetOption = None,
 ) -> None:
     """Run the closed-loop simulator on a scenario and write its outputs.
 
-    Without a reference the vehicle orbits the structures once at its start distance
+    With ``--trajectory`` the vehicle starts at the file's first pose and flies it as a
+    time-indexed reference (no planning, no collision check: ``merrow check`` does
+    those). Without it the vehicle orbits the structures once at its start distance
     and depth, facing them. Ctrl-C (exit 130) or SIGTERM (exit 143) stops the run and
     still writes readable outputs.
     """
     require_extra("sim", "merrow sim")
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
+    from merrow.check.references import read_trajectory
+    from merrow.control.mpc import MPCController
     from merrow.sim.recording import record_run
     from merrow.sim.references import default_orbit
     from merrow.sim.simulator import Simulator, SimulatorSettings
     from merrow.wiring import controller_rate, make_controller, make_estimator
 
+    start: list[str] = []
+    recorded: Trajectory | None = None
+    if trajectory is not None:
+        try:
+            recorded = read_trajectory(trajectory)
+        except (OSError, ValueError) as exc:
+            raise fail([f"--trajectory: {trajectory}: {exc}"]) from None
+        x, y, z, yaw = (float(v) for v in recorded.poses[0])
+        start = [
+            f"initial_pose.position=[{x!r}, {y!r}, {z!r}]",
+            f"initial_pose.rpy_deg=[0.0, 0.0, {math.degrees(yaw)!r}]",
+        ]
     try:
-        config = load_scenario(scenario, overrides or ())
+        config = load_scenario(scenario, [*(overrides or ()), *start])
     except ConfigError as exc:
         raise fail(exc.problems) from None
     problems = []
     if not (duration > 0 and math.isfinite(duration)):
         problems.append(f"--duration: expected a finite number of seconds > 0, got {duration}")
-    try:
-        reference = default_orbit(config)
-    except ValueError as exc:
-        problems.append(f"{scenario}: {exc}")
+    reference: Trajectory | None = recorded
+    if reference is None:
+        try:
+            reference = default_orbit(config)
+        except ValueError as exc:
+            problems.append(f"{scenario}: {exc}")
     simulator = Simulator(
         config, seed=seed, settings=SimulatorSettings(controller_rate=controller_rate(controller, config))
     )
@@ -115,6 +141,8 @@ def sim(
         simulator.controller = make_controller(controller, config, simulator.model)
     except ValueError as exc:
         problems.append(f"--{exc}")
+    if isinstance(simulator.controller, MPCController):
+        simulator.controller.trajectory = reference  # the MPC previews the reference over its horizon
     try:
         simulator.estimator = make_estimator(estimator, config, simulator.model)
     except ValueError as exc:

@@ -106,6 +106,23 @@ def test_sim_rejects_bad_input_with_exit_2(tmp_path: Path) -> None:
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
+def test_sim_flies_a_trajectory_file_from_its_first_pose(tmp_path: Path) -> None:
+    csv = tmp_path / "line.csv"
+    csv.write_text("t,x,y,z,yaw_deg\n0,-12,2,18,0\n10,-11,2,18,0\n")
+    out = tmp_path / "run"
+    result = runner.invoke(
+        app, ["sim", str(SCENARIO), "--trajectory", str(csv), "--duration", "14", "--out", str(out), "--seed", "1"]
+    )
+    assert result.exit_code == 0, result.output
+    eta = np.load(out / "states.npz")["eta"]
+    assert np.allclose(eta[0, :3], [-12.0, 2.0, 18.0])  # not the scenario's start [-10, 0, 20]
+    assert np.linalg.norm(eta[-1, :3] - [-11.0, 2.0, 18.0]) < 0.2
+    csv.write_text("t,x,y\n0,1,2\n")
+    result = runner.invoke(app, ["sim", str(SCENARIO), "--trajectory", str(csv), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2 and f"--trajectory: {csv}" in result.output and "Traceback" not in result.output
+
+
 def read_mcap(path: Path) -> tuple[dict[str, str], Counter, list[int]]:
     with path.open("rb") as stream:
         reader = make_reader(stream)

@@ -14,7 +14,10 @@ import typer
 from rich.markup import escape
 
 from merrow import __version__
+from merrow.cli_logs import epoch_problems as _epoch_problems
+from merrow.cli_logs import replay
 from merrow.cli_support import (
+    LogEpochOption,
     OriginOption,
     PublicViewOption,
     SetOption,
@@ -81,6 +84,7 @@ def sim(
         str, typer.Option(help="Estimator: truth (the controller sees the true state) or ekf (merrow.wiring).")
     ] = "truth",
     seed: Annotated[Optional[int], typer.Option(help="Seed of every random source; default: the scenario's.")] = None,
+    log_epoch: LogEpochOption = None,
     overrides: SetOption = None,
 ) -> None:
     """Run the closed-loop simulator on a scenario and write its outputs.
@@ -104,6 +108,7 @@ def sim(
     problems = []
     if not (duration > 0 and math.isfinite(duration)):
         problems.append(f"--duration: expected a finite number of seconds > 0, got {duration}")
+    problems += _epoch_problems(log_epoch)
     try:
         reference = default_orbit(config)
     except ValueError as exc:
@@ -146,6 +151,7 @@ def sim(
             names=names,
             after_step=checkpoint,
             before_outputs=hold_signals,
+            epoch=log_epoch,
         )
     summary = outcome.summary
     console.print(
@@ -190,6 +196,7 @@ def mission(
         Optional[float],
         typer.Option(help="Simulated s per wall s; default 1 with the console, as fast as possible without."),
     ] = None,
+    log_epoch: LogEpochOption = None,
     overrides: SetOption = None,
 ) -> None:
     """Run a simulated inspection mission to its end (or its time limit) and write its results.
@@ -207,7 +214,7 @@ def mission(
 
     from merrow.config import default_mission_path, load_mission
     from merrow.mission import MissionRunner, write_outputs
-    from merrow.sim.recording import McapRecorder, RecorderSettings
+    from merrow.run_log import close_mission_log, open_mission_log
     from merrow.snapshots import MissionJournal
 
     path = mission_file or default_mission_path()
@@ -228,6 +235,7 @@ def mission(
         settings.append(f"autonomy.strategy={strategy}")
     if speed is not None and not (speed > 0 and math.isfinite(speed)):
         problems.append(f"--speed: expected simulated seconds per wall second > 0, got {speed}")
+    problems += _epoch_problems(log_epoch)
     if problems:
         raise fail(problems)
     access = console_access(token_file, public_view, origins) if with_console else None
@@ -251,6 +259,7 @@ def mission(
             port,
             access,
             speed if speed is not None else (1.0 if with_console else None),
+            log_epoch,
         )
         return
     try:
@@ -259,9 +268,7 @@ def mission(
     except ValueError as exc:
         raise fail([f"{path}: {exc}"]) from None
     out.mkdir(parents=True, exist_ok=True)
-    recorder = McapRecorder(out / "log.mcap", RecorderSettings(point_stride=8))
-    recorder.write_scene(runner.simulator.scene.structure_meshes())
-    runner.add_listener(recorder)
+    recorder = open_mission_log(runner, out / "log.mcap", log_epoch)
     journal = MissionJournal(runner, out)
     error: BaseException | None = None
     columns = (
@@ -289,9 +296,7 @@ def mission(
         finally:
             hold_signals()
             journal.close()
-            for event in runner.engine.state.events:
-                recorder.write_event(event.t, f"{event.what}: {event.detail}")
-            recorder.close()
+            close_mission_log(runner, recorder)
             metrics = write_outputs(runner, out, error)
     t95 = metrics["time_to_95_s"]
     console.print(
@@ -315,15 +320,21 @@ def _run_fleet(
     port: int,
     access: Optional[tuple[str, "AccessSettings"]],
     speed: Optional[float],
+    log_epoch: Optional[float] = None,
 ) -> None:
-    """Run a mission's vehicles (a fleet of one without a ``fleet:`` section), with the console if asked."""
+    """Run a mission's vehicles (a fleet of one without a ``fleet:`` section), with the console if asked.
+
+    Each vehicle's log goes into its folder (``out/NAME/log.mcap``; ``out/log.mcap`` for a
+    fleet of one), all with the same run-start epoch.
+    """
     import json
 
     from merrow.console import OperatorConsole
     from merrow.fleet import FleetRunner, fleet_names, run_live
     from merrow.mission import write_outputs
     from merrow.planner.operators import Operator, QueueOperator
-    from merrow.sim.recording import atomic_write_text
+    from merrow.run_log import close_mission_log, open_mission_log
+    from merrow.sim.recording import atomic_write_text, run_epoch
     from merrow.snapshots import FleetJournal
 
     queues = {name: QueueOperator(name) for name in fleet_names(config)} if with_console else {}
@@ -349,6 +360,12 @@ def _run_fleet(
         console.print(f"operator console: {console_server.url}", highlight=False, soft_wrap=True)
     error: BaseException | None = None
     journal = FleetJournal(fleet, out)
+    epoch = run_epoch(log_epoch)
+    several = len(fleet.runners) > 1
+    recorders = {
+        name: open_mission_log(runner, (out / name if several else out) / "log.mcap", epoch, name)
+        for name, runner in fleet.runners.items()
+    }
 
     def after_tick(t: float, coverage: float) -> None:
         journal.after_tick()
@@ -365,6 +382,8 @@ def _run_fleet(
     finally:
         hold_signals()
         journal.close()
+        for name, recorder in recorders.items():
+            close_mission_log(fleet.runners[name], recorder)
         if console_server is not None:
             metrics_actions = [vars(a) for a in console_server.actions]
             console_server.close()
@@ -399,6 +418,7 @@ def vehicle_command(
         typer.Option(help="Output folder for metrics.json, events.jsonl, control.npz, states.npz, map.bt, log.mcap."),
     ] = Path("vehicle_out"),
     duration: Annotated[Optional[float], typer.Option(help="Override the run's duration (s).")] = None,
+    log_epoch: LogEpochOption = None,
     overrides: SetOption = None,
 ) -> None:
     """Fly a runtime file's mission against its vehicle through the vehicle runtime and write the results.
@@ -416,6 +436,8 @@ def vehicle_command(
         if not (duration > 0 and math.isfinite(duration)):
             raise fail([f"--duration: expected a finite number of seconds > 0, got {duration}"])
         settings.append(f"duration={duration!r}")
+    if _epoch_problems(log_epoch):
+        raise fail(_epoch_problems(log_epoch))
     try:
         config = load_runtime(runtime_file, settings)
     except ConfigError as exc:
@@ -432,7 +454,7 @@ def vehicle_command(
         )
 
     try:
-        metrics = run_vehicle(config, out, checkpoint, progress)
+        metrics = run_vehicle(config, out, checkpoint, progress, log_epoch)
     except KeyboardInterrupt:
         raise
     except Exception as exc:
@@ -463,11 +485,26 @@ def console_command(
     public_view: PublicViewOption = False,
     origins: OriginOption = None,
     speed: Annotated[float, typer.Option(help="Simulated s per wall s.")] = 1.0,
+    log_epoch: LogEpochOption = None,
     overrides: SetOption = None,
 ) -> None:
     """Short form of `merrow mission MISSION --console`: run a mission with the operator console."""
     mission(
-        mission_file, out, None, None, None, True, host, port, token, token_file, public_view, origins, speed, overrides
+        mission_file,
+        out,
+        None,
+        None,
+        None,
+        True,
+        host,
+        port,
+        token,
+        token_file,
+        public_view,
+        origins,
+        speed,
+        log_epoch,
+        overrides,
     )
 
 
@@ -525,6 +562,9 @@ def recover(
         highlight=False,
         soft_wrap=True,
     )
+
+
+app.command()(replay)
 
 
 @app.command()

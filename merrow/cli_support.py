@@ -21,6 +21,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "EXIT_BAD_INPUT",
+    "LogEpochOption",
     "OriginOption",
     "PublicViewOption",
     "SetOption",
@@ -102,6 +103,17 @@ def require_extra(extra: str, what: str) -> None:
         raise fail(
             [f"{what} needs merrow's {extra} packages ({', '.join(missing)} missing): pip install 'merrow[{extra}]'"]
         )
+
+
+LogEpochOption = Annotated[
+    Optional[float],
+    typer.Option(
+        "--log-epoch",
+        metavar="UNIX_S",
+        help="Wall-clock time (Unix s) of simulated time 0 in log.mcap; default: now. "
+        "Fix it to make the log of a deterministic run the same from run to run.",
+    ),
+]
 
 
 TokenOption = Annotated[Optional[str], typer.Option("--token", hidden=True, help="Refused: the process list shows it.")]

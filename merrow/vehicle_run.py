@@ -130,6 +130,7 @@ def run_vehicle(
     out_dir: str | Path,
     checkpoint: Callable[[], None] | None = None,
     progress: Callable[[VehicleRuntime], None] | None = None,
+    log_epoch: float | None = None,
 ) -> dict[str, Any]:
     """Fly a runtime config and write its outputs into ``out_dir``; returns the metrics.
 
@@ -138,6 +139,8 @@ def run_vehicle(
         out_dir: Output folder (created).
         checkpoint: Called between ticks; may raise (KeyboardInterrupt on SIGINT/SIGTERM) to stop.
         progress: Called about once a second with the runtime.
+        log_epoch: Wall-clock time (Unix s) of mission time 0 in ``log.mcap``; None: the
+            wall clock when the runtime starts.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -184,6 +187,7 @@ def run_vehicle(
     else:
         epoch = clock.now()
     vehicle.arm(True)
+    wall_epoch = time.time() if log_epoch is None else float(log_epoch)
     estimator = NavigationEkf(model, scenario.vehicle.estimator, initial_eta=_start_eta(mission), t0=epoch)
     events_file = (out / "events.jsonl").open("w", encoding="utf-8")
     runtime = VehicleRuntime(
@@ -259,7 +263,7 @@ def run_vehicle(
         "events": runtime.events,
     }
     runtime.record.save(out / "control.npz")
-    _write_mcap(out / "log.mcap", runtime, out / "states.npz")
+    _write_mcap(out / "log.mcap", runtime, out / "states.npz", wall_epoch, config.name)
     from merrow.sim.recording import atomic_write_text
 
     atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2, default=float) + "\n")
@@ -268,10 +272,14 @@ def run_vehicle(
     return metrics
 
 
-def _write_mcap(path: Path, runtime: VehicleRuntime, states: Path) -> None:
-    """The run's poses (true, from the simulator's states when there, and estimated) and events as MCAP."""
+def _write_mcap(path: Path, runtime: VehicleRuntime, states: Path, epoch: float, name: str) -> None:
+    """The run's poses (true, from the simulator's states when there, and estimated), control and events as MCAP.
+
+    Per control tick: the reference (position and yaw), the commanded wrench and the
+    failsafe action in force (as an event when it changes); mission time 0 is ``epoch``.
+    """
     try:
-        from merrow.sim.recording import McapRecorder
+        from merrow.sim.recording import RUN_METADATA, McapRecorder
     except ImportError:
         return
     rec = runtime.record
@@ -285,10 +293,20 @@ def _write_mcap(path: Path, runtime: VehicleRuntime, states: Path) -> None:
             t_sim, eta_sim = data["t"], data["eta"]
         if len(t_sim):
             true = np.stack([np.interp(times, t_sim, eta_sim[:, i]) for i in range(6)], axis=1)
-    recorder = McapRecorder(path)
+    recorder = McapRecorder(path, epoch=epoch)
+    unknown = np.full(4, np.nan)
     try:
+        recorder.write_metadata(RUN_METADATA, {"run_kind": "vehicle", "runtime": name, "merrow_version": __version__})
         for t, eta, estimate in zip(times, true, estimated, strict=True):
             recorder.write_pose(float(t), eta, estimate)
+        action = "none"
+        for t, reference, wrench, sent, now in zip(rec.t, rec.reference, rec.wrench, rec.sent, rec.action, strict=True):
+            t = max(0.0, float(t))
+            sample = ReferenceSample(t, np.asarray(reference, dtype=float), unknown, unknown) if sent else None
+            recorder.write_control(t, sample, np.asarray(wrench, dtype=float) if sent else None, to_estimator=False)
+            if now != action:
+                recorder.write_event(t, f"failsafe action: {now}")
+                action = now
         for entry in runtime.events:
             t = entry["t"] if entry["t"] is not None else 0.0
             recorder.write_event(max(0.0, float(t)), f"{entry['source']} {entry['what']}: {entry['detail']}")

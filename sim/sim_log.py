@@ -20,6 +20,7 @@ from merrow.types import (
     DepthFrame,
     ImuSample,
     PressureDepthSample,
+    ReferenceSample,
     VehicleState,
     VisualOdometrySample,
 )
@@ -154,6 +155,23 @@ class SimulationLog:
 
 
 @dataclass(frozen=True)
+class ControlTick:
+    """One controller update of a step.
+
+    Attributes:
+        t: Time (s).
+        reference: The reference the controller followed.
+        thrust: The thruster forces commanded (N, clipped to their limits).
+        wrench: The body wrench of that thrust (N, N m), as the estimator's model update got it.
+    """
+
+    t: float
+    reference: ReferenceSample
+    thrust: FloatArray
+    wrench: FloatArray
+
+
+@dataclass(frozen=True)
 class StepResult:
     """What one step produced (the state at the step's start time).
 
@@ -167,6 +185,8 @@ class StepResult:
         current: Water current at the vehicle (m/s, NED).
         messages: Sensor messages taken at ``t``.
         collision: A new contact episode that started at ``t``, if any.
+        control: The controller update at ``t`` (after the step's sensor messages went to
+            the estimator), if the controller ran.
     """
 
     t: float
@@ -177,3 +197,4 @@ class StepResult:
     current: FloatArray
     messages: tuple[Message, ...]
     collision: CollisionEvent | None
+    control: ControlTick | None = None

@@ -54,7 +54,7 @@ from merrow.sim.dvl import Dvl
 from merrow.sim.imu import Imu
 from merrow.sim.pressure import PressureSensor
 from merrow.sim.references import HoldPose
-from merrow.sim.sim_log import Message, SimulationLog, StepResult
+from merrow.sim.sim_log import ControlTick, Message, SimulationLog, StepResult
 from merrow.sim.truth import Truth, draw_truth, tether_force
 from merrow.sim.visual_odometry import VisualOdometry
 from merrow.sim.world import World
@@ -264,6 +264,7 @@ class Simulator:
         self.depth_camera: Any = None
         self._last_depth: DepthFrame | None = None
         self._schedules: dict[str, _Schedule] = {}
+        self._control_tick: ControlTick | None = None
         self._contact_schedule = _Schedule(self.settings.contact_rate or 1.0 / self.dt, self.dt)
         self._clearance_schedule = _Schedule(self.settings.clearance_rate or 1.0 / self.dt, self.dt)
         self._vehicle_size = np.asarray(scenario.vehicle.size, dtype=float)
@@ -506,6 +507,7 @@ class Simulator:
             self.model.thrust_max,
         )
         self._tau = self.model.thruster_matrix @ self._thrust
+        self._control_tick = ControlTick(t, ref, self._thrust.copy(), self._tau.copy())
         if self.estimator is not None:
             self.estimator.control_input(t, self._tau.copy())
 
@@ -528,6 +530,7 @@ class Simulator:
         t = k * self.dt
         eta, nu = self._x[:6].copy(), self._x[6:].copy()
         collision = None
+        self._control_tick = None
         if self.settings.contact and self.scene is not None and self._contact_schedule.due(k):
             collision = self._check_contact(t, eta)
         messages = self._sense(t, eta, nu)
@@ -553,7 +556,9 @@ class Simulator:
             self._force = self._block_force[i]
         self._block_i = i + 1
         self._k = k + 1
-        return StepResult(t, eta, nu, self._estimate, self._thrust.copy(), current, tuple(messages), collision)
+        return StepResult(
+            t, eta, nu, self._estimate, self._thrust.copy(), current, tuple(messages), collision, self._control_tick
+        )
 
     def run(
         self,

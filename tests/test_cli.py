@@ -122,7 +122,9 @@ def read_mcap(path: Path) -> tuple[dict[str, str], Counter, list[int]]:
 @pytest.mark.slow
 def test_sim_writes_all_outputs_and_the_mcap_reads_back(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    result = runner.invoke(app, ["sim", str(SCENARIO), "--duration", "3", "--out", str(out), "--seed", "4"])
+    epoch = 1_800_000_000
+    args = ["sim", str(SCENARIO), "--duration", "3", "--out", str(out), "--seed", "4", "--log-epoch", str(epoch)]
+    result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     for name in OUTPUTS:
         assert (out / name).stat().st_size > 0, name
@@ -130,15 +132,29 @@ def test_sim_writes_all_outputs_and_the_mcap_reads_back(tmp_path: Path) -> None:
     assert schemas == {
         "/vehicle/pose": "foxglove.PoseInFrame",
         "/vehicle/pose_estimate": "foxglove.PoseInFrame",
+        "/vehicle/pose_reference": "foxglove.PoseInFrame",
         "/tf": "foxglove.FrameTransforms",
         "/camera/points": "foxglove.PointCloud",
         "/scene": "foxglove.SceneUpdate",
         "/events": "foxglove.Log",
-    }
+        "/sensors/imu": "merrow.ImuSample",
+        "/sensors/pressure": "merrow.PressureDepthSample",
+        "/sensors/ahrs": "merrow.AttitudeSample",
+        "/sensors/visual_odometry": "merrow.VisualOdometrySample",
+        "/sensors/dvl": "merrow.DvlSample",
+        "/control/reference": "merrow.ReferenceSample",
+        "/control/wrench": "merrow.Wrench",
+        "/control/thrust": "merrow.ThrusterForces",
+        "/control/saturation": "merrow.Saturation",
+        "/control/status": "merrow.ControlStatus",
+        "/estimation/current": "merrow.CurrentEstimate",
+        "/sim/truth": "merrow.TrueState",
+    }  # the truth estimator: no filter state channels
     assert counts["/vehicle/pose"] == 60 and counts["/tf"] == 60  # 20 Hz for 3 s
     assert counts["/camera/points"] == 15  # 5 Hz depth camera
     assert counts["/scene"] == 1 and counts["/events"] == 2
-    assert max(times) <= 3e9
+    assert counts["/sensors/imu"] == 300 and counts["/control/wrench"] == 60  # every sample, every PD update
+    assert epoch * 10**9 == min(times) and max(times) < (epoch + 3) * 10**9
     states = np.load(out / "states.npz")
     assert states["t"].shape == (300,) and states["eta"].shape == (300, 6) and states["thrust"].shape == (300, 8)
     assert states["imu_t"].shape == (300,) and list(states["thruster_names"])[0] == "h_front_right"

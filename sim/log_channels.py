@@ -287,12 +287,15 @@ class JsonChannels:
 
     Args:
         context: The foxglove context of the recording's MCAP writer.
-        metadata: Channel metadata by topic (e.g. the thruster names of ``/control/thrust``).
+
+    Attributes:
+        metadata: Channel metadata by topic (e.g. the thruster names of ``/control/thrust``),
+            used when a channel is created (its first message).
     """
 
-    def __init__(self, context: foxglove.Context, metadata: dict[str, dict[str, str]] | None = None) -> None:
+    def __init__(self, context: foxglove.Context) -> None:
         self._context = context
-        self._metadata = dict(metadata or {})
+        self.metadata: dict[str, dict[str, str]] = {}
         self._channels: dict[str, foxglove.Channel] = {}
         self.messages_written = 0
 
@@ -301,7 +304,7 @@ class JsonChannels:
         channel = self._channels.get(topic)
         if channel is None:
             channel = self._channels[topic] = foxglove.Channel(
-                topic, schema=SCHEMAS[topic], context=self._context, metadata=self._metadata.get(topic)
+                topic, schema=SCHEMAS[topic], context=self._context, metadata=self.metadata.get(topic)
             )
         channel.log(encode(payload), log_time=log_time)
         self.messages_written += 1

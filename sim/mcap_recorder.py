@@ -287,7 +287,7 @@ class McapRecorder:
         model = simulator.model
         self._thrust_limits = (np.asarray(model.thrust_min, dtype=float), np.asarray(model.thrust_max, dtype=float))
         names = [th.name for th in simulator.scenario.vehicle.thrusters]
-        self._json = JsonChannels(self._context, {log_channels.THRUST: {"thrusters": ",".join(names)}})
+        self._json.metadata[log_channels.THRUST] = {"thrusters": ",".join(names)}
         info: dict[str, Any] = {
             "vehicle": simulator.scenario.vehicle.name,
             "scenario": simulator.scenario.name,

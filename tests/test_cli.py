@@ -154,7 +154,7 @@ def test_sim_writes_all_outputs_and_the_mcap_reads_back(tmp_path: Path) -> None:
     assert counts["/camera/points"] == 15  # 5 Hz depth camera
     assert counts["/scene"] == 1 and counts["/events"] == 2
     assert counts["/sensors/imu"] == 300 and counts["/control/wrench"] == 60  # every sample, every PD update
-    assert epoch * 10**9 == min(times) and max(times) < (epoch + 3) * 10**9
+    assert epoch * 10**9 == min(times) and max(times) == (epoch + 3) * 10**9  # the end event at t = 3 s
     states = np.load(out / "states.npz")
     assert states["t"].shape == (300,) and states["eta"].shape == (300, 6) and states["thrust"].shape == (300, 8)
     assert states["imu_t"].shape == (300,) and list(states["thruster_names"])[0] == "h_front_right"

@@ -11,6 +11,7 @@ another vehicle file, starts it where the recorded one started (metadata
 the recorded one at every recorded state. With the run's own vehicle the replay is the
 same computation on the same float64 values, so the difference is zero up to numerical
 noise; another vehicle file shows what that change would have done on the same data.
+A log cut off by a kill is read up to its last whole chunk and replayed that far.
 
 With ``controller`` the run's controller (metadata ``controller``: ``pd`` or ``mpc``) is
 stepped on the replayed estimate and the recorded reference at every recorded controller
@@ -75,6 +76,8 @@ class ReplayResult:
         controller_ticks: Controller updates compared.
         max_thrust_diff_n: Largest thruster force difference, replayed - recorded (N).
         rms_thrust_diff_n: RMS of the thruster force differences (N).
+        log_cut: Why reading stopped before the end of a cut-off log (a killed run: its
+            last chunk is lost, everything before it is replayed); None for a whole log.
     """
 
     log: Path
@@ -94,6 +97,7 @@ class ReplayResult:
     controller_ticks: int = 0
     max_thrust_diff_n: float | None = None
     rms_thrust_diff_n: float | None = None
+    log_cut: str | None = None
 
     def summary(self) -> dict[str, Any]:
         """The result as a JSON-ready dictionary."""
@@ -110,10 +114,25 @@ class _Log:
     truth: dict[float, list[float]]
     references: dict[float, dict[str, Any]]
     thrusts: dict[float, list[float]]
+    cut: str | None = None
+
+
+def _add(log: _Log, topic: str, data: dict[str, Any]) -> None:
+    if topic in _SENSOR_TOPICS or (topic == "/control/wrench" and "seq" in data):
+        log.inputs.append((int(data["seq"]), topic, data))
+    elif topic == "/estimation/state":
+        log.states.append(data)
+    elif topic == "/sim/truth":
+        log.truth[data["t"]] = data["eta"]
+    elif topic == "/control/reference":
+        log.references[data["t"]] = data
+    elif topic == "/control/thrust":
+        log.thrusts[data["t"]] = data["thrust"]
 
 
 def _read(path: Path) -> _Log:
-    from mcap.reader import make_reader
+    from mcap.records import Channel, Message, Metadata
+    from mcap.stream_reader import StreamReader
 
     try:
         with open(path, "rb") as fh:
@@ -123,30 +142,21 @@ def _read(path: Path) -> _Log:
     if head != _MCAP_MAGIC:
         raise ReplayError(f"{path}: not an MCAP file (expected a log.mcap written by merrow)")
     log = _Log({}, [], [], {}, {}, {})
+    channels: dict[int, str] = {}
     try:
         with open(path, "rb") as fh:
-            reader = make_reader(fh)
-            log.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-            for _, channel, message in reader.iter_messages():
-                topic = channel.topic
-                if channel.message_encoding != "json":
-                    continue
-                data = json.loads(message.data)
-                if topic in _SENSOR_TOPICS or (topic == "/control/wrench" and "seq" in data):
-                    log.inputs.append((int(data["seq"]), topic, data))
-                elif topic == "/estimation/state":
-                    log.states.append(data)
-                elif topic == "/sim/truth":
-                    log.truth[data["t"]] = data["eta"]
-                elif topic == "/control/reference":
-                    log.references[data["t"]] = data
-                elif topic == "/control/thrust":
-                    log.thrusts[data["t"]] = data["thrust"]
-    except Exception as exc:  # any reader failure: a cut or damaged file
-        raise ReplayError(
-            f"{path}: cannot read the MCAP log ({type(exc).__name__}: {exc}); "
-            "a cut-off log needs `merrow recover` first"
-        ) from None
+            # record by record: a log cut off by a kill replays up to its last whole chunk
+            for record in StreamReader(fh, validate_crcs=True).records:
+                if isinstance(record, Metadata):
+                    log.metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Channel) and record.message_encoding == "json":
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message) and record.channel_id in channels:
+                    _add(log, channels[record.channel_id], json.loads(record.data))
+    except (ValueError, KeyError, TypeError) as exc:  # JSON that is not what merrow writes
+        raise ReplayError(f"{path}: a message is not a merrow log message ({type(exc).__name__}: {exc})") from None
+    except Exception as exc:  # the cut (or damage): what was read before it is replayed
+        log.cut = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
     if not any(topic in _SENSOR_TOPICS for _, topic, _ in log.inputs):
         raise ReplayError(f"{path}: no raw sensor channels ({', '.join(_SENSOR_TOPICS)}): nothing to replay")
     if not log.states:
@@ -316,6 +326,7 @@ def replay_log(
         controller_ticks=len(thrusts),
         max_thrust_diff_n=float(np.abs(thrusts).max()) if len(thrusts) else None,
         rms_thrust_diff_n=rms(thrusts) if len(thrusts) else None,
+        log_cut=log.cut,
     )
     if out is not None:
         write_replay(result, table, out)

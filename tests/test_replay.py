@@ -16,7 +16,7 @@ from merrow.config import ScenarioConfig, load_scenario
 from merrow.config.overrides import write_resolved
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.replay import ReplayError, replay_log
-from merrow.sim.recording import McapRecorder
+from merrow.sim.recording import McapRecorder, RecorderSettings
 from merrow.sim.references import default_orbit
 from merrow.sim.simulator import Simulator, SimulatorSettings
 from merrow.wiring import make_controller, make_estimator
@@ -37,7 +37,7 @@ def run_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
     sim.controller = make_controller("pd", scenario, sim.model)
     sim.estimator = make_estimator("ekf", scenario, sim.model)
     write_resolved(scenario, out, __version__)
-    recorder = McapRecorder(out / "log.mcap")
+    recorder = McapRecorder(out / "log.mcap", RecorderSettings(chunk_size=32 * 1024))  # several chunks
     recorder.attach(sim, {"controller": "pd", "estimator": "ekf"})
     try:
         sim.run(3.0, default_orbit(scenario), listener=recorder)
@@ -83,6 +83,17 @@ def test_replay_command_prints_a_json_summary(run_folder: Path) -> None:
     summary = json.loads(result.stdout)
     assert summary["max_position_diff_m"] < 1e-9 and summary["states_compared"] == 30
     assert summary["controller"] is None and summary["max_thrust_diff_n"] is None
+
+
+def test_a_cut_off_log_replays_up_to_its_last_whole_chunk(run_folder: Path, tmp_path: Path) -> None:
+    data = (run_folder / "log.mcap").read_bytes()
+    cut = tmp_path / "log.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.7)])  # a killed run: no summary, a half-written chunk
+    (tmp_path / "config.resolved.yaml").write_bytes((run_folder / "config.resolved.yaml").read_bytes())
+    result = replay_log(cut)
+    assert result.log_cut is not None and 0 < result.states_compared < 30
+    assert result.max_position_diff_m < 1e-9
+    assert replay_log(run_folder / "log.mcap").log_cut is None
 
 
 def _no_sensor_log(path: Path) -> Path:
@@ -217,3 +228,16 @@ def test_a_console_mission_writes_its_log_through_the_same_recorder(
     assert {"/sensors/imu", "/control/wrench", "/estimation/state", "/events"} <= topics
     replayed = replay_log(out / "log.mcap")
     assert replayed.states_compared == 20 and replayed.max_position_diff_m < 1e-9
+
+
+@pytest.mark.slow
+def test_a_recorded_mission_replays_exactly_and_the_replay_command_writes_its_report(tmp_path: Path) -> None:
+    out = tmp_path / "mission"
+    result = runner.invoke(app, ["mission", "--time-limit", "2", "--out", str(out), "--log-epoch", EPOCH])
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(app, ["replay", str(out / "log.mcap"), "--controller", "--out", str(tmp_path / "r")])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((tmp_path / "r" / "replay.json").read_text())
+    assert summary == json.loads(result.stdout)
+    assert summary["controller"] == "mpc" and summary["controller_ticks"] == 20  # the MPC at 10 Hz
+    assert summary["max_position_diff_m"] < 1e-9 and summary["max_thrust_diff_n"] < 1e-6

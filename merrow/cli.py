@@ -351,21 +351,23 @@ def _run_fleet(
         fleet.setup()
     except ValueError as exc:
         raise fail([f"{path}: {exc}"]) from None
-    if console_server is not None:
-        try:
-            console_server.setup()
-        except OSError as exc:
-            raise fail([f"--host/--port: cannot serve the console on {host}:{port} ({exc})"]) from None
-        # Printed once, as Jupyter does: opening this URL unlocks the console.
-        console.print(f"operator console: {console_server.url}", highlight=False, soft_wrap=True)
-    error: BaseException | None = None
-    journal = FleetJournal(fleet, out)
     epoch = run_epoch(log_epoch)
     several = len(fleet.runners) > 1
     recorders = {
         name: open_mission_log(runner, (out / name if several else out) / "log.mcap", epoch, name)
         for name, runner in fleet.runners.items()
     }
+    if console_server is not None:
+        try:
+            console_server.setup()
+        except OSError as exc:
+            for recorder in recorders.values():
+                recorder.close()
+            raise fail([f"--host/--port: cannot serve the console on {host}:{port} ({exc})"]) from None
+        # Printed once, as Jupyter does: opening this URL unlocks the console.
+        console.print(f"operator console: {console_server.url}", highlight=False, soft_wrap=True)
+    error: BaseException | None = None
+    journal = FleetJournal(fleet, out)
 
     def after_tick(t: float, coverage: float) -> None:
         journal.after_tick()

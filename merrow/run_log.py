@@ -29,13 +29,14 @@ def open_mission_log(
 
     Args:
         runner: A runner after :meth:`~merrow.mission.MissionRunner.setup`.
-        path: The MCAP file.
+        path: The MCAP file (its folder is created).
         epoch: The run-start epoch (Unix s, see :class:`~merrow.sim.recording.McapRecorder`);
             None reads the wall clock.
         vehicle_name: The vehicle's name in a fleet (in the metadata, for a replay).
     """
     from merrow.sim.recording import McapRecorder, RecorderSettings
 
+    path.parent.mkdir(parents=True, exist_ok=True)
     recorder = McapRecorder(path, RecorderSettings(point_stride=MISSION_POINT_STRIDE), epoch)
     config = runner.config
     recorder.attach(

@@ -3,9 +3,9 @@
 Every channel here is JSON-encoded with a JSON schema (``jsonschema``), which Foxglove
 shows in its Raw Messages, Plot and State Transitions panels. Every message holds ``t``,
 the simulated time (s): the MCAP log time is the run-start epoch plus ``t`` (see
-:mod:`merrow.sim.recording`). Numbers are written with Python's shortest round-trip
-form, so a reader gets the exact float64 values back (what lets :mod:`merrow.replay`
-reproduce the filter bit for bit); a non-finite number is written as ``null``.
+:mod:`merrow.sim.mcap_recorder`). Numbers are written with Python's shortest round-trip
+form, so a reader gets the exact float64 values back (a filter re-run on them repeats
+the recorded one bit for bit); a non-finite number is written as ``null``.
 
 Raw sensor messages and the commanded wrench carry ``seq``: their rank in the order the
 estimator received them, across all those channels. Estimator states carry

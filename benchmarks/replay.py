@@ -1,13 +1,13 @@
 """Run-log benchmark: the default mission's log size, the recorder's cost, and its replay.
 
-Runs the built-in default mission (MPC + EKF) for ``--time-limit`` simulated seconds in
-this process, twice without and twice with its MCAP log
-(:func:`merrow.run_log.open_mission_log`), after a short warm-up, then replays the log
-(:func:`merrow.replay.replay_log`, with the controller).
+Runs the built-in default mission (MPC + EKF) for ``--time-limit`` simulated seconds with
+its MCAP log (:func:`merrow.run_log.open_mission_log`), timing every call of the
+recorder, then replays the log (:func:`merrow.replay.replay_log`, with the controller).
 
 Keys: ``simulated_s``, ``log_bytes``, ``log_mb_per_sim_minute``, ``log_bytes_by_topic``
-(uncompressed message bytes), ``recorder_cpu_s_per_sim_s`` (the least process CPU time
-with the log minus the least without, per simulated second),
+(uncompressed message bytes), ``recorder_s_per_sim_s`` (wall time spent in the
+recorder per simulated second; the mission's own run time varies with the planner's
+wall-clock budgets by more than the recorder costs),
 ``replay_max_position_diff_m``, ``replay_rms_position_diff_m``, ``replay_max_yaw_diff_rad``,
 ``replay_max_current_diff_mps``, ``replay_max_thrust_diff_n``, ``replay_states_compared``,
 ``replay_wall_s``.
@@ -23,30 +23,39 @@ import tempfile
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 
-def fly(time_limit: float, out: Path | None) -> float:
-    """Process CPU seconds of a default mission of ``time_limit`` s, logged into ``out`` when given."""
+def fly(time_limit: float, out: Path) -> float:
+    """Fly the default mission for ``time_limit`` s logged into ``out``; the seconds spent in the recorder."""
     from merrow import __version__
     from merrow.config import default_mission_path, load_mission
     from merrow.config.overrides import write_resolved
     from merrow.mission import MissionRunner
     from merrow.run_log import close_mission_log, open_mission_log
+    from merrow.sim.mcap_recorder import McapRecorder
+
+    spent = [0.0]
+    record = McapRecorder.__call__
+
+    def timed(recorder: McapRecorder, result: Any) -> None:
+        started = time.perf_counter()
+        record(recorder, result)
+        spent[0] += time.perf_counter() - started
 
     config = load_mission(default_mission_path(), [f"time_limit={time_limit!r}"])
     runner = MissionRunner(config)
     runner.setup()
-    recorder = None
-    if out is not None:
-        write_resolved(config, out, __version__)
-        recorder = open_mission_log(runner, out / "log.mcap", epoch=1_800_000_000.0)
-    started = time.process_time()
-    while not runner.done:
-        runner.step()
-    spent = time.process_time() - started
-    if recorder is not None:
+    write_resolved(config, out, __version__)
+    recorder = open_mission_log(runner, out / "log.mcap", epoch=1_800_000_000.0)
+    McapRecorder.__call__ = timed  # type: ignore[method-assign]
+    try:
+        while not runner.done:
+            runner.step()
+    finally:
+        McapRecorder.__call__ = record  # type: ignore[method-assign]
         close_mission_log(runner, recorder)
-    return spent
+    return spent[0]
 
 
 def main() -> None:
@@ -61,11 +70,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         out = args.out or Path(tmp)
         out.mkdir(parents=True, exist_ok=True)
-        fly(5.0, None)  # warm-up: first-call compilation and caches
-        bare = logged = float("inf")
-        for _ in range(2):  # interleaved, the least of each: the planner's wall-clock budgets vary the runs
-            bare = min(bare, fly(args.time_limit, None))
-            logged = min(logged, fly(args.time_limit, out))
+        recorder_s = fly(args.time_limit, out)
         log = out / "log.mcap"
         sizes: Counter[str] = Counter()
         with log.open("rb") as stream:
@@ -82,7 +87,7 @@ def main() -> None:
                 "log_bytes": size,
                 "log_mb_per_sim_minute": size / 1e6 * 60.0 / args.time_limit,
                 "log_bytes_by_topic": dict(sizes.most_common()),
-                "recorder_cpu_s_per_sim_s": (logged - bare) / args.time_limit,
+                "recorder_s_per_sim_s": recorder_s / args.time_limit,
                 "replay_max_position_diff_m": result.max_position_diff_m,
                 "replay_rms_position_diff_m": result.rms_position_diff_m,
                 "replay_max_yaw_diff_rad": result.max_yaw_diff_rad,

@@ -294,6 +294,8 @@ class McapRecorder:
             "seed": simulator.seed,
             "water_density": float(simulator.scenario.water.density),
             "thrusters": names,
+            "thrust_min": numbers(self._thrust_limits[0]),
+            "thrust_max": numbers(self._thrust_limits[1]),
             "start_eta": numbers(simulator.state.eta),
             "controller_type": type(simulator.controller).__name__ if simulator.controller is not None else None,
             "estimator_type": type(simulator.estimator).__name__ if simulator.estimator is not None else None,

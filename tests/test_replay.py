@@ -241,3 +241,11 @@ def test_a_recorded_mission_replays_exactly_and_the_replay_command_writes_its_re
     assert summary == json.loads(result.stdout)
     assert summary["controller"] == "mpc" and summary["controller_ticks"] == 20  # the MPC at 10 Hz
     assert summary["max_position_diff_m"] < 1e-9 and summary["max_thrust_diff_n"] < 1e-6
+
+
+def test_a_negative_log_epoch_is_refused_before_anything_runs(tmp_path: Path) -> None:
+    for command in (["sim", str(SCENARIO)], ["mission"]):
+        result = runner.invoke(app, [*command, "--log-epoch", "-1", "--out", str(tmp_path / "out")])
+        assert result.exit_code == 2, result.output
+        assert "--log-epoch: expected a Unix time >= 0 s, got -1.0" in result.output
+    assert not (tmp_path / "out").exists()

@@ -124,6 +124,16 @@ def test_replay_exits_2_on_bad_input(run_folder: Path, tmp_path: Path) -> None:
         result = runner.invoke(app, ["replay", *args])
         assert result.exit_code == 2, (args, result.output)
         assert message in " ".join(result.output.split()) and "Traceback" not in result.output, result.output
+    truth_run = tmp_path / "truth.mcap"  # the controller saw the true state: no filter to compare with
+    scenario = load_scenario(SCENARIO)
+    sim = Simulator(scenario, settings=SimulatorSettings(depth_camera=False, scene=False))
+    sim.controller = make_controller("pd", scenario, sim.model)
+    recorder = McapRecorder(truth_run)
+    recorder.attach(sim)
+    sim.run(0.5, listener=recorder)
+    recorder.close()
+    result = runner.invoke(app, ["replay", str(truth_run), "--vehicle", str(VEHICLE)])
+    assert result.exit_code == 2 and "no recorded estimator state (/estimation/state)" in result.output
     log_only = tmp_path / "alone" / "log.mcap"
     log_only.parent.mkdir()
     log_only.write_bytes((run_folder / "log.mcap").read_bytes())

@@ -528,6 +528,57 @@ def recover(
 
 
 @app.command()
+@long_running
+def check(
+    suite_file: Annotated[Path, typer.Argument(metavar="SUITE", help="Suite file (YAML, kind: suite).")],
+    out: Annotated[
+        Path, typer.Option(help="Output folder: report.json, junit.xml, report.md, report.html, cases/<case_id>/.")
+    ] = Path("check_out"),
+    workers: Annotated[
+        Optional[int], typer.Option(help="Local worker processes (1: in this process); default: the CPUs available.")
+    ] = None,
+    cluster: Annotated[
+        Optional[str],
+        typer.Option(
+            metavar="tcp://HOST:8786",
+            envvar="DASK_SCHEDULER_ADDRESS",
+            help="Run the cases on the workers of this Dask scheduler (they need the same merrow installed).",
+        ),
+    ] = None,
+    fresh: Annotated[
+        bool, typer.Option("--fresh", help="Run every case again instead of reusing the results stored in --out.")
+    ] = False,
+    overrides: SetOption = None,
+) -> None:
+    """Run a suite's cases in the closed-loop simulator, judge each against its criteria and write the reports.
+
+    Exit code 0 when every case is as expected (a case that must fail failed with its
+    reason), 1 when any is not, 2 for bad input. Ctrl-C (exit 130) or SIGTERM (exit 143)
+    keeps the results stored so far; the same command resumes from them, and reuses the
+    result of every case whose spec did not change.
+    """
+    require_extra("sim", "merrow check")
+    if cluster:
+        require_extra("check", "merrow check --cluster")
+    from merrow.check.command import check_cases, default_workers, worker_problem
+
+    count = default_workers() if workers is None else workers
+    problem = worker_problem(count)
+    if problem is not None:
+        raise fail([problem])
+    from merrow.check.suite import load_suite  # type: ignore[import-not-found, unused-ignore]
+
+    try:
+        suite = load_suite(suite_file, overrides or ())
+    except ConfigError as exc:
+        raise fail(exc.problems) from None
+    output_folder(out)
+    code = check_cases(suite.name, suite.cases, out, workers=count, cluster=cluster or None, resume=not fresh)
+    if code:
+        raise typer.Exit(code)
+
+
+@app.command()
 def tree() -> None:
     """Print the mission's behaviour tree."""
     from merrow.planner.behaviour import build_tree, render

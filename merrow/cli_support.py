@@ -90,7 +90,7 @@ SetOption = Annotated[
 ]
 
 
-EXTRAS = {"sim": ("trimesh", "foxglove", "matplotlib"), "console": ("viser",)}
+EXTRAS = {"sim": ("trimesh", "foxglove", "matplotlib"), "console": ("viser",), "check": ("distributed",)}
 
 
 def require_extra(extra: str, what: str) -> None:

@@ -1,0 +1,277 @@
+"""Running a suite's cases: in process, in worker processes, on a Dask cluster; resume; broken cases.
+
+The cases here are flown by small module-level run functions (picklable, so they go to
+worker processes and Dask workers): each draws a trajectory from its seed, writes the
+series a real case writes and judges its tracking error against the case's threshold.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from merrow.check.case import SERIES_KEYS, CaseResult, CaseSpec, Criterion, Verdict, as_expected
+from merrow.check.execute import (
+    RESULT_FILE,
+    ClusterError,
+    SuiteRun,
+    case_folder,
+    connect,
+    run_suite,
+    stored_result,
+)
+from merrow.check.report_html import PLOT_FILE
+from merrow.check.reports import report_data, write_reports
+from merrow.signals import stop_signals
+
+
+def fly(spec: CaseSpec, out_dir: Path) -> CaseResult:
+    """A deterministic stand-in flight: the seed draws the tracking error; ``fly`` options break it."""
+    started = time.perf_counter()
+    options = spec.fly
+    if "log" in options:
+        with open(options["log"], "a") as log:
+            log.write(spec.case_id + "\n")
+    if options.get("raise"):
+        raise ValueError(f"cannot fly {spec.name}")
+    if options.get("die"):
+        os._exit(3)
+    if options.get("signal"):
+        os.kill(os.getpid(), getattr(signal, options["signal"]))
+    time.sleep(options.get("sleep", 0.0))
+    rng = np.random.default_rng(spec.seed)
+    n = 120
+    t = np.arange(n) * 0.1
+    reference = np.column_stack([np.cos(t / 4), np.sin(t / 4), 10 + 0.1 * t, t / 4])
+    position = reference[:, :3] + rng.normal(0.0, 0.05, (n, 3))
+    tracking = np.linalg.norm(position - reference[:, :3], axis=1)
+    thrust = rng.normal(0.0, 20.0, (n, 8))
+    series = {
+        "t": t,
+        "position": position,
+        "yaw": reference[:, 3],
+        "reference": reference,
+        "tracking_error": tracking,
+        "estimate_error": np.abs(rng.normal(0.0, 0.02, n)),
+        "thrust": thrust,
+        "saturated": np.abs(thrust).max(axis=1) > 45.0,
+        "clearance_t": t[::10],
+        "clearance": 2.0 + np.sin(t[::10]),
+    }
+    assert set(series) == set(SERIES_KEYS)
+    np.savez(out_dir / "series.npz", **series)
+    limit = spec.criteria.get("tracking_max_error", 1.0)
+    value = float(tracking.max())
+    criteria = (
+        Criterion("tracking_max_error", value, limit, value <= limit, "m"),
+        Criterion("tracking_rms", float(np.sqrt(np.mean(tracking**2))), 1.0, True, "m"),
+    )
+    verdict: Verdict = "passed" if all(c.passed for c in criteria) else "failed"
+    reason = None if verdict == "passed" else "tracking_max_error"
+    return CaseResult(
+        case_id=spec.case_id,
+        name=spec.name,
+        digest=spec.digest(),
+        verdict=verdict,
+        reason=reason,
+        message="" if reason is None else f"tracking error {value:.3f} m > {limit} m",
+        criteria=criteria,
+        expect=spec.expect,
+        expect_reason=spec.expect_reason,
+        as_expected=as_expected(verdict, reason, spec.expect, spec.expect_reason),
+        wall_time=time.perf_counter() - started,
+        series="series.npz",
+        spec=asdict(spec),
+    )
+
+
+def cases(count: int = 4, **fly_options) -> list[CaseSpec]:
+    made = []
+    for i in range(count):
+        expect_fail = i % 3 == 2  # a threshold it cannot meet: a planted failure
+        made.append(
+            CaseSpec(
+                case_id=f"case-{i}",
+                name=f"circle[seed={i}]",
+                scenario="/nowhere/scenario.yaml",
+                fly={"kind": "waypoints", "poses": [[0, 0, 10, 0]], **fly_options},
+                seed=i,
+                criteria={"tracking_max_error": 0.01 if expect_fail else 1.0},
+                expect="fail" if expect_fail else "pass",
+                expect_reason="tracking_max_error" if expect_fail else None,
+            )
+        )
+    return made
+
+
+def without_wall_times(data):
+    if isinstance(data, dict):
+        return {key: without_wall_times(value) for key, value in data.items() if key != "wall_time"}
+    if isinstance(data, list):
+        return [without_wall_times(value) for value in data]
+    return data
+
+
+def logged(log: Path) -> list[str]:
+    return log.read_text().split() if log.exists() else []
+
+
+def test_in_process_run_stores_every_result_in_order(tmp_path: Path) -> None:
+    specs = cases(4)
+    seen: list[tuple[int, int, str]] = []
+    outcome = run_suite(
+        specs, tmp_path, workers=1, run=fly, progress=lambda d, n, r: seen.append((d, n, r.case_id)), plots=False
+    )
+    assert isinstance(outcome, SuiteRun)
+    assert [r.case_id for r in outcome.results] == [s.case_id for s in specs]
+    assert [d for d, _, _ in seen] == [1, 2, 3, 4] and {n for _, n, _ in seen} == {4}
+    assert outcome.reused == frozenset()
+    for spec, result in zip(specs, outcome.results, strict=True):
+        folder = case_folder(tmp_path, spec.case_id)
+        stored = CaseResult.from_json(json.loads((folder / RESULT_FILE).read_text()))
+        assert stored == result
+        assert set(np.load(folder / "series.npz").files) == set(SERIES_KEYS)
+    assert [r.verdict for r in outcome.results] == ["passed", "passed", "failed", "passed"]
+    assert all(r.as_expected for r in outcome.results)
+
+
+def test_resume_reuses_stored_results_and_reruns_changed_specs(tmp_path: Path) -> None:
+    log = tmp_path / "runs.log"
+    specs = cases(4, log=str(log))
+    first = run_suite(specs, tmp_path / "out", workers=1, run=fly, plots=False)
+    assert logged(log) == ["case-0", "case-1", "case-2", "case-3"]
+    again = run_suite(specs, tmp_path / "out", workers=1, run=fly, plots=False)
+    assert logged(log) == ["case-0", "case-1", "case-2", "case-3"]  # nothing ran again
+    assert again.reused == {s.case_id for s in specs}
+    assert again.results == first.results
+    changed = list(specs)
+    changed[1] = replace(specs[1], seed=41)
+    third = run_suite(changed, tmp_path / "out", workers=1, run=fly, plots=False)
+    assert logged(log)[4:] == ["case-1"]
+    assert third.reused == {"case-0", "case-2", "case-3"}
+    assert third.results[1].digest == changed[1].digest() != specs[1].digest()
+    assert third.results[1].criteria != first.results[1].criteria  # another seed, another flight
+    fresh = run_suite(changed, tmp_path / "out", workers=1, run=fly, resume=False, plots=False)
+    assert fresh.reused == frozenset() and len(logged(log)) == 9
+
+
+def test_a_raising_case_becomes_a_failed_result_and_is_rerun(tmp_path: Path) -> None:
+    log = tmp_path / "runs.log"
+    specs = cases(3, log=str(log))
+    specs[1] = replace(specs[1], fly={**specs[1].fly, "raise": True})
+    outcome = run_suite(specs, tmp_path / "out", workers=1, run=fly, plots=False)
+    broken = outcome.results[1]
+    assert broken.verdict == "failed" and broken.reason == "error:ValueError"
+    assert "cannot fly circle[seed=1]" in broken.message
+    assert broken.series is None and not broken.as_expected
+    assert [r.verdict for r in outcome.results] == ["passed", "failed", "failed"]
+    assert outcome.results[2].reason == "tracking_max_error"
+    assert stored_result(case_folder(tmp_path / "out", "case-1"), specs[1]) is None
+    run_suite(specs, tmp_path / "out", workers=1, run=fly, plots=False)
+    assert logged(log) == ["case-0", "case-1", "case-2", "case-1"]
+
+
+def test_an_expected_failure_without_a_reason_is_not_met_by_a_broken_run(tmp_path: Path) -> None:
+    spec = replace(cases(1)[0], expect="fail", fly={"kind": "waypoints", "raise": True})
+    (result,) = run_suite([spec], tmp_path, workers=1, run=fly, plots=False).results
+    assert result.reason == "error:ValueError" and not result.as_expected
+
+
+def test_bad_cases_and_worker_counts_are_refused(tmp_path: Path) -> None:
+    spec = cases(1)[0]
+    for case_id in ("", "..", "a/b", "a b"):
+        with pytest.raises(ValueError, match="case_id"):
+            run_suite([replace(spec, case_id=case_id)], tmp_path, run=fly, plots=False)
+    with pytest.raises(ValueError, match="used by two cases"):
+        run_suite([spec, replace(spec, seed=3)], tmp_path, run=fly, plots=False)
+    for workers in (0, -1, True):
+        with pytest.raises(ValueError, match="workers"):
+            run_suite([spec], tmp_path, workers=workers, run=fly, plots=False)
+
+
+def test_a_stop_signal_keeps_the_stored_results_and_a_rerun_resumes(tmp_path: Path) -> None:
+    log = tmp_path / "runs.log"
+    specs = cases(3, log=str(log))
+    specs[0] = replace(specs[0], fly={**specs[0].fly, "signal": "SIGTERM"})
+    with stop_signals(), pytest.raises(KeyboardInterrupt):
+        run_suite(specs, tmp_path / "out", workers=1, run=fly, plots=False)
+    # The signal arrived during the first case: it finished and was stored, the next did not start.
+    assert logged(log) == ["case-0"]
+    assert stored_result(case_folder(tmp_path / "out", "case-0"), specs[0]) is not None
+    outcome = run_suite(specs, tmp_path / "out", workers=1, run=fly, plots=False)
+    assert outcome.reused == {"case-0"} and logged(log) == ["case-0", "case-1", "case-2"]
+
+
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def test_an_unreachable_cluster_is_named(tmp_path: Path) -> None:
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    with pytest.raises(ClusterError, match=address):
+        connect(address, timeout=1.0)
+    with pytest.raises(ClusterError, match=address):
+        run_suite(cases(1), tmp_path, cluster=address, run=fly, connect_timeout=1.0, plots=False)
+
+
+@pytest.mark.slow
+def test_worker_processes_give_the_in_process_results(tmp_path: Path) -> None:
+    specs = cases(5)
+    specs[3] = replace(specs[3], fly={**specs[3].fly, "raise": True})
+    local = run_suite(specs, tmp_path / "one", workers=1, run=fly, plots=False)
+    pooled = run_suite(specs, tmp_path / "two", workers=2, run=fly, plots=False)
+    assert pooled.where == "2 local worker processes"
+    assert without_wall_times([r.to_json() for r in pooled.results]) == without_wall_times(
+        [r.to_json() for r in local.results]
+    )
+    for spec in specs:
+        one = case_folder(tmp_path / "one", spec.case_id) / "series.npz"
+        two = case_folder(tmp_path / "two", spec.case_id) / "series.npz"
+        assert one.exists() == two.exists()
+        if one.exists():
+            with np.load(one) as a, np.load(two) as b:
+                assert all(np.array_equal(a[key], b[key]) for key in SERIES_KEYS)
+
+
+@pytest.mark.slow
+def test_a_dying_worker_fails_only_its_case(tmp_path: Path) -> None:
+    specs = cases(4)
+    specs[1] = replace(specs[1], fly={**specs[1].fly, "die": True})
+    outcome = run_suite(specs, tmp_path, workers=2, run=fly, plots=False)
+    assert [r.reason for r in outcome.results] == [None, "error:WorkerDied", "tracking_max_error", None]
+    assert [r.as_expected for r in outcome.results] == [True, False, True, True]
+
+
+@pytest.mark.slow
+def test_a_dask_cluster_gives_the_report_of_the_local_run(tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    specs = cases(5)
+    specs[4] = replace(specs[4], fly={**specs[4].fly, "raise": True})
+    local = run_suite(specs, tmp_path / "local", workers=2, run=fly)
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None) as cluster:
+        remote = run_suite(specs, tmp_path / "dask", cluster=cluster.scheduler_address, run=fly)
+    assert remote.where.startswith("Dask cluster tcp://")
+    for outcome, folder in ((local, tmp_path / "local"), (remote, tmp_path / "dask")):
+        write_reports("circles", outcome.results, folder, outcome.reused, outcome.wall_time, html=False)
+    local_report = json.loads((tmp_path / "local" / "report.json").read_text())
+    dask_report = json.loads((tmp_path / "dask" / "report.json").read_text())
+    assert without_wall_times(dask_report) == without_wall_times(local_report)
+    assert dask_report["totals"] == {
+        "cases": 5, "passed": 3, "failed": 2, "as_expected": 4, "unexpected": 1, "reused": 0
+    }  # fmt: skip
+    assert report_data("circles", remote.results)["cases"][4]["reason"] == "error:ValueError"
+    for spec in specs[:4]:  # the series and plots came back from the workers
+        assert (case_folder(tmp_path / "dask", spec.case_id) / PLOT_FILE).is_file()
+        with np.load(case_folder(tmp_path / "local", spec.case_id) / "series.npz") as a:
+            with np.load(case_folder(tmp_path / "dask", spec.case_id) / "series.npz") as b:
+                assert all(np.array_equal(a[key], b[key]) for key in SERIES_KEYS)

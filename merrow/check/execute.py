@@ -262,7 +262,7 @@ def _execute(
     started = time.perf_counter()
     try:
         result = _resolve(run)(spec, path)
-    except Exception as exc:  # one broken case must not lose the suite
+    except (Exception, SystemExit) as exc:  # one broken case must not lose the suite
         result = error_result(spec, type(exc).__name__, str(exc) or repr(exc), time.perf_counter() - started)
     if plots and result.series is not None:
         _plot(result, path)
@@ -359,16 +359,22 @@ def _run_local(
     try:
         while waiting or suspects or in_flight:
             checkpoint()
-            if suspects:
-                if not in_flight:
-                    index = suspects.popleft()
+            # A suspect runs alone; otherwise up to `workers` cases are in flight.
+            queue, limit = (suspects, 1) if suspects else (waiting, workers)
+            refused = False
+            while queue and len(in_flight) < limit:
+                index = queue.popleft()
+                try:
                     in_flight[_submit(pool, cases[index], out, run, plots)] = index
-            else:
-                while waiting and len(in_flight) < workers:
-                    index = waiting.popleft()
-                    in_flight[_submit(pool, cases[index], out, run, plots)] = index
+                except BrokenProcessPool:  # a worker died: its futures fail in a moment
+                    queue.appendleft(index)
+                    refused = True
+                    break
             finished, _ = wait(in_flight, timeout=_POLL, return_when=FIRST_COMPLETED)
             broken = [future for future in finished if isinstance(future.exception(), BrokenProcessPool)]
+            if refused and not in_flight:  # died idle (killed from outside): nothing to blame
+                pool.shutdown(wait=False, cancel_futures=True)
+                pool = new_pool()
             if broken:
                 # Every future of a dead pool fails: collect them all, then judge who was running.
                 alone = len(in_flight) == 1

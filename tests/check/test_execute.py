@@ -245,11 +245,13 @@ def test_worker_processes_give_the_in_process_results(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_a_dying_worker_fails_only_its_case(tmp_path: Path) -> None:
-    specs = cases(4)
-    specs[1] = replace(specs[1], fly={**specs[1].fly, "die": True})
+    specs = cases(6)
+    for index in (1, 4):
+        specs[index] = replace(specs[index], fly={**specs[index].fly, "die": True})
     outcome = run_suite(specs, tmp_path, workers=2, run=fly, plots=False)
-    assert [r.reason for r in outcome.results] == [None, "error:WorkerDied", "tracking_max_error", None]
-    assert [r.as_expected for r in outcome.results] == [True, False, True, True]
+    died = "error:WorkerDied"
+    assert [r.reason for r in outcome.results] == [None, died, "tracking_max_error", None, died, "tracking_max_error"]
+    assert [r.as_expected for r in outcome.results] == [True, False, True, True, False, True]
 
 
 @pytest.mark.slow
@@ -260,6 +262,14 @@ def test_a_dask_cluster_gives_the_report_of_the_local_run(tmp_path: Path) -> Non
     local = run_suite(specs, tmp_path / "local", workers=2, run=fly)
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None) as cluster:
         remote = run_suite(specs, tmp_path / "dask", cluster=cluster.scheduler_address, run=fly)
+        client = connect(cluster.scheduler_address)
+        try:  # a client of the caller's is used and left open
+            again = run_suite(specs, tmp_path / "dask", cluster=client, run=fly, plots=False)
+            assert again.where == f"Dask cluster {cluster.scheduler_address}"
+            assert client.status == "running"
+        finally:
+            client.close()
+    assert again.reused == {s.case_id for s in specs[:4]}  # the broken case ran again
     assert remote.where.startswith("Dask cluster tcp://")
     for outcome, folder in ((local, tmp_path / "local"), (remote, tmp_path / "dask")):
         write_reports("circles", outcome.results, folder, outcome.reused, outcome.wall_time, html=False)
@@ -275,3 +285,22 @@ def test_a_dask_cluster_gives_the_report_of_the_local_run(tmp_path: Path) -> Non
         with np.load(case_folder(tmp_path / "local", spec.case_id) / "series.npz") as a:
             with np.load(case_folder(tmp_path / "dask", spec.case_id) / "series.npz") as b:
                 assert all(np.array_equal(a[key], b[key]) for key in SERIES_KEYS)
+
+
+@pytest.mark.slow
+def test_a_stop_signal_ends_the_worker_processes_and_keeps_the_stored_results(tmp_path: Path) -> None:
+    import multiprocessing
+
+    specs = cases(4, sleep=60.0)
+    specs[0] = replace(specs[0], fly={"kind": "waypoints"})  # done at once; the others would take a minute
+
+    def stop_after_first(done: int, total: int, result: CaseResult) -> None:
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    started = time.monotonic()
+    with stop_signals(), pytest.raises(KeyboardInterrupt):
+        run_suite(specs, tmp_path, workers=2, run=fly, progress=stop_after_first, plots=False)
+    assert time.monotonic() - started < 30.0  # the running cases were abandoned, not waited for
+    assert multiprocessing.active_children() == []
+    assert stored_result(case_folder(tmp_path, "case-0"), specs[0]) is not None
+    assert all(stored_result(case_folder(tmp_path, s.case_id), s) is None for s in specs[1:])

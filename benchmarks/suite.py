@@ -8,11 +8,16 @@ Runs the shipped regression suite (``launch_configs/suites/regression.yaml``, or
 * ``cases_per_minute_local``: cases per wall minute with 2 local worker processes.
 * ``dask_speedup_2_workers``: wall time on 1 Dask worker / on 2 (target >= 1.6; the
   machine needs 2 free cores for it).
-* ``wall_s_local_2``, ``wall_s_dask_1``, ``wall_s_dask_2``: the wall times behind them (s).
+* ``wall_s_local_2``, ``wall_s_dask_1``, ``wall_s_dask_2``: the wall times behind them (s),
+  from the first case submitted to the last result stored: they include each worker's
+  start-up (importing the stack on its first case, several seconds) and the plots.
 * ``dask_same_results``: the Dask run's results equal the local run's (wall times aside).
 * ``planted_failures_total``: cases that must fail; ``planted_failures_detected``: of
   those, the ones that failed with their expected reason (target: all).
 * ``false_failures``: cases that must pass but failed (target 0).
+* ``free_cores_of_2``: 2 x the wall time of a busy loop alone / of two at once, measured
+  first (2.0 on an idle 2-core machine; near 1.0 when other work takes a core, and then no
+  speed-up above it can show).
 * ``replay_max_position_diff_m``: null here; the integration fills it from the replay
   benchmark (recorded EKF estimate vs the replayed one, over a recorded mission).
 
@@ -71,6 +76,29 @@ def burn(spec: CaseSpec, out_dir: Path) -> CaseResult:
         spec.case_id, spec.name, spec.digest(), "passed", None, "", (criterion,), spec.expect,
         spec.expect_reason, True, time.perf_counter() - started, "series.npz", asdict(spec),
     )  # fmt: skip
+
+
+def spin(seconds: float) -> float:
+    """Busy-loop for about ``seconds`` of CPU; gives the wall time it took."""
+    started = time.perf_counter()
+    deadline = time.process_time() + seconds
+    while time.process_time() < deadline:
+        pass
+    return time.perf_counter() - started
+
+
+def parallelism(seconds: float = 2.0) -> float:
+    """Cores free for two processes: 2 x (one busy loop alone) / (two at once), 2.0 on an idle 2-core machine."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        list(pool.map(spin, [0.1, 0.1]))  # both workers started
+        alone = pool.submit(spin, seconds).result()
+        started = time.perf_counter()
+        list(pool.map(spin, [seconds, seconds]))
+        both = time.perf_counter() - started
+    return 2 * alone / both
 
 
 def synthetic_cases(count: int, work: float) -> list[CaseSpec]:
@@ -133,10 +161,12 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         name, cases, run = "synthetic", synthetic_cases(args.synthetic, args.work), burn
     else:
         (name, cases), run = shipped_cases(args.suite, args.limit), None
+    free = parallelism()
     local_s, local = timed(cases, run, workers=2)
     report: dict[str, Any] = {
         "suite": name,
         "synthetic": bool(args.synthetic),
+        "free_cores_of_2": round(free, 2),
         "cases": len(cases),
         "cases_per_minute_local": round(60 * len(cases) / local_s, 2),
         "wall_s_local_2": round(local_s, 2),

@@ -255,7 +255,8 @@ def _execute(
     if folder is None:
         with tempfile.TemporaryDirectory(prefix="merrow-case-") as scratch:
             result, _ = _execute(spec, scratch, run, plots)
-            files = {path.name: path.read_bytes() for path in Path(scratch).iterdir() if path.is_file()}
+            root = Path(scratch)
+            files = {path.relative_to(root).as_posix(): path.read_bytes() for path in root.rglob("*") if path.is_file()}
         return result, files
     path = Path(folder)
     _empty(path)
@@ -323,6 +324,7 @@ def _store(folder: Path, result: CaseResult, files: dict[str, bytes] | None) -> 
     if files:
         _empty(folder)
         for name, data in files.items():
+            (folder / name).parent.mkdir(parents=True, exist_ok=True)
             write_atomic(folder / name, data)
     folder.mkdir(parents=True, exist_ok=True)
     text = json.dumps(result.to_json(), indent=1) + "\n"

@@ -68,6 +68,8 @@ def fly(spec: CaseSpec, out_dir: Path) -> CaseResult:
     }
     assert set(series) == set(SERIES_KEYS)
     np.savez(out_dir / "series.npz", **series)
+    (out_dir / "logs").mkdir()
+    (out_dir / "logs" / "run.txt").write_text(spec.name)
     limit = spec.criteria.get("tracking_max_error", 1.0)
     value = float(tracking.max())
     criteria = (
@@ -282,6 +284,7 @@ def test_a_dask_cluster_gives_the_report_of_the_local_run(tmp_path: Path) -> Non
     assert report_data("circles", remote.results)["cases"][4]["reason"] == "error:ValueError"
     for spec in specs[:4]:  # the series and plots came back from the workers
         assert (case_folder(tmp_path / "dask", spec.case_id) / PLOT_FILE).is_file()
+        assert (case_folder(tmp_path / "dask", spec.case_id) / "logs" / "run.txt").read_text() == spec.name
         with np.load(case_folder(tmp_path / "local", spec.case_id) / "series.npz") as a:
             with np.load(case_folder(tmp_path / "dask", spec.case_id) / "series.npz") as b:
                 assert all(np.array_equal(a[key], b[key]) for key in SERIES_KEYS)

@@ -16,7 +16,7 @@ import pytest
 from junitparser import Failure, JUnitXml
 
 from merrow.check.case import SERIES_KEYS, CaseResult, CaseSpec, Criterion, Verdict, as_expected
-from merrow.check.report_html import PLOT_FILE, html_report
+from merrow.check.report_html import PLOT_FILE, case_plots, html_report
 from merrow.check.reports import junit_xml, markdown_report, report_data, totals, write_reports
 
 CHROMIUM = os.environ.get("MERROW_CHROMIUM", "/usr/bin/chromium")
@@ -195,6 +195,23 @@ def test_plots_are_drawn_once_and_kept(tmp_path: Path) -> None:
     assert plot.read_bytes().startswith(b"\x89PNG")
     plot.write_bytes(b"kept")
     assert base64.b64encode(b"kept").decode() in html_report(SUITE, made, tmp_path)
+
+
+@pytest.mark.parametrize("n", [0, 1])
+def test_plots_of_a_short_flight_without_clearance_samples(n: int) -> None:
+    series = {
+        "t": np.arange(n) * 0.1,
+        "position": np.zeros((n, 3)),
+        "yaw": np.zeros(n),
+        "reference": np.zeros((n, 4)),
+        "tracking_error": np.zeros(n),
+        "estimate_error": np.zeros(n),
+        "thrust": np.zeros((n, 4)),
+        "saturated": np.ones(n, dtype=bool),
+        "clearance_t": np.zeros(0),
+        "clearance": np.zeros(0),
+    }
+    assert case_plots(series, "$unbalanced math", 0.5).startswith(b"\x89PNG")
 
 
 def test_an_unreadable_series_is_reported_not_raised(tmp_path: Path) -> None:

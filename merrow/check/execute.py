@@ -42,9 +42,10 @@ import signal
 import tempfile
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -54,6 +55,7 @@ from merrow.signals import checkpoint
 
 __all__ = [
     "RESULT_FILE",
+    "THREAD_LIMITS",
     "ClusterError",
     "Progress",
     "RunFunction",
@@ -333,10 +335,24 @@ def _store(folder: Path, result: CaseResult, files: dict[str, bytes] | None) -> 
 
 
 def _worker_init() -> None:
-    """Set up a local worker process: Ctrl-C is the parent's to handle; one BLAS thread, as on Dask."""
+    """Set up a local worker process: Ctrl-C is the parent's to handle (it stops the run)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    for name, value in THREAD_LIMITS.items():
-        os.environ.setdefault(name, value)
+
+
+@contextmanager
+def _thread_limits() -> Iterator[None]:
+    """:data:`THREAD_LIMITS` in the environment the worker processes start with (unless set already).
+
+    A spawned worker loads numpy before any initializer runs (it imports the parent's main
+    module), so the limits must be in the environment it starts with.
+    """
+    added = {name: value for name, value in THREAD_LIMITS.items() if name not in os.environ}
+    os.environ.update(added)
+    try:
+        yield
+    finally:
+        for name in added:
+            os.environ.pop(name, None)
 
 
 def _run_local(
@@ -349,6 +365,19 @@ def _run_local(
     finish: Callable[[int, CaseResult], None],
 ) -> None:
     """Run the cases in worker processes, at most ``workers`` in flight (so a dead worker names few suspects)."""
+    with _thread_limits():
+        _run_pool(cases, todo, out, workers, run, plots, finish)
+
+
+def _run_pool(
+    cases: Sequence[CaseSpec],
+    todo: list[int],
+    out: Path,
+    workers: int,
+    run: RunFunction | None,
+    plots: bool,
+    finish: Callable[[int, CaseResult], None],
+) -> None:
     context = multiprocessing.get_context("spawn")
 
     def new_pool() -> ProcessPoolExecutor:

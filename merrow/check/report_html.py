@@ -50,7 +50,8 @@ img { max-width: 100%; height: auto; }
 
 
 def _e(text: object) -> str:
-    return html.escape(str(text), quote=True)
+    """Escaped text; a control character (not allowed in HTML) shows as ``?``."""
+    return html.escape("".join(c if c.isprintable() or c in "\n\t" else "?" for c in str(text)), quote=True)
 
 
 def _expectation(result: CaseResult) -> str:

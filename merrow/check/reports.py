@@ -167,7 +167,7 @@ def junit_xml(suite: str, results: Sequence[CaseResult], wall_time: float | None
 
 def _cell(text: str) -> str:
     """Text safe in a Markdown table cell (no pipe, no line break, no inline HTML)."""
-    text = " ".join(text.split())
+    text = "".join(c if c.isprintable() else "?" for c in " ".join(text.split()))
     for char in "\\|<>*_`[]":
         text = text.replace(char, "\\" + char)
     return text

@@ -21,6 +21,7 @@ import pytest
 from merrow.check.case import SERIES_KEYS, CaseResult, CaseSpec, Criterion, Verdict, as_expected
 from merrow.check.execute import (
     RESULT_FILE,
+    THREAD_LIMITS,
     ClusterError,
     SuiteRun,
     case_folder,
@@ -307,3 +308,23 @@ def test_a_stop_signal_ends_the_worker_processes_and_keeps_the_stored_results(tm
     assert multiprocessing.active_children() == []
     assert stored_result(case_folder(tmp_path, "case-0"), specs[0]) is not None
     assert all(stored_result(case_folder(tmp_path, s.case_id), s) is None for s in specs[1:])
+
+
+def threads(spec: CaseSpec, out_dir: Path) -> CaseResult:
+    """A case whose message is the thread limits its process started with (before numpy read them)."""
+    result = fly(spec, out_dir)
+    started_with = dict(
+        entry.split("=", 1) for entry in Path("/proc/self/environ").read_text().split("\0") if "=" in entry
+    )
+    limits = {name: started_with.get(name) for name in THREAD_LIMITS}
+    return replace(result, message=json.dumps(limits, sort_keys=True))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="needs /proc (Linux)")
+def test_worker_processes_start_with_one_blas_thread_as_dask_workers_do(tmp_path: Path) -> None:
+    before = {name: os.environ.get(name) for name in THREAD_LIMITS}
+    outcome = run_suite(cases(2), tmp_path, workers=2, run=threads, plots=False)
+    expected = {name: os.environ.get(name, value) for name, value in THREAD_LIMITS.items()}
+    assert [json.loads(r.message) for r in outcome.results] == [expected, expected]
+    assert {name: os.environ.get(name) for name in THREAD_LIMITS} == before

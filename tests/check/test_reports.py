@@ -173,6 +173,7 @@ def test_markdown_has_a_row_per_case_and_escapes_the_suite(tmp_path: Path) -> No
     assert "<script>" not in text
     assert "| inside the pile | failed | fail (planning:goal\\_in\\_collision) | yes |" in text
     assert "MISS tracking\\_max\\_error 0.9 m" in text
+    assert "| drift ? bell |" in text
 
 
 @pytest.mark.slow
@@ -185,6 +186,7 @@ def test_html_is_self_contained_and_escaped(tmp_path: Path) -> None:
     assert "http://" not in page and "https://" not in page and "url(" not in page
     assert page.count('src="data:image/png;base64,') == 4  # every case that flew
     assert 'did not fly: <span class="reason">planning:goal_in_collision</span>' in page
+    assert "drift ? bell" in page and "\x07" not in page
     assert all((tmp_path / "cases" / r.case_id / PLOT_FILE).is_file() for r in made if r.series)
 
 

@@ -328,3 +328,19 @@ def test_worker_processes_start_with_one_blas_thread_as_dask_workers_do(tmp_path
     expected = {name: os.environ.get(name, value) for name, value in THREAD_LIMITS.items()}
     assert [json.loads(r.message) for r in outcome.results] == [expected, expected]
     assert {name: os.environ.get(name) for name in THREAD_LIMITS} == before
+
+
+@pytest.mark.slow
+def test_a_case_that_kills_its_dask_worker_fails_alone(tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    import dask
+
+    specs = cases(3)
+    specs[0] = replace(specs[0], fly={**specs[0].fly, "die": True})
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+        with distributed.LocalCluster(
+            n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None
+        ) as cluster:
+            outcome = run_suite(specs, tmp_path, cluster=cluster.scheduler_address, run=fly, plots=False)
+    assert [r.reason for r in outcome.results] == ["error:KilledWorker", None, "tracking_max_error"]
+    assert not outcome.results[0].as_expected and outcome.results[0].series is None

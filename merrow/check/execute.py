@@ -39,6 +39,7 @@ import multiprocessing
 import os
 import shutil
 import signal
+import socket
 import tempfile
 import time
 from collections import deque
@@ -470,8 +471,18 @@ def connect(address: str, timeout: float = 10.0) -> Any:
         raise ClusterError(
             "running on a Dask cluster needs merrow's check packages: pip install 'merrow[check]'"
         ) from None
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.comm.registry import get_backend
+
     from merrow import __version__
 
+    try:  # a bad or unreachable address is told before a Client exists (a failed one complains when collected)
+        scheme, location = parse_address(address, strict=False)
+        get_backend(scheme)  # a known protocol
+        if scheme == "tcp":
+            socket.create_connection(parse_host_port(location), timeout=timeout).close()
+    except (OSError, ValueError) as exc:
+        raise ClusterError(f"cannot reach the Dask scheduler at {address} ({type(exc).__name__}: {exc})") from None
     try:
         client = Client(address, timeout=timeout, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:

@@ -225,6 +225,9 @@ def test_an_unreachable_cluster_is_named(tmp_path: Path) -> None:
         connect(address, timeout=1.0)
     with pytest.raises(ClusterError, match=address):
         run_suite(cases(1), tmp_path, cluster=address, run=fly, connect_timeout=1.0, plots=False)
+    for bad, why in (("http://127.0.0.1:8786", "unknown address scheme"), ("scheduler", "missing port")):
+        with pytest.raises(ClusterError, match=why):
+            connect(bad, timeout=1.0)
 
 
 @pytest.mark.slow

@@ -4,7 +4,8 @@
 ``OUT/cases/<case_id>/`` (emptied first) and stores its
 :class:`~merrow.check.case.CaseResult` there as ``result.json`` (written atomically,
 last, so a stored result always has its series and the report's plots beside it; the
-plots are drawn where the case ran). A rerun on the same folder reuses a stored result whose ``digest`` is the
+plots are drawn where the case ran), with what the stack logged while it ran in
+``case.log``. A rerun on the same folder reuses a stored result whose ``digest`` is the
 spec's (the spec changed: it runs again) and reruns the cases whose run raised or whose
 worker died; ``resume=False`` runs everything again.
 
@@ -55,6 +56,7 @@ from merrow.check.case import CaseResult, CaseSpec
 from merrow.signals import checkpoint
 
 __all__ = [
+    "LOG_FILE",
     "RESULT_FILE",
     "THREAD_LIMITS",
     "ClusterError",
@@ -77,6 +79,9 @@ Progress = Callable[[int, int, CaseResult], None]
 
 RESULT_FILE = "result.json"
 """A case's stored result in its folder."""
+
+LOG_FILE = "case.log"
+"""What was logged (warnings and up) while the case ran, in its folder; absent when nothing was."""
 
 THREAD_LIMITS = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 """What a Dask nanny sets in its workers (``distributed.nanny.pre-spawn-environ``); local workers do the same."""
@@ -264,10 +269,18 @@ def _execute(
     path = Path(folder)
     _empty(path)
     started = time.perf_counter()
+    # What the stack logs while the case runs goes to the case's folder, not over the progress bar.
+    handler = logging.FileHandler(path / LOG_FILE, encoding="utf-8", delay=True)
+    handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    root = logging.getLogger()
+    root.addHandler(handler)
     try:
         result = _resolve(run)(spec, path)
     except (Exception, SystemExit) as exc:  # one broken case must not lose the suite
         result = error_result(spec, type(exc).__name__, str(exc) or repr(exc), time.perf_counter() - started)
+    finally:
+        root.removeHandler(handler)
+        handler.close()
     if plots and result.series is not None:
         _plot(result, path)
     return result, {}

@@ -9,12 +9,14 @@ from pathlib import Path
 
 import pytest
 import typer
+import yaml
 from test_execute import cases, fly
 from typer.testing import CliRunner
 
 from merrow.check.command import EXIT_ALL_EXPECTED, EXIT_UNEXPECTED, check_cases, worker_problem
 from merrow.check.reports import REPORT_FILES
 from merrow.cli import app
+from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 
 
 @pytest.mark.slow
@@ -62,3 +64,46 @@ def test_the_command_refuses_a_missing_suite_file(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["check", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "out")])
     assert result.exit_code == 2
     assert "missing.yaml" in result.output
+
+
+@pytest.mark.slow
+def test_the_command_on_a_suite_file_exits_0_then_1_when_a_case_is_not_as_expected(tmp_path: Path) -> None:
+    pytest.importorskip("merrow.check.suite")
+    pytest.importorskip("merrow.check.runner")
+    scenarios = LAUNCH_CONFIGS_DIR / "scenarios"
+    suite = {
+        "kind": "suite",
+        "name": "quick",
+        "cases": [
+            {
+                "name": "goal_inside_monopile",
+                "scenario": str(scenarios / "monopile.yaml"),
+                "goals": [[0.0, 0.0, 20.0, 0.0]],
+                "expect": {"fail": "planning:goal_in_collision"},
+            },
+            {
+                "name": "waypoint_into_wall",
+                "scenario": str(scenarios / "harbour_wall.yaml"),
+                "start": [3.0, 0.0, 4.0, 180.0],
+                "waypoints": [[0.3, 0.0, 4.0, 180.0]],
+                "expect": {"fail": "trajectory:in_collision"},
+            },
+        ],
+    }
+    path = tmp_path / "quick.yaml"
+    path.write_text(yaml.safe_dump(suite))
+    out = tmp_path / "out"
+    result = CliRunner().invoke(app, ["check", str(path), "--out", str(out), "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    report = json.loads((out / "report.json").read_text())
+    assert report["suite"] == "quick" and report["totals"]["as_expected"] == 2
+    assert [case["reason"] for case in report["cases"]] == ["planning:goal_in_collision", "trajectory:in_collision"]
+    suite["cases"][0]["expect"] = "pass"
+    path.write_text(yaml.safe_dump(suite))
+    result = CliRunner().invoke(app, ["check", str(path), "--out", str(out), "--workers", "1"])
+    assert result.exit_code == 1, result.output
+    report = json.loads((out / "report.json").read_text())
+    assert report["totals"]["unexpected"] == 1 and report["totals"]["reused"] == 1  # the unchanged case
+    assert "goal_inside_monopile" in result.output
+    bad = CliRunner().invoke(app, ["check", str(path), "--out", str(out), "--set", "cases.0.nope=1"])
+    assert bad.exit_code == 2

@@ -8,6 +8,7 @@ series a real case writes and judges its tracking error against the case's thres
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import socket
@@ -20,6 +21,7 @@ import pytest
 
 from merrow.check.case import SERIES_KEYS, CaseResult, CaseSpec, Criterion, Verdict, as_expected
 from merrow.check.execute import (
+    LOG_FILE,
     RESULT_FILE,
     THREAD_LIMITS,
     ClusterError,
@@ -48,6 +50,7 @@ def fly(spec: CaseSpec, out_dir: Path) -> CaseResult:
     if options.get("signal"):
         os.kill(os.getpid(), getattr(signal, options["signal"]))
     time.sleep(options.get("sleep", 0.0))
+    logging.getLogger("merrow.control.mpc").warning("solve overran its deadline in %s", spec.case_id)
     rng = np.random.default_rng(spec.seed)
     n = 120
     t = np.arange(n) * 0.1
@@ -144,6 +147,8 @@ def test_in_process_run_stores_every_result_in_order(tmp_path: Path) -> None:
         assert set(np.load(folder / "series.npz").files) == set(SERIES_KEYS)
     assert [r.verdict for r in outcome.results] == ["passed", "passed", "failed", "passed"]
     assert all(r.as_expected for r in outcome.results)
+    log = (case_folder(tmp_path, "case-2") / LOG_FILE).read_text()
+    assert log == "WARNING merrow.control.mpc: solve overran its deadline in case-2\n"
 
 
 def test_resume_reuses_stored_results_and_reruns_changed_specs(tmp_path: Path) -> None:
@@ -289,6 +294,7 @@ def test_a_dask_cluster_gives_the_report_of_the_local_run(tmp_path: Path) -> Non
     for spec in specs[:4]:  # the series and plots came back from the workers
         assert (case_folder(tmp_path / "dask", spec.case_id) / PLOT_FILE).is_file()
         assert (case_folder(tmp_path / "dask", spec.case_id) / "logs" / "run.txt").read_text() == spec.name
+        assert spec.case_id in (case_folder(tmp_path / "dask", spec.case_id) / LOG_FILE).read_text()
         with np.load(case_folder(tmp_path / "local", spec.case_id) / "series.npz") as a:
             with np.load(case_folder(tmp_path / "dask", spec.case_id) / "series.npz") as b:
                 assert all(np.array_equal(a[key], b[key]) for key in SERIES_KEYS)

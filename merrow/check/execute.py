@@ -263,8 +263,8 @@ def _execute(
     if folder is None:
         with tempfile.TemporaryDirectory(prefix="merrow-case-") as scratch:
             result, _ = _execute(spec, scratch, run, plots)
-            root = Path(scratch)
-            files = {path.relative_to(root).as_posix(): path.read_bytes() for path in root.rglob("*") if path.is_file()}
+            base = Path(scratch)
+            files = {path.relative_to(base).as_posix(): path.read_bytes() for path in base.rglob("*") if path.is_file()}
         return result, files
     path = Path(folder)
     _empty(path)
@@ -272,14 +272,14 @@ def _execute(
     # What the stack logs while the case runs goes to the case's folder, not over the progress bar.
     handler = logging.FileHandler(path / LOG_FILE, encoding="utf-8", delay=True)
     handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
-    root = logging.getLogger()
-    root.addHandler(handler)
+    logs = logging.getLogger()
+    logs.addHandler(handler)
     try:
         result = _resolve(run)(spec, path)
     except (Exception, SystemExit) as exc:  # one broken case must not lose the suite
         result = error_result(spec, type(exc).__name__, str(exc) or repr(exc), time.perf_counter() - started)
     finally:
-        root.removeHandler(handler)
+        logs.removeHandler(handler)
         handler.close()
     if plots and result.series is not None:
         _plot(result, path)

@@ -18,8 +18,9 @@ Runs the shipped regression suite (``launch_configs/suites/regression.yaml``, or
 * ``free_cores_of_2``: 2 x the wall time of a busy loop alone / of two at once, measured
   first (2.0 on an idle 2-core machine; near 1.0 when other work takes a core, and then no
   speed-up above it can show).
-* ``replay_max_position_diff_m``: null here; the integration fills it from the replay
-  benchmark (recorded EKF estimate vs the replayed one, over a recorded mission).
+* ``replay_cases``, ``replay_max_position_diff_m``: the local run's flown EKF cases, each
+  replayed from its ``log.mcap`` (``merrow.replay.replay_log``), and the largest distance
+  (m) between a recorded and a replayed EKF position (0 when the replay is exact).
 
 ``--synthetic N`` runs N stand-in cases instead (a fixed amount of CPU work each, about
 ``--work`` s, and a series), to measure the executor alone; the output then says
@@ -117,10 +118,30 @@ def shipped_cases(path: Path | None, limit: int | None) -> tuple[str, list[CaseS
     return suite.name, cases[:limit] if limit else cases
 
 
-def timed(cases: Sequence[CaseSpec], run: Callable[..., Any] | None, **where: Any) -> tuple[float, list[CaseResult]]:
+def timed(
+    cases: Sequence[CaseSpec],
+    run: Callable[..., Any] | None,
+    after: Callable[[Path, list[CaseResult]], Any] | None = None,
+    **where: Any,
+) -> tuple[float, list[CaseResult]]:
     with tempfile.TemporaryDirectory(prefix="merrow-suite-bench-") as out:
         outcome = run_suite(cases, Path(out), run=run, resume=False, **where)
+        if after is not None:
+            after(Path(out), list(outcome.results))
     return outcome.wall_time, list(outcome.results)
+
+
+def replayed(out: Path, results: Sequence[CaseResult], into: dict[str, Any]) -> None:
+    """Replay the EKF of every flown EKF case from its ``log.mcap``; the largest position difference to its record."""
+    from merrow.replay import replay_log
+
+    diffs = [
+        replay_log(out / "cases" / r.case_id / "log.mcap").max_position_diff_m
+        for r in results
+        if r.series is not None and r.spec["estimator"] == "ekf"
+    ]
+    into["replay_cases"] = len(diffs)
+    into["replay_max_position_diff_m"] = max(diffs) if diffs else None
 
 
 def on_dask(cases: Sequence[CaseSpec], run: Callable[..., Any] | None, workers: int) -> tuple[float, list[CaseResult]]:
@@ -162,7 +183,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     else:
         (name, cases), run = shipped_cases(args.suite, args.limit), None
     free = parallelism()
-    local_s, local = timed(cases, run, workers=2)
+    replay: dict[str, Any] = {"replay_cases": 0, "replay_max_position_diff_m": None}
+    keep = None if args.synthetic else (lambda out, results: replayed(out, results, replay))
+    local_s, local = timed(cases, run, keep, workers=2)
     report: dict[str, Any] = {
         "suite": name,
         "synthetic": bool(args.synthetic),
@@ -183,7 +206,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     else:
         report["dask_speedup_2_workers"] = None
     report |= planted(local) if not args.synthetic else {}
-    report["replay_max_position_diff_m"] = None  # from the replay benchmark, filled at integration
+    report |= replay
     return report
 
 

@@ -25,6 +25,7 @@ re-checked against the same planner (bounds, depth limits, margin).
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -234,14 +235,21 @@ def build_reference(spec: CaseSpec, scenario: ScenarioConfig, planner: PathPlann
     raise CaseProblemError("config:fly", f"fly: expected goals, waypoints or trajectory, got {kind!r}")
 
 
-def fly(spec: CaseSpec, scenario: ScenarioConfig, scene: Any, reference: Trajectory) -> FlightRecord:
+def fly(
+    spec: CaseSpec, scenario: ScenarioConfig, scene: Any, reference: Trajectory, log_dir: Path | None = None
+) -> FlightRecord:
     """Fly the reference plus the settle time in the closed-loop simulator and record it.
 
     The simulator, controller and estimator are built as ``merrow sim`` builds them
     (:mod:`merrow.wiring`), seeded with the case's seed; the depth camera is off (nothing
-    maps during the flight), contact and clearance are measured.
+    maps during the flight), contact and clearance are measured. With ``log_dir`` the
+    flight's run log (``log.mcap``, every channel of :mod:`merrow.sim.mcap_recorder`) and
+    the scenario it flew (``config.resolved.yaml``, what ``merrow replay`` reads) go there.
     """
+    from merrow import __version__
+    from merrow.config.overrides import write_resolved
     from merrow.control.mpc import MPCController
+    from merrow.sim.recording import MCAP_NAME, McapRecorder
     from merrow.sim.simulator import Simulator, SimulatorSettings
     from merrow.wiring import controller_rate, make_controller, make_estimator
 
@@ -257,6 +265,31 @@ def fly(spec: CaseSpec, scenario: ScenarioConfig, scene: Any, reference: Traject
     if isinstance(simulator.controller, MPCController):
         simulator.controller.trajectory = reference  # the MPC previews the reference over its horizon
     simulator.setup(scene)
+    recorder = None
+    if log_dir is not None:
+        log_dir.mkdir(parents=True, exist_ok=True)
+        write_resolved(scenario, log_dir, __version__)
+        recorder = McapRecorder(log_dir / MCAP_NAME)
+        run = {"run_kind": "check", "case": spec.case_id, "controller": spec.controller, "estimator": spec.estimator}
+        recorder.attach(simulator, run)
+        recorder.write_scene(scene.structure_meshes())
+    try:
+        record = _flight(spec, scenario, scene, reference, simulator, rate, recorder)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    return record
+
+
+def _flight(
+    spec: CaseSpec,
+    scenario: ScenarioConfig,
+    scene: Any,
+    reference: Trajectory,
+    simulator: Any,
+    rate: float,
+    recorder: Any,
+) -> FlightRecord:
     end = float(reference.start_time + reference.duration)
     steps = int(round((end + spec.settle_time) / simulator.dt))
     period = max(1, int(round(1.0 / (rate * simulator.dt))))
@@ -271,6 +304,8 @@ def fly(spec: CaseSpec, scenario: ScenarioConfig, scene: Any, reference: Traject
             result = simulator.step(reference)
         except FloatingPointError as exc:  # the vehicle state blew up: a problem of the case's setup
             raise CaseProblemError("simulation:diverged", str(exc)) from None
+        if recorder is not None:
+            recorder(result)
         if k % clearance_every == 0:
             clearance_t.append(result.t)
             clearance.append(float(scene.vehicle_clearance(Pose.from_eta(result.eta), size)))

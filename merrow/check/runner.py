@@ -17,7 +17,9 @@ values on any machine (the wall time aside). A case that cannot run comes back a
   (the vehicle's state became non-finite).
 
 A flown case is judged on :mod:`merrow.check.criteria`; its time series
-(:data:`~merrow.check.case.SERIES_KEYS`) go to ``out_dir/series.npz``.
+(:data:`~merrow.check.case.SERIES_KEYS`) go to ``out_dir/series.npz``, its run log to
+``out_dir/log.mcap`` beside the scenario it flew (``config.resolved.yaml``), so
+``merrow replay`` re-runs its estimator.
 """
 
 from __future__ import annotations
@@ -119,7 +121,7 @@ def run_case(spec: CaseSpec, out_dir: Path) -> CaseResult:
         world = build_map(spec, scenario, scene, start)
         planner = make_planner(world, scenario, spec.seed)
         reference = build_reference(spec, scenario, planner, start)
-        record = fly(spec, scenario, scene, reference)
+        record = fly(spec, scenario, scene, reference, Path(out_dir))
     except CaseProblemError as problem:
         logger.info("case %s cannot run: %s", spec.case_id, problem)
         return _result(spec, started, problem.reason, problem.message)

@@ -352,3 +352,37 @@ def test_a_case_that_kills_its_dask_worker_fails_alone(tmp_path: Path) -> None:
             outcome = run_suite(specs, tmp_path, cluster=cluster.scheduler_address, run=fly, plots=False)
     assert [r.reason for r in outcome.results] == ["error:KilledWorker", None, "tracking_max_error"]
     assert not outcome.results[0].as_expected and outcome.results[0].series is None
+
+
+@pytest.mark.slow
+def test_real_cases_on_a_dask_cluster_give_the_local_report(tmp_path: Path) -> None:
+    """The shipped stack itself (OMPL, ruckig, PD, EKF) on 2 Dask worker processes and in process."""
+    from merrow.launch_configs import LAUNCH_CONFIGS_DIR
+
+    monopile = str(LAUNCH_CONFIGS_DIR / "scenarios" / "monopile.yaml")
+    plain = CaseSpec(
+        case_id="sideways",
+        name="sideways",
+        scenario=monopile,
+        fly={"kind": "goals", "poses": [[-10.0, 1.5, 20.0, 0.0]]},
+        controller="pd",
+        estimator="ekf",
+        seed=3,
+        settle_time=2.0,
+    )
+    inside = replace(plain, case_id="inside", name="inside", fly={"kind": "goals", "poses": [[0.0, 0.0, 20.0, 0.0]]})
+    specs = [plain, inside]
+    local = run_suite(specs, tmp_path / "local", workers=1, plots=False)
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None) as cluster:
+        remote = run_suite(specs, tmp_path / "dask", cluster=cluster.scheduler_address, plots=False)
+    for outcome, folder in ((local, tmp_path / "local"), (remote, tmp_path / "dask")):
+        write_reports("real", outcome.results, folder, outcome.reused, outcome.wall_time, html=False)
+    local_report = json.loads((tmp_path / "local" / "report.json").read_text())
+    assert [case["reason"] for case in local_report["cases"]] == [None, "planning:goal_in_collision"]
+    assert without_wall_times(json.loads((tmp_path / "dask" / "report.json").read_text())) == without_wall_times(
+        local_report
+    )
+    with np.load(case_folder(tmp_path / "local", "sideways") / "series.npz") as a:
+        with np.load(case_folder(tmp_path / "dask", "sideways") / "series.npz") as b:
+            assert all(np.array_equal(a[key], b[key]) for key in SERIES_KEYS)
+    assert (case_folder(tmp_path / "dask", "sideways") / "log.mcap").stat().st_size > 0  # the run log came back

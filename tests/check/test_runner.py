@@ -18,6 +18,7 @@ from merrow.check.case import SERIES_KEYS, CaseResult, CaseSpec
 from merrow.check.criteria import CRITERIA, DEFAULT_THRESHOLDS
 from merrow.check.runner import SERIES_NAME, run_case
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
+from merrow.replay import replay_log
 
 MONOPILE = str(LAUNCH_CONFIGS_DIR / "scenarios" / "monopile.yaml")
 HARBOUR = str(LAUNCH_CONFIGS_DIR / "scenarios" / "harbour_wall.yaml")
@@ -68,6 +69,8 @@ def test_plain_flight_meets_every_criterion_and_writes_its_series(tmp_path: Path
         assert np.max(series["tracking_error"]) == pytest.approx(measured["tracking_max_error"])
         assert np.allclose(series["position"][-1], [-10.0, 1.5, 20.0], atol=0.3)
     assert CaseResult.from_json(json.loads(json.dumps(result.to_json()))) == result
+    replayed = replay_log(tmp_path / "log.mcap")  # the case's run log, beside the scenario it flew
+    assert replayed.states_compared > 50 and replayed.max_position_diff_m < 1e-9
 
 
 def test_same_spec_gives_the_same_values(tmp_path: Path) -> None:

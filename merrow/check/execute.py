@@ -25,8 +25,8 @@ they come back in the order of ``cases``. A case whose run raises becomes a fail
 with reason ``error:<ExceptionType>`` and the message; a worker process that dies (a
 crash in native code, killed) fails the case it was running with ``error:WorkerDied``
 (local: the cases that were in flight with it are rerun alone first, to find which one
-it was) or ``error:KilledWorker`` (Dask, after its retries on other workers). Such results
-are never as expected.
+it was) or ``error:KilledWorker`` (Dask, after its retries on other workers; the cases
+Dask blamed with it are rerun alone first, too). Such results are never as expected.
 
 Stopping (SIGINT/SIGTERM, see :mod:`merrow.signals`): the stop is taken between cases at
 :func:`~merrow.signals.checkpoint`; running cases are abandoned (worker processes ended,
@@ -525,17 +525,26 @@ def _run_dask(
     finish: Callable[[int, CaseResult, dict[str, bytes]], None],
     timeout: float,
 ) -> None:
-    """Submit every case to the cluster and store each result as it comes back."""
+    """Submit every case to the cluster and store each result as it comes back.
+
+    Dask blames every task a dying worker held (the one running and those queued behind
+    it), so a case that came back as ``KilledWorker`` runs again alone once the others are
+    done: only the case that kills its worker when alone keeps the error.
+    """
     import uuid
+
+    from distributed import KilledWorker
 
     client = connect(address, timeout) if isinstance(address, str) else address
     tag = uuid.uuid4().hex[:8]
     futures: dict[Any, int] = {}
-    try:
-        for index in todo:
-            spec = cases[index]
-            key = f"merrow-check-{spec.case_id}-{tag}"
-            futures[client.submit(_execute, spec, None, run, plots, key=key, pure=False)] = index
+
+    def submit(index: int, attempt: str) -> None:
+        spec = cases[index]
+        key = f"merrow-check-{spec.case_id}-{tag}{attempt}"
+        futures[client.submit(_execute, spec, None, run, plots, key=key, pure=False)] = index
+
+    def collect(suspects: list[int] | None) -> None:
         while futures:
             checkpoint()
             finished = [future for future in futures if future.done()]
@@ -545,11 +554,25 @@ def _run_dask(
                 index = futures.pop(future)
                 try:
                     result, files = future.result()
-                except Exception as exc:  # KilledWorker, or the task could not be sent
+                except KilledWorker as exc:
+                    if suspects is not None:
+                        suspects.append(index)
+                    else:
+                        finish(index, error_result(cases[index], "KilledWorker", str(exc) or repr(exc)), {})
+                except Exception as exc:  # the task could not be sent, or its result not read
                     message = str(exc) or repr(exc)
                     finish(index, error_result(cases[index], type(exc).__name__, message), {})
                 else:
                     finish(index, result, files)
+
+    try:
+        for index in todo:
+            submit(index, "")
+        suspects: list[int] = []
+        collect(suspects)
+        for index in sorted(suspects):
+            submit(index, "-alone")
+            collect(None)
     finally:
         if futures:
             client.cancel(list(futures))

@@ -457,13 +457,18 @@ def _submit(
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
     """Shut the pool down without waiting for running cases (a stop abandons them)."""
-    processes = list(getattr(pool, "_processes", {}).values())
+    processes = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
+    # a worker the pool started while shutting down is ended too
+    processes += [p for p in (getattr(pool, "_processes", None) or {}).values() if p not in processes]
     for process in processes:
         if process.is_alive():
             process.terminate()
     for process in processes:
         process.join(timeout=5)
+        if process.is_alive():  # ignored SIGTERM (stuck in native code): SIGKILL
+            process.kill()
+            process.join(timeout=5)
 
 
 def _worker_version() -> str:

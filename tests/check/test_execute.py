@@ -307,14 +307,17 @@ def test_a_stop_signal_ends_the_worker_processes_and_keeps_the_stored_results(tm
     specs = cases(4, sleep=60.0)
     specs[0] = replace(specs[0], fly={"kind": "waypoints"})  # done at once; the others would take a minute
 
+    before = set(multiprocessing.active_children())  # an earlier test's processes may still be ending
+    stopped: list[float] = []
+
     def stop_after_first(done: int, total: int, result: CaseResult) -> None:
+        stopped.append(time.monotonic())
         os.kill(os.getpid(), signal.SIGTERM)
 
-    started = time.monotonic()
     with stop_signals(), pytest.raises(KeyboardInterrupt):
         run_suite(specs, tmp_path, workers=2, run=fly, progress=stop_after_first, plots=False)
-    assert time.monotonic() - started < 30.0  # the running cases were abandoned, not waited for
-    assert multiprocessing.active_children() == []
+    assert time.monotonic() - stopped[0] < 30.0  # the running cases (60 s each) were abandoned, not waited for
+    assert set(multiprocessing.active_children()) - before == set()
     assert stored_result(case_folder(tmp_path, "case-0"), specs[0]) is not None
     assert all(stored_result(case_folder(tmp_path, s.case_id), s) is None for s in specs[1:])
 

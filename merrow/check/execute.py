@@ -530,11 +530,13 @@ def _run_dask(
     finish: Callable[[int, CaseResult, dict[str, bytes]], None],
     timeout: float,
 ) -> None:
-    """Submit every case to the cluster and store each result as it comes back.
+    """Run the cases on the cluster and store each result as it comes back.
 
-    Dask blames every task a dying worker held (the one running and those queued behind
-    it), so a case that came back as ``KilledWorker`` runs again alone once the others are
-    done: only the case that kills its worker when alone keeps the error.
+    As many cases are in flight as the cluster has worker threads (looked up as cases
+    finish): a case handed to a busy worker would wait there behind a long one while
+    another worker idles. Dask blames every task a dying worker held, so a case that came
+    back as ``KilledWorker`` runs again alone once the others are done: only the case that
+    kills its worker when alone keeps the error.
     """
     import uuid
 
@@ -549,9 +551,12 @@ def _run_dask(
         key = f"merrow-check-{spec.case_id}-{tag}{attempt}"
         futures[client.submit(_execute, spec, None, run, plots, key=key, pure=False)] = index
 
-    def collect(suspects: list[int] | None) -> None:
-        while futures:
+    def collect(pending: list[int], suspects: list[int] | None) -> None:
+        while futures or pending:
             checkpoint()
+            capacity = max(1, sum(client.nthreads().values()))
+            while pending and len(futures) < capacity:
+                submit(pending.pop(0), "")
             finished = [future for future in futures if future.done()]
             if not finished:
                 time.sleep(_POLL)
@@ -571,13 +576,11 @@ def _run_dask(
                     finish(index, result, files)
 
     try:
-        for index in todo:
-            submit(index, "")
         suspects: list[int] = []
-        collect(suspects)
+        collect(list(todo), suspects)
         for index in sorted(suspects):
             submit(index, "-alone")
-            collect(None)
+            collect([], None)
     finally:
         if futures:
             client.cancel(list(futures))

@@ -34,11 +34,11 @@ import numpy as np
 from merrow.config import ConfigError, MissionConfig, RuntimeConfig, ScenarioConfig, load_config, load_vehicle
 from merrow.config.vehicle import VehicleConfig
 from merrow.frames import FloatArray, wrap_angle
+from merrow.recover import MCAP_MAGIC
 
 __all__ = ["ReplayError", "ReplayResult", "replay_log", "write_replay"]
 
 RUN_CONFIG = "config.resolved.yaml"
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
 _SENSOR_TOPICS = (
     "/sensors/imu",
     "/sensors/pressure",
@@ -136,10 +136,10 @@ def _read(path: Path) -> _Log:
 
     try:
         with open(path, "rb") as fh:
-            head = fh.read(len(_MCAP_MAGIC))
+            head = fh.read(len(MCAP_MAGIC))
     except OSError as exc:
         raise ReplayError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    if head != _MCAP_MAGIC:
+    if head != MCAP_MAGIC:
         raise ReplayError(f"{path}: not an MCAP file (expected a log.mcap written by merrow)")
     log = _Log({}, [], [], {}, {}, {})
     channels: dict[int, str] = {}

@@ -303,35 +303,10 @@ def _empty(folder: Path) -> None:
 
 
 def write_atomic(path: Path, data: bytes) -> None:
-    """Write a file atomically, as :func:`merrow.sim.recording.atomic_write` does (without importing the simulator).
+    """Write ``data`` to ``path`` atomically (:func:`merrow.sim.run_files.atomic_write`)."""
+    from merrow.sim.run_files import atomic_write
 
-    The data goes to a temporary file in the same folder, synced and renamed over ``path``
-    (a reader never sees a partial file); the new file gets the mode the umask gives.
-    """
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            mask = os.umask(0o022)
-            os.umask(mask)
-            os.fchmod(fh.fileno(), 0o666 & ~mask)
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    try:  # the rename survives a power loss
-        folder = os.open(path.parent, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(folder)
-    except OSError:  # some file systems cannot sync a folder
-        pass
-    finally:
-        os.close(folder)
+    atomic_write(path, lambda fh: fh.write(data))
 
 
 def _store(folder: Path, result: CaseResult, files: dict[str, bytes] | None) -> CaseResult:

@@ -1,0 +1,1 @@
+"""Tuning the stack's settings of a vehicle file with Optuna studies over case suites (``merrow tune``)."""

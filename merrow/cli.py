@@ -32,6 +32,7 @@ from merrow.cli_support import (
     output_folder,
     require_extra,
 )
+from merrow.cli_tune import tune
 from merrow.config import ConfigError, MissionConfig, load_config
 from merrow.config.overrides import write_resolved
 from merrow.signals import checkpoint, hold_signals
@@ -478,6 +479,7 @@ def recover(
 
 
 app.command()(replay)
+app.command()(tune)
 
 
 @app.command()

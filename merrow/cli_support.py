@@ -91,7 +91,12 @@ SetOption = Annotated[
 ]
 
 
-EXTRAS = {"sim": ("trimesh", "foxglove", "matplotlib"), "console": ("viser",), "check": ("distributed",)}
+EXTRAS = {
+    "sim": ("trimesh", "foxglove", "matplotlib"),
+    "console": ("viser",),
+    "check": ("distributed",),
+    "tune": ("optuna",),
+}
 
 
 def require_extra(extra: str, what: str) -> None:

@@ -66,8 +66,13 @@ __all__ = [
     "case_folder",
     "connect",
     "error_result",
+    "execute_case",
     "run_suite",
+    "stop_pool",
+    "store_result",
     "stored_result",
+    "thread_limits",
+    "worker_init",
     "write_atomic",
 ]
 
@@ -206,7 +211,7 @@ def run_suite(
     def finish(index: int, result: CaseResult, files: dict[str, bytes] | None = None) -> None:
         nonlocal done
         # What the reports and a resumed run see: the result as stored (JSON lists, not tuples).
-        results[index] = _store(case_folder(out, cases[index].case_id), result, files)
+        results[index] = store_result(case_folder(out, cases[index].case_id), result, files)
         done += 1
         if progress is not None:
             progress(done, len(cases), result)
@@ -221,7 +226,7 @@ def run_suite(
         for index in todo:
             checkpoint()
             spec = cases[index]
-            finish(index, _execute(spec, str(case_folder(out, spec.case_id)), run, plots)[0])
+            finish(index, execute_case(spec, str(case_folder(out, spec.case_id)), run, plots)[0])
     else:
         count = min(workers, len(todo))
         where = f"{count} local worker processes"
@@ -256,13 +261,13 @@ def _resolve(run: RunFunction | None) -> RunFunction:
     return run_case  # type: ignore[no-any-return, unused-ignore]
 
 
-def _execute(
+def execute_case(
     spec: CaseSpec, folder: str | None, run: RunFunction | None, plots: bool
 ) -> tuple[CaseResult, dict[str, bytes]]:
     """Run one case where it is sent: in ``folder`` (emptied first), or in a scratch folder whose files come back."""
     if folder is None:
         with tempfile.TemporaryDirectory(prefix="merrow-case-") as scratch:
-            result, _ = _execute(spec, scratch, run, plots)
+            result, _ = execute_case(spec, scratch, run, plots)
             base = Path(scratch)
             files = {path.relative_to(base).as_posix(): path.read_bytes() for path in base.rglob("*") if path.is_file()}
         return result, files
@@ -309,7 +314,8 @@ def write_atomic(path: Path, data: bytes) -> None:
     atomic_write(path, lambda fh: fh.write(data))
 
 
-def _store(folder: Path, result: CaseResult, files: dict[str, bytes] | None) -> CaseResult:
+def store_result(folder: Path, result: CaseResult, files: dict[str, bytes] | None) -> CaseResult:
+    """Write a case's files (if sent back) and its ``result.json``; give the result as stored (JSON lists)."""
     import json
 
     if files:
@@ -323,13 +329,13 @@ def _store(folder: Path, result: CaseResult, files: dict[str, bytes] | None) -> 
     return CaseResult.from_json(json.loads(text))
 
 
-def _worker_init() -> None:
+def worker_init() -> None:
     """Set up a local worker process: Ctrl-C is the parent's to handle (it stops the run)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 @contextmanager
-def _thread_limits() -> Iterator[None]:
+def thread_limits() -> Iterator[None]:
     """:data:`THREAD_LIMITS` in the environment the worker processes start with (unless set already).
 
     A spawned worker loads numpy before any initializer runs (it imports the parent's main
@@ -354,7 +360,7 @@ def _run_local(
     finish: Callable[[int, CaseResult], None],
 ) -> None:
     """Run the cases in worker processes, at most ``workers`` in flight (so a dead worker names few suspects)."""
-    with _thread_limits():
+    with thread_limits():
         _run_pool(cases, todo, out, workers, run, plots, finish)
 
 
@@ -370,7 +376,7 @@ def _run_pool(
     context = multiprocessing.get_context("spawn")
 
     def new_pool() -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_worker_init)
+        return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=worker_init)
 
     pool = new_pool()
     waiting = deque(todo)
@@ -421,16 +427,16 @@ def _run_pool(
                 else:  # the spec or result did not pickle, or the like
                     finish(index, error_result(cases[index], type(error).__name__, str(error) or repr(error)))
     finally:
-        _stop_pool(pool)
+        stop_pool(pool)
 
 
 def _submit(
     pool: ProcessPoolExecutor, spec: CaseSpec, out: Path, run: RunFunction | None, plots: bool
 ) -> Future[tuple[CaseResult, dict[str, bytes]]]:
-    return pool.submit(_execute, spec, str(case_folder(out, spec.case_id)), run, plots)
+    return pool.submit(execute_case, spec, str(case_folder(out, spec.case_id)), run, plots)
 
 
-def _stop_pool(pool: ProcessPoolExecutor) -> None:
+def stop_pool(pool: ProcessPoolExecutor) -> None:
     """Shut the pool down without waiting for running cases (a stop abandons them)."""
     processes = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
@@ -524,7 +530,7 @@ def _run_dask(
     def submit(index: int, attempt: str) -> None:
         spec = cases[index]
         key = f"merrow-check-{spec.case_id}-{tag}{attempt}"
-        futures[client.submit(_execute, spec, None, run, plots, key=key, pure=False)] = index
+        futures[client.submit(execute_case, spec, None, run, plots, key=key, pure=False)] = index
 
     def collect(pending: list[int], suspects: list[int] | None) -> None:
         while futures or pending:

@@ -16,16 +16,18 @@ from merrow.config.overrides import apply_overrides, config_data, shown
 from merrow.config.runtime import RuntimeConfig
 from merrow.config.scenario import ScenarioConfig
 from merrow.config.suite import SuiteConfig
+from merrow.config.tuning import TuningConfig
 from merrow.config.vehicle import VehicleConfig
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 
-AnyConfig = Union[VehicleConfig, ScenarioConfig, MissionConfig, RuntimeConfig, SuiteConfig]
+AnyConfig = Union[VehicleConfig, ScenarioConfig, MissionConfig, RuntimeConfig, SuiteConfig, TuningConfig]
 _MODELS: dict[str, type[Any]] = {
     "vehicle": VehicleConfig,
     "scenario": ScenarioConfig,
     "mission": MissionConfig,
     "runtime": RuntimeConfig,
     "suite": SuiteConfig,
+    "tuning": TuningConfig,
 }
 
 
@@ -45,6 +47,7 @@ _KIND_HINTS = (
     ("thrusters", "vehicle"),
     ("structures", "scenario"),
     ("cases", "suite"),
+    ("objectives", "tuning"),
     ("scenario", "mission"),
     ("mission", "runtime"),
 )
@@ -170,7 +173,7 @@ def _read_yaml(path: Path) -> dict[str, Any]:
 
 
 def detect_kind(data: dict[str, Any], path: Path) -> str:
-    """The kind of a loaded config file (``vehicle``, ``scenario``, ``mission``, ``runtime`` or ``suite``)."""
+    """The kind of a loaded config file (``vehicle``, ``scenario``, ``mission``, ``runtime``, ``suite``, ``tuning``)."""
     kind = data.get("kind")
     if kind is not None:
         if not isinstance(kind, str) or kind not in _MODELS:
@@ -182,7 +185,7 @@ def detect_kind(data: dict[str, Any], path: Path) -> str:
     raise ConfigError(
         [
             f"{path}: kind: missing, and the keys do not tell whether this is a vehicle, scenario, mission, "
-            "runtime or suite"
+            "runtime, suite or tuning file"
         ]
     )
 
@@ -423,6 +426,10 @@ def _validate(data: dict[str, Any], kind: str, path: Path) -> AnyConfig:
             expand(model, path)  # the cases expand into runs with unique ids
         except ConfigError as exc:
             problems.lines.extend(exc.problems)
+    if not problems.lines and kind == "tuning":
+        from merrow.tune.setup import tuning_problems
+
+        problems.lines.extend(tuning_problems(model, path))  # the vehicle keys, ranges and suites fit together
     if problems.lines:
         raise ConfigError(problems.lines)
     return model

@@ -250,3 +250,5 @@ class TuningConfig:
                 seen[key] = index
         objectives = [objective.label for objective in self.objectives]
         checks.require(len(set(objectives)) == len(objectives), "objectives", "expected each objective once")
+        constraints = [constraint.label for constraint in self.constraints]
+        checks.require(len(set(constraints)) == len(constraints), "constraints", "expected each constraint once")

@@ -50,7 +50,7 @@ optuna.logging.set_verbosity(optuna.logging.WARNING)
 
 
 def _run(args: list[str], stop_after: int | None) -> tuple[int, float, str]:
-    """Run ``merrow tune`` (stopping it after ``stop_after`` trial lines); give its exit code, search time and output."""
+    """Run ``merrow tune`` (stopped after ``stop_after`` trial lines): its exit code, search time and output."""
     started = time.perf_counter()
     process = subprocess.Popen(
         [sys.executable, "-m", "merrow", "tune", *args],

@@ -55,11 +55,6 @@ def _complete(study: optuna.Study) -> list[optuna.trial.FrozenTrial]:
     return study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
 
 
-def _user_constraints(trial: optuna.trial.FrozenTrial) -> list[float] | None:
-    value = trial.user_attrs.get("constraints")
-    return [float(item) for item in value] if isinstance(value, list | tuple) else None
-
-
 def _stack(images: Sequence[np.ndarray]) -> bytes:
     """The RGBA images one above the other (padded white to the widest), as a PNG."""
     from matplotlib.image import imsave
@@ -203,11 +198,7 @@ def _pareto(study: optuna.Study, summary: TuningSummary, chosen: Any) -> Image:
         options["targets"] = lambda t: t.values[:2]
         labels = labels[:2]
         note = "the first two objectives of several"
-    # Constraints Optuna stored itself are drawn anyway; else those the trials carry.
-    if not any(getattr(t, "constraints", None) for t in complete) and any(_user_constraints(t) for t in complete):
-        options["constraints_func"] = lambda t: _user_constraints(t) or []
-    with _optuna_plots() as images:
-        warnings.simplefilter("ignore", FutureWarning)  # constraints_func: deprecated in Optuna 4, kept until 6
+    with _optuna_plots() as images:  # the constraints each trial set are drawn (infeasible trials apart)
         axes = plot_pareto_front(study, target_names=[plain(label) for label in labels], **options)
         _mark(
             axes,

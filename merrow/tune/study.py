@@ -244,15 +244,24 @@ def _collect(futures: Sequence[Any], done: Callable[[Any], bool], cancel: Callab
     return outcomes
 
 
+def _died(outcome: TrialOutcome) -> bool:
+    return outcome.score is None and (outcome.error or "").startswith("BrokenProcessPool")
+
+
 class _Pool:
-    """Local worker processes (``spawn``, one BLAS thread each), started once; renewed when one dies."""
+    """Local worker processes (``spawn``, one BLAS thread each), started once.
+
+    A worker that dies (a crash in native code, killed) breaks the pool and every trial in
+    flight with it: the pool is renewed and each of those trials runs again alone, so only
+    the one that kills its worker is failed.
+    """
 
     def __init__(self, workers: int, evaluate_trial: Evaluate) -> None:
         self.workers = workers
         self.evaluate_trial = evaluate_trial
         self.pool: ProcessPoolExecutor | None = None
 
-    def __call__(self, tasks: Sequence[TrialTask]) -> list[TrialOutcome]:
+    def _run(self, tasks: Sequence[TrialTask]) -> list[TrialOutcome]:
         if self.pool is None:
             with thread_limits():
                 self.pool = ProcessPoolExecutor(
@@ -262,13 +271,22 @@ class _Pool:
                 )
         pool = self.pool
         futures: list[Future[SuiteScore]] = [pool.submit(self.evaluate_trial, task) for task in tasks]
-
-        def cancel() -> None:
+        outcomes = _collect(futures, lambda future: future.done(), self.close)
+        if any(_died(outcome) for outcome in outcomes):
             self.close()
+        return outcomes
 
-        outcomes = _collect(futures, lambda future: future.done(), cancel)
-        if any(outcome.score is None and "BrokenProcessPool" in (outcome.error or "") for outcome in outcomes):
-            self.close()  # a worker died: a new pool for the next batch
+    def __call__(self, tasks: Sequence[TrialTask]) -> list[TrialOutcome]:
+        outcomes = self._run(tasks)
+        if len(tasks) > 1:
+            for index, outcome in enumerate(outcomes):
+                if _died(outcome):
+                    outcomes[index] = self._run([tasks[index]])[0]
+        for index, outcome in enumerate(outcomes):
+            if _died(outcome):
+                outcomes[index] = TrialOutcome(
+                    None, "WorkerDied: the worker process running the trial died (a crash in native code, or killed)"
+                )
         return outcomes
 
     def close(self) -> None:

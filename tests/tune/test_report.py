@@ -40,10 +40,12 @@ def make_study(objectives: int, trials: int, constraints: bool = False) -> optun
         first = 0.1 + params["mpc.thrust_weight"] / 10 + 0.01 * float(rng.random())
         values = [first, *[params["mpc.horizon"] / 40 + k for k in range(1, objectives)]]
         attrs: dict[str, object] = {"baseline": number == 1}
-        if constraints:
-            attrs["constraints"] = [first - 0.5]
+        # As Trial.set_constraint stores a constraint: under its label.
+        stored = {"constraints:max collisions <= 0": first - 0.5} if constraints else {}
         study.add_trial(
-            optuna.trial.create_trial(params=params, distributions=DISTRIBUTIONS, values=values, user_attrs=attrs)
+            optuna.trial.create_trial(
+                params=params, distributions=DISTRIBUTIONS, values=values, user_attrs=attrs, system_attrs=stored
+            )
         )
     study.add_trial(
         optuna.trial.create_trial(

@@ -141,7 +141,7 @@ def test_a_crashing_trial_is_recorded_failed_and_the_study_goes_on(
     states = [t.state for t in study.get_trials()]
     assert states == [TrialState.COMPLETE, TrialState.FAIL, *[TrialState.COMPLETE] * 3]
     error = study.get_trials()[1].user_attrs["error"]
-    assert ("BrokenProcessPool" if workers == 2 else "RuntimeError: the solver library crashed") in error
+    assert ("WorkerDied" if workers == 2 else "RuntimeError: the solver library crashed") in error
     assert choose_trial(study).number == 4
 
 

@@ -83,7 +83,7 @@ def export_vehicle(tuning: Tuning, summary: TuningSummary, path: Path) -> Path:
         f"# {tuning.vehicle.name}, tuned by `merrow tune {tuning.path.name}` (study {summary.name!r}, trial "
         f"{summary.trial}) from {tuning.vehicle_path}.\n"
         "# The tuned settings replace the original's; `provenance` says where they came from.\n"
-        + yaml.safe_dump(data, sort_keys=False, allow_unicode=True)
+        + yaml.safe_dump(data, sort_keys=False, allow_unicode=True, default_flow_style=None)  # vectors on a line
     )
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_name(path.name + ".part")

@@ -5,8 +5,11 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
+import time
+import urllib.request
 from pathlib import Path
 
 import distributed
@@ -143,6 +146,41 @@ def test_a_crashing_trial_is_recorded_failed_and_the_study_goes_on(
     error = study.get_trials()[1].user_attrs["error"]
     assert ("WorkerDied" if workers == 2 else "RuntimeError: the solver library crashed") in error
     assert choose_trial(study).number == 4
+
+
+DASHBOARD = "from optuna_dashboard._cli import main; main()"  # what its console script runs
+
+
+def test_the_study_opens_in_optuna_dashboard(tmp_path: Path) -> None:
+    tuning, study, out = _study(tmp_path, search={"trials": 3, "seed": 5, "batch": 2, "startup_trials": 2})
+    optimise(tuning, study, out, workers=1, evaluate_trial=_broken)
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    dashboard = subprocess.Popen(
+        [sys.executable, "-c", DASHBOARD, default_storage(out), "--port", str(port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/studies", timeout=5) as response:
+                    studies = json.load(response)["study_summaries"]
+                break
+            except OSError:
+                assert time.monotonic() < deadline and dashboard.poll() is None, "optuna-dashboard did not serve"
+                time.sleep(0.5)
+        (summary,) = studies
+        assert summary["study_name"] == "small"
+        url = f"http://127.0.0.1:{port}/api/studies/{summary['study_id']}?after=0"
+        with urllib.request.urlopen(url, timeout=5) as response:
+            trials = json.load(response)["trials"]
+        assert [trial["state"] for trial in trials] == ["Complete", "Fail", "Complete"]
+    finally:
+        dashboard.terminate()
+        dashboard.wait(timeout=10)
 
 
 def test_trials_run_on_a_dask_cluster(tmp_path: Path) -> None:

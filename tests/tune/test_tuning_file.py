@@ -9,6 +9,7 @@ import yaml
 from tuning_files import write_tuning
 from typer.testing import CliRunner
 
+from merrow.check.flights import load_case_scenario
 from merrow.cli import app
 from merrow.config import ConfigError, load_config
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
@@ -109,3 +110,19 @@ def test_the_shipped_tuning_files_validate(name: str) -> None:
     assert tuning.defaults_in_range()  # the vehicle file's values are the study's first trial
     training = {spec.digest() for spec in tuning.training.cases}
     assert not training & {spec.digest() for spec in tuning.heldout.cases}
+
+
+def test_estimator_noise_and_trajectory_limits_are_tunable_by_their_keys(tmp_path: Path) -> None:
+    parameters = [
+        {"key": "estimator.visual_odometry.noise_std.0", "low": 1.0e-3, "high": 1.0e-2, "scale": "log"},
+        {"name": "speed", "keys": ["limits.velocity.0", "limits.velocity.1"], "low": 0.2, "high": 0.8},
+        {"key": "pd.kp.2", "low": 5.0, "high": 60.0},
+    ]
+    tuning = load_tuning(write_tuning(tmp_path, parameters=parameters))
+    assert tuning.defaults == {"estimator.visual_odometry.noise_std.0": 0.004, "speed": 0.6, "pd.kp.2": 20.0}
+    (spec, _) = tuning.cases(
+        tuning.training, {"estimator.visual_odometry.noise_std.0": 0.002, "speed": 0.3, "pd.kp.2": 9.0}
+    )
+    vehicle = load_case_scenario(spec).vehicle
+    assert vehicle.estimator.visual_odometry.noise_std[0] == 0.002
+    assert vehicle.limits.velocity[:2] == (0.3, 0.3) and vehicle.pd.kp[2] == 9.0

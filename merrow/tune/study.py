@@ -23,6 +23,7 @@ import multiprocessing
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -182,19 +183,19 @@ def _queue_baseline(study: optuna.Study, tuning: Tuning) -> None:
     study.enqueue_trial(values, user_attrs={"baseline": True})
 
 
+@dataclass(frozen=True)
 class TrialOutcome:
-    """What running one trial gave: a score, or the error that broke it."""
+    """What running one trial gave: a score, or the error that broke it (``Type: message``)."""
 
-    def __init__(self, score: SuiteScore | None, error: str | None = None) -> None:
-        self.score = score
-        self.error = error
+    score: SuiteScore | None
+    error: str | None = None
 
 
-def _tell(study: optuna.Study, trial: optuna.Trial, outcome: TrialOutcome, labels: Sequence[str]) -> TrialState:
+def _tell(study: optuna.Study, trial: optuna.Trial, outcome: TrialOutcome, labels: Sequence[str]) -> None:
     if outcome.score is None:
         trial.set_user_attr("error", outcome.error or "the trial's run broke")
         study.tell(trial, state=TrialState.FAIL)
-        return TrialState.FAIL
+        return
     score = outcome.score
     trial.set_user_attr("cases", [case.to_json() for case in score.cases])
     trial.set_user_attr("constraints", list(score.constraints))  # in the file's order, for the report
@@ -203,17 +204,17 @@ def _tell(study: optuna.Study, trial: optuna.Trial, outcome: TrialOutcome, label
     if score.pruned_by is not None:
         trial.set_user_attr("pruned_by", score.pruned_by)
         study.tell(trial, state=TrialState.PRUNED)
-        return TrialState.PRUNED
+        return
     if any(value is None for value in score.objectives):
         missing = [case.name for case in score.cases if not case.as_expected]
         trial.set_user_attr("error", "a case gave no value to score: " + (", ".join(missing) or "unknown"))
         study.tell(trial, state=TrialState.FAIL)
-        return TrialState.FAIL
+        return
     study.tell(trial, [float(value) for value in score.objectives if value is not None])
-    return TrialState.COMPLETE
 
 
 Runner = Callable[[Sequence[TrialTask]], list[TrialOutcome]]
+"""Runs a batch of trials and gives their outcomes in the same order."""
 
 
 def _run_here(tasks: Sequence[TrialTask], evaluate_trial: Evaluate) -> list[TrialOutcome]:
@@ -227,9 +228,10 @@ def _run_here(tasks: Sequence[TrialTask], evaluate_trial: Evaluate) -> list[Tria
     return outcomes
 
 
-def _collect(futures: Sequence[Any], done: Callable[[Any], bool], cancel: Callable[[], None]) -> list[TrialOutcome]:
+def _collect(futures: Sequence[Any], cancel: Callable[[], None]) -> list[TrialOutcome]:
+    """The outcomes of a batch's futures (local or Dask) once all are done; a stop cancels them."""
     try:
-        while not all(done(future) for future in futures):
+        while not all(future.done() for future in futures):
             checkpoint()
             time.sleep(_POLL)
     except BaseException:
@@ -271,7 +273,7 @@ class _Pool:
                 )
         pool = self.pool
         futures: list[Future[SuiteScore]] = [pool.submit(self.evaluate_trial, task) for task in tasks]
-        outcomes = _collect(futures, lambda future: future.done(), self.close)
+        outcomes = _collect(futures, self.close)
         if any(_died(outcome) for outcome in outcomes):
             self.close()
         return outcomes
@@ -316,7 +318,7 @@ class _Cluster:
             )
             for task in tasks
         ]
-        return _collect(futures, lambda future: future.done(), lambda: self.client.cancel(futures))
+        return _collect(futures, lambda: self.client.cancel(futures))
 
 
 Progress = Callable[[FrozenTrial, int, int], None]
@@ -358,7 +360,7 @@ def optimise(
     _requeue_interrupted(study)
     _queue_baseline(study, tuning)
     client = connect(cluster, connect_timeout) if isinstance(cluster, str) else cluster
-    runner: Any
+    runner: Runner
     if client is not None:
         runner = _Cluster(client, evaluate_trial)
     elif workers > 1:

@@ -9,6 +9,7 @@ import typer
 
 from merrow.cli_support import SetOption, fail, long_running, output_folder, require_extra
 from merrow.config import ConfigError, load_config
+from merrow.config.tuning import TuningConfig
 
 __all__ = ["tune"]
 
@@ -32,7 +33,7 @@ def tune(
     ] = None,
     workers: Annotated[
         Optional[int],
-        typer.Option(help="Trials run in parallel in local worker processes; default: the CPUs available."),
+        typer.Option(help="Local worker processes for the trials (at most search.batch at once); default: the CPUs."),
     ] = None,
     cluster: Annotated[
         Optional[str],
@@ -74,7 +75,8 @@ def tune(
 
     try:
         config = load_config(tuning_file, "tuning", overrides or ())
-        tuning = load_tuning(tuning_file, config)  # type: ignore[arg-type]
+        assert isinstance(config, TuningConfig)
+        tuning = load_tuning(tuning_file, config)
     except ConfigError as exc:
         raise fail(exc.problems) from None
     output_folder(out)

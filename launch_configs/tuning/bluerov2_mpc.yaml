@@ -1,5 +1,5 @@
 # Tune the BlueROV2 Heavy's MPC weights under model mismatch and currents of 0-0.4 m/s:
-#   merrow tune tuning/bluerov2_mpc.yaml --out tune_mpc --export bluerov2_heavy.tuned.yaml
+#   merrow tune launch_configs/tuning/bluerov2_mpc.yaml --out tune_mpc --export bluerov2_heavy.tuned.yaml
 # (`merrow validate` checks it; every key is described in merrow.config.tuning). A
 # parameter names keys of the vehicle file as --set does; one element of a vector by its
 # index, several keys that share one value as `keys:`.

@@ -1,5 +1,5 @@
 # Tune the BlueROV2 Heavy's PD gains for two objectives at once, tracking and thrust:
-#   merrow tune tuning/bluerov2_pd.yaml --out tune_pd
+#   merrow tune launch_configs/tuning/bluerov2_pd.yaml --out tune_pd
 # NSGA-II searches the Pareto front; the chosen trial is its knee (--trial N exports
 # another point). Every key is described in merrow.config.tuning.
 kind: tuning

@@ -26,14 +26,14 @@ import numpy as np
 from merrow.check.case import CaseResult
 from merrow.check.reports import format_value, totals
 
-__all__ = ["PLOT_FILE", "case_plots", "html_report", "write_plots"]
+__all__ = ["PLOT_FILE", "REPORT_CSS", "case_plots", "escape_html", "html_report", "write_plots"]
 
 PLOT_FILE = "plots.png"
 """A case's plots in its folder (PNG)."""
 
 _MAX_POINTS = 4000  # per plotted line: enough for the eye, small enough for a report of hundreds of cases
 
-_CSS = """
+REPORT_CSS = """
 body { font-family: system-ui, sans-serif; margin: 1.5em; color: #222; }
 table { border-collapse: collapse; margin: 0.8em 0; }
 th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: left; font-size: 0.92em; }
@@ -49,7 +49,7 @@ img { max-width: 100%; height: auto; }
 """
 
 
-def _e(text: object) -> str:
+def escape_html(text: object) -> str:
     """Escaped text; a control character (not allowed in HTML) shows as ``?``."""
     return html.escape("".join(c if c.isprintable() or c in "\n\t" else "?" for c in str(text)), quote=True)
 
@@ -189,7 +189,7 @@ def _plots_png(result: CaseResult, folder: Path) -> tuple[bytes | None, str]:
 
 def _verdict_cell(result: CaseResult) -> str:
     css = "ok" if result.verdict == "passed" else "bad"
-    return f'<td class="{css}">{_e(result.verdict)}</td>'
+    return f'<td class="{css}">{escape_html(result.verdict)}</td>'
 
 
 def _case_section(result: CaseResult, out: Path, anchor: str) -> str:
@@ -199,31 +199,32 @@ def _case_section(result: CaseResult, out: Path, anchor: str) -> str:
     )
     parts = [
         f'<section id="{anchor}">',
-        f"<h2>{_e(result.name)}</h2>",
-        f"<p>{_e(result.verdict)}"
-        + (f' (<span class="reason">{_e(result.reason)}</span>)' if result.reason else "")
-        + f"; expected {_e(_expectation(result))}: {expected}; {result.wall_time:.1f} s</p>",
+        f"<h2>{escape_html(result.name)}</h2>",
+        f"<p>{escape_html(result.verdict)}"
+        + (f' (<span class="reason">{escape_html(result.reason)}</span>)' if result.reason else "")
+        + f"; expected {escape_html(_expectation(result))}: {expected}; {result.wall_time:.1f} s</p>",
     ]
     if result.message:
-        parts.append(f"<p>{_e(result.message)}</p>")
+        parts.append(f"<p>{escape_html(result.message)}</p>")
     if result.criteria:
         parts.append("<table><tr><th>criterion</th><th>value</th><th>limit</th><th>met</th></tr>")
         for criterion in result.criteria:
-            limit = ("&le; " if criterion.sense == "max" else "&ge; ") + _e(
+            limit = ("&le; " if criterion.sense == "max" else "&ge; ") + escape_html(
                 format_value(criterion.threshold, criterion.unit)
             )
             met = '<td class="ok">yes</td>' if criterion.passed else '<td class="bad">no</td>'
             parts.append(
-                f'<tr><td>{_e(criterion.name)}</td><td class="num">{_e(format_value(criterion.value, criterion.unit))}'
+                f"<tr><td>{escape_html(criterion.name)}</td>"
+                f'<td class="num">{escape_html(format_value(criterion.value, criterion.unit))}'
                 f'</td><td class="num">{limit}</td>{met}</tr>'
             )
         parts.append("</table>")
     if png is not None:
         encoded = base64.b64encode(png).decode("ascii")
-        parts.append(f'<img src="data:image/png;base64,{encoded}" alt="plots of {_e(result.name)}">')
+        parts.append(f'<img src="data:image/png;base64,{encoded}" alt="plots of {escape_html(result.name)}">')
     else:
         reason = result.reason or "no series"
-        parts.append(f'<p class="noflight">{_e(why)}: <span class="reason">{_e(reason)}</span></p>')
+        parts.append(f'<p class="noflight">{escape_html(why)}: <span class="reason">{escape_html(reason)}</span></p>')
     parts.append("</section>")
     return "\n".join(parts)
 
@@ -241,9 +242,9 @@ def html_report(
         '<html lang="en"><head><meta charset="utf-8">',
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
         '<link rel="icon" href="data:,">',
-        f"<title>merrow check: {_e(suite)}</title>",
-        f"<style>{_CSS}</style></head><body>",
-        f'<h1>Suite {_e(suite)}: <span class="{"ok" if ok else "bad"}">{_e(summary)}</span></h1>',
+        f"<title>merrow check: {escape_html(suite)}</title>",
+        f"<style>{REPORT_CSS}</style></head><body>",
+        f'<h1>Suite {escape_html(suite)}: <span class="{"ok" if ok else "bad"}">{escape_html(summary)}</span></h1>',
         "<table><tr><th>cases</th><th>passed</th><th>failed</th><th>as expected</th><th>unexpected</th>"
         "<th>reused</th><th>wall time</th></tr>",
         "<tr>"
@@ -251,7 +252,7 @@ def html_report(
             f'<td class="num">{count[key]}</td>'
             for key in ("cases", "passed", "failed", "as_expected", "unexpected", "reused")
         )
-        + f'<td class="num">{_e(format_value(wall_time, "s"))}</td></tr></table>',
+        + f'<td class="num">{escape_html(format_value(wall_time, "s"))}</td></tr></table>',
         "<table><tr><th>case</th><th>verdict</th><th>expected</th><th>as expected</th><th>reason</th>"
         "<th>message</th></tr>",
     ]
@@ -261,9 +262,9 @@ def html_report(
         css = "" if result.as_expected else ' class="unexpected"'
         expected = '<td class="ok">yes</td>' if result.as_expected else '<td class="bad">no</td>'
         head.append(
-            f'<tr{css}><td><a href="#{anchor}">{_e(result.name)}</a></td>{_verdict_cell(result)}'
-            f"<td>{_e(_expectation(result))}</td>{expected}"
-            f'<td class="reason">{_e(result.reason or "-")}</td><td>{_e(result.message)}</td></tr>'
+            f'<tr{css}><td><a href="#{anchor}">{escape_html(result.name)}</a></td>{_verdict_cell(result)}'
+            f"<td>{escape_html(_expectation(result))}</td>{expected}"
+            f'<td class="reason">{escape_html(result.reason or "-")}</td><td>{escape_html(result.message)}</td></tr>'
         )
         sections.append(_case_section(result, out, anchor))
     head.append("</table>")

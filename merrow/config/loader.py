@@ -128,7 +128,8 @@ def _depth(value: Any, limit: int) -> int:
     return deepest
 
 
-def _read_yaml(path: Path) -> dict[str, Any]:
+def read_yaml(path: Path) -> dict[str, Any]:
+    """A launch-config file's YAML mapping (size, encoding, duplicate keys and nesting checked); ConfigError if not."""
     try:
         if not path.is_file():
             reason = (
@@ -375,7 +376,7 @@ def load_config(path: str | Path, expected_kind: str | None = None, overrides: S
         ConfigError: listing every problem found (in this file and the files it names).
     """
     path = Path(path)
-    data = _read_yaml(path)
+    data = read_yaml(path)
     kind = detect_kind(data, path)
     if expected_kind is not None and kind != expected_kind:
         raise ConfigError([f"{path}: kind: expected a {expected_kind} file, got a {kind} file"])

@@ -139,7 +139,8 @@ class ConstraintConfig:
     Attributes:
         metric: A case metric (:data:`METRIC_NAMES`) or ``failing_cases`` (the number of
             cases whose verdict is not what their suite expects; ``aggregate`` is ignored).
-        aggregate: As for an objective; ``max``/``min`` limits are known missed at the
+        aggregate: As for an objective; None: the worst case, i.e. ``max`` with a ``max``
+            limit and ``min`` with a ``min`` limit. Such limits are known missed at the
             first case that misses them, so the trial stops there.
         quantile: The quantile (0..1) with ``aggregate: quantile``.
         max: The aggregate must not exceed this.
@@ -147,7 +148,7 @@ class ConstraintConfig:
     """
 
     metric: Literal[MetricName, "failing_cases"]
-    aggregate: Aggregate = "max"
+    aggregate: Aggregate | None = None
     quantile: float = 0.9
     max: float | None = None
     min: float | None = None
@@ -158,12 +159,19 @@ class ConstraintConfig:
         checks.require((self.max is None) != (self.min is None), "max", "expected max or min (one limit)")
 
     @property
+    def how(self) -> str:
+        """The aggregate used: the one given, else the worst case for the limit."""
+        if self.aggregate is not None:
+            return self.aggregate
+        return "max" if self.max is not None else "min"
+
+    @property
     def label(self) -> str:
         """``max collisions <= 0``, ``failing_cases <= 0``."""
         limit = f"<= {self.max:g}" if self.max is not None else f">= {self.min:g}"
         if self.metric == "failing_cases":
             return f"failing_cases {limit}"
-        how = f"q{self.quantile:g}" if self.aggregate == "quantile" else self.aggregate
+        how = f"q{self.quantile:g}" if self.how == "quantile" else self.how
         return f"{how} {self.metric} {limit}"
 
 

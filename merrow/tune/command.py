@@ -21,10 +21,10 @@ from rich.markup import escape
 from merrow.check.execute import ClusterError, connect
 from merrow.cli_support import console, fail
 from merrow.config.errors import ConfigError
+from merrow.tune.choice import ChoiceError, choose_trial, compare_heldout, summarise
 from merrow.tune.export import export_vehicle
-from merrow.tune.outcome import ChoiceError, choose_trial, compare_heldout, summarise
 from merrow.tune.setup import Tuning
-from merrow.tune.study import StudyError, count_budget, default_storage, open_study, optimise
+from merrow.tune.study import StudyError, count_budget, default_storage, open_study, optimise, shown_url
 from merrow.tune.summary import TuningSummary
 
 __all__ = ["EXIT_NO_TRIAL", "tune"]
@@ -94,28 +94,51 @@ def tune(
         KeyboardInterrupt: A stop signal (told trials stay in the study).
     """
     url = storage or default_storage(out)
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    try:
-        study = open_study(tuning, url, resume)
-    except StudyError as exc:
-        raise fail([str(exc)]) from None
-    except Exception as exc:  # SQLAlchemy: a bad URL, a database that cannot be reached
-        raise fail([f"--storage {url}: cannot open the study database ({type(exc).__name__}: {exc})"]) from None
-    if export is not None and (export.exists() or export.resolve() == tuning.vehicle_path.resolve()):
-        raise fail([f"--export {export}: the file exists; the tuned vehicle is written to a new file only"])
+    shown = shown_url(url)
+    # The cheap checks first: a refused command leaves no new study behind.
+    problems = []
+    if export is not None and export.exists():
+        problems.append(f"--export {export}: the file exists; the tuned vehicle is written to a new file only")
+    if trial is not None and trial < 0:
+        problems.append(f"--trial: expected a trial number >= 0, got {trial}")
+    if problems:
+        raise fail(problems)
     client: Any = None
     if cluster is not None:
         try:
             client = connect(cluster, connect_timeout)
         except ClusterError as exc:
             raise fail([f"--cluster: {exc}"]) from None
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        study = open_study(tuning, url, resume)
+    except StudyError as exc:
+        if client is not None:
+            client.close()
+        raise fail([str(exc)]) from None
+    except Exception as exc:  # SQLAlchemy: a bad URL, a database that cannot be reached
+        if client is not None:
+            client.close()
+        raise fail([f"--storage {shown}: cannot open the study database ({type(exc).__name__})"]) from None
     budget = tuning.config.search.trials if trials is None else trials
     console.print(
         f"tuning {escape(tuning.config.name)}: {len(tuning.config.parameters)} parameter(s), "
         f"{len(tuning.training.cases)} training case(s), {len(tuning.heldout.cases)} held-out case(s); "
-        f"{count_budget(study)} of {budget} trials done; study in {escape(url)}",
+        f"{count_budget(study)} of {budget} trials done; study in {escape(shown)}",
         highlight=False,
     )
+    batch = tuning.config.search.batch
+    if client is None and workers > batch:
+        console.print(
+            f"note: {workers} workers, but search.batch is {batch}: at most {batch} trial(s) run at once",
+            highlight=False,
+        )
+    if tuning.config.search.baseline and not tuning.defaults_in_range():
+        console.print(
+            "note: the vehicle file's own values are not a trial (one lies outside its range, or keys tied "
+            "together differ in the file); the held-out comparison still flies them",
+            highlight=False,
+        )
     try:
         optimise(
             tuning,
@@ -135,7 +158,7 @@ def tune(
         heldout = compare_heldout(tuning, chosen, out, workers=workers, cluster=client)
     except KeyboardInterrupt:
         console.print(
-            f"[yellow]stopped[/yellow]: {count_budget(study)} trial(s) stored in {escape(url)}; "
+            f"[yellow]stopped[/yellow]: {count_budget(study)} trial(s) stored in {escape(shown)}; "
             "the same command with --resume goes on",
             highlight=False,
         )
@@ -143,14 +166,14 @@ def tune(
     finally:
         if client is not None:
             client.close()
-    summary = summarise(tuning, study, url, chosen, heldout)
+    summary = summarise(tuning, study, shown, chosen, heldout)
     summary.write(out)
     from merrow.tune.report import write_report
 
     report = write_report(out, study, summary)
     _print_summary(summary)
     console.print(
-        f"report: {escape(str(report))}; open the study with: optuna-dashboard {escape(url)}", highlight=False
+        f"report: {escape(str(report))}; open the study with: optuna-dashboard {escape(shown)}", highlight=False
     )
     if export is not None:
         try:

@@ -61,16 +61,16 @@ def export_vehicle(tuning: Tuning, summary: TuningSummary, path: Path) -> Path:
     """Write the vehicle file of the summary's chosen trial to ``path``.
 
     Raises:
-        ConfigError: ``path`` exists (or is the tuned vehicle file), or the new file does not validate.
+        ConfigError: ``path`` exists (the tuned vehicle file among them), or the new file does not validate.
     """
-    from merrow.config.loader import _read_yaml, load_config
+    from merrow.config.loader import load_config, read_yaml
 
     path = Path(path)
-    if path.resolve() == tuning.vehicle_path.resolve() or path.exists():
+    if path.exists():
         raise ConfigError([f"--export {path}: the file exists; the tuned vehicle is written to a new file only"])
     tuned = load_config(tuning.vehicle_path, "vehicle", tuning.vehicle_overrides(summary.params))
     resolved = config_data(tuned)
-    data = _read_yaml(tuning.vehicle_path)
+    data = read_yaml(tuning.vehicle_path)
     for parameter in tuning.config.parameters:
         for key in parameter.all_keys:
             setting = _setting(key)

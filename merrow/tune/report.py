@@ -32,7 +32,7 @@ from typing import Any, BinaryIO
 import numpy as np
 import optuna
 
-from merrow.check.report_html import _CSS, _e
+from merrow.check.report_html import REPORT_CSS, escape_html
 from merrow.check.reports import format_value
 from merrow.tune.report_plots import Image, heldout_cases, heldout_png, objective_metrics, plain, tracking_png
 from merrow.tune.summary import TuningSummary
@@ -215,7 +215,7 @@ def _pareto(study: optuna.Study, summary: TuningSummary, chosen: Any) -> Image:
 
 
 def _num(value: float | None) -> str:
-    return f'<td class="num">{_e(format_value(value))}</td>'
+    return f'<td class="num">{escape_html(format_value(value))}</td>'
 
 
 def _ratio_cell(value: float | None, direction: str) -> str:
@@ -223,7 +223,7 @@ def _ratio_cell(value: float | None, direction: str) -> str:
         return '<td class="num">-</td>'
     better = value < 1 if direction == "minimize" else value > 1
     css = "ok" if better else ("" if value == 1 else "bad")
-    return f'<td class="num {css}">{_e(f"{value:.3g}")}</td>'
+    return f'<td class="num {css}">{escape_html(f"{value:.3g}")}</td>'
 
 
 def _at(values: Sequence[float | None] | None, index: int) -> float | None:
@@ -239,7 +239,8 @@ def _summary_tables(summary: TuningSummary, baseline: Any) -> list[str]:
         "<table><tr><th>trials complete</th><th>pruned</th><th>failed</th><th>chosen trial</th><th>seed</th>"
         "<th>held-out failing cases, default</th><th>tuned</th></tr>",
         f'<tr><td class="num">{summary.trials_complete}</td><td class="num">{summary.trials_pruned}</td>'
-        f'<td class="num">{summary.trials_failed}</td><td>{_e(chosen)}</td><td class="num">{_e(summary.seed)}</td>'
+        f'<td class="num">{summary.trials_failed}</td><td>{escape_html(chosen)}</td>'
+        f'<td class="num">{escape_html(summary.seed)}</td>'
         f'<td class="num {"ok" if held.default.failing == 0 else "bad"}">{held.default.failing}</td>'
         f'<td class="num {"ok" if held.tuned.failing == 0 else "bad"}">{held.tuned.failing}</td></tr></table>',
         "<table><tr><th>objective</th><th>direction</th><th>training, default</th><th>training, tuned</th>"
@@ -248,7 +249,8 @@ def _summary_tables(summary: TuningSummary, baseline: Any) -> list[str]:
     for index, label in enumerate(summary.objective_labels):
         direction = summary.directions[index] if index < len(summary.directions) else "minimize"
         parts.append(
-            f"<tr><td>{_e(label)}</td><td>{_e(direction)}</td>{_num(_at(summary.training_default, index))}"
+            f"<tr><td>{escape_html(label)}</td><td>{escape_html(direction)}</td>"
+            f"{_num(_at(summary.training_default, index))}"
             f"{_num(_at(summary.training_tuned, index))}{_num(_at(held.default.objectives, index))}"
             f"{_num(_at(held.tuned.objectives, index))}{_ratio_cell(_at(summary.improvement, index), direction)}</tr>"
         )
@@ -260,35 +262,35 @@ def _summary_tables(summary: TuningSummary, baseline: Any) -> list[str]:
             for value in (_at(held.default.constraints, index), _at(held.tuned.constraints, index)):
                 text = "-" if value is None else ("met" if value <= 0 else f"missed by {format_value(value)}")
                 css = "" if value is None else ("ok" if value <= 0 else "bad")
-                cells.append(f'<td class="{css}">{_e(text)}</td>')
-            parts.append(f"<tr><td>{_e(label)}</td>{''.join(cells)}</tr>")
+                cells.append(f'<td class="{css}">{escape_html(text)}</td>')
+            parts.append(f"<tr><td>{escape_html(label)}</td>{''.join(cells)}</tr>")
         parts.append("</table>")
     parts.append("<h2>Parameters</h2><table><tr><th>parameter</th><th>default</th><th>tuned</th></tr>")
     for name in summary.parameter_labels:
         values = [summary.defaults.get(name), summary.params.get(name)]
         # Enough digits to copy a tuned value into a vehicle file.
-        text = "".join(f'<td class="num">{"-" if v is None else _e(f"{v:.6g}")}</td>' for v in values)
-        parts.append(f"<tr><td>{_e(name)}</td>{text}</tr>")
+        text = "".join(f'<td class="num">{"-" if v is None else escape_html(f"{v:.6g}")}</td>' for v in values)
+        parts.append(f"<tr><td>{escape_html(name)}</td>{text}</tr>")
     parts.append("</table>")
     return parts
 
 
 def _cases_table(summary: TuningSummary) -> list[str]:
     names = objective_metrics(summary)
-    header = "".join(f"<th>{_e(metric)}, default</th><th>tuned</th>" for metric in names)
+    header = "".join(f"<th>{escape_html(metric)}, default</th><th>tuned</th>" for metric in names)
     parts = [
         "<section><h2>Held-out cases</h2>",
         f"<table><tr><th>case</th><th>verdict, default</th><th>tuned</th>{header}</tr>",
     ]
     for _, name, default, tuned in heldout_cases(summary):
-        cells = [f"<td>{_e(name)}</td>"]
+        cells = [f"<td>{escape_html(name)}</td>"]
         for score in (default, tuned):
             if score is None:
                 cells.append("<td>not flown</td>")
                 continue
             css = "ok" if score.as_expected else "bad"
             reason = f" ({score.reason})" if score.reason else ""
-            cells.append(f'<td class="{css}">{_e(score.verdict + reason)}</td>')
+            cells.append(f'<td class="{css}">{escape_html(score.verdict + reason)}</td>')
         for metric in names:
             cells += [_num(None if s is None else s.metrics.get(metric)) for s in (default, tuned)]
         unexpected = any(s is not None and not s.as_expected for s in (default, tuned))
@@ -300,12 +302,12 @@ def _cases_table(summary: TuningSummary) -> list[str]:
 
 def _image_section(title: str, name: str, image: Image) -> str:
     png, note = image
-    parts = [f"<section><h2>{_e(title)}</h2>"]
+    parts = [f"<section><h2>{escape_html(title)}</h2>"]
     if note:
-        parts.append(f'<p class="note">{_e(note)}</p>')
+        parts.append(f'<p class="note">{escape_html(note)}</p>')
     if png is not None:
         encoded = base64.b64encode(png).decode("ascii")
-        parts.append(f'<img src="data:image/png;base64,{encoded}" alt="{_e(name)}">')
+        parts.append(f'<img src="data:image/png;base64,{encoded}" alt="{escape_html(name)}">')
     parts.append("</section>")
     return "\n".join(parts)
 
@@ -344,11 +346,12 @@ def write_report(out: Path, study: optuna.Study, summary: TuningSummary) -> Path
         '<html lang="en"><head><meta charset="utf-8">',
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
         '<link rel="icon" href="data:,">',
-        f"<title>merrow tune: {_e(summary.name)}</title>",
-        f"<style>{_CSS}{_EXTRA_CSS}</style></head><body>",
-        f"<h1>Study {_e(summary.name)}</h1>",
-        f"<p>merrow {_e(summary.version)}; study storage <code>{_e(summary.storage)}</code>; open the study in "
-        f"optuna-dashboard with <code>{_e(dashboard)}</code></p>",
+        f"<title>merrow tune: {escape_html(summary.name)}</title>",
+        f"<style>{REPORT_CSS}{_EXTRA_CSS}</style></head><body>",
+        f"<h1>Study {escape_html(summary.name)}</h1>",
+        f"<p>merrow {escape_html(summary.version)}; study storage <code>{escape_html(summary.storage)}</code>; "
+        "open the study in "
+        f"optuna-dashboard with <code>{escape_html(dashboard)}</code></p>",
         *_summary_tables(summary, baseline),
         *sections,
         *_cases_table(summary),

@@ -81,11 +81,6 @@ class SuiteScore:
     pruned_by: str | None = None
 
     @property
-    def feasible(self) -> bool:
-        """Every constraint met and every case flown."""
-        return self.pruned_by is None and all(value <= 0 for value in self.constraints)
-
-    @property
     def failing(self) -> int:
         """Cases whose verdict is not what the suite expects."""
         return sum(not case.as_expected for case in self.cases)
@@ -148,7 +143,7 @@ def constraint_value(cases: Sequence[CaseScore], constraint: ConstraintConfig) -
         values = _metric(cases, constraint.metric)
         if values is None:
             return math.inf
-        value = aggregate(values, constraint.aggregate, constraint.quantile)
+        value = aggregate(values, constraint.how, constraint.quantile)
     if constraint.max is not None:
         return value - constraint.max
     assert constraint.min is not None
@@ -166,8 +161,8 @@ def known_missed(cases: Sequence[CaseScore], constraint: ConstraintConfig) -> bo
         return False
     if constraint.metric == "failing_cases":
         return constraint.max is not None and constraint_value(cases, constraint) > 0
-    monotone = (constraint.aggregate == "max" and constraint.max is not None) or (
-        constraint.aggregate == "min" and constraint.min is not None
+    monotone = (constraint.how == "max" and constraint.max is not None) or (
+        constraint.how == "min" and constraint.min is not None
     )
     return monotone and constraint_value(cases, constraint) > 0
 

@@ -48,6 +48,7 @@ __all__ = [
     "make_sampler",
     "open_study",
     "optimise",
+    "shown_url",
 ]
 
 logger = logging.getLogger(__name__)
@@ -65,6 +66,16 @@ class StudyError(RuntimeError):
 def default_storage(out: Path) -> str:
     """The SQLite URL of the study file in the output folder."""
     return f"sqlite:///{(Path(out) / STUDY_FILE).resolve()}"
+
+
+def shown_url(url: str) -> str:
+    """A storage URL as it may be printed and written to files: its password hidden."""
+    try:
+        from sqlalchemy.engine import make_url
+
+        return str(make_url(url).render_as_string(hide_password=True))
+    except Exception:  # not a URL SQLAlchemy reads: opening it reports that
+        return url
 
 
 def _storage(url: str) -> optuna.storages.BaseStorage:
@@ -118,14 +129,14 @@ def open_study(tuning: Tuning, storage: str, resume: bool) -> optuna.Study:
     if config.name in names:
         if not resume:
             raise StudyError(
-                f"{storage} holds a study {config.name!r} already: --resume to go on with it, "
+                f"{shown_url(storage)} holds a study {config.name!r} already: --resume to go on with it, "
                 "or give another --out (or --storage)"
             )
         study = optuna.load_study(study_name=config.name, storage=store)
         made_from = study.user_attrs.get("tuning_digest")
         if made_from != tuning.digest():
             raise StudyError(
-                f"the study {config.name!r} in {storage} was made from another tuning file (its parameters, "
+                f"the study {config.name!r} in {shown_url(storage)} was made from another tuning file (its parameters, "
                 "vehicle, suites, objectives or seed differ): give another --out (or --storage) for this one"
             )
         return study
@@ -191,7 +202,14 @@ class TrialOutcome:
     error: str | None = None
 
 
-def _tell(study: optuna.Study, trial: optuna.Trial, outcome: TrialOutcome, labels: Sequence[str]) -> None:
+def _tell(
+    study: optuna.Study,
+    trial: optuna.Trial,
+    outcome: TrialOutcome,
+    labels: Sequence[str],
+    objectives: Sequence[str],
+) -> None:
+    """Tell a trial's outcome; ``labels`` are the constraints', ``objectives`` the objectives' labels."""
     if outcome.score is None:
         trial.set_user_attr("error", outcome.error or "the trial's run broke")
         study.tell(trial, state=TrialState.FAIL)
@@ -201,13 +219,22 @@ def _tell(study: optuna.Study, trial: optuna.Trial, outcome: TrialOutcome, label
     trial.set_user_attr("constraints", list(score.constraints))  # in the file's order, for the report
     for label, value in zip(labels, score.constraints, strict=True):
         trial.set_constraint(label, value)
-    if score.pruned_by is not None:
-        trial.set_user_attr("pruned_by", score.pruned_by)
+    missed = next((label for label, value in zip(labels, score.constraints, strict=True) if value > 0), None)
+    pruned_by = score.pruned_by or (missed if None in score.objectives else None)
+    if pruned_by is not None:  # a case missed a constraint (and, at the last case, gave nothing to score)
+        trial.set_user_attr("pruned_by", pruned_by)
         study.tell(trial, state=TrialState.PRUNED)
         return
-    if any(value is None for value in score.objectives):
-        missing = [case.name for case in score.cases if not case.as_expected]
-        trial.set_user_attr("error", "a case gave no value to score: " + (", ".join(missing) or "unknown"))
+    if None in score.objectives:
+        metrics = sorted(
+            {
+                objective.split(" ", 1)[-1]
+                for objective, value in zip(objectives, score.objectives, strict=True)
+                if value is None
+            }
+        )
+        cases = [case.name for case in score.cases if any(case.metrics.get(metric) is None for metric in metrics)]
+        trial.set_user_attr("error", f"no {', '.join(metrics)} to score from {', '.join(cases) or 'any case'}")
         study.tell(trial, state=TrialState.FAIL)
         return
     study.tell(trial, [float(value) for value in score.objectives if value is not None])
@@ -264,15 +291,16 @@ class _Pool:
         self.pool: ProcessPoolExecutor | None = None
 
     def _run(self, tasks: Sequence[TrialTask]) -> list[TrialOutcome]:
-        if self.pool is None:
-            with thread_limits():
+        # The workers start on submit, not with the pool: the limits must be set then.
+        with thread_limits():
+            if self.pool is None:
                 self.pool = ProcessPoolExecutor(
                     max_workers=self.workers,
                     mp_context=multiprocessing.get_context("spawn"),
                     initializer=worker_init,
                 )
-        pool = self.pool
-        futures: list[Future[SuiteScore]] = [pool.submit(self.evaluate_trial, task) for task in tasks]
+            pool = self.pool
+            futures: list[Future[SuiteScore]] = [pool.submit(self.evaluate_trial, task) for task in tasks]
         outcomes = _collect(futures, self.close)
         if any(_died(outcome) for outcome in outcomes):
             self.close()
@@ -367,41 +395,42 @@ def optimise(
         runner = _Pool(workers, evaluate_trial)
     else:
         runner = lambda tasks: _run_here(tasks, evaluate_trial)  # noqa: E731 - the same call as the others
+    labels = [constraint.label for constraint in config.constraints]
+    objectives = [objective.label for objective in config.objectives]
     asked: list[optuna.Trial] = []
     try:
         while (done := count_budget(study)) < budget:
-            study.sampler = make_sampler(
-                config.search,
-                len(config.objectives),
-                _batch_seed(config.search.seed, len(study.get_trials(deepcopy=False))),
-            )
+            # Seeded by the trials counted so far: a resumed study asks what an unstopped one would.
+            study.sampler = make_sampler(config.search, len(config.objectives), _batch_seed(config.search.seed, done))
             asked = [study.ask(space) for _ in range(min(config.search.batch, budget - done))]
-            tasks = []
+            tasks: dict[str, TrialTask] = {}  # one run per set of values: equal values share a folder
+            keys = []
             for trial in asked:
                 values = {name: trial.params[name] for name in space}
                 overrides = tuning.vehicle_overrides(values)
                 trial.set_user_attr("overrides", list(overrides))
-                folder = Path(out) / "evaluations" / evaluation_key(overrides)
-                tasks.append(
-                    TrialTask(
+                key = evaluation_key(overrides)
+                keys.append(key)
+                if key not in tasks:
+                    tasks[key] = TrialTask(
                         trial.number,
                         tuning.cases(tuning.training, values),
-                        str(folder),
+                        str(Path(out) / "evaluations" / key),
                         config.objectives,
                         config.constraints,
                     )
-                )
-            outcomes = runner(tasks)
-            for trial, outcome in zip(asked, outcomes, strict=True):
-                _tell(study, trial, outcome, [constraint.label for constraint in config.constraints])
+            outcomes = dict(zip(tasks, runner(list(tasks.values())), strict=True))
+            while asked:
+                trial = asked[0]
+                _tell(study, trial, outcomes[keys.pop(0)], labels, objectives)
+                asked.pop(0)
                 if progress is not None:
                     progress(study.get_trials(deepcopy=False)[trial.number], count_budget(study), budget)
-            asked = []
     except KeyboardInterrupt:
-        for trial in asked:
-            trial.set_user_attr("interrupted", True)
-            study.tell(trial, state=TrialState.FAIL, skip_if_finished=True)
-            _again(study, trial)
+        for trial in asked:  # asked, not told: failed without an error, run again first
+            if study.get_trials(deepcopy=False)[trial.number].state == TrialState.RUNNING:
+                study.tell(trial, state=TrialState.FAIL)
+                _again(study, trial)
         raise
     finally:
         if isinstance(runner, _Pool):

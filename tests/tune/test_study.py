@@ -19,8 +19,8 @@ from optuna.trial import TrialState
 from tuning_files import write_tuning
 
 from merrow.config import load_vehicle
+from merrow.tune.choice import ChoiceError, choose_trial
 from merrow.tune.evaluate import TrialTask
-from merrow.tune.outcome import ChoiceError, choose_trial
 from merrow.tune.scores import CaseScore, SuiteScore
 from merrow.tune.setup import load_tuning
 from merrow.tune.study import count_budget, default_storage, open_study, optimise
@@ -78,6 +78,10 @@ def test_a_stopped_study_resumes_and_exports_the_best_trial(tmp_path: Path) -> N
     assert count_budget(study) == 3
     complete = [t for t in study.get_trials() if t.state == TrialState.COMPLETE]
     assert interrupted[0].params in [t.params for t in complete]  # the interrupted values flew on resuming
+    # ... and the study is the one an unstopped run makes.
+    unstopped, unstopped_study, unstopped_out = _study(tmp_path / "unstopped")
+    optimise(unstopped, unstopped_study, unstopped_out, workers=1)
+    assert [(t.params, t.values) for t in complete] == [(t.params, t.values) for t in unstopped_study.get_trials()]
     assert complete[0].user_attrs["baseline"] and complete[0].params == {
         "position_weight_xy": 200.0,
         "mpc.thrust_weight": 1.0e-4,

@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 from merrow.check.flights import load_case_scenario
 from merrow.cli import app
 from merrow.config import ConfigError, load_config
+from merrow.config.tuning import ConstraintConfig
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.tune.setup import load_tuning, number_text
 
@@ -126,3 +127,9 @@ def test_estimator_noise_and_trajectory_limits_are_tunable_by_their_keys(tmp_pat
     vehicle = load_case_scenario(spec).vehicle
     assert vehicle.estimator.visual_odometry.noise_std[0] == 0.002
     assert vehicle.limits.velocity[:2] == (0.3, 0.3) and vehicle.pd.kp[2] == 9.0
+
+
+def test_a_limit_is_judged_on_the_worst_case_unless_an_aggregate_is_given() -> None:
+    assert ConstraintConfig(metric="min_clearance", min=0.5).label == "min min_clearance >= 0.5"
+    assert ConstraintConfig(metric="collisions", max=0).label == "max collisions <= 0"
+    assert ConstraintConfig(metric="tracking_rms", aggregate="mean", max=0.1).label == "mean tracking_rms <= 0.1"

@@ -7,7 +7,7 @@ kind: tuning
 name: bluerov2_mpc
 description: >-
   The position, velocity and thrust weights of the MPC, scored on the mean tracking RMS of
-  drawn vehicles in currents, with no collision and no case failing.
+  drawn vehicles in currents, with no collision, no case failing and the heading kept.
 vehicle: vehicles/bluerov2_heavy.yaml
 training: suites/tuning_mpc_training.yaml
 heldout: suites/tuning_mpc_heldout.yaml
@@ -41,10 +41,13 @@ objectives:
 
 constraints:
   - {metric: failing_cases, max: 0}        # every case as its suite expects (all must pass)
-  - {metric: collisions, aggregate: max, max: 0}
+  - {metric: collisions, max: 0}
+  # The objective is the position; the heading, which points the camera, must stay within
+  # about 3 deg RMS on every case (the vehicle file's weights give up to 2.5 deg here).
+  - {metric: yaw_rms, max: 0.05}
 
 search:
-  trials: 24
+  trials: 40
   seed: 0
   batch: 2
   startup_trials: 8        # random trials (the first is the vehicle file's values), then TPE

@@ -38,10 +38,13 @@ MetricName = Literal[
     "ekf_position_error_max",
     "ekf_nees_mean",
     "thrust_effort",
+    "yaw_rms",
 ]
 METRIC_NAMES: tuple[str, ...] = get_args(MetricName)
-"""What a case is scored on: every criterion of :mod:`merrow.check.criteria` and
-``thrust_effort`` (the RMS of the commanded thruster forces over the flight, N)."""
+"""What a case is scored on: every criterion of :mod:`merrow.check.criteria`,
+``thrust_effort`` (the RMS of the commanded thruster forces over the flight, N) and
+``yaw_rms`` (the RMS of the heading error to the reference, rad; ``tracking_rms`` is of
+the position only)."""
 assert METRIC_NAMES[: len(CRITERION_NAMES)] == CRITERION_NAMES
 
 Aggregate = Literal["mean", "max", "min", "quantile"]

@@ -1,7 +1,7 @@
 """What a trial is scored on: each case's metrics, aggregated into objectives and constraint values.
 
 A case's metrics are the values of its criteria (:mod:`merrow.check.criteria`, what the
-simulator measured) and ``thrust_effort`` from its series; a suite's objective is one
+simulator measured) and ``thrust_effort`` and ``yaw_rms`` from its series; a suite's objective is one
 metric aggregated over the cases (:class:`~merrow.config.tuning.ObjectiveConfig`). A
 constraint's value follows Optuna's convention: <= 0 when met, the amount by which it is
 missed otherwise.
@@ -19,6 +19,7 @@ import numpy as np
 
 from merrow.check.case import CaseResult
 from merrow.config.tuning import METRIC_NAMES, ConstraintConfig, ObjectiveConfig
+from merrow.frames import wrap_angle
 
 __all__ = [
     "CaseScore",
@@ -86,25 +87,29 @@ class SuiteScore:
         return sum(not case.as_expected for case in self.cases)
 
 
-def _thrust_effort(folder: Path | None, series: str | None) -> float | None:
+def _series_metrics(folder: Path | None, series: str | None) -> dict[str, float]:
+    """``thrust_effort`` and ``yaw_rms`` from a case's series (none if it has no series)."""
     if folder is None or series is None:
-        return None
+        return {}
     try:
         with np.load(folder / series) as data:
             thrust = np.asarray(data["thrust"], dtype=float)
-    except (OSError, KeyError, ValueError):
-        return None
-    if thrust.size == 0:
-        return None
-    return float(np.sqrt(np.mean(thrust**2)))
+            yaw_error = wrap_angle(
+                np.asarray(data["yaw"], dtype=float) - np.asarray(data["reference"], dtype=float)[:, 3]
+            )
+    except (OSError, KeyError, ValueError, IndexError):
+        return {}
+    if thrust.size == 0 or yaw_error.size == 0:
+        return {}
+    return {"thrust_effort": float(np.sqrt(np.mean(thrust**2))), "yaw_rms": float(np.sqrt(np.mean(yaw_error**2)))}
 
 
 def case_score(result: CaseResult, folder: Path | None) -> CaseScore:
-    """The metrics of one case result (``folder`` holds its series, for ``thrust_effort``)."""
+    """The metrics of one case result (``folder`` holds its series, for ``thrust_effort`` and ``yaw_rms``)."""
     values: dict[str, float | None] = dict.fromkeys(METRIC_NAMES)
     for criterion in result.criteria:
         values[criterion.name] = criterion.value
-    values["thrust_effort"] = _thrust_effort(folder, result.series)
+    values.update(_series_metrics(folder, result.series))
     return CaseScore(result.case_id, result.name, result.verdict, result.as_expected, result.reason, values)
 
 

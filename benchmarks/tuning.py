@@ -18,7 +18,8 @@ command with ``--resume --export DIR/tuned.yaml`` to the end. Keys:
 * ``heldout_cases_failing_default`` / ``_tuned``: held-out cases not as their suite
   expects (target 0 tuned).
 * ``resumed_ok``: the stopped run exited 143 with an interrupted trial, the resumed run
-  exited 0 with the full budget, flew the interrupted trial's values again, and exported
+  exited 0 with the full budget, flew the interrupted trials' values again (complete or
+  pruned), and exported
   a vehicle file that validates and holds the chosen trial's values.
 * ``wall_s_total``: wall time of both runs, held-out suite and report included.
 
@@ -110,7 +111,8 @@ def main() -> None:
         for p in tuning.config.parameters
         for key in p.all_keys
     )
-    reflown = all(params in [t.params for t in complete] for params in interrupted)
+    finished = [t.params for t in study.get_trials() if t.state in (TrialState.COMPLETE, TrialState.PRUNED)]
+    reflown = all(params in finished for params in interrupted)
     durations = [
         (t.datetime_complete - t.datetime_start).total_seconds()
         for t in study.get_trials()

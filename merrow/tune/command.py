@@ -33,6 +33,15 @@ EXIT_NO_TRIAL = 1
 """No trial is complete and meets every constraint."""
 
 
+def _password(url: str) -> str | None:
+    try:
+        from sqlalchemy.engine import make_url
+
+        return make_url(url).password
+    except Exception:  # not a URL: nothing to hide
+        return None
+
+
 def _values(values: Any) -> str:
     return ", ".join(f"{value:.4g}" if value is not None else "-" for value in values)
 
@@ -119,7 +128,11 @@ def tune(
     except Exception as exc:  # SQLAlchemy: a bad URL, a database that cannot be reached
         if client is not None:
             client.close()
-        raise fail([f"--storage {shown}: cannot open the study database ({type(exc).__name__})"]) from None
+        reason = (str(exc).strip().splitlines() or [""])[0]
+        password = _password(url)
+        if password:
+            reason = reason.replace(password, "***")
+        raise fail([f"--storage {shown}: cannot open the study database ({type(exc).__name__}: {reason})"]) from None
     budget = tuning.config.search.trials if trials is None else trials
     console.print(
         f"tuning {escape(tuning.config.name)}: {len(tuning.config.parameters)} parameter(s), "

@@ -1,21 +1,25 @@
-"""Fleet benchmark on the gravity-base scenario: 1, 2 and 3 vehicles, and the console rate.
+"""Fleet benchmark on the gravity base or the monopile: 1, 2 and 3 vehicles, and the console rate.
 
 One run measures, for fleets of 1, 2 and 3 vehicles (shared map, default mission
-controller and estimator, MPC + EKF), the time to 90 % and 95 % surface coverage (null
-where a level is not reached within the time limit). Each fleet runs until its mission
-ends, the time limit, or ``--stop-at`` coverage (default 0.95: the figures asked for
-are known then, and the rest would only cost wall time).
+controller and estimator, MPC + EKF; the default mission's scenario replaced by
+``--scenario``), the time to 90 % and 95 % surface coverage (null where a level is not
+reached within the time limit). Each fleet runs until its mission ends, the time limit,
+or ``--stop-at`` coverage (default 0.95: the figures asked for are known then, and the
+rest would only cost wall time). ``--work-shares off`` runs the fleets without dividing
+the remaining frontier among the vehicles (each is offered viewpoints anywhere).
 
 Keys: ``time_to_95_s_by_vehicles`` and ``time_to_90_s_by_vehicles`` ({"1", "2", "3"}),
-``ratio_3_to_1`` (time to 95 % of three vehicles over one; null unless both reached
-it), ``collisions`` (structure and vehicle-vehicle contact episodes, all fleets),
+``tail_s_by_vehicles`` (from 90 % to 95 %), ``ratio_3_to_1`` and ``ratio_2_to_1`` (time
+to 95 % of three or two vehicles over one; null unless both reached it),
+``collisions`` (structure and vehicle-vehicle contact episodes, all fleets),
 ``vehicle_contacts``, ``min_separation_m`` (smallest gap between two vehicles' true
 boxes over all simulator steps of the multi-vehicle runs) and ``separation_margin_m``,
 ``realtime_factor_by_vehicles`` (simulated s per wall s of each fleet run),
 ``console_update_hz`` (snapshots drawn per wall second while a two-vehicle mission runs
 paced to real time with the full map shown; no browser attached).
 
-Usage: python benchmarks/fleet.py [--time-limit S] [--stop-at FRACTION] [--sizes 1,2,3]
+Usage: python benchmarks/fleet.py [--scenario gravity_base|monopile] [--work-shares on|off]
+       [--time-limit S] [--stop-at FRACTION] [--sizes 1,2,3]
 """
 
 from __future__ import annotations
@@ -28,24 +32,35 @@ import logging
 import sys
 import time
 
-from merrow.config import FleetConfig, FleetVehicleConfig, default_mission_path, load_mission
+from merrow.config import FleetConfig, FleetVehicleConfig, default_mission_path, load_mission, load_scenario
 from merrow.fleet import FleetRunner
+from merrow.launch_configs import LAUNCH_CONFIGS_DIR
+from merrow.planner.allocation import WorkShareSettings
 from merrow.types import PoseSettings
 
-# Start poses around the foundation (slab radius 8 m, shaft 2.5 m), 32 m deep, facing it.
-STARTS = [((-8.0, 0.0, 32.0), 0.0), ((8.0, 0.0, 32.0), 180.0), ((0.0, 8.0, 32.0), -90.0)]
+# Start poses around each structure, facing it: the gravity base's slab (radius 8 m,
+# shaft 2.5 m) at 32 m, the monopile (radius 3 m, scour protection 6 m) at 20 m.
+STARTS = {
+    "gravity_base": [((-8.0, 0.0, 32.0), 0.0), ((8.0, 0.0, 32.0), 180.0), ((0.0, 8.0, 32.0), -90.0)],
+    "monopile": [((-10.0, 0.0, 20.0), 0.0), ((10.0, 0.0, 20.0), 180.0), ((0.0, 10.0, 20.0), -90.0)],
+}
 SEPARATION_MARGIN = 1.0
 
 
-def mission(vehicles: int, time_limit: float):
+def mission(vehicles: int, time_limit: float, scenario: str = "gravity_base", work_shares: bool = True):
     config = load_mission(default_mission_path())
+    if config.scenario.name != scenario:
+        config = dataclasses.replace(
+            config, scenario=load_scenario(LAUNCH_CONFIGS_DIR / "scenarios" / f"{scenario}.yaml")
+        )
     fleet = FleetConfig(
         vehicles=tuple(
             FleetVehicleConfig(name=f"rov{i + 1}", initial_pose=PoseSettings(position=p, rpy_deg=(0.0, 0.0, yaw)))
-            for i, (p, yaw) in enumerate(STARTS[:vehicles])
+            for i, (p, yaw) in enumerate(STARTS[scenario][:vehicles])
         ),
         shared_map=True,
         separation_margin=SEPARATION_MARGIN,
+        work_shares=WorkShareSettings(enabled=work_shares),
     )
     return dataclasses.replace(config, fleet=fleet, time_limit=time_limit)
 
@@ -92,6 +107,13 @@ def main() -> None:
         help="end a fleet's run once its coverage reaches this fraction (1 runs to the mission's end)",
     )
     parser.add_argument("--sizes", default="1,2,3", help="fleet sizes to run, comma-separated")
+    parser.add_argument("--scenario", choices=sorted(STARTS), default="gravity_base", help="structure to inspect")
+    parser.add_argument(
+        "--work-shares",
+        choices=["on", "off"],
+        default="on",
+        help="divide the remaining frontier among the vehicles (off: each is offered viewpoints anywhere)",
+    )
     parser.add_argument(
         "--console-seconds", type=float, default=20.0, help="wall seconds of the console rate measurement"
     )
@@ -103,7 +125,7 @@ def main() -> None:
     t90, t95, coverage, wall, realtime, duration, collisions, contacts = {}, {}, {}, {}, {}, {}, 0, 0
     min_separation = None
     for n in sizes:
-        runner = FleetRunner(mission(n, args.time_limit))
+        runner = FleetRunner(mission(n, args.time_limit, args.scenario, args.work_shares == "on"))
         runner.setup()
         while not runner.done and runner.coverage.fraction < args.stop_at:
             runner.step()
@@ -139,14 +161,24 @@ def main() -> None:
                 if min_separation is None
                 else min(min_separation, metrics["min_separation_m"])
             )
-    one, three = t95.get("1"), t95.get("3")
+    one = t95.get("1")
+
+    def ratio(key: str) -> float | None:
+        many = t95.get(key)
+        return round(many / one, 3) if one and many else None
+
     result = {
-        "scenario": "gravity_base",
+        "scenario": args.scenario,
+        "work_shares": args.work_shares,
         "time_limit_s": args.time_limit,
         "stop_at_coverage": args.stop_at,
         "time_to_95_s_by_vehicles": t95,
         "time_to_90_s_by_vehicles": t90,
-        "ratio_3_to_1": round(three / one, 3) if one and three else None,
+        "tail_s_by_vehicles": {
+            k: round(t95[k] - t90[k], 1) if t95[k] is not None and t90[k] is not None else None for k in t95
+        },
+        "ratio_3_to_1": ratio("3"),
+        "ratio_2_to_1": ratio("2"),
         "coverage_final_by_vehicles": coverage,
         "duration_s_by_vehicles": duration,
         "wall_time_s_by_vehicles": wall,

@@ -11,6 +11,10 @@ engine ticks (once per ``TICK_PERIOD``), so the vehicles always share one time:
   vehicle's depth frames;
 * the active goals of the other vehicles are claimed: viewpoints within
   ``claim_radius`` of one are not offered, so the vehicles spread out;
+* with a shared map the remaining frontier is divided among the vehicles
+  (:mod:`merrow.planner.allocation`, again every ``work_shares.period`` while the map
+  changes), and each vehicle is offered viewpoints in its own share, those of the
+  others only when none of its own can be flown;
 * the other vehicles (estimated position and the rest of their planned trajectory,
   grown by their size and the separation margin) are obstacles of each vehicle's
   collision world;
@@ -39,6 +43,7 @@ from merrow.config import MissionConfig
 from merrow.frames import FloatArray, rotation_matrix
 from merrow.mapping.occupancy import OccupancyMap
 from merrow.mission import COVERAGE_SPACING, MissionRunner, make_operator
+from merrow.planner.allocation import WorkShares, WorkShareSettings, divide_work
 from merrow.planner.operators import NoOperator, Operator
 from merrow.sim.coverage import CoverageTracker
 from merrow.sim.sim_log import StepResult
@@ -129,11 +134,13 @@ class FleetRunner:
             self.separation_margin = 1.0
             claim_radius = 0.0
             self._share = True
+            self._work_settings = WorkShareSettings(enabled=False)
         else:
             entries = [(v.name, v.initial_pose, v.vehicle or scenario.vehicle) for v in fleet.vehicles]
             self.separation_margin = float(fleet.separation_margin)
             claim_radius = float(fleet.claim_radius)
             self._share = fleet.shared_map
+            self._work_settings = fleet.work_shares
         operators = dict(operators or {})
         unknown = set(operators) - {name for name, _, _ in entries}
         if unknown:
@@ -160,6 +167,8 @@ class FleetRunner:
         self.runners: dict[str, MissionRunner] = {m.name: m.runner for m in self._members}
         self._claim_radius = claim_radius
         self.shared_map: OccupancyMap | None = None
+        self.work_shares: WorkShares | None = None
+        self._shares_made: tuple[float, int] | None = None  # (time, map revision) of the last division
         self.min_separation = math.inf
         self.contacts: list[VehicleContact] = []
         self._touching: set[tuple[int, int]] = set()
@@ -199,6 +208,8 @@ class FleetRunner:
                 engine.claim_radius = self._claim_radius
                 engine.claimed_goals = self._claims_for(index)
                 engine.dynamic_obstacles = self._obstacles_for(index)
+                if self.shared_map is not None and self._work_settings.enabled:
+                    engine.outside_share = self._outside_share_for(index)
         steps = {m.runner.steps_per_tick for m in self._members}
         if len(steps) != 1:
             raise ValueError(
@@ -227,6 +238,26 @@ class FleetRunner:
             ]
 
         return claims
+
+    def _divided_work(self) -> WorkShares:
+        """The current shares, divided again when the period has passed and the map changed."""
+        occupancy = self.shared_map
+        assert occupancy is not None
+        settings = self._work_settings
+        t = self.t
+        made = self._shares_made
+        due = made is None or (t - made[0] >= settings.period - 1e-9 and occupancy.revision != made[1])
+        if self.work_shares is None or due:
+            positions = np.vstack([self._position(m) for m in self._members])
+            self.work_shares = divide_work(occupancy.frontier_centers(), positions, settings.cell)
+            self._shares_made = (t, occupancy.revision)
+        return self.work_shares
+
+    def _outside_share_for(self, index: int) -> Callable[[FloatArray, FloatArray], np.ndarray]:
+        def outside(poses: FloatArray, targets: FloatArray) -> np.ndarray:
+            return self._divided_work().outside(index, poses, targets)
+
+        return outside
 
     def _obstacles_for(self, index: int) -> Callable[[], FloatArray]:
         own = self._members[index].runner
@@ -390,6 +421,7 @@ class FleetRunner:
             "scenario": self.config.scenario.name,
             "vehicles_count": len(self._members),
             "shared_map": self.shared_map is not None,
+            "work_shares": self.shared_map is not None and self._work_settings.enabled,
             "duration_s": float(self.t),
             "coverage_final": float(self.coverage.fraction),
             "time_to_90_s": reached(0.90),

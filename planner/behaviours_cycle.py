@@ -7,14 +7,16 @@ See :mod:`merrow.planner.behaviour` for the tree. Every behaviour sets its
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 
 import numpy as np
 from py_trees.common import Status
 
-from merrow.planner.candidates import flown_goal, flyable_sets
+from merrow.planner.candidates import FlownGoals, flown_goal, flyable_sets
 from merrow.planner.engine_records import CycleRecord
 from merrow.planner.mission_loop import MissionBehaviour
 from merrow.planner.replanning import MotionMode
+from merrow.planner.viewpoints import ViewpointSet
 
 __all__ = ["FinishRequested", "GenerateViewpoints", "RankSuggestions", "Terminate", "UpdateWorld"]
 
@@ -118,13 +120,30 @@ class GenerateViewpoints(MissionBehaviour):
         def excluded(poses: np.ndarray) -> np.ndarray:
             return engine.failed_mask(poses) | engine.claimed(poses)
 
-        loop.sets, loop.flown = flyable_sets(sets, engine.motion.planner, engine.map, engine.estimate.eta, excluded)
-        count = sum(len(s) for s in loop.sets)
+        def flyable(candidates: Sequence[ViewpointSet]) -> tuple[list[ViewpointSet], FlownGoals]:
+            return flyable_sets(candidates, engine.motion.planner, engine.map, engine.estimate.eta, excluded)
+
+        share = engine.outside_share
+        own = [s.subset(~share(s.poses, s.targets)) for s in sets] if share is not None else sets
+        kept, flown = flyable(own)
+        count = sum(len(s) for s in kept)
+        shared = ""
+        left = sum(len(s) for s in sets) - sum(len(s) for s in own)
+        if own is not sets:
+            if count == 0 and left > 0:
+                kept, flown = flyable(sets)  # nothing of its own can be flown: help the others
+                count = sum(len(s) for s in kept)
+                shared = " (none in its share: the others' too)"
+            else:
+                shared = f" in its share ({left} left to the others)"
+        loop.sets, loop.flown = kept, flown
         if count == 0:
             why = "" if loop.mapped else ": nothing mapped yet"
             return self.done(Status.FAILURE, f"cycle {engine.cycle}: no viewpoint can be flown to{why}")
-        per_set = ", ".join(f"{s.source} {len(s)}" for s in loop.sets)
-        return self.done(Status.SUCCESS, f"cycle {engine.cycle}: {count} viewpoints can be flown to ({per_set})")
+        per_set = ", ".join(f"{s.source} {len(s)}" for s in kept)
+        return self.done(
+            Status.SUCCESS, f"cycle {engine.cycle}: {count} viewpoints{shared} can be flown to ({per_set})"
+        )
 
 
 class RankSuggestions(MissionBehaviour):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -14,6 +15,9 @@ from merrow.config import ConfigError, load_mission
 from merrow.console import ConsoleSnapshot
 from merrow.fleet import FleetRunner, fleet_names, run_live
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
+from merrow.planner import behaviours_cycle
+from merrow.planner.behaviours_cycle import GenerateViewpoints
+from merrow.planner.candidates import flyable_sets
 from merrow.planner.operators import QueueOperator
 
 # The small pile of tests/test_mission.py.
@@ -241,3 +245,46 @@ def test_a_select_from_the_previous_cycle_is_still_obeyed(tmp_path: Path) -> Non
     np.testing.assert_allclose(engine.state.active_goal, old.goal)
     assert engine.state.active_origin == "operator_select"
     assert any(e.what == "decision" and old.id in e.detail and "still valid" in e.detail for e in engine.arbiter.events)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("divide", [True, False])
+def test_each_vehicle_is_offered_its_share_of_the_remaining_frontier(
+    tmp_path: Path, divide: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    fleet_config = FLEET | {"work_shares": {"enabled": divide, "cell": 2.0, "period": 5.0}}
+    fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=40.0, fleet=fleet_config)))
+    fleet.setup()
+    vehicle_of = {id(fleet.runners[name].engine.motion.planner): index for index, name in enumerate(fleet.names)}
+    calls: list[tuple[int, bool, int]] = []  # vehicle, every candidate in its share, flyable count
+
+    def recorded(sets, planner, *args):  # type: ignore[no-untyped-def]
+        index = vehicle_of[id(planner)]
+        shares = fleet.work_shares
+        inside = shares is not None and not any(shares.outside(index, s.poses, s.targets).any() for s in sets)
+        kept, flown = flyable_sets(sets, planner, *args)
+        calls.append((index, inside, sum(len(s) for s in kept)))
+        return kept, flown
+
+    monkeypatch.setattr(behaviours_cycle, "flyable_sets", recorded)
+    generators = [
+        next(b for b in fleet.runners[name].engine.tree.root.iterate() if isinstance(b, GenerateViewpoints))
+        for name in fleet.names
+    ]
+    left = 0
+    while not fleet.done:
+        fleet.step()
+        for generate in generators:
+            found = re.search(r"in its share \((\d+) left to the others\)", generate.feedback_message)
+            left += int(found.group(1)) if found else 0
+    if divide:
+        assert fleet.work_shares is not None and min(fleet.work_shares.share_sizes()) > 0
+        for vehicle in range(2):
+            own = [c for c in calls if c[0] == vehicle]
+            assert sum(inside for _, inside, _ in own) >= 4
+            # Viewpoints of the other's share are tried only when none of its own can be flown.
+            for before, call in zip(own, own[1:], strict=False):
+                assert call[1] or before[2] == 0
+        assert left > 0  # the division left viewpoints to the other vehicle
+    else:
+        assert fleet.work_shares is None and left == 0 and len(calls) >= 8

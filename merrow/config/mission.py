@@ -17,6 +17,7 @@ from merrow import checks
 from merrow.config import resources
 from merrow.config.scenario import ScenarioConfig
 from merrow.config.vehicle import VehicleConfig
+from merrow.planner.allocation import WorkShareSettings
 from merrow.planner.settings import AutonomySettings, MappingSettings, MotionSettings
 from merrow.sim.structure_geometry import structure_contains
 from merrow.types import PoseSettings
@@ -96,12 +97,15 @@ class FleetConfig:
             other vehicles and their planned trajectories are obstacles grown by it.
         claim_radius: Viewpoints within this distance of another vehicle's active goal
             are not offered (m).
+        work_shares: How the remaining frontier of the shared map is divided among
+            the vehicles (each is offered viewpoints in its own share first).
     """
 
     vehicles: tuple[FleetVehicleConfig, ...]
     shared_map: bool = True
     separation_margin: float = 1.0
     claim_radius: float = 4.0
+    work_shares: WorkShareSettings = WorkShareSettings()
 
     def __post_init__(self) -> None:
         checks.finite(self)

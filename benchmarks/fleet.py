@@ -35,7 +35,7 @@ import time
 from merrow.config import FleetConfig, FleetVehicleConfig, default_mission_path, load_mission, load_scenario
 from merrow.fleet import FleetRunner
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
-from merrow.planner.allocation import WorkShareSettings
+from merrow.planner.work_shares import WorkShareSettings
 from merrow.types import PoseSettings
 
 # Start poses around each structure, facing it: the gravity base's slab (radius 8 m,

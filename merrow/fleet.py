@@ -12,7 +12,7 @@ engine ticks (once per ``TICK_PERIOD``), so the vehicles always share one time:
 * the active goals of the other vehicles are claimed: viewpoints within
   ``claim_radius`` of one are not offered, so the vehicles spread out;
 * with a shared map the remaining frontier is divided among the vehicles
-  (:mod:`merrow.planner.allocation`, again every ``work_shares.period`` while the map
+  (:mod:`merrow.planner.work_shares`, again every ``work_shares.period`` while the map
   changes), and each vehicle is offered viewpoints in its own share, those of the
   others only when none of its own can be flown;
 * the other vehicles (estimated position and the rest of their planned trajectory,
@@ -43,8 +43,8 @@ from merrow.config import MissionConfig
 from merrow.frames import FloatArray, rotation_matrix
 from merrow.mapping.occupancy import OccupancyMap
 from merrow.mission import COVERAGE_SPACING, MissionRunner, make_operator
-from merrow.planner.allocation import WorkShares, WorkShareSettings, divide_work
 from merrow.planner.operators import NoOperator, Operator
+from merrow.planner.work_shares import WorkShares, WorkShareSettings, divide_work
 from merrow.sim.coverage import CoverageTracker
 from merrow.sim.sim_log import StepResult
 from merrow.types import CollisionEvent, DepthFrame, VehicleState
@@ -177,6 +177,7 @@ class FleetRunner:
         self._steps_per_tick = 1
         self.wall_time = 0.0
         self._map_cache: tuple[int | None, FloatArray, FloatArray] = (None, np.zeros((0, 3)), np.zeros((0, 3)))
+        self._owner_cache: tuple[tuple[int, int] | None, np.ndarray | None] = (None, None)
         self._structure: trimesh.Trimesh | None = None
         self._structure_built = False
 
@@ -440,8 +441,9 @@ class FleetRunner:
     def snapshot(self, trail_points: int = 400) -> ConsoleSnapshot:
         """What the console shows now.
 
-        The map (the shared one, else the first vehicle's) and one
-        :class:`~merrow.console.VehicleView` per vehicle (NED).
+        The map (the shared one, else the first vehicle's), one
+        :class:`~merrow.console.VehicleView` per vehicle (NED) and, when the fleet
+        divides its work, the vehicle whose share each frontier voxel is in.
 
         Args:
             trail_points: At most this many trail points per vehicle (evenly thinned).
@@ -467,7 +469,13 @@ class FleetRunner:
             self._structure = structure
             self._structure_built = True
         views = tuple(self._view(member, trail_points) for member in self._members)
-        return ConsoleSnapshot(self.t, occupied, frontier, occupancy.resolution, views, self._structure)
+        owner = None
+        if self.work_shares is not None:
+            key = (occupancy.revision, id(self.work_shares))
+            if self._owner_cache[0] != key:
+                self._owner_cache = (key, self.work_shares.owners(frontier))
+            owner = self._owner_cache[1]
+        return ConsoleSnapshot(self.t, occupied, frontier, occupancy.resolution, views, self._structure, owner)
 
     def _view(self, member: _Member, trail_points: int) -> VehicleView:
         from merrow.console import VehicleView

@@ -23,6 +23,7 @@ from merrow.console import (
     vehicle_scene,
 )
 from merrow.console.probe import probe
+from merrow.console.scene import share_colour, status_table
 from merrow.frames import rotation_matrix
 from merrow.planner.operators import Action, MissionStatus, PresentedSuggestion, QueueOperator
 
@@ -309,3 +310,41 @@ def test_the_console_shows_the_live_behaviour_tree_with_status_and_feedback() ->
     shown = repr(result.messages())
     assert "  wait for operator or timeout [RUNNING]: waiting for operator: 12.3 s to autonomy" in shown
     assert "mission [RUNNING]" in shown
+
+
+def test_a_fleet_s_frontier_is_drawn_in_the_colour_of_each_vehicle_s_share(monkeypatch: pytest.MonkeyPatch) -> None:
+    frontier = np.array([[0.0, 0.0, 10.0], [1.0, 0.0, 10.0], [2.0, 0.0, 10.0]])
+    with pytest.raises(ValueError, match="frontier_owner"):
+        ConsoleSnapshot(0.0, np.zeros((0, 3)), frontier, 0.2, (_view("a"), _view("b")), None, np.array([0, 1, 2]))
+    with OperatorConsole({"a": QueueOperator(), "b": QueueOperator()}, port=0) as console:
+        assert console._server is not None
+        scene = console._server.scene
+        clouds: dict[str, np.ndarray] = {}
+        lines: dict[str, tuple[int, ...]] = {}
+        add_cloud, add_lines = scene.add_point_cloud, scene.add_line_segments
+
+        def cloud(name: str, points: np.ndarray, colors: object, **kwargs: object) -> object:
+            clouds[name] = np.broadcast_to(np.asarray(colors), (len(points), 3)).copy()
+            return add_cloud(name, points, colors, **kwargs)  # type: ignore[arg-type]
+
+        def segments(name: str, points: np.ndarray, colors: object, **kwargs: object) -> object:
+            lines[name] = tuple(np.asarray(colors).reshape(-1)[:3].tolist())
+            return add_lines(name, points, colors, **kwargs)  # type: ignore[arg-type]
+
+        monkeypatch.setattr(scene, "add_point_cloud", cloud)
+        monkeypatch.setattr(scene, "add_line_segments", segments)
+        views = (_view("a"), _view("b"))
+        _draw(console, ConsoleSnapshot(0.0, np.zeros((0, 3)), frontier, 0.2, views, None, np.array([1, 0, 1])))
+        a, b = share_colour(0)[1], share_colour(1)[1]
+        assert a != b
+        assert [tuple(c) for c in clouds["/map/frontier"]] == [b, a, b]
+        assert lines["/vehicles/a/trail"] == a and lines["/vehicles/b/trail"] == b
+        # The shares change, the voxels do not: the frontier is drawn again in the new colours.
+        _draw(console, ConsoleSnapshot(1.0, np.zeros((0, 3)), frontier, 0.2, views, None, np.array([0, 0, 1])))
+        assert [tuple(c) for c in clouds["/map/frontier"]] == [a, a, b]
+    shares = ConsoleSnapshot(1.0, np.zeros((0, 3)), frontier, 0.2, views, None, np.array([0, 0, 1]))
+    table = status_table(shares, "b").splitlines()
+    assert table[2].endswith("frontier share (trail colour) |")
+    assert table[4] == f"| a | shared | 12 s | {share_colour(0)[0]}: 2 |"
+    assert table[5] == f"| b (you) | shared | 12 s | {share_colour(1)[0]}: 1 |"
+    assert "frontier share" not in status_table(ConsoleSnapshot(1.0, np.zeros((0, 3)), frontier, 0.2, views), None)

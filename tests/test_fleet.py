@@ -286,5 +286,9 @@ def test_each_vehicle_is_offered_its_share_of_the_remaining_frontier(
             for before, call in zip(own, own[1:], strict=False):
                 assert call[1] or before[2] == 0
         assert left > 0  # the division left viewpoints to the other vehicle
+        snapshot = fleet.snapshot()  # the console colours each frontier voxel by its share
+        assert snapshot.frontier_owner is not None
+        np.testing.assert_array_equal(snapshot.frontier_owner, fleet.work_shares.owners(snapshot.frontier))
     else:
         assert fleet.work_shares is None and left == 0 and len(calls) >= 8
+        assert fleet.snapshot().frontier_owner is None

@@ -17,8 +17,8 @@ from merrow import checks
 from merrow.config import resources
 from merrow.config.scenario import ScenarioConfig
 from merrow.config.vehicle import VehicleConfig
-from merrow.planner.allocation import WorkShareSettings
 from merrow.planner.settings import AutonomySettings, MappingSettings, MotionSettings
+from merrow.planner.work_shares import WorkShareSettings
 from merrow.sim.structure_geometry import structure_contains
 from merrow.types import PoseSettings
 

@@ -29,12 +29,45 @@ _GREEN = (40, 220, 60)
 _FRONTIER = (0, 255, 0)
 _ESTIMATED = (255, 140, 0)
 _TRUE = (230, 230, 230)
-_TRAIL = (255, 255, 255)
+TRAIL_COLOUR = (255, 255, 255)
+"""Colour of a vehicle's trail outside a fleet that divides its work."""
 _PATH = (0, 170, 255)
 _TRAJECTORY = (255, 60, 200)
 _RAYS = (255, 235, 80)
 _BOX = (255, 230, 0)
 _CURRENT = (80, 160, 255)
+SHARE_COLOURS: tuple[tuple[str, tuple[int, int, int]], ...] = (
+    ("green", (0, 255, 0)),
+    ("magenta", (255, 0, 255)),
+    ("cyan", (0, 230, 255)),
+    ("red", (255, 60, 60)),
+    ("yellow", (255, 230, 0)),
+    ("blue", (70, 110, 255)),
+)
+"""Colour (name, RGB) of the frontier in each vehicle's share, by vehicle index (repeating)."""
+
+
+def share_colour(index: int) -> tuple[str, tuple[int, int, int]]:
+    """Name and RGB of the share colour of the vehicle at ``index``."""
+    return SHARE_COLOURS[index % len(SHARE_COLOURS)]
+
+
+def status_table(snapshot: ConsoleSnapshot, you: str | None) -> str:
+    """The vehicles' status as a markdown table.
+
+    Mode and time to autonomy and, for a fleet that divides its work, the colour and
+    size (frontier voxels) of each one's share.
+    """
+    owner = snapshot.frontier_owner
+    shares = None if owner is None else np.bincount(owner, minlength=len(snapshot.vehicles))
+    header = "| vehicle | mode | to autonomy |" + ("" if shares is None else " frontier share (trail colour) |")
+    rows = [header, "|---|---|---|" + ("" if shares is None else "---|")]
+    for index, v in enumerate(snapshot.vehicles):
+        countdown = "-" if v.status.seconds_to_autonomy is None else f"{v.status.seconds_to_autonomy:.0f} s"
+        marker = " (you)" if v.name == you else ""
+        share = "" if shares is None else f" {share_colour(index)[0]}: {shares[index]} |"
+        rows.append(f"| {v.name}{marker} | {v.status.mode} | {countdown} |{share}")
+    return f"**t = {snapshot.t:.1f} s**\n\n" + "\n".join(rows)
 
 
 @dataclass(frozen=True)
@@ -292,19 +325,34 @@ class SceneNodes:
                 precision=self.settings.point_precision,
                 point_shading="flat",
             )
-        if previous is None or not _same(previous.frontier, snapshot.frontier) or previous.resolution != size:
+        owner = snapshot.frontier_owner
+        if (
+            previous is None
+            or not _same(previous.frontier, snapshot.frontier)
+            or previous.resolution != size
+            or not _same_key(previous.frontier_owner, owner)
+        ):
+            colours: Any = _FRONTIER
+            if owner is not None:
+                palette = np.array([share_colour(i)[1] for i in range(len(snapshot.vehicles))], dtype=np.uint8)
+                colours = palette[owner].reshape(-1, 3)
             scene.add_point_cloud(
                 "/map/frontier",
                 ned_to_zup(snapshot.frontier),
-                _FRONTIER,
+                colours,
                 point_size=size,
                 point_shape="square",
                 precision=self.settings.point_precision,
                 point_shading="flat",
             )
 
-    def draw_vehicle(self, scene: viser.SceneApi, v: VehicleScene) -> None:
-        """Draw one vehicle: boxes, trail, path, trajectory, rays, sampling box, current, suggestions."""
+    def draw_vehicle(
+        self, scene: viser.SceneApi, v: VehicleScene, trail_colour: tuple[int, int, int] = TRAIL_COLOUR
+    ) -> None:
+        """Draw one vehicle: boxes, trail, path, trajectory, rays, sampling box, current, suggestions.
+
+        ``trail_colour`` is the colour of its trail (a fleet's vehicle: its share colour).
+        """
         base = "/vehicles/" + v.name.replace("/", "_")
         dims = self.settings.vehicle_size
         self._pose_node(f"{base}/estimated", v.estimated, lambda name: scene.add_box(name, _ESTIMATED, dims))
@@ -313,7 +361,7 @@ class SceneNodes:
         true_box = self.drawn.get(f"{base}/true")
         if true_box is not None:
             true_box.visible = v.true is not None  # type: ignore[attr-defined]
-        self._lines(scene, f"{base}/trail", v.trail, _TRAIL, 0.03)
+        self._lines(scene, f"{base}/trail", v.trail, trail_colour, 0.03)
         self._lines(scene, f"{base}/path", v.path, _PATH, 0.05)
         self._lines(scene, f"{base}/trajectory", v.trajectory, _TRAJECTORY, 0.03)
         self._lines(scene, f"{base}/rays", v.rays, _RAYS, 0.01)

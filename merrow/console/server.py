@@ -25,7 +25,17 @@ from merrow.console.access import AccessSettings, ActionRecord, ConsoleAccess, l
 from merrow.console.clients import ClientState
 from merrow.console.gate import RequestGate
 from merrow.console.origins import OriginPolicy
-from merrow.console.scene import ConsoleSettings, SceneNodes, goal_from_zup, goal_to_eta, pose_to_zup, vehicle_scene
+from merrow.console.scene import (
+    TRAIL_COLOUR,
+    ConsoleSettings,
+    SceneNodes,
+    goal_from_zup,
+    goal_to_eta,
+    pose_to_zup,
+    share_colour,
+    status_table,
+    vehicle_scene,
+)
 from merrow.console.snapshot import ConsoleSnapshot, VehicleView
 from merrow.frames import FloatArray, ned_to_zup
 from merrow.planner.behaviour import status_text
@@ -248,8 +258,10 @@ class OperatorConsole:
             self._place_camera(snapshot)
             self._camera_on_map = len(snapshot.occupied) > 0
         self._nodes.draw_map(scene, snapshot, previous)
-        for view in snapshot.vehicles:
-            self._nodes.draw_vehicle(scene, vehicle_scene(view, self.settings))
+        for index, view in enumerate(snapshot.vehicles):
+            shares = snapshot.frontier_owner is not None
+            colour = share_colour(index)[1] if shares else TRAIL_COLOUR
+            self._nodes.draw_vehicle(scene, vehicle_scene(view, self.settings), colour)
         self._shown = snapshot
         with self._lock:
             clients = list(self._clients.values())
@@ -536,14 +548,7 @@ class OperatorConsole:
     def _refresh_client_locked(self, state: ClientState, snapshot: ConsoleSnapshot) -> None:
         if not state.connected:
             return
-        rows = []
-        for v in snapshot.vehicles:
-            countdown = "-" if v.status.seconds_to_autonomy is None else f"{v.status.seconds_to_autonomy:.0f} s"
-            marker = " (you)" if v.name == state.vehicle else ""
-            rows.append(f"| {v.name}{marker} | {v.status.mode} | {countdown} |")
-        state.gui["status"].content = (
-            f"**t = {snapshot.t:.1f} s**\n\n| vehicle | mode | to autonomy |\n|---|---|---|\n" + "\n".join(rows)
-        )
+        state.gui["status"].content = status_table(snapshot, state.vehicle)
         view = self._view(state)
         if view is None:
             return

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from merrow.frames import FloatArray
 from merrow.planner.operators import MissionStatus, PresentedSuggestion
@@ -95,6 +95,8 @@ class ConsoleSnapshot:
         vehicles: One view per vehicle.
         structure_mesh: The structure (NED vertices), drawn once: later snapshots may
             pass the same object or None.
+        frontier_owner: For a fleet that divides its work, the index in ``vehicles`` of
+            the vehicle whose share each frontier voxel is in (M,); None otherwise.
     """
 
     t: float
@@ -103,6 +105,7 @@ class ConsoleSnapshot:
     resolution: float
     vehicles: tuple[VehicleView, ...]
     structure_mesh: trimesh.Trimesh | None = None
+    frontier_owner: NDArray[np.intp] | None = None
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.t):
@@ -116,6 +119,17 @@ class ConsoleSnapshot:
         if len(set(names)) != len(names):
             raise ValueError(f"ConsoleSnapshot.vehicles: vehicle names must be unique, got {names}")
         object.__setattr__(self, "vehicles", vehicles)
+        if self.frontier_owner is not None:
+            owner = np.asarray(self.frontier_owner)
+            indices = np.issubdtype(owner.dtype, np.integer) and (
+                len(owner) == 0 or 0 <= owner.min() <= owner.max() < len(vehicles)
+            )
+            if owner.shape != (len(self.frontier),) or not indices:
+                raise ValueError(
+                    f"ConsoleSnapshot.frontier_owner: expected one vehicle index in [0, {len(vehicles)}) per frontier "
+                    f"voxel ({len(self.frontier)}), got shape {owner.shape}"
+                )
+            object.__setattr__(self, "frontier_owner", owner.astype(np.intp))
 
 
 def _array(value: ArrayLike, shape: tuple[int, ...], what: str) -> FloatArray:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from merrow.config import ConfigError
-from merrow.planner.allocation import WorkShareSettings, divide_work
+from merrow.planner.work_shares import WorkShareSettings, divide_work
 
 
 def _ring(count: int, radius: float, seed: int) -> np.ndarray:

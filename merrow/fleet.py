@@ -14,7 +14,7 @@ engine ticks (once per ``TICK_PERIOD``), so the vehicles always share one time:
 * with a shared map the remaining frontier is divided among the vehicles
   (:mod:`merrow.planner.work_shares`, again every ``work_shares.period`` while the map
   changes), and each vehicle is offered viewpoints in its own share, those of the
-  others only when none of its own can be flown;
+  others too when none of its own can be flown or its own had nothing worth seeing;
 * the other vehicles (estimated position and the rest of their planned trajectory,
   grown by their size and the separation margin) are obstacles of each vehicle's
   collision world;

@@ -6,6 +6,7 @@ See :mod:`merrow.planner.behaviour` for the tree. Every behaviour sets its
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 
@@ -124,17 +125,20 @@ class GenerateViewpoints(MissionBehaviour):
             return flyable_sets(candidates, engine.motion.planner, engine.map, engine.estimate.eta, excluded)
 
         share = engine.outside_share
-        own = [s.subset(~share(s.poses, s.targets)) for s in sets] if share is not None else sets
+        whole = share is None or loop.whole_next
+        own = sets if share is None or whole else [s.subset(~share(s.poses, s.targets)) for s in sets]
         kept, flown = flyable(own)
         count = sum(len(s) for s in kept)
-        shared = ""
         left = sum(len(s) for s in sets) - sum(len(s) for s in own)
+        loop.share_only, loop.whole_next = False, False
+        shared = " (its share had nothing worth seeing: the others' too)" if share is not None and whole else ""
         if own is not sets:
             if count == 0 and left > 0:
                 kept, flown = flyable(sets)  # nothing of its own can be flown: help the others
                 count = sum(len(s) for s in kept)
                 shared = " (none in its share: the others' too)"
             else:
+                loop.share_only = True
                 shared = f" in its share ({left} left to the others)"
         loop.sets, loop.flown = kept, flown
         if count == 0:
@@ -174,6 +178,11 @@ class RankSuggestions(MissionBehaviour):
         informative = engine.strategy.informative(engine, information, suggestions)
         if informative:
             loop.low_information = 0
+        elif loop.share_only:
+            # Its share of the fleet's work has nothing left worth seeing: offer all of
+            # it at once (the finish is judged on the whole).
+            loop.whole_next = True
+            loop.last_cycle = -math.inf
         elif engine.motion.mode is not MotionMode.FOLLOWING:
             # Judged from where the vehicle stopped, not from mid-transit views.
             loop.low_information += 1

@@ -137,7 +137,7 @@ class AutonomyEngine:
         self.outside_share: Callable[[FloatArray, FloatArray], np.ndarray] | None = None
         """Which viewpoints (poses (N, 4), targets (N, 3)) lie in another vehicle's share
         of the remaining work (a fleet that divides its work sets this): they are not
-        offered while this vehicle has viewpoints of its own to fly to."""
+        offered while this vehicle has viewpoints of its own worth flying to."""
         self.dynamic_obstacles: Callable[[], FloatArray] | None = None
         """Extra obstacle points (N, 3) NED, e.g. other vehicles and their planned
         trajectories; read at every collision world rebuild (then done every period)."""

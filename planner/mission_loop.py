@@ -51,6 +51,10 @@ class LoopState:
         replan_at: Mission time (s) at which the runtime monitor's stop ends and the
             active goal is planned again, or None.
         braking: True while that stop is flown (execution waits for it).
+        share_only: The last cycle offered only viewpoints in this vehicle's share of a
+            fleet's work.
+        whole_next: The next cycle offers every viewpoint (its share had nothing worth
+            seeing: only a cycle over all of them counts towards the finish).
     """
 
     last_cycle: float = -math.inf
@@ -66,6 +70,8 @@ class LoopState:
     retries: int = 0
     replan_at: float | None = None
     braking: bool = False
+    share_only: bool = False
+    whole_next: bool = False
 
 
 class MissionBehaviour(py_trees.behaviour.Behaviour):

@@ -255,15 +255,17 @@ def test_each_vehicle_is_offered_its_share_of_the_remaining_frontier(
     fleet_config = FLEET | {"work_shares": {"enabled": divide, "cell": 2.0, "period": 5.0}}
     fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=40.0, fleet=fleet_config)))
     fleet.setup()
-    vehicle_of = {id(fleet.runners[name].engine.motion.planner): index for index, name in enumerate(fleet.names)}
-    calls: list[tuple[int, bool, int]] = []  # vehicle, every candidate in its share, flyable count
+    engines = [fleet.runners[name].engine for name in fleet.names]
+    vehicle_of = {id(engine.motion.planner): index for index, engine in enumerate(engines)}
+    # Per call: vehicle, every candidate in its share, flyable count, asked for all of them.
+    calls: list[tuple[int, bool, int, bool]] = []
 
     def recorded(sets, planner, *args):  # type: ignore[no-untyped-def]
         index = vehicle_of[id(planner)]
         shares = fleet.work_shares
         inside = shares is not None and not any(shares.outside(index, s.poses, s.targets).any() for s in sets)
         kept, flown = flyable_sets(sets, planner, *args)
-        calls.append((index, inside, sum(len(s) for s in kept)))
+        calls.append((index, inside, sum(len(s) for s in kept), engines[index].loop.whole_next))
         return kept, flown
 
     monkeypatch.setattr(behaviours_cycle, "flyable_sets", recorded)
@@ -281,10 +283,11 @@ def test_each_vehicle_is_offered_its_share_of_the_remaining_frontier(
         assert fleet.work_shares is not None and min(fleet.work_shares.share_sizes()) > 0
         for vehicle in range(2):
             own = [c for c in calls if c[0] == vehicle]
-            assert sum(inside for _, inside, _ in own) >= 4
-            # Viewpoints of the other's share are tried only when none of its own can be flown.
+            assert sum(call[1] for call in own) >= 4
+            # Viewpoints of the other's share are offered only when none of its own can be
+            # flown, or after a cycle in which its own had nothing worth seeing.
             for before, call in zip(own, own[1:], strict=False):
-                assert call[1] or before[2] == 0
+                assert call[1] or before[2] == 0 or call[3]
         assert left > 0  # the division left viewpoints to the other vehicle
         snapshot = fleet.snapshot()  # the console colours each frontier voxel by its share
         assert snapshot.frontier_owner is not None

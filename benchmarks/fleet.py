@@ -5,8 +5,9 @@ controller and estimator, MPC + EKF; the default mission's scenario replaced by
 ``--scenario``), the time to 90 % and 95 % surface coverage (null where a level is not
 reached within the time limit). Each fleet runs until its mission ends, the time limit,
 or ``--stop-at`` coverage (default 0.95: the figures asked for are known then, and the
-rest would only cost wall time). ``--work-shares off`` runs the fleets without dividing
-the remaining frontier among the vehicles (each is offered viewpoints anywhere).
+rest would only cost wall time). ``--work-shares on`` divides the remaining frontier
+among the vehicles (``fleet.work_shares``; off, the default, each vehicle is offered
+viewpoints anywhere).
 
 Keys: ``time_to_95_s_by_vehicles`` and ``time_to_90_s_by_vehicles`` ({"1", "2", "3"}),
 ``tail_s_by_vehicles`` (from 90 % to 95 %), ``ratio_3_to_1`` and ``ratio_2_to_1`` (time
@@ -47,7 +48,7 @@ STARTS = {
 SEPARATION_MARGIN = 1.0
 
 
-def mission(vehicles: int, time_limit: float, scenario: str = "gravity_base", work_shares: bool = True):
+def mission(vehicles: int, time_limit: float, scenario: str = "gravity_base", work_shares: bool = False):
     config = load_mission(default_mission_path())
     if config.scenario.name != scenario:
         config = dataclasses.replace(
@@ -111,7 +112,7 @@ def main() -> None:
     parser.add_argument(
         "--work-shares",
         choices=["on", "off"],
-        default="on",
+        default="off",
         help="divide the remaining frontier among the vehicles (off: each is offered viewpoints anywhere)",
     )
     parser.add_argument(

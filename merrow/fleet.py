@@ -11,7 +11,7 @@ engine ticks (once per ``TICK_PERIOD``), so the vehicles always share one time:
   vehicle's depth frames;
 * the active goals of the other vehicles are claimed: viewpoints within
   ``claim_radius`` of one are not offered, so the vehicles spread out;
-* with a shared map the remaining frontier is divided among the vehicles
+* with a shared map and ``work_shares.enabled`` the remaining frontier is divided among the vehicles
   (:mod:`merrow.planner.work_shares`, again every ``work_shares.period`` while the map
   changes), and each vehicle is offered viewpoints in its own share, those of the
   others too when none of its own can be flown or its own had nothing worth seeing;

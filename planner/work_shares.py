@@ -31,14 +31,16 @@ class WorkShareSettings:
     """How a fleet divides the remaining frontier (see the module docstring).
 
     Attributes:
-        enabled: Divide the work; when False every vehicle is offered viewpoints
-            anywhere (only other vehicles' active goals are claimed).
+        enabled: Divide the work; when False (the default until a campaign shows that
+            the division helps: one gravity-base run of three vehicles each way gave
+            72.6 % with it and 75.8 % without at 600 s) every vehicle is offered
+            viewpoints anywhere (only other vehicles' active goals are claimed).
         cell: Edge of the cubic cells a unit of work is made of (m).
         period: Shortest time between two divisions (s); the work is divided again
             after this when the map has changed.
     """
 
-    enabled: bool = True
+    enabled: bool = False
     cell: float = 2.0
     period: float = 5.0
 

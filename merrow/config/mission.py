@@ -97,8 +97,9 @@ class FleetConfig:
             other vehicles and their planned trajectories are obstacles grown by it.
         claim_radius: Viewpoints within this distance of another vehicle's active goal
             are not offered (m).
-        work_shares: How the remaining frontier of the shared map is divided among
-            the vehicles (each is offered viewpoints in its own share first).
+        work_shares: Whether and how the remaining frontier of the shared map is
+            divided among the vehicles (each is then offered viewpoints in its own
+            share first).
     """
 
     vehicles: tuple[FleetVehicleConfig, ...]

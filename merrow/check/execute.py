@@ -439,6 +439,7 @@ def _submit(
 def stop_pool(pool: ProcessPoolExecutor) -> None:
     """Shut the pool down without waiting for running cases (a stop abandons them)."""
     processes = list((getattr(pool, "_processes", None) or {}).values())
+    manager = getattr(pool, "_executor_manager_thread", None)  # shutdown forgets it
     pool.shutdown(wait=False, cancel_futures=True)
     # a worker the pool started while shutting down is ended too
     processes += [p for p in (getattr(pool, "_processes", None) or {}).values() if p not in processes]
@@ -450,6 +451,10 @@ def stop_pool(pool: ProcessPoolExecutor) -> None:
         if process.is_alive():  # ignored SIGTERM (stuck in native code): SIGKILL
             process.kill()
             process.join(timeout=5)
+    # The pool's own thread reaps its workers too; a worker it reaped first stays "alive"
+    # to the join above (its exit status was taken). That thread ends once all are reaped.
+    if manager is not None:
+        manager.join(timeout=10)
 
 
 def _worker_version() -> str:

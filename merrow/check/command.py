@@ -21,7 +21,7 @@ from merrow.check.reports import remove_reports, totals, write_reports
 from merrow.cli_support import console, fail
 from merrow.signals import hold_signals
 
-__all__ = ["EXIT_ALL_EXPECTED", "EXIT_UNEXPECTED", "check_cases", "default_workers", "worker_problem"]
+__all__ = ["EXIT_ALL_EXPECTED", "EXIT_UNEXPECTED", "check_cases", "cluster_client", "default_workers", "worker_problem"]
 
 EXIT_ALL_EXPECTED = 0
 """Every case is as expected."""
@@ -42,6 +42,20 @@ def worker_problem(workers: int) -> str | None:
     if workers < 1:
         return f"--workers: expected a whole number of processes >= 1, got {workers}"
     return None
+
+
+def cluster_client(cluster: str | None, timeout: float) -> Any:
+    """A Dask client of the scheduler at ``cluster`` (None without one).
+
+    Raises:
+        typer.Exit: Exit 2, naming ``--cluster`` and why, when it cannot be used.
+    """
+    if cluster is None:
+        return None
+    try:
+        return connect(cluster, timeout)
+    except ClusterError as exc:
+        raise fail([f"--cluster: {exc}"]) from None
 
 
 def check_cases(
@@ -76,12 +90,7 @@ def check_cases(
     problem = worker_problem(workers)
     if problem is not None:
         raise fail([problem])
-    client: Any = None
-    if cluster is not None:
-        try:
-            client = connect(cluster, connect_timeout)
-        except ClusterError as exc:
-            raise fail([f"--cluster: {exc}"]) from None
+    client = cluster_client(cluster, connect_timeout)
     remove_reports(out)
     counts = {"passed": 0, "failed": 0, "unexpected": 0, "done": 0}
     columns = (

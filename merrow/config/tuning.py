@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Literal, get_args
 
 from merrow import checks
-from merrow.config.suite import CRITERION_NAMES
+from merrow.config.suite import CriterionName
 
 __all__ = [
     "METRIC_NAMES",
@@ -26,26 +26,12 @@ __all__ = [
     "TuningConfig",
 ]
 
-MetricName = Literal[
-    "collisions",
-    "min_clearance",
-    "tracking_max_error",
-    "tracking_rms",
-    "time_to_reach",
-    "saturation_fraction",
-    "mpc_failures",
-    "mpc_overruns",
-    "ekf_position_error_max",
-    "ekf_nees_mean",
-    "thrust_effort",
-    "yaw_rms",
-]
+MetricName = Literal[CriterionName, "thrust_effort", "yaw_rms"]
 METRIC_NAMES: tuple[str, ...] = get_args(MetricName)
 """What a case is scored on: every criterion of :mod:`merrow.check.criteria`,
 ``thrust_effort`` (the RMS of the commanded thruster forces over the flight, N) and
 ``yaw_rms`` (the RMS of the heading error to the reference, rad; ``tracking_rms`` is of
 the position only)."""
-assert METRIC_NAMES[: len(CRITERION_NAMES)] == CRITERION_NAMES
 
 Aggregate = Literal["mean", "max", "min", "quantile"]
 """How one metric of every case becomes one number of the suite."""

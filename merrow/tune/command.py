@@ -18,7 +18,7 @@ import optuna
 from optuna.trial import FrozenTrial, TrialState
 from rich.markup import escape
 
-from merrow.check.execute import ClusterError, connect
+from merrow.check.command import cluster_client
 from merrow.cli_support import console, fail
 from merrow.config.errors import ConfigError
 from merrow.tune.choice import ChoiceError, choose_trial, compare_heldout, summarise
@@ -112,12 +112,7 @@ def tune(
         problems.append(f"--trial: expected a trial number >= 0, got {trial}")
     if problems:
         raise fail(problems)
-    client: Any = None
-    if cluster is not None:
-        try:
-            client = connect(cluster, connect_timeout)
-        except ClusterError as exc:
-            raise fail([f"--cluster: {exc}"]) from None
+    client = cluster_client(cluster, connect_timeout)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     try:
         study = open_study(tuning, url, resume)

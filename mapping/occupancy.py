@@ -27,7 +27,7 @@ import logging
 import math
 import os
 from collections import Counter
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Any, cast
 
 import numpy as np
@@ -177,13 +177,13 @@ def thinned_frame(frame: DepthFrame, stride: int, camera_pose: Pose | None = Non
     """
     pose = frame.camera_pose if camera_pose is None else camera_pose
     if stride <= 1:
-        return DepthFrame(frame.t, pose, frame.intrinsics, frame.depth, frame.max_range)
+        return replace(frame, camera_pose=pose)
     k = frame.intrinsics
     depth = frame.depth[::stride, ::stride]
     intrinsics = CameraIntrinsics(
         depth.shape[1], depth.shape[0], k.fx / stride, k.fy / stride, k.cx / stride, k.cy / stride
     )
-    return DepthFrame(frame.t, pose, intrinsics, depth, frame.max_range)
+    return replace(frame, camera_pose=pose, intrinsics=intrinsics, depth=depth)
 
 
 def no_return_ends(frame: DepthFrame, reach: float) -> FloatArray:

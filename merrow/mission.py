@@ -100,6 +100,7 @@ def make_engine(
         eta[:3] = scenario.initial_pose.position
         eta[3:] = np.radians(scenario.initial_pose.rpy_deg)
         start = VehicleState(eta=eta)
+    tilt = scenario.sensors.depth_camera.tilt
     return AutonomyEngine(
         mission_autonomy(config),
         config.mapping,
@@ -108,6 +109,7 @@ def make_engine(
         model=model,
         intrinsics=intrinsics,
         camera_mount=camera_mount,
+        camera_pitch_limits=None if tilt is None else tilt.pitch_limits,
         bounds=scenario.bounds,
         start=start,
         seabed_depth=scenario.water.depth if scenario.water.seabed else None,
@@ -223,7 +225,8 @@ class MissionRunner:
             self.engine.monitor(result.t, result.estimate)
         for message in result.messages:
             if isinstance(message, DepthFrame):
-                estimated = Pose.from_eta(result.estimate.eta).compose(self._camera_mount)
+                mount = self._camera_mount if message.mount is None else message.mount
+                estimated = Pose.from_eta(result.estimate.eta).compose(mount)
                 self.engine.ingest_depth(message, estimated)
                 self.coverage.observe(message.t, message.camera_pose)
         self._last_estimate = result.estimate
@@ -240,6 +243,8 @@ class MissionRunner:
             distance, _ = self._surface.query(sim.state.eta[:3])
             self.min_clearance = min(self.min_clearance, float(distance))
         self.engine.tick(sim.t, self._last_estimate)
+        if sim.depth_camera is not None:
+            sim.depth_camera.command_pitch(self.engine.camera_pitch(sim.t))
         self.wall_time += time.perf_counter() - started
 
     def run(self, progress: Callable[[float, float], None] | None = None) -> dict[str, Any]:

@@ -208,6 +208,8 @@ class DepthFrame:
             match: nothing is known along it, it never clears).
         max_range: Range (m) up to which a pixel without a return (``+inf``) is known to
             be free of structure: the sensor's range, limited by the water's visibility.
+        mount: The camera's pose in the body frame at capture, as a tilt mount reports
+            it; None for a fixed camera (its consumer knows the mount).
     """
 
     t: float
@@ -215,6 +217,7 @@ class DepthFrame:
     intrinsics: CameraIntrinsics
     depth: FloatArray
     max_range: float
+    mount: Pose | None = None
 
     def points_world(self) -> FloatArray:
         """Pixels with a return (finite depth) back-projected to world points (N, 3), NED."""

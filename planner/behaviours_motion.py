@@ -14,7 +14,7 @@ from py_trees.common import Status
 
 from merrow.frames import FloatArray, wrap_angle
 from merrow.planner.arbitration import DecisionKind, Mode
-from merrow.planner.candidates import unseen_goal_steps
+from merrow.planner.candidates import unseen_goal_steps, viewpoint_for
 from merrow.planner.mission_loop import MissionBehaviour
 from merrow.planner.path_types import PathStatus
 from merrow.planner.replanning import MotionMode
@@ -76,6 +76,7 @@ def fly_to(engine: AutonomyEngine, goal: FloatArray, origin: str, suggestion_id:
     update = engine.motion.set_goal(t, goal, start)
     label = suggestion_id or "operator goal"
     path = update.path
+    look_at = viewpoint_for(loop.flown, goal) if origin == "autonomous" else None
     if origin == "operator_inject" and path is not None and path.status is PathStatus.GOAL_IN_UNKNOWN:
         eta = engine.estimate.eta
         here = np.array([eta[0], eta[1], eta[2], eta[5]])
@@ -83,9 +84,10 @@ def fly_to(engine: AutonomyEngine, goal: FloatArray, origin: str, suggestion_id:
             attempt = engine.motion.set_goal(t, step, start)
             if attempt.mode is MotionMode.FOLLOWING:
                 engine.log("edge", f"{label} {np.round(goal, 2).tolist()} lies in unseen water: {what}")
-                goal, update = step, attempt
+                look_at, goal, update = goal[:3].copy(), step, attempt
                 break
     if update.mode is MotionMode.FOLLOWING:
+        loop.look_at = look_at
         state.active_goal = np.asarray(goal, dtype=float).copy()
         state.active_origin = origin
         state.goals.append((t, state.active_goal, origin))

@@ -23,7 +23,7 @@ from merrow.planner.paths import PathPlanner
 from merrow.planner.suggestions import Suggestion
 from merrow.planner.viewpoints import ViewpointSet
 
-__all__ = ["FlownGoals", "flown_goal", "flyable_sets", "near_any"]
+__all__ = ["FlownGoals", "flown_goal", "flyable_sets", "near_any", "unseen_goal_steps", "viewpoint_for"]
 
 _STONE_SAMPLES = 12  # poses tried on the line from the vehicle to a viewpoint in unknown water
 _STONE_MIN_TRAVEL = 1.0  # m: a stepping stone closer to the vehicle than this is not used...
@@ -155,6 +155,15 @@ def flown_goal(flown_parts: FlownGoals, suggestion: Suggestion) -> Suggestion:
             goal = flown[match[0]]
             return suggestion if np.array_equal(goal, suggestion.goal) else replace(suggestion, goal=goal.copy())
     return suggestion
+
+
+def viewpoint_for(flown_parts: FlownGoals, goal: FloatArray) -> FloatArray | None:
+    """The position (3,) of the viewpoint whose stepping stone ``goal`` is, or None (it is a viewpoint itself)."""
+    for _, views, flown in flown_parts:
+        match = np.flatnonzero(np.all(flown == goal, axis=1))
+        if len(match) and not np.array_equal(views[match[0]], goal):
+            return views[match[0], :3].copy()
+    return None
 
 
 def unseen_goal_steps(goal: FloatArray, here: FloatArray, edge: FloatArray | None) -> list[tuple[FloatArray, str]]:

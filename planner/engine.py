@@ -36,6 +36,7 @@ from merrow.mapping.occupancy import MapSettings, OccupancyMap, thinned_frame
 from merrow.planner.arbitration import Arbiter
 from merrow.planner.behaviour import build_tree
 from merrow.planner.behaviours_motion import fly_to
+from merrow.planner.camera_aim import CameraAim
 from merrow.planner.candidates import near_any
 from merrow.planner.engine_records import EngineEvent, EngineState
 from merrow.planner.lookahead import Lookahead
@@ -70,7 +71,9 @@ class AutonomyEngine:
         model: The vehicle model (current feasibility; its parameters give the vehicle
             size and motion limits).
         intrinsics: The depth camera's pinhole model.
-        camera_mount: Camera pose in the body frame.
+        camera_mount: Camera pose in the body frame (at rest, for a camera on a tilt servo).
+        camera_pitch_limits: Lowest and highest camera pitch (rad, body frame) of its tilt
+            servo; None for a fixed camera.
         bounds: The exploration volume, NED (m).
         start: The vehicle state at the start.
         seabed_depth: Depth of a flat seabed (m) for the planner's seabed clearance, or None.
@@ -90,6 +93,7 @@ class AutonomyEngine:
         model: VehicleModel,
         intrinsics: CameraIntrinsics,
         camera_mount: Pose,
+        camera_pitch_limits: tuple[float, float] | None = None,
         bounds: Bounds,
         start: VehicleState,
         seabed_depth: float | None = None,
@@ -113,6 +117,13 @@ class AutonomyEngine:
         self.planner_settings = replace(motion.planner, seed=planner_seed)
         self.sensor = SimulatedSensor(intrinsics, camera_mount, autonomy.sensor)
         self.camera = CameraGeometry.from_mount(camera_mount)
+        rest_pitch = float(camera_mount.rpy[1])
+        self.camera_aim = CameraAim(
+            motion.camera_aim,
+            rest_pitch,
+            float(np.arctan(0.5 * intrinsics.height / intrinsics.fy)),
+            camera_pitch_limits if camera_pitch_limits is not None else (rest_pitch, rest_pitch),
+        )
         arbitration = replace(autonomy, timeout=0.0, start_autonomous=True) if not self.strategy.shared else autonomy
         self.arbiter = Arbiter(arbitration)
         self.rng = np.random.default_rng(seed)
@@ -227,6 +238,18 @@ class AutonomyEngine:
             return ref
         hold = self._hold_pose
         return ReferenceSample(t, hold.copy(), np.zeros(4), np.zeros(4))
+
+    def camera_pitch(self, t: float) -> float:
+        """The camera pitch (rad, body frame) to command at mission time ``t`` (rules in :mod:`~.camera_aim`)."""
+        aim = self.camera_aim
+        if aim.fixed:
+            return aim.rest_pitch
+        here = self.estimate.eta[:3]
+        ahead = self.motion.reference(t + aim.settings.look_ahead)
+        offset = None if ahead is None else ahead.position[:3] - here
+        if (offset is None or np.linalg.norm(offset) < aim.settings.min_distance) and self.loop.look_at is not None:
+            offset = self.loop.look_at - here
+        return aim.pitch_towards(offset)
 
     def _update_margin(self) -> None:
         """Grow the margin in force with the estimate's position sigma (quantised; the obstacles are shared)."""

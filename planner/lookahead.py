@@ -10,8 +10,9 @@ Two rules for motion near space the sensors have not cleared, applied by
   water keep their headings (sideways or backwards motion is allowed only there).
   "Facing" allows ``facing_tolerance`` between heading and travel, well inside the
   camera's field of view, so a piece turns no further than it must.
-  No heading helps a vertical move: its speed is capped like any other (below), so
-  a climb or descent into unseen water is flown at ``min_speed``.
+  No heading helps a vertical move: a camera on a tilt servo is pitched towards it
+  (:mod:`merrow.planner.camera_aim`), and its speed is capped like any other (below),
+  so a climb into water the camera has not cleared is flown at ``min_speed``.
 * **Speed cap.** Each trajectory segment's speed is capped so that the stopping
   distance (latency times speed plus the jerk-limited braking distance of the
   trajectory limits along the segment) stays inside the sensed free distance ahead:

@@ -55,6 +55,8 @@ class LoopState:
             fleet's work.
         whole_next: The next cycle offers every viewpoint (its share had nothing worth
             seeing: only a cycle over all of them counts towards the finish).
+        look_at: Where the camera looks once the active trajectory ends: the viewpoint
+            (NED, m) a stepping stone leads to, or None (the goal is the viewpoint).
     """
 
     last_cycle: float = -math.inf
@@ -72,6 +74,7 @@ class LoopState:
     braking: bool = False
     share_only: bool = False
     whole_next: bool = False
+    look_at: FloatArray | None = None
 
 
 class MissionBehaviour(py_trees.behaviour.Behaviour):

@@ -15,6 +15,7 @@ from merrow import checks
 from merrow.mapping.collision import CollisionSettings
 from merrow.mapping.occupancy import OccupancySettings
 from merrow.planner.arbitration import ArbiterSettings
+from merrow.planner.camera_aim import CameraAimSettings
 from merrow.planner.lookahead import LookaheadSettings
 from merrow.planner.monitor import MonitorSettings
 from merrow.planner.path_types import PlannerSettings
@@ -138,6 +139,7 @@ class MotionSettings:
             margin in force changes seldom.
         max_margin_growth: Largest ``k * sigma`` part (m).
         lookahead: Facing and speed-cap rules near unseen space.
+        camera_aim: Where a camera on a tilt servo looks.
         monitor: The runtime monitor on the estimated state.
     """
 
@@ -153,6 +155,7 @@ class MotionSettings:
     margin_step: float = 0.05
     max_margin_growth: float = 1.0
     lookahead: LookaheadSettings = LookaheadSettings()
+    camera_aim: CameraAimSettings = CameraAimSettings()
     monitor: MonitorSettings = MonitorSettings()
 
     def __post_init__(self) -> None:

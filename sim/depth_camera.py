@@ -26,12 +26,18 @@ from merrow.types import CameraIntrinsics, DepthFrame
 
 
 class DepthCamera:
-    """A depth camera fixed on the vehicle.
+    """A depth camera on the vehicle, on a tilt servo when its settings give one.
+
+    :meth:`command_pitch` sets the pitch the servo turns to, at its slew rate; each
+    frame carries the mount at capture (as a real mount reports its angle), so the map
+    is built from where the camera looked.
 
     Attributes:
         config: The camera settings.
         intrinsics: Pinhole model (square pixels, principal point at the image centre).
-        mount: Camera pose in the body frame (FRD); its x axis is the viewing direction.
+        mount: Camera pose in the body frame (FRD) now; its x axis is the viewing direction.
+        rest: The mount at rest (``config.mount``).
+        pitch_limits: Lowest and highest camera pitch in the body frame (rad).
         scene: The scene the rays are cast against.
     """
 
@@ -57,7 +63,14 @@ class DepthCamera:
         self.intrinsics = CameraIntrinsics.from_fov(
             config.width, config.height, math.radians(config.horizontal_fov_deg)
         )
-        self.mount = Pose(np.asarray(config.mount.position, dtype=float), np.radians(config.mount.rpy_deg))
+        self.rest = config.mount.pose
+        self.mount = self.rest
+        tilt = config.tilt
+        pitch = float(self.rest.rpy[1])
+        self.pitch_limits = tilt.pitch_limits if tilt else (pitch, pitch)
+        self._slew_rate = math.radians(tilt.rate_deg_s) if tilt else 0.0
+        self._pitch_target = pitch
+        self._slewed_at: float | None = None
         self._rng = np.random.default_rng(seed)
         optical = self.intrinsics.ray_directions()  # (H*W, 3) unit, optical frame
         self._cos_axis: FloatArray = optical[:, 2].copy()  # depth = range * cos(angle to axis)
@@ -68,6 +81,29 @@ class DepthCamera:
         self._ray_limit: FloatArray = config.max_range / self._cos_axis
         if visibility is not None:
             self._ray_limit = np.minimum(self._ray_limit, float(visibility))
+        self._mount_matrix = self.mount.matrix()
+
+    @property
+    def pitch(self) -> float:
+        """The camera's pitch in the body frame now (rad, positive looks up)."""
+        return float(self.mount.rpy[1])
+
+    def command_pitch(self, pitch: float) -> None:
+        """Turn the tilt servo towards camera pitch ``pitch`` (rad, body frame; clipped to the limits)."""
+        low, high = self.pitch_limits
+        self._pitch_target = min(max(float(pitch), low), high)
+
+    def _slew(self, t: float) -> None:
+        """Move the servo from its last update to time ``t`` (s) at its slew rate."""
+        elapsed = 0.0 if self._slewed_at is None else max(0.0, t - self._slewed_at)
+        self._slewed_at = t
+        now = self.pitch
+        step = min(abs(self._pitch_target - now), self._slew_rate * elapsed)
+        if step <= 0.0:
+            return
+        rpy = self.mount.rpy.copy()
+        rpy[1] = now + math.copysign(step, self._pitch_target - now)
+        self.mount = Pose(self.mount.position, rpy)
         self._mount_matrix = self.mount.matrix()
 
     def camera_pose(self, body_pose: Pose) -> Pose:
@@ -102,8 +138,9 @@ class DepthCamera:
             ``N(0, (depth_noise_coeff * z^2)^2)``; ``+inf`` where nothing was seen within
             range (beyond ``max_range`` or the visibility), ``nan`` where the true depth is
             below ``min_range``; the camera pose in NED; ``max_range`` the range limited by
-            the visibility.
+            the visibility; the mount at capture.
         """
+        self._slew(t)
         world = body_pose.matrix() @ self._mount_matrix
         depth = self._depth(world)
         valid = np.isfinite(depth)
@@ -115,6 +152,7 @@ class DepthCamera:
             intrinsics=self.intrinsics,
             depth=depth,
             max_range=self.max_range,
+            mount=self.mount,
         )
 
 

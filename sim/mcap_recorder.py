@@ -341,10 +341,9 @@ class McapRecorder:
         """Log a depth frame as a subsampled point cloud in the z-up world frame."""
         stride = self.settings.point_stride
         if stride > 1:
-            k = frame.intrinsics
             depth = np.full_like(frame.depth, np.nan)
             depth[::stride, ::stride] = frame.depth[::stride, ::stride]
-            frame = DepthFrame(frame.t, frame.camera_pose, k, depth, frame.max_range)
+            frame = dataclasses.replace(frame, depth=depth)
         points = ned_to_zup(frame.points_world()).astype(np.float32)
         fields = [
             PackedElementField(name=axis, offset=4 * i, type=PackedElementFieldNumericType.Float32)

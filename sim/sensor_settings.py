@@ -8,10 +8,48 @@ Every sensor has defaults that describe a BlueROV2-class vehicle.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from merrow import checks
 from merrow.types import PoseSettings
+
+
+@dataclass(frozen=True, kw_only=True)
+class CameraTiltSettings:
+    """The tilt servo the camera sits on (pitch about the body's y axis).
+
+    The mount's own pitch (``DepthCameraSettings.mount``) is where the camera rests;
+    the autonomy tilts it within these limits, e.g. up before a climb (a camera looking
+    down 25 degrees never sees the water above the vehicle). Limits equal to the mount's
+    pitch fix the camera.
+
+    Attributes:
+        pitch_min_deg: Lowest camera pitch in the body frame (degrees, negative looks down).
+        pitch_max_deg: Highest camera pitch in the body frame (degrees). The defaults are
+            ArduSub's mount limits (``MNT1_PITCH_MIN`` / ``MNT1_PITCH_MAX``, +-45 degrees).
+        rate_deg_s: Slew rate of the servo (degrees/s).
+    """
+
+    pitch_min_deg: float = -45.0
+    pitch_max_deg: float = 45.0
+    rate_deg_s: float = 30.0
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.positive(self, "rate_deg_s")
+        checks.in_range(self, "pitch_min_deg", -90.0, 90.0)
+        checks.in_range(self, "pitch_max_deg", -90.0, 90.0)
+        checks.require(
+            self.pitch_min_deg <= self.pitch_max_deg,
+            "pitch_min_deg",
+            f"expected pitch_min_deg <= pitch_max_deg, got {self.pitch_min_deg} and {self.pitch_max_deg}",
+        )
+
+    @property
+    def pitch_limits(self) -> tuple[float, float]:
+        """Lowest and highest camera pitch (rad)."""
+        return math.radians(self.pitch_min_deg), math.radians(self.pitch_max_deg)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -26,7 +64,9 @@ class DepthCameraSettings:
         min_range: Closest measurable depth (m).
         max_range: Farthest measurable depth (m), beyond ``min_range``.
         depth_noise_coeff: Stereo depth noise ``sigma = coeff * z^2`` (1/m).
-        mount: Camera pose in the body frame, FRD (its x axis is the viewing direction).
+        mount: Camera pose in the body frame, FRD (its x axis is the viewing direction),
+            at rest: its pitch must lie within the tilt's limits.
+        tilt: The tilt servo (None: the camera is fixed at ``mount``).
     """
 
     rate: float = 5.0
@@ -37,10 +77,19 @@ class DepthCameraSettings:
     max_range: float = 10.0
     depth_noise_coeff: float = 0.002
     mount: PoseSettings = field(default_factory=lambda: PoseSettings(position=(0.2, 0.0, 0.0)))
+    tilt: CameraTiltSettings | None = CameraTiltSettings()
 
     def __post_init__(self) -> None:
         checks.finite(self)
         checks.positive(self, "rate", "max_range")
+        if self.tilt is not None:
+            pitch = self.mount.rpy_deg[1]
+            checks.require(
+                self.tilt.pitch_min_deg <= pitch <= self.tilt.pitch_max_deg,
+                "tilt",
+                f"expected the mount's pitch ({pitch} degrees) within the tilt's limits "
+                f"[{self.tilt.pitch_min_deg}, {self.tilt.pitch_max_deg}]",
+            )
         checks.in_range(self, "width", 2)
         checks.in_range(self, "height", 2)
         checks.in_range(self, "horizontal_fov_deg", 0.0, 180.0, low_open=True, high_open=True)

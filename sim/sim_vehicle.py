@@ -39,6 +39,7 @@ from merrow.types import (
     VisualOdometrySample,
 )
 from merrow.vehicle.interface import (
+    CameraPitchCommand,
     LinkState,
     SensorMessage,
     SetpointCommand,
@@ -206,9 +207,13 @@ class SimVehicle:
         return out
 
     def send(self, command: VehicleCommand) -> None:
-        """Take a wrench (a setpoint is refused: the simulator has no position controller)."""
+        """Take a wrench or a camera pitch (a setpoint is refused: the simulator has no position controller)."""
         if self._faulted("heartbeat_loss") or self.closed:
             self.ignored_commands += 1
+            return
+        if isinstance(command, CameraPitchCommand):
+            if self.sim.depth_camera is not None:
+                self.sim.depth_camera.command_pitch(command.pitch)
             return
         if isinstance(command, SetpointCommand):
             raise TypeError("SimVehicle.send: the simulator takes WrenchCommand, not SetpointCommand")

@@ -51,6 +51,7 @@ from merrow.types import VehicleState  # noqa: E402
 from merrow.vehicle import mavlink_conversions as conv  # noqa: E402
 from merrow.vehicle.ardusub_settings import MODES, ArduSubSettings  # noqa: E402
 from merrow.vehicle.interface import (  # noqa: E402
+    CameraPitchCommand,
     SensorMessage,
     SetpointCommand,
     VehicleCommand,
@@ -300,7 +301,10 @@ class ArduSubVehicle:
         return out
 
     def send(self, command: VehicleCommand) -> None:
-        """A setpoint as a GUIDED position target, or a wrench as MANUAL_CONTROL (per ``command_path``)."""
+        """A setpoint as a GUIDED position target, or a wrench as MANUAL_CONTROL (per ``command_path``).
+
+        A camera pitch goes to ArduSub's mount (``MNT1_*``) as MAV_CMD_DO_MOUNT_CONTROL.
+        """
         s = self.settings
         if isinstance(command, SetpointCommand):
             checks.require(s.command_path == "guided", "command", "a setpoint needs command_path 'guided'")
@@ -316,8 +320,12 @@ class ArduSubVehicle:
         elif isinstance(command, WrenchCommand):
             checks.require(s.command_path == "manual", "command", "a wrench needs command_path 'manual'")
             self._write(conv.manual_control_message(command.wrench, s.wrench_limits, s.target_system))
+        elif isinstance(command, CameraPitchCommand):
+            # under MAVLink targeting: pitch, roll, yaw in degrees
+            targeting = mav.MAV_MOUNT_MODE_MAVLINK_TARGETING
+            self._command(mav.MAV_CMD_DO_MOUNT_CONTROL, math.degrees(command.pitch), 0, 0, 0, 0, 0, targeting)
         else:
-            raise TypeError(f"command: expected a WrenchCommand or SetpointCommand, got {type(command).__name__}")
+            raise TypeError(f"command: expected a VehicleCommand, got {type(command).__name__}")
 
     def send_navigation(self, state: VehicleState) -> None:
         """Give ArduSub's EKF3 merrow's estimate as external navigation (``state.t`` on the runtime clock)."""

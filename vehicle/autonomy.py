@@ -15,7 +15,7 @@ import logging
 import multiprocessing as mp
 import os
 import queue
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Protocol
 
@@ -72,7 +72,8 @@ class AutonomyLoop:
 
     def ingest(self, frame: DepthFrame, eta: np.ndarray) -> None:
         """A depth frame and the estimated vehicle pose at its time."""
-        self.engine.ingest_depth(frame, Pose.from_eta(eta).compose(self.camera_mount))
+        mount = self.camera_mount if frame.mount is None else frame.mount
+        self.engine.ingest_depth(frame, Pose.from_eta(eta).compose(mount))
 
     def tick(self, request: TickRequest) -> ReferenceWindow:
         """Tick the engine (unless goals are refused); the reference over the next ``horizon`` s."""
@@ -84,7 +85,8 @@ class AutonomyLoop:
             engine.log("failsafe", "goal abandoned: braking to a hold")
         if not request.refuse_goals:
             engine.tick(t, request.estimate)
-        return ReferenceWindow.sample(engine.reference, t, self.horizon, self.step)
+        window = ReferenceWindow.sample(engine.reference, t, self.horizon, self.step)
+        return window if engine.camera_aim.fixed else replace(window, camera_pitch=engine.camera_pitch(t))
 
     @property
     def finished(self) -> bool:

@@ -81,7 +81,23 @@ class SetpointCommand:
         checks.require(bool(np.all(np.isfinite(values))), "reference", "expected finite numbers")
 
 
-VehicleCommand = Union[WrenchCommand, SetpointCommand]
+@dataclass(frozen=True)
+class CameraPitchCommand:
+    """A pitch for the camera's tilt servo (the vehicle keeps it until the next).
+
+    Attributes:
+        t: Time (s, runtime clock) of the command.
+        pitch: Camera pitch in the body frame (rad, positive looks up).
+    """
+
+    t: float
+    pitch: float
+
+    def __post_init__(self) -> None:
+        checks.require(math.isfinite(self.pitch) and math.isfinite(self.t), "pitch", "expected finite numbers")
+
+
+VehicleCommand = Union[WrenchCommand, SetpointCommand, CameraPitchCommand]
 """Any command the runtime sends a vehicle."""
 
 LinkState = Literal["connected", "lost", "closed"]

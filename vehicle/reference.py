@@ -26,10 +26,13 @@ class ReferenceWindow:
     Attributes:
         times: Sample times (s, mission time), increasing, shape ``(n,)``.
         samples: ``(n, 12)``: position, velocity and acceleration ``[x, y, z, yaw]``.
+        camera_pitch: The camera pitch (rad, body frame) the autonomy asks for, or None
+            (a fixed camera).
     """
 
     times: FloatArray
     samples: FloatArray
+    camera_pitch: float | None = None
 
     @classmethod
     def sample(

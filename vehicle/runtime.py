@@ -43,7 +43,7 @@ from merrow.types import (
 )
 from merrow.vehicle.autonomy import AutonomyLink, TickRequest
 from merrow.vehicle.failsafe import Observation, Supervisor
-from merrow.vehicle.interface import VehicleInterface, VehicleStatus, WrenchCommand
+from merrow.vehicle.interface import CameraPitchCommand, VehicleInterface, VehicleStatus, WrenchCommand
 from merrow.vehicle.reference import ReferenceWindow, depth_heading_hold, hold_at, surfacing
 from merrow.vehicle.settings import FailsafeSettings, FaultSettings, LoopSettings, active_faults
 from merrow.vehicle.timing import Clock, LoopStats
@@ -51,6 +51,8 @@ from merrow.vehicle.timing import Clock, LoopStats
 logger = logging.getLogger(__name__)
 
 __all__ = ["ControlRecord", "VehicleRuntime"]
+
+_PITCH_STEP = math.radians(0.5)  # rad: smaller changes of the asked camera pitch are not sent
 
 _SENSORS = {ImuSample: "imu", PressureDepthSample: "pressure", VisualOdometrySample: "vo"}
 
@@ -154,6 +156,7 @@ class VehicleRuntime:
         self.end: float | None = None
         self.windows_received = 0
         self._window: ReferenceWindow | None = None
+        self._camera_pitch: float | None = None  # the last camera pitch sent (rad)
         self._window_after = -math.inf  # windows older than this are not followed (stale after a failsafe)
         self._last_seen = {name: self.epoch for name in _SENSORS.values()}
         self._newest_stamp = -math.inf
@@ -256,6 +259,13 @@ class VehicleRuntime:
         pose = origin if origin is not None else self._start_pose
         return hold_at(t, pose)
 
+    def _aim_camera(self, now: float, pitch: float | None) -> None:
+        """Send the camera pitch the autonomy asks for when it moved (by more than half a degree)."""
+        if pitch is None or (self._camera_pitch is not None and abs(pitch - self._camera_pitch) < _PITCH_STEP):
+            return
+        self._camera_pitch = pitch
+        self.vehicle.send(CameraPitchCommand(now, pitch))
+
     # ---- the control tick ---------------------------------------------------------
     def control_tick(self, scheduled: float, woke: float) -> None:
         """One control tick (woken at ``woke`` for the deadline ``scheduled``)."""
@@ -265,6 +275,7 @@ class VehicleRuntime:
         if window is not None:
             self._window = window
             self.windows_received += 1
+            self._aim_camera(woke, window.camera_pitch)
         for entry in events:
             self.event(entry["t"], entry["source"], entry["what"], entry["detail"])
         if finished and not self.finished:

@@ -10,7 +10,7 @@ import pytest
 from merrow.frames import OPTICAL_TO_MOUNT, Pose
 from merrow.sim.depth_camera import DepthCamera
 from merrow.sim.scene import Scene
-from merrow.sim.sensor_settings import DepthCameraSettings
+from merrow.sim.sensor_settings import CameraTiltSettings, DepthCameraSettings
 from merrow.sim.structures import HarbourWall, seabed_mesh, structure_mesh
 from merrow.types import Bounds, PoseSettings
 
@@ -146,7 +146,10 @@ def test_visibility_limits_what_is_seen_and_the_frame_range(scene: Scene) -> Non
 
 def test_mount_pitched_down_sees_the_seabed(scene: Scene) -> None:
     config = DepthCameraSettings(
-        depth_noise_coeff=0.0, max_range=15.0, mount=PoseSettings(position=(0.0, 0.0, 0.1), rpy_deg=(0.0, -90.0, 0.0))
+        depth_noise_coeff=0.0,
+        max_range=15.0,
+        mount=PoseSettings(position=(0.0, 0.0, 0.1), rpy_deg=(0.0, -90.0, 0.0)),
+        tilt=None,
     )
     camera = DepthCamera(config, scene, seed=0)
     depth = camera.capture(0.0, Pose([-30.0, 0.0, 50.0], [0.0, 0.0, 0.0])).depth
@@ -168,10 +171,38 @@ def test_hit_ids_name_the_surface(scene: Scene) -> None:
 def test_frame_camera_pose_is_the_body_pose_composed_with_the_mount(scene: Scene) -> None:
     rng = np.random.default_rng(5)
     for pitch_deg in (0.0, -90.0, 90.0, 37.0):
-        config = DepthCameraSettings(mount=PoseSettings(position=(0.2, -0.1, 0.05), rpy_deg=(3.0, pitch_deg, -20.0)))
+        config = DepthCameraSettings(
+            mount=PoseSettings(position=(0.2, -0.1, 0.05), rpy_deg=(3.0, pitch_deg, -20.0)), tilt=None
+        )
         camera = DepthCamera(config, scene, seed=0)
         body = Pose(rng.uniform(-5.0, -2.0, 3) + [0.0, 0.0, 25.0], rng.uniform(-0.5, 0.5, 3))
         expected = body.matrix() @ camera.mount.matrix()
         frame = camera.capture(0.0, body)
         np.testing.assert_allclose(frame.camera_pose.matrix(), expected, atol=1e-9)
         np.testing.assert_allclose(camera.camera_pose(body).matrix(), expected, atol=1e-9)
+
+
+def test_the_tilt_servo_slews_at_its_rate_within_its_limits_and_each_frame_reports_its_mount(scene: Scene) -> None:
+    tilt = CameraTiltSettings(pitch_min_deg=-40.0, pitch_max_deg=30.0, rate_deg_s=20.0)
+    config = DepthCameraSettings(
+        depth_noise_coeff=0.0, mount=PoseSettings(position=(0.2, 0.0, 0.05), rpy_deg=(0.0, -25.0, 0.0)), tilt=tilt
+    )
+    camera = DepthCamera(config, scene, seed=0)
+    body = Pose([-6.0, 0.0, 30.0])
+    camera.capture(0.0, body)
+    camera.command_pitch(math.radians(80.0))  # beyond the servo: it stops at 30 degrees
+    pitches = [math.degrees(camera.capture(t, body).mount.rpy[1]) for t in (0.5, 1.0, 2.0, 3.0, 4.0)]  # type: ignore[union-attr]
+    assert pitches == pytest.approx([-15.0, -5.0, 15.0, 30.0, 30.0])
+    frame = camera.capture(4.2, body)
+    assert frame.mount is not None and frame.mount.rpy[1] == pytest.approx(math.radians(30.0))
+    np.testing.assert_allclose(frame.camera_pose.matrix(), body.matrix() @ frame.mount.matrix(), atol=1e-12)
+    # the image is the one a camera fixed at that pitch takes: the wall's analytic depth
+    expected = _analytic_plane_depth(camera, body, np.array([1.0, 0.0, 0.0]), 0.0)
+    np.testing.assert_allclose(frame.depth, np.where(expected <= config.max_range, expected, np.inf), atol=1e-3)
+
+
+def test_a_mount_outside_its_tilt_limits_is_refused_naming_both() -> None:
+    with pytest.raises(ValueError, match=r"tilt: expected the mount's pitch \(-60.0 degrees\) within .*45.0\]"):
+        DepthCameraSettings(mount=PoseSettings(position=(0.2, 0.0, 0.0), rpy_deg=(0.0, -60.0, 0.0)))
+    with pytest.raises(ValueError, match="pitch_min_deg <= pitch_max_deg"):
+        CameraTiltSettings(pitch_min_deg=10.0, pitch_max_deg=-10.0)

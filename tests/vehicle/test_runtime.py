@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -14,9 +15,9 @@ from merrow.config import ConfigError, load_config, load_runtime
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.sim.sim_vehicle import SimVehicle
 from merrow.sim.simulator import SimulatorSettings
-from merrow.types import ImuSample, PressureDepthSample, ReferenceSample
+from merrow.types import DepthFrame, ImuSample, PressureDepthSample, ReferenceSample
 from merrow.vehicle.failsafe import Observation, Supervisor
-from merrow.vehicle.interface import VehicleInterface, WrenchCommand
+from merrow.vehicle.interface import CameraPitchCommand, VehicleInterface, WrenchCommand
 from merrow.vehicle.reference import ReferenceWindow, surfacing
 from merrow.vehicle.settings import FailsafeSettings, FaultSettings
 from merrow.vehicle.timing import LoopStats
@@ -208,3 +209,15 @@ def test_the_simulated_vehicle_stops_its_thrusters_when_commands_stop() -> None:
     assert np.any(vehicle.sim.log.states["thrust"][-1])
     vehicle.clock.sleep_until(1.0)
     assert not np.any(vehicle.sim.log.states["thrust"][-1])
+
+
+def test_the_simulated_vehicle_tilts_its_camera_on_command_and_its_frames_say_so() -> None:
+    scenario = load_runtime(RUNTIME).mission.scenario
+    vehicle = SimVehicle(scenario, coverage_spacing=None, settings=SimulatorSettings(contact=False))
+    rest = math.radians(scenario.sensors.depth_camera.mount.rpy_deg[1])
+    vehicle.send(CameraPitchCommand(0.0, math.radians(30.0)))
+    vehicle.clock.sleep_until(3.0)  # 55 degrees at 30 degrees/s: there after 1.8 s
+    pitches = [m.mount.rpy[1] for m in vehicle.poll(3.0) if isinstance(m, DepthFrame) and m.mount is not None]
+    assert pitches[0] == pytest.approx(rest, abs=0.11)  # the first frame, as it starts to turn
+    assert pitches[-1] == pytest.approx(math.radians(30.0))
+    assert np.all(np.diff(pitches) >= 0.0)

@@ -24,7 +24,8 @@ structure (:attr:`ProceduralScenario.goal`), otherwise in open water at least
 camera range (the mission ends at once when nothing is ever in view). The current is
 constant and horizontal, in a random direction, up to
 :attr:`ProceduralSettings.current_fraction` of the vehicle's station-keeping limit
-(:func:`station_keeping_limit`).
+(:func:`station_keeping_limit`). The vehicle carries the sensors of the shipped
+scenarios: the depth camera (on its tilt servo) and a DVL locking on the seabed.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from merrow.frames import Pose
 from merrow.sim.currents import ConstantCurrentSettings
 from merrow.sim.primitives import Box, Cylinder, ShipHull
 from merrow.sim.scene import Scene
-from merrow.sim.sensor_settings import DepthCameraSettings, SensorSuite
+from merrow.sim.sensor_settings import DepthCameraSettings, DvlSettings, SensorSuite
 from merrow.sim.structures import Structure, structure_mesh
 from merrow.sim.world import Water, World
 from merrow.types import Bounds, PoseSettings
@@ -216,7 +217,7 @@ def generate(
         initial_pose=start,
         structures=structures,
         current=current,
-        sensors=SensorSuite(depth_camera=camera),
+        sensors=SensorSuite(depth_camera=camera, dvl=DvlSettings()),
         name=f"{chosen}_{seed}",
     )
     return ProceduralScenario(world, chosen, facing_away, clearance, speed, limit, goal)

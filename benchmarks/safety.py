@@ -22,7 +22,9 @@ safety rules is measured on the same seeds with them switched off, e.g.
 
 Every mission is a pure function of ``(kind, seed, duration, overrides)`` and runs in its own
 spawned worker process. With ``--out`` each finished mission is appended as one JSON
-line; rows already in the file are read back instead of run again.
+line; rows already in the file are read back instead of run again. A mission that raises
+is listed under ``failed_missions`` and left out of the figures (it is not written, so a
+resumed run tries it again).
 
 Figures per mission, all from the simulator's truth:
 
@@ -276,9 +278,15 @@ def main() -> None:
         futures = {
             pool.submit(run_mission, kind, seed, args.duration, limit, overrides): (kind, seed) for kind, seed in todo
         }
+        failed: list[dict[str, Any]] = []
         for done, future in enumerate(as_completed(futures), start=1):
             kind, seed = futures[future]
-            row = future.result()
+            try:
+                row = future.result()
+            except Exception as error:  # one mission that cannot run must not lose the others
+                failed.append({"kind": kind, "seed": seed, "error": f"{type(error).__name__}: {error}"})
+                print(f"[{done}/{len(todo)}] {kind} seed {seed}: FAILED {failed[-1]['error']}", file=sys.stderr)
+                continue
             row["duration_limit_s"] = args.duration
             row["overrides"] = list(overrides)
             rows[_key(kind, seed)] = row
@@ -291,7 +299,7 @@ def main() -> None:
                 f"min clearance {row['min_clearance_m']}, stuck {row['stuck']}, {row['wall_time_s']:.0f} s",
                 file=sys.stderr,
             )
-    generated = [rows[_key("generated", s)] for s in seeds]
+    generated = [rows[_key("generated", s)] for s in seeds if _key("generated", s) in rows]
     families = sorted({r["family"] for r in generated})
     result: dict[str, Any] = {
         **summarise(generated),
@@ -302,10 +310,11 @@ def main() -> None:
         "current_max_mps": max(r["current_speed"] for r in generated),
         "facing_away_missions": sum(1 for r in generated if r["facing_away"]),
         "violations_counted": "control-rate samples with the true or estimated box inside motion.collision.margin",
+        "failed_missions": failed,
         "families": {f: summarise([r for r in generated if r["family"] == f]) for f in families},
     }
     for kind in BASELINES:
-        result[kind] = summarise([rows[_key(kind, s)] for s in list(seeds)[: args.baseline_seeds]])
+        result[kind] = summarise([rows[k] for s in list(seeds)[: args.baseline_seeds] if (k := _key(kind, s)) in rows])
     result["wall_time_s"] = time.perf_counter() - started
     print(json.dumps(result, indent=2))
 

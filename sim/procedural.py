@@ -52,6 +52,7 @@ FAMILIES = ("pile_cluster", "braced_frame", "wall_openings", "deck", "hull", "mi
 _PAD = 3.0  # water around the structures inside the bounds (m)
 _SEABED_GAP = 0.4  # bounds stop this far above the seabed (m), as the shipped scenarios do
 _START_TRIES = 400
+_WORLD_TRIES = 5  # worlds drawn for one seed before giving up on a start
 _GOAL_CLEARANCE = 1.0  # smallest box clearance (m) of a facing-away goal
 
 
@@ -180,7 +181,8 @@ def generate(
         The world and what was drawn.
 
     Raises:
-        ValueError: for a negative seed, an unknown family, or when no start pose fits.
+        ValueError: for a negative seed, an unknown family, or when no start pose fits
+            in any of ``_WORLD_TRIES`` worlds drawn.
     """
     if seed < 0:
         raise ValueError(f"seed: expected a value >= 0, got {seed}")
@@ -189,18 +191,26 @@ def generate(
     if chosen not in FAMILIES:
         raise ValueError(f"family: expected one of {list(FAMILIES)}, got {chosen!r}")
     rng = np.random.default_rng([seed, FAMILIES.index(chosen)])
-    depth = float(rng.uniform(14.0, 22.0))
-    if chosen == "mixture":
-        first, second = rng.choice(FAMILIES[:-1], size=2, replace=False)
-        parts = _side_by_side(_family(str(first), rng, depth, 0.7), _family(str(second), rng, depth, 0.7), rng)
-    else:
-        parts = _family(chosen, rng, depth, 1.0)
-    structures = tuple(_named(parts))
-    bounds = _bounds(structures, depth)
-    scene = Scene({s.name: structure_mesh(s) for s in structures})
     size = np.asarray(vehicle.size, dtype=float)
-    facing_away = bool(rng.random() < settings.facing_away_probability)
-    start, clearance, goal = _start(rng, scene, bounds, size, settings, facing_away)
+    for attempt in range(_WORLD_TRIES):
+        # A world with no start that fits (e.g. open water too narrow) is drawn again,
+        # from the same generator: the seed still decides everything.
+        depth = float(rng.uniform(14.0, 22.0))
+        if chosen == "mixture":
+            first, second = rng.choice(FAMILIES[:-1], size=2, replace=False)
+            parts = _side_by_side(_family(str(first), rng, depth, 0.7), _family(str(second), rng, depth, 0.7), rng)
+        else:
+            parts = _family(chosen, rng, depth, 1.0)
+        structures = tuple(_named(parts))
+        bounds = _bounds(structures, depth)
+        scene = Scene({s.name: structure_mesh(s) for s in structures})
+        facing_away = bool(rng.random() < settings.facing_away_probability)
+        try:
+            start, clearance, goal = _start(rng, scene, bounds, size, settings, facing_away)
+            break
+        except ValueError:
+            if attempt == _WORLD_TRIES - 1:
+                raise
     if limit is None:
         limit = station_keeping_limit(vehicle)
     speed = float(rng.uniform(0.0, settings.current_fraction * limit))

@@ -26,8 +26,10 @@ class CameraTiltSettings:
 
     Attributes:
         pitch_min_deg: Lowest camera pitch in the body frame (degrees, negative looks down).
-        pitch_max_deg: Highest camera pitch in the body frame (degrees). The defaults are
-            ArduSub's mount limits (``MNT1_PITCH_MIN`` / ``MNT1_PITCH_MAX``, +-45 degrees).
+        pitch_max_deg: Highest camera pitch in the body frame (degrees). The defaults
+            (+-45 degrees) describe a BlueROV2-class camera tilt; on ArduSub set the mount's
+            ``MNT1_PITCH_MIN`` / ``MNT1_PITCH_MAX`` to the same limits (ArduPilot's own
+            defaults differ).
         rate_deg_s: Slew rate of the servo (degrees/s).
     """
 

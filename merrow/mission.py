@@ -225,8 +225,7 @@ class MissionRunner:
             self.engine.monitor(result.t, result.estimate)
         for message in result.messages:
             if isinstance(message, DepthFrame):
-                mount = self._camera_mount if message.mount is None else message.mount
-                estimated = Pose.from_eta(result.estimate.eta).compose(mount)
+                estimated = Pose.from_eta(result.estimate.eta).compose(message.mount_or(self._camera_mount))
                 self.engine.ingest_depth(message, estimated)
                 self.coverage.observe(message.t, message.camera_pose)
         self._last_estimate = result.estimate

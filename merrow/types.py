@@ -180,6 +180,11 @@ class CameraIntrinsics:
         """Horizontal field of view (rad) of the image's full width."""
         return float(2.0 * np.arctan(0.5 * self.width / self.fx))
 
+    @property
+    def vertical_fov(self) -> float:
+        """Vertical field of view (rad) of the image's full height."""
+        return float(2.0 * np.arctan(0.5 * self.height / self.fy))
+
     @classmethod
     def from_fov(cls, width: int, height: int, horizontal_fov: float) -> CameraIntrinsics:
         """Square-pixel intrinsics from the horizontal field of view (rad)."""
@@ -218,6 +223,10 @@ class DepthFrame:
     depth: FloatArray
     max_range: float
     mount: Pose | None = None
+
+    def mount_or(self, fixed: Pose) -> Pose:
+        """The camera's pose in the body frame at capture: the reported ``mount``, else ``fixed``."""
+        return fixed if self.mount is None else self.mount
 
     def points_world(self) -> FloatArray:
         """Pixels with a return (finite depth) back-projected to world points (N, 3), NED."""

@@ -121,7 +121,7 @@ class AutonomyEngine:
         self.camera_aim = CameraAim(
             motion.camera_aim,
             rest_pitch,
-            float(np.arctan(0.5 * intrinsics.height / intrinsics.fy)),
+            0.5 * intrinsics.vertical_fov,
             camera_pitch_limits if camera_pitch_limits is not None else (rest_pitch, rest_pitch),
         )
         arbitration = replace(autonomy, timeout=0.0, start_autonomous=True) if not self.strategy.shared else autonomy

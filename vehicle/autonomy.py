@@ -72,8 +72,7 @@ class AutonomyLoop:
 
     def ingest(self, frame: DepthFrame, eta: np.ndarray) -> None:
         """A depth frame and the estimated vehicle pose at its time."""
-        mount = self.camera_mount if frame.mount is None else frame.mount
-        self.engine.ingest_depth(frame, Pose.from_eta(eta).compose(mount))
+        self.engine.ingest_depth(frame, Pose.from_eta(eta).compose(frame.mount_or(self.camera_mount)))
 
     def tick(self, request: TickRequest) -> ReferenceWindow:
         """Tick the engine (unless goals are refused); the reference over the next ``horizon`` s."""

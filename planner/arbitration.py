@@ -192,6 +192,14 @@ class Arbiter:
             return Decision(DecisionKind.GO, best.goal, best.id, "autonomous")
         return NO_DECISION
 
+    def resumed(self, t: float) -> None:
+        """The mission went on after a pause (a failsafe): in shared mode the countdown starts again.
+
+        The operator could not choose while it was paused, so the time before does not count.
+        """
+        self._log(t, "resumed", "the mission goes on after a pause", logging.INFO)
+        self._idle_since = None
+
     def goal_failed(self, t: float, reason: str) -> None:
         """The mission could not fly the last goal; in shared mode the countdown restarts."""
         self._log(t, "refused", reason, logging.INFO)  # routine for the autonomy; operator refusals warn

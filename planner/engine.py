@@ -40,7 +40,7 @@ from merrow.planner.camera_aim import CameraAim
 from merrow.planner.candidates import near_any
 from merrow.planner.engine_records import EngineEvent, EngineState
 from merrow.planner.lookahead import Lookahead
-from merrow.planner.mission_loop import LoopState
+from merrow.planner.mission_loop import FailsafeInForce, LoopState
 from merrow.planner.monitor import MonitorVerdict, RuntimeMonitor, estimate_start, margin_in_force
 from merrow.planner.operators import MissionStatus, Operator
 from merrow.planner.paths import PathPlanner
@@ -216,10 +216,15 @@ class AutonomyEngine:
         frame = thinned_frame(frame, self.mapping.pixel_stride, camera_pose)
         self.map.insert_depth_frame(frame, clearing_range=self.mapping.clearing_range)
 
-    def tick(self, t: float, estimate: VehicleState) -> py_trees.common.Status:
-        """Run the behaviour tree once at mission time ``t`` with the latest estimate."""
+    def tick(self, t: float, estimate: VehicleState, failsafe: FailsafeInForce | None = None) -> py_trees.common.Status:
+        """Run the behaviour tree once at mission time ``t`` with the latest estimate.
+
+        ``failsafe`` is the failsafe the vehicle's supervision flies now, if any: the
+        tree's guard pauses the mission while it is given.
+        """
         self.estimate = estimate
         self._t = t
+        self.loop.failsafe = failsafe
         self._update_margin()
         position = estimate.eta[:3]
         if np.linalg.norm(position - self.state.visited[-1]) >= 1.0:

@@ -26,7 +26,26 @@ from merrow.planner.viewpoints import ViewpointSet
 if TYPE_CHECKING:
     from merrow.planner.engine import AutonomyEngine
 
-__all__ = ["EveryStep", "LoopState", "MissionBehaviour"]
+__all__ = ["EveryStep", "FailsafeInForce", "LoopState", "MissionBehaviour"]
+
+
+@dataclass(frozen=True)
+class FailsafeInForce:
+    """A failsafe the vehicle's supervision is flying, as the mission tree's guard sees it.
+
+    The supervision (:mod:`merrow.vehicle.failsafe`, in the control loop) decides and
+    flies the safe reference; the tree only stops the mission while it is in force.
+
+    Attributes:
+        action: What the control loop flies: ``hold``, ``depth_heading``, ``stop`` or
+            ``surface``.
+        triggers: The active failsafes that called for it (e.g. ``operator_lost``).
+        since: Mission time (s) the earliest of them triggered.
+    """
+
+    action: str
+    triggers: tuple[str, ...]
+    since: float
 
 
 @dataclass
@@ -57,6 +76,7 @@ class LoopState:
             seeing: only a cycle over all of them counts towards the finish).
         look_at: Where the camera looks once the active trajectory ends: the viewpoint
             (NED, m) a stepping stone leads to, or None (the goal is the viewpoint).
+        failsafe: The failsafe in force this tick, or None (set by the engine's caller).
     """
 
     last_cycle: float = -math.inf
@@ -75,6 +95,7 @@ class LoopState:
     share_only: bool = False
     whole_next: bool = False
     look_at: FloatArray | None = None
+    failsafe: FailsafeInForce | None = None
 
 
 class MissionBehaviour(py_trees.behaviour.Behaviour):

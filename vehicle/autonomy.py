@@ -23,6 +23,7 @@ import numpy as np
 
 from merrow.frames import Pose
 from merrow.planner.engine import AutonomyEngine
+from merrow.planner.mission_loop import FailsafeInForce
 from merrow.types import DepthFrame, ReferenceSample, VehicleState
 from merrow.vehicle.reference import ReferenceWindow
 from merrow.vehicle.timing import realtime_scheduling
@@ -39,14 +40,22 @@ class TickRequest:
     Attributes:
         t: Mission time (s).
         estimate: The latest state estimate.
-        refuse_goals: A failsafe is active: do not tick the tree (no new goals).
-        abandon: Drop the goal being flown and brake to a hold.
+        failsafe: The failsafe the control loop flies, or None: the tree's guard
+            pauses the mission (no new goals) while one is in force.
+        abandon: Drop the goal being flown and brake to a hold (also after a recovery
+            the tree may not have seen: the vehicle is no longer where the old
+            trajectory is).
     """
 
     t: float
     estimate: VehicleState
-    refuse_goals: bool = False
+    failsafe: FailsafeInForce | None = None
     abandon: bool = False
+
+    @property
+    def refuse_goals(self) -> bool:
+        """True while a failsafe is in force (no new goals)."""
+        return self.failsafe is not None
 
 
 @dataclass
@@ -75,15 +84,14 @@ class AutonomyLoop:
         self.engine.ingest_depth(frame, Pose.from_eta(eta).compose(frame.mount_or(self.camera_mount)))
 
     def tick(self, request: TickRequest) -> ReferenceWindow:
-        """Tick the engine (unless goals are refused); the reference over the next ``horizon`` s."""
+        """Tick the engine (its guard pauses the mission under a failsafe); the reference for ``horizon`` s."""
         engine, t = self.engine, request.t
         self.ticks += 1
         if request.abandon:
             engine.motion.hold(t)
             engine.state.active_goal = None
             engine.log("failsafe", "goal abandoned: braking to a hold")
-        if not request.refuse_goals:
-            engine.tick(t, request.estimate)
+        engine.tick(t, request.estimate, request.failsafe)
         window = ReferenceWindow.sample(engine.reference, t, self.horizon, self.step)
         return window if engine.camera_aim.fixed else replace(window, camera_pitch=engine.camera_pitch(t))
 

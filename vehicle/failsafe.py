@@ -16,6 +16,7 @@ import logging
 from collections import deque
 from dataclasses import dataclass, field
 
+from merrow.planner.mission_loop import FailsafeInForce
 from merrow.vehicle.settings import FailsafeSettings
 
 logger = logging.getLogger(__name__)
@@ -202,3 +203,10 @@ class Supervisor:
     def refuse_goals(self) -> bool:
         """True while the autonomy must not start new goals."""
         return self.action != "none"
+
+    def in_force(self) -> FailsafeInForce | None:
+        """The action flown and the failsafes calling for it, for the mission tree's guard; None when none is."""
+        if self.action == "none":
+            return None
+        triggers = tuple(sorted(n for n in self.active if self._action_of(n) != "none"))
+        return FailsafeInForce(self.action, triggers, min(self.active[n] for n in triggers))

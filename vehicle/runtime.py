@@ -355,9 +355,7 @@ class VehicleRuntime:
         # a recovery also drops the goal: the vehicle is no longer where the old trajectory is
         resume = self._resume_pending
         self._resume_pending = False
-        request = TickRequest(
-            t, self._estimate_in_mission_time(), refuse_goals=sup.refuse_goals, abandon=abandon or resume
-        )
+        request = TickRequest(t, self._estimate_in_mission_time(), failsafe=sup.in_force(), abandon=abandon or resume)
         self.autonomy.request_tick(request)
         self.autonomy_ticks_requested += 1
 

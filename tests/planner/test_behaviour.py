@@ -16,6 +16,9 @@ from merrow.types import Bounds, CameraIntrinsics, VehicleState
 
 STEPS = [
     "mission",
+    "failsafe guard",
+    "failsafe in force",
+    "pause the mission",
     "end",
     "finish requested or nothing worth seeing left",
     "terminate",
@@ -62,8 +65,13 @@ def test_the_live_tree_reports_every_node_with_its_status_and_feedback() -> None
     assert lines["terminate"][1] == "INVALID"  # the end branch stopped at its condition
     # The explore node names the steps that failed: nothing is mapped, no viewpoint sees anything new.
     assert lines["explore"][2].startswith("rank and publish suggestions: cycle 1: no suggestion sees")
-    assert all(lines[name][2] for name in STEPS[5:]), lines
+    assert all(lines[name][2] for name in STEPS[8:]), lines
     text = status_text(status_lines(engine.tree)).splitlines()
-    assert text[0] == "mission [RUNNING]" and text[3] == "    terminate [INVALID]"
+    assert text[0] == "mission [RUNNING]" and text[6] == "    terminate [INVALID]"
+    assert text[1:4] == [
+        "  failsafe guard [FAILURE]",
+        "    failsafe in force [FAILURE]: no failsafe in force",
+        "    pause the mission [INVALID]",
+    ]
     finish = "finish requested or nothing worth seeing left [FAILURE]: mission goes on: 0 of 4 uninformative cycles"
-    assert text[2] == f"    {finish}"
+    assert text[5] == f"    {finish}"

@@ -14,6 +14,7 @@ from merrow.planner.arbitration import Mode
 from merrow.planner.behaviours_cycle import RankSuggestions
 from merrow.planner.engine import AutonomyEngine
 from merrow.planner.lookahead import LookaheadSettings
+from merrow.planner.mission_loop import FailsafeInForce
 from merrow.planner.operators import Action, Operator, OperatorCommand, QueueOperator, ScriptedOperator
 from merrow.planner.settings import AutonomySettings, MappingSettings, MotionSettings
 from merrow.types import Bounds, CameraIntrinsics, DepthFrame, VehicleState
@@ -68,6 +69,8 @@ def _node(engine: AutonomyEngine, name: str) -> tuple[Status, str]:
     return node.status, node.feedback_message
 
 
+GUARD = "failsafe in force"
+PAUSE = "pause the mission"
 FINISH = "finish requested or nothing worth seeing left"
 TERMINATE = "terminate"
 WORLD = "update map and collision world"
@@ -305,6 +308,35 @@ def test_the_mission_ends_on_low_information_and_on_the_operator_finish() -> Non
     assert trajectory is not None
     _tick(engine, trajectory.end_time)
     assert _node(engine, TERMINATE) == (Status.SUCCESS, "operator finished the mission: holding station")
+
+
+def test_the_failsafe_guard_pauses_the_mission_and_resumes_it_on_recovery() -> None:
+    operator = QueueOperator()
+    engine = _engine(operator)
+    _ingest(engine, _wall(0.0))
+    _tick(engine, 0.0)
+    assert _node(engine, GUARD) == (Status.FAILURE, "no failsafe in force")
+    operator.push("select", rank=0)
+    _tick(engine, 0.5)
+    assert engine.state.active_goal is not None and _node(engine, EXECUTE)[0] is Status.RUNNING
+    cycles = len(engine.state.cycles)
+    lost = FailsafeInForce("hold", ("operator_lost",), since=0.8)
+    for t in (1.0, 1.5, 6.0):
+        engine.tick(t, engine.estimate, lost)
+        assert _node(engine, GUARD) == (Status.SUCCESS, f"hold for operator_lost ({t - 0.8:.1f} s)")
+        paused = f"hold for operator_lost ({t - 0.8:.1f} s): no new goals until it recovers"
+        assert _node(engine, PAUSE) == (Status.RUNNING, paused)
+        assert {_node(engine, n)[0] for n in (WORLD, GENERATE, WAIT, EXECUTE)} == {Status.INVALID}
+    assert engine.state.active_goal is None and engine.motion.trajectory is not None  # braking to a hold
+    assert len(engine.state.cycles) == cycles  # no suggestion cycle while paused
+    _tick(engine, 6.5)
+    assert _node(engine, GUARD) == (Status.FAILURE, "no failsafe in force")
+    assert _node(engine, PAUSE)[0] is Status.INVALID
+    assert len(engine.state.cycles) == cycles + 1  # fresh suggestions from where the vehicle is
+    # the operator could not choose while paused: a full countdown, not one that ran out meanwhile
+    assert _node(engine, WAIT) == (Status.RUNNING, "waiting for operator: 3.0 s to autonomy (waited 0.0 s)")
+    log = [e.detail for e in engine.state.events if e.what == "failsafe"]
+    assert log == ["mission paused: hold for operator_lost (0.2 s)", "mission resumed: the failsafe recovered"]
 
 
 def _phase(engine: AutonomyEngine) -> str:

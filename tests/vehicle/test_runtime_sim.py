@@ -38,7 +38,7 @@ def test_each_failsafe_fires_on_its_fault_and_leaves_the_vehicle_safe(drill) -> 
     assert outcome.problem is None, outcome.problem
 
 
-def free_runtime(tmp_path: Path, duration: float, control_rate: float) -> Path:
+def free_runtime(tmp_path: Path, duration: float, control_rate: float, **extra: object) -> Path:
     data = {
         "kind": "runtime",
         "name": "free",
@@ -46,6 +46,7 @@ def free_runtime(tmp_path: Path, duration: float, control_rate: float) -> Path:
         "duration": duration,
         "vehicle": {"pacing": "free"},
         "loops": {"processes": False, "control_rate": control_rate},
+        **extra,
     }
     path = tmp_path / "free.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -71,6 +72,38 @@ def test_the_runtime_on_the_simulator_covers_what_the_in_process_mission_covers(
     assert metrics["commands_sent"] == metrics["control"]["ticks"]
     for name in ("metrics.json", "events.jsonl", "control.npz", "states.npz", "map.bt", "log.mcap"):
         assert (tmp_path / "out" / name).is_file(), name
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_the_mission_tree_pauses_for_a_failsafe_and_goes_on_after_it_recovers(tmp_path: Path) -> None:
+    # the mission goes autonomous at 20 s (nobody chose); the operator's link is silent
+    # from 20 to 30 s: the hold triggers after the 5 s timeout and recovers 2 s after the
+    # link is back
+    config = free_runtime(
+        tmp_path,
+        40.0,
+        10.0,
+        failsafes={"operator_timeout": 5.0},
+        faults=[{"kind": "operator_link_loss", "at": 20.0, "duration": 10.0}],
+    )
+    metrics = run_vehicle(load_runtime(config), tmp_path / "out")
+    events = [json.loads(line) for line in (tmp_path / "out" / "events.jsonl").read_text().splitlines()]
+    trigger = next(e["t"] for e in events if e["what"] == "trigger operator_lost")
+    recover = next(e["t"] for e in events if e["what"] == "recover operator_lost")
+    assert trigger == pytest.approx(25.0, abs=0.2) and recover == pytest.approx(32.0, abs=0.2)
+    guard = [e for e in events if e["source"] == "autonomy" and e["what"] == "failsafe"]
+    paused = next(e for e in guard if e["detail"].startswith("mission paused: hold for operator_lost"))
+    resumed = next(e for e in guard if e["detail"] == "mission resumed: the failsafe recovered")
+    autonomy_period = 1.0 / load_runtime(config).loops.autonomy_rate
+    assert trigger <= paused["t"] <= trigger + autonomy_period + 1e-6
+    assert recover <= resumed["t"] <= recover + autonomy_period + 1e-6
+    # a goal chosen is flown ("goal") or refused by the planner ("refused")
+    chosen = [e["t"] for e in events if e["source"] == "autonomy" and e["what"] in ("goal", "refused")]
+    assert any(t < trigger for t in chosen), "the mission chose no goal before the fault"
+    assert not any(paused["t"] <= t < resumed["t"] for t in chosen), "a goal was chosen while paused"
+    assert any(t >= resumed["t"] for t in chosen), "the mission did not go on after the recovery"
+    assert metrics["collisions"] == 0 and metrics["failsafe_action"] == "none"
 
 
 @pytest.mark.slow

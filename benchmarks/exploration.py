@@ -7,8 +7,8 @@ difference. Prints one JSON object on stdout; progress goes to stderr::
 
     python benchmarks/exploration.py [--seeds 3] [--time-limit 1200] [--jobs 2] [--out DIR]
 
-With ``--out`` every run writes its mission outputs (metrics.json, coverage.png,
-trajectory.png, map.png, map.bt, states.npz) to ``DIR/<scenario>/<strategy>/seed<k>``,
+With ``--out`` every run writes its mission outputs (metrics.json, config.resolved.yaml,
+coverage.png, trajectory.png, map.png, map.bt, states.npz) to ``DIR/<scenario>/<strategy>/seed<k>``,
 a run whose metrics.json is already there is read back instead of run again (so an
 interrupted benchmark resumes where it stopped), and ``DIR/coverage_comparison.png``
 shows every run's coverage against time.
@@ -22,6 +22,9 @@ sampling the same local box and global boundary as shared autonomy.
 Every run reports ``goal_sources``, the share of its flown goals that came from each
 viewpoint set (``local``, ``global``, ``frontier``; ``other`` for goals not from a
 suggestion); the per-scenario entries average them over seeds.
+
+``source`` names the git commit measured (and whether the checkout had local changes),
+``command`` the command line.
 
 ``suggestion_cycle_ms_median`` and ``realtime_factor`` are medians over the shared-
 autonomy runs (wall-clock figures: they move with the machine's load, unlike the
@@ -42,9 +45,12 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
+from merrow import __version__
 from merrow.config import LAUNCH_CONFIGS_DIR, MissionConfig, load_mission, load_scenario
+from merrow.config.overrides import write_resolved
 from merrow.mission import MissionRunner, mission_metrics, write_outputs
 from merrow.planner.viewpoints import SOURCES
+from merrow.provenance import source_revision
 
 STRATEGIES = ("shared_autonomy", "classic_frontier", "greedy_nbv")
 SCENARIOS = ("gravity_base", "monopile")
@@ -123,6 +129,8 @@ def run_one(
     else:
         runner = MissionRunner(mission_for(scenario, strategy, seed, time_limit, controller, estimator), seed=seed)
         runner.run()
+        if folder is not None:
+            write_resolved(runner.config, folder, __version__)
         metrics = write_outputs(runner, folder) if folder is not None else mission_metrics(runner)
     metrics["goal_sources"] = goal_sources(metrics["events"])
     return {k: metrics[k] for k in RUN_KEYS}
@@ -243,6 +251,8 @@ def main() -> None:
     factors = [r["realtime_factor"] for r in ours if r["realtime_factor"] is not None]
     result = {
         "benchmark": "exploration",
+        "source": source_revision().as_dict(),
+        "command": " ".join(["python", *sys.argv]),
         "seeds": args.seeds,
         "time_limit_s": args.time_limit,
         "controller": args.controller,

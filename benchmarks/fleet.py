@@ -17,10 +17,13 @@ to 95 % of three or two vehicles over one; null unless both reached it),
 boxes over all simulator steps of the multi-vehicle runs) and ``separation_margin_m``,
 ``realtime_factor_by_vehicles`` (simulated s per wall s of each fleet run),
 ``console_update_hz`` (snapshots drawn per wall second while a two-vehicle mission runs
-paced to real time with the full map shown; no browser attached).
+paced to real time with the full map shown; no browser attached); ``source`` (the git
+commit measured, and whether the checkout had local changes) and ``command``. With
+``--out DIR`` each fleet size writes ``DIR/vehicles<n>/metrics.json`` and the resolved
+mission beside it (``config.resolved.yaml``, whose header names the commit).
 
 Usage: python benchmarks/fleet.py [--scenario gravity_base|monopile] [--work-shares on|off]
-       [--time-limit S] [--stop-at FRACTION] [--sizes 1,2,3]
+       [--time-limit S] [--stop-at FRACTION] [--sizes 1,2,3] [--out DIR]
 """
 
 from __future__ import annotations
@@ -32,11 +35,15 @@ import json
 import logging
 import sys
 import time
+from pathlib import Path
 
+from merrow import __version__
 from merrow.config import FleetConfig, FleetVehicleConfig, default_mission_path, load_mission, load_scenario
+from merrow.config.overrides import write_resolved
 from merrow.fleet import FleetRunner
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.planner.work_shares import WorkShareSettings
+from merrow.provenance import source_revision
 from merrow.types import PoseSettings
 
 # Start poses around each structure, facing it: the gravity base's slab (radius 8 m,
@@ -118,6 +125,9 @@ def main() -> None:
     parser.add_argument(
         "--console-seconds", type=float, default=20.0, help="wall seconds of the console rate measurement"
     )
+    parser.add_argument(
+        "--out", default=None, help="folder for each fleet size's metrics.json and config.resolved.yaml"
+    )
     args = parser.parse_args()
     sizes = [int(n) for n in args.sizes.split(",")]
     if not sizes or any(n not in (1, 2, 3) for n in sizes):
@@ -131,6 +141,10 @@ def main() -> None:
         while not runner.done and runner.coverage.fraction < args.stop_at:
             runner.step()
         metrics = runner.metrics()
+        if args.out:
+            folder = Path(args.out) / f"vehicles{n}"
+            write_resolved(runner.config, folder, __version__)
+            (folder / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
         key = str(n)
         t90[key], t95[key] = metrics["time_to_90_s"], metrics["time_to_95_s"]
         coverage[key] = round(metrics["coverage_final"], 4)
@@ -169,6 +183,8 @@ def main() -> None:
         return round(many / one, 3) if one and many else None
 
     result = {
+        "source": source_revision().as_dict(),
+        "command": " ".join(["python", *sys.argv]),
         "scenario": args.scenario,
         "work_shares": args.work_shares,
         "time_limit_s": args.time_limit,

@@ -45,6 +45,7 @@ from merrow.mapping.occupancy import OccupancyMap
 from merrow.mission import COVERAGE_SPACING, MissionRunner, make_operator
 from merrow.planner.operators import NoOperator, Operator
 from merrow.planner.work_shares import WorkShares, WorkShareSettings, divide_work
+from merrow.provenance import source_revision
 from merrow.sim.coverage import CoverageTracker
 from merrow.sim.sim_log import StepResult
 from merrow.types import CollisionEvent, DepthFrame, VehicleState
@@ -419,6 +420,7 @@ class FleetRunner:
         return {
             "mission": self.config.name,
             "merrow_version": __version__,
+            "source": source_revision().as_dict(),
             "scenario": self.config.scenario.name,
             "vehicles_count": len(self._members),
             "shared_map": self.shared_map is not None,

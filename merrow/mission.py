@@ -30,6 +30,7 @@ from merrow.frames import Pose
 from merrow.mapping.occupancy import OccupancyMap
 from merrow.planner.engine import AutonomyEngine
 from merrow.planner.operators import NoOperator, Operator, ScriptedOperator
+from merrow.provenance import source_revision
 from merrow.sim.coverage import CoverageTracker
 from merrow.sim.sim_log import StepResult
 from merrow.sim.simulator import Simulator, SimulatorSettings
@@ -290,6 +291,7 @@ class MissionRunner:
         return {
             "mission": self.config.name,
             "merrow_version": __version__,
+            "source": source_revision().as_dict(),
             "scenario": self.config.scenario.name,
             "strategy": self.config.autonomy.strategy,
             "seed": self.config.seed,

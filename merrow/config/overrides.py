@@ -22,6 +22,7 @@ import yaml
 from pydantic import TypeAdapter
 
 from merrow.config.errors import ConfigError
+from merrow.provenance import source_revision
 
 _SHORTCUTS = {"mission": (("vehicle", ("scenario", "vehicle")),)}
 
@@ -120,7 +121,7 @@ def resolved_yaml(config: Any, version: str) -> str:
     """The config as YAML with every default filled in, loadable again as it is."""
     header = (
         f"# Fully resolved {getattr(config, 'kind', 'config')} config "
-        f"(merrow {version}): `merrow validate` or run it as it is.\n"
+        f"(merrow {version}, {source_revision().describe()}): `merrow validate` or run it as it is.\n"
     )
     return header + yaml.safe_dump(config_data(config), sort_keys=False, allow_unicode=True)
 

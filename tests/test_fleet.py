@@ -9,50 +9,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from merrow.config import ConfigError, load_mission
 from merrow.console import ConsoleSnapshot
 from merrow.fleet import FleetRunner, fleet_names, run_live
-from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.planner import behaviours_cycle
 from merrow.planner.behaviours_cycle import GenerateViewpoints
 from merrow.planner.candidates import flyable_sets
 from merrow.planner.operators import QueueOperator
-
-# The small pile of tests/test_mission.py.
-SCENARIO = LAUNCH_CONFIGS_DIR / "scenarios" / "small_pile.yaml"
-
-FLEET = {
-    "shared_map": True,
-    "separation_margin": 0.8,
-    "claim_radius": 3.0,
-    "vehicles": [
-        {"name": "west", "initial_pose": {"position": [-4.0, 0.0, 8.5], "rpy_deg": [0.0, 0.0, 0.0]}},
-        {
-            "name": "east",
-            "initial_pose": {"position": [4.0, 0.5, 8.5], "rpy_deg": [0.0, 0.0, 180.0]},
-            "vehicle": "vehicles/bluerov2_heavy.yaml",
-        },
-    ],
-}
-
-
-def _mission(tmp_path: Path, **mission: object) -> Path:
-    data = {
-        "kind": "mission",
-        "name": "small_fleet",
-        "scenario": str(SCENARIO),
-        "control": {"controller": "pd", "estimator": "truth"},
-    } | mission
-    path = tmp_path / "mission.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
+from tests.fleet_cases import FLEET, fleet_mission
 
 
 @pytest.mark.slow
 def test_two_vehicles_share_the_map_spread_out_and_keep_their_separation(tmp_path: Path) -> None:
-    fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=150.0, fleet=FLEET)))
+    fleet = FleetRunner(load_mission(fleet_mission(tmp_path, time_limit=150.0, fleet=FLEET)))
     fleet.setup()
     west, east = fleet.runners["west"], fleet.runners["east"]
     assert west.engine.map is east.engine.map is fleet.shared_map
@@ -77,7 +47,7 @@ def test_two_vehicles_share_the_map_spread_out_and_keep_their_separation(tmp_pat
 
 
 def test_other_vehicles_are_obstacles_of_the_collision_world(tmp_path: Path) -> None:
-    fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=10.0, fleet=FLEET)))
+    fleet = FleetRunner(load_mission(fleet_mission(tmp_path, time_limit=10.0, fleet=FLEET)))
     fleet.setup()
     west = fleet.runners["west"]
     obstacles = west.engine.dynamic_obstacles()
@@ -92,7 +62,7 @@ def test_other_vehicles_are_obstacles_of_the_collision_world(tmp_path: Path) -> 
 
 def test_vehicle_contact_counts_as_a_collision(tmp_path: Path) -> None:
     # A fleet cannot be configured to start overlapping: put east against west after setup.
-    fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=10.0, fleet=FLEET)))
+    fleet = FleetRunner(load_mission(fleet_mission(tmp_path, time_limit=10.0, fleet=FLEET)))
     fleet.setup()
     fleet.runners["east"].simulator.set_state([-3.7, 0.0, 8.5, 0.0, 0.0, 0.0])
     fleet.step()
@@ -105,7 +75,7 @@ def test_vehicle_contact_counts_as_a_collision(tmp_path: Path) -> None:
 
 
 def test_separate_maps_and_the_shipped_fleet_mission(tmp_path: Path) -> None:
-    fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=10.0, fleet={**FLEET, "shared_map": False})))
+    fleet = FleetRunner(load_mission(fleet_mission(tmp_path, time_limit=10.0, fleet={**FLEET, "shared_map": False})))
     fleet.setup()
     assert fleet.shared_map is None and fleet.runners["west"].engine.map is not fleet.runners["east"].engine.map
     shipped = load_mission(Path(__file__).parents[1] / "launch_configs" / "missions" / "gravity_base_fleet.yaml")
@@ -119,12 +89,12 @@ def test_fleet_config_is_validated(tmp_path: Path) -> None:
         "vehicles": [FLEET["vehicles"][0], {**FLEET["vehicles"][0], "initial_pose": {"position": [40.0, 0.0, 8.5]}}],
     }
     with pytest.raises(ConfigError) as error:
-        load_mission(_mission(tmp_path, fleet=bad))
+        load_mission(fleet_mission(tmp_path, fleet=bad))
     text = "\n".join(error.value.problems)
     assert "vehicle names must be unique" in text
     with pytest.raises(ConfigError) as error:
         load_mission(
-            _mission(
+            fleet_mission(
                 tmp_path,
                 fleet={
                     **FLEET,
@@ -156,7 +126,7 @@ class _FakeConsole:
 
 
 def test_live_run_is_paced_and_publishes_every_vehicle(tmp_path: Path) -> None:
-    fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=3.0, fleet=FLEET)))
+    fleet = FleetRunner(load_mission(fleet_mission(tmp_path, time_limit=3.0, fleet=FLEET)))
     wall = [100.0]
     slept: list[float] = []
 
@@ -190,7 +160,7 @@ def test_mission_command_runs_a_fleet_and_writes_each_vehicle(tmp_path: Path) ->
 
     from merrow.cli import app
 
-    path = _mission(tmp_path, time_limit=4.0, fleet=FLEET)
+    path = fleet_mission(tmp_path, time_limit=4.0, fleet=FLEET)
     result = CliRunner().invoke(app, ["mission", str(path), "--out", str(tmp_path / "out")])
     assert result.exit_code == 0, result.output
     summary = json.loads((tmp_path / "out" / "fleet_metrics.json").read_text())
@@ -200,7 +170,7 @@ def test_mission_command_runs_a_fleet_and_writes_each_vehicle(tmp_path: Path) ->
 
 
 def _queued_fleet(tmp_path: Path, **mission: object) -> tuple[FleetRunner, dict[str, QueueOperator]]:
-    config = load_mission(_mission(tmp_path, **mission))
+    config = load_mission(fleet_mission(tmp_path, **mission))
     operators = {name: QueueOperator(name) for name in fleet_names(config)}
     return FleetRunner(config, operators), operators
 
@@ -253,7 +223,7 @@ def test_each_vehicle_is_offered_its_share_of_the_remaining_frontier(
     tmp_path: Path, divide: bool, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     fleet_config = FLEET | {"work_shares": {"enabled": divide, "cell": 2.0, "period": 5.0}}
-    fleet = FleetRunner(load_mission(_mission(tmp_path, time_limit=40.0, fleet=fleet_config)))
+    fleet = FleetRunner(load_mission(fleet_mission(tmp_path, time_limit=40.0, fleet=fleet_config)))
     fleet.setup()
     engines = [fleet.runners[name].engine for name in fleet.names]
     vehicle_of = {id(engine.motion.planner): index for index, engine in enumerate(engines)}

@@ -17,37 +17,18 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import yaml
 
 from merrow.config import load_mission
 from merrow.fleet import FleetRunner
-from merrow.launch_configs import LAUNCH_CONFIGS_DIR
+from tests.fleet_cases import FLEET, fleet_mission
 
 EXPECTATION = Path(__file__).parent / "expectations" / "fleet_small_pile.json"
-FLEET = {
-    "shared_map": True,
-    "separation_margin": 0.8,
-    "claim_radius": 3.0,
-    "vehicles": [
-        {"name": "west", "initial_pose": {"position": [-4.0, 0.0, 8.5], "rpy_deg": [0.0, 0.0, 0.0]}},
-        {"name": "east", "initial_pose": {"position": [4.0, 0.5, 8.5], "rpy_deg": [0.0, 0.0, 180.0]}},
-    ],
-}
 POSITION_TOLERANCE = 1e-3  # m: goals agree to the millimetre
 FRACTION_TOLERANCE = 1e-9
 
 
 def _observed(tmp_path: Path) -> dict[str, Any]:
-    data = {
-        "kind": "mission",
-        "name": "fleet_expectation",
-        "scenario": str(LAUNCH_CONFIGS_DIR / "scenarios" / "small_pile.yaml"),
-        "control": {"controller": "pd", "estimator": "truth"},
-        "time_limit": 60.0,
-        "fleet": FLEET,
-    }
-    path = tmp_path / "mission.yaml"
-    path.write_text(yaml.safe_dump(data))
+    path = fleet_mission(tmp_path, time_limit=60.0, fleet=FLEET)
     fleet = FleetRunner(load_mission(path))
     metrics = fleet.run()
     return {

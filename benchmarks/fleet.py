@@ -44,6 +44,7 @@ from merrow.fleet import FleetRunner
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.planner.work_shares import WorkShareSettings
 from merrow.provenance import source_revision
+from merrow.sim.recording import atomic_write_text
 from merrow.types import PoseSettings
 
 # Start poses around each structure, facing it: the gravity base's slab (radius 8 m,
@@ -144,7 +145,7 @@ def main() -> None:
         if args.out:
             folder = Path(args.out) / f"vehicles{n}"
             write_resolved(runner.config, folder, __version__)
-            (folder / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
+            atomic_write_text(folder / "metrics.json", json.dumps(metrics, indent=2, default=float) + "\n")
         key = str(n)
         t90[key], t95[key] = metrics["time_to_90_s"], metrics["time_to_95_s"]
         coverage[key] = round(metrics["coverage_final"], 4)

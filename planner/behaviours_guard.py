@@ -14,14 +14,9 @@ import math
 
 from py_trees.common import Status
 
-from merrow.planner.mission_loop import FailsafeInForce, MissionBehaviour
+from merrow.planner.mission_loop import MissionBehaviour
 
 __all__ = ["FailsafeActive", "PauseForFailsafe"]
-
-
-def describe(failsafe: FailsafeInForce, t: float) -> str:
-    """``hold for operator_lost (12.5 s)``: the action, its triggers and how long it has been in force."""
-    return f"{failsafe.action} for {', '.join(failsafe.triggers)} ({t - failsafe.since:.1f} s)"
 
 
 class FailsafeActive(MissionBehaviour):
@@ -35,7 +30,7 @@ class FailsafeActive(MissionBehaviour):
         failsafe = self.loop.failsafe
         if failsafe is None:
             return self.done(Status.FAILURE, "no failsafe in force")
-        return self.done(Status.SUCCESS, describe(failsafe, self.engine.time))
+        return self.done(Status.SUCCESS, failsafe.describe(self.engine.time))
 
 
 class PauseForFailsafe(MissionBehaviour):
@@ -50,20 +45,17 @@ class PauseForFailsafe(MissionBehaviour):
     def __init__(self, name: str = "pause the mission") -> None:
         super().__init__(name)
 
+    def _what(self) -> str:
+        failsafe = self.loop.failsafe
+        return failsafe.describe(self.engine.time) if failsafe is not None else "a failsafe"
+
     def initialise(self) -> None:
         """Drop the goal and log the pause."""
-        engine = self.engine
-        failsafe = self.loop.failsafe
-        what = describe(failsafe, engine.time) if failsafe is not None else "a failsafe"
-        engine.motion.hold(engine.time)
-        engine.state.active_goal = None
-        engine.log("failsafe", f"mission paused: {what}")
+        self.engine.hold("failsafe", f"mission paused: {self._what()}")
 
     def update(self) -> Status:
         """Keep the mission paused."""
-        failsafe = self.loop.failsafe
-        what = describe(failsafe, self.engine.time) if failsafe is not None else "a failsafe"
-        return self.done(Status.RUNNING, f"{what}: no new goals until it recovers")
+        return self.done(Status.RUNNING, f"{self._what()}: no new goals until it recovers")
 
     def terminate(self, new_status: Status) -> None:
         """Leaving the pause (the failsafe recovered): fresh suggestions, and the operator's countdown starts again."""

@@ -378,11 +378,11 @@ class AutonomyEngine:
             return f"another vehicle chose a goal within {self.claim_radius:g} m"
         return None
 
-    def hold(self) -> None:
-        """Drop the goal, brake to a stop and hold station."""
+    def hold(self, what: str = "hold", detail: str = "holding station") -> None:
+        """Drop the goal, brake to a stop and hold station; log it as ``what`` with ``detail``."""
         self.motion.hold(self._t)
         self.state.active_goal = None
-        self.log("hold", "holding station")
+        self.log(what, detail)
 
     def go(self, goal: FloatArray, origin: str = "operator_inject", suggestion_id: str | None = None) -> str | None:
         """Plan to ``goal`` ``[x, y, z, yaw]`` NED and fly it now, as the tree does for a decision.

@@ -47,6 +47,10 @@ class FailsafeInForce:
     triggers: tuple[str, ...]
     since: float
 
+    def describe(self, t: float) -> str:
+        """``hold for operator_lost (12.5 s)``: the action, its triggers and how long it has been in force at ``t``."""
+        return f"{self.action} for {', '.join(self.triggers)} ({t - self.since:.1f} s)"
+
 
 @dataclass
 class LoopState:

@@ -18,6 +18,15 @@ weaving in depth, stand-off and heading, for ``--distance`` metres.
   from the process CPU time of the clear-water run (rendering excluded);
   ``stereo_pipeline_hz_wall`` from wall time (it carries the machine's load).
 * ``render_s_per_pair``: wall time to render one pair (both images), clear-water run.
+* ``ekf_drift_fraction_stereo_vo``: the closed loop along the same wall (``sensing:
+  stereo``: every pair rendered, OpenCV depth and odometry, the EKF fusing IMU, the
+  OpenCV odometry with its own covariance, pressure depth and the AHRS; the MPC
+  tracking a 0.5 m/s weave on the EKF's estimate in a 0.15 m/s current along the wall),
+  on a perturbed vehicle (``truth.mismatch: perturbed``, the EKF told the thrusters'
+  nominal 0.08 s lag): the EKF's position error at the end over the distance flown.
+  ``ekf_final_error_m_stereo_vo`` is that error, ``ekf_vo_fused_fraction_stereo_vo``
+  the fraction of pairs whose odometry the EKF fused.
+* ``ekf_drift_fraction_stereo_vo_dvl``: the same with the scenario's DVL fused too.
 
 Prints one JSON object. ``--quick`` runs 10 m (for a smoke test).
 """
@@ -27,35 +36,123 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
+from dataclasses import replace
 
 import cv2
 import numpy as np
 
+from merrow.config import ScenarioConfig, load_scenario
+from merrow.control.mpc import MPCController
+from merrow.control.vehicle_model import VehicleModel
+from merrow.estimation.ekf import ekf_at_start
 from merrow.frames import Pose
+from merrow.provenance import source_revision
 from merrow.sim.scene import Scene
-from merrow.sim.stereo_render import StereoRenderer, StereoRenderSettings
+from merrow.sim.sensor_settings import StereoRenderSettings
+from merrow.sim.simulator import Simulator, SimulatorSettings
+from merrow.sim.stereo_render import StereoRenderer
 from merrow.sim.structures import HarbourWall, seabed_mesh, structure_mesh
-from merrow.types import Bounds, PoseSettings
+from merrow.types import Bounds, PoseSettings, ReferenceSample
 from merrow.vision.camera import StereoCameraSettings
 from merrow.vision.frontend import StereoFrontEnd, StereoFrontEndSettings
+from merrow.wiring import estimator_settings
 
 WATER_DEPTH = 14.0
 STANDOFF = 3.0
 PLANE_PAIRS = 5
 
 
+def wall(length: float) -> HarbourWall:
+    """The wall: its face is the plane x = 0, facing -x (south), from y = -10 m; the seabed at 14 m."""
+    position = (0.0, 0.5 * length - 10.0, WATER_DEPTH)
+    return HarbourWall(position=position, yaw_deg=180.0, length=length, height=WATER_DEPTH, thickness=2.0)
+
+
+def wall_bounds(length: float) -> Bounds:
+    return Bounds(min=(-40.0, -20.0, 0.0), max=(0.0, length, WATER_DEPTH))
+
+
 def wall_scene(length: float) -> Scene:
-    # The wall's face is the plane x = 0, facing -x (south); the seabed at 14 m.
-    wall = HarbourWall(
-        position=(0.0, 0.5 * length - 10.0, WATER_DEPTH),
-        yaw_deg=180.0,
-        length=length,
-        height=WATER_DEPTH,
-        thickness=2.0,
+    return Scene({"wall": structure_mesh(wall(length))}, WATER_DEPTH, seabed_mesh(WATER_DEPTH, wall_bounds(length)))
+
+
+class WallWeave:
+    """The weave of :func:`trajectory` as a reference the MPC tracks (position, velocity, acceleration)."""
+
+    def __init__(self, speed: float, duration: float) -> None:
+        self.speed = speed
+        self._duration = duration
+
+    @property
+    def start_time(self) -> float:
+        return 0.0
+
+    @property
+    def duration(self) -> float:
+        return self._duration
+
+    def sample(self, t: float) -> ReferenceSample:
+        t = min(max(t, 0.0), self._duration)
+        # (amplitude, angular frequency) of x, z and yaw about -STANDOFF, 8 m and 0
+        weave = ((0.3, 0.21), (1.0, 0.13), (0.15, 0.17))
+        (ax, wx), (az, wz), (ay, wy) = weave
+        position = np.array(
+            [-STANDOFF + ax * math.sin(wx * t), self.speed * t, 8.0 + az * math.sin(wz * t), ay * math.sin(wy * t)]
+        )
+        velocity = np.array(
+            [ax * wx * math.cos(wx * t), self.speed, az * wz * math.cos(wz * t), ay * wy * math.cos(wy * t)]
+        )
+        acceleration = np.array(
+            [-ax * wx * wx * math.sin(wx * t), 0.0, -az * wz * wz * math.sin(wz * t), -ay * wy * wy * math.sin(wy * t)]
+        )
+        return ReferenceSample(t=t, position=position, velocity=velocity, acceleration=acceleration)
+
+
+def wall_scenario(length: float, dvl: bool) -> ScenarioConfig:
+    """The harbour-wall scenario on the benchmark's wall, ``sensing: stereo``, a perturbed vehicle."""
+    from importlib.resources import files
+
+    base = load_scenario(str(files("merrow.launch_configs") / "scenarios" / "harbour_wall.yaml"))
+    sensors = replace(base.sensors, sensing="stereo", dvl=base.sensors.dvl if dvl else None)
+    vehicle = replace(base.vehicle, estimator=replace(base.vehicle.estimator, model_thrust_lag=0.08))
+    return replace(
+        base,
+        water=replace(base.water, depth=WATER_DEPTH),
+        bounds=wall_bounds(length),
+        structures=(wall(length),),
+        initial_pose=PoseSettings(position=(-STANDOFF, 0.0, 8.0), rpy_deg=(0.0, 0.0, 0.0)),
+        sensors=sensors,
+        vehicle=vehicle,
+        truth=replace(base.truth, mismatch="perturbed"),
     )
-    bounds = Bounds(min=(-40.0, -20.0, 0.0), max=(0.0, length, WATER_DEPTH))
-    return Scene({"wall": structure_mesh(wall)}, WATER_DEPTH, seabed_mesh(WATER_DEPTH, bounds))
+
+
+def run_ekf(scene: Scene, distance: float, speed: float, dvl: bool, seed: int) -> dict[str, float]:
+    """The closed loop along the wall with stereo sensing; the EKF's drift over the distance flown."""
+    sc = wall_scenario(distance + 40.0, dvl)
+    model = VehicleModel(sc.vehicle, sc.water.density)  # the file: the simulator flies its own truth
+    weave = WallWeave(speed, distance / speed)
+    mpc = MPCController(model, sc.vehicle.mpc, trajectory=weave)
+    ekf = ekf_at_start(sc.initial_pose.pose, model, estimator_settings(sc))
+    sim = Simulator(sc, mpc, ekf, seed=seed, settings=SimulatorSettings(controller_rate=1.0 / sc.vehicle.mpc.dt))
+    sim.setup(scene)
+    travelled = 0.0
+    previous = sim.state.eta[:3].copy()
+    for _ in range(int(round(weave.duration / sim.dt))):
+        r = sim.step(weave)
+        travelled += float(np.linalg.norm(r.eta[:3] - previous))
+        previous = r.eta[:3].copy()
+    error = float(np.linalg.norm(ekf.estimate(sim.t).eta[:3] - sim.state.eta[:3]))
+    pairs = sim.log.visual_odometry.size
+    fused = ekf.status.accepted.get("visual_odometry", 0)
+    return {
+        "drift_fraction": error / travelled,
+        "final_error_m": error,
+        "distance_m": travelled,
+        "fused": fused / max(1, pairs),
+    }
 
 
 def trajectory(distance: float, speed: float, rate: float) -> tuple[np.ndarray, np.ndarray]:
@@ -142,6 +239,8 @@ def main() -> None:
     clear = run_vo(scene, 12.0, t, eta, args.seed)
     turbid = run_vo(scene, 4.0, t, eta, args.seed + 1)
     rmse, valid = sgbm_at_3m(scene)
+    ekf = run_ekf(scene, distance, args.speed, dvl=False, seed=args.seed)
+    ekf_dvl = run_ekf(scene, distance, args.speed, dvl=True, seed=args.seed)
     print(
         json.dumps(
             {
@@ -161,7 +260,15 @@ def main() -> None:
                 "stereo_pipeline_hz": clear["pipeline_hz"],
                 "stereo_pipeline_hz_wall": clear["pipeline_hz_wall"],
                 "render_s_per_pair": clear["render_s_per_pair"],
+                "ekf_drift_fraction_stereo_vo": ekf["drift_fraction"],
+                "ekf_final_error_m_stereo_vo": ekf["final_error_m"],
+                "ekf_distance_m_stereo_vo": ekf["distance_m"],
+                "ekf_vo_fused_fraction_stereo_vo": ekf["fused"],
+                "ekf_drift_fraction_stereo_vo_dvl": ekf_dvl["drift_fraction"],
+                "ekf_final_error_m_stereo_vo_dvl": ekf_dvl["final_error_m"],
                 "benchmark_wall_s": time.perf_counter() - started,
+                "source": source_revision().as_dict(),
+                "command": " ".join(["python", *sys.argv]),
             }
         )
     )

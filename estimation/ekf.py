@@ -100,6 +100,9 @@ _ANGLES = np.zeros(N_STATE, dtype=bool)
 _ANGLES[ATTITUDE] = True
 _ANGLES[CLONE_ATTITUDE] = True
 _ITERATE_ABOVE = float(chi2.ppf(0.99, 3))  # squared Mahalanobis distance that triggers re-linearisation
+# What an IMU gap may hide, per axis (one sigma): a BlueROV2-class speed and turn rate.
+_GAP_SPEED = 0.5  # m/s
+_GAP_TURN_RATE = 0.3  # rad/s
 
 
 @dataclass
@@ -200,6 +203,7 @@ class NavigationEkf:
         # the start counts as a VO fix: the initial pose and velocity are known
         self._t_vo = float(t0)
         self._gyro = np.zeros(3)
+        self._accel = np.zeros(3)
         self._tau: FloatArray | None = None
         self._tau_lagged: FloatArray | None = None
         self._clone_t: float | None = None
@@ -272,6 +276,7 @@ class NavigationEkf:
             self._t,
             self._t_imu,
             self._gyro.copy(),
+            self._accel.copy(),
             None if self._tau is None else self._tau.copy(),
             None if self._tau_lagged is None else self._tau_lagged.copy(),
             self._clone_t,
@@ -282,6 +287,7 @@ class NavigationEkf:
     def _restore(self, snap: Snapshot) -> None:
         self._kf.x = snap.x.copy()
         self._kf.P = snap.P.copy()
+        self._accel = snap.accel.copy()
         self._t, self._t_imu, self._gyro, self._tau, self._clone_t, self._t_model, self._t_vo = (
             snap.t,
             snap.t_imu,
@@ -358,7 +364,7 @@ class NavigationEkf:
             return
         t = float(sample.t)
         if self._t_imu is None:
-            self._t_imu, self._gyro = t, gyro
+            self._t_imu, self._gyro, self._accel = t, gyro, accel
             return
         dt = t - self._t_imu
         if dt < 0:
@@ -367,15 +373,21 @@ class NavigationEkf:
         if dt > self.settings.max_imu_gap:
             _bump(self.status.rejected, "imu_time_jump")
             logger.warning("EKF: IMU gap of %.3f s at t=%.3f s not integrated; covariance grown", dt, t)
-            # nothing is known about the motion in the gap: grow the position by a 0.5 m/s guess
+            # nothing is known about the motion in the gap: the position may have moved at
+            # the vehicle's speed, the velocity changed by as much and the attitude turned
             guess = np.zeros(N_CORE)
-            guess[POSITION] = dt * 0.5
+            guess[POSITION] = dt * _GAP_SPEED
+            guess[VELOCITY] = _GAP_SPEED
+            guess[ATTITUDE] = min(dt * _GAP_TURN_RATE, math.pi)
             self._kf.P[:N_CORE, :N_CORE] += np.diag(self._q_rate * dt) + np.diag(guess) ** 2
-            self._t_imu, self._gyro = t, gyro
+            self._t_imu, self._gyro, self._accel = t, gyro, accel
             self._tau_lagged = None if self._tau is None else self._tau.copy()  # settled over the gap
             return
         x = self._kf.x
-        x_next, f = self._predict_fn(x[:N_CORE], gyro, accel, dt)
+        # the readings are the rates at the interval's two ends: integrate their mean
+        # (trapezoid); holding one end's over the interval is half a sample out of step,
+        # about 0.5 mrad per 0.2 s in a roll oscillation, more than a stereo VO's error
+        x_next, f = self._predict_fn(x[:N_CORE], 0.5 * (gyro + self._gyro), 0.5 * (accel + self._accel), dt)
         x[:N_CORE] = x_next
         x[ATTITUDE] = wrap_angle(x[ATTITUDE])
         p = self._kf.P
@@ -385,7 +397,7 @@ class NavigationEkf:
         p[:N_CORE, :N_CORE] = p_cc
         p[:N_CORE, N_CORE:] = p_cx
         p[N_CORE:, :N_CORE] = p_cx.T
-        self._t_imu, self._gyro = t, gyro
+        self._t_imu, self._gyro, self._accel = t, gyro, accel
         self.status.imu_samples += 1
         if self._tau is None:
             return

@@ -24,6 +24,7 @@ class Snapshot:
         t: Filter time (s).
         t_imu: Time of the last IMU sample (s), None before the first.
         gyro: Last gyro reading (rad/s).
+        accel: Last specific-force reading (m/s^2).
         tau: Commanded body wrench (N, N m), None before the first.
         tau_lagged: The wrench the thrusters give by now (the command through the
             model's thruster lag), None before the first command.
@@ -37,6 +38,7 @@ class Snapshot:
     t: float
     t_imu: float | None
     gyro: FloatArray
+    accel: FloatArray
     tau: FloatArray | None
     tau_lagged: FloatArray | None
     clone_t: float | None

@@ -147,7 +147,8 @@ class InsertResult:
         n_endpoints: Distinct end voxels inserted.
         n_invalid: Points dropped for NaN / inf.
         n_out_of_range: Points dropped beyond ``max_range``.
-        n_out_of_bounds: Points dropped outside the exploration volume.
+        n_out_of_bounds: Points outside the exploration volume: not hits, but their rays
+            clear the part inside it.
         n_touched: Voxels the rays touched (free along rays and occupied end voxels),
             including those already at a clamping bound (left as they were).
         changed: (K, 3) grid indices of the voxels whose state changed.
@@ -312,6 +313,9 @@ class OccupancyMap:
         idx = view.index_of(pts)
         inside = view.contains_index(idx)
         n_out_of_bounds = int(len(pts) - inside.sum())
+        # a return beyond the map's box (the seabed under its floor, a structure past its
+        # edge) still saw clear water along the part of its ray inside the box
+        clear = np.vstack([clear, pts[~inside]])
         idx = idx[inside]
         for reason, count in (
             ("invalid_points", n_invalid),

@@ -243,9 +243,17 @@ def replay_log(
         raise ReplayError(f"{path}: no {RUN_CONFIG} beside the log (or one folder up); give the vehicle with --vehicle")
     density = float(found[1].water.density) if found is not None else float(_vector(run, "water_density", path))
     model = VehicleModel(vehicle_config, density)
+    from merrow.wiring import estimator_settings
+
+    # the run's sensing decides whose VO covariance is fused (merrow.wiring.estimator_settings)
+    settings = (
+        vehicle_config.estimator
+        if found is None
+        else estimator_settings(dataclasses.replace(found[1], vehicle=vehicle_config))
+    )
     ekf = NavigationEkf(
         model,
-        vehicle_config.estimator,
+        settings,
         initial_eta=_vector(run, "estimator_initial_eta", path),
         t0=float(_vector(run, "estimator_t0", path)),
         initial_current=_vector(run, "estimator_initial_current", path),

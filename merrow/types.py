@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import NDArray
 
 from merrow import checks
 from merrow.frames import OPTICAL_TO_MOUNT, FloatArray, Pose
@@ -197,6 +198,21 @@ class CameraIntrinsics:
         d = np.stack([(u - self.cx) / self.fx, (v - self.cy) / self.fy, np.ones_like(u, dtype=float)], axis=-1)
         d = d.reshape(-1, 3)
         return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+@dataclass(frozen=True)
+class StereoPair:
+    """One rectified stereo pair.
+
+    Attributes:
+        t: Capture time (s).
+        left: Left grey image (H, W) uint8.
+        right: Right grey image (H, W) uint8.
+    """
+
+    t: float
+    left: NDArray[np.uint8]
+    right: NDArray[np.uint8]
 
 
 @dataclass(frozen=True)

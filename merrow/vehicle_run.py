@@ -34,7 +34,7 @@ from merrow.types import CameraIntrinsics, Controller, ReferenceSample, VehicleS
 from merrow.vehicle.autonomy import AutonomyLink, AutonomyLoop, InlineAutonomy, ProcessAutonomy
 from merrow.vehicle.runtime import VehicleRuntime
 from merrow.vehicle.timing import Clock, MonotonicClock, ordinary_scheduling, realtime_scheduling
-from merrow.wiring import make_controller
+from merrow.wiring import estimator_settings, make_controller
 
 logger = logging.getLogger(__name__)
 
@@ -188,7 +188,7 @@ def run_vehicle(
         epoch = clock.now()
     vehicle.arm(True)
     wall_epoch = time.time() if log_epoch is None else float(log_epoch)
-    estimator = NavigationEkf(model, scenario.vehicle.estimator, initial_eta=_start_eta(mission), t0=epoch)
+    estimator = NavigationEkf(model, estimator_settings(scenario), initial_eta=_start_eta(mission), t0=epoch)
     events_file = (out / "events.jsonl").open("w", encoding="utf-8")
     runtime = VehicleRuntime(
         vehicle,

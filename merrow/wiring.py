@@ -23,6 +23,7 @@ from typing import Callable
 from merrow.config import MissionConfig, ScenarioConfig
 from merrow.control.pd import PdController
 from merrow.control.vehicle_model import VehicleModel
+from merrow.estimation.settings import EkfSettings
 from merrow.planner.settings import AutonomySettings
 from merrow.types import Controller, Estimator
 
@@ -44,7 +45,22 @@ def _truth(scenario: ScenarioConfig, model: VehicleModel) -> Estimator | None:
 def _ekf(scenario: ScenarioConfig, model: VehicleModel) -> Estimator | None:
     from merrow.estimation.ekf import ekf_at_start
 
-    return ekf_at_start(scenario.initial_pose.pose, model, scenario.vehicle.estimator)
+    return ekf_at_start(scenario.initial_pose.pose, model, estimator_settings(scenario))
+
+
+def estimator_settings(scenario: ScenarioConfig) -> EkfSettings:
+    """The vehicle file's EKF settings for the scenario's sensing.
+
+    With ``sensors.sensing: stereo`` the odometry is OpenCV's, which estimates each
+    sample's covariance from its inliers (:mod:`merrow.vision.odometry`): the filter
+    fuses that covariance (times ``visual_odometry.noise_scale``) instead of the vehicle
+    file's fixed ``visual_odometry.noise_std``, which describes the simulated odometry's
+    fixed noise. The other sensors keep the vehicle file's figures.
+    """
+    settings = scenario.vehicle.estimator
+    if scenario.sensors.sensing != "stereo":
+        return settings
+    return replace(settings, visual_odometry=replace(settings.visual_odometry, noise_std=None))
 
 
 CONTROLLERS: dict[str, Callable[[ScenarioConfig, VehicleModel], Controller]] = {"pd": _pd, "mpc": _mpc}

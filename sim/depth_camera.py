@@ -93,7 +93,7 @@ class DepthCamera:
         low, high = self.pitch_limits
         self._pitch_target = min(max(float(pitch), low), high)
 
-    def _slew(self, t: float) -> None:
+    def slew(self, t: float) -> None:
         """Move the servo from its last update to time ``t`` (s) at its slew rate."""
         elapsed = 0.0 if self._slewed_at is None else max(0.0, t - self._slewed_at)
         self._slewed_at = t
@@ -140,7 +140,7 @@ class DepthCamera:
             below ``min_range``; the camera pose in NED; ``max_range`` the range limited by
             the visibility; the mount at capture.
         """
-        self._slew(t)
+        self.slew(t)
         world = body_pose.matrix() @ self._mount_matrix
         depth = self._depth(world)
         valid = np.isfinite(depth)

@@ -72,6 +72,7 @@ from merrow.sim.log_channels import (
     reference_payload,
     sensor_payload,
 )
+from merrow.sim.mcap_images import StereoImageWriter
 from merrow.sim.sim_log import StepResult
 from merrow.sim.simulator import Simulator
 from merrow.types import DepthFrame, ReferenceSample
@@ -105,6 +106,8 @@ class RecorderSettings:
             to have passed, so a fast run does not flush on every step.
         estimate_rate: Rate of the estimator state, current and truth messages (Hz).
         covariance_rate: Rate of the full estimator covariance (Hz; 625 numbers each).
+        image_rate: Largest rate of the stereo pairs written as JPEG images (Hz), with
+            ``sensing: stereo`` (:mod:`merrow.sim.mcap_images`); 0 writes none.
     """
 
     pose_rate: float = 20.0
@@ -114,13 +117,14 @@ class RecorderSettings:
     flush_wall_period: float = 2.0
     estimate_rate: float = 10.0
     covariance_rate: float = 1.0
+    image_rate: float = 1.0
 
     def __post_init__(self) -> None:
         checks.finite(self)
         checks.positive(
             self, "pose_rate", "point_stride", "chunk_size", "flush_period", "estimate_rate", "covariance_rate"
         )
-        checks.non_negative(self, "flush_wall_period")
+        checks.non_negative(self, "flush_wall_period", "image_rate")
 
 
 CLOCK_METADATA = "merrow.clock"
@@ -246,6 +250,8 @@ class McapRecorder:
         self._scene = SceneUpdateChannel("/scene", context=ctx)
         self._events = LogChannel("/events", context=ctx)
         self._json = JsonChannels(ctx)
+        rate = self.settings.image_rate
+        self._images = StereoImageWriter(ctx, rate) if rate > 0 else None
         self._estimator: Any = None
         self._controller: Any = None
         self._thrust_limits: tuple[FloatArray, FloatArray] | None = None
@@ -476,6 +482,8 @@ class McapRecorder:
                 self.write_depth(message)
             else:
                 self.write_sensor(message)
+        if result.images is not None and self._images is not None:
+            self._messages += self._images.write(result.images, self.log_time(result.images.t))
         control = result.control
         if control is not None:
             self.write_control(

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 from merrow import checks
 from merrow.types import PoseSettings
+from merrow.vision.settings import SgbmSettings, StereoVoSettings
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -249,6 +251,121 @@ class DvlSettings:
         )
 
 
+# Contrast threshold of the visibility definition (2 %): c = ln(1 / 0.02) / V.
+_CONTRAST_THRESHOLD = 0.02
+
+
+@dataclass(frozen=True, kw_only=True)
+class StereoRenderSettings:
+    """How the simulated stereo camera sees the scene.
+
+    Attributes:
+        visibility: Range at which contrast falls to 2 % (m), > 0; sets the attenuation
+            ``c = ln(50) / visibility``. About 10-20 m is clear coastal water, 4 m turbid.
+        backscatter: Veiling-light intensity (0..1 of full scale), what open water looks like.
+        max_range: Farthest surface rendered (m); beyond it the ray sees open water.
+        texture_scale: Wavelength of the coarsest texture octave (m), > 0.
+        texture_octaves: Number of octaves (each half the wavelength of the previous), >= 1.
+        texture_persistence: Amplitude ratio between successive octaves, in (0, 1].
+        spot_scale: Wavelength of the noise whose level set draws sharp-edged spots
+            (marine growth, stains) over the texture (m), > 0.
+        spot_cover: About the fraction of the surface the spots cover, in [0, 1].
+        albedo_min: Darkest surface albedo (0..1).
+        albedo_max: Brightest surface albedo (0..1), above ``albedo_min``.
+        texture_seed: Seed of the texture lattice (the same seed gives the same world).
+        read_noise: Standard deviation of the additive sensor noise (0..1 of full scale).
+        shot_noise: Signal-dependent noise: standard deviation ``shot_noise * sqrt(I)``.
+    """
+
+    visibility: float = 12.0
+    backscatter: float = 0.35
+    max_range: float = 30.0
+    texture_scale: float = 0.8
+    texture_octaves: int = 5
+    texture_persistence: float = 0.8
+    spot_scale: float = 0.25
+    spot_cover: float = 0.3
+    albedo_min: float = 0.05
+    albedo_max: float = 0.95
+    texture_seed: int = 0
+    read_noise: float = 0.008
+    shot_noise: float = 0.01
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.positive(self, "visibility", "max_range", "texture_scale", "spot_scale")
+        checks.in_range(self, "spot_cover", 0.0, 1.0)
+        checks.in_range(self, "backscatter", 0.0, 1.0)
+        checks.in_range(self, "texture_octaves", 1, 12)
+        checks.in_range(self, "texture_persistence", 0.0, 1.0, low_open=True)
+        checks.in_range(self, "albedo_min", 0.0, 1.0)
+        checks.in_range(self, "albedo_max", 0.0, 1.0)
+        checks.require(
+            self.albedo_min < self.albedo_max,
+            "albedo_min",
+            f"expected albedo_min < albedo_max, got {self.albedo_min} and {self.albedo_max}",
+        )
+        checks.non_negative(self, "read_noise", "shot_noise", "texture_seed")
+
+    @property
+    def attenuation(self) -> float:
+        """Beam attenuation coefficient ``c`` (1/m)."""
+        return math.log(1.0 / _CONTRAST_THRESHOLD) / self.visibility
+
+
+@dataclass(frozen=True, kw_only=True)
+class StereoSettings:
+    """The stereo camera of ``sensing: stereo``: rendered pairs through OpenCV depth and odometry.
+
+    The stereo head is the depth camera: it shares the depth camera's field of view,
+    mount, tilt servo and range (``depth_camera``), and its images are ``factor`` times
+    the depth camera's size on each axis (the depth image of SGBM is reduced to the
+    depth camera's size for the map, each pixel the median of its block).
+
+    Attributes:
+        rate: Pair rate (Hz), > 0: the odometry runs on every pair, the map gets a
+            depth frame every ``depth_every`` pairs.
+        factor: Image size over the depth camera's (320x240 on the default 160x120), >= 1.
+        baseline: Distance between the two optical centres (m), > 0.
+        depth_every: A depth frame every this many pairs, >= 1.
+        max_depth_std: Largest depth standard deviation (m) of a pixel the map gets, > 0.
+            A stereo depth's error grows with its square (``sigma = z^2 / (fx b) *
+            disparity_std``), so this sets the head's range for the map
+            (:meth:`map_range`): about 6.3 m for the defaults (a 25 cm baseline,
+            320x240 over 80 degrees). Farther pixels become
+            "nothing up to that range" when even their depth minus three sigma lies
+            beyond it, else they carry no information.
+        render: How the simulator draws the pairs (texture, backscatter, noise); its
+            ``visibility`` is replaced by the water's when the scenario gives one.
+        sgbm: The stereo matcher.
+        odometry: The visual odometry.
+    """
+
+    rate: float = 5.0
+    factor: int = 2
+    baseline: float = 0.25
+    depth_every: int = 1
+    max_depth_std: float = 0.25
+    render: StereoRenderSettings = field(default_factory=StereoRenderSettings)
+    sgbm: SgbmSettings = field(default_factory=SgbmSettings)
+    odometry: StereoVoSettings = field(default_factory=StereoVoSettings)
+
+    def __post_init__(self) -> None:
+        checks.finite(self)
+        checks.positive(self, "rate", "baseline", "max_depth_std")
+        checks.in_range(self, "factor", 1, 8)
+        checks.in_range(self, "depth_every", 1)
+
+    def focal_px(self, camera: DepthCameraSettings) -> float:
+        """Focal length (px) of the stereo images on ``camera``'s field of view."""
+        return 0.5 * camera.width * self.factor / math.tan(math.radians(0.5 * camera.horizontal_fov_deg))
+
+    def map_range(self, camera: DepthCameraSettings) -> float:
+        """The farthest depth (m) whose standard deviation is within ``max_depth_std``."""
+        focal_baseline = self.focal_px(camera) * self.baseline
+        return math.sqrt(self.max_depth_std * focal_baseline / self.sgbm.disparity_std)
+
+
 @dataclass(frozen=True, kw_only=True)
 class SensorSuite:
     """The sensor suite; every sensor has defaults.
@@ -260,6 +377,11 @@ class SensorSuite:
         pressure: Pressure depth sensor.
         ahrs: Attitude and heading reference system.
         dvl: Doppler velocity log; None for none.
+        sensing: Where the map's depth and the odometry come from: ``ideal`` (the depth
+            camera's ray cast and the simulated odometry: fast, for studies) or
+            ``stereo`` (rendered stereo pairs through OpenCV: SGBM depth and stereo
+            visual odometry, :mod:`merrow.vision`, as on a vehicle).
+        stereo: The stereo camera of ``sensing: stereo``.
     """
 
     depth_camera: DepthCameraSettings = field(default_factory=DepthCameraSettings)
@@ -268,3 +390,20 @@ class SensorSuite:
     pressure: PressureSettings = field(default_factory=PressureSettings)
     ahrs: AhrsSettings = field(default_factory=AhrsSettings)
     dvl: DvlSettings | None = None
+    sensing: Literal["ideal", "stereo"] = "ideal"
+    stereo: StereoSettings = field(default_factory=StereoSettings)
+
+    def __post_init__(self) -> None:
+        checks.one_of(self, "sensing", ["ideal", "stereo"])
+
+    @property
+    def depth_range(self) -> float:
+        """The farthest depth (m) the map gets.
+
+        The depth camera's ``max_range``; with ``sensing: stereo`` the stereo head's
+        :meth:`StereoSettings.map_range` where that is shorter.
+        """
+        camera = self.depth_camera
+        if self.sensing == "stereo":
+            return min(camera.max_range, self.stereo.map_range(camera))
+        return camera.max_range

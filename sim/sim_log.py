@@ -21,6 +21,7 @@ from merrow.types import (
     ImuSample,
     PressureDepthSample,
     ReferenceSample,
+    StereoPair,
     VehicleState,
     VisualOdometrySample,
 )
@@ -187,6 +188,8 @@ class StepResult:
         collision: A new contact episode that started at ``t``, if any.
         control: The controller update at ``t`` (after the step's sensor messages went to
             the estimator), if the controller ran.
+        images: The stereo pair rendered at ``t`` (``sensing: stereo``), if any: what the
+            depth frame and odometry sample among ``messages`` were computed from.
     """
 
     t: float
@@ -198,3 +201,4 @@ class StepResult:
     messages: tuple[Message, ...]
     collision: CollisionEvent | None
     control: ControlTick | None = None
+    images: StereoPair | None = None

@@ -9,7 +9,10 @@ One step of length ``dt = scenario.simulation.dt`` at time ``t``:
 1. contact of the vehicle box with the scene at ``settings.contact_rate`` (one
    :class:`CollisionEvent` per episode of touching, not per check);
 2. every sensor whose time has come measures the true state (the IMU with the
-   acceleration under the thrust held until now); messages go to the estimator;
+   acceleration under the thrust held until now); messages go to the estimator. With
+   ``sensors.sensing: stereo`` the depth frames and the odometry come from a rendered
+   stereo pair through the vision front end (:mod:`merrow.sim.stereo_camera`), and the
+   pair travels in :attr:`StepResult.images`;
 3. at the start of each controller period (default 20 Hz) the current at the
    vehicle, ``current.velocity(t, position)`` (NED), is sampled and the controller
    gets the estimate (or the true state without an estimator) and the reference at
@@ -36,21 +39,19 @@ from __future__ import annotations
 
 import logging
 import math
-import subprocess
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from merrow.control.compiled import compile_function
 from merrow.control.vehicle_model import VehicleModel
 from merrow.frames import FloatArray, Pose, rotation_matrix
 from merrow.sim.ahrs import Ahrs
 from merrow.sim.currents import CurrentModel, current_model
 from merrow.sim.dvl import Dvl
+from merrow.sim.dynamics_block import DynamicsBlock, Schedule, compiled_or_none
 from merrow.sim.imu import Imu
 from merrow.sim.pressure import PressureSensor
 from merrow.sim.references import HoldPose
@@ -64,13 +65,12 @@ from merrow.types import (
     DepthFrame,
     Estimator,
     ReferenceSample,
+    StereoPair,
     Trajectory,
     VehicleState,
 )
 
 logger = logging.getLogger(__name__)
-
-_EPS = 1e-9
 
 
 @dataclass(frozen=True)
@@ -128,72 +128,6 @@ class SimulatorSettings:
             )
 
 
-class _Schedule:
-    """Fires at the first step on or after ``j / rate`` for j = 0, 1, ... (no drift).
-
-    ``next_step`` is the index of the next step at which it fires; the loop compares
-    integers and calls :meth:`fire` only then.
-    """
-
-    def __init__(self, rate: float, dt: float) -> None:
-        self.rate = float(rate)
-        self.dt = float(dt)
-        self.next_step = 0
-
-    def fire(self, k: int) -> None:
-        count = math.floor((k * self.dt + _EPS) * self.rate) + 1
-        self.next_step = max(k + 1, math.ceil(count / (self.rate * self.dt) - 1e-6))
-
-    def due(self, k: int) -> bool:
-        if k >= self.next_step:
-            self.fire(k)
-            return True
-        return False
-
-
-def _compiled(function: ca.Function, cache_dir: str | None) -> ca.Function | None:
-    """``function`` compiled (see :mod:`merrow.control.compiled`); None when that is not possible."""
-    try:
-        compiled = compile_function(function, cache_dir or Path.home() / ".cache" / "merrow" / "sim")
-    except (OSError, RuntimeError, subprocess.SubprocessError) as error:
-        logger.warning("could not compile the vehicle dynamics (%s): using CasADi's virtual machine", error)
-        return None
-    if compiled is None:
-        logger.info("no C compiler found: the vehicle dynamics run in CasADi's virtual machine")
-    return compiled
-
-
-class _Block:
-    """``n`` integration steps under one held input, evaluated in one CasADi call.
-
-    The function is ``mapaccum(n)`` of ``step(x, u) -> (x_next, x_dot)``; it is called
-    through a CasADi function buffer that reads and writes numpy memory directly (the
-    ordinary call converts every argument to and from ``DM``, which costs more than the
-    integration itself).
-    """
-
-    def __init__(self, function: ca.Function, n: int) -> None:
-        self.function = function  # the buffer refers to it: keep it alive
-        self.n = n
-        self._x = np.zeros(12)
-        self._u = np.zeros((n, 10))  # one row per step: CasADi's 10 x n, column-major
-        self._buffer, self._evaluate = function.buffer()
-        # casadi's stubs want a size and a Buffer; at run time any numpy buffer does
-        self._buffer.set_arg(0, memoryview(self._x))  # type: ignore[call-arg, arg-type]
-        self._buffer.set_arg(1, memoryview(self._u))  # type: ignore[call-arg, arg-type]
-
-    def evaluate(self, x: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """States after steps 1..n and their derivatives, both ``(n, 12)`` (fresh arrays)."""
-        self._x[:] = x
-        self._u[:] = u
-        states = np.empty((self.n, 12))
-        derivatives = np.empty((self.n, 12))
-        self._buffer.set_res(0, memoryview(states))  # type: ignore[call-arg, arg-type]
-        self._buffer.set_res(1, memoryview(derivatives))  # type: ignore[call-arg, arg-type]
-        self._evaluate()
-        return states, derivatives
-
-
 class Simulator:
     """Closed-loop simulation of one scenario.
 
@@ -232,7 +166,7 @@ class Simulator:
         self._force = np.zeros(self.model.n_thrusters)
         self._block_force = np.zeros((0, self.model.n_thrusters))
         self._step_fn = self._build_step_function()
-        self._blocks: dict[int, _Block] = {}
+        self._blocks: dict[int, DynamicsBlock] = {}
         self._u = np.zeros(10)
         self._u[9] = self.dt
         self._period_steps = max(1, int(round(1.0 / (self.settings.controller_rate * self.dt))))
@@ -262,11 +196,13 @@ class Simulator:
         self.visual_odometry: VisualOdometry | None = None
         self.dvl: Dvl | None = None
         self.depth_camera: Any = None
+        self.stereo_camera: Any = None
         self._last_depth: DepthFrame | None = None
-        self._schedules: dict[str, _Schedule] = {}
+        self._images: StereoPair | None = None
+        self._schedules: dict[str, Schedule] = {}
         self._control_tick: ControlTick | None = None
-        self._contact_schedule = _Schedule(self.settings.contact_rate or 1.0 / self.dt, self.dt)
-        self._clearance_schedule = _Schedule(self.settings.clearance_rate or 1.0 / self.dt, self.dt)
+        self._contact_schedule = Schedule(self.settings.contact_rate or 1.0 / self.dt, self.dt)
+        self._clearance_schedule = Schedule(self.settings.clearance_rate or 1.0 / self.dt, self.dt)
         self._vehicle_size = np.asarray(scenario.vehicle.size, dtype=float)
         self._default_reference = HoldPose(Pose.from_eta(self._x[:6]))
 
@@ -281,15 +217,15 @@ class Simulator:
         x_next = step(x, tau, current, dt)
         return ca.Function("sim_step", [x, u], [x_next, derivative(x_next, tau, current)])
 
-    def _block(self, n: int) -> _Block:
+    def _block(self, n: int) -> DynamicsBlock:
         block = self._blocks.get(n)
         if block is None:
             function = self._step_fn.mapaccum(f"sim_block_{n}", n)
             # the common case is worth compiling; a drawn plant is new every run seed and
             # compiling it (about 7 s) would cost more than the VM's extra 25 % over a run
             if n == self._period_steps and self.settings.compiled_dynamics and not self.truth.perturbed:
-                function = _compiled(function.expand(), self.settings.compile_cache_dir) or function
-            block = self._blocks[n] = _Block(function, n)
+                function = compiled_or_none(function.expand(), self.settings.compile_cache_dir) or function
+            block = self._blocks[n] = DynamicsBlock(function, n)
         return block
 
     def _plant_inputs(self, n: int, current: FloatArray) -> FloatArray:
@@ -334,8 +270,9 @@ class Simulator:
             scene: A ready :class:`merrow.sim.scene.Scene`; None builds one from the
                 scenario (unless ``settings.scene`` is off).
         """
-        # a fifth stream for the AHRS leaves the first four (and older runs) unchanged
-        seeds = np.random.SeedSequence(self.seed).spawn(7)
+        # a fifth stream for the AHRS leaves the first four (and older runs) unchanged;
+        # 5: the truth, 6: the DVL, 7: the stereo images
+        seeds = np.random.SeedSequence(self.seed).spawn(8)
         rngs = [np.random.default_rng(s) for s in seeds]
         sensors = self.scenario.sensors
         if scene is None and self.settings.scene:
@@ -360,15 +297,31 @@ class Simulator:
                 int(seeds[3].generate_state(1)[0]),
                 visibility=self.scenario.water.visibility,
             )
+        if sensors.sensing == "stereo":
+            if self.depth_camera is None:
+                raise ValueError(
+                    "sensors.sensing: 'stereo' renders the depth camera's view: it needs the scene and the "
+                    "depth camera (SimulatorSettings.scene and depth_camera on)"
+                )
+            from merrow.sim.stereo_camera import StereoCamera
+
+            self.stereo_camera = StereoCamera(
+                sensors.stereo,
+                self.depth_camera,
+                scene,
+                int(seeds[7].generate_state(1)[0]),
+                visibility=self.scenario.water.visibility,
+            )
         self._schedules = {
-            "imu": _Schedule(sensors.imu.rate, self.dt),
-            "pressure": _Schedule(sensors.pressure.rate, self.dt),
-            "ahrs": _Schedule(sensors.ahrs.rate, self.dt),
-            "depth": _Schedule(sensors.depth_camera.rate, self.dt),
-            "vo": _Schedule(sensors.visual_odometry.rate, self.dt),
+            "imu": Schedule(sensors.imu.rate, self.dt),
+            "pressure": Schedule(sensors.pressure.rate, self.dt),
+            "ahrs": Schedule(sensors.ahrs.rate, self.dt),
+            "depth": Schedule(sensors.depth_camera.rate, self.dt),
+            "vo": Schedule(sensors.visual_odometry.rate, self.dt),
+            "stereo": Schedule(sensors.stereo.rate, self.dt),
         }
         if sensors.dvl is not None:
-            self._schedules["dvl"] = _Schedule(sensors.dvl.rate, self.dt)
+            self._schedules["dvl"] = Schedule(sensors.dvl.rate, self.dt)
         self._xdot = np.asarray(
             self.plant.derivative(self._x, self._plant_wrench(), self.current.velocity(0.0, self._x[:3])), dtype=float
         )
@@ -440,6 +393,7 @@ class Simulator:
 
     def _sense(self, t: float, eta: FloatArray, nu: FloatArray) -> list[Message]:
         messages: list[Message] = []
+        self._images = None
         s = self._schedules
         k = self._k
         assert (
@@ -460,13 +414,16 @@ class Simulator:
             attitude = self.ahrs.measure(t, eta)
             self.log.ahrs.append(t, attitude.rpy)
             messages.append(attitude)
-        if self.depth_camera is not None and s["depth"].due(k):
+        if self.stereo_camera is not None:
+            if s["stereo"].due(k):
+                messages.extend(self._sense_stereo(t, eta))
+        elif self.depth_camera is not None and s["depth"].due(k):
             frame = self.depth_camera.capture(t, Pose.from_eta(eta))
             fraction, median = self.visual_odometry.view_statistics(frame)
             self.log.depth.append(t, fraction, median)
             self._last_depth = frame
             messages.append(frame)
-        if s["vo"].due(k):
+        if self.stereo_camera is None and s["vo"].due(k):
             odometry = self.visual_odometry.measure(t, eta, self._last_depth)
             if odometry is not None:
                 self.log.visual_odometry.append(t, odometry.t_previous, odometry.delta.eta, odometry.valid)
@@ -480,6 +437,22 @@ class Simulator:
             for message in messages:
                 # DVL samples too: the protocol's types (merrow.types) cannot name the EKF's DvlSample
                 self.estimator.process(message)  # type: ignore[arg-type]
+        return messages
+
+    def _sense_stereo(self, t: float, eta: FloatArray) -> list[Message]:
+        """One rendered pair through the vision front end: its depth frame and odometry sample."""
+        assert self.visual_odometry is not None
+        frame, odometry = self.stereo_camera.capture(t, Pose.from_eta(eta))
+        self._images = self.stereo_camera.last_pair
+        messages: list[Message] = []
+        if frame is not None:
+            fraction, median = self.visual_odometry.view_statistics(frame)
+            self.log.depth.append(t, fraction, median)
+            self._last_depth = frame
+            messages.append(frame)
+        if odometry is not None:
+            self.log.visual_odometry.append(t, odometry.t_previous, odometry.delta.eta, odometry.valid)
+            messages.append(odometry)
         return messages
 
     def _control(
@@ -557,7 +530,16 @@ class Simulator:
         self._block_i = i + 1
         self._k = k + 1
         return StepResult(
-            t, eta, nu, self._estimate, self._thrust.copy(), current, tuple(messages), collision, self._control_tick
+            t,
+            eta,
+            nu,
+            self._estimate,
+            self._thrust.copy(),
+            current,
+            tuple(messages),
+            collision,
+            self._control_tick,
+            self._images,
         )
 
     def run(

@@ -20,82 +20,21 @@ term), seeded, and the image is quantised to 8 bits.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from merrow import checks
 from merrow.frames import FloatArray, Pose
 from merrow.sim.scene import Scene
+from merrow.sim.sensor_settings import StereoRenderSettings
 from merrow.vision.camera import StereoCameraSettings, right_camera_pose
 
 GreyImage = NDArray[np.uint8]
 
-# Contrast threshold of the visibility definition (2 %): c = ln(1 / 0.02) / V.
-_CONTRAST_THRESHOLD = 0.02
 # An octave is kept in full when its wavelength spans at least this many pixels, faded
 # out linearly down to half of it.
 _OCTAVE_PIXELS = 4.0
-
-
-@dataclass(frozen=True, kw_only=True)
-class StereoRenderSettings:
-    """How the simulated stereo camera sees the scene.
-
-    Attributes:
-        visibility: Range at which contrast falls to 2 % (m), > 0; sets the attenuation
-            ``c = ln(50) / visibility``. About 10-20 m is clear coastal water, 4 m turbid.
-        backscatter: Veiling-light intensity (0..1 of full scale), what open water looks like.
-        max_range: Farthest surface rendered (m); beyond it the ray sees open water.
-        texture_scale: Wavelength of the coarsest texture octave (m), > 0.
-        texture_octaves: Number of octaves (each half the wavelength of the previous), >= 1.
-        texture_persistence: Amplitude ratio between successive octaves, in (0, 1].
-        spot_scale: Wavelength of the noise whose level set draws sharp-edged spots
-            (marine growth, stains) over the texture (m), > 0.
-        spot_cover: About the fraction of the surface the spots cover, in [0, 1].
-        albedo_min: Darkest surface albedo (0..1).
-        albedo_max: Brightest surface albedo (0..1), above ``albedo_min``.
-        texture_seed: Seed of the texture lattice (the same seed gives the same world).
-        read_noise: Standard deviation of the additive sensor noise (0..1 of full scale).
-        shot_noise: Signal-dependent noise: standard deviation ``shot_noise * sqrt(I)``.
-    """
-
-    visibility: float = 12.0
-    backscatter: float = 0.35
-    max_range: float = 30.0
-    texture_scale: float = 0.8
-    texture_octaves: int = 5
-    texture_persistence: float = 0.8
-    spot_scale: float = 0.25
-    spot_cover: float = 0.3
-    albedo_min: float = 0.05
-    albedo_max: float = 0.95
-    texture_seed: int = 0
-    read_noise: float = 0.008
-    shot_noise: float = 0.01
-
-    def __post_init__(self) -> None:
-        checks.finite(self)
-        checks.positive(self, "visibility", "max_range", "texture_scale", "spot_scale")
-        checks.in_range(self, "spot_cover", 0.0, 1.0)
-        checks.in_range(self, "backscatter", 0.0, 1.0)
-        checks.in_range(self, "texture_octaves", 1, 12)
-        checks.in_range(self, "texture_persistence", 0.0, 1.0, low_open=True)
-        checks.in_range(self, "albedo_min", 0.0, 1.0)
-        checks.in_range(self, "albedo_max", 0.0, 1.0)
-        checks.require(
-            self.albedo_min < self.albedo_max,
-            "albedo_min",
-            f"expected albedo_min < albedo_max, got {self.albedo_min} and {self.albedo_max}",
-        )
-        checks.non_negative(self, "read_noise", "shot_noise", "texture_seed")
-
-    @property
-    def attenuation(self) -> float:
-        """Beam attenuation coefficient ``c`` (1/m)."""
-        return math.log(1.0 / _CONTRAST_THRESHOLD) / self.visibility
 
 
 @numba.njit(cache=True, inline="always")

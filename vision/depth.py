@@ -5,22 +5,20 @@ along the optical axis; its standard deviation follows from a disparity error of
 ``disparity_std`` pixels: ``sigma_z = z^2 / (fx * baseline) * disparity_std``. Pixels
 without a match, without texture (``min_texture``), outside ``[min_depth, max_depth]``
 or in the left band the matcher cannot search (the first ``min_disparity +
-num_disparities`` columns) are ``nan``.
+num_disparities`` columns) are ``nan``, except open water: a textureless pixel far
+from every match (``open_water_px``) has no return, ``+inf``.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
-from typing import Literal
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from merrow import checks
 from merrow.frames import FloatArray, Pose
 from merrow.types import DepthFrame
 from merrow.vision.camera import StereoCameraSettings
+from merrow.vision.settings import SgbmSettings
 
 _MODES = {
     "sgbm": cv2.STEREO_SGBM_MODE_SGBM,
@@ -28,98 +26,6 @@ _MODES = {
     "sgbm_3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY,
     "hh4": cv2.STEREO_SGBM_MODE_HH4,
 }
-
-
-@dataclass(frozen=True, kw_only=True)
-class SgbmSettings:
-    """Semi-global block matching and its depth uncertainty.
-
-    Attributes:
-        min_disparity: Smallest disparity searched (px).
-        num_disparities: Disparity search range (px), a positive multiple of 16; with
-            ``min_disparity = 0`` the closest depth seen is ``fx * baseline / num_disparities``.
-        block_size: Matched block side (px), odd, in [1, 11].
-        p1_per_pixel: Smoothness penalty for a disparity change of 1 px, per block
-            pixel (OpenCV's ``P1 = p1_per_pixel * block_size^2``).
-        p2_per_pixel: Penalty for larger disparity changes, per block pixel, above ``p1_per_pixel``.
-        uniqueness_ratio: Margin (%) by which the best match must beat the second best.
-        speckle_window: Largest connected disparity blob (px) treated as noise and
-            removed; 0 disables the filter.
-        speckle_range: Disparity variation (px) within one connected blob.
-        disp12_max_diff: Largest left-right consistency difference (px); negative disables it.
-        pre_filter_cap: Clip of the x-derivative prefilter, in [1, 63].
-        mode: ``"sgbm"`` (5 directions), ``"sgbm_3way"`` (faster), ``"hh"`` (8 directions,
-            slowest) or ``"hh4"``.
-        refine_iterations: Gauss-Newton steps of the sub-pixel refinement (0 keeps
-            SGBM's parabola fit, which locks disparities towards whole pixels).
-        refine_window: Side of the window (px, odd) over which a refinement step
-            least-squares matches the left image to the warped right one.
-        min_texture: Smallest standard deviation of the left image in the block around
-            a pixel (grey levels) for its disparity to count; blank water and sensor
-            noise alone (a few grey levels) otherwise give SGBM random matches.
-        texture_window: Side of the block of ``min_texture`` (px), odd, >= 3.
-        disparity_std: Standard deviation of a matched disparity (px), > 0.
-        min_depth: Closest depth reported (m).
-        max_depth: Farthest depth reported (m), above ``min_depth``.
-    """
-
-    min_disparity: int = 0
-    num_disparities: int = 64
-    block_size: int = 7
-    p1_per_pixel: int = 16
-    p2_per_pixel: int = 128
-    uniqueness_ratio: int = 10
-    speckle_window: int = 100
-    speckle_range: int = 2
-    disp12_max_diff: int = 1
-    pre_filter_cap: int = 31
-    mode: Literal["sgbm", "sgbm_3way", "hh", "hh4"] = "sgbm_3way"
-    refine_iterations: int = 1
-    refine_window: int = 11
-    min_texture: float = 3.0
-    texture_window: int = 11
-    disparity_std: float = 0.3
-    min_depth: float = 0.3
-    max_depth: float = 15.0
-
-    def __post_init__(self) -> None:
-        checks.finite(self)
-        checks.non_negative(self, "min_disparity", "uniqueness_ratio", "speckle_window", "speckle_range")
-        checks.require(
-            self.num_disparities > 0 and self.num_disparities % 16 == 0,
-            "num_disparities",
-            f"expected a positive multiple of 16, got {self.num_disparities}",
-        )
-        checks.require(
-            self.block_size % 2 == 1 and 1 <= self.block_size <= 11,
-            "block_size",
-            f"expected an odd number in [1, 11], got {self.block_size}",
-        )
-        checks.positive(self, "p1_per_pixel", "disparity_std", "max_depth")
-        checks.require(
-            self.p2_per_pixel > self.p1_per_pixel,
-            "p2_per_pixel",
-            f"expected p2_per_pixel > p1_per_pixel, got {self.p2_per_pixel} and {self.p1_per_pixel}",
-        )
-        checks.in_range(self, "pre_filter_cap", 1, 63)
-        checks.in_range(self, "refine_iterations", 0, 10)
-        checks.require(
-            self.texture_window % 2 == 1 and self.texture_window >= 3,
-            "texture_window",
-            f"expected an odd number >= 3, got {self.texture_window}",
-        )
-        checks.require(
-            self.refine_window % 2 == 1 and self.refine_window >= 3,
-            "refine_window",
-            f"expected an odd number >= 3, got {self.refine_window}",
-        )
-        checks.one_of(self, "mode", list(_MODES))
-        checks.non_negative(self, "min_depth", "min_texture")
-        checks.require(
-            self.min_depth < self.max_depth,
-            "min_depth",
-            f"expected min_depth < max_depth, got {self.min_depth} and {self.max_depth}",
-        )
 
 
 class StereoDepth:
@@ -159,17 +65,23 @@ class StereoDepth:
 
     def disparity(self, left: NDArray[np.uint8], right: NDArray[np.uint8]) -> FloatArray:
         """Disparity image (H, W) in pixels of the left image; ``nan`` where there is no match."""
+        return self._disparity(left, right)[0]
+
+    def _disparity(self, left: NDArray[np.uint8], right: NDArray[np.uint8]) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """The disparity and the mask of pixels without texture (``min_texture``)."""
         _check_pair(left, right, self.camera)
         raw = self._matcher.compute(left, right)  # int16, 16 x disparity
         disparity = raw.astype(np.float64) / 16.0
         s = self.settings
         disparity[raw < (s.min_disparity * 16 + 1)] = np.nan
         disparity[:, : s.min_disparity + s.num_disparities] = np.nan  # not searched
+        textureless = np.zeros(disparity.shape, dtype=bool)
         if s.min_texture > 0:
-            disparity[_local_std(left, s.texture_window) < s.min_texture] = np.nan
+            textureless = _local_std(left, s.texture_window) < s.min_texture
+            disparity[textureless] = np.nan
         if s.refine_iterations:
             disparity = self._refine(left, right, disparity)
-        return disparity
+        return disparity, textureless
 
     def _refine(self, left: NDArray[np.uint8], right: NDArray[np.uint8], disparity: FloatArray) -> FloatArray:
         """Sub-pixel refinement: Gauss-Newton on ``sum_w (L(x) - R(x - d))^2`` per pixel, d constant in the window.
@@ -227,8 +139,17 @@ class StereoDepth:
             ``(frame, std, disparity)``: the depth frame (``max_range`` is ``max_depth``),
             the per-pixel depth standard deviation (m) and the disparity (px), (H, W) each.
         """
-        disparity = self.disparity(left, right)
+        disparity, textureless = self._disparity(left, right)
         depth, std = self.depth_from_disparity(disparity)
+        s = self.settings
+        if s.open_water_px > 0 and textureless.any():
+            unmatched = np.where(np.isfinite(disparity), 0, 255).astype(np.uint8)
+            gap = cv2.distanceTransform(unmatched, cv2.DIST_L2, 3)  # px to the nearest matched pixel
+            water = textureless & (gap >= s.open_water_px)
+            water[:, : s.min_disparity + s.num_disparities] = False  # not searched: unknown
+            edge = s.texture_window // 2 + 1  # the texture measure runs off the image there
+            water[:edge], water[-edge:], water[:, -edge:] = False, False, False
+            depth[water] = np.inf
         frame = DepthFrame(
             t=float(t),
             camera_pose=camera_pose if camera_pose is not None else Pose(),

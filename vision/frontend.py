@@ -16,8 +16,9 @@ from merrow import checks
 from merrow.frames import FloatArray, Pose
 from merrow.types import DepthFrame, VisualOdometrySample
 from merrow.vision.camera import StereoCameraSettings
-from merrow.vision.depth import SgbmSettings, StereoDepth
+from merrow.vision.depth import StereoDepth
 from merrow.vision.odometry import StereoVisualOdometry, StereoVoSettings, VoStatus
+from merrow.vision.settings import SgbmSettings
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -70,7 +71,12 @@ class StereoFrontEnd:
         return self.odometry.status
 
     def process(
-        self, t: float, left: NDArray[np.uint8], right: NDArray[np.uint8], camera_pose: Pose | None = None
+        self,
+        t: float,
+        left: NDArray[np.uint8],
+        right: NDArray[np.uint8],
+        camera_pose: Pose | None = None,
+        mount: Pose | None = None,
     ) -> tuple[DepthFrame | None, VisualOdometrySample | None]:
         """Take one rectified pair.
 
@@ -80,6 +86,8 @@ class StereoFrontEnd:
             right: Right grey image (H, W) uint8.
             camera_pose: World pose of the left camera mount (NED) to stamp on the depth
                 frame (the estimate, on a vehicle); the identity when None.
+            mount: The left camera's mount in the body (FRD) now, for a camera on a tilt
+                servo; None is the settings' fixed mount.
 
         Returns:
             ``(depth frame or None, odometry sample or None)``: no depth frame between
@@ -91,7 +99,7 @@ class StereoFrontEnd:
         if self._count % self.settings.depth_every == 0:
             frame, self.last_depth_std, disparity = self.depth.compute(t, left, right, camera_pose)
         self._count += 1
-        return frame, self.odometry.process(t, left, right, disparity)
+        return frame, self.odometry.process(t, left, right, disparity, mount)
 
 
 def grey(image: NDArray[np.uint8]) -> NDArray[np.uint8]:

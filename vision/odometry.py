@@ -24,7 +24,8 @@ relative VO update, :meth:`merrow.estimation.ekf.NavigationEkf`): ``delta`` is t
 of the *body* (FRD) at the current keyframe expressed in the body frame at the previous
 keyframe, ``delta.position = R_prev^T (p_now - p_prev)`` and ``delta.rpy`` the ZYX angles
 of ``R_prev^T R_now``. The camera motion is moved to the body with the left camera's
-mount: ``D_body = C D_optical C^-1``, ``C`` the optical frame in the body.
+mount: ``D_body = C_prev D_optical C_now^-1``, ``C`` the optical frame in the body at
+each pair (they differ while a tilt servo turns the camera).
 
 Failure (``valid=False``) is reported with a reason in :attr:`StereoVisualOdometry.status`
 when too few corners have stereo depth (open water, turbidity, a blank view), too
@@ -42,102 +43,14 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from merrow import checks
 from merrow.frames import FloatArray, Pose
 from merrow.types import VisualOdometrySample
 from merrow.vision.camera import StereoCameraSettings, camera_matrix, optical_in_body
+from merrow.vision.settings import StereoVoSettings
 
 # Covariance of an invalid sample (never fused: the EKF skips invalid samples first).
 _INVALID_COVARIANCE = np.diag([1e4] * 6)
 _DIFFERENCE_STEP = 1e-6
-
-
-@dataclass(frozen=True, kw_only=True)
-class StereoVoSettings:
-    """Stereo visual odometry.
-
-    Attributes:
-        max_features: Corners detected per left image, >= 8.
-        quality_level: Shi-Tomasi quality relative to the best corner, in (0, 1).
-        min_feature_distance: Smallest distance between corners (px), > 0.
-        feature_block_size: Shi-Tomasi averaging block (px), >= 3.
-        klt_window: Lucas-Kanade window side (px), odd, >= 5.
-        klt_levels: Lucas-Kanade pyramid levels above the image, >= 0.
-        forward_backward_px: Largest forward-backward tracking error kept (px), > 0.
-        stereo_row_px: Largest row offset of a left-right match (px, the pair is rectified), > 0.
-        sgbm_agreement_px: Largest difference between the KLT and the SGBM disparity (px), > 0.
-        min_depth: Closest 3D point used (m).
-        max_depth: Farthest 3D point used (m), above ``min_depth``; far points carry
-            little translation information.
-        ransac_threshold_px: RANSAC inlier reprojection threshold (px), > 0.
-        ransac_iterations: RANSAC iterations, >= 10.
-        ransac_confidence: RANSAC confidence, in (0, 1).
-        min_stereo_points: Fewest corners with stereo depth for a usable pair, >= 6.
-        min_inliers: Fewest PnP inliers for a valid sample, >= 6.
-        pixel_std: Tracking noise of a corner position (px), > 0: the noise model of the
-            weighted refinement and of the covariance.
-        disparity_std: Noise of a stereo disparity (px), > 0.
-        refine_iterations: Weighted Gauss-Newton steps after RANSAC, >= 1.
-        max_translation: Largest translation between keyframes accepted (m), > 0.
-        max_rotation_deg: Largest rotation between keyframes accepted (degrees), > 0.
-    """
-
-    max_features: int = 300
-    quality_level: float = 0.01
-    min_feature_distance: float = 8.0
-    feature_block_size: int = 5
-    klt_window: int = 15
-    klt_levels: int = 2
-    forward_backward_px: float = 0.5
-    stereo_row_px: float = 0.7
-    sgbm_agreement_px: float = 1.0
-    min_depth: float = 0.5
-    max_depth: float = 12.0
-    ransac_threshold_px: float = 1.5
-    ransac_iterations: int = 200
-    ransac_confidence: float = 0.999
-    min_stereo_points: int = 20
-    min_inliers: int = 15
-    pixel_std: float = 0.1
-    disparity_std: float = 0.15
-    refine_iterations: int = 3
-    max_translation: float = 1.0
-    max_rotation_deg: float = 20.0
-
-    def __post_init__(self) -> None:
-        checks.finite(self)
-        checks.in_range(self, "max_features", 8)
-        checks.in_range(self, "quality_level", 0.0, 1.0, low_open=True, high_open=True)
-        checks.positive(
-            self,
-            "min_feature_distance",
-            "forward_backward_px",
-            "stereo_row_px",
-            "sgbm_agreement_px",
-            "ransac_threshold_px",
-            "pixel_std",
-            "disparity_std",
-            "max_translation",
-            "max_rotation_deg",
-        )
-        checks.in_range(self, "feature_block_size", 3)
-        checks.require(
-            self.klt_window % 2 == 1 and self.klt_window >= 5,
-            "klt_window",
-            f"expected an odd number >= 5, got {self.klt_window}",
-        )
-        checks.in_range(self, "klt_levels", 0, 8)
-        checks.non_negative(self, "min_depth")
-        checks.require(
-            self.min_depth < self.max_depth,
-            "min_depth",
-            f"expected min_depth < max_depth, got {self.min_depth} and {self.max_depth}",
-        )
-        checks.in_range(self, "ransac_iterations", 10)
-        checks.in_range(self, "ransac_confidence", 0.0, 1.0, low_open=True, high_open=True)
-        checks.in_range(self, "min_stereo_points", 6)
-        checks.in_range(self, "min_inliers", 6)
-        checks.in_range(self, "refine_iterations", 1, 20)
 
 
 @dataclass(frozen=True)
@@ -172,6 +85,7 @@ class _Keyframe:
     pixels: NDArray[np.float32]  # (N, 1, 2) left pixels
     points: FloatArray  # (N, 3) left optical frame (m)
     disparities: FloatArray  # (N,) stereo disparity of each point (px)
+    optical_in_body: FloatArray  # (4, 4) the left optical frame in the body at this pair (a tilt moves it)
 
 
 class StereoVisualOdometry:
@@ -196,7 +110,8 @@ class StereoVisualOdometry:
         self._k = camera_matrix(camera.intrinsics)
         self._focal_baseline = camera.focal_baseline
         self._optical_in_body = optical_in_body(camera.mount_pose)
-        self._body_in_optical = np.linalg.inv(self._optical_in_body)
+        # the mounts of the pair being solved: previous optical in body, body in current optical
+        self._mounts = (self._optical_in_body, np.linalg.inv(self._optical_in_body))
         s = self.settings
         self._klt_window = (s.klt_window, s.klt_window)
         self._klt_criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.01)
@@ -215,6 +130,7 @@ class StereoVisualOdometry:
         left: NDArray[np.uint8],
         right: NDArray[np.uint8],
         disparity: FloatArray | None = None,
+        mount: Pose | None = None,
     ) -> VisualOdometrySample | None:
         """Take one rectified pair.
 
@@ -224,13 +140,16 @@ class StereoVisualOdometry:
             right: Right grey image (H, W) uint8.
             disparity: SGBM disparity of the pair (px, nan where none) to seed and check
                 the stereo matches; None matches without it.
+            mount: The left camera's mount in the body (FRD) at this pair, for a camera
+                on a tilt servo; None is the camera settings' fixed mount.
 
         Returns:
             None for the first pair, else the motion since the previous pair (``valid``
             False on failure; :attr:`status` tells why).
         """
         t = float(t)
-        keyframe = self._stereo_points(t, left, right, disparity)
+        optical = self._optical_in_body if mount is None else optical_in_body(mount)
+        keyframe = self._stereo_points(t, left, right, disparity, optical)
         previous, self._previous = self._previous, keyframe
         if previous is None:
             self.status = VoStatus(t, False, "first_frame", stereo_points=len(keyframe.points))
@@ -261,10 +180,15 @@ class StereoVisualOdometry:
         return np.asarray(moved, np.float32), np.asarray(found, np.uint8), np.asarray(error, np.float32)
 
     def _stereo_points(
-        self, t: float, left: NDArray[np.uint8], right: NDArray[np.uint8], disparity: FloatArray | None
+        self,
+        t: float,
+        left: NDArray[np.uint8],
+        right: NDArray[np.uint8],
+        disparity: FloatArray | None,
+        optical: FloatArray,
     ) -> _Keyframe:
         s = self.settings
-        empty = _Keyframe(t, left, np.zeros((0, 1, 2), np.float32), np.zeros((0, 3)), np.zeros(0))
+        empty = _Keyframe(t, left, np.zeros((0, 1, 2), np.float32), np.zeros((0, 3)), np.zeros(0), optical)
         corners = cv2.goodFeaturesToTrack(
             left, s.max_features, s.quality_level, s.min_feature_distance, blockSize=s.feature_block_size
         )
@@ -292,7 +216,7 @@ class StereoVisualOdometry:
         k = self._k
         z, uk, vk = z[keep], u[keep].astype(float), v[keep].astype(float)
         points = np.stack([(uk - k[0, 2]) / k[0, 0] * z, (vk - k[1, 2]) / k[1, 1] * z, z], axis=1)
-        return _Keyframe(t, left, points32[keep], points, d[keep].astype(float))
+        return _Keyframe(t, left, points32[keep], points, d[keep].astype(float), optical)
 
     def _motion(self, previous: _Keyframe, current: _Keyframe) -> tuple[VisualOdometrySample, VoStatus]:
         s = self.settings
@@ -356,6 +280,7 @@ class StereoVisualOdometry:
         )
         if not np.all(np.isfinite(parameter_covariance)):
             return fail("pnp_failed", n_tracked, len(index))
+        self._mounts = (previous.optical_in_body, np.linalg.inv(current.optical_in_body))
         delta, to_output = self._body_delta(rvec[:, 0], tvec[:, 0])
         if (
             float(np.linalg.norm(delta.position)) > s.max_translation
@@ -440,7 +365,8 @@ class StereoVisualOdometry:
         points_motion[:3, :3] = rotation
         points_motion[:3, 3] = parameters[3:]
         # The camera's pose now in its previous frame is the inverse of the points' motion.
-        body = self._optical_in_body @ np.linalg.inv(points_motion) @ self._body_in_optical
+        previous_optical, body_in_optical = self._mounts
+        body = previous_optical @ np.linalg.inv(points_motion) @ body_in_optical
         return Pose.from_matrix(body).eta
 
     def _body_delta(self, rvec: FloatArray, tvec: FloatArray) -> tuple[Pose, FloatArray]:

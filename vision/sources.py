@@ -29,7 +29,6 @@ import csv
 import json
 import time
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,24 +36,10 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from merrow.types import StereoPair
 from merrow.vision.frontend import grey
 
 _NS = 1_000_000_000
-
-
-@dataclass(frozen=True)
-class StereoPair:
-    """One rectified stereo pair.
-
-    Attributes:
-        t: Capture time (s).
-        left: Left grey image (H, W) uint8.
-        right: Right grey image (H, W) uint8.
-    """
-
-    t: float
-    left: NDArray[np.uint8]
-    right: NDArray[np.uint8]
 
 
 def _read_image(path: Path) -> NDArray[np.uint8]:

@@ -161,14 +161,16 @@ class MissionConfig:
     def sensing_distance(self) -> float:
         """The farthest (m) a depth return reaches the map: the paper's maximum sensing distance.
 
-        The depth camera's ``max_range``, shortened by the water's ``visibility`` and by
-        the map's ``max_range`` (points beyond it are not inserted) where those are shorter.
+        The depth camera's ``max_range`` (with ``sensing: stereo`` the stereo head's range
+        for the map, :attr:`merrow.sim.sensor_settings.SensorSuite.depth_range`), shortened
+        by the water's ``visibility`` and by the map's ``max_range`` (points beyond it are
+        not inserted) where those are shorter.
         The mission fills the three autonomy settings that stand for it
         (:func:`merrow.wiring.mission_autonomy`).
         """
         visibility = self.scenario.water.visibility
         return min(
-            self.scenario.sensors.depth_camera.max_range,
+            self.scenario.sensors.depth_range,
             math.inf if visibility is None else visibility,
             self.mapping.max_range,
         )
@@ -191,8 +193,8 @@ class MissionConfig:
                 value in (default, distance),
                 key,
                 f"expected {distance:g} m or no value: it is the one sensing distance, set from the "
-                "scenario's sensors.depth_camera.max_range (shortened by water.visibility and "
-                f"mapping.max_range), got {value:g} m",
+                "scenario's sensors.depth_camera.max_range (the stereo head's range with sensing: "
+                f"stereo; shortened by water.visibility and mapping.max_range), got {value:g} m",
             )
 
     def _check_fleet(self, fleet: FleetConfig) -> None:

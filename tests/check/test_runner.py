@@ -172,7 +172,8 @@ def test_an_overconfident_ekf_misses_its_nees(tmp_path: Path) -> None:
         "vehicle.estimator.initial.position=0.005",
     )
     result = run_case(replace(spec, overrides=told_ten_times_better), tmp_path)
-    assert result.reason == "ekf_nees_mean", result.message
+    # the consistency check misses; the tracking may miss too (the first named is the reason)
+    assert result.reason in ("ekf_nees_mean", "tracking_rms") and "ekf_nees_mean" in result.message, result.message
     assert values(result)["ekf_nees_mean"] > DEFAULT_THRESHOLDS["ekf_nees_mean"]  # type: ignore[operator]
 
 

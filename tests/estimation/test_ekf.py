@@ -13,7 +13,7 @@ from scipy.stats import chi2
 
 from merrow.config import ScenarioConfig, load_scenario
 from merrow.control.allocation import ThrusterAllocator
-from merrow.control.vehicle_model import VehicleModel
+from merrow.control.vehicle_model import GRAVITY, VehicleModel
 from merrow.estimation.ekf import NavigationEkf, ekf_at_start
 from merrow.estimation.sensors import DvlSample, PositionFixSample
 from merrow.estimation.settings import EkfSettings, InitialUncertainty, SensorSettings
@@ -400,3 +400,47 @@ def test_settings_are_validated_naming_the_field(make, field: str) -> None:
 def test_bad_initial_pose_is_rejected() -> None:
     with pytest.raises(ValueError):
         NavigationEkf(VehicleModel(load_scenario(SCENARIO).vehicle), initial_eta=[0.0, 0.0, math.nan, 0.0, 0.0, 0.0])
+
+
+def test_the_prediction_integrates_the_mean_of_two_gyro_readings(model) -> None:
+    # A roll oscillation of 0.2 rad/s at 1.5 Hz, read at 100 Hz: each reading is the rate
+    # at its own instant. Integrating the mean of two readings (trapezoid) follows the
+    # angle to 3e-5 rad; holding one reading over the interval would be 1e-3 rad off,
+    # ten times what a stereo keyframe resolves.
+    ekf = NavigationEkf(model, EkfSettings(use_model=False), initial_eta=np.zeros(6), t0=0.0)
+    amplitude, omega, dt = 0.2, 2.0 * math.pi * 1.5, 0.01
+    errors = []
+    for k in range(101):
+        t = k * dt
+        rate = amplitude * math.sin(omega * t)
+        roll = amplitude / omega * (1.0 - math.cos(omega * t))
+        gravity = np.array([0.0, math.sin(roll), math.cos(roll)]) * -GRAVITY  # f = -R^T g at rest
+        ekf.process(ImuSample(t, np.array([rate, 0.0, 0.0]), gravity))
+        errors.append(abs(ekf.x[3] - roll))
+    assert max(errors) < 1e-4
+
+
+def test_after_an_imu_gap_the_aiding_sensors_are_fused_again(scenario, model) -> None:
+    # The IMU is silent from 10 to 12 s (longer than max_imu_gap) while the vehicle turns.
+    # Nothing is known about the motion in the gap, so at its end the velocity and the
+    # attitude grow with the position; the VO and AHRS samples after it are fused again,
+    # not gated out for good against a stale state (during the gap nothing predicts them).
+    steps, tau, _ = _truth_run(_nominal(scenario), seed=5, duration=20.0)
+    ekf = ekf_at_start(scenario.initial_pose.pose, model)
+    ekf.control_input(0.0, tau)
+    sigma, gated = {}, {}
+    for r in steps:
+        for m in r.messages:
+            if not (isinstance(m, ImuSample) and 10.0 < m.t < 12.0):
+                ekf.process(m)
+        if round(r.t, 2) in (9.99, 12.0, 13.0):
+            sigma[round(r.t, 2)] = np.sqrt(np.diag(ekf.P))
+            gated[round(r.t, 2)] = dict(ekf.status.gated)
+    assert ekf.status.rejected["imu_time_jump"] == 1
+    grown = sigma[12.0] / sigma[9.99]
+    assert grown[6:9].min() > 5.0 and grown[3:6].min() > 2.0  # velocity and attitude grew (AHRS at 12 s)
+    # a second after the gap (the AHRS has turned the heading back), nothing is gated
+    assert ekf.status.gated == gated[13.0]
+    assert ekf.status.accepted["visual_odometry"] >= 35
+    error = _error(steps[-1], ekf.estimate(steps[-1].t))
+    assert np.all(np.abs(error[3:6]) < math.radians(2.0))

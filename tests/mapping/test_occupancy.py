@@ -70,6 +70,24 @@ def test_repeated_misses_clear_a_voxel_like_octomap(small_settings: MapSettings)
     assert m.octree_labels(target)[0] == VoxelState.FREE
 
 
+def test_a_return_beyond_the_box_clears_its_ray_inside_it(small_settings: MapSettings) -> None:
+    # The seabed 2 m under the map's floor: the water down to the floor was seen clear,
+    # a phantom hit there is cleared, and nothing outside the box becomes a hit.
+    m = OccupancyMap(small_settings)
+    floor = small_settings.bounds_max[2]
+    origin = np.array([0.1, 0.1, floor - 4.0])
+    phantom = np.array([[0.1, 0.1, floor - 0.3]])
+    m.insert_point_cloud(phantom, origin)
+    assert m.state_at(phantom)[0] == VoxelState.OCCUPIED
+    seabed = np.array([[0.1, 0.1, floor + 2.0]])
+    for _ in range(3):
+        result = m.insert_point_cloud(seabed, origin)
+        assert result.n_out_of_bounds == 1 and result.n_inserted == 0
+    column = np.array([[0.1, 0.1, z] for z in np.arange(floor - 3.5, floor - 0.05, 0.2)])
+    assert np.all(m.state_at(column) == VoxelState.FREE)
+    assert m.octree_labels(phantom)[0] == VoxelState.FREE
+
+
 def test_bad_points_are_dropped_and_counted(small_settings: MapSettings) -> None:
     m = OccupancyMap(small_settings)
     origin = np.array([-5.0, 0.0, 5.0])

@@ -10,7 +10,8 @@ import pytest
 
 from merrow.frames import Pose
 from merrow.sim.scene import Scene
-from merrow.sim.stereo_render import StereoRenderer, StereoRenderSettings, surface_albedo
+from merrow.sim.sensor_settings import StereoRenderSettings
+from merrow.sim.stereo_render import StereoRenderer, surface_albedo
 from merrow.sim.structures import HarbourWall, seabed_mesh, structure_mesh
 from merrow.types import Bounds
 from merrow.vision.camera import StereoCameraSettings, right_camera_pose

@@ -6,8 +6,9 @@ import pytest
 
 from merrow.frames import Pose
 from merrow.sim.scene import Scene
+from merrow.sim.sensor_settings import StereoRenderSettings
 from merrow.sim.stereo_recording import render_sequence
-from merrow.sim.stereo_render import StereoRenderer, StereoRenderSettings
+from merrow.sim.stereo_render import StereoRenderer
 from merrow.sim.structures import GravityBase, HarbourWall, seabed_mesh, structure_mesh
 from merrow.types import Bounds, PoseSettings
 from merrow.vision.camera import StereoCameraSettings

@@ -9,9 +9,11 @@ import pytest
 
 from merrow.frames import Pose
 from merrow.sim.scene import Scene
-from merrow.sim.stereo_render import StereoRenderer, StereoRenderSettings
+from merrow.sim.sensor_settings import StereoRenderSettings
+from merrow.sim.stereo_render import StereoRenderer
 from merrow.vision.camera import StereoCameraSettings
-from merrow.vision.depth import SgbmSettings, StereoDepth
+from merrow.vision.depth import StereoDepth
+from merrow.vision.settings import SgbmSettings
 
 CAMERA = StereoCameraSettings()
 

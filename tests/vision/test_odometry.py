@@ -10,10 +10,12 @@ from scipy.stats import chi2
 
 from merrow.frames import Pose
 from merrow.sim.scene import Scene
-from merrow.sim.stereo_render import StereoRenderer, StereoRenderSettings
+from merrow.sim.sensor_settings import StereoRenderSettings
+from merrow.sim.stereo_render import StereoRenderer
+from merrow.types import PoseSettings
 from merrow.vision.camera import StereoCameraSettings
 from merrow.vision.frontend import StereoFrontEnd, StereoFrontEndSettings
-from merrow.vision.odometry import StereoVoSettings
+from merrow.vision.settings import StereoVoSettings
 
 
 def orbit(n: int, radius: float, rate: float = 5.0) -> tuple[list[float], list[Pose]]:
@@ -118,3 +120,25 @@ def test_settings_are_checked() -> None:
         StereoVoSettings(min_depth=5.0, max_depth=4.0)
     with pytest.raises(ValueError, match="^depth_every"):
         StereoFrontEndSettings(depth_every=0)
+
+
+def test_a_camera_tilting_between_pairs_gives_the_body_motion(scene: Scene) -> None:
+    # The body creeps 0.1 m along the wall while the tilt servo turns the camera from
+    # 15 to 10 degrees down: given each pair's mount, the odometry reports the body's
+    # motion; with the fixed mount it would report the servo's 5 degrees as body pitch.
+    camera = StereoCameraSettings(mount=PoseSettings(position=(0.2, 0.0, 0.05), rpy_deg=(0.0, -15.0, 0.0)))
+    renderer = StereoRenderer(scene, StereoRenderSettings(), camera, seed=4)
+    bodies = [Pose([-3.0, 0.0, 8.0], [0.0, 0.0, 0.0]), Pose([-3.0, 0.1, 8.0], [0.0, 0.0, 0.0])]
+    mounts = [Pose([0.2, 0.0, 0.05], [0.0, math.radians(pitch), 0.0]) for pitch in (-15.0, -10.0)]
+    pairs = [renderer.render(body.compose(mount)) for body, mount in zip(bodies, mounts, strict=True)]
+    truth = relative(*bodies)
+    errors = {}
+    for label, given in (("tilt given", mounts), ("fixed mount", [None, None])):
+        front = StereoFrontEnd(StereoFrontEndSettings(camera=camera))
+        front.process(0.0, *pairs[0], mount=given[0])
+        _, sample = front.process(0.2, *pairs[1], mount=given[1])
+        assert sample is not None and sample.valid, front.status
+        errors[label] = delta_error(sample.delta, truth)
+    assert np.linalg.norm(errors["tilt given"][:3]) < 0.005
+    assert np.max(np.abs(errors["tilt given"][3:])) < math.radians(0.2)
+    assert abs(errors["fixed mount"][4]) > math.radians(4.0)

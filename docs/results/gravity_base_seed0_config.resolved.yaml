@@ -1,4 +1,4 @@
-# Fully resolved mission config (merrow 0.1.0, commit 34f7a29b0fa2): `merrow validate` or run it as it is.
+# Fully resolved mission config (merrow 0.1.0, commit f3f9441c8169): `merrow validate` or run it as it is.
 kind: mission
 name: gravity_base_inspection
 scenario:
@@ -374,6 +374,69 @@ scenario:
       noise_fraction: 0.005
       dropout_probability: 0.02
       min_beams: 3
+    sensing: ideal
+    stereo:
+      rate: 5.0
+      factor: 2
+      baseline: 0.25
+      depth_every: 1
+      max_depth_std: 0.25
+      render:
+        visibility: 12.0
+        backscatter: 0.35
+        max_range: 30.0
+        texture_scale: 0.8
+        texture_octaves: 5
+        texture_persistence: 0.8
+        spot_scale: 0.25
+        spot_cover: 0.3
+        albedo_min: 0.05
+        albedo_max: 0.95
+        texture_seed: 0
+        read_noise: 0.008
+        shot_noise: 0.01
+      sgbm:
+        min_disparity: 0
+        num_disparities: 64
+        block_size: 7
+        p1_per_pixel: 16
+        p2_per_pixel: 128
+        uniqueness_ratio: 10
+        speckle_window: 100
+        speckle_range: 2
+        disp12_max_diff: 1
+        pre_filter_cap: 31
+        mode: sgbm_3way
+        refine_iterations: 1
+        refine_window: 11
+        min_texture: 3.0
+        texture_window: 11
+        open_water_px: 16
+        disparity_std: 0.3
+        min_depth: 0.3
+        max_depth: 15.0
+      odometry:
+        max_features: 300
+        quality_level: 0.01
+        min_feature_distance: 8.0
+        feature_block_size: 5
+        klt_window: 15
+        klt_levels: 2
+        forward_backward_px: 0.5
+        stereo_row_px: 0.7
+        sgbm_agreement_px: 1.0
+        min_depth: 0.5
+        max_depth: 12.0
+        ransac_threshold_px: 1.5
+        ransac_iterations: 200
+        ransac_confidence: 0.999
+        min_stereo_points: 20
+        min_inliers: 15
+        pixel_std: 0.1
+        disparity_std: 0.15
+        refine_iterations: 3
+        max_translation: 1.0
+        max_rotation_deg: 20.0
   simulation:
     dt: 0.01
   truth:

@@ -386,7 +386,7 @@ class NavigationEkf:
         x = self._kf.x
         # the readings are the rates at the interval's two ends: integrate their mean
         # (trapezoid); holding one end's over the interval is half a sample out of step,
-        # about 0.5 mrad per 0.2 s in a roll oscillation, more than a stereo VO's error
+        # about 1 mrad per 0.2 s in a roll oscillation, ten times a stereo keyframe's error
         x_next, f = self._predict_fn(x[:N_CORE], 0.5 * (gyro + self._gyro), 0.5 * (accel + self._accel), dt)
         x[:N_CORE] = x_next
         x[ATTITUDE] = wrap_angle(x[ATTITUDE])

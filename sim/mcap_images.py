@@ -25,14 +25,12 @@ class StereoImageWriter:
     Attributes:
         rate: Largest rate of pairs written (Hz of simulated time), > 0.
         quality: JPEG quality (1..100).
-        written: Pairs written so far.
     """
 
     def __init__(self, context: foxglove.Context, rate: float, quality: int = 90) -> None:
         """Open the two image channels in ``context``."""
         self.rate = float(rate)
         self.quality = int(quality)
-        self.written = 0
         self._left = CompressedImageChannel(LEFT_TOPIC, context=context)
         self._right = CompressedImageChannel(RIGHT_TOPIC, context=context)
         self._next = 0.0
@@ -52,5 +50,4 @@ class StereoImageWriter:
                 raise ValueError(f"could not encode the {frame} image of t={pair.t:.3f} s as JPEG")
             message = CompressedImage(timestamp=stamp, frame_id=frame, data=encoded.tobytes(), format="jpeg")
             channel.log(message, log_time=log_time_ns)
-        self.written += 1
         return 2

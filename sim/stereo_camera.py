@@ -7,8 +7,9 @@ and goes through :class:`merrow.vision.frontend.StereoFrontEnd`, the code a vehi
 on its own camera: OpenCV SGBM depth and stereo visual odometry. What the map and the
 estimator get is what OpenCV made of the images, never the ray cast itself.
 
-The SGBM depth is reduced to the depth camera's size (each pixel the median of the
-valid depths of its block) and put in the :class:`~merrow.types.DepthFrame` convention,
+The SGBM depth is reduced to the depth camera's size (each pixel the median of its
+block where most of the block matched and the matches agree, :meth:`StereoCamera._reduce`)
+and put in the :class:`~merrow.types.DepthFrame` convention,
 with the frame's range ``R`` the shorter of the camera's range (and the water's
 visibility) and the head's range for the map
 (:meth:`~merrow.sim.sensor_settings.StereoSettings.map_range`, where the depth's
@@ -38,7 +39,6 @@ from merrow.sim.stereo_render import StereoRenderer
 from merrow.types import DepthFrame, StereoPair, VisualOdometrySample
 from merrow.vision.camera import StereoCameraSettings
 from merrow.vision.frontend import StereoFrontEnd, StereoFrontEndSettings
-from merrow.vision.odometry import VoStatus
 
 
 class StereoCamera:
@@ -93,11 +93,6 @@ class StereoCamera:
         self.max_range = min(depth_camera.max_range, settings.map_range(config))
         """The frames' ``max_range`` (m): the camera's (with the visibility), or the head's for the map."""
         self._depth_std_per_z2 = settings.sgbm.disparity_std / (settings.focal_px(config) * settings.baseline)
-
-    @property
-    def status(self) -> VoStatus | None:
-        """What the last pair gave the odometry (the reason of a failure), None before the first."""
-        return self.front_end.status
 
     def capture(self, t: float, body_pose: Pose) -> tuple[DepthFrame | None, VisualOdometrySample | None]:
         """Render one pair at the true vehicle pose and run the front end on it.

@@ -58,15 +58,22 @@ def free_runtime(tmp_path: Path, duration: float, control_rate: float, **extra: 
 def test_the_runtime_on_the_simulator_covers_what_the_in_process_mission_covers(tmp_path: Path) -> None:
     # Same seed, sensors and engine, and the MPC at its own 10 Hz in both. They differ in
     # what the runtime adds: the controller sees the sensors up to the previous
-    # integration step (10 ms older), follows a sampled reference window, and the EKF
-    # takes the control input at the newest sensor stamp. The flights drift apart a
-    # little, so the maps and then the plans differ: measured at 60 s, 0.135 against 0.117
-    # (and 0.146 with the runtime's control at 20 Hz); the coverage agrees within 0.03.
+    # integration step (10 ms older), follows a sampled reference window, the EKF takes
+    # the control input at the newest sensor stamp, and the autonomy ticks on its own
+    # clock (its first goal comes at 20.0 s, the in-process one's at 20.5 s). So the two
+    # part at the first decision and their maps and plans differ after it. Measured at
+    # 60 s over seeds 0-5 (runtime minus in-process): -0.048, -0.044, -0.028, -0.012,
+    # +0.094, +0.037: both signs, mean -0.0003, so no bias of the runtime, a spread of
+    # +-0.1 between two flights. The runtime must match within that and have explored.
     duration = 60.0
     runner = MissionRunner(load_mission(MISSION, [f"time_limit={duration}"]))
-    expected = runner.run()["coverage_final"]
+    in_process = runner.run()
     metrics = run_vehicle(load_runtime(free_runtime(tmp_path, duration, 10.0)), tmp_path / "out")
-    assert metrics["coverage_final"] == pytest.approx(expected, abs=0.03)
+    assert metrics["coverage_final"] == pytest.approx(in_process["coverage_final"], abs=0.1)
+    start_view = in_process["coverage_history"][0][1]
+    assert metrics["coverage_final"] > start_view + 0.02  # measured 0.112-0.202 against 0.079
+    events = [json.loads(line) for line in (tmp_path / "out" / "events.jsonl").read_text().splitlines()]
+    assert sum(e["what"] == "goal" for e in events) >= 2
     assert metrics["collisions"] == 0
     assert metrics["deadline_overruns"] == 0  # on the simulator's clock a tick takes no time
     assert metrics["commands_sent"] == metrics["control"]["ticks"]

@@ -14,6 +14,7 @@ from typing import Literal
 
 from merrow import checks
 from merrow.types import PoseSettings
+from merrow.vision.camera import StereoCameraSettings
 from merrow.vision.settings import SgbmSettings, StereoVoSettings
 
 
@@ -356,14 +357,23 @@ class StereoSettings:
         checks.in_range(self, "factor", 1, 8)
         checks.in_range(self, "depth_every", 1)
 
-    def focal_px(self, camera: DepthCameraSettings) -> float:
-        """Focal length (px) of the stereo images on ``camera``'s field of view."""
-        return 0.5 * camera.width * self.factor / math.tan(math.radians(0.5 * camera.horizontal_fov_deg))
+    def camera(self, depth_camera: DepthCameraSettings) -> StereoCameraSettings:
+        """The stereo head on ``depth_camera``: its field of view and mount, ``factor`` times its size."""
+        return StereoCameraSettings(
+            width=depth_camera.width * self.factor,
+            height=depth_camera.height * self.factor,
+            horizontal_fov_deg=depth_camera.horizontal_fov_deg,
+            baseline=self.baseline,
+            mount=depth_camera.mount,
+        )
 
-    def map_range(self, camera: DepthCameraSettings) -> float:
+    def depth_std_per_z2(self, depth_camera: DepthCameraSettings) -> float:
+        """``sigma(z) / z^2`` (1/m) of a matched depth: ``disparity_std / (fx * baseline)``."""
+        return self.sgbm.disparity_std / self.camera(depth_camera).focal_baseline
+
+    def map_range(self, depth_camera: DepthCameraSettings) -> float:
         """The farthest depth (m) whose standard deviation is within ``max_depth_std``."""
-        focal_baseline = self.focal_px(camera) * self.baseline
-        return math.sqrt(self.max_depth_std * focal_baseline / self.sgbm.disparity_std)
+        return math.sqrt(self.max_depth_std / self.depth_std_per_z2(depth_camera))
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -68,6 +68,7 @@ from merrow.types import (
     StereoPair,
     Trajectory,
     VehicleState,
+    VisualOdometrySample,
 )
 
 logger = logging.getLogger(__name__)
@@ -418,16 +419,9 @@ class Simulator:
             if s["stereo"].due(k):
                 messages.extend(self._sense_stereo(t, eta))
         elif self.depth_camera is not None and s["depth"].due(k):
-            frame = self.depth_camera.capture(t, Pose.from_eta(eta))
-            fraction, median = self.visual_odometry.view_statistics(frame)
-            self.log.depth.append(t, fraction, median)
-            self._last_depth = frame
-            messages.append(frame)
+            messages += self._record_depth(t, self.depth_camera.capture(t, Pose.from_eta(eta)))
         if self.stereo_camera is None and s["vo"].due(k):
-            odometry = self.visual_odometry.measure(t, eta, self._last_depth)
-            if odometry is not None:
-                self.log.visual_odometry.append(t, odometry.t_previous, odometry.delta.eta, odometry.valid)
-                messages.append(odometry)
+            messages += self._record_odometry(self.visual_odometry.measure(t, eta, self._last_depth))
         if self.dvl is not None and s["dvl"].due(k):
             velocity = self.dvl.measure(t, eta, nu)
             self.log.dvl.append(t, np.full(3, np.nan) if velocity is None else velocity.velocity, velocity is not None)
@@ -441,19 +435,26 @@ class Simulator:
 
     def _sense_stereo(self, t: float, eta: FloatArray) -> list[Message]:
         """One rendered pair through the vision front end: its depth frame and odometry sample."""
-        assert self.visual_odometry is not None
         frame, odometry = self.stereo_camera.capture(t, Pose.from_eta(eta))
         self._images = self.stereo_camera.last_pair
-        messages: list[Message] = []
-        if frame is not None:
-            fraction, median = self.visual_odometry.view_statistics(frame)
-            self.log.depth.append(t, fraction, median)
-            self._last_depth = frame
-            messages.append(frame)
-        if odometry is not None:
-            self.log.visual_odometry.append(t, odometry.t_previous, odometry.delta.eta, odometry.valid)
-            messages.append(odometry)
-        return messages
+        return self._record_depth(t, frame) + self._record_odometry(odometry)
+
+    def _record_depth(self, t: float, frame: DepthFrame | None) -> list[Message]:
+        """Log a depth frame's view statistics and keep it for the odometry's view checks."""
+        if frame is None:
+            return []
+        assert self.visual_odometry is not None  # setup() made it
+        fraction, median = self.visual_odometry.view_statistics(frame)
+        self.log.depth.append(t, fraction, median)
+        self._last_depth = frame
+        return [frame]
+
+    def _record_odometry(self, odometry: VisualOdometrySample | None) -> list[Message]:
+        """Log an odometry sample (the first keyframe gives none)."""
+        if odometry is None:
+            return []
+        self.log.visual_odometry.append(odometry.t, odometry.t_previous, odometry.delta.eta, odometry.valid)
+        return [odometry]
 
     def _control(
         self,

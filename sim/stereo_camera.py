@@ -37,7 +37,6 @@ from merrow.sim.scene import Scene
 from merrow.sim.sensor_settings import StereoSettings
 from merrow.sim.stereo_render import StereoRenderer
 from merrow.types import DepthFrame, StereoPair, VisualOdometrySample
-from merrow.vision.camera import StereoCameraSettings
 from merrow.vision.frontend import StereoFrontEnd, StereoFrontEndSettings
 
 
@@ -74,14 +73,7 @@ class StereoCamera:
         self.settings = settings
         self.depth_camera = depth_camera
         config = depth_camera.config
-        factor = settings.factor
-        camera = StereoCameraSettings(
-            width=config.width * factor,
-            height=config.height * factor,
-            horizontal_fov_deg=config.horizontal_fov_deg,
-            baseline=settings.baseline,
-            mount=config.mount,
-        )
+        camera = settings.camera(config)
         render = settings.render if visibility is None else replace(settings.render, visibility=float(visibility))
         self.renderer = StereoRenderer(scene, render, camera, seed=seed)
         self.front_end = StereoFrontEnd(
@@ -92,7 +84,7 @@ class StereoCamera:
         self.last_pair: StereoPair | None = None
         self.max_range = min(depth_camera.max_range, settings.map_range(config))
         """The frames' ``max_range`` (m): the camera's (with the visibility), or the head's for the map."""
-        self._depth_std_per_z2 = settings.sgbm.disparity_std / (settings.focal_px(config) * settings.baseline)
+        self._depth_std_per_z2 = settings.depth_std_per_z2(config)
 
     def capture(self, t: float, body_pose: Pose) -> tuple[DepthFrame | None, VisualOdometrySample | None]:
         """Render one pair at the true vehicle pose and run the front end on it.

@@ -110,8 +110,6 @@ class StereoVisualOdometry:
         self._k = camera_matrix(camera.intrinsics)
         self._focal_baseline = camera.focal_baseline
         self._optical_in_body = optical_in_body(camera.mount_pose)
-        # the mounts of the pair being solved: previous optical in body, body in current optical
-        self._mounts = (self._optical_in_body, np.linalg.inv(self._optical_in_body))
         s = self.settings
         self._klt_window = (s.klt_window, s.klt_window)
         self._klt_criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.01)
@@ -280,8 +278,9 @@ class StereoVisualOdometry:
         )
         if not np.all(np.isfinite(parameter_covariance)):
             return fail("pnp_failed", n_tracked, len(index))
-        self._mounts = (previous.optical_in_body, np.linalg.inv(current.optical_in_body))
-        delta, to_output = self._body_delta(rvec[:, 0], tvec[:, 0])
+        delta, to_output = _body_delta(
+            rvec[:, 0], tvec[:, 0], previous.optical_in_body, np.asarray(np.linalg.inv(current.optical_in_body), float)
+        )
         if (
             float(np.linalg.norm(delta.position)) > s.max_translation
             or math.degrees(float(np.linalg.norm(rvec))) > s.max_rotation_deg
@@ -359,27 +358,35 @@ class StereoVisualOdometry:
         tvec_out: FloatArray = params[3:].reshape(3, 1).astype(float)
         return rvec_out, tvec_out, np.asarray(covariance, dtype=float), math.sqrt(scale)
 
-    def _delta_vector(self, parameters: FloatArray) -> FloatArray:
-        rotation, _ = cv2.Rodrigues(parameters[:3].reshape(3, 1))
-        points_motion = np.eye(4)  # X_now = R X_prev + t
-        points_motion[:3, :3] = rotation
-        points_motion[:3, 3] = parameters[3:]
-        # The camera's pose now in its previous frame is the inverse of the points' motion.
-        previous_optical, body_in_optical = self._mounts
-        body = previous_optical @ np.linalg.inv(points_motion) @ body_in_optical
-        return Pose.from_matrix(body).eta
 
-    def _body_delta(self, rvec: FloatArray, tvec: FloatArray) -> tuple[Pose, FloatArray]:
-        """The body delta pose and the Jacobian of its ``eta`` with respect to ``[rvec, tvec]``."""
-        parameters = np.concatenate([rvec, tvec]).astype(float)
-        eta = self._delta_vector(parameters)
-        jacobian = np.empty((6, 6))
-        for i in range(6):
-            step = np.zeros(6)
-            step[i] = _DIFFERENCE_STEP
-            plus = self._delta_vector(parameters + step)
-            minus = self._delta_vector(parameters - step)
-            difference = plus - minus
-            difference[3:] = (difference[3:] + math.pi) % (2.0 * math.pi) - math.pi
-            jacobian[:, i] = difference / (2.0 * _DIFFERENCE_STEP)
-        return Pose.from_eta(eta), jacobian
+def _delta_vector(parameters: FloatArray, previous_optical: FloatArray, body_in_optical: FloatArray) -> FloatArray:
+    """The body delta ``eta`` of the points' motion ``[rvec, tvec]``, between two pairs' mounts.
+
+    ``previous_optical`` is the previous pair's optical frame in the body,
+    ``body_in_optical`` the body in the current pair's optical frame.
+    """
+    rotation, _ = cv2.Rodrigues(parameters[:3].reshape(3, 1))
+    points_motion = np.eye(4)  # X_now = R X_prev + t
+    points_motion[:3, :3] = rotation
+    points_motion[:3, 3] = parameters[3:]
+    # The camera's pose now in its previous frame is the inverse of the points' motion.
+    body = previous_optical @ np.linalg.inv(points_motion) @ body_in_optical
+    return Pose.from_matrix(body).eta
+
+
+def _body_delta(
+    rvec: FloatArray, tvec: FloatArray, previous_optical: FloatArray, body_in_optical: FloatArray
+) -> tuple[Pose, FloatArray]:
+    """The body delta pose and the Jacobian of its ``eta`` with respect to ``[rvec, tvec]``."""
+    parameters = np.concatenate([rvec, tvec]).astype(float)
+    eta = _delta_vector(parameters, previous_optical, body_in_optical)
+    jacobian = np.empty((6, 6))
+    for i in range(6):
+        step = np.zeros(6)
+        step[i] = _DIFFERENCE_STEP
+        plus = _delta_vector(parameters + step, previous_optical, body_in_optical)
+        minus = _delta_vector(parameters - step, previous_optical, body_in_optical)
+        difference = plus - minus
+        difference[3:] = (difference[3:] + math.pi) % (2.0 * math.pi) - math.pi
+        jacobian[:, i] = difference / (2.0 * _DIFFERENCE_STEP)
+    return Pose.from_eta(eta), jacobian

@@ -1,4 +1,4 @@
-"""The two-vehicle small-pile fleet the fleet tests fly, and its mission file."""
+"""The small-pile mission file of the mission, fleet and replay tests, and the two-vehicle fleet they fly."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import yaml
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 
 SMALL_PILE = LAUNCH_CONFIGS_DIR / "scenarios" / "small_pile.yaml"
-"""The small pile of tests/test_mission.py."""
+"""The small pile: a structure a short mission covers."""
 
 FLEET = {
     "shared_map": True,
@@ -27,11 +27,11 @@ FLEET = {
 """West and east of the pile, facing it; east names its vehicle file (the scenario's own)."""
 
 
-def fleet_mission(tmp_path: Path, **mission: object) -> Path:
-    """A PD + truth mission file on the small pile in ``tmp_path``; ``mission`` adds or replaces keys."""
+def small_pile_mission(tmp_path: Path, **mission: object) -> Path:
+    """A PD + truth mission file on the small pile in ``tmp_path``; ``mission`` adds or replaces keys (``fleet``)."""
     data = {
         "kind": "mission",
-        "name": "small_fleet",
+        "name": "small_pile",
         "scenario": str(SMALL_PILE),
         "control": {"controller": "pd", "estimator": "truth"},
     } | mission

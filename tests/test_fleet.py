@@ -17,12 +17,12 @@ from merrow.planner import behaviours_cycle
 from merrow.planner.behaviours_cycle import GenerateViewpoints
 from merrow.planner.candidates import flyable_sets
 from merrow.planner.operators import QueueOperator
-from tests.fleet_cases import FLEET, fleet_mission
+from tests.fleet_cases import FLEET, small_pile_mission
 
 
 @pytest.mark.slow
 def test_two_vehicles_share_the_map_spread_out_and_keep_their_separation(tmp_path: Path) -> None:
-    fleet = FleetRunner(load_mission(fleet_mission(tmp_path, time_limit=150.0, fleet=FLEET)))
+    fleet = FleetRunner(load_mission(small_pile_mission(tmp_path, time_limit=150.0, fleet=FLEET)))
     fleet.setup()
     west, east = fleet.runners["west"], fleet.runners["east"]
     assert west.engine.map is east.engine.map is fleet.shared_map
@@ -47,7 +47,7 @@ def test_two_vehicles_share_the_map_spread_out_and_keep_their_separation(tmp_pat
 
 
 def test_other_vehicles_are_obstacles_of_the_collision_world(tmp_path: Path) -> None:
-    fleet = FleetRunner(load_mission(fleet_mission(tmp_path, time_limit=10.0, fleet=FLEET)))
+    fleet = FleetRunner(load_mission(small_pile_mission(tmp_path, time_limit=10.0, fleet=FLEET)))
     fleet.setup()
     west = fleet.runners["west"]
     obstacles = west.engine.dynamic_obstacles()
@@ -62,7 +62,7 @@ def test_other_vehicles_are_obstacles_of_the_collision_world(tmp_path: Path) -> 
 
 def test_vehicle_contact_counts_as_a_collision(tmp_path: Path) -> None:
     # A fleet cannot be configured to start overlapping: put east against west after setup.
-    fleet = FleetRunner(load_mission(fleet_mission(tmp_path, time_limit=10.0, fleet=FLEET)))
+    fleet = FleetRunner(load_mission(small_pile_mission(tmp_path, time_limit=10.0, fleet=FLEET)))
     fleet.setup()
     fleet.runners["east"].simulator.set_state([-3.7, 0.0, 8.5, 0.0, 0.0, 0.0])
     fleet.step()
@@ -75,7 +75,8 @@ def test_vehicle_contact_counts_as_a_collision(tmp_path: Path) -> None:
 
 
 def test_separate_maps_and_the_shipped_fleet_mission(tmp_path: Path) -> None:
-    fleet = FleetRunner(load_mission(fleet_mission(tmp_path, time_limit=10.0, fleet={**FLEET, "shared_map": False})))
+    separate = {**FLEET, "shared_map": False}
+    fleet = FleetRunner(load_mission(small_pile_mission(tmp_path, time_limit=10.0, fleet=separate)))
     fleet.setup()
     assert fleet.shared_map is None and fleet.runners["west"].engine.map is not fleet.runners["east"].engine.map
     shipped = load_mission(Path(__file__).parents[1] / "launch_configs" / "missions" / "gravity_base_fleet.yaml")
@@ -89,12 +90,12 @@ def test_fleet_config_is_validated(tmp_path: Path) -> None:
         "vehicles": [FLEET["vehicles"][0], {**FLEET["vehicles"][0], "initial_pose": {"position": [40.0, 0.0, 8.5]}}],
     }
     with pytest.raises(ConfigError) as error:
-        load_mission(fleet_mission(tmp_path, fleet=bad))
+        load_mission(small_pile_mission(tmp_path, fleet=bad))
     text = "\n".join(error.value.problems)
     assert "vehicle names must be unique" in text
     with pytest.raises(ConfigError) as error:
         load_mission(
-            fleet_mission(
+            small_pile_mission(
                 tmp_path,
                 fleet={
                     **FLEET,
@@ -126,7 +127,7 @@ class _FakeConsole:
 
 
 def test_live_run_is_paced_and_publishes_every_vehicle(tmp_path: Path) -> None:
-    fleet = FleetRunner(load_mission(fleet_mission(tmp_path, time_limit=3.0, fleet=FLEET)))
+    fleet = FleetRunner(load_mission(small_pile_mission(tmp_path, time_limit=3.0, fleet=FLEET)))
     wall = [100.0]
     slept: list[float] = []
 
@@ -160,7 +161,7 @@ def test_mission_command_runs_a_fleet_and_writes_each_vehicle(tmp_path: Path) ->
 
     from merrow.cli import app
 
-    path = fleet_mission(tmp_path, time_limit=4.0, fleet=FLEET)
+    path = small_pile_mission(tmp_path, time_limit=4.0, fleet=FLEET)
     result = CliRunner().invoke(app, ["mission", str(path), "--out", str(tmp_path / "out")])
     assert result.exit_code == 0, result.output
     summary = json.loads((tmp_path / "out" / "fleet_metrics.json").read_text())
@@ -170,7 +171,7 @@ def test_mission_command_runs_a_fleet_and_writes_each_vehicle(tmp_path: Path) ->
 
 
 def _queued_fleet(tmp_path: Path, **mission: object) -> tuple[FleetRunner, dict[str, QueueOperator]]:
-    config = load_mission(fleet_mission(tmp_path, **mission))
+    config = load_mission(small_pile_mission(tmp_path, **mission))
     operators = {name: QueueOperator(name) for name in fleet_names(config)}
     return FleetRunner(config, operators), operators
 
@@ -223,7 +224,7 @@ def test_each_vehicle_is_offered_its_share_of_the_remaining_frontier(
     tmp_path: Path, divide: bool, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     fleet_config = FLEET | {"work_shares": {"enabled": divide, "cell": 2.0, "period": 5.0}}
-    fleet = FleetRunner(load_mission(fleet_mission(tmp_path, time_limit=40.0, fleet=fleet_config)))
+    fleet = FleetRunner(load_mission(small_pile_mission(tmp_path, time_limit=40.0, fleet=fleet_config)))
     fleet.setup()
     engines = [fleet.runners[name].engine for name in fleet.names]
     vehicle_of = {id(engine.motion.planner): index for index, engine in enumerate(engines)}

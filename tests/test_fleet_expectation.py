@@ -20,7 +20,7 @@ import pytest
 
 from merrow.config import load_mission
 from merrow.fleet import FleetRunner
-from tests.fleet_cases import FLEET, fleet_mission
+from tests.fleet_cases import FLEET, small_pile_mission
 
 EXPECTATION = Path(__file__).parent / "expectations" / "fleet_small_pile.json"
 POSITION_TOLERANCE = 1e-3  # m: goals agree to the millimetre
@@ -28,7 +28,7 @@ FRACTION_TOLERANCE = 1e-9
 
 
 def _observed(tmp_path: Path) -> dict[str, Any]:
-    path = fleet_mission(tmp_path, time_limit=60.0, fleet=FLEET)
+    path = small_pile_mission(tmp_path, time_limit=60.0, fleet=FLEET)
     fleet = FleetRunner(load_mission(path))
     metrics = fleet.run()
     return {

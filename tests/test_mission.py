@@ -10,30 +10,16 @@ import pytest
 import yaml
 
 from merrow.config import load_mission
-from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.mission import MissionRunner, write_outputs
 from merrow.planner.arbitration import Mode
-
-SCENARIO = LAUNCH_CONFIGS_DIR / "scenarios" / "small_pile.yaml"
-
-
-def _mission(tmp_path: Path, **mission: object) -> Path:
-    data = {
-        "kind": "mission",
-        "name": "small",
-        "scenario": str(SCENARIO),
-        "control": {"controller": "pd", "estimator": "truth"},
-    } | mission
-    path = tmp_path / "mission.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
+from tests.fleet_cases import small_pile_mission
 
 
 @pytest.mark.slow
 def test_autonomous_mission_inspects_a_small_pile_and_ends_on_low_information(tmp_path: Path) -> None:
     # It ends at about 600 s; the limit leaves room for the small differences between
     # machines (floating point) that change a mission's path.
-    runner = MissionRunner(load_mission(_mission(tmp_path, time_limit=900.0)))
+    runner = MissionRunner(load_mission(small_pile_mission(tmp_path, time_limit=900.0)))
     metrics = runner.run()
     assert metrics["finished"] and metrics["finish_reason"].startswith("no suggestion sees")
     assert metrics["duration_s"] < 900.0
@@ -61,7 +47,9 @@ def test_scripted_operator_selects_injects_and_finishes(tmp_path: Path) -> None:
         )
     )
     runner = MissionRunner(
-        load_mission(_mission(tmp_path, time_limit=120.0, operator={"type": "scripted", "timeline": "timeline.yaml"}))
+        load_mission(
+            small_pile_mission(tmp_path, time_limit=120.0, operator={"type": "scripted", "timeline": "timeline.yaml"})
+        )
     )
     metrics = runner.run()
     origins = [(round(t, 1), origin) for t, _, origin in runner.engine.state.goals]

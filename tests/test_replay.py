@@ -20,7 +20,7 @@ from merrow.sim.recording import McapRecorder, RecorderSettings
 from merrow.sim.references import default_orbit
 from merrow.sim.simulator import Simulator, SimulatorSettings
 from merrow.wiring import make_controller, make_estimator
-from tests.fleet_cases import FLEET, fleet_mission
+from tests.fleet_cases import FLEET, small_pile_mission
 
 runner = CliRunner()
 SCENARIO = LAUNCH_CONFIGS_DIR / "scenarios" / "monopile.yaml"
@@ -155,7 +155,7 @@ def test_replay_of_a_sim_run_with_the_depth_camera_and_the_mpc(tmp_path: Path) -
 
 @pytest.mark.slow
 def test_every_vehicle_of_a_fleet_writes_a_log_that_replays(tmp_path: Path) -> None:
-    path = fleet_mission(tmp_path, control={"controller": "pd", "estimator": "ekf"}, time_limit=3.0, fleet=FLEET)
+    path = small_pile_mission(tmp_path, control={"controller": "pd", "estimator": "ekf"}, time_limit=3.0, fleet=FLEET)
     out = tmp_path / "out"
     result = runner.invoke(app, ["mission", str(path), "--out", str(out), "--log-epoch", EPOCH])
     assert result.exit_code == 0, result.output

@@ -24,7 +24,9 @@ vehicle holds facing the pile; that long run (200 m) also gives the drift.
 * ``ekf_drift_fraction``: EKF position error at the end of the long run (0.3 m/s
   current) divided by the distance travelled (about 200 m unless ``--quick``).
 * ``current_estimate_error_mps``: norm of the current estimate error, mean over the last
-  60 s of the long run.
+  60 s of the long run; ``current_nees``: the error's mean normalised estimation error
+  squared over the same window, against the EKF's own current covariance (3 when the
+  covariance is consistent, far above when the filter is overconfident).
 * ``mpc_solve_ms_*``: CasADi's own timing of each RTI solve (linearisation + QP) in the
   long run, the first solve excluded.
 * ``ekf_predict_us`` / ``ekf_update_us``: median wall time per IMU message without the
@@ -43,6 +45,7 @@ deadband and gains drawn apart from the file; the MPC and the EKF keep the file)
   ``current_estimate_error_mps_mismatch``: one revolution of the feasible circle
   (0.3 m/s, default weights), mismatch on; the drift is over that revolution (about
   50 m), not the long run.
+  ``current_nees_mismatch``: the NEES of that current estimate.
 * ``*_mismatch_dvl``: the same with the scenario's DVL fused.
 * ``truth_mismatch``: the drawn truth of those runs.
 
@@ -63,6 +66,7 @@ from merrow.config import ScenarioConfig, load_scenario
 from merrow.control.mpc import MPCController, MPCSettings
 from merrow.control.vehicle_model import VehicleModel
 from merrow.estimation.ekf import NavigationEkf, ekf_at_start
+from merrow.estimation.state import CURRENT as CURRENT_STATE
 from merrow.frames import wrap_angle
 from merrow.sim.references import Orbit
 from merrow.sim.simulator import Simulator, SimulatorSettings
@@ -123,7 +127,7 @@ def closed_loop(
     sim.setup()
     messages: list[object] = []
     taus: list[tuple[float, np.ndarray]] = []
-    track, control, current_err, yaw_err = [], [], [], []
+    track, control, current_err, current_nees, yaw_err = [], [], [], [], []
     distance = 0.0
     previous = None
     n = int(round(duration / sim.dt))
@@ -141,7 +145,9 @@ def closed_loop(
             control.append(np.linalg.norm(r.estimate.eta[:3] - ref))
             yaw_err.append(abs(float(wrap_angle(r.eta[5] - orbit.sample(r.t).position[3]))))
         if r.t >= duration - 60.0:
-            current_err.append(np.linalg.norm(ekf.estimate(r.t).current_ned - r.current))
+            error = ekf.estimate(r.t).current_ned - r.current
+            current_err.append(np.linalg.norm(error))
+            current_nees.append(float(error @ np.linalg.solve(ekf.P[CURRENT_STATE, CURRENT_STATE], error)))
     final = sim.state
     est = ekf.estimate(sim.t)
     times = np.array(list(mpc.status.solve_times)[1:]) * 1e3
@@ -152,6 +158,7 @@ def closed_loop(
         "distance": distance,
         "drift": float(np.linalg.norm(est.eta[:3] - final.eta[:3])),
         "current_error": float(np.mean(current_err)),
+        "current_nees": float(np.mean(current_nees)),
         "solve_ms": times,
         "mpc_status": mpc.status,
         "ekf_status": ekf.status,
@@ -249,9 +256,11 @@ def main() -> None:
         "feasible_control_rms_m_mismatch": feasible_mismatch["control_rms"],
         "ekf_drift_fraction_mismatch": feasible_mismatch["drift"] / feasible_mismatch["distance"],  # type: ignore[operator]
         "current_estimate_error_mps_mismatch": feasible_mismatch["current_error"],
+        "current_nees_mismatch": feasible_mismatch["current_nees"],
         "feasible_tracking_rms_m_mismatch_dvl": feasible_mismatch_dvl["tracking_rms"],
         "ekf_drift_fraction_mismatch_dvl": feasible_mismatch_dvl["drift"] / feasible_mismatch_dvl["distance"],  # type: ignore[operator]
         "current_estimate_error_mps_mismatch_dvl": feasible_mismatch_dvl["current_error"],
+        "current_nees_mismatch_dvl": feasible_mismatch_dvl["current_nees"],
         "truth_mismatch": feasible_mismatch["truth"],
         "facing_weights_tracking_rms_m_current_estimated": facing_estimated["tracking_rms"],
         "facing_weights_max_yaw_error_rad": facing_estimated["max_yaw_error"],
@@ -265,6 +274,7 @@ def main() -> None:
         "ekf_final_position_error_m": estimated["drift"],
         "distance_travelled_m": estimated["distance"],
         "current_estimate_error_mps": estimated["current_error"],
+        "current_nees": estimated["current_nees"],
         "mpc_failures": mpc_status.failures,  # type: ignore[attr-defined]
         "mpc_inexact": mpc_status.inexact,  # type: ignore[attr-defined]
         "spec_mpc_failures": spec_estimated["mpc_status"].failures,  # type: ignore[attr-defined]

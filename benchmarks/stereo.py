@@ -22,8 +22,8 @@ weaving in depth, stand-off and heading, for ``--distance`` metres.
   stereo``: every pair rendered, OpenCV depth and odometry, the EKF fusing IMU, the
   OpenCV odometry with its own covariance, pressure depth and the AHRS; the MPC
   tracking a 0.5 m/s weave on the EKF's estimate in a 0.15 m/s current along the wall),
-  on a perturbed vehicle (``truth.mismatch: perturbed``, the EKF told the thrusters'
-  nominal 0.08 s lag): the EKF's position error at the end over the distance flown.
+  on a perturbed vehicle (``truth.mismatch: perturbed``; the EKF assumes the vehicle
+  file's 0.08 s thruster lag): the EKF's position error at the end over the distance flown.
   ``ekf_final_error_m_stereo_vo`` is that error, ``ekf_vo_fused_fraction_stereo_vo``
   the fraction of pairs whose odometry the EKF fused.
 * ``ekf_drift_fraction_stereo_vo_dvl``: the same with the scenario's DVL fused too.
@@ -116,7 +116,6 @@ def wall_scenario(length: float, dvl: bool) -> ScenarioConfig:
 
     base = load_scenario(str(files("merrow.launch_configs") / "scenarios" / "harbour_wall.yaml"))
     sensors = replace(base.sensors, sensing="stereo", dvl=base.sensors.dvl if dvl else None)
-    vehicle = replace(base.vehicle, estimator=replace(base.vehicle.estimator, model_thrust_lag=0.08))
     return replace(
         base,
         water=replace(base.water, depth=WATER_DEPTH),
@@ -124,7 +123,6 @@ def wall_scenario(length: float, dvl: bool) -> ScenarioConfig:
         structures=(wall(length),),
         initial_pose=PoseSettings(position=(-STANDOFF, 0.0, 8.0), rpy_deg=(0.0, 0.0, 0.0)),
         sensors=sensors,
-        vehicle=vehicle,
         truth=replace(base.truth, mismatch="perturbed"),
     )
 

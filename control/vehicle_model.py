@@ -85,6 +85,9 @@ class VehicleParameters:
         size: Bounding box ``[length, width, height]`` of the vehicle (m), centred on the
             body origin; used for collision checking.
         thrusters: The thrusters (at least one).
+        thruster_lag: First-order time constant of every thruster's force response to
+            its command (s); 0 for instant thrust. The simulator flies it and the EKF's
+            model update assumes it; the MPC's model does not.
         limits: Trajectory limits.
     """
 
@@ -101,12 +104,13 @@ class VehicleParameters:
     quadratic_damping: tuple[float, float, float, float, float, float]
     size: tuple[float, float, float]
     thrusters: tuple[ThrusterSpec, ...] = field(default_factory=tuple)
+    thruster_lag: float = 0.0
     limits: VehicleLimits
 
     def __post_init__(self) -> None:
         checks.finite(self)
         checks.positive(self, "mass", "displaced_volume", "inertia", "size")
-        checks.non_negative(self, "added_mass", "linear_damping", "quadratic_damping")
+        checks.non_negative(self, "added_mass", "linear_damping", "quadratic_damping", "thruster_lag")
         for name, n in (
             ("center_of_gravity", 3),
             ("center_of_buoyancy", 3),

@@ -1,9 +1,10 @@
 """Navigation EKF: IMU-driven prediction, stereo-VO / depth / AHRS / DVL / fix updates, water current.
 
-State (see :data:`merrow.estimation.state.STATE_LAYOUT`, 25 values): NED position,
+State (see :data:`merrow.estimation.state.STATE_LAYOUT`, 31 values): NED position,
 ZYX Euler attitude, FRD body velocity, gyro and accelerometer biases, the NED water
-current, a stochastic clone of the pose at the last visual-odometry keyframe, and the
-constant heading bias of the AHRS compass.
+current, a stochastic clone of the pose at the last visual-odometry keyframe, the
+constant heading bias of the AHRS compass, and two errors of the vehicle model that are
+considered, never estimated (damping scale, a constant force).
 
 * Prediction: every IMU sample propagates the state with the strapdown equations (a
   CasADi function giving the next state and its Jacobian); filterpy's prediction is
@@ -25,13 +26,19 @@ constant heading bias of the AHRS compass.
   the model's own error, not only the sensor's. The wrench it uses is the command
   passed through the thrusters' first-order lag (``model_thrust_lag``): with the
   command itself, every step of the controller's output is an acceleration error of
-  the model, which the current state would take up. While VO is fused it only corrects
+  the model, which the current state would take up. The vehicle file's damping and
+  buoyancy are never exact either: their errors (``model_damping_uncertainty``,
+  ``model_force_uncertainty``) are Schmidt consider states, so the current the model
+  update infers carries their uncertainty in its covariance (on a vehicle 30 % off its
+  file the current's error is several times what the model noise alone would allow).
+  While VO is fused it only corrects
   the current; after ``vo_timeout`` without a fused VO update it also corrects the
   body velocity (dead reckoning on the model): without any velocity aiding, an
   accelerometer bias of 0.02 m/s^2 alone makes the position error grow with t^2.
 * Every update goes through the same path: a :class:`Measurement` is gated with the
   Mahalanobis distance against the chi-square quantile ``gate_probability`` and then
-  fused with filterpy's ``ExtendedKalmanFilter.update`` (``residual=`` wraps angles).
+  fused (:func:`merrow.estimation.update.gated_update`: filterpy's update, or a Schmidt
+  update in Joseph form that leaves the considered states alone).
   Sensor updates beyond the gate are rejected (``status.gated``); the model update is
   fused with its noise inflated onto the gate instead (``status.inflated``).
 * Messages older than the filter's time but within ``history_length`` are fused at
@@ -76,7 +83,10 @@ from merrow.estimation.state import (
     ATTITUDE,
     CLONE,
     CLONE_ATTITUDE,
+    CONSIDERED,
     CURRENT,
+    DAMPING_SCALE,
+    FORCE_BIAS,
     GYRO_BIAS,
     HEADING_BIAS,
     N_CORE,
@@ -86,6 +96,7 @@ from merrow.estimation.state import (
     VELOCITY,
     state_mask,
 )
+from merrow.estimation.update import gated_update
 from merrow.frames import FloatArray, Pose, wrap_angle
 from merrow.types import AttitudeSample, DepthFrame, ImuSample, PressureDepthSample, VehicleState, VisualOdometrySample
 
@@ -99,6 +110,7 @@ EkfMessage = Union[
 _ANGLES = np.zeros(N_STATE, dtype=bool)
 _ANGLES[ATTITUDE] = True
 _ANGLES[CLONE_ATTITUDE] = True
+_ESTIMATED = ~state_mask(CONSIDERED)
 _ITERATE_ABOVE = float(chi2.ppf(0.99, 3))  # squared Mahalanobis distance that triggers re-linearisation
 # What an IMU gap may hide, per axis (one sigma): a BlueROV2-class speed and turn rate.
 _GAP_SPEED = 0.5  # m/s
@@ -183,6 +195,9 @@ class NavigationEkf:
         std[CURRENT] = i.current
         p = np.pad(np.diag(np.square(std)), (0, N_STATE - N_CORE))
         p[HEADING_BIAS, HEADING_BIAS] = i.heading_bias**2
+        p[DAMPING_SCALE, DAMPING_SCALE] = np.eye(3) * s.model_damping_uncertainty**2
+        p[FORCE_BIAS, FORCE_BIAS] = np.eye(3) * (s.model_force_uncertainty * model.weight) ** 2
+        self._considers = s.use_model and (s.model_damping_uncertainty > 0.0 or s.model_force_uncertainty > 0.0)
         self._kf.P = self._with_clone(p)
         q = np.zeros(N_CORE)
         q[POSITION] = 1e-8
@@ -219,12 +234,12 @@ class NavigationEkf:
 
     @property
     def x(self) -> FloatArray:
-        """A copy of the state vector (25 values, layout ``STATE_LAYOUT``)."""
+        """A copy of the state vector (31 values, layout ``STATE_LAYOUT``)."""
         return self._kf.x.copy()
 
     @property
     def P(self) -> FloatArray:  # noqa: N802 - the usual name of the covariance
-        """A copy of the state covariance (25 x 25)."""
+        """A copy of the state covariance (31 x 31)."""
         return self._kf.P.copy()
 
     def estimate(self, t: float) -> VehicleState:
@@ -418,6 +433,8 @@ class NavigationEkf:
         """
         assert self._tau is not None
         lag = self.settings.model_thrust_lag
+        if lag is None:
+            lag = self.model.config.thruster_lag
         if lag <= 0.0:
             self._tau_lagged = self._tau
             return
@@ -516,59 +533,23 @@ class NavigationEkf:
         return self._gates[dof]
 
     def _fuse(self, m: Measurement, inflate: bool = False, corrects: np.ndarray | None = None) -> bool:
-        """Gate ``m`` with its Mahalanobis distance, then fuse it with filterpy's update.
+        """Gate and fuse ``m`` (:func:`merrow.estimation.update.gated_update`), counting what became of it.
 
-        With ``inflate`` a measurement beyond the gate is not dropped but fused with its
-        noise scaled up to put it on the gate (for the model pseudo-measurement, whose
-        error is not white and which must not lock itself out). ``corrects`` (a mask
-        over the state) limits the states the update may change.
+        ``corrects`` (a mask over the state) limits the states the update may change;
+        the considered model errors never change.
         """
-        angles = m.angles
-
-        any_angle = bool(angles.any())
-
-        def residual(a: FloatArray, b: FloatArray) -> FloatArray:
-            y = np.subtract(a, b)
-            if any_angle:
-                y[angles] = wrap_angle(y[angles])
-            return y
-
-        h = m.jacobian
-        p = self._kf.P
-        s = h @ p @ h.T + m.noise
-        y = residual(m.z, m.predicted)
-        try:
-            chol = np.linalg.cholesky(s)
-        except np.linalg.LinAlgError:
+        if self._considers:
+            corrects = _ESTIMATED if corrects is None else corrects & _ESTIMATED
+        outcome = gated_update(self._kf, m, self._gate(len(m.z)), inflate, corrects)
+        if outcome == "singular":
             _bump(self.status.rejected, f"{m.name}_singular_innovation")
             return False
-        w = np.linalg.solve(chol, y)
-        d2 = float(w @ w)
-        noise = m.noise
-        gate = self._gate(len(y))
-        if not math.isfinite(d2) or d2 > gate:
-            if not (inflate and math.isfinite(d2)):
-                _bump(self.status.gated, m.name)
-                logger.debug("EKF: %s gated out (Mahalanobis^2 %.1f)", m.name, d2)
-                return False
+        if outcome == "gated":
+            _bump(self.status.gated, m.name)
+            logger.debug("EKF: %s gated out", m.name)
+            return False
+        if outcome == "inflated":
             _bump(self.status.inflated, m.name)
-            # scale the whole innovation covariance: H P H^T + c R = (d2 / gate) S
-            extra = d2 / gate
-            noise = noise * extra + (extra - 1.0) * (s - m.noise)
-        if corrects is None:
-            self._kf.update(m.z, HJacobian=lambda _x: h, Hx=lambda _x: m.predicted, R=noise, residual=residual)
-        else:
-            # Schmidt (consider) update: states outside ``corrects`` keep their value;
-            # the Joseph form keeps the covariance right for this suboptimal gain
-            pht = p @ h.T
-            gain = np.linalg.solve(h @ pht + noise, pht.T).T
-            gain[~corrects] = 0.0
-            self._kf.x = self._kf.x + gain @ y
-            i_kh = np.eye(N_STATE) - gain @ h
-            self._kf.P = i_kh @ p @ i_kh.T + gain @ noise @ gain.T
-        p = self._kf.P
-        p += p.T
-        p *= 0.5
         x = self._kf.x
         x[_ANGLES] = wrap_angle(x[_ANGLES])
         _bump(self.status.accepted, m.name)

@@ -29,7 +29,9 @@ from merrow.estimation.state import (
     CLONE_ATTITUDE,
     CLONE_POSITION,
     CURRENT,
+    DAMPING_SCALE,
     DEPTH,
+    FORCE_BIAS,
     GYRO_BIAS,
     HEADING_BIAS,
     N_CORE,
@@ -160,7 +162,9 @@ def model_acceleration_model(model: VehicleModel) -> ca.Function:
 
     The accelerometer reading that the shared vehicle model predicts for the commanded
     wrench ``tau`` (N, N m): ``nu_dot + omega x v - R^T g + b_a`` with the water current
-    of the state in the hydrodynamics. This makes the current observable.
+    of the state in the hydrodynamics. This makes the current observable. The model's
+    own errors enter as two more forces: the surge, sway and heave damping scaled by
+    ``damping_scale`` and the NED ``force_bias``.
     """
     x = ca.SX.sym("x", N_STATE)
     gyro = ca.SX.sym("gyro", 3)
@@ -170,6 +174,11 @@ def model_acceleration_model(model: VehicleModel) -> ca.Function:
     nu = ca.vertcat(x[VELOCITY], omega)
     nu_dot = model.acceleration(eta, nu, tau, x[CURRENT], CASADI)
     rot = _rotation(x[ATTITUDE])
+    relative = x[VELOCITY] - ca.mtimes(rot.T, x[CURRENT])
+    linear, quadratic = np.diag(model.linear_damping)[:3], model.quadratic_damping[:3]
+    damping = linear * relative + quadratic * ca.fabs(relative) * relative
+    error_force = ca.vertcat(-x[DAMPING_SCALE] * damping + ca.mtimes(rot.T, x[FORCE_BIAS]), 0, 0, 0)
+    nu_dot += ca.mtimes(model.mass_matrix_inv, error_force)
     h = nu_dot[0:3] + ca.cross(omega, x[VELOCITY]) - ca.mtimes(rot.T, ca.vertcat(0, 0, GRAVITY)) + x[ACCEL_BIAS]
     return ca.Function("ekf_model_acceleration", [x, gyro, tau], [h, ca.jacobian(h, x)])
 

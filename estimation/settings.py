@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass, field
 
 from merrow import checks
-from merrow.estimation.state import STATE_LAYOUT
+from merrow.estimation.state import CONSIDERED, STATE_LAYOUT
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -92,7 +92,14 @@ class EkfSettings:
         model_thrust_lag: First-order time constant (s) of the thrusters as the model
             update sees them: it predicts the acceleration from the commanded wrench
             passed through this lag (the thrusters start at rest); 0: the command acts
-            at once.
+            at once; None: the vehicle's ``thruster_lag``.
+        model_damping_uncertainty: Relative error (1 sigma) of the vehicle file's surge,
+            sway and heave damping, one factor per axis on its linear and quadratic
+            terms together; published and identified damping is seldom better than
+            30 %. A consider state: it widens the current's covariance, never moves it.
+        model_force_uncertainty: Constant force (1 sigma per NED axis) the model does not
+            know of, as a fraction of the vehicle's weight: a ballast or trim error, a
+            tether's pull. A consider state like the damping's.
         model_iterations: Linearisations of the model update (1 = plain EKF).
         model_rate: Rate of the model update (Hz), at most the IMU rate; its error is
             correlated in time, so fusing it at every IMU sample would overweight it.
@@ -125,7 +132,9 @@ class EkfSettings:
     current_random_walk: float = 2.0e-3
     use_model: bool = True
     model_accel_std: float = 0.1
-    model_thrust_lag: float = 0.0
+    model_thrust_lag: float | None = None
+    model_damping_uncertainty: float = 0.3
+    model_force_uncertainty: float = 0.01
     model_iterations: int = 3
     model_rate: float = 20.0
     model_corrects: tuple[str, ...] = ("current",)
@@ -152,6 +161,8 @@ class EkfSettings:
             "accel_bias_random_walk",
             "velocity_noise_density",
             "current_random_walk",
+            "model_damping_uncertainty",
+            "model_force_uncertainty",
         )
         checks.non_negative(self, "vo_timeout", "history_length", "keyframe_tolerance", "model_thrust_lag")
         checks.positive(self, "model_accel_std", "model_rate", "max_imu_gap")
@@ -160,7 +171,9 @@ class EkfSettings:
         for name in ("model_corrects", "model_corrects_without_vo"):
             for block in getattr(self, name):
                 checks.require(
-                    block in STATE_LAYOUT, name, f"expected names from {sorted(STATE_LAYOUT)}, got {block!r}"
+                    block in STATE_LAYOUT and block not in CONSIDERED,
+                    name,
+                    f"expected names from {sorted(set(STATE_LAYOUT) - set(CONSIDERED))}, got {block!r}",
                 )
         for name, n in (("ahrs", 3), ("visual_odometry", 6), ("dvl", 3), ("position_fix", 3), ("pressure", 1)):
             sensor: SensorSettings = getattr(self, name)

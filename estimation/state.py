@@ -1,4 +1,4 @@
-"""The layout of the navigation EKF's state vector (25 values), named once.
+"""The layout of the navigation EKF's state vector (31 values), named once.
 
 :data:`STATE_LAYOUT` names the blocks; the module-level slices (:data:`POSITION`,
 :data:`ATTITUDE`, ...) are the same blocks for indexing, shared by the filter
@@ -19,11 +19,15 @@ STATE_LAYOUT: dict[str, slice] = {
     "clone_position": slice(18, 21),
     "clone_attitude": slice(21, 24),
     "heading_bias": slice(24, 25),
+    "damping_scale": slice(25, 28),
+    "force_bias": slice(28, 31),
 }
 """Slices of the EKF state vector: position (m, NED), attitude ``[roll, pitch, yaw]``
 (rad), body velocity (m/s, FRD), gyro bias (rad/s), accelerometer bias (m/s^2), water
-current (m/s, NED), the cloned keyframe pose, and the constant heading bias of the
-AHRS compass (rad)."""
+current (m/s, NED), the cloned keyframe pose, the constant heading bias of the
+AHRS compass (rad), and two errors of the vehicle model the filter considers but never
+estimates (:data:`CONSIDERED`): the relative error of the surge, sway and heave damping
+(1) and a constant unmodelled force (N, NED), e.g. a ballast error or a tether's pull."""
 
 
 def state_span(first: str, last: str) -> slice:
@@ -48,6 +52,8 @@ CURRENT = STATE_LAYOUT["current"]
 CLONE_POSITION = STATE_LAYOUT["clone_position"]
 CLONE_ATTITUDE = STATE_LAYOUT["clone_attitude"]
 HEADING_BIAS = STATE_LAYOUT["heading_bias"]
+DAMPING_SCALE = STATE_LAYOUT["damping_scale"]
+FORCE_BIAS = STATE_LAYOUT["force_bias"]
 
 POSE = state_span("position", "attitude")
 """The pose ``[x, y, z, roll, pitch, yaw]``."""
@@ -58,8 +64,13 @@ CLONE = state_span("clone_position", "clone_attitude")
 N_CORE = CURRENT.stop
 """Size of the state without the keyframe clone and the heading bias (18)."""
 
-N_STATE = HEADING_BIAS.stop
-"""Size of the full state (25)."""
+N_STATE = FORCE_BIAS.stop
+"""Size of the full state (31)."""
+
+CONSIDERED = ("damping_scale", "force_bias")
+"""Blocks no update changes (Schmidt-Kalman consider states): their values stay 0 and
+their variance what the settings give, so the model's errors widen the covariance of
+what they are confused with (the current) instead of hiding in its estimate."""
 
 DEPTH = slice(POSITION.start + 2, POSITION.start + 3)
 """The NED z of the position (depth), as a one-element slice."""

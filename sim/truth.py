@@ -7,14 +7,16 @@ The stack (MPC, EKF, planner) knows the vehicle only through its vehicle file. W
   ballasted payload would leave it), added mass and linear and quadratic damping
   (one factor per axis), the centre of buoyancy (an offset in metres per axis) and the
   net buoyancy (an offset of the displaced volume, as a fraction of the weight);
-* the thrusters: a first-order lag, a deadband and separate forward and reverse gains
-  per thruster (the MPC's model assumes the commanded force, instantly, both ways; the
-  EKF's model update the vehicle file's ``estimator.model_thrust_lag``);
+* the thrusters: their first-order lag (the vehicle file's ``thruster_lag`` unless the
+  truth sets one, with a spread), a deadband and separate forward and reverse gains per
+  thruster (the MPC's model assumes the commanded force, instantly, both ways; the
+  EKF's model update assumes the vehicle file's lag);
 * optionally a tether: a drag force towards a point on the surface.
 
 Relative spreads are drawn as factors ``1 + s * e`` with ``e`` uniform in [-1, 1] or
 standard normal (clipped to [-2.5, 2.5]), per :attr:`TruthSettings.distribution`.
-``mismatch: none`` makes the simulator fly exactly the vehicle file.
+``mismatch: none`` makes the simulator fly exactly the vehicle file, its thruster lag
+included.
 """
 
 from __future__ import annotations
@@ -81,7 +83,7 @@ class TruthSettings:
         buoyancy_offset: Spread of the net buoyancy as a fraction of the weight
             (positive: the vehicle is more buoyant than its file says).
         thruster_lag: Time constant of every thruster's first-order response (s);
-            0 for instant thrust.
+            0 for instant thrust; None: the vehicle file's ``thruster_lag``.
         thruster_lag_spread: Relative spread of the time constant (one factor).
         thruster_deadband: Commanded force (N) below which a thruster gives nothing.
         thrust_gain: Relative spread of each thruster's forward and of its reverse gain,
@@ -98,7 +100,7 @@ class TruthSettings:
     quadratic_damping: float = 0.3
     center_of_buoyancy: float = 0.005
     buoyancy_offset: float = 0.01
-    thruster_lag: float = 0.08
+    thruster_lag: float | None = None
     thruster_lag_spread: float = 0.3
     thruster_deadband: float = 0.3
     thrust_gain: float = 0.1
@@ -117,8 +119,9 @@ class TruthSettings:
 def nothing_perturbed() -> TruthSettings:
     """A perturbed truth with every spread, the lag, the deadband and the gains off.
 
-    The plant as the perturbed vehicle steps it, equal to the vehicle file; the base for
-    one departure at a time, e.g. ``replace(nothing_perturbed(), thruster_lag=0.08)``.
+    The plant as the perturbed vehicle steps it: the vehicle file's hydrodynamics with
+    instant thrusters; the base for one departure at a time, e.g.
+    ``replace(nothing_perturbed(), thruster_lag=0.08)``.
     """
     return TruthSettings(
         mismatch="perturbed",
@@ -167,8 +170,8 @@ class Truth:
     @property
     def ideal_thrusters(self) -> bool:
         """True when the thrusters give exactly the commanded force, at once."""
-        return not self.perturbed or (
-            self.thruster_lag == 0.0
+        return self.thruster_lag == 0.0 and (
+            not self.perturbed
             and self.deadband == 0.0
             and bool(np.all(self.forward_gain == 1.0))
             and bool(np.all(self.reverse_gain == 1.0))
@@ -226,7 +229,7 @@ def draw_truth(settings: TruthSettings, vehicle: VehicleParameters, water_densit
     """
     n = len(vehicle.thrusters)
     if settings.mismatch == "none":
-        return Truth(vehicle, forward_gain=np.ones(n), reverse_gain=np.ones(n))
+        return Truth(vehicle, vehicle.thruster_lag, forward_gain=np.ones(n), reverse_gain=np.ones(n))
     rng = np.random.default_rng(settings.seed if settings.seed is not None else seed)
     s = settings
 
@@ -240,7 +243,8 @@ def draw_truth(settings: TruthSettings, vehicle: VehicleParameters, water_densit
     quadratic = factors(s.quadratic_damping, 6)
     cob_offset = s.center_of_buoyancy * _draws(rng, s.distribution, 3)
     buoyancy = s.buoyancy_offset * float(_draws(rng, s.distribution, 1)[0])
-    lag = s.thruster_lag * float(factors(s.thruster_lag_spread, 1)[0])
+    nominal_lag = vehicle.thruster_lag if s.thruster_lag is None else s.thruster_lag
+    lag = nominal_lag * float(factors(s.thruster_lag_spread, 1)[0])
     forward = factors(s.thrust_gain, n)
     reverse = factors(s.thrust_gain, n)
     mass = vehicle.mass * mass_factor

@@ -22,13 +22,11 @@ current: {type: constant, velocity: [0.0, 0.0, 0.0]}
 sensors:
   depth_camera: {rate: 5.0, width: 160, height: 120, horizontal_fov_deg: 80.0, max_range: 10.0, mount: {position: [0.2, 0.0, 0.05], rpy_deg: [0.0, -15.0, 0.0]}}
   dvl: {rate: 5.0, beam_angle_deg: 22.5, max_range: 50.0}   # a Water Linked A50 class DVL
-# How the vehicle the simulator flies may differ from the vehicle file the stack uses
+# How the vehicle the simulator flies differs from the vehicle file the stack uses
 # (merrow.sim.truth): `mismatch: perturbed` draws it per run seed from the spreads below;
-# `none` (for now the default: on a drawn vehicle the vehicle runtime's 60 s coverage
-# falls short of the in-process mission's, not yet explained) flies the file exactly.
-# With `perturbed`, give the EKF the thrusters' lag: `--set vehicle.estimator.model_thrust_lag=0.08`.
+# `none` flies the file exactly (its thruster lag included).
 truth:
-  mismatch: none
+  mismatch: perturbed
   distribution: uniform
   mass: 0.03                    # relative spread (mass and inertia; net buoyancy apart)
   added_mass: 0.3
@@ -36,8 +34,7 @@ truth:
   quadratic_damping: 0.3
   center_of_buoyancy: 0.005     # m per axis
   buoyancy_offset: 0.01         # fraction of the weight
-  thruster_lag: 0.08            # s, first-order
-  thruster_lag_spread: 0.3
+  thruster_lag_spread: 0.3     # relative, around the vehicle file's thruster_lag
   thruster_deadband: 0.3        # N
   thrust_gain: 0.1              # forward and reverse gains drawn apart
   tether: null                  # e.g. {anchor: [-20.0, 0.0, 0.0], tension: 2.0, drag_per_metre: 2.5}

@@ -49,7 +49,6 @@ cases:
     scenario: scenarios/hull.yaml
     goals: [[-6.0, -7.0, 3.0, 90.0]]
     vehicle: perturbed                        # damping, added mass, thrusters drawn apart per seed
-    set: [vehicle.estimator.model_thrust_lag=0.08]   # the EKF told the thrusters' lag (see the scenario)
     seeds: [1, 2]
 
   - name: monopile_arc
@@ -95,7 +94,7 @@ cases:
     scenario: scenarios/harbour_wall.yaml
     start: [4.0, 0.0, 4.0, 180.0]
     goals: [[4.0, 0.0, 6.0, 180.0]]
-    current: {type: constant, velocity: [0.0, 1.2, 0.0]}   # the QP fails as the vehicle is swept off
+    current: {type: constant, velocity: [0.0, 1.6, 0.0]}   # the QP fails as the vehicle is swept off
     criteria: {tracking_max_error: null, tracking_rms: null, time_to_reach: null, saturation_fraction: null}
     settle_time: 5.0
     expect: {fail: mpc_failures}
@@ -149,5 +148,7 @@ cases:
       - vehicle.estimator.visual_odometry.noise_std=[0.0004, 0.0004, 0.0004, 0.0003, 0.0003, 0.0003]
       - vehicle.estimator.dvl.noise_std=[0.0015, 0.0015, 0.0008]
       - vehicle.estimator.initial.position=0.005
+    # it tracks worse too (0.57 m at most); the case judges the consistency check alone
+    criteria: {tracking_max_error: null, tracking_rms: null, time_to_reach: null, ekf_position_error_max: null}
     settle_time: 2.0
     expect: {fail: ekf_nees_mean}

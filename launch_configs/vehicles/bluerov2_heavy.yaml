@@ -25,6 +25,7 @@ thrusters:
   - {name: v_front_left, position: [0.12, -0.218, 0.0], direction: [0.0, 0.0, 1.0], max_forward: 40.0, max_reverse: 30.0}
   - {name: v_rear_right, position: [-0.12, 0.218, 0.0], direction: [0.0, 0.0, 1.0], max_forward: 40.0, max_reverse: 30.0}
   - {name: v_rear_left, position: [-0.12, -0.218, 0.0], direction: [0.0, 0.0, 1.0], max_forward: 40.0, max_reverse: 30.0}
+thruster_lag: 0.08              # s, first-order; estimated: a T200 on its ESC settles in about a quarter second
 limits:
   velocity: [0.6, 0.6, 0.4, 0.6]        # x, y, z (m/s), yaw (rad/s)
   acceleration: [0.3, 0.3, 0.2, 0.4]    # m/s^2, rad/s^2
@@ -71,8 +72,8 @@ estimator:                      # merrow.estimation.ekf.EkfSettings; other keys 
 #   current_random_walk: 2.0e-3
 #   use_model: true
 #   model_accel_std: 0.1        # m/s^2
-#   model_thrust_lag: 0.0       # s: the thrusters' first-order lag the model update assumes
-#                               # (a T200 is about 0.08 s; 0 as the simulator flies this file)
+#   model_thrust_lag: null      # s: the thrusters' first-order lag the model update assumes
+#                               # (null: this file's thruster_lag)
 #   vo_timeout: 1.0             # s
 #   gate_probability: 0.999
 #   history_length: 1.0         # s

@@ -29,6 +29,7 @@ thrusters:
   - {name: h_rear_right, position: [-0.35, 0.22, 0.0], direction: [0.7071, 0.7071, 0.0], max_forward: 125.0, max_reverse: 110.0}
   - {name: h_rear_left, position: [-0.35, -0.22, 0.0], direction: [0.7071, -0.7071, 0.0], max_forward: 125.0, max_reverse: 110.0}
   - {name: vertical, position: [0.0, 0.0, 0.0], direction: [0.0, 0.0, 1.0], max_forward: 130.0, max_reverse: 130.0}
+thruster_lag: 0.12                    # s, first-order; estimated (larger propellers than a T200's)
 limits:
   velocity: [1.0, 0.7, 0.4, 0.5]
   acceleration: [0.3, 0.25, 0.15, 0.3]

@@ -173,7 +173,7 @@ def test_an_overconfident_ekf_misses_its_nees(tmp_path: Path) -> None:
     )
     result = run_case(replace(spec, overrides=told_ten_times_better), tmp_path)
     # the consistency check misses; the tracking may miss too (the first named is the reason)
-    assert result.reason in ("ekf_nees_mean", "tracking_rms") and "ekf_nees_mean" in result.message, result.message
+    assert result.verdict == "failed" and "ekf_nees_mean" in result.message, result.message
     assert values(result)["ekf_nees_mean"] > DEFAULT_THRESHOLDS["ekf_nees_mean"]  # type: ignore[operator]
 
 

@@ -133,7 +133,9 @@ def test_the_model_update_predicts_from_the_lagged_thrust(scenario, model) -> No
     assert sim.truth.thruster_lag == pytest.approx(0.08)
     inflated = {}
     for lag in (0.0, 0.08):
-        ekf = ekf_at_start(scenario.initial_pose.pose, model, EkfSettings(model_thrust_lag=lag))
+        # the file is exact here: without its considered errors the model update's gate is tight
+        exact_model = EkfSettings(model_thrust_lag=lag, model_damping_uncertainty=0.0, model_force_uncertainty=0.0)
+        ekf = ekf_at_start(scenario.initial_pose.pose, model, exact_model)
         _feed(ekf, steps, tau)
         assert "model" not in ekf.status.gated
         inflated[lag] = ekf.status.inflated.get("model", 0)

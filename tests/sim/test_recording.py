@@ -12,6 +12,7 @@ import pytest
 from mcap.reader import make_reader
 
 from merrow.config import ScenarioConfig, load_scenario
+from merrow.estimation.state import N_STATE
 from merrow.launch_configs import LAUNCH_CONFIGS_DIR
 from merrow.recover import recover_mcap
 from merrow.sim.log_channels import SCHEMAS
@@ -118,7 +119,7 @@ def test_channels_have_foxglove_or_json_schemas_and_decode(recorded: tuple[Simul
     for topic in ("/control/wrench", "/control/thrust", "/control/reference", "/control/saturation"):
         assert len(decoded[topic]) == ticks, topic
     assert len(decoded["/estimation/state"]) == 20 and len(decoded["/estimation/covariance"]) == 2
-    assert len(decoded["/estimation/covariance"][0]["covariance"]) == 25 * 25
+    assert len(decoded["/estimation/covariance"][0]["covariance"]) == N_STATE * N_STATE
     assert decoded["/control/status"][0]["mode"] == "pd"
     seqs = sorted(d["seq"] for t in expected_json if t.startswith("/sensors") for d in decoded[t])
     seqs = sorted(seqs + [d["seq"] for d in decoded["/control/wrench"]])

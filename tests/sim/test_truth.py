@@ -34,8 +34,9 @@ def _nominal(scenario: ScenarioConfig) -> ScenarioConfig:
 
 def test_no_mismatch_flies_the_vehicle_file_as_before(monopile: ScenarioConfig) -> None:
     # Recorded with the simulator before the truth block existed (PD on the true state, seed 3, 4 s of
-    # the default orbit): mismatch none must give the same run.
+    # the default orbit), when vehicle files had instant thrusters: mismatch none must give the same run.
     scenario = _nominal(monopile)
+    scenario = replace(scenario, vehicle=replace(scenario.vehicle, thruster_lag=0.0))
     sim = Simulator(scenario, seed=3, settings=SimulatorSettings(depth_camera=False))
     sim.controller = make_controller("pd", scenario, sim.model)
     sim.setup()
@@ -48,6 +49,15 @@ def test_no_mismatch_flies_the_vehicle_file_as_before(monopile: ScenarioConfig) 
     np.testing.assert_allclose(
         log.imu["specific_force"][-1], [0.03527239547400392, 0.016508397105217298, -9.782285700102936], atol=1e-12
     )
+
+
+def test_no_mismatch_flies_the_vehicle_files_thruster_lag(monopile: ScenarioConfig) -> None:
+    still = replace(monopile, current=replace(monopile.current, velocity=(0.0, 0.0, 0.0)))
+    lag = still.vehicle.thruster_lag
+    assert lag > 0.0  # the shipped BlueROV2 Heavy's T200s
+    sim, _ = _surge(still, replace(still.truth, mismatch="none"), 10.0, 0.3)
+    assert sim.plant is sim.model and sim.truth.thruster_lag == lag
+    np.testing.assert_allclose(sim._force[:4], 10.0 * (1.0 - math.exp(-0.3 / lag)), rtol=1e-6)
 
 
 def test_draws_are_seeded_bounded_and_reported(monopile: ScenarioConfig) -> None:
@@ -74,7 +84,8 @@ def test_draws_are_seeded_bounded_and_reported(monopile: ScenarioConfig) -> None
         nominal_net = (rho * vehicle.displaced_volume - vehicle.mass) * 9.81
         assert abs(summary["net_buoyancy_n"] - nominal_net) <= settings.buoyancy_offset * vehicle.mass * 9.81 + 1e-9
         lag = summary["thruster_lag_s"]
-        assert abs(lag / settings.thruster_lag - 1.0) <= settings.thruster_lag_spread
+        assert settings.thruster_lag is None  # around the vehicle file's
+        assert abs(lag / vehicle.thruster_lag - 1.0) <= settings.thruster_lag_spread
         forward, reverse = np.asarray(summary["thrust_forward_gains"]), np.asarray(summary["thrust_reverse_gains"])
         assert not np.allclose(forward, reverse)  # asymmetric
     normal = draw_truth(replace(settings, distribution="normal"), vehicle, rho, 5).summary()

@@ -103,11 +103,15 @@ def test_ardusub_runs_on_the_json_physics_and_sees_its_truth(loop: ArduSubInTheL
     assert np.allclose([sim_state.roll, sim_state.pitch], truth.eta[3:5], atol=0.01)
     assert abs(np.remainder(sim_state.yaw - truth.eta[5] + np.pi, 2 * np.pi) - np.pi) < 0.01
 
-    # ArduSub's sensors: level attitude, the plant's depth from its pressure sensor
+    # ArduSub's sensors: the plant's roll and pitch (a drawn vehicle trims off level), its
+    # depth from the pressure sensor
     attitude = [m for m in messages if isinstance(m, AttitudeSample)]
     depth = [m for m in messages if isinstance(m, PressureDepthSample)]
     assert len(attitude) > 50 and len(depth) > 20
-    assert np.all(np.abs([m.rpy[:2] for m in attitude]) < 0.05)
+    states = list(loop.physics.states)
+    walls = np.array([s.wall for s in states])
+    plant = np.array([states[int(np.argmin(np.abs(walls - m.t)))].eta[3:5] for m in attitude])
+    assert np.all(np.abs(np.array([m.rpy[:2] for m in attitude]) - plant) < 0.02)
     assert depth[-1].depth == pytest.approx(last.eta[2], abs=0.15)  # 32 m down
     # and the sensors ArduSub does not carry, from the same plant, on the runtime's clock
     frames = [m for m in messages if isinstance(m, DepthFrame)]

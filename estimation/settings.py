@@ -96,7 +96,8 @@ class EkfSettings:
         model_damping_uncertainty: Relative error (1 sigma) of the vehicle file's surge,
             sway and heave damping, one factor per axis on its linear and quadratic
             terms together; published and identified damping is seldom better than
-            30 %. A consider state: it widens the current's covariance, never moves it.
+            30 %. A consider state: never estimated, it widens the covariance of what
+            it is confused with (the current).
         model_force_uncertainty: Constant force (1 sigma per NED axis) the model does not
             know of, as a fraction of the vehicle's weight: a ballast or trim error, a
             tether's pull. A consider state like the damping's.

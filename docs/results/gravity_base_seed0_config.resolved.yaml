@@ -1,4 +1,4 @@
-# Fully resolved mission config (merrow 0.1.0, commit f3f9441c8169): `merrow validate` or run it as it is.
+# Fully resolved mission config (merrow 0.1.0, commit ea8782887ccd): `merrow validate` or run it as it is.
 kind: mission
 name: gravity_base_inspection
 scenario:
@@ -138,6 +138,7 @@ scenario:
       - 1.0
       max_forward: 40.0
       max_reverse: 30.0
+    thruster_lag: 0.08
     limits:
       velocity:
       - 0.6
@@ -211,7 +212,9 @@ scenario:
       current_random_walk: 0.002
       use_model: true
       model_accel_std: 0.1
-      model_thrust_lag: 0.0
+      model_thrust_lag: null
+      model_damping_uncertainty: 0.3
+      model_force_uncertainty: 0.01
       model_iterations: 3
       model_rate: 20.0
       model_corrects:
@@ -440,7 +443,7 @@ scenario:
   simulation:
     dt: 0.01
   truth:
-    mismatch: none
+    mismatch: perturbed
     seed: null
     distribution: uniform
     mass: 0.03
@@ -449,7 +452,7 @@ scenario:
     quadratic_damping: 0.3
     center_of_buoyancy: 0.005
     buoyancy_offset: 0.01
-    thruster_lag: 0.08
+    thruster_lag: null
     thruster_lag_spread: 0.3
     thruster_deadband: 0.3
     thrust_gain: 0.1

@@ -74,6 +74,8 @@ estimator:                      # merrow.estimation.ekf.EkfSettings; other keys 
 #   model_accel_std: 0.1        # m/s^2
 #   model_thrust_lag: null      # s: the thrusters' first-order lag the model update assumes
 #                               # (null: this file's thruster_lag)
+#   model_damping_uncertainty: 0.3  # relative error of this file's damping (a consider state)
+#   model_force_uncertainty: 0.01   # unmodelled constant force, fraction of the weight (consider)
 #   vo_timeout: 1.0             # s
 #   gate_probability: 0.999
 #   history_length: 1.0         # s

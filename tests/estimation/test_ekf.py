@@ -142,6 +142,38 @@ def test_the_model_update_predicts_from_the_lagged_thrust(scenario, model) -> No
     assert inflated[0.0] > 10 and inflated[0.08] == 0, inflated  # measured: 99 and 0
 
 
+@pytest.mark.slow
+def test_the_current_covariance_covers_a_damping_error_of_the_vehicle_file(scenario) -> None:
+    # The simulator flies the file; the filter's model has 30 % more surge, sway and heave
+    # damping (a file as good as published figures are). The current then takes up the model
+    # error: a consistent filter says so in its covariance instead of claiming the current
+    # to a few mm/s.
+    steps, tau, _ = _truth_run(_nominal(scenario), seed=11, duration=60.0)
+    v = scenario.vehicle
+    more = np.array([1.3, 1.3, 1.3, 1.0, 1.0, 1.0])
+    drawn = replace(
+        v,
+        linear_damping=tuple(np.asarray(v.linear_damping) * more),
+        quadratic_damping=tuple(np.asarray(v.quadratic_damping) * more),
+    )
+    wrong = VehicleModel(drawn, scenario.water.density)
+    nees, errors = {}, {}
+    for name, settings in (
+        ("considered", EkfSettings()),
+        ("ignored", EkfSettings(model_damping_uncertainty=0.0, model_force_uncertainty=0.0)),
+    ):
+        ekf = ekf_at_start(scenario.initial_pose.pose, wrong, settings)
+        samples = _feed(ekf, steps, tau, every=lambda r: r.t >= 40.0 and abs(r.t % 1.0) < 1e-6)
+        e = np.array([est.current_ned - np.array(CURRENT) for _, est, _ in samples])
+        covariances = [p[15:18, 15:18] for _, _, p in samples]
+        nees[name] = float(np.mean([x @ np.linalg.solve(c, x) for x, c in zip(e, covariances, strict=True)]))
+        errors[name] = float(np.mean(np.linalg.norm(e, axis=1)))
+    assert errors["ignored"] > 0.02, errors  # the error is real
+    # measured: NEES 0.15 considered (cautious: the error is a bound, not a draw), 36 ignored
+    assert nees["considered"] < chi2.ppf(0.95, 3), nees
+    assert nees["ignored"] > 3.0 * chi2.ppf(0.95, 3), nees
+
+
 def test_without_the_model_the_current_stays_unknown(run, scenario, model) -> None:
     steps, tau, _ = run
     ekf = ekf_at_start(scenario.initial_pose.pose, model, EkfSettings(use_model=False))
@@ -383,6 +415,8 @@ def test_ahrs_input_is_checked_and_can_be_disabled(scenario, model) -> None:
         (lambda: EkfSettings(gate_probability=1.5), "gate_probability"),
         (lambda: EkfSettings(model_corrects=("nonsense",)), "model_corrects"),
         (lambda: EkfSettings(model_corrects_without_vo=("nonsense",)), "model_corrects_without_vo"),
+        (lambda: EkfSettings(model_corrects=("current", "damping_scale")), "model_corrects"),  # considered only
+        (lambda: EkfSettings(model_damping_uncertainty=-0.1), "model_damping_uncertainty"),
         (lambda: EkfSettings(vo_timeout=-1.0), "vo_timeout"),
         (lambda: EkfSettings(model_accel_std=math.nan), "model_accel_std"),
         (lambda: EkfSettings(gyro_noise_density=-1e-4), "gyro_noise_density"),

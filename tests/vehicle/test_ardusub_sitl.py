@@ -2,7 +2,8 @@
 
 One SITL process for the module; the tests run in order on it: streams and conversions,
 external navigation (parameters, reboot, GUIDED refused then accepted), a ruckig
-reference flown through GUIDED position targets, the wrench path in MANUAL, ArduSub's
+reference flown through GUIDED position targets, the wrench path in MANUAL, a camera
+pitch on ArduSub's mount servo, ArduSub's
 GCS-heartbeat failsafe, merrow's own link-loss detection, and reconnecting.
 
 The external navigation fed to ArduSub's EKF3 is SITL's physics state (SIM_STATE),
@@ -11,6 +12,7 @@ standing in for an external positioning sensor (SITL has none); ArduSub's GPS is
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import time
@@ -27,13 +29,15 @@ from merrow.vehicle.ardusub_settings import (
     MANUAL_WRENCH_PARAMETERS,
     ArduSubSettings,
 )
-from merrow.vehicle.interface import SetpointCommand, VehicleInterface, WrenchCommand
+from merrow.vehicle.interface import CameraPitchCommand, SetpointCommand, VehicleInterface, WrenchCommand
 from merrow.vehicle.mavlink_conversions import WrenchLimits
 from merrow.vehicle.sitl import HOME, ArduSubSitl, TruthNavigation, feed_navigation, fly_reference, truth_state
 
 pytestmark = pytest.mark.slow
 
 MAV_RESULT_FAILED = 4
+MAV_RESULT_ACCEPTED = 0
+MAV_CMD_DO_MOUNT_CONTROL = 205
 MAV_CMD_DO_SET_MODE = 176
 
 
@@ -178,6 +182,26 @@ def test_the_wrench_path_drives_the_thrusters_in_manual(sitl: ArduSubSitl, vehic
     with pytest.raises(ValueError, match="^command"):
         manual.send(SetpointCommand(0.0, reference))  # a setpoint needs the guided path
     manual.close()
+
+
+def test_a_camera_pitch_moves_ardusubs_mount_servo(sitl: ArduSubSitl, vehicle: ArduSubVehicle) -> None:
+    # ArduSub's default Sub parameters drive the camera tilt on SERVO8 (function 7, mount
+    # tilt) over MNT1_PITCH_MIN..MAX = -45..45 deg and SERVO8_MIN..MAX = 1100..1900 us.
+    vehicle.close()  # SITL serves one link on its port
+    v = ArduSubVehicle(_settings(sitl, extra_message_rates=(("SERVO_OUTPUT_RAW", 10.0),)))
+    assert v.wait_connected(10.0)
+    pwm = {}
+    for degrees in (-30.0, 20.0):
+        v.send(CameraPitchCommand(time.monotonic(), math.radians(degrees)))
+        _run(v, 1.5)
+        assert v.last_ack(MAV_CMD_DO_MOUNT_CONTROL) == MAV_RESULT_ACCEPTED
+        latest = v.latest("SERVO_OUTPUT_RAW")
+        assert latest is not None
+        pwm[degrees] = latest[1].servo8_raw
+    expected = {d: 1100.0 + (d + 45.0) / 90.0 * 800.0 for d in pwm}  # 1233 and 1678 us
+    for d, measured in pwm.items():
+        assert measured == pytest.approx(expected[d], abs=5.0), (pwm, expected)  # measured 1233, 1676
+    v.close()
 
 
 def test_ardusub_disarms_on_lost_gcs_heartbeats_and_merrow_sees_a_lost_link(sitl: ArduSubSitl) -> None:

@@ -172,9 +172,11 @@ class Truth:
         """True when the thrusters give exactly the commanded force, at once."""
         return self.thruster_lag == 0.0 and (
             not self.perturbed
-            and self.deadband == 0.0
-            and bool(np.all(self.forward_gain == 1.0))
-            and bool(np.all(self.reverse_gain == 1.0))
+            or (
+                self.deadband == 0.0
+                and bool(np.all(self.forward_gain == 1.0))
+                and bool(np.all(self.reverse_gain == 1.0))
+            )
         )
 
     def produced(self, command: FloatArray) -> FloatArray:

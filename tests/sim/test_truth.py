@@ -92,6 +92,9 @@ def test_draws_are_seeded_bounded_and_reported(monopile: ScenarioConfig) -> None
     assert np.all(np.abs(np.asarray(normal["linear_damping_factors"]) - 1.0) <= 2.5 * settings.linear_damping)
     none = draw_truth(replace(settings, mismatch="none"), vehicle, rho, 5)
     assert none.vehicle is vehicle and none.summary() == {"mismatch": "none"}
+    assert not none.ideal_thrusters  # the file's lag
+    assert draw_truth(EXACT, vehicle, rho, 5).ideal_thrusters
+    assert not draw_truth(replace(EXACT, thruster_deadband=0.3), vehicle, rho, 5).ideal_thrusters
 
 
 def test_bad_truth_settings_are_rejected_naming_the_field() -> None:

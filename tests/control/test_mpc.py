@@ -110,12 +110,18 @@ def test_current_compensation_beats_ignoring_it(model, rk4) -> None:
 
 @pytest.mark.slow
 def test_closed_loop_with_the_current_estimated_by_the_ekf() -> None:
-    """Simulator (6-DOF, IMU/VO/pressure) -> EKF -> MPC, current 0.5 m/s unknown at start."""
+    """Simulator (6-DOF, IMU/VO/pressure) -> EKF -> MPC, current 0.5 m/s unknown at start.
+
+    On the vehicle file, so that what is measured is the current's compensation; on the
+    shipped drawn vehicle (seed 5) the compensated error is 0.31 of the uncompensated
+    one instead of 0.24 (benchmarks/control.py measures the mismatch).
+    """
     base = load_scenario(SCENARIO)
     scenario = replace(
         base,
         current=replace(base.current, velocity=(0.5, 0.0, 0.0)),
         initial_pose=replace(base.initial_pose, position=(-8.0, 0.0, 20.0)),
+        truth=replace(base.truth, mismatch="none"),
     )
     model = VehicleModel(scenario.vehicle, scenario.water.density)
     orbit = _orbit()

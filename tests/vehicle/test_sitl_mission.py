@@ -25,8 +25,8 @@ def test_a_short_mission_flies_with_ardusub_in_the_loop(tmp_path: Path) -> None:
     config = replace(config, loops=replace(config.loops, controller="pd"))
     # The vehicle file exactly: this checks the chain through ArduSub. On the shipped drawn
     # vehicle (it rolls about 0.1 rad as it trims at the start) the EKF gates 12 VO samples in
-    # 20 s against 7 on this one, the first of them while ArduSub's IMU stream still arrives
-    # out of order at start-up, and the estimator failsafe holds depth and heading for 9 s.
+    # 20 s against 7 on this one (not yet explained) and the estimator failsafe holds depth
+    # and heading for 9 s.
     scenario = config.mission.scenario
     scenario = replace(scenario, truth=replace(scenario.truth, mismatch="none"))
     config = replace(config, mission=replace(config.mission, scenario=scenario))

@@ -197,6 +197,7 @@ class NavigationEkf:
         p[HEADING_BIAS, HEADING_BIAS] = i.heading_bias**2
         p[DAMPING_SCALE, DAMPING_SCALE] = np.eye(3) * s.model_damping_uncertainty**2
         p[FORCE_BIAS, FORCE_BIAS] = np.eye(3) * (s.model_force_uncertainty * model.weight) ** 2
+        self._thrust_lag = model.config.thruster_lag if s.model_thrust_lag is None else s.model_thrust_lag
         self._considers = s.use_model and (s.model_damping_uncertainty > 0.0 or s.model_force_uncertainty > 0.0)
         self._kf.P = self._with_clone(p)
         q = np.zeros(N_CORE)
@@ -432,9 +433,7 @@ class NavigationEkf:
         allocation is linear, so it commutes with the same lag on every thruster.
         """
         assert self._tau is not None
-        lag = self.settings.model_thrust_lag
-        if lag is None:
-            lag = self.model.config.thruster_lag
+        lag = self._thrust_lag
         if lag <= 0.0:
             self._tau_lagged = self._tau
             return

@@ -43,7 +43,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from merrow.frames import FloatArray, Pose
+from merrow.frames import FloatArray, Pose, wrap_angle
 from merrow.types import VisualOdometrySample
 from merrow.vision.camera import StereoCameraSettings, camera_matrix, optical_in_body
 from merrow.vision.settings import StereoVoSettings
@@ -387,6 +387,6 @@ def _body_delta(
         plus = _delta_vector(parameters + step, previous_optical, body_in_optical)
         minus = _delta_vector(parameters - step, previous_optical, body_in_optical)
         difference = plus - minus
-        difference[3:] = (difference[3:] + math.pi) % (2.0 * math.pi) - math.pi
+        difference[3:] = wrap_angle(difference[3:])
         jacobian[:, i] = difference / (2.0 * _DIFFERENCE_STEP)
     return Pose.from_eta(eta), jacobian
